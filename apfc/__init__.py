@@ -1,0 +1,10 @@
+"""apfc: adaptive pure force control, from symbols to simulation (run time: CasADi + numpy)."""
+
+from apfc.controllers import PI, Adaptive, NonAdaptive, make
+from apfc.model import Model, builtin_models, load
+from apfc.result import Event, Result
+from apfc.simulate import SimulationError, Simulator, simulate
+
+__all__ = ["PI", "Adaptive", "NonAdaptive", "make", "Model", "load", "builtin_models",
+           "Event", "Result", "SimulationError", "Simulator", "simulate"]
+__version__ = "0.1.0"

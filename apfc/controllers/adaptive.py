@@ -1,0 +1,94 @@
+"""The adaptive law (3.5)+(3.8), as (4.2)-(4.3):
+
+    tau = Phi(q, q', F) theta_hat + J [F_d + K_i int F~]
+    d theta_hat/dt = Gamma Psi int F~,      Psi = Phi / J
+
+Only the known parameters (those the model lists in KNOWN) enter the law. Gamma is
+given per parameter group *by name* (READING.md item 3), never by position.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from apfc.controllers.base import Controller, Signals
+from apfc.controllers.nonadaptive import _jacobian_singularity
+from apfc.controllers.pi import _positive
+
+# The paper's Gamma = diag[10, 10, 1000, 10, 10, 1000], read in the order
+# [d/m, d b delta/m, d k delta/m, d, m_r, d k delta (L_m - L_r)/m] (READING.md item 3).
+PAPER_GAMMA = {
+    "d/m": 10.0,
+    "b*d*delta/m": 10.0,
+    "d*delta*k/m": 1000.0,
+    "d": 10.0,
+    "m_r": 10.0,
+    "d*delta*k*(L_m - L_r)/m": 1000.0,
+}
+
+
+class Adaptive(Controller):
+    """Adaptive pure force control.
+
+    Parameters
+    ----------
+    K_i : float
+        Integral force gain (the paper: 800).
+    gamma : dict
+        Adaptation gain per parameter group, keyed by name or identifier; every group of
+        the model must be given. Defaults to the paper's gains.
+    theta0 : dict, optional
+        Initial estimate per group (default 0 for every group).
+    """
+
+    name = "adaptive"
+
+    def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None):
+        self.K_i = _positive(K_i=K_i)
+        self.gamma = dict(PAPER_GAMMA if gamma is None else gamma)
+        self.theta0 = dict(theta0 or {})
+        for name, value in self.gamma.items():
+            _positive(**{f"gamma[{name}]": value})
+
+    def gamma_vector(self, model) -> np.ndarray:
+        """Gamma's diagonal in the model's THETA order, matched by name."""
+        out = np.full(len(model.theta_names), np.nan)
+        for name, value in self.gamma.items():
+            out[model.theta_index(name)] = value
+        missing = [n for n, v in zip(model.theta_names, out) if np.isnan(v)]
+        if missing:
+            raise ValueError(f"no adaptation gain given for parameter group(s) {missing}")
+        return out
+
+    def state_names(self, model) -> list[str]:
+        return ["int_F_err"] + [f"theta_hat_{i}" for i in model.theta_ids]
+
+    def initial_state(self, model, int_F_err0: float = 0.0) -> np.ndarray:
+        x0 = super().initial_state(model, int_F_err0)
+        for name, value in self.theta0.items():
+            x0[1 + model.theta_index(name)] = float(value)
+        return x0
+
+    def law(self, model, sig: Signals):
+        known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
+        Phi = model.regressor(sig.q, sig.qdot, sig.F, known)
+        Psi = model.psi(sig.q, sig.qdot, sig.F, known)
+        J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
+        z, theta_hat = sig.xc[0], sig.xc[1:]
+        tau = ca.dot(Phi, theta_hat) + J * (sig.F_d + self.K_i * z)
+        gamma = ca.DM(self.gamma_vector(model))
+        return tau, ca.vertcat(sig.F_d - sig.F, gamma * Psi * z)
+
+    def lyapunov(self, model, sig: Signals):
+        """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 (int F~)^2, theta* of the current mode (3.13)."""
+        theta_err = sig.xc[1:] - model.theta(sig.p, sig.s)
+        gamma = ca.DM(self.gamma_vector(model))
+        return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * sig.xc[0] ** 2
+
+    def singularities(self, model, sig: Signals):
+        return _jacobian_singularity(model, sig)
+
+    def describe(self) -> str:
+        gains = ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())
+        return f"adaptive (4.2)-(4.3), K_i = {self.K_i:g}, Gamma = {{{gains}}}"

@@ -1,0 +1,30 @@
+"""PI force control (4.1): tau = K_p F~ + K_i int F~. Uses no model at all."""
+
+from __future__ import annotations
+
+from apfc.controllers.base import Controller, Signals
+
+
+class PI(Controller):
+    """Proportional-integral force feedback; the paper's gains are K_p = 1, K_i = 10."""
+
+    name = "pi"
+
+    def __init__(self, K_p: float = 1.0, K_i: float = 10.0):
+        self.K_p, self.K_i = _positive(K_p=K_p), _positive(K_i=K_i)
+
+    def law(self, model, sig: Signals):
+        F_err = sig.F_d - sig.F
+        z = sig.xc[0]
+        return self.K_p * F_err + self.K_i * z, F_err
+
+    def describe(self) -> str:
+        return f"PI (4.1), K_p = {self.K_p:g}, K_i = {self.K_i:g}"
+
+
+def _positive(**kw) -> float:
+    (name, value), = kw.items()
+    value = float(value)
+    if not value > 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+    return value

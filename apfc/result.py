@@ -1,0 +1,121 @@
+"""The result of a simulation: named arrays, the event list, solver statistics."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Event", "Result"]
+
+
+@dataclass(frozen=True)
+class Event:
+    """A located switch crossing: ``kind`` is 'contact' (0 -> 1) or 'release' (1 -> 0)."""
+
+    t: float
+    kind: str
+    switch: str
+
+
+@dataclass
+class Result:
+    """Trajectories on the output grid, with located events inserted.
+
+    At an event time there are two rows: the left limit (old contact mode) and the
+    right limit (new mode). States are continuous there; F, tau and theta* may jump.
+
+    Arrays have shape (n,) except ``switches`` (n, n_switches), ``theta_hat`` and
+    ``theta_star`` (n, n_theta). Units are those of the model's parameters (SI for the
+    paper's example: s, rad, m, N).
+    """
+
+    model: str
+    controller: str
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    x: np.ndarray
+    F: np.ndarray
+    F_d: np.ndarray
+    int_F_err: np.ndarray
+    tau: np.ndarray
+    V: np.ndarray | None
+    switches: np.ndarray
+    switch_names: tuple[str, ...]
+    theta_hat: np.ndarray | None
+    theta_star: np.ndarray
+    theta_names: tuple[str, ...]
+    theta_ids: tuple[str, ...]
+    events: list[Event] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    status: str = "ok"
+    message: str = ""
+
+    @property
+    def delta(self) -> np.ndarray:
+        """The first (for the paper: the only) contact switch."""
+        return self.switches[:, 0]
+
+    @property
+    def F_err(self) -> np.ndarray:
+        """Force error F~ = F_d - F."""
+        return self.F_d - self.F
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every named array as one CSV column each."""
+        cols = {"t": self.t, "q": self.q, "qdot": self.qdot, "x": self.x, "F": self.F,
+                "F_d": self.F_d, "int_F_err": self.int_F_err}
+        for i, name in enumerate(self.switch_names):
+            cols[name] = self.switches[:, i]
+        cols["tau"] = self.tau
+        if self.V is not None:
+            cols["V"] = self.V
+        if self.theta_hat is not None:
+            for i, ident in enumerate(self.theta_ids):
+                cols[f"theta_hat_{ident}"] = self.theta_hat[:, i]
+        for i, ident in enumerate(self.theta_ids):
+            cols[f"theta_star_{ident}"] = self.theta_star[:, i]
+        return cols
+
+    def to_csv(self, path: str | Path) -> tuple[Path, Path]:
+        """Write ``path`` (one row per output time) and ``<stem>.events.csv`` (t, kind)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cols = self.columns()
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for row in zip(*cols.values()):
+                w.writerow([repr(float(v)) for v in row])
+        events = path.with_name(path.stem + ".events.csv")
+        with events.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t", "kind"])
+            for e in self.events:
+                w.writerow([repr(e.t), e.kind])
+        return path, events
+
+    def settling_time(self, band: float = 0.02) -> float | None:
+        """First time after which |F - F_d| stays within ``band`` * |F_d| (None if never)."""
+        err = np.abs(self.F_err)
+        tol = band * np.maximum(np.abs(self.F_d), 1e-12)
+        outside = np.nonzero(err > tol)[0]
+        if len(outside) == 0:
+            return float(self.t[0])
+        last = outside[-1]
+        return None if last == len(self.t) - 1 else float(self.t[last + 1])
+
+    def summary(self) -> dict:
+        """Final force error, settling time (2 % band), number of contacts."""
+        return {
+            "controller": self.controller,
+            "status": self.status,
+            "t_end": float(self.t[-1]),
+            "final_force_error": float(self.F_err[-1]),
+            "settling_time": self.settling_time(),
+            "contacts": sum(e.kind == "contact" for e in self.events),
+            "releases": sum(e.kind == "release" for e in self.events),
+        }

@@ -1,0 +1,123 @@
+"""The symbolic description of a mechanism: a robot rigidly attached to a passive mechanism.
+
+A :class:`Mechanism` holds SymPy expressions only. Everything the controller and the
+simulator need is *derived* from it (see :mod:`derive.joint_space` and
+:mod:`derive.regressor`); nothing here is typed in twice.
+
+Conventions (the paper's section 2):
+
+* robot (2.1): ``H q'' + C(q, q') + G(q) + J(q) F = tau`` with ``J = dx/dq``;
+* passive mechanism (2.2): ``H_p* x'' + C_p*(x, x') + G_p*(x) = F``;
+* kinematics (2.3): ``x = x(q)``;
+* contact switches: each switch symbol ``delta`` is 1 where its guard is positive and 0
+  elsewhere (``delta = 1 if guard > 0 else 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+# The coordinates every mechanism shares. ``q``/``qdot`` are the robot joint and its rate,
+# ``x``/``xdot`` the passive mechanism's coordinate and rate, ``F`` the measured force.
+q, qdot = sp.symbols("q qdot", real=True)
+x, xdot = sp.symbols("x xdot", real=True)
+F = sp.Symbol("F", real=True)
+STATE_SYMBOLS = (q, qdot)
+# Names the generated code uses for its own variables; no parameter or switch may take one.
+RESERVED = frozenset({
+    "q", "qdot", "F", "x", "xdot", "p", "s", "known", "ca", "tau0", "tau_F", "J", "Jdot",
+    "H", "C", "G", "Hp", "Cp", "Gp", "qddot", "den", "den_scale", "regressor", "psi",
+    "theta", "guard", "guard_rate", "jac", "f", "i", "n",
+})
+
+
+@dataclass(frozen=True)
+class Switch:
+    """A contact switch ``symbol`` that is 1 where ``guard(x) > 0`` and 0 elsewhere."""
+
+    symbol: sp.Symbol
+    guard: sp.Expr  # in x (and parameters)
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """A one-degree-of-freedom robot attached to a passive mechanism.
+
+    Parameters
+    ----------
+    name
+        Python identifier; the generated module is ``generated/<name>.py``.
+    known, unknown
+        Parameter symbols known to the controller and unknown to it.
+    H, C, G
+        Robot inertia, friction and gravity terms in ``(q, qdot)``.
+    x_of_q
+        Kinematics ``x(q)``.
+    Hp_star, Cp_star, Gp_star
+        Passive inertia, friction and gravity terms in ``(x, xdot)``.
+    switches
+        Contact switches; their symbols may appear in the passive terms.
+    defaults
+        Numeric value of every parameter, for simulation.
+    source
+        Path of the file that defines the mechanism (recorded in the generated header).
+    """
+
+    name: str
+    known: tuple[sp.Symbol, ...]
+    unknown: tuple[sp.Symbol, ...]
+    H: sp.Expr
+    C: sp.Expr
+    G: sp.Expr
+    x_of_q: sp.Expr
+    Hp_star: sp.Expr
+    Cp_star: sp.Expr
+    Gp_star: sp.Expr
+    switches: tuple[Switch, ...] = ()
+    defaults: dict[str, float] = field(default_factory=dict)
+    description: str = ""
+    source: str = ""
+
+    @property
+    def parameters(self) -> tuple[sp.Symbol, ...]:
+        """All parameters, known first, in declaration order."""
+        return self.known + self.unknown
+
+    @property
+    def switch_symbols(self) -> tuple[sp.Symbol, ...]:
+        return tuple(s.symbol for s in self.switches)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field when the description is inconsistent."""
+        if not self.name.isidentifier():
+            raise ValueError(f"mechanism name {self.name!r} is not a Python identifier")
+        params = set(self.parameters)
+        for sym in self.parameters + self.switch_symbols:
+            if str(sym) in RESERVED or not str(sym).isidentifier():
+                raise ValueError(f"{self.name}: the name {str(sym)!r} is reserved or not an identifier")
+        if len(params) != len(self.parameters):
+            raise ValueError(f"{self.name}: a parameter is declared twice")
+        allowed = {
+            "H": {q, qdot}, "C": {q, qdot}, "G": {q, qdot}, "x_of_q": {q},
+            "Hp_star": {x, xdot}, "Cp_star": {x, xdot}, "Gp_star": {x, xdot},
+        }
+        switch_syms = set(self.switch_symbols)
+        for fname, coords in allowed.items():
+            expr = getattr(self, fname)
+            extra = expr.free_symbols - coords - params - switch_syms
+            if extra:
+                names = ", ".join(sorted(str(s) for s in extra))
+                raise ValueError(f"{self.name}: field {fname} uses undeclared symbol(s) {names}")
+        for s in self.switches:
+            extra = s.guard.free_symbols - {x} - params
+            if extra:
+                names = ", ".join(sorted(str(e) for e in extra))
+                raise ValueError(f"{self.name}: guard of {s.symbol} uses undeclared symbol(s) {names}")
+        missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
+        if missing:
+            raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
+        if sp.diff(self.x_of_q, q) == 0:
+            raise ValueError(f"{self.name}: J = dx/dq is identically zero")
