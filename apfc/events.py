@@ -1,0 +1,63 @@
+"""Cubic Hermite tools for locating guard crossings between solver outputs (numpy only).
+
+Between two points where the state X and its rate f(X) are known, the cubic Hermite
+interpolant is accurate to O(h^4); this is how SUNDIALS' own root finding works (on
+its interpolating polynomial). Here it serves two purposes: to suspect a crossing *and
+return* inside an interval where the guard has the same sign at both ends, and to find
+the crossing time and state inside a short interval without integrating again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_U = np.linspace(0.0, 1.0, 65)
+
+
+def hermite(u, y0, y1, d0, d1, h):
+    """Cubic Hermite interpolant at fractions ``u`` of an interval of length ``h``.
+
+    ``y0, y1`` are values at the ends and ``d0, d1`` their time derivatives; arrays
+    broadcast with ``u`` along the first axis.
+    """
+    u = np.asarray(u, float)
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * y0 + (u3 - 2 * u2 + u) * h * d0
+            + (-2 * u3 + 3 * u2) * y1 + (u3 - u2) * h * d1)
+
+
+def on_new_side(g, mode):
+    """True where guard value ``g`` disagrees with switch value ``mode`` (1 iff g > 0)."""
+    return (np.asarray(g) > 0) != (np.asarray(mode) > 0.5)
+
+
+def suspect_intervals(g, r, h, mode):
+    """Intervals whose Hermite interpolant of g visits the other side.
+
+    ``g, r``: guard values and rates at n + 1 points, shape (n_switch, n + 1); ``h``: the
+    n interval lengths; ``mode``: switch values, shape (n_switch,). Returns (n,) bools.
+    """
+    u = _U[1:-1, None, None]
+    p = hermite(u, g[:, :-1], g[:, 1:], r[:, :-1], r[:, 1:], h)
+    return np.any(on_new_side(p, mode[:, None]), axis=(0, 1))
+
+
+def first_crossing(g0, g1, r0, r1, h, mode, iterations=60):
+    """Fraction u in (0, 1] where the Hermite interpolant of g first reaches the new side.
+
+    The bracket is found on a 64-point sample and bisected on the polynomial to a
+    relative width of 2^-iterations. Returns None if the interpolant never gets there.
+    """
+    p = hermite(_U, g0, g1, r0, r1, h)
+    hit = np.nonzero(on_new_side(p, mode))[0]
+    if len(hit) == 0:
+        return None
+    k = hit[0]
+    lo, hi = _U[k - 1], _U[k]
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if on_new_side(hermite(mid, g0, g1, r0, r1, h), mode):
+            hi = mid
+        else:
+            lo = mid
+    return hi

@@ -1,0 +1,66 @@
+"""Redraw figures 3-6 of the paper and print a summary for each controller.
+
+Fig. 3/4: PI control (4.1), applied vs desired force and the angle q.
+Fig. 5/6: adaptive control (4.2)-(4.3), the same. Initial conditions and horizon are
+those of READING.md item 8: q(0) = q'(0) = 0, int F~(0) = 0, theta_hat(0) = 0, 40 s.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from apfc import plot
+from apfc.simulate import SimulationError, Simulator
+
+
+def _steady_angle(model_defaults: dict, F_d: float) -> float:
+    p = model_defaults
+    return math.asin((p["L_r"] - p["L_m"] + F_d / p["k"]) / p["r"])
+
+
+def run_paper(duration: float = 40.0, progress: bool = True) -> dict:
+    """Simulate the paper's PI and adaptive runs; return {controller: Result}."""
+    results = {}
+    for name in ("pi", "adaptive"):
+        if progress:
+            print(f"simulating {name} control for {duration:g} s ...", flush=True)
+        sim = Simulator("single_link", name)
+        try:
+            results[name] = sim.run(duration, progress=progress)
+        except SimulationError as err:
+            print(f"  {name}: stopped early: {err}")
+            results[name] = err.result
+    return results
+
+
+def summary_lines(results: dict) -> list[str]:
+    lines = [f"{'controller':<12}{'status':<8}{'final F - F_d [N]':>20}{'settling (2%) [s]':>20}{'contacts':>10}"]
+    for name, r in results.items():
+        s = r.summary()
+        settle = "not settled" if s["settling_time"] is None else f"{s['settling_time']:.2f}"
+        lines.append(f"{name:<12}{s['status']:<8}{-s['final_force_error']:>20.3g}{settle:>20}{s['contacts']:>10}")
+    return lines
+
+
+def reproduce(out: Path, duration: float = 40.0) -> int:
+    """Write fig3..fig6 (and the adaptive parameters) as PNG into ``out``."""
+    results = run_paper(duration)
+    pi, ad = results["pi"], results["adaptive"]
+    from apfc.model import load
+
+    q_ref = _steady_angle(load("single_link").defaults, float(ad.F_d[0]))
+    figs = {
+        "fig3_pi_force.png": plot.force_figure(pi, "Fig. 3 - PI control (4.1): applied and desired force", zoom=3.5),
+        "fig4_pi_angle.png": plot.angle_figure(pi, "Fig. 4 - PI control (4.1): angular position q"),
+        "fig5_adaptive_force.png": plot.force_figure(ad, "Fig. 5 - adaptive control (4.2)-(4.3): applied and desired force"),
+        "fig6_adaptive_angle.png": plot.angle_figure(ad, "Fig. 6 - adaptive control: angular position q", q_ref),
+        "adaptive_parameters.png": plot.parameters_figure(ad, "Adaptive control: parameter estimates, V and |F~|"),
+    }
+    for name, fig in figs.items():
+        print(f"wrote {plot.save(fig, out / name)}")
+    print()
+    for line in summary_lines(results):
+        print(line)
+    ok = all(r.status == "ok" for r in results.values())
+    return 0 if ok else 1

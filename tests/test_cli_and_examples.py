@@ -1,0 +1,96 @@
+"""The command line and the examples, as a user runs them (subprocesses, headless)."""
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "MPLBACKEND": "Agg"}
+
+
+def run(*args, cwd=ROOT, timeout=600):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd,
+                          env=ENV, timeout=timeout)
+
+
+def read_csv(path):
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+def test_simulate_writes_the_documented_columns(tmp_path):
+    """`apfc simulate` writes run.csv with the documented columns (one theta_hat_* per
+    parameter group, named after it) and run.events.csv with t,kind."""
+    out = tmp_path / "run.csv"
+    res = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--duration", "3", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    header, rows = read_csv(out)
+    for col in ["t", "q", "qdot", "x", "F", "F_d", "int_F_err", "delta"]:
+        assert col in header
+    thetas = [c for c in header if c.startswith("theta_hat_")]
+    assert thetas == ["theta_hat_" + i for i in ("d_per_m", "d", "b_d_delta_per_m", "d_delta_k_per_m",
+                                                  "d_delta_k_L_m_minus_L_r_per_m", "m_r")]
+    assert float(rows[-1][0]) == 3.0 and len(rows) == 301 + 2 * 2  # grid + 2 rows per event
+    eh, events = read_csv(tmp_path / "run.events.csv")
+    assert eh == ["t", "kind"] and [e[1] for e in events] == ["contact", "release"]
+
+
+def test_simulate_pi_has_no_theta_columns(tmp_path):
+    out = tmp_path / "pi.csv"
+    assert run("-m", "apfc.cli", "simulate", "--controller", "pi", "--duration", "1", "--out", str(out)).returncode == 0
+    header, _ = read_csv(out)
+    assert not [c for c in header if c.startswith("theta_hat_")]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--controller", "pid"], "invalid choice"),
+    (["--controller", "pi", "--duration", "-1"], "duration must be positive"),
+    (["--controller", "pi", "--rtol", "0"], "rtol must be positive"),
+    (["--controller", "pi", "--atol", "-1"], "atol must be positive"),
+    (["--controller", "pi", "--model", "nosuch"], "unknown model 'nosuch'"),
+])
+def test_simulate_bad_input_is_one_line(tmp_path, args, message):
+    """Bad input: a non-zero exit and a message, no Python or C++ traceback."""
+    res = run("-m", "apfc.cli", "simulate", *args, "--out", str(tmp_path / "x.csv"))
+    assert res.returncode != 0
+    assert message in res.stderr
+    assert "Traceback" not in res.stderr and "casadi" not in res.stderr.lower()
+
+
+def test_simulate_failure_writes_partial_results(tmp_path):
+    """A solver stop writes what was computed, prints one error line and exits 1."""
+    out = tmp_path / "bad.csv"
+    res = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--q0", "1.5707963267948966",
+              "--out", str(out))
+    assert res.returncode == 1
+    assert "error: ill-posed at t=0 s" in res.stderr and "Traceback" not in res.stderr
+    assert out.is_file() and (tmp_path / "bad.events.csv").is_file()
+
+
+def test_example_call_generated_functions():
+    """The example that calls the generated functions runs and prints (3.7)'s value."""
+    res = run("examples/call_generated_functions.py")
+    assert res.returncode == 0, res.stderr
+    assert "Phi . theta*" in res.stdout and "dPhi/d(q, qdot, F)" in res.stdout
+
+
+def test_example_reproduce_figures(tmp_path):
+    """The figures example writes fig3..fig6 headless (short horizon to stay quick)."""
+    res = run("examples/reproduce_figures.py", str(tmp_path), "4")
+    assert res.returncode == 0, res.stderr
+    for n in range(3, 7):
+        assert (tmp_path / f"fig{n}.png").stat().st_size > 10_000
+
+
+def test_reproduce_command(tmp_path):
+    """`apfc reproduce` writes figures 3-6 and prints a summary line per controller."""
+    res = run("-m", "apfc.cli", "reproduce", "--out", str(tmp_path), "--duration", "6")
+    assert res.returncode == 0, res.stderr
+    for name in ["fig3_pi_force", "fig4_pi_angle", "fig5_adaptive_force", "fig6_adaptive_angle"]:
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    assert "pi " in res.stdout and "adaptive" in res.stdout and "settling" in res.stdout

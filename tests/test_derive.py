@@ -1,0 +1,146 @@
+"""The derive step: freshness, determinism, refusals, and the import boundaries."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import sympy as sp
+
+from derive.codegen import GENERATED, check, render, derive as derive_mech
+from derive.mechanism import Mechanism, Switch, q, x, xdot
+from derive.mechanisms import builtin
+from derive.regressor import NotLinearInParameters
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_py(code: str, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=ROOT, env={**os.environ, **(env or {})}, timeout=300)
+
+
+def test_generated_is_fresh():
+    """generated/ is exactly what `apfc derive` writes now (versions line aside)."""
+    diff = check(builtin().values())
+    assert diff == "", "generated/ is stale; run `apfc derive`\n" + diff
+
+
+def test_check_detects_a_stale_file(tmp_path):
+    """The freshness check can fail: a hand edit shows up as a unified diff."""
+    mech = builtin()["single_link"]
+    stale = render(derive_mech(mech)).replace("-qdot,", "qdot,")
+    (tmp_path / "single_link.py").write_text(stale)
+    diff = check([mech], tmp_path)
+    assert "\n-        qdot,\n" in diff and "\n+        -qdot,\n" in diff
+
+
+def test_cli_check_reports_fix_command(tmp_path):
+    """`apfc derive --check` exits 1 on a stale folder and names the fix command."""
+    from derive.cli import main
+
+    assert main(["--check"]) == 0
+    (tmp_path / "single_link.py").write_text("# stale\n")
+    out = subprocess.run([sys.executable, "-m", "derive", "--check", "--out", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 1
+    assert "apfc derive" in out.stderr and "+++" in out.stdout
+
+
+def test_output_is_byte_identical_across_hash_seeds():
+    """Determinism: two fresh processes with different PYTHONHASHSEED emit the same bytes."""
+    code = ("import sys; from derive.codegen import render, derive; from derive.mechanisms import builtin;"
+            "sys.stdout.write(render(derive(builtin()['single_link'])))")
+    a = run_py(code, {"PYTHONHASHSEED": "1"})
+    b = run_py(code, {"PYTHONHASHSEED": "12345"})
+    assert a.returncode == 0, a.stderr
+    assert a.stdout == b.stdout
+    assert a.stdout == (GENERATED / "single_link.py").read_text()
+
+
+def test_derive_never_imports_casadi_or_apfc():
+    """derive/ is pure SymPy: deriving and rendering loads neither casadi nor apfc."""
+    out = run_py("import sys; from derive.codegen import render, derive; from derive.mechanisms import builtin;"
+                 "render(derive(builtin()['single_link']));"
+                 "print(sorted(m for m in sys.modules if m.split('.')[0] in ('casadi', 'apfc')))")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def test_apfc_never_imports_sympy():
+    """A user who only simulates needs no SymPy: a full simulation leaves it unloaded."""
+    out = run_py("import sys, apfc; apfc.simulate('adaptive', 1.0);"
+                 "print('sympy' in sys.modules)")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def _toy(**changes):
+    """A small valid mechanism: a prismatic robot of mass M (x = c q) pushing a mass m on
+    a spring k, with fields replaced."""
+    M, m, k, c = sp.symbols("M m k c", positive=True)
+    fields = dict(name="toy", known=(c,), unknown=(M, m, k), H=M, C=sp.Integer(0), G=sp.Integer(0),
+                  x_of_q=c * q, Hp_star=m, Cp_star=sp.Integer(0), Gp_star=k * x,
+                  defaults={"M": 2.0, "m": 1.0, "k": 3.0, "c": 1.5})
+    fields.update(changes)
+    return Mechanism(**fields)
+
+
+def test_toy_mechanism_derives():
+    """A second, hand-checkable mechanism: (3.7) is M/(m c) (F - k c q), so theta* is
+    {M/m, M k/m} with columns F/c and -q."""
+    reg = derive_mech(_toy()).regressor
+    got = dict(zip(reg.names, reg.Phi))
+    assert set(got) == {"M/m", "M*k/m"}
+    F, c = sp.Symbol("F", real=True), sp.Symbol("c", positive=True)
+    assert sp.simplify(got["M/m"] - F / c) == 0 and sp.simplify(got["M*k/m"] + q) == 0
+
+
+def test_refuses_a_term_without_unknowns():
+    """A term of (3.7) made only of known quantities belongs to no parameter group:
+    refused with a message, not silently dropped."""
+    m, k, c = sp.symbols("m k c", positive=True)
+    with pytest.raises(NotLinearInParameters, match="holds no unknown parameter"):
+        derive_mech(_toy(H=m))
+
+
+def test_refuses_unknown_inside_a_function():
+    """An unknown inside sin() cannot be a linear parameter: refused, naming the term."""
+    k = sp.Symbol("k", positive=True)
+    mech = _toy(Gp_star=sp.sin(k * x))
+    with pytest.raises(NotLinearInParameters, match=r"sin\(c\*k\*q\)"):
+        derive_mech(mech)
+
+
+def test_refuses_undeclared_symbol():
+    """A symbol that is neither a parameter nor a coordinate is named in the error."""
+    zeta = sp.Symbol("zeta")
+    with pytest.raises(ValueError, match="Gp_star uses undeclared symbol.*zeta"):
+        derive_mech(_toy(Gp_star=zeta * x))
+
+
+def test_refuses_reserved_names_and_zero_jacobian():
+    """Names the generated code uses itself, and a constant x(q), are refused."""
+    J = sp.Symbol("J", positive=True)
+    with pytest.raises(ValueError, match="reserved"):
+        derive_mech(_toy(known=(J,), x_of_q=J * q, defaults={"m": 1.0, "k": 2.0, "J": 1.0}))
+    c = sp.Symbol("c", positive=True)
+    with pytest.raises(ValueError, match="identically zero"):
+        derive_mech(_toy(x_of_q=c))
+
+
+def test_printer_piecewise_and_refusal():
+    """Piecewise prints as if_else and evaluates correctly; an unsupported function is
+    refused at derive time rather than failing at import."""
+    import casadi as ca
+
+    from derive.printer import casadi_code
+
+    a = sp.Symbol("a")
+    code = casadi_code(sp.Piecewise((a**2, a > 1), (-a, True)))
+    sym = ca.SX.sym("a")
+    f = ca.Function("f", [sym], [eval(code, {"ca": ca, "a": sym})])
+    assert float(f(2.0)) == 4.0 and float(f(0.5)) == -0.5
+    with pytest.raises(ValueError, match="no CasADi counterpart"):
+        casadi_code(sp.besselj(0, a))

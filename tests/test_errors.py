@@ -1,0 +1,76 @@
+"""Bad input and singular closed loops give one clear error, never a C++ traceback or NaN."""
+
+import math
+
+import numpy as np
+import pytest
+
+from apfc import Adaptive, SimulationError, Simulator, make, simulate
+
+
+def test_unknown_controller():
+    with pytest.raises(ValueError, match="unknown controller 'pd'.*adaptive"):
+        make("pd")
+
+
+@pytest.mark.parametrize("duration", [-1.0, 0.0, math.nan, math.inf])
+def test_bad_duration(duration):
+    with pytest.raises(ValueError, match="duration must be positive"):
+        Simulator("single_link", "pi").run(duration)
+
+
+@pytest.mark.parametrize("opt", ["rtol", "atol", "dt"])
+@pytest.mark.parametrize("value", [0.0, -1e-8])
+def test_bad_tolerances_and_step(opt, value):
+    with pytest.raises(ValueError, match=f"{opt} must be positive"):
+        Simulator("single_link", "pi", **{opt: value})
+
+
+def test_bad_parameters_and_gains(model):
+    with pytest.raises(ValueError, match="unknown parameter"):
+        simulate("pi", 1.0, params={"mass": 3.0})
+    with pytest.raises(ValueError, match="K_p must be positive"):
+        make("pi", K_p=-1)
+    with pytest.raises(KeyError, match="not a parameter group"):
+        Adaptive(gamma={"d/m": 1.0, "nonsense": 1.0}).gamma_vector(model)
+    with pytest.raises(ValueError, match="no adaptation gain"):
+        Adaptive(gamma={"d/m": 1.0}).gamma_vector(model)
+
+
+def test_gamma_is_mapped_by_name_not_position(model):
+    """READING.md item 3: the two large gains go to the two contact-stiffness groups,
+    whatever order the model lists its groups in."""
+    g = Adaptive().gamma_vector(model)
+    big = {model.theta_names[i] for i in np.nonzero(g == 1000.0)[0]}
+    assert big == {"d*delta*k/m", "d*delta*k*(L_m - L_r)/m"}
+    assert g[model.theta_index("d")] == 10.0 and g[model.theta_index("m_r")] == 10.0
+
+
+def test_ill_posed_force_loop_is_reported(model):
+    """d + m J^2 - m theta_hat_(d/m) = 0 at t = 0 (theta_hat_(d/m)(0) = (d + m)/m = 5):
+    the algebraic force loop has no solution; the error names it and t = 0."""
+    ctrl = Adaptive(theta0={"d/m": 5.0})
+    with pytest.raises(SimulationError, match=r"ill-posed at t=0 s: the force loop determinant") as exc:
+        Simulator("single_link", ctrl).run(1.0)
+    assert exc.value.t == 0.0 and exc.value.state["q"] == 0.0
+    assert exc.value.result is not None and len(exc.value.result.t) == 1
+
+
+def test_zero_jacobian_is_reported():
+    """At q = pi/2, J = r cos q = 0 and Psi = Phi/J is undefined: a clear error."""
+    with pytest.raises(SimulationError, match="the Jacobian J"):
+        Simulator("single_link", "adaptive").run(1.0, q0=math.pi / 2)
+
+
+def test_solver_failure_mid_run_keeps_partial_result():
+    """Approaching the ill-posed loop during a run (theta_hat_(d/m)(0) just below the
+    singular value, so the determinant goes through zero as q moves) stops with an error
+    naming the time, the state and the nearest singularity, and keeps the rows computed."""
+    ctrl = Adaptive(theta0={"d/m": 4.9})
+    with pytest.raises(SimulationError) as exc:
+        Simulator("single_link", ctrl).run(5.0)
+    err = exc.value
+    assert err.t > 0 and "q=" in str(err)
+    assert "determinant" in str(err)
+    r = err.result
+    assert r.status == "failed" and r.t[-1] <= err.t and np.all(np.isfinite(r.F))

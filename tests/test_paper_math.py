@@ -1,0 +1,149 @@
+"""The paper's mathematics along simulated trajectories, and what it reports."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from apfc import Adaptive, NonAdaptive, Simulator
+from apfc.closed_loop import build
+from conftest import PAPER
+
+K_I = 800.0  # the adaptive run's K_i
+
+
+def mode_intervals(r):
+    """Index ranges [a, b) of rows with constant contact mode (event rows split them)."""
+    cuts = [0] + [i for i in range(1, len(r.t)) if r.t[i] == r.t[i - 1]] + [len(r.t)]
+    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b - a > 4]
+
+
+def test_error_model_311_along_adaptive_trajectory(model, adaptive_run):
+    """(3.11) with READING.md item 6: J (F~ + K_i int F~) + Phi theta~ = 0 at every output
+    row, with theta* of the current mode. Residual relative to |J F~| + |Phi||theta~|."""
+    r = adaptive_run
+    p = model.params()
+    known = np.array(model.known_values(p))
+    n = len(r.t)
+    Phi = np.array(model.regressor.map(n)(r.q, r.qdot, r.F, np.tile(known, (n, 1)).T)).T
+    J = p[0] * np.cos(r.q)
+    theta_err = r.theta_hat - r.theta_star
+    resid = J * (r.F_err + K_I * r.int_F_err) + np.sum(Phi * theta_err, axis=1)
+    scale = np.abs(J * r.F_err) + np.abs(J * K_I * r.int_F_err) + np.sum(np.abs(Phi * theta_err), axis=1)
+    assert np.max(np.abs(resid) / (scale + 1e-12)) < 1e-9
+
+
+def test_lyapunov_derivative_is_minus_ki_z_squared(model):
+    """(3.14) as an identity of the implemented closed loop: grad V . f = -K_i z^2 at
+    random states, in and out of contact (AD of V against the ODE's right-hand side)."""
+    ctrl = Adaptive()
+    lp = build(model, ctrl)
+    V = lp.outputs(lp.t, lp.X, lp.P)[lp.output_names.index("V")]
+    Vdot = ca.Function("Vdot", [lp.t, lp.X, lp.P], [ca.jtimes(V, lp.X, lp.rhs)])
+    rng = np.random.default_rng(7)
+    p = model.params()
+    for _ in range(200):
+        X = np.concatenate([[rng.uniform(-1.3, 1.3), rng.uniform(-2, 2), rng.uniform(-0.1, 0.1)],
+                            rng.uniform(-50, 50, len(model.theta_names))])
+        # keep the force loop well posed: d + m J^2 - m theta_hat_(d/m) > 0
+        X[3 + model.theta_index("d/m")] = rng.uniform(-5, 3)
+        P = np.concatenate([p, [float(rng.integers(0, 2))], [2.0]])
+        want = -K_I * X[2] ** 2
+        got = float(Vdot(0.0, X, P))
+        assert abs(got - want) <= 1e-8 * (1 + abs(want)) + 1e-9 * float(np.abs(X).max()) ** 2
+
+
+def test_lyapunov_nonincreasing_between_switches(adaptive_run):
+    """Along the 40 s adaptive run, V never increases on an interval of constant delta
+    (3.14); it does jump at switches, where theta* jumps (READING.md item 7)."""
+    r = adaptive_run
+    intervals = mode_intervals(r)
+    assert len(intervals) == len(r.events) + 1
+    for a, b in intervals:
+        V = r.V[a:b]
+        assert np.all(np.diff(V) <= 1e-9 * np.abs(V[:-1]) + 1e-12), (r.t[a], r.t[b - 1])
+    jumps = [i for i in range(1, len(r.t)) if r.t[i] == r.t[i - 1]]
+    assert max(abs(r.V[i] - r.V[i - 1]) for i in jumps) > 1.0
+
+
+def test_lyapunov_decrease_equals_integral_of_ki_z_squared():
+    """(3.14) integrated: on each interval of constant delta, V(b) - V(a) equals
+    -K_i * integral of (int F~)^2. A fine output grid (0.1 ms, z varies on a 1/K_i = 1.25 ms
+    scale) over the first contact and release makes the trapezoid rule accurate to 1e-3."""
+    r = Simulator("single_link", "adaptive", dt=1e-4, rtol=1e-10, atol=1e-12).run(3.0)
+    assert [e.kind for e in r.events] == ["contact", "release"]
+    for a, b in mode_intervals(r):
+        t, z = r.t[a:b], r.int_F_err[a:b]
+        decrease = r.V[b - 1] - r.V[a]
+        want = -K_I * np.trapezoid(z**2, t)
+        assert want < 0
+        assert abs(decrease - want) <= 1e-3 * abs(want), (r.t[a], decrease, want)
+
+
+def test_nonadaptive_force_error_decays_exponentially():
+    """(3.4): with the non-adaptive law F~(t) = F~(0) e^(-K_i t) exactly, across contacts.
+    int F~(0) = 0.05 makes F~(0) = -K_i * 0.05 != 0. Error scaled as in scipy's tests."""
+    K = 2.0
+    r = Simulator("single_link", NonAdaptive(K_i=K), rtol=1e-10, atol=1e-12).run(8.0, int_F_err0=0.05)
+    assert len(r.events) >= 2  # the law is exercised through contact and release
+    exact = (-K * 0.05) * np.exp(-K * r.t)
+    e = (r.F_err - exact) / (1e-9 + 1e-7 * np.abs(exact))
+    assert np.sqrt(np.mean(e**2)) < 1.0
+    assert abs(r.F_err[0] - (-0.1)) < 1e-12
+
+
+EXACT_CONTACT = math.sqrt(2 * PAPER["m"] * (PAPER["L_r"] - PAPER["L_m"]) / 2.0)
+
+
+@pytest.mark.parametrize("dt", [0.5, 0.01, 0.001])
+def test_contact_located_to_1e8(dt):
+    """Under the non-adaptive law F = F_d, so from rest the mass reaches the spring at
+    sqrt(2 m (L_r - L_m)/F_d) = 2.1213203436 s; located to 1e-8 on coarse and fine grids."""
+    assert abs(EXACT_CONTACT - 2.1213203436) < 1e-10
+    r = Simulator("single_link", "nonadaptive", rtol=1e-12, atol=1e-12, dt=dt).run(2.2)
+    assert [e.kind for e in r.events] == ["contact"]
+    assert abs(r.events[0].t - EXACT_CONTACT) < 1e-8
+
+
+def test_events_do_not_depend_on_the_output_grid():
+    """No crossing is missed on a coarse output grid: with dt = 1 s (a bounce on the spring
+    lasts about 0.22 s, so a contact and its release often share one output interval)
+    the same events are found as with dt = 0.01 s, at the same times."""
+    tight = dict(rtol=1e-11, atol=1e-12)  # so that integration error stays below 1e-6 s
+    coarse = Simulator("single_link", "adaptive", dt=1.0, **tight).run(40.0)
+    fine = Simulator("single_link", "adaptive", dt=0.01, **tight).run(40.0)
+    assert [e.kind for e in coarse.events] == [e.kind for e in fine.events]
+    assert np.max(np.abs([a.t - b.t for a, b in zip(coarse.events, fine.events)])) < 1e-6
+    assert len(fine.events) > 10
+
+
+def test_adaptive_converges(adaptive_run):
+    """The paper's claim (fig. 5/6): from q(0) = 0, |F - F_d| < 1e-3 at 40 s and q goes to
+    the steady contact angle asin(L_r - L_m + F_d/k)."""
+    r = adaptive_run
+    assert r.t[-1] == 40.0
+    assert abs(r.F[-1] - 2.0) < 1e-3
+    q_ref = math.asin(PAPER["L_r"] - PAPER["L_m"] + 2.0 / PAPER["k"])
+    assert abs(r.q[-1] - q_ref) < 1e-6
+    assert r.delta[-1] == 1.0
+
+
+def test_adaptive_estimates_do_not_converge_to_theta_star(adaptive_run):
+    """READING.md: the theorem gives boundedness only; without persistent excitation
+    theta_hat stays far from theta* although F -> F_d."""
+    r = adaptive_run
+    rel = np.abs(r.theta_hat[-1] - r.theta_star[-1]) / np.abs(r.theta_star[-1])
+    assert np.max(rel) > 0.5
+    assert np.all(np.isfinite(r.theta_hat)) and np.max(np.abs(r.theta_hat)) < 1e4
+
+
+def test_pi_fails(pi_run):
+    """Section 4.1: PI force control does not achieve F -> F_d. What the simulation shows:
+    the force oscillates with growing amplitude after the first contact and the link
+    turns over (q leaves [-2 pi, 2 pi])."""
+    r = pi_run
+    late = r.t > 30
+    assert np.max(np.abs(r.F_err[late])) > 100.0
+    assert np.max(np.abs(r.q)) > 2 * math.pi
+    assert r.settling_time() is None
