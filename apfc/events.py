@@ -42,22 +42,21 @@ def suspect_intervals(g, r, h, mode):
     return np.any(on_new_side(p, mode[:, None]), axis=(0, 1))
 
 
-def first_crossing(g0, g1, r0, r1, h, mode, iterations=60):
+def first_crossing(g0, g1, r0, r1, h, mode):
     """Fraction u in (0, 1] where the Hermite interpolant of g first reaches the new side.
 
-    The bracket is found on a 64-point sample and bisected on the polynomial to a
-    relative width of 2^-iterations. Returns None if the interpolant never gets there.
+    The first bracket is found on a 64-point sample; in it the crossing is the real root
+    of the cubic (to round-off; the caller steps forward from there until the guard of
+    the interpolated state is on the new side). Returns None if the interpolant never
+    gets there.
     """
     p = hermite(_U, g0, g1, r0, r1, h)
     hit = np.nonzero(on_new_side(p, mode))[0]
     if len(hit) == 0:
         return None
-    k = hit[0]
-    lo, hi = _U[k - 1], _U[k]
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        if on_new_side(hermite(mid, g0, g1, r0, r1, h), mode):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    lo, hi = _U[hit[0] - 1], _U[hit[0]]
+    a = 2 * g0 + h * r0 - 2 * g1 + h * r1
+    b = -3 * g0 - 2 * h * r0 + 3 * g1 - h * r1
+    roots = np.roots([a, b, h * r0, g0])
+    inside = [z.real for z in roots if abs(z.imag) <= 1e-9 and lo <= z.real <= hi]
+    return min(inside) if inside else hi

@@ -49,6 +49,9 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
         ax.plot(r.t[sel], r.F[sel], lw=1.0, label="applied force F")
         ax.plot(r.t[sel], r.F_d[sel], "--", lw=1.2, label="desired force $F_d$")
         ax.set_yscale(scale)
+        if tmax:
+            ax.set_xlim(r.t[0], tmax)
+            ax.set_title(f"first {tmax:g} s", fontsize=9, loc="right")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("force [N]" + (" (symlog)" if scale == "symlog" else ""))
         ax.grid(alpha=0.3)

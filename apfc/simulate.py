@@ -85,17 +85,21 @@ class Simulator:
         Most scan intervals integrated per CVODES call.
     max_num_steps : int
         CVODES step limit per scan interval.
+    count_steps : bool
+        Count CVODES steps into ``Result.stats["cvodes_steps"]`` (costs some speed).
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-8, atol: float = 1e-10, dt: float = 0.01,
-                 check_step: float = 0.01, chunk: int = 128, max_num_steps: int = 10000):
+                 check_step: float = 0.01, chunk: int = 128, max_num_steps: int = 10000,
+                 count_steps: bool = False):
         self.rtol, self.atol = _positive("rtol", rtol), _positive("atol", atol)
         self.dt = _positive("dt", dt)
         self.check_step = _positive("check_step", check_step)
         if int(chunk) != chunk or chunk < 1:
             raise ValueError(f"chunk must be a positive integer, got {chunk}")
         self.chunk = int(chunk)
+        self.count_steps = bool(count_steps)
         self.model = load(model)
         self.controller = make(controller) if isinstance(controller, str) else controller
         self.loop = lp = build(self.model, self.controller)
@@ -128,7 +132,8 @@ class Simulator:
         f = self._integrator(n)
         self.stats["integrator_calls"] += 1
         out = f(x0=X, p=np.concatenate([P, [t0, h]]))["xf"]
-        self.stats["cvodes_steps"] += int(f.stats().get("nsteps", 0))
+        if self.count_steps:  # Function.stats() costs about as much as a short integration
+            self.stats["cvodes_steps"] += int(f.stats().get("nsteps", 0))
         return out.full().T.reshape(n, -1)
 
     def _scan_data(self, ts, Xs, P):
@@ -271,7 +276,9 @@ class Simulator:
                 raise ValueError(f"{name} must be finite, got {v}")
         p = self.model.params(params)
         X = np.concatenate([[q0, qdot0], self.controller.initial_state(self.model, int_F_err0)])
-        self.stats = {"integrator_calls": 0, "cvodes_steps": 0, "solver_failures": 0}
+        self.stats = {"integrator_calls": 0, "solver_failures": 0}
+        if self.count_steps:
+            self.stats["cvodes_steps"] = 0
         start = time.perf_counter()
         # The scan grid: output times, each output interval cut into `sub` scan intervals.
         grid, output = self._scan_grid(T)
