@@ -31,15 +31,36 @@ def on_new_side(g, mode):
     return (np.asarray(g) > 0) != (np.asarray(mode) > 0.5)
 
 
+def _cubic(g0, g1, r0, r1, h):
+    """Coefficients (a, b, c, d) of the Hermite cubic a u^3 + b u^2 + c u + d."""
+    a = 2 * g0 + h * r0 - 2 * g1 + h * r1
+    b = -3 * g0 - 2 * h * r0 + 3 * g1 - h * r1
+    return a, b, h * r0, g0
+
+
 def suspect_intervals(g, r, h, mode):
     """Intervals whose Hermite interpolant of g visits the other side.
 
     ``g, r``: guard values and rates at n + 1 points, shape (n_switch, n + 1); ``h``: the
     n interval lengths; ``mode``: switch values, shape (n_switch,). Returns (n,) bools.
+    The interpolant's extremes inside an interval are at its ends or at the roots of its
+    derivative, so checking those points is exact (an end on the other side counts).
     """
-    u = _U[1:-1, None, None]
-    p = hermite(u, g[:, :-1], g[:, 1:], r[:, :-1], r[:, 1:], h)
-    return np.any(on_new_side(p, mode[:, None]), axis=(0, 1))
+    a, b, c, d = _cubic(g[:, :-1], g[:, 1:], r[:, :-1], r[:, 1:], h)
+    # p'(u) = 3a u^2 + 2b u + c
+    A, B, C = 3 * a, 2 * b, c
+    disc = B * B - 4 * A * C
+    sq = np.sqrt(np.where(disc > 0, disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u1 = np.where(A != 0, (-B - sq) / (2 * A), np.where(B != 0, -C / B, -1.0))
+        u2 = np.where(A != 0, (-B + sq) / (2 * A), -1.0)
+    side = mode[:, None] > 0.5
+    hit = np.any(((g[:, :-1] > 0) != side) | ((g[:, 1:] > 0) != side), axis=0)
+    for u in (u1, u2):
+        inside = (disc >= 0) & (u > 0) & (u < 1)
+        p = ((a * u + b) * u + c) * u + d
+        hit |= np.any(inside & ((p > 0) != side), axis=0)
+    return hit
 
 
 def first_crossing(g0, g1, r0, r1, h, mode):
@@ -55,8 +76,6 @@ def first_crossing(g0, g1, r0, r1, h, mode):
     if len(hit) == 0:
         return None
     lo, hi = _U[hit[0] - 1], _U[hit[0]]
-    a = 2 * g0 + h * r0 - 2 * g1 + h * r1
-    b = -3 * g0 - 2 * h * r0 + 3 * g1 - h * r1
-    roots = np.roots([a, b, h * r0, g0])
-    inside = [z.real for z in roots if abs(z.imag) <= 1e-9 and lo <= z.real <= hi]
+    roots = np.roots(_cubic(g0, g1, r0, r1, h))
+    inside = [z.real for z in roots if abs(z.imag) <= 1e-9 and lo - 1e-9 <= z.real <= hi]
     return min(inside) if inside else hi

@@ -382,7 +382,7 @@ class Simulator:
         return t_e, X_e, mode, P
 
     def _result(self, rows, p, F_d, events, start, status="ok", message=""):
-        t, X, S = np.array(rows.t), np.array(rows.X), np.array(rows.s).reshape(len(rows.t), self.ns)
+        t, X, S = rows.arrays()
         n = len(t)
         P = np.column_stack([np.tile(p, (n, 1)), S, np.full(n, F_d)])
         key = ("outputs", n)
@@ -418,15 +418,20 @@ def _first_positive_root(a, b, c):
 
 
 class _Rows:
-    """Output rows collected during a run."""
+    """Output rows collected during a run, as blocks of arrays."""
 
     def __init__(self, t, X, mode):
-        self.t, self.X, self.s = [t], [X], [mode.copy()]
+        self.t, self.X, self.s = [np.array([t])], [np.asarray(X)[None, :]], [mode[None, :].copy()]
 
     def add(self, ts, Xs, mode, keep=None):
-        for i, (t, X) in enumerate(zip(ts, Xs)):
-            if keep is None or keep[i]:
-                self.t.append(float(t)); self.X.append(X); self.s.append(mode.copy())
+        ts, Xs = np.asarray(ts, float), np.asarray(Xs)
+        if keep is not None:
+            ts, Xs = ts[keep], Xs[keep]
+        if len(ts):
+            self.t.append(ts); self.X.append(Xs); self.s.append(np.tile(mode, (len(ts), 1)))
+
+    def arrays(self):
+        return np.concatenate(self.t), np.vstack(self.X), np.vstack(self.s)
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,
