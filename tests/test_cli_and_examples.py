@@ -41,6 +41,7 @@ def test_simulate_writes_the_documented_columns(tmp_path):
 
 
 def test_simulate_pi_has_no_theta_columns(tmp_path):
+    """PI estimates nothing: its CSV has no theta_hat_* columns."""
     out = tmp_path / "pi.csv"
     assert run("-m", "apfc.cli", "simulate", "--controller", "pi", "--duration", "1", "--out", str(out)).returncode == 0
     header, _ = read_csv(out)
@@ -94,3 +95,29 @@ def test_reproduce_command(tmp_path):
     for name in ["fig3_pi_force", "fig4_pi_angle", "fig5_adaptive_force", "fig6_adaptive_angle"]:
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "pi " in res.stdout and "adaptive" in res.stdout and "settling" in res.stdout
+
+
+def test_apfc_derive_check_via_the_apfc_command():
+    """`apfc derive --check` (through apfc's own entry point) passes on this checkout."""
+    res = run("-m", "apfc.cli", "derive", "--check")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "fresh" in res.stdout
+
+
+def test_every_public_function_is_documented():
+    """Each name in apfc.__all__, and each public method of the result and simulator
+    classes, has a docstring."""
+    import inspect
+
+    import apfc
+
+    missing = []
+    for name in apfc.__all__:
+        obj = getattr(apfc, name)
+        if not inspect.getdoc(obj):
+            missing.append(name)
+        if inspect.isclass(obj):
+            for attr, member in vars(obj).items():
+                if not attr.startswith("_") and callable(member) and not inspect.getdoc(member):
+                    missing.append(f"{name}.{attr}")
+    assert not missing, missing

@@ -9,12 +9,14 @@ from apfc import Adaptive, SimulationError, Simulator, make, simulate
 
 
 def test_unknown_controller():
+    """An unknown controller name lists the valid ones."""
     with pytest.raises(ValueError, match="unknown controller 'pd'.*adaptive"):
         make("pd")
 
 
 @pytest.mark.parametrize("duration", [-1.0, 0.0, math.nan, math.inf])
 def test_bad_duration(duration):
+    """A non-positive or non-finite duration is refused before any work."""
     with pytest.raises(ValueError, match="duration must be positive"):
         Simulator("single_link", "pi").run(duration)
 
@@ -22,11 +24,14 @@ def test_bad_duration(duration):
 @pytest.mark.parametrize("opt", ["rtol", "atol", "dt"])
 @pytest.mark.parametrize("value", [0.0, -1e-8])
 def test_bad_tolerances_and_step(opt, value):
+    """Tolerances and the output step must be positive."""
     with pytest.raises(ValueError, match=f"{opt} must be positive"):
         Simulator("single_link", "pi", **{opt: value})
 
 
 def test_bad_parameters_and_gains(model):
+    """Unknown parameter names, negative gains and incomplete or unknown Gamma entries
+    are refused with a message naming them."""
     with pytest.raises(ValueError, match="unknown parameter"):
         simulate("pi", 1.0, params={"mass": 3.0})
     with pytest.raises(ValueError, match="K_p must be positive"):

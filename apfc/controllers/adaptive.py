@@ -62,9 +62,11 @@ class Adaptive(Controller):
         return out
 
     def state_names(self, model) -> list[str]:
+        """int F~, then one estimate per parameter group (named by identifier)."""
         return ["int_F_err"] + [f"theta_hat_{i}" for i in model.theta_ids]
 
     def initial_state(self, model, int_F_err0: float = 0.0) -> np.ndarray:
+        """int F~(0) and theta_hat(0) (``theta0`` by name, else 0)."""
         x0 = super().initial_state(model, int_F_err0)
         for name, value in self.theta0.items():
             x0[1 + model.theta_index(name)] = float(value)

@@ -33,9 +33,11 @@ class Controller:
     name = "controller"
 
     def state_names(self, model) -> list[str]:
+        """Names of the controller states; the first is always int F~."""
         return ["int_F_err"]
 
     def initial_state(self, model, int_F_err0: float = 0.0) -> np.ndarray:
+        """Initial controller states."""
         x0 = np.zeros(len(self.state_names(model)))
         x0[0] = int_F_err0
         return x0
@@ -53,4 +55,5 @@ class Controller:
         return []
 
     def describe(self) -> str:
+        """One line naming the law and its gains."""
         return self.name

@@ -36,6 +36,7 @@ class NonAdaptive(Controller):
         return _jacobian_singularity(model, sig)
 
     def describe(self) -> str:
+        """One line naming the law and its gains."""
         return f"non-adaptive (3.1), K_i = {self.K_i:g}"
 
 

@@ -19,6 +19,7 @@ class PI(Controller):
         return self.K_p * F_err + self.K_i * z, F_err
 
     def describe(self) -> str:
+        """One line naming the law and its gains."""
         return f"PI (4.1), K_p = {self.K_p:g}, K_i = {self.K_i:g}"
 
 
