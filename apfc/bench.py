@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 
-from apfc.controllers import PAPER_GAMMA
 from apfc.model import load
 from apfc.simulate import Simulator
 
@@ -35,7 +34,7 @@ def scipy_adaptive(duration: float, rtol=RTOL, atol=ATOL, dt=DT):
     P = model.defaults
     r, g, d, m_r, m, b, k, L_m, L_r = (P[n] for n in ("r", "g", "d", "m_r", "m", "b", "k", "L_m", "L_r"))
     names = model.theta_names
-    gamma = np.array([PAPER_GAMMA[n] for n in names])
+    gamma = np.array([model.gamma[n] for n in names])
 
     def phi(q, qd, F):
         J = r * np.cos(q)

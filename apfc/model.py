@@ -50,6 +50,8 @@ class Model:
         self.theta_names = tuple(module.THETA)
         self.theta_ids = tuple(module.THETA_IDS)
         self.theta_switched = tuple(module.THETA_SWITCHED)
+        self.known_switches = tuple(module.KNOWN_SWITCHES)
+        self.gamma = dict(module.GAMMA)
 
     def __repr__(self) -> str:
         return f"Model({self.name!r}, {len(self.theta_names)} regressor columns)"

@@ -40,6 +40,7 @@ class Switch:
     symbol: sp.Symbol
     guard: sp.Expr  # in x (and parameters)
     description: str = ""
+    known: bool = False  # known to the controller (measured): then it enters Phi, not theta*
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,10 @@ class Mechanism:
         Contact switches; their symbols may appear in the passive terms.
     defaults
         Numeric value of every parameter, for simulation.
+    q_range
+        Operating range of q (checked: J must not vanish and x(q) must be monotonic).
+    gamma
+        Default adaptation gain per parameter group, by group name.
     source
         Path of the file that defines the mechanism (recorded in the generated header).
     """
@@ -79,7 +84,10 @@ class Mechanism:
     switches: tuple[Switch, ...] = ()
     defaults: dict[str, float] = field(default_factory=dict)
     description: str = ""
+    q_range: tuple[float, float] | None = None
+    gamma: dict[str, float] = field(default_factory=dict)
     source: str = ""
+    source_sha256: str = ""
 
     @property
     def parameters(self) -> tuple[sp.Symbol, ...]:
@@ -89,6 +97,11 @@ class Mechanism:
     @property
     def switch_symbols(self) -> tuple[sp.Symbol, ...]:
         return tuple(s.symbol for s in self.switches)
+
+    @property
+    def unknown_switches(self) -> tuple[sp.Symbol, ...]:
+        """Switches the controller does not measure: part of theta*."""
+        return tuple(s.symbol for s in self.switches if not s.known)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field when the description is inconsistent."""

@@ -110,6 +110,8 @@ class CasadiPrinter(StrPrinter):
         return f"ca.if_else({arg} > 0, 1, 0)"
 
     def _print_MatrixBase(self, expr):
+        if expr.rows == 0:
+            return "ca.SX(0, 1)"
         if expr.cols != 1:
             raise ValueError("only column vectors are printed")
         items = "".join(f"\n        {self._print(e)}," for e in expr)

@@ -73,7 +73,7 @@ def _split(term: sp.Expr, unknown: set) -> tuple[sp.Expr, sp.Expr]:
 
 def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     """Derive (Phi, theta*) for ``mech`` and prove the identity (3.7)."""
-    unknown = set(mech.unknown) | set(mech.switch_symbols)
+    unknown = set(mech.unknown) | set(mech.unknown_switches)
     parts = target_37(js)
     target = sp.Add(*parts)
     # 1-3: group products by their parameter part, in order of first appearance.
@@ -112,7 +112,7 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
         Phi=tuple(Phi), theta=tuple(theta),
         names=tuple(str(t) for t in theta),
         identifiers=tuple(identifier(str(t)) for t in theta),
-        switched=tuple(bool(t.free_symbols & set(mech.switch_symbols)) for t in theta),
+        switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta),
         target=target,
     )
     verify(mech, reg)
@@ -123,7 +123,7 @@ def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0) -> 
     """Refuse a regressor that does not satisfy (3.7), symbolically and at random points."""
     if len(set(reg.names)) != len(reg.names):
         raise RuntimeError(f"{mech.name}: two parameter groups share a name")
-    allowed = {q, qdot, F} | set(mech.known)
+    allowed = {q, qdot, F} | set(mech.known) | (set(mech.switch_symbols) - set(mech.unknown_switches))
     for name, col in zip(reg.names, reg.Phi):
         leak = col.free_symbols - allowed
         if leak:

@@ -16,7 +16,7 @@ known = model.known_values(p)             # [r, g]: all the adaptive law may use
 
 # The regressor Phi(q, qdot, F) of (3.7) and theta*(p, delta) at a point in contact.
 q, qdot, F, delta = 1.0, 0.3, 2.0, 1.0
-Phi = np.array(model.regressor(q, qdot, F, known)).ravel()
+Phi = np.array(model.regressor(q, qdot, F, known, [delta])).ravel()
 theta = np.array(model.theta(p, [delta])).ravel()
 for name, phi_i, theta_i in zip(model.theta_names, Phi, theta):
     print(f"{name:>26}:  Phi = {phi_i:+.6f}   theta* = {theta_i:+.3f}")
@@ -24,7 +24,7 @@ print(f"Phi . theta* = {Phi @ theta:.6f}  (the right-hand side of (3.7))")
 
 # A Jacobian by CasADi's AD: d Phi / d(q, qdot, F), built symbolically and evaluated.
 qs, qds, Fs = ca.SX.sym("q"), ca.SX.sym("qdot"), ca.SX.sym("F")
-phi_sym = model.regressor(qs, qds, Fs, ca.DM(known))
+phi_sym = model.regressor(qs, qds, Fs, ca.DM(known), [delta])
 dPhi = ca.Function("dPhi", [qs, qds, Fs], [ca.jacobian(phi_sym, ca.vertcat(qs, qds, Fs))])
 print("dPhi/d(q, qdot, F) =\n", np.array(dPhi(q, qdot, F)))
 

@@ -14,7 +14,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from derive.mechanism import F, q, qdot
-from derive.mechanisms import single_link as S
+
+
+class S:
+    """The paper's symbols, with the assumptions the mechanism file gives them."""
+    r, g, d, m_r, m, b, k, L_m, L_r = sp.symbols("r g d m_r m b k L_m L_r", positive=True)
+    delta = sp.Symbol("delta", nonnegative=True)
+
 
 # Hand-written, from section 4: robot and passive mechanism in joint space.
 x_h = S.r * sp.sin(q)
@@ -108,7 +114,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
         assert np.all(np.abs(a - b) <= tol * (1 + np.abs(b))), (a, b)
 
     reg = derivation.regressor
-    Phi = np.array(model.regressor(qv, qdv, Fv, known)).ravel()
+    Phi = np.array(model.regressor(qv, qdv, Fv, known, [dl])).ravel()
     lam = sp.lambdify(syms, list(reg.Phi), "numpy")
     close(Phi, lam(*vals))
     hand = {n: float(PHI_H[n].subs(subs)) for n in PHI_H}
@@ -118,7 +124,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
     # (3.7) numerically: Phi . theta* = H Hp^-1 (F - Cp - Gp) + C + G
     rhs = float((H_h / Hp_h * (F - Cp_h - Gp_h) + C_h + G_h).subs(subs))
     close(Phi @ theta, rhs)
-    Psi = np.array(model.psi(qv, qdv, Fv, known)).ravel()
+    Psi = np.array(model.psi(qv, qdv, Fv, known, [dl])).ravel()
     close(Psi, Phi / (p["r"] * np.cos(qv)))
     qdd, force, den, _ = (float(v) for v in model.plant(qv, qdv, pv, [dl], pt["tau0"], pt["tau_F"]))
     qdd_h, force_h = hand_plant_force(qv, qdv, p, dl, (pt["tau0"], pt["tau_F"]))

@@ -26,7 +26,7 @@ def test_error_model_311_along_adaptive_trajectory(model, adaptive_run):
     p = model.params()
     known = np.array(model.known_values(p))
     n = len(r.t)
-    Phi = np.array(model.regressor.map(n)(r.q, r.qdot, r.F, np.tile(known, (n, 1)).T)).T
+    Phi = np.array(model.regressor.map(n)(r.q, r.qdot, r.F, np.tile(known, (n, 1)).T, r.switches.T)).T
     J = p[0] * np.cos(r.q)
     theta_err = r.theta_hat - r.theta_star
     resid = J * (r.F_err + K_I * r.int_F_err) + np.sum(Phi * theta_err, axis=1)

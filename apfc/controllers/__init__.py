@@ -1,6 +1,6 @@
 """The paper's force controllers, one module each."""
 
-from apfc.controllers.adaptive import PAPER_GAMMA, Adaptive
+from apfc.controllers.adaptive import Adaptive
 from apfc.controllers.base import Controller, Signals
 from apfc.controllers.nonadaptive import NonAdaptive
 from apfc.controllers.pi import PI
@@ -15,4 +15,4 @@ def make(name: str, **options) -> Controller:
     return CONTROLLERS[name](**options)
 
 
-__all__ = ["Controller", "Signals", "PI", "NonAdaptive", "Adaptive", "PAPER_GAMMA", "CONTROLLERS", "make"]
+__all__ = ["Controller", "Signals", "PI", "NonAdaptive", "Adaptive", "CONTROLLERS", "make"]

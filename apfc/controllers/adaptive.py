@@ -16,16 +16,6 @@ from apfc.controllers.base import Controller, Signals
 from apfc.controllers.nonadaptive import _jacobian_singularity
 from apfc.controllers.pi import _positive
 
-# The paper's Gamma = diag[10, 10, 1000, 10, 10, 1000], read in the order
-# [d/m, d b delta/m, d k delta/m, d, m_r, d k delta (L_m - L_r)/m] (READING.md item 3).
-PAPER_GAMMA = {
-    "d/m": 10.0,
-    "b*d*delta/m": 10.0,
-    "d*delta*k/m": 1000.0,
-    "d": 10.0,
-    "m_r": 10.0,
-    "d*delta*k*(L_m - L_r)/m": 1000.0,
-}
 
 
 class Adaptive(Controller):
@@ -35,9 +25,10 @@ class Adaptive(Controller):
     ----------
     K_i : float
         Integral force gain (the paper: 800).
-    gamma : dict
+    gamma : dict, optional
         Adaptation gain per parameter group, keyed by name or identifier; every group of
-        the model must be given. Defaults to the paper's gains.
+        the model must be given. Default: the model's GAMMA (its mechanism file's
+        ``[gamma]`` table; for the paper's example the gains of section 4.2).
     theta0 : dict, optional
         Initial estimate per group (default 0 for every group).
     """
@@ -46,15 +37,15 @@ class Adaptive(Controller):
 
     def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None):
         self.K_i = _positive(K_i=K_i)
-        self.gamma = dict(PAPER_GAMMA if gamma is None else gamma)
+        self.gamma = None if gamma is None else dict(gamma)
         self.theta0 = dict(theta0 or {})
-        for name, value in self.gamma.items():
+        for name, value in (self.gamma or {}).items():
             _positive(**{f"gamma[{name}]": value})
 
     def gamma_vector(self, model) -> np.ndarray:
         """Gamma's diagonal in the model's THETA order, matched by name."""
         out = np.full(len(model.theta_names), np.nan)
-        for name, value in self.gamma.items():
+        for name, value in (model.gamma if self.gamma is None else self.gamma).items():
             out[model.theta_index(name)] = value
         missing = [n for n, v in zip(model.theta_names, out) if np.isnan(v)]
         if missing:
@@ -74,8 +65,8 @@ class Adaptive(Controller):
 
     def law(self, model, sig: Signals):
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
-        Phi = model.regressor(sig.q, sig.qdot, sig.F, known)
-        Psi = model.psi(sig.q, sig.qdot, sig.F, known)
+        Phi = model.regressor(sig.q, sig.qdot, sig.F, known, sig.s)
+        Psi = model.psi(sig.q, sig.qdot, sig.F, known, sig.s)
         J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
         z, theta_hat = sig.xc[0], sig.xc[1:]
         tau = ca.dot(Phi, theta_hat) + J * (sig.F_d + self.K_i * z)
@@ -92,5 +83,5 @@ class Adaptive(Controller):
         return _jacobian_singularity(model, sig)
 
     def describe(self) -> str:
-        gains = ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())
+        gains = "the model's" if self.gamma is None else ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())
         return f"adaptive (4.2)-(4.3), K_i = {self.K_i:g}, Gamma = {{{gains}}}"

@@ -22,7 +22,7 @@ class NonAdaptive(Controller):
 
     def law(self, model, sig: Signals):
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
-        Phi = model.regressor(sig.q, sig.qdot, sig.F, known)
+        Phi = model.regressor(sig.q, sig.qdot, sig.F, known, sig.s)
         theta = model.theta(sig.p, sig.s)
         J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
         z = sig.xc[0]

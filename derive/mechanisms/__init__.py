@@ -1,17 +1,26 @@
-"""Built-in mechanisms: every module here defines ``MECHANISM``; they are found by glob."""
+"""Built-in mechanisms: every ``*.toml`` file in this folder, found by glob."""
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
+from pathlib import Path
 
 from derive.mechanism import Mechanism
+from derive.mechfile import load
+
+FOLDER = Path(__file__).resolve().parent
+
+
+def files() -> list[Path]:
+    """The built-in mechanism files, sorted by name."""
+    return sorted(FOLDER.glob("*.toml"))
 
 
 def builtin() -> dict[str, Mechanism]:
-    """All built-in mechanisms by name, in sorted order."""
+    """All built-in mechanisms by name, in sorted file order."""
     found = {}
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
-        mech = importlib.import_module(f"{__name__}.{info.name}").MECHANISM
+    for path in files():
+        mech = load(path, source=f"derive/mechanisms/{path.name}")
+        if mech.name in found:
+            raise ValueError(f"{path.name}: mechanism name {mech.name!r} is used twice")
         found[mech.name] = mech
     return found

@@ -1,0 +1,230 @@
+"""Read a mechanism from a TOML file, safely, with one-line errors naming the field.
+
+Format (every expression is a string parsed by :mod:`derive.safe_expr`)::
+
+    [mechanism]
+    name = "single_link"                 # Python identifier: generated/<name>.py
+    description = "..."
+
+    [parameters]
+    known = ["r", "g"]                   # known to the controller
+    unknown = ["d", "m_r", ...]          # unknown to it
+    positive = ["r", "g", ...]           # optional: symbols assumed > 0 (default: all)
+
+    [robot]                              # either H, C, G in (q, qdot) ...
+    H = "d"
+    C = "0"
+    G = "-m_r*g*r*sin(q)/2"
+    # ... or energies: kinetic = "...", potential = "...", dissipation = "..." (Rayleigh)
+
+    [kinematics]
+    x = "r*sin(q)"
+    q_range = [-1.4, 1.4]                # optional: operating range of q
+
+    [passive]                            # H, C, G in (x, xdot), or energies likewise
+    H = "m"
+    C = "b*delta*xdot"
+    G = "k*delta*(x + L_m - L_r)"
+
+    [[switch]]                           # zero or more contact switches
+    name = "delta"
+    guard = "x > L_r - L_m"              # delta = 1 where the guard holds, else 0
+    known = false                        # true: the controller measures it (enters Phi)
+    description = "..."
+
+    [defaults]                           # a number for every parameter
+    r = 1.0
+
+    [gamma]                              # optional: adaptation gain per parameter group
+    "d/m" = 10.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+from derive.mechanism import Mechanism, Switch, q, qdot, x, xdot
+from derive.safe_expr import ExpressionError, parse
+
+MAX_FILE = 1_000_000  # bytes
+
+
+class MechanismFileError(ValueError):
+    """A mechanism file is malformed; the message is one line naming file and field."""
+
+
+def load(path: str | Path, source: str | None = None) -> Mechanism:
+    """Parse ``path`` into a validated :class:`Mechanism` (nothing in it is executed)."""
+    path = Path(path)
+    where = source or str(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise MechanismFileError(f"{where}: cannot read: {err.strerror}") from None
+    if len(raw) > MAX_FILE:
+        raise MechanismFileError(f"{where}: file is {len(raw)} bytes (limit {MAX_FILE})")
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise MechanismFileError(f"{where}: not valid TOML: {err}") from None
+    mech = _Reader(doc, where).mechanism()
+    return dataclasses.replace(mech, source_sha256=hashlib.sha256(raw).hexdigest())
+
+
+class _Reader:
+    def __init__(self, doc: dict, where: str):
+        self.doc, self.where = doc, where
+
+    def fail(self, field: str, message: str):
+        raise MechanismFileError(f"{self.where}: {field}: {message}")
+
+    def get(self, table: str, key: str, kind=str, default=..., doc=None):
+        tab = self.doc.get(table) if doc is None else doc
+        if not isinstance(tab, dict):
+            if default is not ...:
+                return default
+            self.fail(table, "missing table")
+        if key not in tab:
+            if default is not ...:
+                return default
+            self.fail(f"{table}.{key}", "missing field")
+        value = tab[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
+            self.fail(f"{table}.{key}", f"expected {kind.__name__}, got {type(value).__name__}")
+        return value
+
+    def names(self, table, key, default=...):
+        value = self.get(table, key, list, default)
+        for v in value:
+            if not isinstance(v, str) or not v.isidentifier():
+                self.fail(f"{table}.{key}", f"{v!r} is not a symbol name")
+        return value
+
+    def expr(self, field, text, symbols, comparison=False):
+        try:
+            return parse(text, symbols, f"{self.where}: {field}", comparison)
+        except ExpressionError as err:
+            raise MechanismFileError(str(err)) from None
+
+    def dynamics(self, table, coord, rate, symbols):
+        """(H, C, G) from a table giving them directly or as energies (Lagrange)."""
+        tab = self.doc.get(table)
+        if not isinstance(tab, dict):
+            self.fail(table, "missing table")
+        direct = [k for k in ("H", "C", "G") if k in tab]
+        energy = [k for k in ("kinetic", "potential", "dissipation") if k in tab]
+        if direct and energy:
+            self.fail(table, f"give either H, C, G or energies, not both ({', '.join(direct + energy)})")
+        if energy:
+            T = self.expr(f"{table}.kinetic", self.get(table, "kinetic"), symbols)
+            U = self.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
+            D = self.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
+            H = sp.diff(T, rate, 2)
+            if H.has(rate) or sp.expand(T - H * rate**2 / 2 - T.subs(rate, 0)).has(rate):
+                self.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) H({coord}) {rate}^2")
+            C = sp.diff(T, rate, coord) * rate - sp.diff(T, coord) + sp.diff(D, rate)
+            return sp.simplify(H), sp.expand(C), sp.expand(sp.diff(U, coord))
+        return tuple(self.expr(f"{table}.{k}", self.get(table, k), symbols) for k in ("H", "C", "G"))
+
+    def mechanism(self) -> Mechanism:
+        name = self.get("mechanism", "name")
+        if not name.isidentifier():
+            self.fail("mechanism.name", f"{name!r} is not a Python identifier")
+        known = self.names("parameters", "known")
+        unknown = self.names("parameters", "unknown")
+        declared = known + unknown
+        dup = sorted({n for n in declared if declared.count(n) > 1})
+        if dup:
+            self.fail("parameters", f"declared twice: {', '.join(dup)}")
+        positive = set(self.names("parameters", "positive", default=declared))
+        if positive - set(declared):
+            self.fail("parameters.positive", f"not declared: {', '.join(sorted(positive - set(declared)))}")
+        sym = {n: sp.Symbol(n, positive=True) if n in positive else sp.Symbol(n, real=True) for n in declared}
+        switches_raw = self.doc.get("switch", [])
+        if not isinstance(switches_raw, list):
+            self.fail("switch", "expected an array of tables [[switch]]")
+        sw_syms = {}
+        for i, s in enumerate(switches_raw):
+            sname = self.get(f"switch[{i}]", "name", doc=s)
+            if not sname.isidentifier() or sname in sym or sname in sw_syms:
+                self.fail(f"switch[{i}].name", f"{sname!r} is not a new identifier")
+            sw_syms[sname] = sp.Symbol(sname, nonnegative=True)
+        robot_syms = {**sym, **sw_syms, "q": q, "qdot": qdot}
+        passive_syms = {**sym, **sw_syms, "x": x, "xdot": xdot}
+        H, C, G = self.dynamics("robot", q, qdot, robot_syms)
+        x_of_q = self.expr("kinematics.x", self.get("kinematics", "x"), {**sym, "q": q})
+        q_range = self.get("kinematics", "q_range", list, default=None)
+        if q_range is not None:
+            if (len(q_range) != 2 or not all(isinstance(v, (int, float)) for v in q_range)
+                    or not q_range[0] < q_range[1]):
+                self.fail("kinematics.q_range", "expected [low, high] with low < high")
+            q_range = (float(q_range[0]), float(q_range[1]))
+        Hp, Cp, Gp = self.dynamics("passive", x, xdot, passive_syms)
+        switches = []
+        for i, s in enumerate(switches_raw):
+            guard = self.expr(f"switch[{i}].guard", self.get(f"switch[{i}]", "guard", doc=s),
+                              {**sym, "x": x}, comparison=True)
+            g = guard.lhs - guard.rhs if guard.rel_op in (">", ">=") else guard.rhs - guard.lhs
+            switches.append(Switch(sw_syms[s["name"]], g, self.get(f"switch[{i}]", "description", default="", doc=s),
+                                   self.get(f"switch[{i}]", "known", bool, default=False, doc=s)))
+        defaults = {}
+        for n in declared:
+            v = self.get("defaults", n, float)
+            if not np.isfinite(v):
+                self.fail(f"defaults.{n}", f"not finite: {v}")
+            if n in positive and v <= 0:
+                self.fail(f"defaults.{n}", f"{n} is declared positive but its default is {v}")
+            defaults[n] = v
+        extra = set(self.doc.get("defaults", {})) - set(declared)
+        if extra:
+            self.fail("defaults", f"not declared: {', '.join(sorted(extra))}")
+        gamma = {}
+        for k, v in (self.doc.get("gamma") or {}).items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                self.fail(f"gamma.{k!r}", f"expected a positive number, got {v!r}")
+            gamma[k] = float(v)
+        mech = Mechanism(
+            name=name, description=self.get("mechanism", "description", default=""),
+            known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
+            H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
+            switches=tuple(switches), defaults=defaults, q_range=q_range, gamma=gamma,
+            source=self.where)
+        try:
+            mech.validate()
+        except ValueError as err:
+            raise MechanismFileError(f"{self.where}: {err}") from None
+        self.check_numbers(mech)
+        return mech
+
+    def check_numbers(self, mech: Mechanism) -> None:
+        """J != 0, x(q) monotonic and inertias > 0 on the operating range, at the defaults."""
+        lo, hi = mech.q_range or (-np.pi, np.pi)
+        qs = np.linspace(lo, hi, 2001)
+        subs = {p: mech.defaults[str(p)] for p in mech.parameters}
+        J = np.broadcast_to(sp.lambdify(q, sp.diff(mech.x_of_q, q).subs(subs), "numpy")(qs), qs.shape)
+        if mech.q_range is not None:
+            sign = np.sign(J)
+            if np.any(sign != sign[0]) and sign[0] != 0 and np.any(sign * sign[0] < 0):
+                i = int(np.nonzero(sign * sign[0] < 0)[0][0])
+                self.fail("kinematics.x", f"x(q) is not monotonic on q_range {list(mech.q_range)}: "
+                                          f"J = dx/dq changes sign near q = {qs[i]:.4g}")
+            small = np.abs(J) <= 1e-9 * max(1.0, float(np.max(np.abs(J))))
+            if np.any(small):
+                self.fail("kinematics.x", f"J = dx/dq vanishes inside q_range {list(mech.q_range)}, "
+                                          f"near q = {qs[int(np.nonzero(small)[0][0])]:.4g}")
+        xs = np.broadcast_to(sp.lambdify(q, mech.x_of_q.subs(subs), "numpy")(qs), qs.shape)
+        for field, expr, coord, rate, pts in (("robot.H", mech.H, q, qdot, qs), ("passive.H", mech.Hp_star, x, xdot, xs)):
+            f = sp.lambdify((coord, rate) + mech.switch_symbols, expr.subs(subs), "numpy")
+            for modes in ([0.0] * len(mech.switches), [1.0] * len(mech.switches)):
+                vals = np.broadcast_to(f(pts, 0.0, *modes), pts.shape)
+                if not np.all(vals > 0):
+                    i = int(np.nonzero(~(vals > 0))[0][0])
+                    self.fail(field, f"inertia must be positive: {expr} = {vals[i]:.4g} at {coord} = {pts[i]:.4g}")
