@@ -9,26 +9,43 @@ from pathlib import Path
 
 from derive.codegen import GENERATED, check, write
 from derive.mechanisms import builtin
+from derive.mechfile import MechanismFileError, load
+from derive.regressor import NotLinearInParameters
+from derive.safe_expr import ExpressionError
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="apfc derive",
-                                 description="Derive regressors and write generated/ modules.")
+    ap = argparse.ArgumentParser(
+        prog="apfc derive",
+        description="Derive regressors and write one generated module per mechanism. Without "
+                    "files: the built-in mechanisms into generated/. With files: those "
+                    "mechanisms into --out (default: the current folder).")
+    ap.add_argument("files", nargs="*", type=Path, help="mechanism TOML files")
     ap.add_argument("--check", action="store_true",
-                    help="regenerate into a temporary folder and fail if generated/ is stale")
-    ap.add_argument("--out", type=Path, default=GENERATED, help="output folder (default: generated/)")
+                    help="regenerate into a temporary folder and fail if the output folder is stale")
+    ap.add_argument("--out", type=Path, default=None, help="output folder")
     args = ap.parse_args(argv)
-    mechs = list(builtin().values())
     start = time.perf_counter()
-    if args.check:
-        diff = check(mechs, args.out)
-        if diff:
-            sys.stdout.write(diff)
-            print(f"\ngenerated/ is stale. Update it with: apfc derive", file=sys.stderr)
-            return 1
-        print(f"generated/ is fresh ({len(mechs)} mechanism(s), {time.perf_counter() - start:.2f} s)")
-        return 0
-    for path in write(mechs, args.out):
-        print(f"wrote {path}")
+    try:
+        if args.files:
+            mechs = [load(f) for f in args.files]
+            out = args.out or Path(".")
+        else:
+            mechs = list(builtin().values())
+            out = args.out or GENERATED
+        if args.check:
+            diff = check(mechs, out)
+            if diff:
+                sys.stdout.write(diff)
+                fix = "apfc derive" + "".join(f" {f}" for f in args.files) + (f" --out {args.out}" if args.out else "")
+                print(f"\n{out} is stale. Update it with: {fix}", file=sys.stderr)
+                return 1
+            print(f"{out} is fresh ({len(mechs)} mechanism(s), {time.perf_counter() - start:.2f} s)")
+            return 0
+        for path in write(mechs, out):
+            print(f"wrote {path}")
+    except (MechanismFileError, ExpressionError, NotLinearInParameters, ValueError) as err:
+        print(f"apfc derive: error: {err}", file=sys.stderr)
+        return 2
     print(f"derived {len(mechs)} mechanism(s) in {time.perf_counter() - start:.2f} s")
     return 0

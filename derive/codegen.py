@@ -18,9 +18,9 @@ from pathlib import Path
 import sympy as sp
 
 from derive.joint_space import Plant, joint_space, plant, tau0, tau_F
-from derive.mechanism import F, Mechanism, q, qdot, x
+from derive.mechanism import JDOT_SYM, J_SYM, F, Mechanism, q, qdot, x
 from derive.printer import casadi_code
-from derive.regressor import Regressor, extract
+from derive.regressor import Regressor, extract, opaque
 
 REPO = Path(__file__).resolve().parent.parent
 GENERATED = REPO / "generated"
@@ -42,9 +42,9 @@ def derive(mech: Mechanism) -> Derivation:
     """Validate ``mech`` and derive (2.6)-(2.9), the plant and the regressor (3.7)."""
     mech.validate()
     js = joint_space(mech)
-    pl = plant(js)
+    pl = plant(opaque(mech, js))
     reg = extract(mech, js)
-    psi = tuple(sp.cancel(c / js.J) for c in reg.Phi)
+    psi = tuple(sp.cancel(c / J_SYM) for c in reg.Phi_opaque)
     return Derivation(mech, js, pl, reg, psi)
 
 
@@ -72,7 +72,8 @@ def _unpack(w: _Writer, names, vector: str) -> None:
         w(f"{lhs} = ca.vertsplit({vector})", 1)
 
 
-def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], outputs, unpack):
+def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], outputs, unpack,
+              jacobian=None):
     """Emit ``def name(): ... return ca.Function(...)``.
 
     inputs: (name, constructor source); outputs: (name, expression); unpack: (names, vector).
@@ -83,6 +84,12 @@ def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], ou
         w(f"{iname} = {ctor}", 1)
     for names, vector in unpack:
         _unpack(w, names, vector)
+    used = set().union(*(sp.sympify(e).free_symbols for _, e in outputs))
+    if (J_SYM in used or JDOT_SYM in used) and jacobian is not None:
+        J, Jq = jacobian
+        w(f"J = {casadi_code(J)}", 1)
+        if JDOT_SYM in used:
+            w(f"Jdot = ({casadi_code(Jq)})*qdot", 1)
     for oname, expr in outputs:
         w(f"{oname} = {casadi_code(expr)}", 1)
     ins = ", ".join(i for i, _ in inputs)
@@ -149,6 +156,7 @@ def render(d: Derivation) -> str:
     p_in = ("p", sx("p", len(params)))
     s_in = ("s", sx("s", len(switches)))
     unpack_all = [(params, "p"), (switches, "s")]
+    jac = (js.J, sp.diff(js.J, q))
     _function(w, "joint_space", "Kinematics and joint-space dynamics, (2.3)-(2.9).",
               q_in + [p_in, s_in],
               [("x", js.x), ("xdot", js.xdot), ("J", js.J), ("Jdot", js.Jdot), ("H", js.H),
@@ -160,14 +168,14 @@ def render(d: Derivation) -> str:
               "vanishes), den_scale its magnitude.",
               q_in + [p_in, s_in, ("tau0", sx("tau0")), ("tau_F", sx("tau_F"))],
               [("qddot", pl.qddot), ("F", pl.F), ("den", pl.den), ("den_scale", pl.den_scale)],
-              unpack_all)
+              unpack_all, jac)
     known_in = ("known", sx("known", len(known)))
     for name, doc, exprs in (
-        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).", reg.Phi),
+        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).", reg.Phi_opaque),
         ("psi", "Psi = Phi/J (3.9), one entry per THETA.", d.psi),
     ):
         _function(w, name, doc, q_in + [("F", sx("F")), known_in, s_in],
-                  [(name, sp.Matrix(exprs))], [(known, "known"), (switches, "s")])
+                  [(name, sp.Matrix(exprs))], [(known, "known"), (switches, "s")], jac)
     _function(w, "theta", "The true parameter groups theta*(p, s), one entry per THETA.",
               [p_in, s_in], [("theta", sp.Matrix(reg.theta))], unpack_all)
     guards = [s.guard.xreplace({x: js.x}) for s in mech.switches]

@@ -74,7 +74,12 @@ class Plant:
 
 
 def plant(js: JointSpace) -> Plant:
-    """Solve robot + passive mechanism + affine torque law for (q'', F), exactly."""
+    """Solve robot + passive mechanism + affine torque law for (q'', F), exactly.
+
+    ``js`` may be written with the opaque symbols J, Jdot (see ``regressor.opaque``); the
+    solution is then in the same symbols, and Cramer's rule is checked as a rational
+    identity, which holds for every J(q).
+    """
     qdd_s = sp.Symbol("qddot_unknown")
     robot = sp.Eq(js.H * qdd_s + js.C + js.G + js.J * F, tau0 + tau_F * F)
     passive = sp.Eq(js.Hp * qdd_s + js.Cp + js.Gp, F)
@@ -91,6 +96,6 @@ def plant(js: JointSpace) -> Plant:
     # Check: the solution satisfies both equations identically.
     for eq in (robot, passive):
         resid = (eq.lhs - eq.rhs).xreplace({qdd_s: qdd, F: force})
-        if sp.simplify(resid) != 0:
+        if sp.cancel(resid) != 0:  # Cramer's rule is a rational identity
             raise RuntimeError("plant solution does not satisfy the equations of motion")
     return Plant(qddot=qdd, F=force, den=den, den_scale=scale)

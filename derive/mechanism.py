@@ -25,11 +25,15 @@ q, qdot = sp.symbols("q qdot", real=True)
 x, xdot = sp.symbols("x xdot", real=True)
 F = sp.Symbol("F", real=True)
 STATE_SYMBOLS = (q, qdot)
+# Stand-ins for J(q) = dx/dq and J' = dJ/dt in derived expressions. They are known
+# functions; keeping them opaque keeps the algebra rational and small, and the generated
+# code computes them once, by these names.
+J_SYM, JDOT_SYM = sp.Symbol("J", real=True), sp.Symbol("Jdot", real=True)
 # Names the generated code uses for its own variables; no parameter or switch may take one.
 RESERVED = frozenset({
     "q", "qdot", "F", "x", "xdot", "p", "s", "known", "ca", "tau0", "tau_F", "J", "Jdot",
     "H", "C", "G", "Hp", "Cp", "Gp", "qddot", "den", "den_scale", "regressor", "psi",
-    "theta", "guard", "guard_rate", "jac", "f", "i", "n",
+    "theta", "guard", "guard_rate",
 })
 
 
@@ -132,5 +136,10 @@ class Mechanism:
         missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
         if missing:
             raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
+        unknown_in_x = self.x_of_q.free_symbols - {q} - set(self.known)
+        if unknown_in_x:
+            names = ", ".join(sorted(str(s) for s in unknown_in_x))
+            raise ValueError(f"{self.name}: field x_of_q uses {names}, which the controller does not "
+                             "know; the adaptive law needs J = dx/dq")
         if sp.diff(self.x_of_q, q) == 0:
             raise ValueError(f"{self.name}: J = dx/dq is identically zero")

@@ -22,12 +22,12 @@ Algorithm, the same for every mechanism:
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import sympy as sp
 
 from derive.joint_space import JointSpace
-from derive.mechanism import F, Mechanism, q, qdot
+from derive.mechanism import JDOT_SYM, J_SYM, F, Mechanism, q, qdot, x, xdot
 
 
 class NotLinearInParameters(ValueError):
@@ -40,6 +40,7 @@ class Regressor:
 
     Phi: tuple[sp.Expr, ...]
     theta: tuple[sp.Expr, ...]
+    Phi_opaque: tuple[sp.Expr, ...]  # the same columns written with the symbols J, Jdot
     names: tuple[str, ...]        # str(theta_i): how users refer to a parameter group
     identifiers: tuple[str, ...]  # the same, as Python identifiers (CSV columns, kwargs)
     switched: tuple[bool, ...]    # theta_i depends on a contact switch
@@ -50,6 +51,18 @@ def target_37(js: JointSpace) -> tuple[sp.Expr, ...]:
     """The right-hand side of (3.7), as its five parts in the order the paper writes them."""
     gain = js.H / js.Hp
     return (gain * F, -gain * js.Cp, -gain * js.Gp, js.C, js.G)
+
+
+_J, _Jdot = J_SYM, JDOT_SYM
+
+
+def opaque(mech: Mechanism, js: JointSpace) -> JointSpace:
+    """The joint-space model with J and J' as the opaque symbols J_SYM, JDOT_SYM."""
+    to_joint = {x: mech.x_of_q, xdot: _J * qdot}
+    Hp_star = mech.Hp_star.xreplace(to_joint)
+    return replace(js, J=_J, Jdot=_Jdot, Hp=Hp_star * _J,
+                   Cp=mech.Cp_star.xreplace(to_joint) + Hp_star * _Jdot * qdot,
+                   Gp=mech.Gp_star.xreplace(to_joint))
 
 
 def identifier(name: str) -> str:
@@ -74,8 +87,9 @@ def _split(term: sp.Expr, unknown: set) -> tuple[sp.Expr, sp.Expr]:
 def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     """Derive (Phi, theta*) for ``mech`` and prove the identity (3.7)."""
     unknown = set(mech.unknown) | set(mech.unknown_switches)
-    parts = target_37(js)
-    target = sp.Add(*parts)
+    target = sp.Add(*target_37(js))
+    parts = target_37(opaque(mech, js))
+    back = {_J: js.J, _Jdot: js.Jdot}
     # 1-3: group products by their parameter part, in order of first appearance.
     groups: dict[sp.Expr, sp.Expr] = {}
     for part in parts:
@@ -89,38 +103,105 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
                     f"the term {term} of (3.7) holds no unknown parameter; it belongs to "
                     f"no parameter group (is a known quantity declared unknown?)")
             groups[par] = groups.get(par, 0) + col
-    cols = [(sp.cancel(c), p) for p, c in groups.items()]
+    # Columns stay in the opaque form (J, J' as symbols) until the end: the algebra is
+    # rational there, and an identity that holds for a free J holds for every J(q).
+    varying = {q, qdot, F, _J, _Jdot}
     merged: list[tuple[sp.Expr, sp.Expr]] = []  # (column, parameter)
-    for col, par in cols:
+    for par, col in groups.items():
+        col = sp.cancel(col)
         for i, (mcol, mpar) in enumerate(merged):
             ratio = sp.cancel(col / mcol)
-            if not ratio.free_symbols & {q, qdot, F}:
+            if not ratio.free_symbols & varying:
                 merged[i] = (mcol, sp.factor(mpar + ratio * par))
                 break
         else:
             merged.append((col, par))
+    merged = _merge_dependent(mech, merged, back)
     # 4: signs and names.
-    Phi, theta = [], []
+    opaque_cols, theta = [], []
     for col, par in merged:
         if par == 0:
             continue
         coeff, rest = sp.factor(par).as_coeff_Mul()
         # Numeric factors move into the column so that theta is a plain parameter product.
-        Phi.append(sp.cancel(col * coeff))
+        opaque_cols.append(sp.cancel(col * coeff))
         theta.append(rest)
+    resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
+    zeros = {k: v for k, v in back.items() if v == 0}  # e.g. J' = 0 for a constant J
+    if not (is_zero(resid.xreplace(zeros)) or is_zero(resid.xreplace(back))):
+        raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
     reg = Regressor(
-        Phi=tuple(Phi), theta=tuple(theta),
+        Phi=tuple(sp.cancel(c.xreplace(back)) for c in opaque_cols), theta=tuple(theta),
+        Phi_opaque=tuple(opaque_cols),
         names=tuple(str(t) for t in theta),
         identifiers=tuple(identifier(str(t)) for t in theta),
         switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta),
         target=target,
     )
-    verify(mech, reg)
+    verify(mech, reg, symbolic=False)
     return reg
 
 
-def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0) -> None:
-    """Refuse a regressor that does not satisfy (3.7), symbolically and at random points."""
+def _column_values(mech, cols, points=40, seed=1):
+    """Columns evaluated at random states, known parameters and known switch values."""
+    known_sw = [sw for sw in mech.switch_symbols if sw not in mech.unknown_switches]
+    syms = [q, qdot, F, *mech.known, *known_sw]
+    rng = random.Random(seed)
+    rows = []
+    for _ in range(points):
+        vals = {q: rng.uniform(-1.2, 1.2), qdot: rng.uniform(-2, 2), F: rng.uniform(-5, 5)}
+        for p in mech.known:
+            vals[p] = float(mech.defaults[str(p)]) * rng.uniform(0.7, 1.3)
+        for sw in known_sw:
+            vals[sw] = float(rng.randint(0, 1))
+        rows.append([complex(sp.N(c.xreplace(vals))) for c in cols])
+    return syms, rows
+
+
+def _merge_dependent(mech, merged, back):
+    """Merge a column that is a constant linear combination of earlier ones.
+
+    Found by least squares on the columns evaluated at random points, the coefficients
+    rationalised and the combination then proved symbolically; theta_i of the earlier
+    columns absorb c_i theta_j. Refuses a dependency it cannot prove.
+    """
+    import numpy as np
+
+    if len(merged) < 2:
+        return merged
+    _, rows = _column_values(mech, [c.xreplace(back) for c, _ in merged])
+    A = np.array(rows)
+    if not np.all(np.isfinite(A)):
+        return merged
+    kept: list[int] = []
+    out = list(merged)
+    for j in range(len(merged)):
+        if np.linalg.norm(A[:, j]) == 0 and is_zero(out[j][0].xreplace(back)):
+            out[j] = (out[j][0], sp.Integer(0))  # e.g. J' q'^2/J where J is constant
+            continue
+        if kept:
+            B = A[:, kept]
+            coef, *_ = np.linalg.lstsq(B, A[:, j], rcond=None)
+            resid = np.linalg.norm(B @ coef - A[:, j])
+            if resid <= 1e-9 * max(1.0, np.linalg.norm(A[:, j])):
+                c = [sp.nsimplify(round(float(v.real), 12), rational=True) for v in coef]
+                combo = sum(ci * out[i][0] for ci, i in zip(c, kept))
+                if not is_zero((out[j][0] - combo).xreplace(back)):
+                    raise NotLinearInParameters(
+                        f"regressor column {out[j][0]} is numerically a combination of others "
+                        "but the combination could not be proved; refusing to guess")
+                for ci, i in zip(c, kept):
+                    out[i] = (out[i][0], sp.factor(out[i][1] + ci * out[j][1]))
+                out[j] = (out[j][0], sp.Integer(0))
+                continue
+        kept.append(j)
+    return [(c, p) for c, p in out if p != 0]
+
+
+def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0,
+           symbolic: bool = True) -> None:
+    """Refuse a regressor that does not satisfy (3.7), symbolically (unless the caller
+    proved it already) and at random points."""
     if len(set(reg.names)) != len(reg.names):
         raise RuntimeError(f"{mech.name}: two parameter groups share a name")
     allowed = {q, qdot, F} | set(mech.known) | (set(mech.switch_symbols) - set(mech.unknown_switches))
@@ -129,14 +210,20 @@ def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0) -> 
         if leak:
             raise RuntimeError(f"{mech.name}: the column of {name} uses {leak}, unknown to the controller")
     resid = sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))) - reg.target
-    if sp.simplify(sp.expand(resid)) != 0:
+    if symbolic and not is_zero(resid):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
     rng = random.Random(seed)
     symbols = sorted(resid.free_symbols | reg.target.free_symbols, key=str)
+    lhs_f = sp.lambdify(symbols, sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))), "math")
+    rhs_f = sp.lambdify(symbols, reg.target, "math")
     for _ in range(points):
-        vals = {s: rng.uniform(0.3, 1.2) for s in symbols}
-        lhs = sum(complex(c.evalf(subs=vals)) * complex(t.evalf(subs=vals))
-                  for c, t in zip(reg.Phi, reg.theta))
-        rhs = complex(reg.target.evalf(subs=vals))
+        vals = [rng.uniform(0.3, 1.2) for _ in symbols]
+        lhs, rhs = lhs_f(*vals), rhs_f(*vals)
         if abs(lhs - rhs) > 1e-10 * max(1.0, abs(rhs)):
-            raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {vals}")
+            raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {dict(zip(symbols, vals))}")
+
+
+def is_zero(expr: sp.Expr) -> bool:
+    """Symbolic zero test: rational cancellation first (fast, enough for identities that
+    hold with sin, cos, ... treated as independent atoms), simplify() only if needed."""
+    return sp.cancel(sp.expand(expr)) == 0 or sp.simplify(expr) == 0

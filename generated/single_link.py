@@ -37,11 +37,11 @@ THETA = (
     'd/m',
     'd',
     'b*d*delta/m',
-    'd*delta*k/m',
     'd*delta*k*(L_m - L_r)/m',
+    'd*delta*k/m',
     'm_r',
 )
-THETA_IDS = ('d_per_m', 'd', 'b_d_delta_per_m', 'd_delta_k_per_m', 'd_delta_k_L_m_minus_L_r_per_m', 'm_r')
+THETA_IDS = ('d_per_m', 'd', 'b_d_delta_per_m', 'd_delta_k_L_m_minus_L_r_per_m', 'd_delta_k_per_m', 'm_r')
 THETA_SWITCHED = (False, False, True, True, True, False)
 # Default adaptation gains by parameter-group name (from the mechanism file).
 GAMMA = {
@@ -87,10 +87,12 @@ def plant():
     tau_F = ca.SX.sym('tau_F')
     r, g, d, m_r, m, b, k, L_m, L_r = ca.vertsplit(p)
     delta, = ca.vertsplit(s)
-    qddot = (-L_m*delta*k*r*ca.cos(q) + L_m*delta*k*tau_F + L_r*delta*k*r*ca.cos(q) - L_r*delta*k*tau_F - b*delta*qdot*r**2*ca.cos(q)**2 + b*delta*qdot*r*tau_F*ca.cos(q) - delta*k*r**2*ca.sin(q)*ca.cos(q) + delta*k*r*tau_F*ca.sin(q) + g*m_r*r*ca.sin(q)/2 + m*qdot**2*r**2*ca.sin(q)*ca.cos(q) - m*qdot**2*r*tau_F*ca.sin(q) + tau0)/(d + m*r**2*ca.cos(q)**2 - m*r*tau_F*ca.cos(q))
-    F = (L_m*d*delta*k - L_r*d*delta*k + b*d*delta*qdot*r*ca.cos(q) + d*delta*k*r*ca.sin(q) - d*m*qdot**2*r*ca.sin(q) + g*m*m_r*r**2*ca.sin(q)*ca.cos(q)/2 + m*r*tau0*ca.cos(q))/(d + m*r**2*ca.cos(q)**2 - m*r*tau_F*ca.cos(q))
-    den = d + m*r**2*ca.cos(q)**2 - m*r*tau_F*ca.cos(q)
-    den_scale = d + m*r**2*ca.cos(q)**2 + m*r*ca.fabs(tau_F*ca.cos(q))
+    J = r*ca.cos(q)
+    Jdot = (-r*ca.sin(q))*qdot
+    qddot = (-J**2*b*delta*qdot - J*Jdot*m*qdot - J*L_m*delta*k + J*L_r*delta*k + J*b*delta*qdot*tau_F - J*delta*k*r*ca.sin(q) + Jdot*m*qdot*tau_F + L_m*delta*k*tau_F - L_r*delta*k*tau_F + delta*k*r*tau_F*ca.sin(q) + g*m_r*r*ca.sin(q)/2 + tau0)/(J**2*m - J*m*tau_F + d)
+    F = (J*b*d*delta*qdot + J*g*m*m_r*r*ca.sin(q)/2 + J*m*tau0 + Jdot*d*m*qdot + L_m*d*delta*k - L_r*d*delta*k + d*delta*k*r*ca.sin(q))/(J**2*m - J*m*tau_F + d)
+    den = J**2*m - J*m*tau_F + d
+    den_scale = J**2*m + d + m*ca.fabs(J*tau_F)
     return ca.Function('plant', [q, qdot, p, s, tau0, tau_F], [qddot, F, den, den_scale],
             ['q', 'qdot', 'p', 's', 'tau0', 'tau_F'], ['qddot', 'F', 'den', 'den_scale'])
 
@@ -104,12 +106,14 @@ def regressor():
     s = ca.SX.sym('s', 1)
     r, g = ca.vertsplit(known)
     delta, = ca.vertsplit(s)
+    J = r*ca.cos(q)
+    Jdot = (-r*ca.sin(q))*qdot
     regressor = ca.vertcat(
-        F/(r*ca.cos(q)),
-        qdot**2*ca.sin(q)/ca.cos(q),
+        F/J,
+        -Jdot*qdot/J,
         -qdot,
-        -ca.sin(q)/ca.cos(q),
-        -1/(r*ca.cos(q)),
+        -1/J,
+        -r*ca.sin(q)/J,
         -g*r*ca.sin(q)/2,
     )
     return ca.Function('regressor', [q, qdot, F, known, s], [regressor],
@@ -125,13 +129,15 @@ def psi():
     s = ca.SX.sym('s', 1)
     r, g = ca.vertsplit(known)
     delta, = ca.vertsplit(s)
+    J = r*ca.cos(q)
+    Jdot = (-r*ca.sin(q))*qdot
     psi = ca.vertcat(
-        F/(r**2*ca.cos(q)**2),
-        qdot**2*ca.sin(q)/(r*ca.cos(q)**2),
-        -qdot/(r*ca.cos(q)),
-        -ca.sin(q)/(r*ca.cos(q)**2),
-        -1/(r**2*ca.cos(q)**2),
-        -g*ca.sin(q)/(2*ca.cos(q)),
+        F/J**2,
+        -Jdot*qdot/J**2,
+        -qdot/J,
+        -1/J**2,
+        -r*ca.sin(q)/J**2,
+        -g*r*ca.sin(q)/(2*J),
     )
     return ca.Function('psi', [q, qdot, F, known, s], [psi],
             ['q', 'qdot', 'F', 'known', 's'], ['psi'])
@@ -147,8 +153,8 @@ def theta():
         d/m,
         d,
         b*d*delta/m,
-        d*delta*k/m,
         d*delta*k*(L_m - L_r)/m,
+        d*delta*k/m,
         m_r,
     )
     return ca.Function('theta', [p, s], [theta],

@@ -32,9 +32,12 @@ def test_simulate_writes_the_documented_columns(tmp_path):
     header, rows = read_csv(out)
     for col in ["t", "q", "qdot", "x", "F", "F_d", "int_F_err", "delta"]:
         assert col in header
+    from apfc import load
+
     thetas = [c for c in header if c.startswith("theta_hat_")]
-    assert thetas == ["theta_hat_" + i for i in ("d_per_m", "d", "b_d_delta_per_m", "d_delta_k_per_m",
-                                                  "d_delta_k_L_m_minus_L_r_per_m", "m_r")]
+    assert thetas == ["theta_hat_" + i for i in load("single_link").theta_ids]  # THETA order
+    assert set(thetas) == {"theta_hat_" + i for i in ("d_per_m", "d", "b_d_delta_per_m", "d_delta_k_per_m",
+                                                       "d_delta_k_L_m_minus_L_r_per_m", "m_r")}
     assert float(rows[-1][0]) == 3.0 and len(rows) == 301 + 2 * 2  # grid + 2 rows per event
     eh, events = read_csv(tmp_path / "run.events.csv")
     assert eh == ["t", "kind"] and [e[1] for e in events] == ["contact", "release"]
