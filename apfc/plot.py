@@ -21,6 +21,8 @@ def _figure(rows=1, height=3.2):
 
 def _contacts(ax, r: Result):
     """Shade the intervals in contact (first switch = 1)."""
+    if r.switches.shape[1] == 0:
+        return
     on = None
     for t, d in zip(r.t, r.delta):
         if d and on is None:

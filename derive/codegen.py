@@ -45,6 +45,15 @@ def derive(mech: Mechanism) -> Derivation:
     pl = plant(opaque(mech, js))
     reg = extract(mech, js)
     psi = tuple(sp.cancel(c / J_SYM) for c in reg.Phi_opaque)
+    if mech.gamma:
+        names = set(reg.names) | set(reg.identifiers)
+        unknown = sorted(set(mech.gamma) - names)
+        missing = [n for n, i in zip(reg.names, reg.identifiers) if n not in mech.gamma and i not in mech.gamma]
+        if unknown or missing:
+            raise ValueError(
+                f"{mech.source or mech.name}: gamma: " + "; ".join(filter(None, [
+                    unknown and f"not parameter groups: {unknown}",
+                    missing and f"no gain for: {missing}"])) + f"; the groups are {list(reg.names)}")
     return Derivation(mech, js, pl, reg, psi)
 
 
