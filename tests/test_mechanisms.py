@@ -1,0 +1,186 @@
+"""Every built-in mechanism: generated code against hand-written forms and against the
+derivation, the identity (3.7), and what the adaptive law achieves on each."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from apfc import Adaptive, Simulator, builtin_models, load
+
+
+# Hand-written joint-space forms, typed in from each mechanism's description (the
+# comments of its TOML file), with (2.7)-(2.9) as corrected in READING.md:
+# Hp = Hp* J, Cp = Cp* + Hp* (dJ/dq) q'^2, Gp = Gp*. Returns J, H, C, G, Hp, Cp, Gp.
+def single_link(q, qd, p, delta):
+    J, dJ, x = p["r"] * np.cos(q), -p["r"] * np.sin(q), p["r"] * np.sin(q)
+    return (J, p["d"], 0.0, -0.5 * p["m_r"] * p["g"] * p["r"] * np.sin(q), p["m"] * J,
+            p["b"] * delta * J * qd + p["m"] * dJ * qd**2, p["k"] * delta * (x + p["L_m"] - p["L_r"]))
+
+
+def prismatic_hunt_crossley(q, qd, p, delta):
+    J, x = p["a"], p["a"] * q
+    pen = max(x - p["L"], 0.0)
+    return (J, p["M"], p["b_r"] * qd, 0.0, p["m"] * J,
+            delta * p["b"] * pen ** p["n"] * J * qd, delta * p["k"] * pen ** p["n"])
+
+
+def slotted_lever(q, qd, p, delta):
+    r, D = p["r"], p["D"]
+    num, den = D * r * np.cos(q) - r**2, r**2 + D**2 - 2 * D * r * np.cos(q)
+    J = num / den
+    dJ = (-D * r * np.sin(q) * den - num * 2 * D * r * np.sin(q)) / den**2
+    x = math.atan2(r * np.sin(q), D - r * np.cos(q))
+    return (J, p["d"], p["b_v"] * qd + p["f_c"] * np.tanh(qd / p["eps"]), 0.0, p["I_p"] * J,
+            p["b_p"] * J * qd + p["I_p"] * dJ * qd**2, p["k_p"] * x)
+
+
+def cubic_spring(q, qd, p, delta):
+    J, dJ, x = p["r"] * np.cos(q), -p["r"] * np.sin(q), p["r"] * np.sin(q)
+    pen = -p["h"] - x
+    return (J, p["d"], 0.0, -0.5 * p["m_r"] * p["g"] * p["r"] * np.sin(q), p["m"] * J,
+            p["b"] * delta * J * qd + p["m"] * dJ * qd**2,
+            p["m"] * p["g"] - delta * (p["k_1"] * pen + p["k_3"] * pen**3))
+
+
+HAND = {f.__name__: f for f in (single_link, prismatic_hunt_crossley, slotted_lever, cubic_spring)}
+
+
+def test_every_builtin_mechanism_has_hand_forms():
+    """No built-in mechanism escapes the hand-written check."""
+    assert sorted(HAND) == builtin_models()
+
+
+@pytest.fixture(scope="module")
+def derivations():
+    from derive.codegen import derive
+    from derive.mechanisms import builtin
+
+    return {n: derive(m) for n, m in builtin().items()}
+
+
+finite = dict(allow_nan=False, allow_infinity=False)
+
+
+@pytest.mark.parametrize("name", sorted(HAND))
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(q=st.floats(-0.85, 0.85, **finite), qd=st.floats(-2, 2, **finite), F=st.floats(-20, 20, **finite),
+       delta=st.sampled_from([0.0, 1.0]), tau0=st.floats(-50, 50, **finite), tau_F=st.floats(-0.3, 0.3, **finite),
+       scale=st.lists(st.floats(0.7, 1.3, **finite), min_size=12, max_size=12))
+def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delta, tau0, tau_F, scale):
+    """At random points in and out of contact, with random parameters: Phi . theta* equals
+    (3.7) built from the hand forms to 1e-10 relative; the generated plant's (q'', F) equal
+    the hand solution of the robot/mass loop; the generated regressor and theta* equal
+    lambdify of the derivation."""
+    model = load(name)
+    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale)}
+    pv = np.array([p[n] for n in model.parameters])
+    known = np.array([p[n] for n in model.known])
+    s = [delta] * len(model.switches)
+    dl = delta if model.switches else 0.0
+    J, H, C, G, Hp, Cp, Gp = HAND[name](q, qd, p, dl)
+    Phi = np.array(model.regressor(q, qd, F, known, s)).ravel()
+    theta = np.array(model.theta(pv, s)).ravel()
+    target = H / Hp * (F - Cp - Gp) + C + G
+    scale37 = abs(H / Hp) * (abs(F) + abs(Cp) + abs(Gp)) + abs(C) + abs(G)
+    assert abs(Phi @ theta - target) <= 1e-10 * max(1.0, scale37)
+    qdd, force, _, _ = (float(v) for v in model.plant(q, qd, pv, s, tau0, tau_F))
+    qdd_h = (tau0 - C - G - (J - tau_F) * (Cp + Gp)) / (H + (J - tau_F) * Hp)
+    assert abs(qdd - qdd_h) <= 1e-9 * max(1.0, abs(qdd_h))
+    assert abs(force - (Hp * qdd_h + Cp + Gp)) <= 1e-9 * max(1.0, abs(force))
+    d = derivations[name]
+    mech = d.mechanism
+    from derive.mechanism import F as F_s, q as q_s, qdot as qd_s
+
+    syms = [q_s, qd_s, F_s, *mech.parameters, *mech.switch_symbols]
+    vals = [q, qd, F, *(p[str(x)] for x in mech.parameters), *s]
+    lam_phi = np.array(sp.lambdify(syms, list(d.regressor.Phi), "numpy")(*vals), float)
+    lam_theta = np.array(sp.lambdify(syms, list(d.regressor.theta), "numpy")(*vals), float)
+    assert np.allclose(Phi, lam_phi, rtol=1e-10, atol=1e-10)
+    assert np.allclose(theta, lam_theta, rtol=1e-10, atol=1e-10)
+
+
+def test_regressor_sizes():
+    """The number of regressor columns of each mechanism (after merging)."""
+    sizes = {n: len(load(n).theta_names) for n in builtin_models()}
+    assert sizes == {"single_link": 6, "prismatic_hunt_crossley": 4, "slotted_lever": 5, "cubic_spring": 8}
+
+
+def test_slotted_lever_merges_the_two_dampings():
+    """Robot viscous friction b_v q' and lever damping b_p x' reach (3.7) through the same
+    column q', so they form one group: the minimal theta* cannot tell them apart."""
+    names = load("slotted_lever").theta_names
+    assert "(-I_p*b_v + b_p*d)/I_p" in names and "b_v" not in names
+
+
+def steady(r, n=200):
+    """The last n output rows."""
+    return slice(len(r.t) - n, None)
+
+
+def test_adaptive_on_prismatic_hunt_crossley():
+    """Prismatic robot on a Hunt-Crossley wall (k = 2000, b = 2000, n = 1.5): the mass
+    bounces a few times, then stays in contact; F -> F_d and the penetration tends to
+    (F_d/k)^(1/n)."""
+    r = Simulator("prismatic_hunt_crossley", "adaptive").run(40.0)
+    p = load("prismatic_hunt_crossley").defaults
+    assert abs(r.F[-1] - 2.0) < 1e-5 and np.all(r.delta[steady(r)] == 1.0)
+    assert abs(r.x[-1] - (p["L"] + (2.0 / p["k"]) ** (1 / p["n"]))) < 1e-5
+    assert 2 <= sum(e.kind == "contact" for e in r.events) <= 20
+
+
+def test_adaptive_on_a_stiff_lightly_damped_wall_keeps_bouncing():
+    """What the simulation shows for k = 20000, b = 50 (restitution close to 1): even the
+    exact non-adaptive law leaves the mass bouncing after 40 s; the adaptive law keeps F
+    near F_d between impacts but does not bring the mass to rest against the wall."""
+    params = {"k": 20000.0, "b": 50.0}
+    exact = Simulator("prismatic_hunt_crossley", "nonadaptive").run(40.0, params=params)
+    adaptive = Simulator("prismatic_hunt_crossley", "adaptive").run(40.0, params=params)
+    assert len(exact.events) > 20 and exact.delta[-1] == 0.0
+    assert adaptive.delta[-1] == 0.0 and len(adaptive.events) >= 10
+
+
+def test_adaptive_on_slotted_lever():
+    """Revolute link with Coulomb friction driving the lever (no contact switch): F -> F_d
+    and the lever angle tends to F_d/k_p."""
+    r = Simulator("slotted_lever", "adaptive").run(40.0)
+    p = load("slotted_lever").defaults
+    assert abs(r.F[-1] - 2.0) < 1e-5
+    assert abs(r.x[-1] - 2.0 / p["k_p"]) < 1e-4
+    assert r.events == [] and r.switches.shape[1] == 0
+
+
+def test_adaptive_on_cubic_spring():
+    """The mass lands on the hardening cushion under gravity: F -> F_d and the
+    penetration solves k_1 pen + k_3 pen^3 = m g - F_d."""
+    r = Simulator("cubic_spring", "adaptive").run(40.0)
+    p = load("cubic_spring").defaults
+    pen = -p["h"] - r.x[-1]
+    assert abs(r.F[-1] - 2.0) < 1e-4 and r.delta[-1] == 1.0
+    assert abs(p["k_1"] * pen + p["k_3"] * pen**3 - (p["m"] * p["g"] - 2.0)) < 1e-2
+
+
+def test_known_switch_moves_into_phi(tmp_path):
+    """Declaring the paper's contact switch known to the controller moves delta from
+    theta* into Phi: no group mentions delta, none is marked switched, and (3.7) still
+    holds (derive verifies it); the adaptive run still converges."""
+    from derive.codegen import write
+    from derive.mechanisms import FOLDER
+    from derive.mechfile import load as load_file
+
+    text = (FOLDER / "single_link.toml").read_text()
+    text = text.replace('name = "single_link"', 'name = "single_link_known_contact"')
+    text = text.replace('description = "the mass touches the spring"', 'known = true')
+    text = text[:text.index("[gamma]")]
+    f = tmp_path / "m.toml"
+    f.write_text(text)
+    (path,) = write([load_file(f)], tmp_path)
+    model = load(str(path))
+    assert model.known_switches == ("delta",)
+    assert not any("delta" in n for n in model.theta_names) and not any(model.theta_switched)
+    gamma = {n: 10.0 for n in model.theta_names}
+    r = Simulator(model, Adaptive(gamma=gamma)).run(10.0)
+    assert np.all(np.isfinite(r.F)) and len(r.events) >= 1
