@@ -91,6 +91,16 @@ def test_example_reproduce_figures(tmp_path):
         assert (tmp_path / f"fig{n}.png").stat().st_size > 10_000
 
 
+def test_example_new_mechanism(tmp_path):
+    """The new-user example writes a mechanism file, derives it, simulates the adaptive
+    law on it and plots; the force converges."""
+    res = run("examples/new_mechanism.py", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "pressing_link.py").is_file() and (tmp_path / "force.png").stat().st_size > 10_000
+    final = float(res.stdout.split("final F - F_d = ")[1].split()[0])
+    assert abs(final) < 1e-4
+
+
 def test_reproduce_command(tmp_path):
     """`apfc reproduce` writes figures 3-6 and prints a summary line per controller."""
     res = run("-m", "apfc.cli", "reproduce", "--out", str(tmp_path), "--duration", "6")

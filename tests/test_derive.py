@@ -49,14 +49,15 @@ def test_cli_check_reports_fix_command(tmp_path):
 
 
 def test_output_is_byte_identical_across_hash_seeds():
-    """Determinism: two fresh processes with different PYTHONHASHSEED emit the same bytes."""
+    """Determinism: two fresh processes with different PYTHONHASHSEED emit the same bytes
+    for every built-in mechanism, and those are the checked-in files."""
     code = ("import sys; from derive.codegen import render, derive; from derive.mechanisms import builtin;"
-            "sys.stdout.write(render(derive(builtin()['single_link'])))")
+            "sys.stdout.write(''.join(render(derive(m)) for m in builtin().values()))")
     a = run_py(code, {"PYTHONHASHSEED": "1"})
     b = run_py(code, {"PYTHONHASHSEED": "12345"})
     assert a.returncode == 0, a.stderr
     assert a.stdout == b.stdout
-    assert a.stdout == (GENERATED / "single_link.py").read_text()
+    assert a.stdout == "".join((GENERATED / f"{n}.py").read_text() for n in builtin())
 
 
 def test_derive_never_imports_casadi_or_apfc():

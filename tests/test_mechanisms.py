@@ -184,3 +184,40 @@ def test_known_switch_moves_into_phi(tmp_path):
     gamma = {n: 10.0 for n in model.theta_names}
     r = Simulator(model, Adaptive(gamma=gamma)).run(10.0)
     assert np.all(np.isfinite(r.F)) and len(r.events) >= 1
+
+
+@pytest.fixture(scope="module")
+def loops():
+    from apfc.closed_loop import build
+
+    return {n: build(load(n), Adaptive()) for n in builtin_models()}
+
+
+@pytest.mark.parametrize("name", sorted(HAND))
+def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
+    """The assembled adaptive closed loop at random states: its torque is
+    Phi(F) theta_hat + J (F_d + K_i int F~) with Phi from lambdify of the derivation and J
+    by hand, and its (q'', F) satisfy the hand-written robot and passive equations under
+    that torque: controller, algebraic loop and plant agree with the hand forms."""
+    from derive.mechanism import F as F_s, q as q_s, qdot as qd_s
+
+    lp, model, d = loops[name], load(name), derivations[name]
+    mech = d.mechanism
+    syms = [q_s, qd_s, F_s, *mech.parameters, *mech.switch_symbols]
+    lam_phi = sp.lambdify(syms, list(d.regressor.Phi), "numpy")
+    rng = np.random.default_rng(3)
+    p = model.defaults
+    pv = np.array([p[n] for n in model.parameters])
+    for _ in range(50):
+        q, qd, z = rng.uniform(-0.8, 0.8), rng.uniform(-1, 1), rng.uniform(-0.01, 0.01)
+        th = rng.uniform(-1, 1, len(model.theta_names))
+        s = [float(rng.integers(0, 2))] * len(model.switches)
+        X = np.concatenate([[q, qd, z], th])
+        P = np.concatenate([pv, s, [2.0]])
+        out = dict(zip(lp.outputs.name_out(), lp.outputs(0.0, X, P)))
+        F, tau, qdd = float(out["F"]), float(out["tau"]), float(out["rhs"][1])
+        J, H, C, G, Hp, Cp, Gp = HAND[name](q, qd, p, s[0] if s else 0.0)
+        phi = np.array(lam_phi(q, qd, F, *pv, *s), float)
+        assert abs(tau - (phi @ th + J * (2.0 + 800.0 * z))) <= 1e-9 * max(1.0, abs(tau))
+        assert abs(H * qdd + C + G + J * F - tau) <= 1e-9 * max(1.0, abs(tau), abs(H * qdd))
+        assert abs(Hp * qdd + Cp + Gp - F) <= 1e-9 * max(1.0, abs(F), abs(Hp * qdd))
