@@ -46,6 +46,13 @@ def suspect_intervals(g, r, h, mode):
     The interpolant's extremes inside an interval are at its ends or at the roots of its
     derivative, so checking those points is exact (an end on the other side counts).
     """
+    side = mode[:, None] > 0.5
+    hit = np.any(((g[:, :-1] > 0) != side) | ((g[:, 1:] > 0) != side), axis=0)
+    # The g-part of the interpolant stays between g0 and g1 and the rate part is at most
+    # (4/27) h (|r0| + |r1|): intervals farther than that from the guard cannot cross.
+    near = np.minimum(np.abs(g[:, :-1]), np.abs(g[:, 1:])) <= (4 / 27) * h * (np.abs(r[:, :-1]) + np.abs(r[:, 1:]))
+    if not np.any(near):
+        return hit
     a, b, c, d = _cubic(g[:, :-1], g[:, 1:], r[:, :-1], r[:, 1:], h)
     # p'(u) = 3a u^2 + 2b u + c
     A, B, C = 3 * a, 2 * b, c
@@ -54,8 +61,6 @@ def suspect_intervals(g, r, h, mode):
     with np.errstate(divide="ignore", invalid="ignore"):
         u1 = np.where(A != 0, (-B - sq) / (2 * A), np.where(B != 0, -C / B, -1.0))
         u2 = np.where(A != 0, (-B + sq) / (2 * A), -1.0)
-    side = mode[:, None] > 0.5
-    hit = np.any(((g[:, :-1] > 0) != side) | ((g[:, 1:] > 0) != side), axis=0)
     for u in (u1, u2):
         inside = (disc >= 0) & (u > 0) & (u < 1)
         p = ((a * u + b) * u + c) * u + d

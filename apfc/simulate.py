@@ -115,8 +115,16 @@ class Simulator:
         self._nsing = out["singularity"].numel()
         # One small function for the scan: [guard; guard rate; singularity ratios; rhs].
         guard_acc = ca.jtimes(out["guard_rate"], lp.X, lp.rhs)
-        self._scanf = ca.Function("scan", [lp.t, lp.X, lp.P], [ca.vertcat(
-            out["guard"], out["guard_rate"], out["singularity"], lp.rhs, guard_acc)])
+        args = [lp.t, lp.X, lp.P]
+        # The scan of a chunk needs guards, rates and singularity ratios; a refinement also
+        # the rhs (for the Hermite state), a chunk start the guard acceleration.
+        self._scanf = {
+            False: ca.Function("scan", args, [ca.vertcat(out["guard"], out["guard_rate"], out["singularity"])]),
+            True: ca.Function("scan_full", args, [ca.vertcat(
+                out["guard"], out["guard_rate"], out["singularity"], lp.rhs, guard_acc)]),
+        }
+        self._result_names = ["x", "F", "tau", "V", "theta_star"]
+        self._resultf = ca.Function("result", args, [out[k] for k in self._result_names])
         self.stats: dict = {}
 
     # -- integration --------------------------------------------------------------------
@@ -136,16 +144,19 @@ class Simulator:
             self.stats["cvodes_steps"] += int(f.stats().get("nsteps", 0))
         return out.full().T.reshape(n, -1)
 
-    def _scan_data(self, ts, Xs, P):
-        """Guard values, rates, singularity ratios and rhs at points (columns)."""
+    def _scan_data(self, ts, Xs, P, full=False):
+        """Guard values, rates and singularity ratios at points (columns); with ``full``
+        also the rhs and the guard accelerations (else None)."""
         n = len(ts)
-        key = ("scan", n)
+        key = ("scan", full, n)
         if key not in self._cache:
-            self._cache[key] = self._scanf.map(n)
+            self._cache[key] = self._scanf[full].map(n)
         Y = self._cache[key](ts, np.asarray(Xs).T, P).full()
         ns, nsg = self.ns, self._nsing
-        nx = self.loop.nx
-        return Y[:ns], Y[ns:2 * ns], Y[2 * ns:2 * ns + nsg], Y[2 * ns + nsg:2 * ns + nsg + nx], Y[-ns:]
+        g, r, sing = Y[:ns], Y[ns:2 * ns], Y[2 * ns:2 * ns + nsg]
+        if not full:
+            return g, r, sing, None, None
+        return g, r, sing, Y[2 * ns + nsg:2 * ns + nsg + self.loop.nx], Y[Y.shape[0] - ns:]
 
     # -- checks and diagnosis ---------------------------------------------------------
     def _state_text(self, X) -> str:
@@ -217,7 +228,7 @@ class Simulator:
         Xs = self._integrate(X_a, P, t_a, h, SUBGRID)
         ts = t_a + h * np.arange(SUBGRID + 1) / SUBGRID
         Xall = np.vstack([X_a, Xs])
-        g, r, _, f, _ = self._scan_data(ts, Xall, P)
+        g, r, _, f, _ = self._scan_data(ts, Xall, P, full=True)
         hs = h / SUBGRID
         suspect = ev.suspect_intervals(g, r, np.full(SUBGRID, hs), mode)
         for i in range(SUBGRID):
@@ -296,7 +307,7 @@ class Simulator:
         next_report = 0.1
         try:
             self._check(0.0, X, P)
-            g0, r0, _, _, a0 = self._scan_data([t], [X], P)
+            g0, r0, _, _, a0 = self._scan_data([t], [X], P, full=True)
             while k < len(grid):
                 if progress and t >= next_report * T:
                     print(f"  t = {t:7.3f} s ({100 * t / T:3.0f} %), {len(events)} events", file=sys.stderr)
@@ -319,10 +330,10 @@ class Simulator:
                     # guard is crossed before the failure, that is an event, not an error.
                     t, X, mode, P = self._past_failure(exc, t, X, targets[0] - t, p, F_d, mode, rows, events)
                     limit = SLOW_START
-                    g0, r0, _, _, a0 = self._scan_data([t], [X], P)
+                    g0, r0, _, _, a0 = self._scan_data([t], [X], P, full=True)
                     continue
                 ts = np.concatenate([[t], targets])
-                g, r, sing, _, acc = self._scan_data(ts, np.vstack([X, Xs]), P)
+                g, r, sing, _, _ = self._scan_data(ts, np.vstack([X, Xs]), P)
                 bad = ~np.all(np.isfinite(Xs), axis=1) | np.any(~(sing[:, 1:] > SINGULAR), axis=0)
                 changed = np.any(ev.on_new_side(g[:, 1:], mode[:, None]), axis=0)
                 suspect = ev.suspect_intervals(g, r, np.diff(ts), mode)
@@ -331,14 +342,17 @@ class Simulator:
                 rows.add(targets[:first], Xs[:first], mode, output[k:k + first])
                 if first:
                     t, X, k = targets[first - 1], Xs[first - 1], k + first
-                    g0, r0, a0 = g[:, first:first + 1], r[:, first:first + 1], acc[:, first:first + 1]
                 if first == n:
+                    # the guard acceleration at the new start, by a difference of rates
+                    # (it only sizes the next chunk)
+                    g0, r0 = g[:, -1:], r[:, -1:]
+                    a0 = (r[:, -1:] - r[:, -2:-1]) / (ts[-1] - ts[-2])
                     continue
                 try:
                     found = self._refine(t, X, targets[first] - t, P, mode)
                 except RuntimeError as exc:
                     t, X, mode, P = self._past_failure(exc, t, X, targets[first] - t, p, F_d, mode, rows, events)
-                    g0, r0, _, _, a0 = self._scan_data([t], [X], P)
+                    g0, r0, _, _, a0 = self._scan_data([t], [X], P, full=True)
                     continue
                 if found[0] == "event":
                     t, X, mode, P = self._switch(found, p, F_d, mode, rows, events)
@@ -348,7 +362,7 @@ class Simulator:
                     self._check(t, X, P)
                     rows.add([t], [X], mode, output[k:k + 1])
                     k += 1
-                g0, r0, _, _, a0 = self._scan_data([t], [X], P)
+                g0, r0, _, _, a0 = self._scan_data([t], [X], P, full=True)
         except SimulationError as err:
             err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
             raise
@@ -385,11 +399,10 @@ class Simulator:
         t, X, S = rows.arrays()
         n = len(t)
         P = np.column_stack([np.tile(p, (n, 1)), S, np.full(n, F_d)])
-        key = ("outputs", n)
+        key = ("result", n)
         if key not in self._cache:
-            self._cache[key] = self.loop.outputs.map(n)
-        f = self._cache[key]
-        o = {name: v.full() for name, v in zip(self.loop.outputs.name_out(), f(t, X.T, P.T))}
+            self._cache[key] = self._resultf.map(n)
+        o = {name: v.full() for name, v in zip(self._result_names, self._cache[key](t, X.T, P.T))}
         V = o["V"].ravel()
         stats = dict(self.stats)
         stats.update(wall_time=time.perf_counter() - start, events=len(events),
