@@ -12,6 +12,7 @@ Run: ``apfc bench`` (needs the ``bench`` extra: ``pip install -e .[bench]``).
 
 from __future__ import annotations
 
+import importlib.util
 import statistics
 import time
 
@@ -92,15 +93,13 @@ def _median_time(fn, runs):
 
 
 def main(runs: int = 5, duration: float = 40.0) -> int:
-    try:
-        import scipy  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("scipy") is None:
         print("apfc bench needs scipy for its baseline: pip install -e '.[bench]'")
         return 2
     print(f"adaptive run, {duration:g} s, rtol={RTOL:g}, atol={ATOL:g}, dt={DT:g}; medians of {runs} runs")
     start = time.perf_counter()
     sim = Simulator("single_link", "adaptive", rtol=RTOL, atol=ATOL, dt=DT)
-    first = sim.run(duration)
+    sim.run(duration)
     first_time = time.perf_counter() - start
     t_apfc, _, res = _median_time(lambda: sim.run(duration), runs)
     t_base, _, (tb, Xb, ev_b) = _median_time(lambda: scipy_adaptive(duration), runs)

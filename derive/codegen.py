@@ -9,7 +9,6 @@ only line the freshness check ignores).
 from __future__ import annotations
 
 import difflib
-import hashlib
 import importlib.metadata
 import tempfile
 from dataclasses import dataclass
@@ -17,8 +16,8 @@ from pathlib import Path
 
 import sympy as sp
 
-from derive.joint_space import Plant, joint_space, plant, tau0, tau_F
-from derive.mechanism import JDOT_SYM, J_SYM, F, Mechanism, q, qdot, x
+from derive.joint_space import Plant, joint_space, plant
+from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, q, qdot, x
 from derive.printer import casadi_code
 from derive.regressor import Regressor, extract, opaque
 

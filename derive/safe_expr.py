@@ -12,7 +12,6 @@ on the text.
 from __future__ import annotations
 
 import ast
-import math
 
 import sympy as sp
 

@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 from derive.codegen import GENERATED, check, render, derive as derive_mech
-from derive.mechanism import Mechanism, Switch, q, x, xdot
+from derive.mechanism import Mechanism, q, x
 from derive.mechanisms import builtin
 from derive.regressor import NotLinearInParameters
 

@@ -8,7 +8,6 @@ derive step's expressions, and numpy versions of the hand forms.
 """
 
 import numpy as np
-import pytest
 import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
