@@ -30,10 +30,24 @@ def _simulate(args) -> int:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
     csv, events = result.to_csv(args.out)
+    if args.plot:
+        _plots(result, Path(args.out))
     s = result.summary()
     print(f"{args.controller}: {len(result.t)} rows, {s['contacts']} contacts, final F - F_d = "
           f"{-s['final_force_error']:.3g}; wrote {csv} and {events}")
     return 0
+
+
+def _plots(result, csv: Path) -> None:
+    from apfc import plot
+
+    name = f"{result.model}, {result.controller} control"
+    figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
+            "angle": plot.angle_figure(result, f"{name}: angular position q")}
+    if result.theta_hat is not None:
+        figs["parameters"] = plot.parameters_figure(result, f"{name}: parameter estimates")
+    for kind, fig in figs.items():
+        print(f"wrote {plot.save(fig, csv.with_name(f'{csv.stem}.{kind}.png'))}")
 
 
 def _reproduce(args) -> int:
@@ -65,6 +79,8 @@ def main(argv=None) -> int:
     sim.add_argument("--atol", type=float, default=1e-10, help="CVODES absolute tolerance (default 1e-10)")
     sim.add_argument("--out", required=True, help="CSV path; events go to <stem>.events.csv")
     sim.add_argument("--progress", action="store_true", help="print progress to stderr")
+    sim.add_argument("--plot", action="store_true",
+                     help="also draw <stem>.force.png, <stem>.angle.png (and .parameters.png)")
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")

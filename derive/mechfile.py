@@ -52,7 +52,7 @@ import sympy as sp
 from derive.mechanism import Mechanism, Switch, q, qdot, x, xdot
 from derive.safe_expr import ExpressionError, parse
 
-MAX_FILE = 1_000_000  # bytes
+MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 
 
 class MechanismFileError(ValueError):

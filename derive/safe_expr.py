@@ -50,7 +50,8 @@ def parse(text, symbols: dict[str, sp.Symbol], where: str, comparison: bool = Fa
     if not isinstance(text, str):
         raise ExpressionError(f"{where}: expected an expression string, got {type(text).__name__}")
     if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"{where}: expression is {len(text)} characters long (limit {MAX_LENGTH})")
+        raise ExpressionError(f"{where}: column {MAX_LENGTH + 1}: expression is {len(text)} characters "
+                              f"long (limit {MAX_LENGTH})")
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as err:

@@ -57,10 +57,13 @@ def test_payloads_are_refused_and_never_run(tmp_path, payload, fragment):
     assert not canary.exists()
 
 
-def test_file_too_large(tmp_path):
-    """A 10 MB expression (hence file) is refused before it is parsed."""
+def test_huge_expression_and_file(tmp_path):
+    """A 10 MB expression is refused by field and position before the expression parser
+    sees it; a file over 16 MB is refused before TOML parsing."""
     path = tmp_path / "big.toml"
     path.write_text(PAPER.replace('C = "b*delta*xdot"', 'C = "' + "x+" * 5_000_000 + 'x"'))
+    one_line_error(path, "passive.C", "column 10001", "10000001 characters")
+    path.write_text(PAPER + "#" * 17_000_000)
     one_line_error(path, "bytes")
 
 
@@ -159,10 +162,12 @@ def test_derive_a_file_then_simulate_it(tmp_path):
                           "--check"], capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--model", str(gen), "--controller",
-                          "adaptive", "--duration", "3", "--out", str(tmp_path / "run.csv")],
+                          "adaptive", "--duration", "3", "--out", str(tmp_path / "run.csv"), "--plot"],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "run.events.csv").read_text().startswith("t,kind")
+    for kind in ("force", "angle", "parameters"):
+        assert (tmp_path / f"run.{kind}.png").stat().st_size > 10_000
 
 
 def test_derive_cli_bad_file_is_one_line(tmp_path):
