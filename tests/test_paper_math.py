@@ -147,3 +147,15 @@ def test_pi_fails(pi_run):
     assert np.max(np.abs(r.F_err[late])) > 100.0
     assert np.max(np.abs(r.q)) > 2 * math.pi
     assert r.settling_time() is None
+
+
+def test_simulator_is_reusable_and_repeatable(adaptive_run):
+    """A Simulator built once gives the same result on every run and after runs with
+    other parameters (what sweeps and Monte Carlo studies rely on)."""
+    sim = Simulator("single_link", "adaptive")
+    a = sim.run(40.0)
+    other = sim.run(5.0, params={"k": 1500.0, "m": 4.0})
+    b = sim.run(40.0)
+    assert other.t[-1] == 5.0 and len(other.events) >= 1
+    assert np.array_equal(a.F, b.F) and np.array_equal(a.theta_hat, b.theta_hat)
+    assert [e.t for e in a.events] == [e.t for e in b.events] == [e.t for e in adaptive_run.events]
