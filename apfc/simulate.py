@@ -358,7 +358,7 @@ class Simulator:
                     t, X, mode, P = self._switch(found, p, F_d, mode, rows, events)
                     limit = SLOW_START
                 else:  # a false alarm of the Hermite check: take the re-integrated point
-                    _, t, X = found
+                    t, X = targets[first], found[2]  # (exactly on the grid)
                     self._check(t, X, P)
                     rows.add([t], [X], mode, output[k:k + 1])
                     k += 1
