@@ -33,7 +33,7 @@ def _simulate(args) -> int:
     if args.plot:
         _plots(result, Path(args.out))
     s = result.summary()
-    print(f"{args.controller}: {len(result.t)} rows, {s['contacts']} contacts, final F - F_d = "
+    print(f"{args.controller}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
           f"{-s['final_force_error']:.3g}; wrote {csv} and {events}")
     return 0
 
