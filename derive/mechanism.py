@@ -114,7 +114,7 @@ class Mechanism:
         params = set(self.parameters)
         for sym in self.parameters + self.switch_symbols:
             if str(sym) in RESERVED or not str(sym).isidentifier():
-                raise ValueError(f"{self.name}: the name {str(sym)!r} is reserved or not an identifier")
+                raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an identifier")
         if len(params) != len(self.parameters):
             raise ValueError(f"{self.name}: a parameter is declared twice")
         allowed = {
@@ -139,7 +139,7 @@ class Mechanism:
         unknown_in_x = self.x_of_q.free_symbols - {q} - set(self.known)
         if unknown_in_x:
             names = ", ".join(sorted(str(s) for s in unknown_in_x))
-            raise ValueError(f"{self.name}: field x_of_q uses {names}, which the controller does not "
+            raise ValueError(f"{self.name}: field x_of_q: uses {names}, which the controller does not "
                              "know; the adaptive law needs J = dx/dq")
         if sp.diff(self.x_of_q, q) == 0:
-            raise ValueError(f"{self.name}: J = dx/dq is identically zero")
+            raise ValueError(f"{self.name}: field x_of_q: J = dx/dq is identically zero")

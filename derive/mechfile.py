@@ -52,6 +52,9 @@ import sympy as sp
 from derive.mechanism import Mechanism, Switch, q, qdot, x, xdot
 from derive.safe_expr import ExpressionError, parse
 
+# Mechanism attributes and the file fields they come from, for error messages.
+FIELDS = {"x_of_q": "kinematics.x", "Hp_star": "passive.H", "Cp_star": "passive.C",
+          "Gp_star": "passive.G", "H": "robot.H", "C": "robot.C", "G": "robot.G"}
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 
 
@@ -200,7 +203,10 @@ class _Reader:
         try:
             mech.validate()
         except ValueError as err:
-            raise MechanismFileError(f"{self.where}: {err}") from None
+            msg = str(err).split(": ", 1)[1]  # drop the mechanism name; name the file's field
+            for attr, fld in FIELDS.items():
+                msg = msg.replace(f"field {attr}:", f"{fld}:").replace(f"field {attr} ", f"{fld}: ")
+            raise MechanismFileError(f"{self.where}: {msg}") from None
         self.check_numbers(mech)
         return mech
 

@@ -71,7 +71,7 @@ def test_huge_expression_and_file(tmp_path):
     ('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r) + zeta*x"', ["passive.G", "'zeta' is not a declared symbol"]),
     ('x = "r*sin(q)"\n', '', ["kinematics.x", "missing field"]),
     ('[robot]\nH = "d"', '[robot]\nHH = "d"', ["robot.H", "missing field"]),
-    ('x = "r*sin(q)"', 'x = "r"', ["J = dx/dq is identically zero"]),
+    ('x = "r*sin(q)"', 'x = "r"', ["kinematics.x: J = dx/dq is identically zero"]),
     ('q_range = [-1.5, 1.5]', 'q_range = [0.0, 2.0]', ["kinematics.x", "not monotonic", "changes sign"]),
     ('q_range = [-1.5, 1.5]', 'q_range = [-1.5, 1.5707963267948966]', ["kinematics.x", "vanishes"]),
     ('x = "r*sin(q)"', 'x = "r*q**3"', ["kinematics.x", "vanishes"]),
@@ -79,7 +79,7 @@ def test_huge_expression_and_file(tmp_path):
     ('[passive]\nH = "m"', '[passive]\nH = "-m"', ["passive.H", "inertia must be positive"]),
     ('guard = "x > L_r - L_m"', 'guard = "x - L_r + L_m"', ["switch[0].guard", "must be one comparison"]),
     ('guard = "x > L_r - L_m"', 'guard = "x == L_r"', ["switch[0].guard"]),
-    ('x = "r*sin(q)"', 'x = "L_r*sin(q)"', ["x_of_q uses L_r", "does not know"]),
+    ('x = "r*sin(q)"', 'x = "L_r*sin(q)"', ["kinematics.x: uses L_r", "does not know"]),
     ('d = 20.0\n', '', ["defaults.d", "missing field"]),
     ('"d/m" = 10.0', '"d/mass" = 10.0', []),  # caught at derive time, see below
 ])
