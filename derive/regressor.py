@@ -24,6 +24,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, replace
 
+import numpy as np
 import sympy as sp
 
 from derive.joint_space import JointSpace
@@ -165,8 +166,6 @@ def _merge_dependent(mech, merged, back):
     rationalised and the combination then proved symbolically; theta_i of the earlier
     columns absorb c_i theta_j. Refuses a dependency it cannot prove.
     """
-    import numpy as np
-
     if len(merged) < 2:
         return merged
     _, rows = _column_values(mech, [c.xreplace(back) for c, _ in merged])
