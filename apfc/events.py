@@ -9,6 +9,8 @@ the crossing time and state inside a short interval without integrating again.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _U = np.linspace(0.0, 1.0, 65)
@@ -84,3 +86,16 @@ def first_crossing(g0, g1, r0, r1, h, mode):
     roots = np.roots(_cubic(g0, g1, r0, r1, h))
     inside = [z.real for z in roots if abs(z.imag) <= 1e-9 and lo - 1e-9 <= z.real <= hi]
     return min(inside) if inside else hi
+
+
+def first_positive_root(a, b, c):
+    """Smallest tau > 0 with a tau^2 + b tau + c = 0, or None."""
+    if a == 0:
+        return -c / b if b and -c / b > 0 else None
+    disc = b * b - 4 * a * c
+    if disc < 0:
+        return None
+    sq = math.sqrt(disc)
+    q = -0.5 * (b + math.copysign(sq, b))  # stable quadratic formula
+    roots = [z for z in ((q / a), (c / q if q else -b / a)) if z > 0]
+    return min(roots) if roots else None

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Event", "Result"]
+__all__ = ["Event", "Result", "Rows"]
 
 
 @dataclass(frozen=True)
@@ -119,3 +119,20 @@ class Result:
             "contacts": sum(e.kind == "contact" for e in self.events),
             "releases": sum(e.kind == "release" for e in self.events),
         }
+
+
+class Rows:
+    """Output rows collected during a run, as blocks of arrays."""
+
+    def __init__(self, t, X, mode):
+        self.t, self.X, self.s = [np.array([t])], [np.asarray(X)[None, :]], [mode[None, :].copy()]
+
+    def add(self, ts, Xs, mode, keep=None):
+        ts, Xs = np.asarray(ts, float), np.asarray(Xs)
+        if keep is not None:
+            ts, Xs = ts[keep], Xs[keep]
+        if len(ts):
+            self.t.append(ts); self.X.append(Xs); self.s.append(np.tile(mode, (len(ts), 1)))
+
+    def arrays(self):
+        return np.concatenate(self.t), np.vstack(self.X), np.vstack(self.s)

@@ -36,7 +36,7 @@ from apfc import events as ev
 from apfc.closed_loop import build
 from apfc.controllers import Controller, make
 from apfc.model import Model, load
-from apfc.result import Event, Result
+from apfc.result import Event, Result, Rows
 
 __all__ = ["Simulator", "SimulationError", "simulate"]
 
@@ -213,7 +213,7 @@ class Simulator:
         """
         n = limit
         for gj, rj, aj in zip(g, r, a):
-            tau = _first_positive_root(0.5 * aj, rj, gj)
+            tau = ev.first_positive_root(0.5 * aj, rj, gj)
             if tau is not None:
                 n = min(n, int(min(tau / h_scan, 1e9)) + 2)
         return max(v for v in LADDER if v <= max(1, n))
@@ -297,7 +297,7 @@ class Simulator:
         P0 = np.concatenate([p, np.zeros(self.ns), [F_d]])
         mode = (self._scan_data([0.0], [X], P0)[0][:, 0] > 0).astype(float)
         P = np.concatenate([p, mode, [F_d]])
-        rows = _Rows(0.0, X, mode)
+        rows = Rows(0.0, X, mode)
         events: list[Event] = []
         t, k = 0.0, 0  # k: number of scan-grid points passed
         # Chunk length cap: doubled after each successful chunk, reset to SLOW_START after
@@ -415,36 +415,6 @@ class Simulator:
             theta_hat=X[:, 3:] if X.shape[1] > 3 else None, theta_star=o["theta_star"].T,
             theta_names=self.model.theta_names, theta_ids=self.model.theta_ids,
             events=events, stats=stats, status=status, message=message)
-
-
-def _first_positive_root(a, b, c):
-    """Smallest tau > 0 with a tau^2 + b tau + c = 0, or None."""
-    if a == 0:
-        return -c / b if b and -c / b > 0 else None
-    disc = b * b - 4 * a * c
-    if disc < 0:
-        return None
-    sq = math.sqrt(disc)
-    q = -0.5 * (b + math.copysign(sq, b))  # stable quadratic formula
-    roots = [z for z in ((q / a), (c / q if q else -b / a)) if z > 0]
-    return min(roots) if roots else None
-
-
-class _Rows:
-    """Output rows collected during a run, as blocks of arrays."""
-
-    def __init__(self, t, X, mode):
-        self.t, self.X, self.s = [np.array([t])], [np.asarray(X)[None, :]], [mode[None, :].copy()]
-
-    def add(self, ts, Xs, mode, keep=None):
-        ts, Xs = np.asarray(ts, float), np.asarray(Xs)
-        if keep is not None:
-            ts, Xs = ts[keep], Xs[keep]
-        if len(ts):
-            self.t.append(ts); self.X.append(Xs); self.s.append(np.tile(mode, (len(ts), 1)))
-
-    def arrays(self):
-        return np.concatenate(self.t), np.vstack(self.X), np.vstack(self.s)
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,
