@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from derive.codegen import GENERATED, check, render, derive as derive_mech
+from derive.codegen import GENERATED, _strip_versions, check, render, derive as derive_mech
 from derive.mechanism import Mechanism, q, x
 from derive.mechanisms import builtin
 from derive.regressor import NotLinearInParameters
@@ -57,7 +57,9 @@ def test_output_is_byte_identical_across_hash_seeds():
     b = run_py(code, {"PYTHONHASHSEED": "12345"})
     assert a.returncode == 0, a.stderr
     assert a.stdout == b.stdout
-    assert a.stdout == "".join((GENERATED / f"{n}.py").read_text() for n in builtin())
+    checked_in = "".join((GENERATED / f"{n}.py").read_text() for n in builtin())
+    # the versions line records this machine's SymPy/CasADi and is informational
+    assert _strip_versions(a.stdout) == _strip_versions(checked_in)
 
 
 def test_derive_never_imports_casadi_or_apfc():
