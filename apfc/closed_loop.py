@@ -39,10 +39,6 @@ class ClosedLoop:
     def nx(self) -> int:
         return self.X.numel()
 
-    @property
-    def np(self) -> int:
-        return self.P.numel()
-
 
 def build(model: Model, controller: Controller) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``."""
