@@ -75,8 +75,8 @@ def main(argv=None) -> int:
     sim.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
     sim.add_argument("--q0", type=float, default=0.0, help="initial joint angle, rad (default 0)")
     sim.add_argument("--dt", type=float, default=0.01, help="output interval, s (default 0.01)")
-    sim.add_argument("--rtol", type=float, default=1e-8, help="CVODES relative tolerance (default 1e-8)")
-    sim.add_argument("--atol", type=float, default=1e-10, help="CVODES absolute tolerance (default 1e-10)")
+    sim.add_argument("--rtol", type=float, default=1e-10, help="CVODES relative tolerance (default 1e-10)")
+    sim.add_argument("--atol", type=float, default=1e-11, help="CVODES absolute tolerance (default 1e-11)")
     sim.add_argument("--out", required=True, help="CSV path; events go to <stem>.events.csv")
     sim.add_argument("--progress", action="store_true", help="print progress to stderr")
     sim.add_argument("--plot", action="store_true",

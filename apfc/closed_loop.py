@@ -31,6 +31,7 @@ class ClosedLoop:
     t: ca.SX
     X: ca.SX
     P: ca.SX
+    S: ca.SX        # the contact switches, a part of P
     rhs: ca.SX
     ode: ca.Function
     outputs: ca.Function
@@ -81,4 +82,4 @@ def build(model: Model, controller: Controller) -> ClosedLoop:
     ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _, _ in sing],
-                      t, X, P, rhs, ode, outputs)
+                      t, X, P, s, rhs, ode, outputs)

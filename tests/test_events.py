@@ -1,37 +1,160 @@
-"""The Hermite tools that locate crossings between solver outputs."""
+"""Contact events: none missed, located to the solver's accuracy, independent of every grid.
+
+The reference is exact: under the non-adaptive law F = F_d, so the passive mass bounces on
+its spring-damper with a closed-form solution (``exact_events.py``, no ODE solver). The
+mechanisms are derived from a template file into a temporary folder, as a user would.
+"""
+
+import math
 
 import numpy as np
+import pytest
 
-from apfc import events as ev
+from apfc import Simulator
+from exact_events import bounce_events
+
+TEMPLATE = """
+[mechanism]
+name = "{name}"
+description = "A {joint} robot pressing a mass onto a linear spring-damper wall at x = L."
+
+[parameters]
+known = ["r", "L"]
+unknown = ["d", "b_r", "m", "k", "b"]
+
+[robot]
+H = "d"
+C = "b_r*qdot"
+G = "0"
+
+[kinematics]
+x = "{x}"
+q_range = [-1.2, 1.2]
+
+[passive]
+H = "m"
+C = "delta*b*xdot"
+G = "delta*k*(x - L)"
+
+[[switch]]
+name = "delta"
+guard = "x > L"
+
+[defaults]
+r = 1.0
+L = 0.5
+d = 2.0
+b_r = 0.5
+m = 1.0
+k = 1000.0
+b = 1.0
+"""
+JOINTS = {"revolute": "r*sin(q)", "prismatic": "r*q"}
+F_D, L = 2.0, 0.5
 
 
-def test_suspect_is_exact_superset_of_dense_sampling():
-    """The analytic check (ends and derivative roots of the cubic) flags every interval
-    whose interpolant a 2001-point sampling finds on the other side: it cannot miss a
-    crossing-and-return that sampling would see."""
-    rng = np.random.default_rng(0)
-    u = np.linspace(0, 1, 2001)[:, None, None]
-    for _ in range(2000):
-        g, r = rng.normal(size=(1, 6)), 3 * rng.normal(size=(1, 6))
-        h, mode = np.full(5, 0.7), np.array([float(rng.integers(0, 2))])
-        analytic = ev.suspect_intervals(g, r, h, mode)
-        p = ev.hermite(u, g[:, :-1], g[:, 1:], r[:, :-1], r[:, 1:], h)
-        dense = np.any(ev.on_new_side(p, mode[:, None]), axis=(0, 1))
-        assert np.all(analytic[dense])
+@pytest.fixture(scope="module")
+def family(tmp_path_factory):
+    """The template derived for a revolute and a prismatic joint: {joint: module path}."""
+    from derive.codegen import write
+    from derive.mechfile import load
+
+    folder = tmp_path_factory.mktemp("family")
+    mechs = []
+    for joint, x in JOINTS.items():
+        path = folder / f"{joint}.toml"
+        path.write_text(TEMPLATE.format(name=f"wall_{joint}", joint=joint, x=x))
+        mechs.append(load(path))
+    write(mechs, folder)
+    return {joint: folder / f"wall_{joint}.py" for joint in JOINTS}
 
 
-def test_crossing_and_return_is_suspected():
-    """g = -1 at both ends but rising then falling through 0 inside: suspected; the
-    same ends with rates that keep it below 0 are not."""
-    g = np.array([[-0.1, -0.1]])
-    assert ev.suspect_intervals(g, np.array([[2.0, -2.0]]), np.array([1.0]), np.array([0.0]))[0]
-    assert not ev.suspect_intervals(g, np.array([[0.0, 0.0]]), np.array([1.0]), np.array([0.0]))[0]
+def member(contact, zeta):
+    """Parameters for contacts of about ``contact`` seconds (pi sqrt(m/k)) with damping
+    ratio zeta; lighter masses for shorter contacts keep the penetration resolvable."""
+    m = min(1.0, 100 * contact)
+    k = m * (math.pi / contact) ** 2
+    return {"m": m, "k": k, "b": 2 * zeta * math.sqrt(k * m)}
 
 
-def test_first_crossing_of_a_cubic_is_its_root():
-    """For g(t) = t^3 - 0.125 on [0, 1] the Hermite interpolant is exact; the crossing
-    is at u = 0.5 to round-off."""
-    g0, g1, r0, r1 = -0.125, 0.875, 0.0, 3.0
-    u = ev.first_crossing(g0, g1, r0, r1, 1.0, 0.0)
-    assert abs(u - 0.5) < 1e-12
-    assert ev.first_crossing(-1.0, -1.0, 0.0, 0.0, 1.0, 0.0) is None
+def exact(p, events=20):
+    """The first ``events`` exact events of the member from rest at x = 0, and a horizon
+    ending mid-phase after them (bounces below 1e-6 m, which the solver cannot resolve,
+    end the list early)."""
+    ex, end = bounce_events(p["m"], p["k"], p["b"], F_D, L, 0.0, 12.0, resolvable=1e-6)
+    if len(ex) > events:
+        end, ex = 0.5 * (ex[events - 1][0] + ex[events][0]), ex[:events]
+    return ex, end
+
+
+@pytest.mark.parametrize("joint", sorted(JOINTS))
+@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
+@pytest.mark.parametrize("contact", [0.3, 3e-2, 3e-3, 3e-4, 3e-5, 1e-5])
+def test_events_match_the_closed_form_at_default_settings(family, joint, zeta, contact):
+    """Every contact and release of the exact solution, in order, times to 1e-6 s, at the
+    default settings (rtol 1e-10, dt 0.01 s: a 1e-5 s contact lies inside one output
+    interval), for contacts from 0.3 s down to 1e-5 s, undamped and damped."""
+    p = member(contact, zeta)
+    ex, end = exact(p)
+    r = Simulator(family[joint], "nonadaptive").run(end, params=p)
+    assert [e.kind for e in r.events] == [kind for _, kind in ex]
+    assert len(ex) >= 3
+    err = max(abs(e.t - t) for e, (t, _) in zip(r.events, ex))
+    assert err < 1e-6, err
+
+
+def test_the_family_spans_the_stated_contact_durations():
+    """The members really have the contact durations the test names (to 20 %): the
+    exact contact phases of the undamped members, from 0.3 s to 1e-5 s."""
+    for contact in (0.3, 3e-2, 3e-3, 3e-4, 3e-5, 1e-5):
+        ex, _ = exact(member(contact, 0.0))
+        durations = [b[0] - a[0] for a, b in zip(ex, ex[1:]) if a[1] == "contact"]
+        assert durations and all(abs(d / contact - 1) < 0.2 for d in durations), (contact, durations)
+
+
+def test_paper_events_do_not_depend_on_output_grid_or_step_bound():
+    """The paper's adaptive run (25 events in 40 s) with the output interval dt in
+    {1, 0.1, 0.01, 0.001} s and the largest CVODES step (the longest interval between
+    guard checks) in {1, 0.1, 0.01} s: the same events, times within 1e-6 s, at rtol 1e-11.
+    With dt = 1 s a contact and its release (0.22 s apart) often share one output interval."""
+    tight = dict(rtol=1e-11, atol=1e-13)
+    ref = Simulator("single_link", "adaptive", **tight).run(40.0)
+    assert len(ref.events) == 25
+    for dt in (1.0, 0.1, 0.01, 0.001):
+        for check_step in (1.0, 0.1, 0.01):
+            r = Simulator("single_link", "adaptive", dt=dt, check_step=check_step, **tight).run(40.0)
+            assert [(e.kind, e.switch) for e in r.events] == [(e.kind, e.switch) for e in ref.events], (dt, check_step)
+            err = max(abs(a.t - b.t) for a, b in zip(r.events, ref.events))
+            assert err < 1e-6, (dt, check_step, err)
+            assert len(r.t) == 1 + round(40.0 / dt) + 2 * len(r.events)
+
+
+def test_event_rows_are_left_and_right_limits_on_the_new_side(model):
+    """At each event two rows share t: the old mode, then the new one, with one state
+    whose guard is on the new side (so the next mode does not start frozen); between
+    events the rows lie on the output grid."""
+    r = Simulator("single_link", "nonadaptive").run(6.0)
+    i = [k for k in range(1, len(r.t)) if r.t[k] == r.t[k - 1]]
+    assert len(i) == len(r.events) == 4
+    p = model.params()
+    for k, e in zip(i, r.events):
+        assert r.delta[k - 1] != r.delta[k] and r.q[k - 1] == r.q[k]
+        g = float(model.guards(r.q[k], r.qdot[k], p)[0])
+        assert (g > 0) == (e.kind == "contact")
+    grid = np.delete(r.t, i)[1:]
+    grid = grid[~np.isin(grid, [e.t for e in r.events])]
+    assert np.allclose(grid, np.round(grid / 0.01) * 0.01, atol=1e-12)
+
+
+def test_stats_report_cvodes_totals_and_time():
+    """Result.stats sums CVODES' counters over every call and times the calls: steps,
+    evaluations and calls are positive, the time inside CVODES is part of the wall time,
+    and a longer run takes more steps."""
+    short = Simulator("single_link", "adaptive").run(3.0).stats
+    long = Simulator("single_link", "adaptive").run(10.0).stats
+    for s in (short, long):
+        assert s["cvodes_calls"] >= 2 * s["events"] >= 2
+        assert s["cvodes_steps"] > 0 and s["cvodes_rhs_evals"] >= s["cvodes_steps"]
+        assert s["cvodes_jacobian_evals"] > 0 and s["cvodes_error_test_failures"] >= 0
+        assert 0 < s["cvodes_time"] < s["wall_time"]
+    assert long["cvodes_steps"] > short["cvodes_steps"]

@@ -106,18 +106,6 @@ def test_contact_located_to_1e8(dt):
     assert abs(r.events[0].t - EXACT_CONTACT) < 1e-8
 
 
-def test_events_do_not_depend_on_the_output_grid():
-    """No crossing is missed on a coarse output grid: with dt = 1 s (a bounce on the spring
-    lasts about 0.22 s, so a contact and its release often share one output interval)
-    the same events are found as with dt = 0.01 s, at the same times."""
-    tight = dict(rtol=1e-11, atol=1e-12)  # so that integration error stays below 1e-6 s
-    coarse = Simulator("single_link", "adaptive", dt=1.0, **tight).run(40.0)
-    fine = Simulator("single_link", "adaptive", dt=0.01, **tight).run(40.0)
-    assert [e.kind for e in coarse.events] == [e.kind for e in fine.events]
-    assert np.max(np.abs([a.t - b.t for a, b in zip(coarse.events, fine.events)])) < 1e-6
-    assert len(fine.events) > 10
-
-
 def test_adaptive_converges(adaptive_run):
     """The paper's claim (fig. 5/6): from q(0) = 0, |F - F_d| < 1e-3 at 40 s and q goes to
     the steady contact angle asin(L_r - L_m + F_d/k)."""

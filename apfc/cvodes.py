@@ -1,0 +1,171 @@
+"""CVODES integration of one contact mode, with the guards checked at every internal step.
+
+The switches are held (they are parameters) and CVODES integrates the closed loop X with
+one more state w:
+
+    X' = f(t, X, P),  w' = 0   while every guard is on the side of its switch and the law
+                               is regular,
+    X' = 0,           w' = 1   ("frozen") where a guard is on the other side, or the law
+                               is singular.
+
+The freezing test is part of the right-hand side, so it is evaluated at every step CVODES
+takes, and w stays exactly zero until a step ends on the other side of a guard: the guards
+are checked at every internal step, as SUNDIALS' own root finding checks them, and the
+mode's dynamics are never integrated past its guards (where they may be singular). The
+jump of the dynamics to zero is a discontinuity that CVODES' error control resolves, so
+the solver closes in on the crossing by itself and the frozen state is its own state just
+past it. w and X are advanced by the same BDF formula, so the elapsed unfrozen time
+``t_end - w`` and the frozen state are a consistent pair (to first order in the last
+step): the crossing is one Newton step back from there (see ``simulate.py``). An extra
+state costs less than a quadrature (measured: +10 % per step against +50 %).
+
+Times are mapped: the integrator's variable s runs over [0, n] and interval k (s in
+[k-1, k]) covers real time t = a_k + b_k s, with (a_k, b_k) passed as CasADi's piecewise
+constant input ``u``. One integrator per grid length n serves every duration; n is a power
+of two, and a call takes the largest one that fits (``fit``), so a grid is never padded:
+CasADi does not restart CVODES where ``u`` changes, and a padding at speed zero would be a
+discontinuity CVODES may fail on. Calls go through ``Function.buffer()``: numpy arrays in
+and out, no conversions.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Buffered", "ModeIntegrator", "SINGULAR", "MAX_POINTS"]
+
+SINGULAR = 1e-9     # |value|/scale at or below which a law is singular
+MAX_POINTS = 4096   # output times per CVODES call (longer runs take several calls)
+# CVODES counters (reset by every call's CVodeReInit) summed into the totals.
+_COUNTERS = {"nsteps": "steps", "nfevals": "rhs_evals", "netfails": "error_test_failures",
+             "nniters": "nonlinear_iterations", "nncfails": "convergence_failures"}
+
+
+class Buffered:
+    """A CasADi Function evaluated through preallocated numpy arrays (no conversions).
+
+    ``args[i]`` and ``res[i]`` are Fortran-ordered arrays of the input and output shapes;
+    fill the inputs, call, read the outputs (overwritten by the next call).
+    """
+
+    def __init__(self, f: ca.Function):
+        self.function = f
+        self.buffer, self._eval = f.buffer()
+        self.args = [np.zeros(f.size_in(i), order="F") for i in range(f.n_in())]
+        self.res = [np.zeros(f.size_out(i), order="F") for i in range(f.n_out())]
+        for i, a in enumerate(self.args):
+            self.buffer.set_arg(i, memoryview(a.reshape(-1, order="F")))
+        for i, r in enumerate(self.res):
+            self.buffer.set_res(i, memoryview(r.reshape(-1, order="F")))
+
+    def __call__(self) -> None:
+        self._eval()
+
+
+def _wrong_side(guard, switch):
+    """1 where the guard disagrees with its switch (switch 1 <=> guard > 0)."""
+    return ca.if_else(switch > 0.5, guard <= 0, guard > 0)
+
+
+class ModeIntegrator:
+    """CVODES over one contact mode of a closed loop, frozen at the first step past a guard.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    rtol, atol : float
+        CVODES tolerances.
+    max_step : float or None
+        Longest internal step, in output intervals (None: unbounded). CVODES integrates
+        in the mapped variable s, one unit per output interval: a bound of h seconds with
+        output interval dt is max_step = h / dt (stricter on the shorter first interval
+        after an event).
+    max_num_steps : int
+        CVODES step limit per output interval.
+
+    ``advance`` returns the states and the frozen time w at the requested times;
+    ``totals`` accumulates CVODES' counters and the wall time spent inside CVODES.
+    """
+
+    def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
+                 max_num_steps: int = 100000):
+        self.loop = lp = loop
+        out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
+        wrong = [_wrong_side(out["guard"][j], lp.S[j]) for j in range(lp.S.numel())]
+        regular = [out["singularity"][i] > SINGULAR for i in range(out["singularity"].numel())]
+        singular = 1 - ca.mmin(ca.vertcat(*regular))  # NaN ratios count as singular
+        frozen = ca.mmax(ca.vertcat(*wrong, singular))
+        s, u = ca.SX.sym("s"), ca.SX.sym("u", 2)
+        t = u[0] + u[1] * s
+        ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen)
+        self._dae = {"x": ca.vertcat(lp.X, ca.SX.sym("w")), "p": lp.P, "u": u, "t": s,
+                     "ode": u[1] * ca.substitute(ode, lp.t, t)}
+        self._opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
+                      "disable_internal_warnings": True, "show_eval_warnings": False}
+        if max_step is not None:
+            self._opts["max_step_size"] = float(max_step)
+        self._cache: dict[int, Buffered] = {}
+        self._jac_calls: dict[int, int] = {}
+        self.reset_totals()
+
+    def reset_totals(self) -> None:
+        """Zero the accumulated CVODES statistics."""
+        self.totals = {"calls": 0, **{v: 0 for v in _COUNTERS.values()}, "jacobian_evals": 0, "time": 0.0}
+
+    def _integrator(self, n: int) -> Buffered:
+        if n not in self._cache:
+            grid = [float(i) for i in range(1, n + 1)]
+            self._cache[n] = Buffered(ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, self._opts))
+            self._jac_calls[n] = 0
+        return self._cache[n]
+
+    @staticmethod
+    def fit(m: int) -> int:
+        """How many of m requested output times one call takes: a power of two <= m."""
+        return 1 << (min(m, MAX_POINTS).bit_length() - 1)
+
+    def advance(self, X, P, t: float, times: np.ndarray):
+        """Integrate from (t, X) with parameters P to ``times`` (increasing, > t, regular
+        after the first; ``len(times)`` a value of ``fit``). Returns copies (Xs, w) of
+        shapes (m, nx) and (m,): w > 0 where the mode froze that long before. Raises
+        RuntimeError when CVODES fails."""
+        m = n = len(times)
+        if n != self.fit(n):
+            raise ValueError(f"advance takes a power of two of output times, not {n}")
+        B = self._integrator(n)
+        x0, _, p, u = B.args[:4]
+        x0[:-1, 0], x0[-1, 0], p[:, 0] = X, 0.0, P
+        a, b = u[0], u[1]
+        b[0], a[0] = times[0] - t, t
+        if m > 1:
+            # identical (a, b) on the regular intervals, else CasADi stops at each one
+            h = times[1] - times[0]
+            last = m if m == 2 or abs((times[-1] - times[-2]) - h) <= 1e-9 * h else m - 1
+            b[1:last], a[1:last] = h, times[0] - h
+            if last < m:
+                b[m - 1] = times[-1] - times[-2]
+                a[m - 1] = times[-2] - b[m - 1] * (m - 1)
+        start = time.perf_counter()
+        try:
+            B()
+        finally:
+            self._count(n, B, time.perf_counter() - start)
+        out = B.res[0][:, :m]
+        return out[:-1].T.copy(), out[-1].copy()
+
+    def _count(self, n, B, seconds):
+        tot = self.totals
+        tot["calls"] += 1
+        tot["time"] += seconds
+        try:
+            st = B.buffer.stats()
+        except RuntimeError:  # no statistics after some failures
+            return
+        for key, name in _COUNTERS.items():
+            tot[name] += int(st.get(key, 0))
+        jac = int(st.get("n_call_jacF", 0))  # cumulative per integrator
+        tot["jacobian_evals"] += jac - self._jac_calls[n]
+        self._jac_calls[n] = jac
