@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -18,7 +19,7 @@ def _simulate(args) -> int:
     from apfc.simulate import SimulationError, Simulator
 
     try:
-        sim = Simulator(args.model, args.controller, rtol=args.rtol, atol=args.atol, dt=args.dt)
+        sim = Simulator(args.model, args.controller, rtol=args.rtol, atol=args.atol, dt=args.dt, jit=args.jit)
         result = sim.run(args.duration, q0=args.q0, progress=args.progress)
     except SimulationError as err:
         if err.result is not None:
@@ -59,7 +60,10 @@ def _reproduce(args) -> int:
 def _bench(args) -> int:
     from apfc.bench import main
 
-    return main(runs=args.runs, duration=args.duration)
+    if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
+        print("apfc bench: error: --runs must be >= 1 and --duration positive and finite", file=sys.stderr)
+        return 2
+    return main(runs=args.runs, duration=args.duration, out=args.out, quick=args.quick)
 
 
 def main(argv=None) -> int:
@@ -79,14 +83,18 @@ def main(argv=None) -> int:
     sim.add_argument("--atol", type=float, default=1e-11, help="CVODES absolute tolerance (default 1e-11)")
     sim.add_argument("--out", required=True, help="CSV path; events go to <stem>.events.csv")
     sim.add_argument("--progress", action="store_true", help="print progress to stderr")
+    sim.add_argument("--jit", action="store_true",
+                     help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",
                      help="also draw <stem>.force.png, <stem>.angle.png (and .parameters.png)")
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
-    bench = sub.add_parser("bench", help="apfc vs scipy Radau on the 40 s adaptive run")
-    bench.add_argument("--runs", type=int, default=5, help="timed runs of each (default 5)")
-    bench.add_argument("--duration", type=float, default=40.0)
+    bench = sub.add_parser("bench", help="work-precision benchmark against scipy and SUNDIALS (needs the bench extra)")
+    bench.add_argument("--runs", type=int, default=3, help="interleaved timed runs of each (default 3)")
+    bench.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
+    bench.add_argument("--out", default="bench", help="folder for work_precision.png (default bench/)")
+    bench.add_argument("--quick", action="store_true", help="two tolerances per method only")
     args = ap.parse_args(argv)
     return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench}[args.command](args)
 

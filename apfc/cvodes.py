@@ -35,6 +35,8 @@ import time
 import casadi as ca
 import numpy as np
 
+from apfc import jit as _jit
+
 __all__ = ["Buffered", "ModeIntegrator", "SINGULAR", "MAX_POINTS"]
 
 SINGULAR = 1e-9     # |value|/scale at or below which a law is singular
@@ -85,13 +87,15 @@ class ModeIntegrator:
         after an event).
     max_num_steps : int
         CVODES step limit per output interval.
+    jit : bool
+        Compile the functions CVODES calls to C (``apfc.jit``; falls back with a note).
 
     ``advance`` returns the states and the frozen time w at the requested times;
     ``totals`` accumulates CVODES' counters and the wall time spent inside CVODES.
     """
 
     def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
-                 max_num_steps: int = 100000):
+                 max_num_steps: int = 100000, jit: bool = False):
         self.loop = lp = loop
         out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
         wrong = [_wrong_side(out["guard"][j], lp.S[j]) for j in range(lp.S.numel())]
@@ -107,9 +111,19 @@ class ModeIntegrator:
                       "disable_internal_warnings": True, "show_eval_warnings": False}
         if max_step is not None:
             self._opts["max_step_size"] = float(max_step)
+        self._jit = None
+        if jit:
+            self._jit = _jit.options("apfc_mode")
+            if self._jit is None:
+                _jit.warn("no C compiler found: set CC or install cc, gcc or clang")
         self._cache: dict[int, Buffered] = {}
         self._jac_calls: dict[int, int] = {}
         self.reset_totals()
+
+    def jit_options(self, name: str) -> dict | None:
+        """CasADi options compiling a Function named ``name`` the way these integrators
+        are compiled, or None when they are not."""
+        return _jit.options(name) if self._jit else None
 
     def reset_totals(self) -> None:
         """Zero the accumulated CVODES statistics."""
@@ -118,7 +132,16 @@ class ModeIntegrator:
     def _integrator(self, n: int) -> Buffered:
         if n not in self._cache:
             grid = [float(i) for i in range(1, n + 1)]
-            self._cache[n] = Buffered(ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, self._opts))
+            if self._jit:
+                try:
+                    with _jit.building():
+                        f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, {**self._opts, **self._jit})
+                except RuntimeError as err:
+                    _jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
+                    self._jit = None
+            if not self._jit:
+                f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, self._opts)
+            self._cache[n] = Buffered(f)
             self._jac_calls[n] = 0
         return self._cache[n]
 

@@ -33,6 +33,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from apfc import jit
 from apfc.closed_loop import build
 from apfc.controllers import Controller, make
 from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
@@ -83,11 +84,14 @@ class Simulator:
         guard checks (default None: the solver's own steps).
     max_num_steps : int
         CVODES step limit per output interval.
+    jit : bool
+        Compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about a
+        quarter less time inside CVODES, after a first compilation of about a second.
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
-                 check_step: float | None = None, max_num_steps: int = 100000):
+                 check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False):
         self.rtol, self.atol = _positive("rtol", rtol), _positive("atol", atol)
         self.dt = _positive("dt", dt)
         self.check_step = None if check_step is None else _positive("check_step", check_step)
@@ -95,15 +99,26 @@ class Simulator:
         self.controller = make(controller) if isinstance(controller, str) else controller
         self.loop = lp = build(self.model, self.controller)
         max_step = None if self.check_step is None else self.check_step / self.dt
-        self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps)
+        self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
         out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
         self.ns = lp.S.numel()
         self._scan = Buffered(ca.Function("scan", [lp.t, lp.X, lp.P], [
             out["guard"], out["guard_rate"], out["singularity"], lp.rhs]))
         self._result_names = ["x", "F", "tau", "V", "theta_star"]
-        self._resultf = ca.Function("result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
+        self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
         self._maps: dict = {}
         self.stats: dict = {}
+
+    def _function(self, name, args, outs) -> ca.Function:
+        """A CasADi Function, compiled when the integrators are (``jit``)."""
+        opts = self._mode.jit_options(name)
+        if opts:
+            try:
+                with jit.building():
+                    return ca.Function(name, args, outs, opts)
+            except RuntimeError as err:
+                jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
+        return ca.Function(name, args, outs)
 
     # -- point evaluations ----------------------------------------------------------------
     def _point(self, t, X, P):

@@ -38,3 +38,12 @@ def row_inputs(model, r, i):
     """(q, qdot, F, p, s, known) at output row i of result r."""
     p = model.params()
     return r.q[i], r.qdot[i], r.F[i], p, r.switches[i], np.array(model.known_values(p))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_cache(tmp_path_factory):
+    """apfc's caches (compiled objects, the benchmark's reference) go to a temporary
+    folder for the test session, never to the user's ~/.cache."""
+    import os
+
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))

@@ -1,0 +1,60 @@
+"""The benchmark's pieces that need no peer installed: the hand-written closed loop the
+peers integrate, the accuracy measures and the equal-accuracy interpolation."""
+
+import math
+
+import numpy as np
+
+from apfc import Simulator, bench, peers
+
+
+def test_hand_written_closed_loop_is_apfc_closed_loop():
+    """The peers integrate the same physics: the hand-written adaptive closed loop equals
+    apfc's generated one at 200 random states, in and out of contact, to 1e-12 relative
+    (a sign or a group misplaced in the hand form would make every ratio meaningless)."""
+    sc = peers.Scenario()
+    sim = Simulator("single_link", "adaptive")
+    p = sim.model.params()
+    rng = np.random.default_rng(3)
+    out = np.empty_like(sc.X0)
+    for _ in range(200):
+        X = np.concatenate([[rng.uniform(-1.3, 1.3), rng.uniform(-2, 2), rng.uniform(-0.1, 0.1)],
+                            rng.uniform(-50, 50, len(sc.X0) - 3)])
+        X[3 + sim.model.theta_index("d/m")] = rng.uniform(-5, 3)  # a well-posed force loop
+        delta = float(rng.integers(0, 2))
+        peers.closed_loop(0.0, X, delta, sc.c, sc.order, out)
+        want = np.array(sim.loop.ode(0.0, X, np.concatenate([p, [delta], [2.0]]))).ravel()
+        assert np.allclose(out, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+        assert math.isclose(peers.guard(X, sc.c), float(sim.model.guards(X[0], X[1], p)[0]), abs_tol=1e-15)
+
+
+def test_errors_compare_events_and_the_grid_away_from_events():
+    """Event-time error is the largest shift; a different event sequence is infinitely
+    wrong; the state error is read on grid rows 2 dt or more from any event."""
+    dt = 0.1
+    t = np.array([0.0, 0.1, 0.2, 0.25, 0.25, 0.3, 0.4, 0.5, 0.6])
+    X = np.column_stack([t, np.zeros_like(t)])
+    ref = (t, X, [(0.25, "contact")])
+    shifted = X.copy()
+    shifted[[2, 6, 7], 0] += [5.0, 0.5, 1e-3]  # row 2 and 6 are within 2 dt of the event
+    e_t, e_q = bench.errors((t, shifted, [(0.25 + 3e-4, "contact")]), ref, dt)
+    assert math.isclose(e_t, 3e-4) and math.isclose(e_q, 1e-3)
+    assert bench.errors((t, X, [(0.25, "release")]), ref, dt) == (math.inf, math.inf)
+
+
+def test_interpolation_at_equal_accuracy_is_log_log():
+    """Time at a target error is read off the curve between the two bracketing points,
+    linearly in log-log; a curve that does not reach the target gives None."""
+    curve = [(1e-4, 10.0), (1e-6, 100.0), (math.inf, 1.0)]
+    assert math.isclose(bench.interpolate(curve, 1e-5), math.sqrt(10.0 * 100.0))
+    assert bench.interpolate(curve, 1e-8) is None
+
+
+def test_bench_without_its_peers_says_what_to_install(monkeypatch, capsys):
+    """Without scipy, numba or scikit-sundae the command exits 2 with the install line."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "numba" else real(name, *a))
+    assert bench.main(runs=1) == 2
+    assert "pip install -e '.[bench]'" in capsys.readouterr().err

@@ -1,0 +1,82 @@
+"""Optional JIT compilation: the same results, compiled once per machine, clean fallbacks."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from apfc import Simulator, jit
+
+needs_cc = pytest.mark.skipif(jit.compiler() is None, reason="no C compiler on this machine")
+
+RUN = """
+import sys
+from apfc import Simulator
+r = Simulator("single_link", "adaptive", jit=True).run(3.0)
+print(" ".join(repr(e.t) for e in r.events), repr(float(r.q[-1])))
+"""
+
+
+def run_python(code, env):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+
+
+@needs_cc
+def test_jit_gives_the_run_of_the_virtual_machine():
+    """Compiled functions compute what CasADi's virtual machine computes: the paper's
+    adaptive run over its first two bounces has the same events to 1e-9 s and the same
+    states to 1e-9."""
+    a = Simulator("single_link", "adaptive").run(6.0)
+    b = Simulator("single_link", "adaptive", jit=True).run(6.0)
+    assert len(a.events) == len(b.events) == 4
+    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events)) < 1e-9
+    assert len(a.t) == len(b.t) and np.allclose(a.q, b.q, rtol=0, atol=1e-9)
+    assert np.allclose(a.F, b.F, rtol=1e-9, atol=1e-9)
+
+
+@needs_cc
+def test_compiled_objects_are_cached_across_processes(tmp_path):
+    """The first process compiles (the compiler is called), a second one with the same
+    cache compiles nothing and gets the same run."""
+    log = tmp_path / "cc.log"
+    cc = tmp_path / "cc.sh"
+    cc.write_text(f'#!/bin/sh\necho "$@" >> "{log}"\nexec "{jit.compiler()}" "$@"\n')
+    cc.chmod(0o755)
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache"), "CC": str(cc)}
+    first = run_python(RUN, env)
+    assert first.returncode == 0, first.stderr
+    calls = log.read_text().splitlines()
+    assert any(" -c " in f" {c} " for c in calls)  # compiled
+    log.write_text("")
+    second = run_python(RUN, env)
+    assert second.returncode == 0, second.stderr
+    assert log.read_text() == ""  # every object and library came from the cache
+    assert second.stdout == first.stdout and "JIT compilation not used" not in second.stderr
+
+
+def test_jit_falls_back_without_a_compiler(tmp_path):
+    """No C compiler on PATH: one line says so, and the run is the virtual machine's."""
+    env = {**os.environ, "PATH": str(tmp_path), "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("CC", None)
+    res = run_python(RUN, env)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.count("JIT compilation not used (no C compiler found") == 1
+    events = [e.t for e in Simulator("single_link", "adaptive").run(3.0).events]
+    assert res.stdout.split()[:-1] == [repr(t) for t in events]
+
+
+def test_jit_falls_back_when_compilation_fails(tmp_path):
+    """A compiler that fails: one line says so, no traceback, and the run completes."""
+    cc = tmp_path / "broken-cc"
+    cc.write_text("#!/bin/sh\necho 'broken compiler' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    env = {**os.environ, "CC": str(cc), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    res = run_python(RUN, env)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.count("JIT compilation not used (compilation failed") == 1
+    assert "Traceback" not in res.stderr
+    assert len(res.stdout.split()) == 3  # two events and the final angle
+    assert shutil.which("sh")
