@@ -248,6 +248,12 @@ class Simulator:
         fired = (g > 0) != (mode > 0.5)
         if not np.any(fired):
             i = int(np.argmin(ratio))
+            if ratio[i] > SINGULAR:  # a step ended past a guard, and the state came back
+                j = int(np.argmin(np.abs(g)))
+                raise SimulationError(
+                    f"unresolved switch at t={t_f:.9g} s: a CVODES step ended on the other side of "
+                    f"the guard of {self.model.switches[j]!r} (now {g[j]:.3g}), below the solver's "
+                    f"resolution; tighten rtol/atol; state {self._state_text(X_f)}", t_f, self._state(X_f))
             raise SimulationError(
                 f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
                 f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X_f)}", t_f, self._state(X_f))

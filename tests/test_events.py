@@ -158,3 +158,18 @@ def test_stats_report_cvodes_totals_and_time():
         assert s["cvodes_jacobian_evals"] > 0 and s["cvodes_error_test_failures"] >= 0
         assert 0 < s["cvodes_time"] < s["wall_time"]
     assert long["cvodes_steps"] > short["cvodes_steps"]
+
+
+def test_a_freeze_the_state_does_not_confirm_is_reported_not_dropped():
+    """If a step ended past a guard (w > 0) but the frozen state is back on its side (a
+    grazing touch below the solver's resolution), the run stops with a message naming
+    the switch; it never continues as if nothing happened."""
+    from apfc.result import Rows
+    from apfc.simulate import SimulationError
+
+    sim = Simulator("single_link", "adaptive")
+    p = sim.model.params()
+    X = np.zeros(sim.loop.nx)  # x = 0: far on the free side of the guard
+    mode = np.zeros(1)
+    with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
+        sim._event(0.0, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, Rows(0.0, X, mode), [])
