@@ -36,6 +36,8 @@ class Model:
         The regressor parameter groups, as expressions and as identifiers.
     theta_switched : tuple of bool
         Whether each group depends on a contact switch (jumps at contact).
+    q_range : (float, float) or None
+        The operating range of q the mechanism file gives (J != 0, x(q) monotonic there).
     """
 
     def __init__(self, module: ModuleType):
@@ -52,6 +54,9 @@ class Model:
         self.theta_switched = tuple(module.THETA_SWITCHED)
         self.known_switches = tuple(module.KNOWN_SWITCHES)
         self.gamma = dict(module.GAMMA)
+        q_range = getattr(module, "Q_RANGE", None)
+        self.q_range = None if q_range is None else (float(q_range[0]), float(q_range[1]))
+        self.source = getattr(module, "__file__", self.name)
 
     def __repr__(self) -> str:
         return f"Model({self.name!r}, {len(self.theta_names)} regressor columns)"

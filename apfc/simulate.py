@@ -142,6 +142,10 @@ class Simulator:
         bad = np.nonzero(~(ratio > SINGULAR))[0]
         if len(bad):
             i = bad[0]
+            if np.isnan(ratio[i]):
+                raise SimulationError(
+                    f"ill-posed at t={t:.6g} s: {self.loop.singularity_names[i]} is not defined (NaN) "
+                    f"at the state {self._state_text(X)}; is it outside the mechanism's range?", t, self._state(X))
             raise SimulationError(
                 f"ill-posed at t={t:.6g} s: {self.loop.singularity_names[i]} vanishes "
                 f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X)}", t, self._state(X))
@@ -204,6 +208,10 @@ class Simulator:
         for name, v in (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0), ("F_d", F_d)):
             if not math.isfinite(float(v)):
                 raise ValueError(f"{name} must be finite, got {v}")
+        rng = self.model.q_range
+        if rng is not None and not rng[0] <= q0 <= rng[1]:
+            raise ValueError(f"q0 = {q0:g} is outside the operating range of {self.model.name}, "
+                             f"q_range = [{rng[0]:g}, {rng[1]:g}] (its file's kinematics.q_range)")
         p = self.model.params(params)
         X = np.concatenate([[q0, qdot0], self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}

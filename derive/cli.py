@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -13,39 +14,60 @@ from derive.mechfile import MechanismFileError, load
 from derive.regressor import NotLinearInParameters
 from derive.safe_expr import ExpressionError
 
+ERRORS = (MechanismFileError, ExpressionError, NotLinearInParameters, ValueError)
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="apfc derive",
         description="Derive regressors and write one generated module per mechanism. Without "
                     "files: the built-in mechanisms into generated/. With files: those "
-                    "mechanisms into --out (default: the current folder).")
+                    "mechanisms into --out (default: the current folder); a bad file is "
+                    "reported and the others are still derived.")
     ap.add_argument("files", nargs="*", type=Path, help="mechanism TOML files")
     ap.add_argument("--check", action="store_true",
                     help="regenerate into a temporary folder and fail if the output folder is stale")
     ap.add_argument("--out", type=Path, default=None, help="output folder")
     args = ap.parse_args(argv)
     start = time.perf_counter()
-    try:
-        if args.files:
-            mechs = [load(f) for f in args.files]
-            out = args.out or Path(".")
-        else:
-            mechs = list(builtin().values())
-            out = args.out or GENERATED
-        if args.check:
-            diff = check(mechs, out)
-            if diff:
-                sys.stdout.write(diff)
-                fix = "apfc derive" + "".join(f" {f}" for f in args.files) + (f" --out {args.out}" if args.out else "")
-                print(f"\n{out} is stale. Update it with: {fix}", file=sys.stderr)
-                return 1
-            print(f"{out} is fresh ({len(mechs)} mechanism(s), {time.perf_counter() - start:.2f} s)")
-            return 0
-        for path in write(mechs, out):
-            print(f"wrote {path}")
-    except (MechanismFileError, ExpressionError, NotLinearInParameters, ValueError) as err:
-        print(f"apfc derive: error: {err}", file=sys.stderr)
+    failed = 0
+    if args.files:
+        out = args.out or Path(".")
+        jobs = []  # (mechanism loader, regenerate command), one per file
+        for f in args.files:
+            cmd = f"apfc derive {shlex.quote(str(f))}" + (f" --out {shlex.quote(str(args.out))}" if args.out else "")
+            jobs.append((lambda f=f: [load(f)], cmd))
+    else:
+        out = args.out or GENERATED
+        jobs = [(lambda: list(builtin().values()), "apfc derive")]
+    stale, done = [], 0
+    for loader, cmd in jobs:
+        try:
+            mechs = loader()
+            commands = {m.name: cmd for m in mechs}
+            if args.check:
+                diff = check(mechs, out, commands)
+                if diff:
+                    sys.stdout.write(diff)
+                    stale.append(cmd)
+            else:
+                for path in write(mechs, out, commands):
+                    print(f"wrote {path}")
+            done += len(mechs)
+        except ERRORS as err:
+            print(f"apfc derive: error: {err}", file=sys.stderr)
+            failed += 1
+    elapsed = time.perf_counter() - start
+    if args.check:
+        for cmd in stale:
+            print(f"\n{out} is stale. Update it with: {cmd}", file=sys.stderr)
+        if not stale and not failed:
+            print(f"{out} is fresh ({done} mechanism(s), {elapsed:.2f} s)")
+        return 2 if failed else (1 if stale else 0)
+    if done:
+        print(f"derived {done} mechanism(s) in {elapsed:.2f} s")
+    if failed:
+        if len(jobs) > 1:
+            print(f"apfc derive: {failed} of {len(jobs)} files failed", file=sys.stderr)
         return 2
-    print(f"derived {len(mechs)} mechanism(s) in {time.perf_counter() - start:.2f} s")
     return 0

@@ -37,6 +37,12 @@ RESERVED = frozenset({
 })
 
 
+# Mechanism attributes and the file fields they come from, for error messages (the
+# reader names an energy instead where the file gives energies).
+FIELDS = {"x_of_q": "kinematics.x", "Hp_star": "passive.H", "Cp_star": "passive.C",
+          "Gp_star": "passive.G", "H": "robot.H", "C": "robot.C", "G": "robot.G"}
+
+
 @dataclass(frozen=True)
 class Switch:
     """A contact switch ``symbol`` that is 1 where ``guard(x) > 0`` and 0 elsewhere."""
@@ -73,6 +79,8 @@ class Mechanism:
         Default adaptation gain per parameter group, by group name.
     source
         Path of the file that defines the mechanism (recorded in the generated header).
+    fields
+        For messages: the file field each of H, C, G, x_of_q, Hp_star, ... comes from.
     """
 
     name: str
@@ -92,6 +100,7 @@ class Mechanism:
     gamma: dict[str, float] = field(default_factory=dict)
     source: str = ""
     source_sha256: str = ""
+    fields: dict[str, str] = field(default_factory=lambda: dict(FIELDS))
 
     @property
     def parameters(self) -> tuple[sp.Symbol, ...]:

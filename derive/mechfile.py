@@ -49,12 +49,9 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import Mechanism, Switch, q, qdot, x, xdot
+from derive.mechanism import FIELDS, Mechanism, Switch, q, qdot, x, xdot
 from derive.safe_expr import ExpressionError, parse
 
-# Mechanism attributes and the file fields they come from, for error messages.
-FIELDS = {"x_of_q": "kinematics.x", "Hp_star": "passive.H", "Cp_star": "passive.C",
-          "Gp_star": "passive.G", "H": "robot.H", "C": "robot.C", "G": "robot.G"}
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 
 
@@ -83,6 +80,7 @@ def load(path: str | Path, source: str | None = None) -> Mechanism:
 class _Reader:
     def __init__(self, doc: dict, where: str):
         self.doc, self.where = doc, where
+        self.fields = {f: f for f in FIELDS.values()}  # file field -> where its expression is given
 
     def fail(self, field: str, message: str):
         raise MechanismFileError(f"{self.where}: {field}: {message}")
@@ -113,9 +111,15 @@ class _Reader:
 
     def expr(self, field, text, symbols, comparison=False):
         try:
-            return parse(text, symbols, f"{self.where}: {field}", comparison)
+            e = parse(text, symbols, f"{self.where}: {field}", comparison)
         except ExpressionError as err:
             raise MechanismFileError(str(err)) from None
+        for pw in sp.preorder_traversal(e):
+            if (isinstance(pw, sp.Pow) and not pw.exp.is_integer and pw.base.is_nonnegative is not True
+                    and pw.base.free_symbols):
+                self.fail(field, f"{pw} takes a fractional power of {pw.base}, which may be negative; "
+                                 f"write max({pw.base}, 0)**{pw.exp} if that is meant")
+        return e
 
     def dynamics(self, table, coord, rate, symbols):
         """(H, C, G) from a table giving them directly or as energies (Lagrange)."""
@@ -127,6 +131,8 @@ class _Reader:
         if direct and energy:
             self.fail(table, f"give either H, C, G or energies, not both ({', '.join(direct + energy)})")
         if energy:
+            self.fields.update({f"{table}.H": f"{table}.kinetic", f"{table}.C": f"{table}.kinetic/dissipation",
+                                f"{table}.G": f"{table}.potential"})
             T = self.expr(f"{table}.kinetic", self.get(table, "kinetic"), symbols)
             U = self.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
             D = self.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
@@ -199,12 +205,12 @@ class _Reader:
             known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
             H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
             switches=tuple(switches), defaults=defaults, q_range=q_range, gamma=gamma,
-            source=self.where)
+            source=self.where, fields={a: self.fields[f] for a, f in FIELDS.items()})
         try:
             mech.validate()
         except ValueError as err:
             msg = str(err).split(": ", 1)[1]  # drop the mechanism name; name the file's field
-            for attr, fld in FIELDS.items():
+            for attr, fld in mech.fields.items():
                 msg = msg.replace(f"field {attr}:", f"{fld}:").replace(f"field {attr} ", f"{fld}: ")
             raise MechanismFileError(f"{self.where}: {msg}") from None
         self.check_numbers(mech)

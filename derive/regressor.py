@@ -21,6 +21,7 @@ Algorithm, the same for every mechanism:
 
 from __future__ import annotations
 
+import itertools
 import random
 from dataclasses import dataclass, replace
 
@@ -93,20 +94,28 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     back = {_J: js.J, _Jdot: js.Jdot}
     # 1-3: group products by their parameter part, in order of first appearance.
     groups: dict[sp.Expr, sp.Expr] = {}
-    for part in parts:
+    f = mech.fields
+    origin = (f"{f['H']} and {f['Hp_star']}", f"{f['Cp_star']} (or {f['Hp_star']})", f["Gp_star"], f["C"], f["G"])
+    for part, field in zip(parts, origin):
         terms = sp.Add.make_args(sp.expand(part))
         for term in sorted(terms, key=sp.default_sort_key):
             if term == 0:
                 continue
-            col, par = _split(term, unknown)
+            where = f"{mech.source or mech.name}: {field}"
+            try:
+                col, par = _split(term, unknown)
+            except NotLinearInParameters as err:
+                raise NotLinearInParameters(f"{where}: {err}") from None
             if not par.free_symbols & unknown:
                 raise NotLinearInParameters(
-                    f"the term {term} of (3.7) holds no unknown parameter; it belongs to "
+                    f"{where}: the term {term} of (3.7) holds no unknown parameter; it belongs to "
                     f"no parameter group (is a known quantity declared unknown?)")
             groups[par] = groups.get(par, 0) + col
     # Columns stay in the opaque form (J, J' as symbols) until the end: the algebra is
     # rational there, and an identity that holds for a free J holds for every J(q).
-    varying = {q, qdot, F, _J, _Jdot}
+    # Known switches vary with the state like q does: a column is never "a constant
+    # multiple" of another through a switch (that would divide theta* by it).
+    varying = {q, qdot, F, _J, _Jdot} | (set(mech.switch_symbols) - set(mech.unknown_switches))
     merged: list[tuple[sp.Expr, sp.Expr]] = []  # (column, parameter)
     for par, col in groups.items():
         col = sp.cancel(col)
@@ -211,6 +220,7 @@ def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0,
     resid = sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))) - reg.target
     if symbolic and not is_zero(resid):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
+    _check_switch_values(mech, reg)
     rng = random.Random(seed)
     symbols = sorted(resid.free_symbols | reg.target.free_symbols, key=str)
     lhs_f = sp.lambdify(symbols, sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))), "math")
@@ -220,6 +230,25 @@ def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0,
         lhs, rhs = lhs_f(*vals), rhs_f(*vals)
         if abs(lhs - rhs) > 1e-10 * max(1.0, abs(rhs)):
             raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {dict(zip(symbols, vals))}")
+
+
+def _check_switch_values(mech: Mechanism, reg: Regressor) -> None:
+    """Every combination of switch values in {0, 1}: each theta* entry and each column is
+    finite, and (3.7) holds with the values substituted (a switch divided out of a group
+    would pass the symbolic check for a free switch symbol and fail here)."""
+    switches = mech.switch_symbols
+    bad = (sp.zoo, sp.oo, -sp.oo, sp.nan)
+    for values in itertools.product((0, 1), repeat=len(switches)):
+        sub = dict(zip(switches, map(sp.Integer, values)))
+        where = ", ".join(f"{k} = {v}" for k, v in sub.items())
+        for kind, exprs in (("parameter group", reg.theta), ("regressor column of", reg.Phi)):
+            for name, e in zip(reg.names, exprs):
+                if sp.cancel(e.xreplace(sub)).has(*bad):
+                    raise NotLinearInParameters(
+                        f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")
+        lhs = sp.Add(*(c.xreplace(sub) * t.xreplace(sub) for c, t in zip(reg.Phi, reg.theta)))
+        if not is_zero(lhs - reg.target.xreplace(sub)):
+            raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) where {where}")
 
 
 def is_zero(expr: sp.Expr) -> bool:

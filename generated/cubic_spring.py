@@ -26,6 +26,7 @@ DEFAULTS = {
     'k_3': 100000.0,
     'h': 0.3,
 }
+Q_RANGE = (-1.3, 1.3)  # operating range of q given by the file (None: none given)
 SWITCHES = ('delta',)
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

@@ -25,6 +25,7 @@ DEFAULTS = {
     'k': 2000.0,
     'b': 2000.0,
 }
+Q_RANGE = (-2.0, 2.0)  # operating range of q given by the file (None: none given)
 SWITCHES = ('delta',)
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

@@ -26,6 +26,7 @@ DEFAULTS = {
     'L_m': 0.2,
     'L_r': 1.1,
 }
+Q_RANGE = (-1.5, 1.5)  # operating range of q given by the file (None: none given)
 SWITCHES = ('delta',)
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

@@ -26,6 +26,7 @@ DEFAULTS = {
     'b_p': 1.0,
     'k_p': 20.0,
 }
+Q_RANGE = (-0.9, 0.9)  # operating range of q given by the file (None: none given)
 SWITCHES = ()
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

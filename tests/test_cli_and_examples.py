@@ -66,14 +66,12 @@ def test_simulate_bad_input_is_one_line(tmp_path, args, message):
     assert "Traceback" not in res.stderr and "casadi" not in res.stderr.lower()
 
 
-def test_simulate_failure_writes_partial_results(tmp_path):
-    """A solver stop writes what was computed, prints one error line and exits 1."""
-    out = tmp_path / "bad.csv"
+def test_simulate_initial_angle_outside_range_is_one_line(tmp_path):
+    """q0 outside the mechanism's q_range: exit 2, one line naming the range."""
     res = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--q0", "1.5707963267948966",
-              "--out", str(out))
-    assert res.returncode == 1
-    assert "error: ill-posed at t=0 s" in res.stderr and "Traceback" not in res.stderr
-    assert out.is_file() and (tmp_path / "bad.events.csv").is_file()
+              "--out", str(tmp_path / "bad.csv"))
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and "q_range = [-1.5, 1.5]" in res.stderr
 
 
 def test_example_call_generated_functions():

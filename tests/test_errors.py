@@ -62,9 +62,20 @@ def test_ill_posed_force_loop_is_reported(model):
 
 
 def test_zero_jacobian_is_reported():
-    """At q = pi/2, J = r cos q = 0 and Psi = Phi/J is undefined: a clear error."""
+    """At q = pi/2, J = r cos q = 0 and Psi = Phi/J is undefined: a clear error (with the
+    operating range lifted, which would refuse q0 = pi/2 first)."""
+    sim = Simulator("single_link", "adaptive")
+    sim.model.q_range = None
     with pytest.raises(SimulationError, match="the Jacobian J"):
-        Simulator("single_link", "adaptive").run(1.0, q0=math.pi / 2)
+        sim.run(1.0, q0=math.pi / 2)
+
+
+@pytest.mark.parametrize("q0", [1.6, -1.51, math.pi / 2])
+def test_initial_angle_outside_the_operating_range_is_refused(q0):
+    """q0 outside the file's q_range [-1.5, 1.5] (where J = r cos q reaches 0 at pi/2) is
+    refused before any work, naming the range, not blamed on a singularity later."""
+    with pytest.raises(ValueError, match=r"outside the operating range of single_link, q_range = \[-1.5, 1.5\]"):
+        Simulator("single_link", "pi").run(1.0, q0=q0)
 
 
 def test_solver_failure_mid_run_keeps_partial_result():

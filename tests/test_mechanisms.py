@@ -2,6 +2,7 @@
 derivation, the identity (3.7), and what the adaptive law achieves on each."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -163,27 +164,91 @@ def test_adaptive_on_cubic_spring():
     assert abs(p["k_1"] * pen + p["k_3"] * pen**3 - (p["m"] * p["g"] - 2.0)) < 1e-2
 
 
-def test_known_switch_moves_into_phi(tmp_path):
-    """Declaring the paper's contact switch known to the controller moves delta from
-    theta* into Phi: no group mentions delta, none is marked switched, and (3.7) still
-    holds (derive verifies it); the adaptive run still converges."""
+def _known_contact_variant(tmp_path, text, name):
+    """Derive ``text`` with its contact switch declared known (measured) as ``name``."""
     from derive.codegen import write
-    from derive.mechanisms import FOLDER
     from derive.mechfile import load as load_file
 
-    text = (FOLDER / "single_link.toml").read_text()
-    text = text.replace('name = "single_link"', 'name = "single_link_known_contact"')
-    text = text.replace('description = "the mass touches the spring"', 'known = true')
-    text = text[:text.index("[gamma]")]
-    f = tmp_path / "m.toml"
+    text = re.sub(r'name = "\w+"', f'name = "{name}"', text, count=1)
+    text = text.replace('guard = "x > L_r - L_m"', 'guard = "x > L_r - L_m"\nknown = true')
+    text = text.replace('guard = "x > L"', 'guard = "x > L"\nknown = true')
+    for old, new in (("b*d*delta/m", "b*d/m"), ("d*delta*k/m", "d*k/m"), ("d*delta*k*(L_m - L_r)/m", "d*k*(L_m - L_r)/m")):
+        text = text.replace(f'"{old}"', f'"{new}"')  # the paper's gains, under the known-switch names
+    f = tmp_path / f"{name}.toml"
     f.write_text(text)
     (path,) = write([load_file(f)], tmp_path)
-    model = load(str(path))
-    assert model.known_switches == ("delta",)
-    assert not any("delta" in n for n in model.theta_names) and not any(model.theta_switched)
-    gamma = {n: 10.0 for n in model.theta_names}
-    r = Simulator(model, Adaptive(gamma=gamma)).run(10.0)
-    assert np.all(np.isfinite(r.F)) and len(r.events) >= 1
+    return load(str(path))
+
+
+def _example_text():
+    from pathlib import Path
+
+    src = (Path(__file__).parent.parent / "examples" / "new_mechanism.py").read_text()
+    return src.split("write_text(\'\'\'")[1].split("\'\'\')")[0]
+
+
+# (3.7) written by hand with the switch delta known to the controller: every column may
+# hold delta, no parameter group may. {group: column(q, qd, F, p, delta)}.
+KNOWN_CONTACT = {
+    "paper": {
+        "d/m": lambda q, qd, F, p, dl: F / (p["r"] * np.cos(q)),
+        "d": lambda q, qd, F, p, dl: np.tan(q) * qd**2,
+        "b*d/m": lambda q, qd, F, p, dl: -dl * qd,
+        "d*k/m": lambda q, qd, F, p, dl: -dl * np.tan(q),
+        "d*k*(L_m - L_r)/m": lambda q, qd, F, p, dl: -dl / (p["r"] * np.cos(q)),
+        "m_r": lambda q, qd, F, p, dl: -p["g"] * p["r"] * np.sin(q) / 2,
+    },
+    "example": {
+        "d/m": lambda q, qd, F, p, dl: F / (p["r"] * np.cos(q)),
+        "d": lambda q, qd, F, p, dl: np.tan(q) * qd**2,
+        "b*d/m": lambda q, qd, F, p, dl: -dl * qd,
+        "d*k/m": lambda q, qd, F, p, dl: -dl * (p["r"] * np.sin(q) - p["L"]) / (p["r"] * np.cos(q)),
+        "b_r": lambda q, qd, F, p, dl: qd,
+    },
+}
+
+
+@pytest.mark.parametrize("which", ["paper", "example"])
+def test_known_switch_against_hand_forms(tmp_path, which):
+    """A contact switch declared known moves into Phi, right: the parameter groups are the
+    hand-written ones (none holds delta, none switches), theta* is finite and the same in
+    and out of contact, and each column equals its hand form, delta included, at random
+    states for delta = 0 and 1 (before the fix a group was (b d delta - b_r m)/(delta m):
+    infinite out of contact)."""
+    from derive.mechanisms import FOLDER
+
+    text = (FOLDER / "single_link.toml").read_text() if which == "paper" else _example_text()
+    model = _known_contact_variant(tmp_path, text, f"{which}_known_contact")
+    hand = KNOWN_CONTACT[which]
+    assert model.known_switches == ("delta",) and not any(model.theta_switched)
+    assert sorted(model.theta_names) == sorted(hand)
+    p = model.defaults
+    pv = model.params()
+    known = np.array(model.known_values(pv))
+    rng = np.random.default_rng(5)
+    theta = {dl: np.array(model.theta(pv, [dl])).ravel() for dl in (0.0, 1.0)}
+    assert np.all(np.isfinite(theta[0.0])) and np.array_equal(theta[0.0], theta[1.0])
+    for _ in range(50):
+        q, qd, F, dl = rng.uniform(-1.1, 1.1), rng.uniform(-2, 2), rng.uniform(-5, 5), float(rng.integers(0, 2))
+        Phi = np.array(model.regressor(q, qd, F, known, [dl])).ravel()
+        for name, col in zip(model.theta_names, Phi):
+            want = hand[name](q, qd, F, p, dl)
+            assert abs(col - want) <= 1e-12 * max(1.0, abs(want)), (name, dl)
+
+
+def test_adaptive_with_known_contact_converges(tmp_path):
+    """The paper's run with the contact measured (delta known) and the paper's gains:
+    F -> F_d (|F - F_d| < 1e-6 N at 40 s), q -> asin(L_r - L_m + F_d/k), and it settles,
+    later than with delta unknown (measured 21.94 s and 14 contacts, pinned to 0.5 s and
+    exactly)."""
+    from derive.mechanisms import FOLDER
+
+    model = _known_contact_variant(tmp_path, (FOLDER / "single_link.toml").read_text(), "paper_known_contact")
+    r = Simulator(model, "adaptive").run(40.0)
+    assert abs(r.F[-1] - 2.0) < 1e-6
+    assert abs(r.q[-1] - math.asin(1.1 - 0.2 + 2.0 / 1000.0)) < 1e-7
+    assert abs(r.settling_time() - 21.94) < 0.5
+    assert r.summary()["contacts"] == 14
 
 
 @pytest.fixture(scope="module")

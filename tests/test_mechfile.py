@@ -105,8 +105,43 @@ def test_not_linear_in_parameters_names_the_term(tmp_path):
                    'unknown = ["d", "m_r", "m", "b", "k", "L_m", "L_r", "w"]')
     path.write_text(path.read_text().replace('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*sin(w*x)"')
                     .replace("L_r = 1.1\n", "L_r = 1.1\nw = 2.0\n"))
-    with pytest.raises(NotLinearInParameters, match=r"sin\(r\*w\*sin\(q\)\)"):
+    with pytest.raises(NotLinearInParameters, match=r"m.toml: passive.G: .*sin\(r\*w\*sin\(q\)\)"):
         derive(load(path))
+
+
+def test_fractional_power_of_a_possibly_negative_base_suggests_max(tmp_path):
+    """(x - L)**1.5 is complex where x < L: refused by field, suggesting max(x - L, 0);
+    max(...)**1.5 is accepted."""
+    path = variant(tmp_path, 'G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r)**1.5"')
+    one_line_error(path, "passive.G", "fractional power of", "write max(")
+    path = variant(tmp_path, 'G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*max(x + L_m - L_r, 0)**1.5"')
+    assert load(path).name == "single_link"
+
+
+def test_multi_file_derive_names_each_bad_file_and_derives_the_rest(tmp_path):
+    """Three files, two bad: each bad one gets its own line naming it and its field, the
+    good one is still written, and the command exits 2."""
+    bad1 = variant(tmp_path, 'C = "b*delta*xdot"', 'C = "b*delta*xdot.real"', name="bad1.toml")
+    bad2 = variant(tmp_path, 'x = "r*sin(q)"', 'x = "r*sin(q) + nosuch"', name="bad2.toml")
+    good = variant(tmp_path, 'name = "single_link"', 'name = "good_link"', name="good.toml")
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(bad1), str(good), str(bad2),
+                          "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert res.returncode == 2
+    errors = [l for l in res.stderr.splitlines() if "error:" in l]
+    assert len(errors) == 2 and "bad1.toml: passive.C" in errors[0] and "bad2.toml: kinematics.x" in errors[1]
+    assert (tmp_path / "good_link.py").is_file() and "Traceback" not in res.stderr
+
+
+def test_generated_header_names_the_command_that_regenerates_it(tmp_path):
+    """A user's module says how to regenerate it (its own file and folder), the built-ins
+    'apfc derive' (which rebuilds generated/)."""
+    path = variant(tmp_path, 'name = "single_link"', 'name = "mine"')
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(path), "--out", str(tmp_path / "gen")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert res.returncode == 0, res.stderr
+    header = (tmp_path / "gen" / "mine.py").read_text().splitlines()[:5]
+    assert f"# Regenerate with: apfc derive {path} --out {tmp_path / 'gen'}" in header
+    assert "# Regenerate with: apfc derive" in (ROOT / "generated" / "single_link.py").read_text().splitlines()[:5]
 
 
 def test_energies_give_the_same_model(tmp_path):
