@@ -10,32 +10,120 @@ from pathlib import Path
 
 def _derive(argv) -> int:
     # The derive step is the only part of the command that needs SymPy.
-    from derive.cli import main
+    from derive.cli import run
 
-    return main(argv)
+    code, written = run(argv)
+    for path in written:  # the user's own mechanisms: their groups and gains
+        try:
+            _groups(path)
+        except ValueError as err:
+            print(f"apfc derive: note: {path.name}: {err}", file=sys.stderr)
+    return code
+
+
+def _groups(path: Path) -> None:
+    """Print a generated model's parameter groups, values at the defaults and gains (the
+    file's, or apfc.gains' default), and a [gamma] table to paste into the file."""
+    import itertools
+
+    import numpy as np
+
+    from apfc import gains
+    from apfc.model import load
+
+    model = load(str(path))
+    p = model.params()
+    values = [np.array(model.theta(p, list(c))).ravel()
+              for c in itertools.product((0.0, 1.0), repeat=len(model.switches))]
+    rule = {} if all(n in model.gamma for n in model.theta_names) else gains.default_gains(model)
+    print(f"{model.name}: {len(model.theta_names)} parameter groups")
+    width = max(len(n) for n in model.theta_names) + 2
+    print(f"  {'group':<{width}}{'switches':<10}{'value at defaults':>20}  gain")
+    table = []
+    for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched)):
+        v = values[-1][i]
+        value = f"{v:.6g}" + (" (0 off)" if switched and values[0][i] == 0 else "")
+        g, src = (model.gamma[name], "file") if name in model.gamma else (rule[name], "default rule")
+        print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
+        table.append(f'"{name}" = {g:.4g}')
+    if rule:
+        print(f"gains not in the file come from apfc.gains (see README); to fix them, paste into its [gamma]:")
+        print("[gamma]\n" + "\n".join(table))
+
+
+def _pairs(flag, items):
+    """NAME=VALUE strings of a repeatable flag as {name: float}; one-line errors."""
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"{flag}: expected NAME=NUMBER, got {item!r}") from None
+    return out
+
+
+def _scenario(args):
+    """The scenario of ``apfc simulate``: --scenario FILE, then the flags over it."""
+    from apfc.scenario import Scenario
+
+    sc = Scenario.from_file(args.scenario) if args.scenario else Scenario()
+    flags = {"model": "--model", "controller": "--controller", "duration": "--duration", "dt": "--dt",
+             "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
+             "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0"}
+    values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0")}
+    if values["F_d"] is not None:
+        try:
+            values["F_d"] = float(values["F_d"])
+        except ValueError:
+            pass  # an expression of t
+    values["jit"] = True if args.jit else None
+    for key in ("set", "gamma", "theta0"):
+        values[key] = _pairs(flags[key], getattr(args, key)) or None
+    sc.update(values, lambda key: flags.get(key, "--jit"))
+    return sc
 
 
 def _simulate(args) -> int:
-    from apfc.simulate import SimulationError, Simulator
+    import json
 
+    from apfc.simulate import SimulationError
+
+    out = Path(args.out)
     try:
-        sim = Simulator(args.model, args.controller, rtol=args.rtol, atol=args.atol, dt=args.dt, jit=args.jit)
-        result = sim.run(args.duration, q0=args.q0, progress=args.progress)
-    except SimulationError as err:
-        if err.result is not None:
-            csv, events = err.result.to_csv(args.out)
-            print(f"wrote partial results up to t={err.t:.6g} s to {csv} and {events}", file=sys.stderr)
-        print(f"apfc simulate: error: {err}", file=sys.stderr)
-        return 1
-    except (ValueError, FileNotFoundError, KeyError) as err:
+        sc = _scenario(args)
+        sim, run = sc.simulator()
+    except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
-    csv, events = result.to_csv(args.out)
+    if sim.default_gains:
+        print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
+              + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
+    try:
+        result = sim.run(sc.get("duration"), progress=args.progress, **run)
+        code = 0
+    except SimulationError as err:
+        print(f"apfc simulate: error: {err}", file=sys.stderr)
+        if err.result is None:
+            return 1
+        result, code = err.result, 1
+    except ValueError as err:
+        print(f"apfc simulate: error: {err}", file=sys.stderr)
+        return 2
+    csv, events = result.to_csv(out)
+    record = out.with_name(out.stem + ".json")
+    record.write_text(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
+    if code:
+        print(f"wrote partial results up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}", file=sys.stderr)
+        return code
     if args.plot:
-        _plots(result, Path(args.out))
+        _plots(result, out)
     s = result.summary()
-    print(f"{args.controller}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
-          f"{-s['final_force_error']:.3g}; wrote {csv} and {events}")
+    settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
+    print(f"{sim.controller.name}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
+          f"{s['final_F_minus_F_d']:.3g} N, {settle}; wrote {csv}, {events} and {record}")
     return 0
 
 
@@ -73,15 +161,42 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="apfc", description="Adaptive pure force control toolkit.")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
-    sim = sub.add_parser("simulate", help="simulate one controller and write a CSV")
-    sim.add_argument("--controller", required=True, choices=["pi", "nonadaptive", "adaptive"])
-    sim.add_argument("--model", default="single_link", help="built-in name or path of a generated .py")
-    sim.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
-    sim.add_argument("--q0", type=float, default=0.0, help="initial joint angle, rad (default 0)")
-    sim.add_argument("--dt", type=float, default=0.01, help="output interval, s (default 0.01)")
-    sim.add_argument("--rtol", type=float, default=1e-10, help="CVODES relative tolerance (default 1e-10)")
-    sim.add_argument("--atol", type=float, default=1e-11, help="CVODES absolute tolerance (default 1e-11)")
-    sim.add_argument("--out", required=True, help="CSV path; events go to <stem>.events.csv")
+    sim = sub.add_parser(
+        "simulate", help="simulate one controller and write a CSV, its events and a run record",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate one controller on one model. Settings come from --scenario FILE "
+                    "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
+                    "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
+                    "model's SHA-256, the versions: --scenario <stem>.json runs it again).",
+        epilog="examples:\n"
+               "  apfc simulate --controller adaptive --out run.csv --plot\n"
+               "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
+               "  apfc simulate --model gen/my.py --controller adaptive --set k=2000 "
+               "--gamma 'd*k*delta/m=500' --out my.csv\n"
+               "  apfc simulate --scenario run.json --out again.csv\n"
+               "A --model PATH.py is a generated module, which is imported (it is Python code): "
+               "use only modules you generated.")
+    sim.add_argument("--scenario", help="a scenario file (.toml) or a run's record (.json)")
+    sim.add_argument("--controller", help="pi, nonadaptive or adaptive (required here or in the scenario)")
+    sim.add_argument("--model", help="built-in name or path of a generated .py (default single_link)")
+    sim.add_argument("--duration", type=float, help="seconds (default 40)")
+    sim.add_argument("--q0", type=float, help="initial joint position, rad or m (default 0)")
+    sim.add_argument("--qdot0", type=float, help="initial joint rate, rad/s or m/s (default 0)")
+    sim.add_argument("--F-d", dest="F_d", metavar="F_D",
+                     help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default 2)")
+    sim.add_argument("--K-i", dest="K_i", type=float, metavar="K_I",
+                     help="integral force gain, 1/s (default: 800; PI 10)")
+    sim.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain (default 1)")
+    sim.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
+    sim.add_argument("--gamma", action="append", metavar="GROUP=VALUE",
+                     help="adaptation gain of a parameter group, any spelling of it (repeatable; "
+                          "groups without one get apfc.gains' default)")
+    sim.add_argument("--theta0", action="append", metavar="GROUP=VALUE",
+                     help="initial estimate of a parameter group (repeatable; default 0)")
+    sim.add_argument("--dt", type=float, help="output interval, s (default 0.01)")
+    sim.add_argument("--rtol", type=float, help="CVODES relative tolerance (default 1e-10)")
+    sim.add_argument("--atol", type=float, help="CVODES absolute tolerance (default 1e-11)")
+    sim.add_argument("--out", required=True, help="CSV path; also <stem>.events.csv and <stem>.json")
     sim.add_argument("--progress", action="store_true", help="print progress to stderr")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")

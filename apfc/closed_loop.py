@@ -41,14 +41,19 @@ class ClosedLoop:
         return self.X.numel()
 
 
-def build(model: Model, controller: Controller) -> ClosedLoop:
-    """Build the closed-loop ODE and its output map for ``model`` under ``controller``."""
+def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
+    """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
+
+    ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
+    is the constant parameter F_d, the last entry of P (which stays in P either way).
+    """
     names = ["q", "qdot"] + controller.state_names(model)
     t = ca.SX.sym("t")
     X = ca.SX.sym("X", len(names))
     p = ca.SX.sym("p", len(model.parameters))
     s = ca.SX.sym("s", len(model.switches))
-    F_d = ca.SX.sym("F_d")
+    F_d_par = ca.SX.sym("F_d")
+    F_d = F_d_par if desired is None else ca.SX(desired(t))
     F = ca.SX.sym("F")
     q, qdot, xc = X[0], X[1], X[2:]
 
@@ -65,7 +70,7 @@ def build(model: Model, controller: Controller) -> ClosedLoop:
     sig = signals(force)
     tau, xc_dot = controller.law(model, sig)
     rhs = ca.vertcat(qdot, qddot, xc_dot)
-    P = ca.vertcat(p, s, F_d)
+    P = ca.vertcat(p, s, F_d_par)
 
     x_pos = model.joint_space(q, qdot, p, s)[0]
     guard, guard_rate = model.guards(q, qdot, p)
@@ -75,7 +80,7 @@ def build(model: Model, controller: Controller) -> ClosedLoop:
     sing_ratio = ca.vertcat(*[ca.fabs(v) / sc for _, v, sc in sing])
     theta_star = model.theta(p, s)
     outs = {
-        "x": x_pos, "F": force, "tau": tau, "V": ca.SX(float("nan")) if V is None else V,
+        "x": x_pos, "F": force, "F_d": F_d, "tau": tau, "V": ca.SX(float("nan")) if V is None else V,
         "guard": guard, "guard_rate": guard_rate, "singularity": sing_ratio,
         "theta_star": theta_star, "rhs": rhs,
     }

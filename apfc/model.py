@@ -108,10 +108,23 @@ class Model:
         return [p[self.parameters.index(n)] for n in self.known]
 
     def theta_index(self, name: str) -> int:
-        """Index of a regressor parameter group, by name or identifier."""
+        """Index of a regressor parameter group, by name, identifier or any spelling of
+        the same expression (``d*k*delta/m`` for ``d*delta*k/m``: compared at random
+        parameter values, ``apfc.expr.equivalent``)."""
         for names in (self.theta_names, self.theta_ids):
             if name in names:
                 return names.index(name)
+        from apfc import expr
+
+        symbols = list(self.parameters) + list(self.switches)
+        try:
+            expr.function(name, symbols, "group")
+        except expr.ExpressionError:
+            pass
+        else:
+            for i, group in enumerate(self.theta_names):
+                if expr.equivalent(name, group, symbols, "group"):
+                    return i
         raise KeyError(f"{name!r} is not a parameter group of {self.name}; "
                        f"groups are {list(self.theta_names)}")
 

@@ -39,7 +39,7 @@ def summary_lines(results: dict) -> list[str]:
     for name, r in results.items():
         s = r.summary()
         settle = "not settled" if s["settling_time"] is None else f"{s['settling_time']:.2f}"
-        lines.append(f"{name:<12}{s['status']:<8}{-s['final_force_error']:>20.3g}{settle:>20}{s['contacts']:>10}")
+        lines.append(f"{name:<12}{s['status']:<8}{s['final_F_minus_F_d']:>20.3g}{settle:>20}{s['contacts']:>10}")
     return lines
 
 

@@ -81,7 +81,8 @@ class Result:
         return cols
 
     def to_csv(self, path: str | Path) -> tuple[Path, Path]:
-        """Write ``path`` (one row per output time) and ``<stem>.events.csv`` (t, kind)."""
+        """Write ``path`` (one row per output time) and ``<stem>.events.csv``
+        (t, kind, switch)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         cols = self.columns()
@@ -93,28 +94,34 @@ class Result:
         events = path.with_name(path.stem + ".events.csv")
         with events.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["t", "kind"])
+            w.writerow(["t", "kind", "switch"])
             for e in self.events:
-                w.writerow([repr(e.t), e.kind])
+                w.writerow([repr(e.t), e.kind, e.switch])
         return path, events
 
-    def settling_time(self, band: float = 0.02) -> float | None:
-        """First time after which |F - F_d| stays within ``band`` * |F_d| (None if never)."""
+    def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
+        """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it.
+
+        None ("not settled") when the run ends outside the band or leaves it in the
+        final ``final`` fraction of its duration (it cannot be said to stay there).
+        """
         err = np.abs(self.F_err)
         tol = band * np.maximum(np.abs(self.F_d), 1e-12)
         outside = np.nonzero(err > tol)[0]
         if len(outside) == 0:
             return float(self.t[0])
         last = outside[-1]
-        return None if last == len(self.t) - 1 else float(self.t[last + 1])
+        if last == len(self.t) - 1 or self.t[last] > self.t[-1] - final * (self.t[-1] - self.t[0]):
+            return None
+        return float(self.t[last + 1])
 
     def summary(self) -> dict:
-        """Final force error, settling time (2 % band), number of contacts."""
+        """Final F - F_d, settling time (2 % band, ``settling_time``), contacts, releases."""
         return {
             "controller": self.controller,
             "status": self.status,
             "t_end": float(self.t[-1]),
-            "final_force_error": float(self.F_err[-1]),
+            "final_F_minus_F_d": float(self.F[-1] - self.F_d[-1]),
             "settling_time": self.settling_time(),
             "contacts": sum(e.kind == "contact" for e in self.events),
             "releases": sum(e.kind == "release" for e in self.events),

@@ -33,9 +33,9 @@ import time
 import casadi as ca
 import numpy as np
 
-from apfc import jit
+from apfc import expr, gains, jit
 from apfc.closed_loop import build
-from apfc.controllers import Controller, make
+from apfc.controllers import Adaptive, Controller, make
 from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
@@ -49,6 +49,16 @@ class SimulationError(RuntimeError):
     def __init__(self, message: str, t: float, state: dict, result: Result | None = None):
         super().__init__(message)
         self.t, self.state, self.result = t, state, result
+
+
+def _finite(name, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
 
 
 def _positive(name, value):
@@ -87,27 +97,52 @@ class Simulator:
     jit : bool
         Compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about a
         quarter less time inside CVODES, after a first compilation of about a second.
+    F_d : float or str
+        The desired force in N: a number (the default for ``run``; each run may give
+        another) or an expression of time t such as ``"2 + 0.5*sin(2*t)"`` (parsed safely,
+        ``apfc.expr``), tracked by every run.
+    nominal : dict, optional
+        The scenario (``duration``, ``q0``, ``qdot0``, ``params``) of the nominal run from
+        which ``apfc.gains`` sets the adaptation gains no one gave (default: 40 s from rest
+        at q = 0, default parameters). The gains it set are ``default_gains``.
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
-                 check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False):
+                 check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
+                 F_d: float | str = 2.0, nominal: dict | None = None):
         self.rtol, self.atol = _positive("rtol", rtol), _positive("atol", atol)
         self.dt = _positive("dt", dt)
         self.check_step = None if check_step is None else _positive("check_step", check_step)
         self.model = load(model)
         self.controller = make(controller) if isinstance(controller, str) else controller
-        self.loop = lp = build(self.model, self.controller)
+        self.default_gains: dict = {}
+        if isinstance(self.controller, Adaptive) and self.controller.missing_gains(self.model):
+            self.controller = self._with_default_gains(self.controller, F_d, nominal or {})
+        self.F_d, desired = F_d, None
+        if isinstance(F_d, str):
+            desired = lambda t: expr.parse(F_d, {"t": t}, "F_d")  # noqa: E731
+            expr.function(F_d, ["t"], "F_d")  # refuse a bad expression now, by name
+        else:
+            self.F_d = _finite("F_d", F_d)
+        self.loop = lp = build(self.model, self.controller, desired)
         max_step = None if self.check_step is None else self.check_step / self.dt
         self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
         out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
         self.ns = lp.S.numel()
         self._scan = Buffered(ca.Function("scan", [lp.t, lp.X, lp.P], [
             out["guard"], out["guard_rate"], out["singularity"], lp.rhs]))
-        self._result_names = ["x", "F", "tau", "V", "theta_star"]
+        self._result_names = ["x", "F", "F_d", "tau", "V", "theta_star"]
         self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
         self._maps: dict = {}
         self.stats: dict = {}
+
+    def _with_default_gains(self, ctrl, F_d, nominal):
+        """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
+        missing = ctrl.missing_gains(self.model)
+        rule = gains.default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)
+        self.default_gains = {n: rule[n] for n in missing}
+        return Adaptive(K_i=ctrl.K_i, gamma={**ctrl.gains(self.model), **self.default_gains}, theta0=ctrl.theta0)
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -197,17 +232,22 @@ class Simulator:
 
     # -- the run ------------------------------------------------------------------------
     def run(self, duration: float = 40.0, *, q0: float = 0.0, qdot0: float = 0.0,
-            int_F_err0: float = 0.0, params: dict | None = None, F_d: float = 2.0,
+            int_F_err0: float = 0.0, params: dict | None = None, F_d: float | None = None,
             progress: bool = False) -> Result:
-        """Simulate from t = 0 to ``duration`` seconds; F_d is a step applied at t = 0.
+        """Simulate from t = 0 to ``duration`` seconds. ``F_d`` (N) is a step applied at
+        t = 0 (default: the Simulator's); a Simulator built with F_d(t) tracks that.
 
         Raises ``SimulationError`` (with the partial ``result``) when the solver fails or
         the closed loop becomes ill-posed.
         """
         T = _positive("duration", duration)
-        for name, v in (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0), ("F_d", F_d)):
-            if not math.isfinite(float(v)):
-                raise ValueError(f"{name} must be finite, got {v}")
+        q0, qdot0, int_F_err0 = (_finite(n, v) for n, v in (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0)))
+        if isinstance(self.F_d, str):
+            if F_d is not None:
+                raise ValueError(f"this Simulator tracks F_d(t) = {self.F_d}; build another for a constant F_d")
+            F_d = 0.0  # unused: the closed loop reads its expression
+        else:
+            F_d = self.F_d if F_d is None else _finite("F_d", F_d)
         rng = self.model.q_range
         if rng is not None and not rng[0] <= q0 <= rng[1]:
             raise ValueError(f"q0 = {q0:g} is outside the operating range of {self.model.name}, "
@@ -301,7 +341,7 @@ class Simulator:
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
         return Result(
             model=self.model.name, controller=self.controller.name, t=t, q=X[:, 0], qdot=X[:, 1],
-            x=o["x"].ravel(), F=o["F"].ravel(), F_d=np.full(n, F_d), int_F_err=X[:, 2],
+            x=o["x"].ravel(), F=o["F"].ravel(), F_d=o["F_d"].ravel(), int_F_err=X[:, 2],
             tau=o["tau"].ravel(), V=None if np.all(np.isnan(V)) else V, switches=S,
             switch_names=self.model.switches,
             theta_hat=X[:, 3:] if X.shape[1] > 3 else None, theta_star=o["theta_star"].T,

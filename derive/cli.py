@@ -18,6 +18,12 @@ ERRORS = (MechanismFileError, ExpressionError, NotLinearInParameters, ValueError
 
 
 def main(argv=None) -> int:
+    """``apfc derive``: exit status."""
+    return run(argv)[0]
+
+
+def run(argv=None) -> tuple[int, list[Path]]:
+    """``apfc derive``: (exit status, the modules written for the files given)."""
     ap = argparse.ArgumentParser(
         prog="apfc derive",
         description="Derive regressors and write one generated module per mechanism. Without "
@@ -40,7 +46,7 @@ def main(argv=None) -> int:
     else:
         out = args.out or GENERATED
         jobs = [(lambda: list(builtin().values()), "apfc derive")]
-    stale, done = [], 0
+    stale, done, written = [], 0, []
     for loader, cmd in jobs:
         try:
             mechs = loader()
@@ -53,6 +59,7 @@ def main(argv=None) -> int:
             else:
                 for path in write(mechs, out, commands):
                     print(f"wrote {path}")
+                    written.append(path)
             done += len(mechs)
         except ERRORS as err:
             print(f"apfc derive: error: {err}", file=sys.stderr)
@@ -63,11 +70,12 @@ def main(argv=None) -> int:
             print(f"\n{out} is stale. Update it with: {cmd}", file=sys.stderr)
         if not stale and not failed:
             print(f"{out} is fresh ({done} mechanism(s), {elapsed:.2f} s)")
-        return 2 if failed else (1 if stale else 0)
+        return (2 if failed else (1 if stale else 0)), []
     if done:
         print(f"derived {done} mechanism(s) in {elapsed:.2f} s")
+    user = written if args.files else []
     if failed:
         if len(jobs) > 1:
             print(f"apfc derive: {failed} of {len(jobs)} files failed", file=sys.stderr)
-        return 2
-    return 0
+        return 2, user
+    return 0, user

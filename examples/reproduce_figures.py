@@ -24,5 +24,5 @@ plot.save(plot.force_figure(adaptive, "Fig. 5 - adaptive control: applied and de
 plot.save(plot.angle_figure(adaptive, "Fig. 6 - adaptive control: angular position q"), out / "fig6.png")
 for name, r in (("PI", pi), ("adaptive", adaptive)):
     s = r.summary()
-    print(f"{name}: final F - F_d = {-s['final_force_error']:.3g} N, {s['contacts']} contacts")
+    print(f"{name}: final F - F_d = {s['final_F_minus_F_d']:.3g} N, {s['contacts']} contacts")
 print(f"figures in {out}/")

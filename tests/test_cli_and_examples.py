@@ -25,7 +25,7 @@ def read_csv(path):
 
 def test_simulate_writes_the_documented_columns(tmp_path):
     """`apfc simulate` writes run.csv with the documented columns (one theta_hat_* per
-    parameter group, named after it) and run.events.csv with t,kind."""
+    parameter group, named after it) and run.events.csv with t,kind,switch."""
     out = tmp_path / "run.csv"
     res = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--duration", "3", "--out", str(out))
     assert res.returncode == 0, res.stderr
@@ -40,7 +40,7 @@ def test_simulate_writes_the_documented_columns(tmp_path):
                                                        "d_delta_k_L_m_minus_L_r_per_m", "m_r")}
     assert float(rows[-1][0]) == 3.0 and len(rows) == 301 + 2 * 2  # grid + 2 rows per event
     eh, events = read_csv(tmp_path / "run.events.csv")
-    assert eh == ["t", "kind"] and [e[1] for e in events] == ["contact", "release"]
+    assert eh == ["t", "kind", "switch"] and [e[1:] for e in events] == [["contact", "delta"], ["release", "delta"]]
 
 
 def test_simulate_pi_has_no_theta_columns(tmp_path):
@@ -52,7 +52,7 @@ def test_simulate_pi_has_no_theta_columns(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--controller", "pid"], "invalid choice"),
+    (["--controller", "pid"], "--controller: unknown controller 'pid'; choose one of adaptive, nonadaptive, pi"),
     (["--controller", "pi", "--duration", "-1"], "duration must be positive"),
     (["--controller", "pi", "--rtol", "0"], "rtol must be positive"),
     (["--controller", "pi", "--atol", "-1"], "atol must be positive"),

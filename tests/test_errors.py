@@ -38,8 +38,9 @@ def test_bad_parameters_and_gains(model):
         make("pi", K_p=-1)
     with pytest.raises(KeyError, match="not a parameter group"):
         Adaptive(gamma={"d/m": 1.0, "nonsense": 1.0}).gamma_vector(model)
-    with pytest.raises(ValueError, match="no adaptation gain"):
-        Adaptive(gamma={"d/m": 1.0}).gamma_vector(model)
+    # a gain given overrides the file's for that group only; the others stay
+    g = Adaptive(gamma={"d*k*delta/m": 7.0}).gamma_vector(model)
+    assert g[model.theta_index("d*delta*k/m")] == 7.0 and g[model.theta_index("d/m")] == 10.0
 
 
 def test_gamma_is_mapped_by_name_not_position(model):

@@ -286,3 +286,16 @@ def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
         assert abs(tau - (phi @ th + J * (2.0 + 800.0 * z))) <= 1e-9 * max(1.0, abs(tau))
         assert abs(H * qdd + C + G + J * F - tau) <= 1e-9 * max(1.0, abs(tau), abs(H * qdd))
         assert abs(Hp * qdd + Cp + Gp - F) <= 1e-9 * max(1.0, abs(F), abs(Hp * qdd))
+
+
+@pytest.mark.parametrize("name", sorted(HAND))
+def test_adaptive_law_converges_with_default_gains(name):
+    """Without any [gamma] entry, apfc.gains' rule sets every gain and the adaptive law
+    still brings F to F_d on every built-in mechanism: |F - F_d| < 1e-4 N at 40 s, settled
+    (measured: 2.5e-12, 4.6e-13, 6.4e-6, 6.6e-7 N)."""
+    model = load(name)
+    model.gamma = {}
+    sim = Simulator(model, Adaptive())
+    assert sorted(sim.default_gains) == sorted(model.theta_names)
+    r = sim.run(40.0)
+    assert abs(r.F[-1] - 2.0) < 1e-4 and r.settling_time() is not None

@@ -200,7 +200,7 @@ def test_derive_a_file_then_simulate_it(tmp_path):
                           "adaptive", "--duration", "3", "--out", str(tmp_path / "run.csv"), "--plot"],
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert (tmp_path / "run.events.csv").read_text().startswith("t,kind")
+    assert (tmp_path / "run.events.csv").read_text().startswith("t,kind,switch")
     for kind in ("force", "angle", "parameters"):
         assert (tmp_path / f"run.{kind}.png").stat().st_size > 10_000
 

@@ -26,9 +26,10 @@ class Adaptive(Controller):
     K_i : float
         Integral force gain (the paper: 800).
     gamma : dict, optional
-        Adaptation gain per parameter group, keyed by name or identifier; every group of
-        the model must be given. Default: the model's GAMMA (its mechanism file's
-        ``[gamma]`` table; for the paper's example the gains of section 4.2).
+        Adaptation gain per parameter group, keyed by name (any spelling of the same
+        expression) or identifier; it overrides the model's GAMMA (its mechanism file's
+        ``[gamma]`` table; for the paper's example the gains of section 4.2). A Simulator
+        gives the groups left without a gain the default of ``apfc.gains``.
     theta0 : dict, optional
         Initial estimate per group (default 0 for every group).
     """
@@ -42,15 +43,25 @@ class Adaptive(Controller):
         for name, value in (self.gamma or {}).items():
             _positive(**{f"gamma[{name}]": value})
 
+    def gains(self, model) -> dict:
+        """{group name: gain}: the model's table overridden by this controller's, by name."""
+        out = {model.theta_names[model.theta_index(n)]: float(v) for n, v in model.gamma.items()}
+        for name, value in (self.gamma or {}).items():
+            out[model.theta_names[model.theta_index(name)]] = float(value)
+        return out
+
+    def missing_gains(self, model) -> list[str]:
+        """The groups neither the model's table nor this controller gives a gain."""
+        given = self.gains(model)
+        return [n for n in model.theta_names if n not in given]
+
     def gamma_vector(self, model) -> np.ndarray:
         """Gamma's diagonal in the model's THETA order, matched by name."""
-        out = np.full(len(model.theta_names), np.nan)
-        for name, value in (model.gamma if self.gamma is None else self.gamma).items():
-            out[model.theta_index(name)] = value
-        missing = [n for n, v in zip(model.theta_names, out) if np.isnan(v)]
+        missing = self.missing_gains(model)
         if missing:
             raise ValueError(f"no adaptation gain given for parameter group(s) {missing}")
-        return out
+        given = self.gains(model)
+        return np.array([given[n] for n in model.theta_names])
 
     def state_names(self, model) -> list[str]:
         """int F~, then one estimate per parameter group (named by identifier)."""

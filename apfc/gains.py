@@ -1,0 +1,58 @@
+"""Default adaptation gains: a normalisation rule, for groups the mechanism file gives none.
+
+    Gamma_i = K_i |theta*_i| / (T_a rms(Psi_i) F_d,rms),   T_a = 200 s
+
+- |theta*_i| is the group's true value at the defaults, the largest over the switch values
+  (a contact group is zero out of contact): the estimate must be able to travel that far;
+- rms(Psi_i) is the size of its column of Psi = Phi/J along a nominal run: the
+  non-adaptive law (exact theta*) over the same scenario, which follows F_d exactly;
+- F_d,rms / K_i is the scale of int F~, the signal that drives the adaptation.
+
+With these, theta_hat_i' = Gamma_i Psi_i int F~ moves every estimate by about its own size
+in a common time, whatever the units of its group. T_a = 200 s was chosen by measurement
+(README, "Gains without guesswork"): the adaptive law converges with it on every built-in
+mechanism and on two new ones; on the paper's run it gives the two contact groups 1927 and
+1550 (the paper: 1000 each) and the small groups 0.9-113 (the paper: 10). T_a = 800 s
+fails on the paper's run (F - F_d = 0.5 N at 40 s); 100-400 s converge everywhere.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+__all__ = ["T_A", "default_gains"]
+
+T_A = 200.0  # s
+
+
+def default_gains(model, K_i: float = 800.0, F_d=2.0, duration: float = 40.0, q0: float = 0.0,
+                  qdot0: float = 0.0, params: dict | None = None) -> dict[str, float]:
+    """Gamma per parameter group (by name) by the rule above, for ``model`` under the
+    adaptive law with gain ``K_i`` and desired force ``F_d`` (a number or an expression
+    of t), from a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0)."""
+    from apfc.controllers import NonAdaptive
+    from apfc.simulate import SimulationError, Simulator
+
+    sim = Simulator(model, NonAdaptive(K_i=K_i), F_d=F_d)
+    try:
+        r = sim.run(duration, q0=q0, qdot0=qdot0, params=params)
+    except SimulationError as err:
+        raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}") from None
+    m = sim.model
+    p = m.params(params)
+    known = np.array(m.known_values(p))
+    n = len(r.t)
+    Psi = np.array(m.psi.map(n)(r.q, r.qdot, r.F, np.tile(known, (n, 1)).T, r.switches.T))
+    rms_psi = np.sqrt(np.mean(Psi**2, axis=1))
+    rms_F = float(np.sqrt(np.mean(r.F_d**2)))
+    combos = itertools.product((0.0, 1.0), repeat=len(m.switches))
+    theta = np.max([np.abs(np.array(m.theta(p, list(c))).ravel()) for c in combos], axis=0)
+    gains = {}
+    for name, th, ps in zip(m.theta_names, theta, rms_psi):
+        if not (th > 0 and ps > 0 and rms_F > 0):
+            raise ValueError(f"default adaptation gains: group {name} has |theta*| = {th:.3g} and "
+                             f"rms(Psi) = {ps:.3g} on the nominal run; give its gain")
+        gains[name] = float(K_i * th / (T_A * ps * rms_F))
+    return gains

@@ -1,0 +1,222 @@
+"""Scenarios: everything one run needs, from a file, flags, or the record of a run.
+
+A scenario is a table of settings (keys below). ``apfc simulate`` reads it from
+``--scenario FILE`` (TOML, or the JSON a run wrote), lets its flags override it, checks
+every value against the model with one-line errors naming the flag or field, builds the
+Simulator and runs it. Every run writes ``<stem>.json`` beside its CSV: the scenario
+*resolved* (every parameter, every gain, the initial estimates) with the model's SHA-256
+and the package versions, so that ``apfc simulate --scenario run.json`` runs it again.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import importlib.metadata
+import json
+import math
+import platform
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["KEYS", "ScenarioError", "Scenario"]
+
+# key: (kind, description with unit and default), in the order a record lists them
+KEYS = {
+    "model": (str, "built-in name or path of a generated .py (default single_link)"),
+    "controller": (str, "pi, nonadaptive or adaptive (required)"),
+    "duration": (float, "s (default 40)"),
+    "dt": (float, "output interval, s (default 0.01)"),
+    "rtol": (float, "CVODES relative tolerance (default 1e-10)"),
+    "atol": (float, "CVODES absolute tolerance (default 1e-11)"),
+    "q0": (float, "initial joint position, rad or m (default 0)"),
+    "qdot0": (float, "initial joint rate, rad/s or m/s (default 0)"),
+    "F_d": ((float, str), "desired force, N: a number or an expression of t (default 2)"),
+    "K_i": (float, "integral force gain, 1/s (default: the law's, 800; PI 10)"),
+    "K_p": (float, "proportional force gain of PI (default 1)"),
+    "jit": (bool, "compile the model to C first (default false)"),
+    "set": (dict, "parameter values by name, overriding the model's defaults"),
+    "gamma": (dict, "adaptation gains by parameter group (any spelling of its expression)"),
+    "theta0": (dict, "initial estimates by parameter group (default 0)"),
+}
+DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10, "atol": 1e-11,
+            "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False}
+CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",)}
+RECORD = "record"  # the table of a run's record that is not a setting
+
+
+class ScenarioError(ValueError):
+    """A setting is unknown or invalid; the message names the flag or field."""
+
+
+def _versions() -> dict:
+    out = {"python": platform.python_version()}
+    for dist in ("apfc", "casadi", "numpy"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "unknown"
+    return out
+
+
+def _sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class Scenario:
+    """Settings and, for each, where it came from (a flag or a file's field)."""
+
+    settings: dict = field(default_factory=dict)
+    origin: dict = field(default_factory=dict)
+    record: dict = field(default_factory=dict)  # from a run's JSON: model_sha256, ...
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        """A scenario file: TOML, or the JSON record of a run (by suffix)."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            raise ScenarioError(f"--scenario: cannot read {path}: {getattr(err, 'strerror', None) or err}") from None
+        try:
+            doc = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+            raise ScenarioError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {err}") from None
+        if not isinstance(doc, dict):
+            raise ScenarioError(f"{path}: expected a table of settings")
+        sc = cls()
+        record = doc.pop(RECORD, {})
+        sc.record = record if isinstance(record, dict) else {}
+        sc.update(doc, lambda key: f"{path}: {key}")
+        return sc
+
+    def update(self, values: dict, where) -> None:
+        """Set ``values`` (key: value; None means unset), ``where(key)`` naming each."""
+        for key, value in values.items():
+            if value is None:
+                continue
+            if key not in KEYS:
+                near = difflib.get_close_matches(key, list(KEYS), n=1)
+                hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
+                raise ScenarioError(f"{where(key)}: unknown setting{hint}")
+            kind = KEYS[key][0]
+            if kind is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if kind == (float, str) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+                raise ScenarioError(f"{where(key)}: expected {getattr(kind, '__name__', 'a number or an expression')}, "
+                                    f"got {type(value).__name__} {value!r}")
+            if kind is dict:
+                merged = dict(self.settings.get(key, {}))
+                for name, v in value.items():
+                    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                        raise ScenarioError(f"{where(key)}: {name}: expected a finite number, got {v!r}")
+                    merged[name] = float(v)
+                    self.origin[key, name] = where(key)
+                value = merged
+            self.settings[key] = value
+            self.origin[key] = where(key)
+
+    def get(self, key):
+        return self.settings.get(key, DEFAULTS.get(key))
+
+    def where(self, key, name=None) -> str:
+        return self.origin.get((key, name) if name is not None else key, f"scenario: {key}")
+
+    # -- building the run ----------------------------------------------------------------
+    def simulator(self):
+        """The Simulator and the keyword arguments of its ``run``, every value checked."""
+        from apfc.controllers import CONTROLLERS, make
+        from apfc.model import load
+        from apfc.simulate import Simulator
+
+        controller = self.get("controller")
+        if controller is None:
+            raise ScenarioError("--controller: required (pi, nonadaptive or adaptive), or set it in --scenario")
+        if controller not in CONTROLLERS:
+            raise ScenarioError(f"{self.where('controller')}: unknown controller {controller!r}; "
+                                f"choose one of {', '.join(sorted(CONTROLLERS))}")
+        for key, laws in CONTROLLER_KEYS.items():
+            if key in self.settings and controller not in laws:
+                raise ScenarioError(f"{self.where(key)}: applies to the {' and '.join(laws)} law only, "
+                                    f"not {controller}")
+        try:
+            model = load(self.get("model"))
+        except (ValueError, FileNotFoundError) as err:
+            raise ScenarioError(f"{self.where('model')}: {err}") from None
+        sha = self.record.get("model_sha256")
+        if sha and sha != self.model_sha256(model):
+            raise ScenarioError(f"{self.where('model')}: the model changed since this run was recorded "
+                                f"(SHA-256 {self.model_sha256(model)[:12]}..., recorded {sha[:12]}...)")
+        params = self.get("set") or {}
+        for name in params:
+            if name not in model.parameters:
+                near = difflib.get_close_matches(name, model.parameters, n=1)
+                hint = f"; did you mean {near[0]!r}?" if near else ""
+                raise ScenarioError(f"{self.where('set', name)}: {name!r} is not a parameter of {model.name}{hint} "
+                                    f"(parameters: {', '.join(model.parameters)})")
+        options = {}
+        for key in ("K_i", "K_p"):
+            if key in self.settings:
+                options[key] = self.settings[key]
+        for key in ("gamma", "theta0"):
+            if key in self.settings:
+                options[key] = {self._group(model, key, n): v for n, v in self.settings[key].items()}
+        try:
+            ctrl = make(controller, **options)
+        except ValueError as err:
+            key = next((k for k in ("K_i", "K_p", "gamma") if k in str(err)), "controller")
+            raise ScenarioError(f"{self.where(key)}: {err}") from None
+        nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
+                   "params": params}
+        kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "F_d")}
+        try:
+            sim = Simulator(model, ctrl, nominal=nominal, **kw)
+        except ValueError as err:
+            key = next((k for k in ("rtol", "atol", "dt", "F_d") if str(err).startswith(k)), "controller")
+            msg = str(err).removeprefix("F_d: ")
+            raise ScenarioError(f"{self.where(key)}: {msg}") from None
+        run = {"q0": self.get("q0"), "qdot0": self.get("qdot0"), "params": params}
+        return sim, run
+
+    def _group(self, model, key, name) -> str:
+        try:
+            return model.theta_names[model.theta_index(name)]
+        except KeyError:
+            raise ScenarioError(f"{self.where(key, name)}: {name!r} is not a parameter group of {model.name} "
+                                f"(groups: {', '.join(model.theta_names)})") from None
+
+    @staticmethod
+    def model_sha256(model) -> str:
+        return _sha256(model.module.__file__)
+
+    def resolved(self, sim) -> dict:
+        """Every setting with its value in effect (parameters and gains complete)."""
+        from apfc.controllers import Adaptive
+
+        model, ctrl = sim.model, sim.controller
+        out = {"model": self.get("model") if model.module.__name__.startswith("generated.")
+               else str(Path(model.module.__file__).resolve()),
+               "controller": ctrl.name}
+        for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
+            out[k] = self.get(k)
+        out["K_i"] = ctrl.K_i
+        if ctrl.name == "pi":
+            out["K_p"] = ctrl.K_p
+        out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))
+        if isinstance(ctrl, Adaptive):
+            out["gamma"] = ctrl.gains(model)
+            x0 = ctrl.initial_state(model)[1:]
+            out["theta0"] = dict(zip(model.theta_names, map(float, x0)))
+        return out
+
+    def record_of(self, sim, result) -> dict:
+        """The JSON a run writes: the resolved scenario and a record table."""
+        doc = self.resolved(sim)
+        doc[RECORD] = {"model_sha256": self.model_sha256(sim.model), "versions": _versions(),
+                       "status": result.status, "message": result.message, "summary": result.summary(),
+                       "default_gains": sim.default_gains}
+        return doc
