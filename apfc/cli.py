@@ -132,7 +132,8 @@ def _plots(result, csv: Path) -> None:
 
     name = f"{result.model}, {result.controller} control"
     figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
-            "angle": plot.angle_figure(result, f"{name}: angular position q")}
+            "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
+            "torque": plot.torque_figure(result, f"{name}: control input")}
     if result.theta_hat is not None:
         figs["parameters"] = plot.parameters_figure(result, f"{name}: parameter estimates")
     for kind, fig in figs.items():
@@ -201,7 +202,7 @@ def main(argv=None) -> int:
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",
-                     help="also draw <stem>.force.png, <stem>.angle.png (and .parameters.png)")
+                     help="also draw <stem>.force.png, .motion.png, .torque.png (and .parameters.png)")
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")

@@ -38,6 +38,8 @@ class Model:
         Whether each group depends on a contact switch (jumps at contact).
     q_range : (float, float) or None
         The operating range of q the mechanism file gives (J != 0, x(q) monotonic there).
+    joint : str
+        ``"revolute"`` (q in rad, tau in N m) or ``"prismatic"`` (q in m, tau in N).
     """
 
     def __init__(self, module: ModuleType):
@@ -54,6 +56,7 @@ class Model:
         self.theta_switched = tuple(module.THETA_SWITCHED)
         self.known_switches = tuple(module.KNOWN_SWITCHES)
         self.gamma = dict(module.GAMMA)
+        self.joint = getattr(module, "JOINT", "revolute")
         q_range = getattr(module, "Q_RANGE", None)
         self.q_range = None if q_range is None else (float(q_range[0]), float(q_range[1]))
         self.source = getattr(module, "__file__", self.name)

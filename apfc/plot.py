@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from apfc.result import Result
 
-__all__ = ["force_figure", "angle_figure", "parameters_figure", "save"]
+__all__ = ["force_figure", "angle_figure", "motion_figure", "torque_figure", "parameters_figure", "save"]
 
 
 def _figure(rows=1, height=3.2):
@@ -19,19 +19,25 @@ def _figure(rows=1, height=3.2):
     return fig, fig.subplots(rows, 1, squeeze=False)[:, 0]
 
 
-def _contacts(ax, r: Result):
-    """Shade the intervals in contact (first switch = 1)."""
-    if r.switches.shape[1] == 0:
-        return
-    on = None
-    for t, d in zip(r.t, r.delta):
-        if d and on is None:
-            on = t
-        elif not d and on is not None:
-            ax.axvspan(on, t, color="0.9", lw=0, zorder=0)
-            on = None
-    if on is not None:
-        ax.axvspan(on, r.t[-1], color="0.9", lw=0, zorder=0)
+_SHADES = ("0.88", "#cfe3f5", "#f7dcc6", "#d8efd2", "#eadcf2")
+
+
+def _contacts(ax, r: Result, legend: bool = False):
+    """Shade the intervals where each switch is 1, one colour per switch (labelled for
+    the legend with the switch's name when ``legend``)."""
+    for j, name in enumerate(r.switch_names):
+        on, first = r.switches[:, j] > 0.5, True
+        edges = np.flatnonzero(np.diff(on.astype(int)))
+        starts = list(r.t[edges[~on[edges]] + 1]) if len(edges) else []
+        ends = list(r.t[edges[on[edges]] + 1]) if len(edges) else []
+        if on[0]:
+            starts.insert(0, r.t[0])
+        if on[-1]:
+            ends.append(r.t[-1])
+        for t0, t1 in zip(starts, ends):
+            ax.axvspan(t0, t1, color=_SHADES[j % len(_SHADES)], lw=0, zorder=0,
+                       label=f"{name} = 1" if legend and first else None)
+            first = False
 
 
 def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
@@ -45,9 +51,9 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
     spans = [(axes[0], zoom if diverges and zoom else None, "linear")]
     if diverges:
         spans.append((axes[1], None, "symlog"))
-    for ax, tmax, scale in spans:
+    for k, (ax, tmax, scale) in enumerate(spans):
         sel = r.t <= tmax if tmax else slice(None)
-        _contacts(ax, r)
+        _contacts(ax, r, legend=k == 0)
         ax.plot(r.t[sel], r.F[sel], lw=1.0, label="applied force F")
         ax.plot(r.t[sel], r.F_d[sel], "--", lw=1.2, label="desired force $F_d$")
         ax.set_yscale(scale)
@@ -63,17 +69,49 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
 
 
 def angle_figure(r: Result, title: str, q_ref: float | None = None) -> Figure:
-    """Joint angle q against time, with the steady contact angle when given."""
+    """Joint position q against time, with the steady contact position when given."""
     fig, (ax,) = _figure()
-    _contacts(ax, r)
+    _contacts(ax, r, legend=True)
     ax.plot(r.t, r.q, lw=1.0, label="q")
     if q_ref is not None:
         ax.axhline(q_ref, ls="--", color="k", lw=0.8, label=f"steady contact, q = {q_ref:.4f}")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("q [rad]")
+    ax.set_ylabel(f"q [{r.units['q']}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
+    return fig
+
+
+def motion_figure(r: Result, title: str) -> Figure:
+    """The joint q and the passive mechanism's coordinate x against time, with the
+    intervals where each switch is 1 shaded."""
+    fig, axes = _figure(2, height=2.6)
+    for ax, y, label in ((axes[0], r.q, f"q [{r.units['q']}]"), (axes[1], r.x, "x (passive mechanism)")):
+        _contacts(ax, r, legend=ax is axes[0])
+        ax.plot(r.t, y, lw=1.0)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].set_xlabel("t [s]")
+    if r.switch_names:
+        axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(title)
+    return fig
+
+
+def torque_figure(r: Result, title: str) -> Figure:
+    """The control input tau against time (symmetric-log when it spans decades)."""
+    fig, (ax,) = _figure()
+    _contacts(ax, r, legend=True)
+    ax.plot(r.t, r.tau, lw=1.0, label="tau")
+    finite = np.abs(r.tau[np.isfinite(r.tau)])
+    if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
+        ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"tau [{r.units['tau']}]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
     return fig
 
 
@@ -85,9 +123,21 @@ def parameters_figure(r: Result, title: str) -> Figure:
     axes = fig.subplots((n + 1) // 2 + 1, 2, squeeze=False)
     for i, name in enumerate(r.theta_names):
         ax = axes[i // 2, i % 2]
+        star = r.theta_star[:, i]
+        ax.plot(r.t, star, "--", lw=0.8, label="true (current mode)")
         if r.theta_hat is not None:
-            ax.plot(r.t, r.theta_hat[:, i], lw=1.0, label="estimate")
-        ax.plot(r.t, r.theta_star[:, i], "--", lw=0.8, label="true (current mode)")
+            est = r.theta_hat[:, i]
+            ax.plot(r.t, est, lw=1.0, label="estimate")
+            # scale to the estimate: a jumping theta* (0 to 4000 at each contact) must
+            # not flatten it; what is off the axis is said in the title
+            lo, hi = float(np.min(est)), float(np.max(est))
+            pad = 0.1 * max(hi - lo, 1e-9 * max(abs(lo), abs(hi), 1.0))
+            lo, hi = lo - pad, hi + pad
+            inside = star[(star >= lo) & (star <= hi)]
+            lo, hi = min([lo, *inside[:1]]), max([hi, *inside[:1]])
+            ax.set_ylim(lo, hi)
+            if np.any((star < lo) | (star > hi)):
+                name += f"  (true {np.min(star):.3g}..{np.max(star):.3g}, off scale)"
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)

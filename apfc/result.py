@@ -53,6 +53,14 @@ class Result:
     stats: dict = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
+    joint: str = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic)
+
+    @property
+    def units(self) -> dict:
+        """Units of q, qdot and tau for labels: rad, rad/s, N m or m, m/s, N."""
+        if self.joint == "prismatic":
+            return {"q": "m", "qdot": "m/s", "tau": "N"}
+        return {"q": "rad", "qdot": "rad/s", "tau": "N m"}
 
     @property
     def delta(self) -> np.ndarray:

@@ -346,7 +346,7 @@ class Simulator:
             switch_names=self.model.switches,
             theta_hat=X[:, 3:] if X.shape[1] > 3 else None, theta_star=o["theta_star"].T,
             theta_names=self.model.theta_names, theta_ids=self.model.theta_ids,
-            events=events, stats=stats, status=status, message=message)
+            events=events, stats=stats, status=status, message=message, joint=self.model.joint)
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,

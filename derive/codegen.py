@@ -139,6 +139,7 @@ def render(d: Derivation, command: str = "apfc derive") -> str:
         w(f"{p!r}: {float(mech.defaults[p])!r},", 1)
     w("}")
     w(f"Q_RANGE = {mech.q_range!r}  # operating range of q given by the file (None: none given)")
+    w(f"JOINT = {mech.joint!r}  # q in rad and tau in N m (revolute), or m and N (prismatic)")
     w(f"SWITCHES = {tuple(switches)!r}")
     w(f"KNOWN_SWITCHES = {tuple(str(sw.symbol) for sw in mech.switches if sw.known)!r}")
     w("# Each switch is 1 where its guard is > 0, else 0.")

@@ -75,6 +75,8 @@ class Mechanism:
         Numeric value of every parameter, for simulation.
     q_range
         Operating range of q (checked: J must not vanish and x(q) must be monotonic).
+    joint
+        ``"revolute"`` (q in rad, torque in N m) or ``"prismatic"`` (q in m, force in N).
     gamma
         Default adaptation gain per parameter group, by group name.
     source
@@ -97,6 +99,7 @@ class Mechanism:
     defaults: dict[str, float] = field(default_factory=dict)
     description: str = ""
     q_range: tuple[float, float] | None = None
+    joint: str = "revolute"  # or "prismatic": the unit of q (rad or m) in outputs
     gamma: dict[str, float] = field(default_factory=dict)
     source: str = ""
     source_sha256: str = ""

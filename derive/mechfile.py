@@ -20,6 +20,7 @@ Format (every expression is a string parsed by :mod:`derive.safe_expr`)::
     [kinematics]
     x = "r*sin(q)"
     q_range = [-1.4, 1.4]                # optional: operating range of q
+    joint = "revolute"                   # optional: or "prismatic" (units of q and tau)
 
     [passive]                            # H, C, G in (x, xdot), or energies likewise
     H = "m"
@@ -176,6 +177,9 @@ class _Reader:
                     or not q_range[0] < q_range[1]):
                 self.fail("kinematics.q_range", "expected [low, high] with low < high")
             q_range = (float(q_range[0]), float(q_range[1]))
+        joint = self.get("kinematics", "joint", default="revolute")
+        if joint not in ("revolute", "prismatic"):
+            self.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", got {joint!r}")
         Hp, Cp, Gp = self.dynamics("passive", x, xdot, passive_syms)
         switches = []
         for i, s in enumerate(switches_raw):
@@ -204,7 +208,7 @@ class _Reader:
             name=name, description=self.get("mechanism", "description", default=""),
             known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
             H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
-            switches=tuple(switches), defaults=defaults, q_range=q_range, gamma=gamma,
+            switches=tuple(switches), defaults=defaults, q_range=q_range, joint=joint, gamma=gamma,
             source=self.where, fields={a: self.fields[f] for a, f in FIELDS.items()})
         try:
             mech.validate()

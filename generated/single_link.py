@@ -27,6 +27,7 @@ DEFAULTS = {
     'L_r': 1.1,
 }
 Q_RANGE = (-1.5, 1.5)  # operating range of q given by the file (None: none given)
+JOINT = 'revolute'  # q in rad and tau in N m (revolute), or m and N (prismatic)
 SWITCHES = ('delta',)
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

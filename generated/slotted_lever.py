@@ -27,6 +27,7 @@ DEFAULTS = {
     'k_p': 20.0,
 }
 Q_RANGE = (-0.9, 0.9)  # operating range of q given by the file (None: none given)
+JOINT = 'revolute'  # q in rad and tau in N m (revolute), or m and N (prismatic)
 SWITCHES = ()
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

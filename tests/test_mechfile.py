@@ -201,7 +201,7 @@ def test_derive_a_file_then_simulate_it(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "run.events.csv").read_text().startswith("t,kind,switch")
-    for kind in ("force", "angle", "parameters"):
+    for kind in ("force", "motion", "torque", "parameters"):
         assert (tmp_path / f"run.{kind}.png").stat().st_size > 10_000
 
 
