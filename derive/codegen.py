@@ -16,10 +16,10 @@ from pathlib import Path
 
 import sympy as sp
 
-from derive.joint_space import Plant, joint_space, plant
+from derive.joint_space import Plant, joint_space, plant, verify_plant
 from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, q, qdot, x
 from derive.printer import casadi_code
-from derive.regressor import Regressor, extract, opaque
+from derive.regressor import Regressor, extract, opaque, verify
 
 REPO = Path(__file__).resolve().parent.parent
 GENERATED = REPO / "generated"
@@ -41,8 +41,11 @@ def derive(mech: Mechanism) -> Derivation:
     """Validate ``mech`` and derive (2.6)-(2.9), the plant and the regressor (3.7)."""
     mech.validate()
     js = joint_space(mech)
-    pl = plant(opaque(mech, js))
+    js_opaque = opaque(mech, js)
+    pl = plant(js_opaque)
+    verify_plant(js_opaque, pl)
     reg = extract(mech, js)
+    verify(mech, reg, symbolic=False)  # extract proved it; this is the last word before writing
     psi = tuple(sp.cancel(c / J_SYM) for c in reg.Phi_opaque)
     if mech.gamma:
         names = set(reg.names) | set(reg.identifiers)

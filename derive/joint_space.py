@@ -93,9 +93,16 @@ def plant(js: JointSpace) -> Plant:
     qdd = sp.expand(sign * qdd) / den
     force = sp.expand(sign * force) / den
     scale = sum(abs(t) for t in sp.Add.make_args(den))
-    # Check: the solution satisfies both equations identically.
-    for eq in (robot, passive):
-        resid = (eq.lhs - eq.rhs).xreplace({qdd_s: qdd, F: force})
-        if sp.cancel(resid) != 0:  # Cramer's rule is a rational identity
-            raise RuntimeError("plant solution does not satisfy the equations of motion")
     return Plant(qddot=qdd, F=force, den=den, den_scale=scale)
+
+
+def verify_plant(js: JointSpace, pl: Plant) -> None:
+    """Refuse a plant solution that does not satisfy both equations of motion identically
+    (Cramer's rule is a rational identity: ``zero.is_zero`` decides it fast)."""
+    from derive.zero import is_zero
+
+    robot = js.H * pl.qddot + js.C + js.G + js.J * pl.F - (tau0 + tau_F * pl.F)
+    passive = js.Hp * pl.qddot + js.Cp + js.Gp - pl.F
+    for name, resid in (("robot", robot), ("passive mechanism", passive)):
+        if not is_zero(resid):
+            raise RuntimeError(f"plant solution does not satisfy the {name}'s equation of motion")

@@ -115,11 +115,6 @@ class _Reader:
             e = parse(text, symbols, f"{self.where}: {field}", comparison)
         except ExpressionError as err:
             raise MechanismFileError(str(err)) from None
-        for pw in sp.preorder_traversal(e):
-            if (isinstance(pw, sp.Pow) and not pw.exp.is_integer and pw.base.is_nonnegative is not True
-                    and pw.base.free_symbols):
-                self.fail(field, f"{pw} takes a fractional power of {pw.base}, which may be negative; "
-                                 f"write max({pw.base}, 0)**{pw.exp} if that is meant")
         return e
 
     def dynamics(self, table, coord, rate, symbols):
@@ -221,10 +216,12 @@ class _Reader:
         return mech
 
     def check_numbers(self, mech: Mechanism) -> None:
-        """J != 0, x(q) monotonic and inertias > 0 on the operating range, at the defaults."""
+        """J != 0, x(q) monotonic and inertias > 0 on the operating range, and no fractional
+        power of a negative number, at the defaults."""
         lo, hi = mech.q_range or (-np.pi, np.pi)
         qs = np.linspace(lo, hi, 2001)
         subs = {p: mech.defaults[str(p)] for p in mech.parameters}
+        self.check_powers(mech, qs, subs)
         J = np.broadcast_to(sp.lambdify(q, sp.diff(mech.x_of_q, q).subs(subs), "numpy")(qs), qs.shape)
         if mech.q_range is not None:
             sign = np.sign(J)
@@ -237,10 +234,42 @@ class _Reader:
                 self.fail("kinematics.x", f"J = dx/dq vanishes inside q_range {list(mech.q_range)}, "
                                           f"near q = {qs[int(np.nonzero(small)[0][0])]:.4g}")
         xs = np.broadcast_to(sp.lambdify(q, mech.x_of_q.subs(subs), "numpy")(qs), qs.shape)
-        for field, expr, coord, rate, pts in (("robot.H", mech.H, q, qdot, qs), ("passive.H", mech.Hp_star, x, xdot, xs)):
+        bad = ~np.isfinite(xs)
+        if np.any(bad):
+            self.fail("kinematics.x", f"x(q) is not defined at q = {qs[np.argmax(bad)]:.4g}, inside the "
+                                      f"operating range {[float(lo), float(hi)]}")
+        for field, expr, coord, rate, pts in ((mech.fields["H"], mech.H, q, qdot, qs),
+                                              (mech.fields["Hp_star"], mech.Hp_star, x, xdot, xs)):
             f = sp.lambdify((coord, rate) + mech.switch_symbols, expr.subs(subs), "numpy")
             for modes in ([0.0] * len(mech.switches), [1.0] * len(mech.switches)):
                 vals = np.broadcast_to(f(pts, 0.0, *modes), pts.shape)
                 if not np.all(vals > 0):
                     i = int(np.nonzero(~(vals > 0))[0][0])
                     self.fail(field, f"inertia must be positive: {expr} = {vals[i]:.4g} at {coord} = {pts[i]:.4g}")
+
+    def check_powers(self, mech: Mechanism, qs, subs) -> None:
+        """A fractional power (or sqrt) of a base that is negative somewhere on the
+        operating range, at the defaults and rates in [-2, 2], is refused by field: it has
+        no real value there (a spring written (x - L)**1.5 where max(x - L, 0)**1.5 is meant)."""
+        x_q = mech.x_of_q.subs(subs)
+        rates = np.linspace(-2.0, 2.0, 5)
+        for attr, field in mech.fields.items():
+            expr = getattr(mech, attr).subs(subs).xreplace({xdot: sp.Symbol("_v")})
+            for pw in sp.preorder_traversal(expr):
+                if not (isinstance(pw, sp.Pow) and not pw.exp.is_integer and pw.base.free_symbols):
+                    continue
+                if pw.base.is_nonnegative:
+                    continue
+                base = pw.base.xreplace({x: x_q})
+                syms = (q, qdot, sp.Symbol("_v")) + mech.switch_symbols
+                f = sp.lambdify(syms, base, "numpy")
+                for v in rates:
+                    for mode in (0.0, 1.0):
+                        with np.errstate(all="ignore"):
+                            vals = np.broadcast_to(f(qs, v, v, *([mode] * len(mech.switches))), qs.shape)
+                        if np.any(vals < 0):
+                            shown = str(pw.base).replace("_v", "xdot")
+                            self.fail(field, f"{str(pw).replace('_v', 'xdot')} takes a fractional power of "
+                                             f"{shown}, negative on the operating range (at q = "
+                                             f"{qs[np.argmax(vals < 0)]:.4g}); write max({shown}, 0)**"
+                                             f"{pw.exp} if that is meant")

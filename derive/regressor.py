@@ -29,6 +29,7 @@ import numpy as np
 import sympy as sp
 
 from derive.joint_space import JointSpace
+from derive.zero import is_zero
 from derive.mechanism import JDOT_SYM, J_SYM, F, Mechanism, q, qdot, x, xdot
 
 
@@ -47,6 +48,8 @@ class Regressor:
     identifiers: tuple[str, ...]  # the same, as Python identifiers (CSV columns, kwargs)
     switched: tuple[bool, ...]    # theta_i depends on a contact switch
     target: sp.Expr               # the right-hand side of (3.7)
+    target_opaque: sp.Expr = sp.Integer(0)  # the same with J, J' as the symbols of Phi_opaque
+    back: tuple = ()              # ((J symbol, J(q)), (J' symbol, J'(q, q'))): undoes the opaque form
 
 
 def target_37(js: JointSpace) -> tuple[sp.Expr, ...]:
@@ -86,8 +89,28 @@ def _split(term: sp.Expr, unknown: set) -> tuple[sp.Expr, sp.Expr]:
     return col, par
 
 
+def _split_part(part: sp.Expr, unknown: set) -> list:
+    """[(term, column, parameter)] for the products of one part of (3.7). The part is
+    expanded; where an expanded denominator mixes unknowns with the state (an inertia
+    I + M J(q)^2 over m J gives m (l^2 - a^2 cos^2 q) J), the part is expanded again over
+    its factored common denominator, which splits."""
+    def split(terms):
+        return [(t, *_split(t, unknown)) for t in sorted(terms, key=sp.default_sort_key) if t != 0]
+
+    try:
+        return split(sp.Add.make_args(sp.expand(part)))
+    except NotLinearInParameters as first:
+        num, den = sp.fraction(sp.together(part))
+        den = sp.factor(den)
+        try:
+            return split([t / den for t in sp.Add.make_args(sp.expand(num))])
+        except NotLinearInParameters:
+            raise first from None
+
+
 def extract(mech: Mechanism, js: JointSpace) -> Regressor:
-    """Derive (Phi, theta*) for ``mech`` and prove the identity (3.7)."""
+    """Derive (Phi, theta*) for ``mech``, with (3.7) proved in the opaque form (J, J' as
+    symbols); ``verify`` checks the result once more (``codegen.derive`` calls it)."""
     unknown = set(mech.unknown) | set(mech.unknown_switches)
     target = sp.Add(*target_37(js))
     parts = target_37(opaque(mech, js))
@@ -97,15 +120,12 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     f = mech.fields
     origin = (f"{f['H']} and {f['Hp_star']}", f"{f['Cp_star']} (or {f['Hp_star']})", f["Gp_star"], f["C"], f["G"])
     for part, field in zip(parts, origin):
-        terms = sp.Add.make_args(sp.expand(part))
-        for term in sorted(terms, key=sp.default_sort_key):
-            if term == 0:
-                continue
-            where = f"{mech.source or mech.name}: {field}"
-            try:
-                col, par = _split(term, unknown)
-            except NotLinearInParameters as err:
-                raise NotLinearInParameters(f"{where}: {err}") from None
+        where = f"{mech.source or mech.name}: {field}"
+        try:
+            split = _split_part(part, unknown)
+        except NotLinearInParameters as err:
+            raise NotLinearInParameters(f"{where}: {err}") from None
+        for term, col, par in split:
             if not par.free_symbols & unknown:
                 raise NotLinearInParameters(
                     f"{where}: the term {term} of (3.7) holds no unknown parameter; it belongs to "
@@ -137,8 +157,7 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
         opaque_cols.append(sp.cancel(col * coeff))
         theta.append(rest)
     resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
-    zeros = {k: v for k, v in back.items() if v == 0}  # e.g. J' = 0 for a constant J
-    if not (is_zero(resid.xreplace(zeros)) or is_zero(resid.xreplace(back))):
+    if not _zero_for_the_jacobian(resid, back):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
     reg = Regressor(
         Phi=tuple(sp.cancel(c.xreplace(back)) for c in opaque_cols), theta=tuple(theta),
@@ -146,9 +165,8 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
         names=tuple(str(t) for t in theta),
         identifiers=tuple(identifier(str(t)) for t in theta),
         switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta),
-        target=target,
+        target=target, target_opaque=sp.Add(*parts), back=tuple(back.items()),
     )
-    verify(mech, reg, symbolic=False)
     return reg
 
 
@@ -184,8 +202,11 @@ def _merge_dependent(mech, merged, back):
     kept: list[int] = []
     out = list(merged)
     for j in range(len(merged)):
-        if np.linalg.norm(A[:, j]) == 0 and is_zero(out[j][0].xreplace(back)):
-            out[j] = (out[j][0], sp.Integer(0))  # e.g. J' q'^2/J where J is constant
+        tiny = np.linalg.norm(A[:, j]) <= 1e-12 * max(1.0, float(np.max(np.linalg.norm(A, axis=0))))
+        if tiny and is_zero(out[j][0].xreplace(back)):
+            # e.g. J' q'^2/J where J is constant, or M J J' q' from H/H_p C_p cancelling
+            # the M J J_q q'^2 of C (a configuration-dependent inertia)
+            out[j] = (out[j][0], sp.Integer(0))
             continue
         if kept:
             B = A[:, kept]
@@ -225,17 +246,38 @@ def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0,
     symbols = sorted(resid.free_symbols | reg.target.free_symbols, key=str)
     lhs_f = sp.lambdify(symbols, sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))), "math")
     rhs_f = sp.lambdify(symbols, reg.target, "math")
-    for _ in range(points):
-        vals = [rng.uniform(0.3, 1.2) for _ in symbols]
-        lhs, rhs = lhs_f(*vals), rhs_f(*vals)
+    lo, hi = mech.q_range or (-1.2, 1.2)
+    switches = set(mech.switch_symbols)
+    checked = 0
+    for _ in range(10 * points):
+        # near the defaults, on the operating range: where the mechanism is defined
+        vals = {s: float(rng.randint(0, 1)) if s in switches else
+                mech.defaults[str(s)] * rng.uniform(0.8, 1.2) if str(s) in mech.defaults else
+                rng.uniform(lo, hi) if s == q else rng.uniform(-2.0, 2.0) for s in symbols}
+        try:
+            lhs, rhs = lhs_f(*vals.values()), rhs_f(*vals.values())
+        except (ValueError, ZeroDivisionError, OverflowError):
+            continue  # outside the domain of some function: another point
         if abs(lhs - rhs) > 1e-10 * max(1.0, abs(rhs)):
-            raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {dict(zip(symbols, vals))}")
+            raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {vals}")
+        checked += 1
+        if checked == points:
+            return
+    raise RuntimeError(f"{mech.name}: (3.7) could be evaluated at only {checked} of {10 * points} random points")
+
+
+def _zero_for_the_jacobian(expr: sp.Expr, back: dict) -> bool:
+    """Zero in the opaque form (free J, J': then for every J(q)), or with J and J' put back
+    (columns merged because of J's own form), or with a vanishing J' set to 0."""
+    zeros = {k: v for k, v in back.items() if v == 0}  # e.g. J' = 0 for a constant J
+    return is_zero(expr.xreplace(zeros)) or is_zero(expr.xreplace(back))
 
 
 def _check_switch_values(mech: Mechanism, reg: Regressor) -> None:
     """Every combination of switch values in {0, 1}: each theta* entry and each column is
     finite, and (3.7) holds with the values substituted (a switch divided out of a group
-    would pass the symbolic check for a free switch symbol and fail here)."""
+    would pass the symbolic check for a free switch symbol and fail here). The identity is
+    checked in the opaque form (J, J' as symbols): it then holds for every J(q)."""
     switches = mech.switch_symbols
     bad = (sp.zoo, sp.oo, -sp.oo, sp.nan)
     for values in itertools.product((0, 1), repeat=len(switches)):
@@ -246,12 +288,6 @@ def _check_switch_values(mech: Mechanism, reg: Regressor) -> None:
                 if sp.cancel(e.xreplace(sub)).has(*bad):
                     raise NotLinearInParameters(
                         f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")
-        lhs = sp.Add(*(c.xreplace(sub) * t.xreplace(sub) for c, t in zip(reg.Phi, reg.theta)))
-        if not is_zero(lhs - reg.target.xreplace(sub)):
+        lhs = sp.Add(*(c.xreplace(sub) * t.xreplace(sub) for c, t in zip(reg.Phi_opaque, reg.theta)))
+        if not _zero_for_the_jacobian(lhs - reg.target_opaque.xreplace(sub), dict(reg.back)):
             raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) where {where}")
-
-
-def is_zero(expr: sp.Expr) -> bool:
-    """Symbolic zero test: rational cancellation first (fast, enough for identities that
-    hold with sin, cos, ... treated as independent atoms), simplify() only if needed."""
-    return sp.cancel(sp.expand(expr)) == 0 or sp.simplify(expr) == 0

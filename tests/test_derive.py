@@ -36,6 +36,56 @@ def test_check_detects_a_stale_file(tmp_path):
     assert "\n-        qdot,\n" in diff and "\n+        -qdot,\n" in diff
 
 
+def test_check_reports_a_changed_source_and_a_missing_module(tmp_path):
+    """Freshness covers the header too: a mechanism file whose bytes changed (a comment:
+    same physics) changes the recorded SHA-256 and is reported; a deleted module is
+    reported as missing; the untouched ones are fresh."""
+    import dataclasses
+    import shutil
+
+    out = tmp_path / "gen"
+    shutil.copytree(GENERATED, out)
+    mechs = {n: m for n, m in builtin().items() if n in ("single_link", "cubic_spring")}
+    assert check(mechs.values(), out) == ""
+    edited = dataclasses.replace(mechs["single_link"], source_sha256="0" * 64)
+    diff = check([edited], out)
+    assert "-# source sha256: " in diff and "+# source sha256: " + "0" * 64 in diff
+    (out / "cubic_spring.py").unlink()
+    diff = check(mechs.values(), out)
+    assert f"{out / 'cubic_spring.py'}" in diff and "regenerated/cubic_spring.py" in diff
+    assert "single_link.py" not in diff
+
+
+def test_derive_refuses_a_perturbed_regressor_column(monkeypatch):
+    """The last check before writing: a regressor whose first column is off by 0.1 %
+    (as a bug in the grouping or merging would make it) is refused, not written."""
+    import dataclasses
+
+    import derive.codegen as codegen
+
+    real = codegen.extract
+
+    def perturbed(mech, js):
+        reg = real(mech, js)
+        return dataclasses.replace(reg, Phi=(reg.Phi[0] * sp.Rational(1001, 1000),) + reg.Phi[1:])
+
+    monkeypatch.setattr(codegen, "extract", perturbed)
+    with pytest.raises(RuntimeError, match=r"\(3.7\)"):
+        derive_mech(builtin()["single_link"])
+
+
+def test_derive_refuses_a_wrong_plant_solution(monkeypatch):
+    """A plant whose q'' is off by 0.1 % does not satisfy the robot's equation: refused."""
+    import dataclasses
+
+    import derive.codegen as codegen
+
+    real = codegen.plant
+    monkeypatch.setattr(codegen, "plant", lambda js: dataclasses.replace(real(js), qddot=real(js).qddot * 1.001))
+    with pytest.raises(RuntimeError, match="plant solution does not satisfy the robot's equation"):
+        derive_mech(builtin()["single_link"])
+
+
 def test_cli_check_reports_fix_command(tmp_path):
     """`apfc derive --check` exits 1 on a stale folder and names the fix command."""
     from derive.cli import main

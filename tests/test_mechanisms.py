@@ -47,7 +47,20 @@ def cubic_spring(q, qd, p, delta):
             p["m"] * p["g"] - delta * (p["k_1"] * pen + p["k_3"] * pen**3))
 
 
-HAND = {f.__name__: f for f in (single_link, prismatic_hunt_crossley, slotted_lever, cubic_spring)}
+def crank_slider(q, qd, p, delta):
+    # slider at x = -a sin q + S, S = sqrt(l^2 - a^2 cos^2 q); J = dx/dq and J_q = dJ/dq by
+    # hand; H = I + M J^2 (crank inertia and slider mass), so Lagrange's C = M J J_q q'^2
+    a, l = p["a"], p["l"]
+    s, c = np.sin(q), np.cos(q)
+    S = np.sqrt(l**2 - a**2 * c**2)
+    x = -a * s + S
+    J = -a * c + a**2 * s * c / S
+    Jq = a * s + a**2 * (c**2 - s**2) / S - a**4 * s**2 * c**2 / S**3
+    return (J, p["I"] + p["M"] * J**2, p["M"] * J * Jq * qd**2 + p["b_r"] * qd, 0.0, p["m"] * J,
+            p["b"] * delta * J * qd + p["m"] * Jq * qd**2, p["k"] * delta * (x - p["L"]))
+
+
+HAND = {f.__name__: f for f in (single_link, prismatic_hunt_crossley, slotted_lever, cubic_spring, crank_slider)}
 
 
 def test_every_builtin_mechanism_has_hand_forms():
@@ -107,7 +120,8 @@ def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delt
 def test_regressor_sizes():
     """The number of regressor columns of each mechanism (after merging)."""
     sizes = {n: len(load(n).theta_names) for n in builtin_models()}
-    assert sizes == {"single_link": 6, "prismatic_hunt_crossley": 4, "slotted_lever": 5, "cubic_spring": 8}
+    assert sizes == {"single_link": 6, "prismatic_hunt_crossley": 4, "slotted_lever": 5, "cubic_spring": 8,
+                     "crank_slider": 9}
 
 
 def test_slotted_lever_merges_the_two_dampings():
@@ -292,10 +306,28 @@ def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
 def test_adaptive_law_converges_with_default_gains(name):
     """Without any [gamma] entry, apfc.gains' rule sets every gain and the adaptive law
     still brings F to F_d on every built-in mechanism: |F - F_d| < 1e-4 N at 40 s, settled
-    (measured: 2.5e-12, 4.6e-13, 6.4e-6, 6.6e-7 N)."""
+    (measured: 2.5e-12, 4.6e-13, 6.4e-6, 6.6e-7, 1.3e-13 N)."""
     model = load(name)
     model.gamma = {}
     sim = Simulator(model, Adaptive())
     assert sorted(sim.default_gains) == sorted(model.theta_names)
     r = sim.run(40.0)
     assert abs(r.F[-1] - 2.0) < 1e-4 and r.settling_time() is not None
+
+
+def test_crank_slider_inertia_from_its_kinetic_energy():
+    """The crank-slider's robot is given as a kinetic energy with a configuration-
+    dependent inertia: the generated H and C equal I + M J(q)^2 and M J J_q q'^2 + b_r q'
+    written by hand (a wrong sign in Lagrange's equations would flip C), and the slider's
+    configuration-dependent term C vanishes with q' but H does not."""
+    model = load("crank_slider")
+    p = model.defaults
+    pv = model.params()
+    rng = np.random.default_rng(9)
+    for _ in range(30):
+        q, qd = rng.uniform(-1.3, 1.3), rng.uniform(-3, 3)
+        J, H, C, *_ = crank_slider(q, qd, p, 0.0)
+        out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0])))
+        assert abs(float(out["J"]) - J) < 1e-12 and abs(float(out["H"]) - H) < 1e-12 * H
+        assert abs(float(out["C"]) - C) < 1e-11 * max(1.0, abs(C))
+    assert float(dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0])))["C"]) == 0.0

@@ -147,3 +147,49 @@ def test_simulator_is_reusable_and_repeatable(adaptive_run):
     assert other.t[-1] == 5.0 and len(other.events) >= 1
     assert np.array_equal(a.F, b.F) and np.array_equal(a.theta_hat, b.theta_hat)
     assert [e.t for e in a.events] == [e.t for e in b.events] == [e.t for e in adaptive_run.events]
+
+
+def test_adaptive_run_is_pinned_to_its_measured_numbers(adaptive_run):
+    """The paper's adaptive run at the default settings, held to what the README quotes:
+    13 contacts and 12 releases, the last contact at 19.180 s, settled at 20.66 s and
+    |F - F_d| < 1e-9 N at 40 s (measured 2.2e-12). A change of gains breaks it: swapping
+    the gains of b*d*delta/m and d*delta*k/m gives 9 contacts and no settling."""
+    r = adaptive_run
+    s = r.summary()
+    assert (s["contacts"], s["releases"]) == (13, 12)
+    assert abs(r.events[-1].t - 19.180) < 0.002 and r.events[-1].kind == "contact"
+    assert abs(s["settling_time"] - 20.66) < 0.015
+    assert abs(s["final_F_minus_F_d"]) < 1e-9
+
+
+def _pi_by_hand(T, h=1e-4, K_p=1.0, K_i=10.0, F_d=2.0):
+    """PI (4.1) on the paper's link before any contact, written by hand and integrated by
+    classical RK4 (no CasADi, no CVODES): {t: (q, F)} every 0.1 s."""
+    p = PAPER
+    def f(X):
+        q, qd, z = X
+        J, Jq = p["r"] * math.cos(q), -p["r"] * math.sin(q)
+        G = -0.5 * p["m_r"] * p["g"] * p["r"] * math.sin(q)
+        rest = p["m"] * Jq * qd * qd  # F = m J q'' + m J' q' (free flight)
+        # d q'' + G + J F = K_p (F_d - F) + K_i z, solved with F for q''
+        qdd = (K_p * F_d + K_i * z - G - (J + K_p) * rest) / (p["d"] + (J + K_p) * p["m"] * J)
+        F = p["m"] * J * qdd + rest
+        return np.array([qd, qdd, F_d - F]), F
+    X, out = np.zeros(3), {}
+    for i in range(1, int(round(T / h)) + 1):
+        k1 = f(X)[0]; k2 = f(X + h / 2 * k1)[0]; k3 = f(X + h / 2 * k2)[0]; k4 = f(X + h * k3)[0]
+        X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if i % 1000 == 0:
+            out[round(i * h, 6)] = (X[0], f(X)[1])
+    return out
+
+
+def test_pi_agrees_with_an_independent_integration_before_contact(pi_run):
+    """PI's first 2 s (the mass reaches the spring at 2.09 s) against the same law written
+    by hand and integrated by RK4: q within 1e-7 rad and F within 1e-6 N every 0.1 s
+    (measured 2.4e-9 and 8.4e-8). A wrong sign of K_p moves q by 1e-2 rad by then."""
+    assert pi_run.events[0].t > 2.0
+    for t, (q, F) in _pi_by_hand(2.0).items():
+        i = int(np.argmin(np.abs(pi_run.t - t)))
+        assert abs(pi_run.t[i] - t) < 1e-12
+        assert abs(pi_run.q[i] - q) < 1e-7 and abs(pi_run.F[i] - F) < 1e-6, (t, pi_run.q[i] - q, pi_run.F[i] - F)
