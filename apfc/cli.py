@@ -42,7 +42,8 @@ def _groups(path: Path) -> None:
     table = []
     for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched)):
         v = values[-1][i]
-        value = f"{v:.6g}" + (" (0 off)" if switched and values[0][i] == 0 else "")
+        off = values[0][i]
+        value = f"{v:.6g}" + (f" ({off:.6g} off)" if switched and off != v else "")
         g, src = (model.gamma[name], "file") if name in model.gamma else (rule[name], "default rule")
         print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
         table.append(f'"{name}" = {g:.4g}')

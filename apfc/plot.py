@@ -137,7 +137,9 @@ def parameters_figure(r: Result, title: str) -> Figure:
             lo, hi = min([lo, *inside[:1]]), max([hi, *inside[:1]])
             ax.set_ylim(lo, hi)
             if np.any((star < lo) | (star > hi)):
-                name += f"  (true {np.min(star):.3g}..{np.max(star):.3g}, off scale)"
+                lo_s, hi_s = np.min(star), np.max(star)
+                true = f"{lo_s:.3g}" if lo_s == hi_s else f"{lo_s:.3g} or {hi_s:.3g}"
+                name += f"  (true {true}: off scale)"
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)

@@ -89,6 +89,9 @@ class Scenario:
         sc = cls()
         record = doc.pop(RECORD, {})
         sc.record = record if isinstance(record, dict) else {}
+        model = doc.get("model")
+        if isinstance(model, str) and model.endswith(".py") and not Path(model).is_absolute():
+            doc["model"] = str(path.parent / model)  # a path relative to the scenario file
         sc.update(doc, lambda key: f"{path}: {key}")
         return sc
 
@@ -151,6 +154,10 @@ class Scenario:
         if sha and sha != self.model_sha256(model):
             raise ScenarioError(f"{self.where('model')}: the model changed since this run was recorded "
                                 f"(SHA-256 {self.model_sha256(model)[:12]}..., recorded {sha[:12]}...)")
+        rng = model.q_range
+        if rng is not None and not rng[0] <= self.get("q0") <= rng[1]:
+            raise ScenarioError(f"{self.where('q0')}: q0 = {self.get('q0'):g} is outside the operating range of "
+                                f"{model.name}, q_range = [{rng[0]:g}, {rng[1]:g}]")
         params = self.get("set") or {}
         for name in params:
             if name not in model.parameters:
@@ -174,6 +181,10 @@ class Scenario:
                    "params": params}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "F_d")}
         try:
+            model.params(params)
+        except ValueError as err:
+            raise ScenarioError(f"{self.where('set')}: {err}") from None
+        try:
             sim = Simulator(model, ctrl, nominal=nominal, **kw)
         except ValueError as err:
             key = next((k for k in ("rtol", "atol", "dt", "F_d") if str(err).startswith(k)), "controller")
@@ -185,9 +196,8 @@ class Scenario:
     def _group(self, model, key, name) -> str:
         try:
             return model.theta_names[model.theta_index(name)]
-        except KeyError:
-            raise ScenarioError(f"{self.where(key, name)}: {name!r} is not a parameter group of {model.name} "
-                                f"(groups: {', '.join(model.theta_names)})") from None
+        except KeyError as err:
+            raise ScenarioError(f"{self.where(key, name)}: {err.args[0]}") from None
 
     @staticmethod
     def model_sha256(model) -> str:

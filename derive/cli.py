@@ -46,10 +46,15 @@ def run(argv=None) -> tuple[int, list[Path]]:
     else:
         out = args.out or GENERATED
         jobs = [(lambda: list(builtin().values()), "apfc derive")]
-    stale, done, written = [], 0, []
+    stale, done, written, names = [], 0, [], {}
     for loader, cmd in jobs:
         try:
             mechs = loader()
+            for m in mechs:
+                if m.name in names:
+                    raise ValueError(f"{m.source}: mechanism.name: {m.name!r} is also the name of "
+                                     f"{names[m.name]}'s mechanism; its module would replace that one")
+                names[m.name] = m.source
             commands = {m.name: cmd for m in mechs}
             if args.check:
                 diff = check(mechs, out, commands)
@@ -63,6 +68,9 @@ def run(argv=None) -> tuple[int, list[Path]]:
             done += len(mechs)
         except ERRORS as err:
             print(f"apfc derive: error: {err}", file=sys.stderr)
+            failed += 1
+        except RecursionError:
+            print("apfc derive: error: an expression is nested too deeply to derive", file=sys.stderr)
             failed += 1
     elapsed = time.perf_counter() - start
     if args.check:

@@ -43,17 +43,68 @@ Format (every expression is a string parsed by :mod:`derive.safe_expr`)::
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
+import keyword
+import math
+import os
+import stat
 import tomllib
+import unicodedata
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import sympy as sp
 
 from derive.mechanism import FIELDS, Mechanism, Switch, q, qdot, x, xdot
-from derive.safe_expr import ExpressionError, parse
+from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
+MAX_NAME = 64          # characters in a name (a mechanism's names a file)
+MAX_PARAMETERS = 1000
+MAX_TERMS = 20_000     # products a field may expand into (the derivation expands them all)
+# The tables and keys a file may have ([defaults] and [gamma] hold names of its own).
+SCHEMA = {
+    "mechanism": {"name", "description"},
+    "parameters": {"known", "unknown", "positive"},
+    "robot": {"H", "C", "G", "kinetic", "potential", "dissipation"},
+    "kinematics": {"x", "q_range", "joint"},
+    "passive": {"H", "C", "G", "kinetic", "potential", "dissipation"},
+    "switch": {"name", "guard", "known", "description"},
+    "defaults": None,
+    "gamma": None,
+}
+# Names a parameter or switch may not take: Python's keywords and the names expressions call.
+FORBIDDEN = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(FUNCTIONS) | {"ifelse", "pi"}
+
+
+def _short(text, limit: int = 80) -> str:
+    """``text`` cut to ``limit`` characters for a one-line message."""
+    text = str(text)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _nearest(key: str, valid) -> str:
+    near = difflib.get_close_matches(key, sorted(valid), n=1)
+    return f"; did you mean {near[0]!r}?" if near else f"; expected one of {', '.join(sorted(valid))}"
+
+
+def expanded_terms(expr: sp.Expr, limit: int = MAX_TERMS) -> int:
+    """An upper bound (capped at ``limit + 1``) on the number of products ``expr``
+    expands into: sums add, products multiply, integer powers of sums grow as their
+    multinomials; function calls count as one (their arguments are not expanded out)."""
+    if isinstance(expr, sp.Add):
+        return min(limit + 1, sum(expanded_terms(a, limit) for a in expr.args))
+    if isinstance(expr, sp.Mul):
+        n = 1
+        for a in expr.args:
+            n = min(limit + 1, n * expanded_terms(a, limit))
+        return n
+    if isinstance(expr, sp.Pow) and expr.exp.is_Integer and expr.exp > 1:
+        k, e = expanded_terms(expr.base, limit), int(expr.exp)
+        return min(limit + 1, math.comb(e + k - 1, k - 1) if k < 1000 else limit + 1)
+    return 1
 
 
 class MechanismFileError(ValueError):
@@ -63,19 +114,37 @@ class MechanismFileError(ValueError):
 def load(path: str | Path, source: str | None = None) -> Mechanism:
     """Parse ``path`` into a validated :class:`Mechanism` (nothing in it is executed)."""
     path = Path(path)
-    where = source or str(path)
+    where = source or _printable(str(path))
     try:
-        raw = path.read_bytes()
+        # a regular file only (not /dev/zero, a FIFO, a folder), and no more than the limit
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise MechanismFileError(f"{where}: not a regular file")
+            with os.fdopen(fd, "rb", closefd=False) as fh:
+                raw = fh.read(MAX_FILE + 1)
+        finally:
+            os.close(fd)
     except OSError as err:
         raise MechanismFileError(f"{where}: cannot read: {err.strerror}") from None
     if len(raw) > MAX_FILE:
-        raise MechanismFileError(f"{where}: file is {len(raw)} bytes (limit {MAX_FILE})")
+        raise MechanismFileError(f"{where}: file is over {MAX_FILE} bytes (the limit)")
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise MechanismFileError(f"{where}: not valid TOML: {err}") from None
-    mech = _Reader(doc, where).mechanism()
+        raise MechanismFileError(f"{where}: not valid TOML: {_short(err, 200)}") from None
+    except RecursionError:
+        raise MechanismFileError(f"{where}: not valid TOML: nested too deeply") from None
+    try:
+        mech = _Reader(doc, where).mechanism()
+    except RecursionError:
+        raise MechanismFileError(f"{where}: an expression is nested too deeply") from None
     return dataclasses.replace(mech, source_sha256=hashlib.sha256(raw).hexdigest())
+
+
+def _printable(text: str) -> str:
+    """``text`` as it may appear in messages and generated comments: printable, else repr()."""
+    return text if text.isprintable() else repr(text)
 
 
 class _Reader:
@@ -85,6 +154,46 @@ class _Reader:
 
     def fail(self, field: str, message: str):
         raise MechanismFileError(f"{self.where}: {field}: {message}")
+
+    def check_keys(self) -> None:
+        """Every table and key is one the format knows; a typo names the nearest."""
+        for table, value in self.doc.items():
+            if table not in SCHEMA:
+                self.fail(table, f"unknown table{_nearest(table, SCHEMA)}")
+            keys = SCHEMA[table]
+            if keys is None:
+                continue
+            entries = value if table == "switch" and isinstance(value, list) else [value]
+            for i, entry in enumerate(entries):
+                if not isinstance(entry, dict):
+                    continue
+                where = f"switch[{i}]" if table == "switch" else table
+                for key in entry:
+                    if key not in keys:
+                        self.fail(f"{where}.{key}", f"unknown field{_nearest(key, keys)}")
+
+    def name(self, field: str, name) -> str:
+        """A name the generated code can use safely: an ASCII identifier in NFKC form,
+        not a keyword or a function of the expressions, at most MAX_NAME characters."""
+        if not isinstance(name, str):
+            self.fail(field, f"expected a name, got {type(name).__name__}")
+        if not (name.isascii() and name.isidentifier()) or unicodedata.normalize("NFKC", name) != name:
+            self.fail(field, f"{_short(repr(name))} is not an ASCII identifier (letters, digits, _)")
+        if name in FORBIDDEN:
+            self.fail(field, f"{name!r} is a Python keyword or a function of the expressions")
+        if len(name) > MAX_NAME:
+            self.fail(field, f"name is {len(name)} characters long (limit {MAX_NAME})")
+        return name
+
+    def text(self, field: str, value) -> str:
+        """A description: printable text (no control characters), at most 1000 characters."""
+        if not isinstance(value, str):
+            self.fail(field, f"expected text, got {type(value).__name__}")
+        if not value.isprintable():
+            self.fail(field, "holds control characters (newlines, escapes); give one printable line")
+        if len(value) > 1000:
+            self.fail(field, f"is {len(value)} characters long (limit 1000)")
+        return value
 
     def get(self, table: str, key: str, kind=str, default=..., doc=None):
         tab = self.doc.get(table) if doc is None else doc
@@ -98,16 +207,20 @@ class _Reader:
             self.fail(f"{table}.{key}", "missing field")
         value = tab[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:
+                self.fail(f"{table}.{key}", f"the number {_short(value, 30)} is beyond float range")
         if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
             self.fail(f"{table}.{key}", f"expected {kind.__name__}, got {type(value).__name__}")
         return value
 
     def names(self, table, key, default=...):
         value = self.get(table, key, list, default)
+        if len(value) > MAX_PARAMETERS:
+            self.fail(f"{table}.{key}", f"{len(value)} names (limit {MAX_PARAMETERS})")
         for v in value:
-            if not isinstance(v, str) or not v.isidentifier():
-                self.fail(f"{table}.{key}", f"{v!r} is not a symbol name")
+            self.name(f"{table}.{key}", v)
         return value
 
     def expr(self, field, text, symbols, comparison=False):
@@ -115,6 +228,13 @@ class _Reader:
             e = parse(text, symbols, f"{self.where}: {field}", comparison)
         except ExpressionError as err:
             raise MechanismFileError(str(err)) from None
+        if comparison and not isinstance(e, sp.core.relational.Relational):  # "1 > 0" is True
+            self.fail(field, "is always true or always false; a guard compares x with a threshold")
+        if e.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+            self.fail(field, f"{_short(text)} is not finite (a division by zero, or log(0)?)")
+        n = expanded_terms(e.lhs - e.rhs if comparison else e)
+        if n > MAX_TERMS:
+            self.fail(field, f"expands into more than {MAX_TERMS} products; write it in a simpler form")
         return e
 
     def dynamics(self, table, coord, rate, symbols):
@@ -140,13 +260,12 @@ class _Reader:
         return tuple(self.expr(f"{table}.{k}", self.get(table, k), symbols) for k in ("H", "C", "G"))
 
     def mechanism(self) -> Mechanism:
-        name = self.get("mechanism", "name")
-        if not name.isidentifier():
-            self.fail("mechanism.name", f"{name!r} is not a Python identifier")
+        self.check_keys()
+        name = self.name("mechanism.name", self.get("mechanism", "name"))
         known = self.names("parameters", "known")
         unknown = self.names("parameters", "unknown")
         declared = known + unknown
-        dup = sorted({n for n in declared if declared.count(n) > 1})
+        dup = sorted(n for n, c in Counter(declared).items() if c > 1)
         if dup:
             self.fail("parameters", f"declared twice: {', '.join(dup)}")
         positive = set(self.names("parameters", "positive", default=declared))
@@ -158,9 +277,9 @@ class _Reader:
             self.fail("switch", "expected an array of tables [[switch]]")
         sw_syms = {}
         for i, s in enumerate(switches_raw):
-            sname = self.get(f"switch[{i}]", "name", doc=s)
-            if not sname.isidentifier() or sname in sym or sname in sw_syms:
-                self.fail(f"switch[{i}].name", f"{sname!r} is not a new identifier")
+            sname = self.name(f"switch[{i}].name", self.get(f"switch[{i}]", "name", doc=s))
+            if sname in sym or sname in sw_syms:
+                self.fail(f"switch[{i}].name", f"{sname!r} is already declared")
             sw_syms[sname] = sp.Symbol(sname, nonnegative=True)
         robot_syms = {**sym, **sw_syms, "q": q, "qdot": qdot}
         passive_syms = {**sym, **sw_syms, "x": x, "xdot": xdot}
@@ -168,9 +287,9 @@ class _Reader:
         x_of_q = self.expr("kinematics.x", self.get("kinematics", "x"), {**sym, "q": q})
         q_range = self.get("kinematics", "q_range", list, default=None)
         if q_range is not None:
-            if (len(q_range) != 2 or not all(isinstance(v, (int, float)) for v in q_range)
-                    or not q_range[0] < q_range[1]):
-                self.fail("kinematics.q_range", "expected [low, high] with low < high")
+            if (len(q_range) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in q_range)
+                    or not all(math.isfinite(float(v)) for v in q_range) or not q_range[0] < q_range[1]):
+                self.fail("kinematics.q_range", "expected [low, high], finite numbers with low < high")
             q_range = (float(q_range[0]), float(q_range[1]))
         joint = self.get("kinematics", "joint", default="revolute")
         if joint not in ("revolute", "prismatic"):
@@ -180,8 +299,13 @@ class _Reader:
         for i, s in enumerate(switches_raw):
             guard = self.expr(f"switch[{i}].guard", self.get(f"switch[{i}]", "guard", doc=s),
                               {**sym, "x": x}, comparison=True)
+            if not isinstance(guard, sp.core.relational.Relational):  # "1 > 0" evaluates to True
+                self.fail(f"switch[{i}].guard", "is always true or always false; a guard compares x with a threshold")
             g = guard.lhs - guard.rhs if guard.rel_op in (">", ">=") else guard.rhs - guard.lhs
-            switches.append(Switch(sw_syms[s["name"]], g, self.get(f"switch[{i}]", "description", default="", doc=s),
+            if x not in g.free_symbols:
+                self.fail(f"switch[{i}].guard", "does not depend on x; a guard compares x with a threshold")
+            desc = self.text(f"switch[{i}].description", self.get(f"switch[{i}]", "description", default="", doc=s))
+            switches.append(Switch(sw_syms[s["name"]], g, desc,
                                    self.get(f"switch[{i}]", "known", bool, default=False, doc=s)))
         defaults = {}
         for n in declared:
@@ -196,11 +320,15 @@ class _Reader:
             self.fail("defaults", f"not declared: {', '.join(sorted(extra))}")
         gamma = {}
         for k, v in (self.doc.get("gamma") or {}).items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                self.fail(f"gamma.{k!r}", f"expected a positive number, got {v!r}")
-            gamma[k] = float(v)
+            try:
+                ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(float(v)) and v > 0
+            except OverflowError:
+                ok = False
+            if not ok:
+                self.fail(f"gamma.{_short(repr(k), 40)}", f"expected a positive finite number, got {_short(repr(v), 40)}")
+            gamma[self.text(f"gamma.{_short(repr(k), 40)}", k)] = float(v)
         mech = Mechanism(
-            name=name, description=self.get("mechanism", "description", default=""),
+            name=name, description=self.text("mechanism.description", self.get("mechanism", "description", default="")),
             known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
             H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
             switches=tuple(switches), defaults=defaults, q_range=q_range, joint=joint, gamma=gamma,
@@ -222,7 +350,14 @@ class _Reader:
         qs = np.linspace(lo, hi, 2001)
         subs = {p: mech.defaults[str(p)] for p in mech.parameters}
         self.check_powers(mech, qs, subs)
-        J = np.broadcast_to(sp.lambdify(q, sp.diff(mech.x_of_q, q).subs(subs), "numpy")(qs), qs.shape)
+        with np.errstate(all="ignore"):
+            xs = np.broadcast_to(sp.lambdify(q, mech.x_of_q.subs(subs), "numpy")(qs), qs.shape)
+            J = np.broadcast_to(sp.lambdify(q, sp.diff(mech.x_of_q, q).subs(subs), "numpy")(qs), qs.shape)
+        for name, vals in (("x(q)", xs), ("J = dx/dq", J)):
+            bad = ~np.isfinite(vals)  # NaN would pass every check below vacuously
+            if np.any(bad):
+                self.fail("kinematics.x", f"{name} is not defined at q = {qs[np.argmax(bad)]:.4g}, inside the "
+                                          f"operating range {[float(lo), float(hi)]} (at the defaults)")
         if mech.q_range is not None:
             sign = np.sign(J)
             if np.any(sign != sign[0]) and sign[0] != 0 and np.any(sign * sign[0] < 0):
@@ -233,11 +368,6 @@ class _Reader:
             if np.any(small):
                 self.fail("kinematics.x", f"J = dx/dq vanishes inside q_range {list(mech.q_range)}, "
                                           f"near q = {qs[int(np.nonzero(small)[0][0])]:.4g}")
-        xs = np.broadcast_to(sp.lambdify(q, mech.x_of_q.subs(subs), "numpy")(qs), qs.shape)
-        bad = ~np.isfinite(xs)
-        if np.any(bad):
-            self.fail("kinematics.x", f"x(q) is not defined at q = {qs[np.argmax(bad)]:.4g}, inside the "
-                                      f"operating range {[float(lo), float(hi)]}")
         for field, expr, coord, rate, pts in ((mech.fields["H"], mech.H, q, qdot, qs),
                                               (mech.fields["Hp_star"], mech.Hp_star, x, xdot, xs)):
             f = sp.lambdify((coord, rate) + mech.switch_symbols, expr.subs(subs), "numpy")
@@ -254,13 +384,13 @@ class _Reader:
         x_q = mech.x_of_q.subs(subs)
         rates = np.linspace(-2.0, 2.0, 5)
         for attr, field in mech.fields.items():
-            expr = getattr(mech, attr).subs(subs).xreplace({xdot: sp.Symbol("_v")})
+            expr = getattr(mech, attr).xreplace({xdot: sp.Symbol("_v")})
             for pw in sp.preorder_traversal(expr):
                 if not (isinstance(pw, sp.Pow) and not pw.exp.is_integer and pw.base.free_symbols):
                     continue
                 if pw.base.is_nonnegative:
                     continue
-                base = pw.base.xreplace({x: x_q})
+                base = pw.base.subs(subs).xreplace({x: x_q})
                 syms = (q, qdot, sp.Symbol("_v")) + mech.switch_symbols
                 f = sp.lambdify(syms, base, "numpy")
                 for v in rates:
@@ -268,8 +398,9 @@ class _Reader:
                         with np.errstate(all="ignore"):
                             vals = np.broadcast_to(f(qs, v, v, *([mode] * len(mech.switches))), qs.shape)
                         if np.any(vals < 0):
-                            shown = str(pw.base).replace("_v", "xdot")
-                            self.fail(field, f"{str(pw).replace('_v', 'xdot')} takes a fractional power of "
-                                             f"{shown}, negative on the operating range (at q = "
-                                             f"{qs[np.argmax(vals < 0)]:.4g}); write max({shown}, 0)**"
-                                             f"{pw.exp} if that is meant")
+                            shown = _short(str(pw.base).replace("_v", "xdot"), 60)
+                            exp = f"{float(pw.exp):g}" if pw.exp.is_number else f"({pw.exp})"
+                            self.fail(field, f"{_short(str(pw).replace('_v', 'xdot'), 60)} takes a fractional "
+                                             f"power of {shown}, negative on the operating range (at q = "
+                                             f"{qs[np.argmax(vals < 0)]:.4g}, at the defaults); write "
+                                             f"max({shown}, 0)**{exp} if that is meant")

@@ -19,6 +19,7 @@ MAX_LENGTH = 10_000   # characters in one expression
 MAX_NODES = 2_000     # syntax-tree nodes in one expression
 MAX_EXPONENT = 64     # |n| for a numeric exponent
 MAX_NUMBER = 1e15     # |value| of a numeric literal
+MAX_CALL_DEPTH = 12   # calls nested in calls: sin(sin(...)) grows every derivative
 
 FUNCTIONS = {
     "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos,
@@ -61,6 +62,9 @@ def parse(text, symbols: dict[str, sp.Symbol], where: str, comparison: bool = Fa
     count = sum(1 for _ in ast.walk(tree))
     if count > MAX_NODES:
         raise ExpressionError(f"{where}: expression has {count} syntax nodes (limit {MAX_NODES})")
+    depth = _call_depth(tree.body)
+    if depth > MAX_CALL_DEPTH:
+        raise ExpressionError(f"{where}: function calls are nested {depth} deep (limit {MAX_CALL_DEPTH})")
     body = tree.body
     if comparison and not isinstance(body, ast.Compare):
         raise ExpressionError(f"{where}: a guard must be one comparison such as 'x > L_r - L_m'")
@@ -68,6 +72,17 @@ def parse(text, symbols: dict[str, sp.Symbol], where: str, comparison: bool = Fa
         return _Builder(symbols, where).build(body, top_compare=comparison)
     except RecursionError:
         raise ExpressionError(f"{where}: expression is nested too deeply") from None
+
+
+def _call_depth(node) -> int:
+    """How deeply function calls nest in a syntax tree (iteratively: no recursion limit)."""
+    deepest, stack = 0, [(node, 0)]
+    while stack:
+        n, d = stack.pop()
+        d += isinstance(n, ast.Call)
+        deepest = max(deepest, d)
+        stack.extend((c, d) for c in ast.iter_child_nodes(n))
+    return deepest
 
 
 class _Builder:

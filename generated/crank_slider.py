@@ -2,7 +2,8 @@
 # source sha256: 30c0540cbdc63c64241efcaebbfd5c3cc54929ed51612afe72ffa8e99c204644
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-"""Crank-slider robot (inertia I + M J(q)^2 from its kinetic energy) pressing a mass onto a spring-damper wall.
+# body sha256: 8ddfca21f31d042e5801eb4fc3c61344c2fa2f81eba3bf61478ecb75e10dab99
+"""Generated model crank_slider (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
 F (measured force), p (all parameters, in PARAMETERS order), known (the controller's
@@ -12,9 +13,11 @@ known parameters, in KNOWN order), s (contact switches, in SWITCHES order).
 import casadi as ca
 
 NAME = 'crank_slider'
+DESCRIPTION = 'Crank-slider robot (inertia I + M J(q)^2 from its kinetic energy) pressing a mass onto a spring-damper wall.'
 KNOWN = ('a', 'l')
 UNKNOWN = ('I', 'M', 'b_r', 'm', 'k', 'b', 'L')
 PARAMETERS = KNOWN + UNKNOWN
+POSITIVE = ('a', 'l', 'I', 'M', 'b_r', 'm', 'k', 'b', 'L')  # declared > 0 by the file
 DEFAULTS = {
     'a': 0.3,
     'l': 1.0,

@@ -2,7 +2,8 @@
 # source sha256: 4c8eb69609e505802eb307573029893580351db6b9a4491655f464fef5e9f392
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-"""Revolute link holding a mass under gravity that lands on a hardening (cubic) spring.
+# body sha256: 56d5f0f61cde7dfeedc6efdb9fdf73a16fc8002bfe42c8414479bb344c0602fc
+"""Generated model cubic_spring (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
 F (measured force), p (all parameters, in PARAMETERS order), known (the controller's
@@ -12,9 +13,11 @@ known parameters, in KNOWN order), s (contact switches, in SWITCHES order).
 import casadi as ca
 
 NAME = 'cubic_spring'
+DESCRIPTION = 'Revolute link holding a mass under gravity that lands on a hardening (cubic) spring.'
 KNOWN = ('r', 'g')
 UNKNOWN = ('d', 'm_r', 'm', 'b', 'k_1', 'k_3', 'h')
 PARAMETERS = KNOWN + UNKNOWN
+POSITIVE = ('r', 'g', 'd', 'm_r', 'm', 'b', 'k_1', 'k_3', 'h')  # declared > 0 by the file
 DEFAULTS = {
     'r': 1.0,
     'g': 9.81,

@@ -2,7 +2,8 @@
 # source sha256: 94caf2c09f62529e3fb4f61d7c58988aaceb6afe9b00066ee1a9541e6e032b66
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-"""Prismatic robot pushing a mass onto a Hunt-Crossley contact (spring k pen^n, damping b pen^n x').
+# body sha256: 395de09e91906322cbc20caf2ead16372e99f533053d579fd26a353e413c022c
+"""Generated model prismatic_hunt_crossley (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
 F (measured force), p (all parameters, in PARAMETERS order), known (the controller's
@@ -12,9 +13,11 @@ known parameters, in KNOWN order), s (contact switches, in SWITCHES order).
 import casadi as ca
 
 NAME = 'prismatic_hunt_crossley'
+DESCRIPTION = "Prismatic robot pushing a mass onto a Hunt-Crossley contact (spring k pen^n, damping b pen^n x')."
 KNOWN = ('a', 'n', 'L')
 UNKNOWN = ('M', 'b_r', 'm', 'k', 'b')
 PARAMETERS = KNOWN + UNKNOWN
+POSITIVE = ('a', 'n', 'L', 'M', 'b_r', 'm', 'k', 'b')  # declared > 0 by the file
 DEFAULTS = {
     'a': 1.0,
     'n': 1.5,

@@ -2,7 +2,8 @@
 # source sha256: 71fc72ceea9bc41d2c6962318df616644adf8d86390d432e99632d9440eb94c4
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-"""Single revolute link rigidly attached to a mass that meets a spring-damper (Amestegui & Kelly, section 4).
+# body sha256: ba30f748f0d291dc9b812c3aa55a387b4da3d254a76e5bf38507d3f096d8cc43
+"""Generated model single_link (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
 F (measured force), p (all parameters, in PARAMETERS order), known (the controller's
@@ -12,9 +13,11 @@ known parameters, in KNOWN order), s (contact switches, in SWITCHES order).
 import casadi as ca
 
 NAME = 'single_link'
+DESCRIPTION = 'Single revolute link rigidly attached to a mass that meets a spring-damper (Amestegui & Kelly, section 4).'
 KNOWN = ('r', 'g')
 UNKNOWN = ('d', 'm_r', 'm', 'b', 'k', 'L_m', 'L_r')
 PARAMETERS = KNOWN + UNKNOWN
+POSITIVE = ('r', 'g', 'd', 'm_r', 'm', 'b', 'k', 'L_m', 'L_r')  # declared > 0 by the file
 DEFAULTS = {
     'r': 1.0,
     'g': 9.81,

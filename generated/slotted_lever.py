@@ -2,7 +2,8 @@
 # source sha256: e20d394c3836943a07169198868d2d35aa508551fdf444dd6a3241856a354d20
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-"""Revolute link with viscous and Coulomb friction driving a slotted lever (rotary passive mechanism).
+# body sha256: 4f74a475c0ebd040eba5a0eed86828defe7e0fb4e945d428194f58ed69f07e94
+"""Generated model slotted_lever (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
 F (measured force), p (all parameters, in PARAMETERS order), known (the controller's
@@ -12,9 +13,11 @@ known parameters, in KNOWN order), s (contact switches, in SWITCHES order).
 import casadi as ca
 
 NAME = 'slotted_lever'
+DESCRIPTION = 'Revolute link with viscous and Coulomb friction driving a slotted lever (rotary passive mechanism).'
 KNOWN = ('r', 'D', 'eps')
 UNKNOWN = ('d', 'b_v', 'f_c', 'I_p', 'b_p', 'k_p')
 PARAMETERS = KNOWN + UNKNOWN
+POSITIVE = ('r', 'D', 'eps', 'd', 'b_v', 'f_c', 'I_p', 'b_p', 'k_p')  # declared > 0 by the file
 DEFAULTS = {
     'r': 1.0,
     'D': 2.0,

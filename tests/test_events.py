@@ -21,6 +21,7 @@ description = "A {joint} robot pressing a mass onto a linear spring-damper wall 
 [parameters]
 known = ["r", "L"]
 unknown = ["d", "b_r", "m", "k", "b"]
+positive = ["r", "L", "d", "b_r", "m", "k"]   # b may be 0: an undamped wall
 
 [robot]
 H = "d"
@@ -30,6 +31,7 @@ G = "0"
 [kinematics]
 x = "{x}"
 q_range = [-1.2, 1.2]
+joint = "{joint}"
 
 [passive]
 H = "m"

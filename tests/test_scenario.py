@@ -64,7 +64,7 @@ def test_gains_and_estimates_are_matched_by_symbolic_equality():
     assert sim.controller.gains(sim.model)["d*delta*k/m"] == 123.0
     assert sim.controller.initial_state(sim.model)[1 + sim.model.theta_index("d*delta*k/m")] == 7.0
     sc.update({"gamma": {"d*k/m": 1.0}}, lambda k: f"--{k}")
-    with pytest.raises(ScenarioError, match=r"--gamma: 'd\*k/m' is not a parameter group of single_link \(groups: d/m"):
+    with pytest.raises(ScenarioError, match=r"--gamma: 'd\*k/m' is not a parameter group of single_link; .*groups are d/m, d, "):
         sc.simulator()
 
 
@@ -122,7 +122,11 @@ def test_bad_scenario_files_name_the_field(tmp_path):
     model.write_text((ROOT / "generated" / "single_link.py").read_text())
     assert apfc("simulate", "--model", model, "--controller", "pi", "--duration", 1, "--out",
                 tmp_path / "a.csv").returncode == 0
-    model.write_text(model.read_text() + "\n# edited\n")
+    text = model.read_text()
+    model.write_text(text + "\n# edited\n")  # a hand edit: refused when loaded
+    res = apfc("simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
+    assert res.returncode == 2 and "modified since apfc derive wrote it" in res.stderr
+    model.write_text((ROOT / "generated" / "cubic_spring.py").read_text())  # a valid module, another one
     res = apfc("simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
     assert res.returncode == 2 and "the model changed since this run was recorded" in res.stderr
 
