@@ -90,12 +90,25 @@ def _scenario(args):
 def _simulate(args) -> int:
     import json
 
-    from apfc.simulate import SimulationError
+    from apfc.files import atomic, check_writable
+    from apfc.simulate import SimulationError, SimulationStopped
 
+    if not args.out.strip():
+        print("apfc simulate: error: --out: empty path", file=sys.stderr)
+        return 2
     out = Path(args.out)
+    record = out.with_name(out.stem + ".json")
     try:
+        # every output checked before any work: a run is never lost to a bad --out
+        outputs = [out, out.with_name(out.stem + ".events.csv"), record]
+        if args.plot:
+            outputs += [out.with_name(f"{out.stem}.{k}.png") for k in ("force", "motion", "torque", "parameters")]
+        check_writable(*outputs)
         sc = _scenario(args)
         sim, run = sc.simulator()
+        sim.max_events, sim.max_seconds = args.max_events, args.max_seconds
+        if args.max_events < 1 or (args.max_seconds is not None and not args.max_seconds > 0):
+            raise ValueError("--max-events must be >= 1 and --max-seconds positive")
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
@@ -103,21 +116,24 @@ def _simulate(args) -> int:
         print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
               + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
     try:
-        result = sim.run(sc.get("duration"), progress=args.progress, **run)
+        result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
         code = 0
     except SimulationError as err:
-        print(f"apfc simulate: error: {err}", file=sys.stderr)
+        stopped = isinstance(err, SimulationStopped)
+        message = f"apfc simulate: {'' if stopped else 'error: '}{err}"
         if err.result is None:
-            return 1
-        result, code = err.result, 1
+            print(message, file=sys.stderr)
+            return err.exit_code if stopped else 1
+        result, code = err.result, err.exit_code if stopped else 1
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
     csv, events = result.to_csv(out)
-    record = out.with_name(out.stem + ".json")
-    record.write_text(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
-    if code:
-        print(f"wrote partial results up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}", file=sys.stderr)
+    with atomic(record) as fh:
+        fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
+    if code:  # one line: what stopped the run, and where its rows are
+        print(f"{message}; wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}",
+              file=sys.stderr)
         return code
     if args.plot:
         _plots(result, out)
@@ -142,9 +158,24 @@ def _plots(result, csv: Path) -> None:
 
 
 def _reproduce(args) -> int:
+    from apfc.files import check_writable
     from apfc.reproduce import reproduce
 
-    return reproduce(Path(args.out), duration=args.duration)
+    out = Path(args.out)
+    try:
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise ValueError(f"--duration must be positive and finite, got {args.duration:g}")
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out: {out} is not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise ValueError(f"--out: cannot create {out}: {err.strerror}") from None
+        check_writable(out / "fig3_pi_force.png")
+    except ValueError as err:
+        print(f"apfc reproduce: error: {err}", file=sys.stderr)
+        return 2
+    return reproduce(out, duration=args.duration)
 
 
 def _bench(args) -> int:
@@ -156,7 +187,32 @@ def _bench(args) -> int:
     return main(runs=args.runs, duration=args.duration, out=args.out, quick=args.quick)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside a run: stop like Ctrl-C, with exit status 143."""
+
+
+def _terminated(signum, frame):
+    raise _Terminated
+
+
 def main(argv=None) -> int:
+    """The ``apfc`` command. Ctrl-C or SIGTERM outside a simulation (a run handles them
+    itself, keeping its rows) ends it with one line and exit status 130 or 143."""
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, _terminated) if argv is None else None
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as err:
+        print("apfc: terminated (SIGTERM)" if isinstance(err, _Terminated) else "apfc: interrupted (SIGINT)",
+              file=sys.stderr)
+        return 143 if isinstance(err, _Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "derive":
         return _derive(argv[1:])
@@ -199,7 +255,12 @@ def main(argv=None) -> int:
     sim.add_argument("--rtol", type=float, help="CVODES relative tolerance (default 1e-10)")
     sim.add_argument("--atol", type=float, help="CVODES absolute tolerance (default 1e-11)")
     sim.add_argument("--out", required=True, help="CSV path; also <stem>.events.csv and <stem>.json")
-    sim.add_argument("--progress", action="store_true", help="print progress to stderr")
+    sim.add_argument("--progress", action="store_true",
+                     help="print progress to stderr (default: on a terminal, for runs over 2 s)")
+    sim.add_argument("--max-events", dest="max_events", type=int, default=100_000,
+                     help="stop (keeping the rows so far) after this many events (default 100000)")
+    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
+                     help="stop (keeping the rows so far) after this much wall time, s (default: none)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",

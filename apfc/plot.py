@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from apfc.files import atomic
 from apfc.result import Result
 
 __all__ = ["force_figure", "angle_figure", "motion_figure", "torque_figure", "parameters_figure", "save"]
@@ -161,7 +162,9 @@ def parameters_figure(r: Result, title: str) -> Figure:
 
 
 def save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` as PNG to ``path`` (whole or not at all)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with atomic(path, "wb") as fh:
+        fig.savefig(fh, dpi=dpi, format="png")
     return path

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from apfc.files import atomic
+
 __all__ = ["Event", "Result", "Rows"]
 
 
@@ -94,13 +96,13 @@ class Result:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         cols = self.columns()
-        with path.open("w", newline="") as fh:
+        with atomic(path, newline="") as fh:  # whole or not at all
             w = csv.writer(fh)
             w.writerow(cols)
             for row in zip(*cols.values()):
                 w.writerow([repr(float(v)) for v in row])
         events = path.with_name(path.stem + ".events.csv")
-        with events.open("w", newline="") as fh:
+        with atomic(events, newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t", "kind", "switch"])
             for e in self.events:

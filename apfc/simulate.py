@@ -39,8 +39,9 @@ from apfc.controllers import Adaptive, Controller, make
 from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
+from apfc.stops import Stops
 
-__all__ = ["Simulator", "SimulationError", "simulate"]
+__all__ = ["Simulator", "SimulationError", "SimulationStopped", "simulate"]
 
 
 class SimulationError(RuntimeError):
@@ -51,6 +52,19 @@ class SimulationError(RuntimeError):
         self.t, self.state, self.result = t, state, result
 
 
+class SimulationStopped(SimulationError):
+    """The run was stopped, not failed: a signal (``reason`` 'SIGINT' or 'SIGTERM') or a
+    budget ('time budget', 'event budget'). ``exit_code`` is what a command exits with."""
+
+    def __init__(self, message, t, state, reason: str, exit_code: int, result=None):
+        super().__init__(message, t, state, result)
+        self.reason, self.exit_code = reason, exit_code
+
+
+MAX_ROWS = 20_000_000  # output rows of one run (duration / dt): memory is bounded up front
+RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
+
+
 def _finite(name, value) -> float:
     try:
         value = float(value)
@@ -58,6 +72,13 @@ def _finite(name, value) -> float:
         raise ValueError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+def _in_range(name, value, bounds):
+    value = _positive(name, value)
+    if not bounds[0] <= value <= bounds[1]:
+        raise ValueError(f"{name} must be in [{bounds[0]:g}, {bounds[1]:g}], got {value:g}")
     return value
 
 
@@ -97,6 +118,11 @@ class Simulator:
     jit : bool
         Compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about a
         quarter less time inside CVODES, after a first compilation of about a second.
+    max_events : int
+        A run that reaches this many events stops (``SimulationStopped``, partial result
+        kept): a chattering contact cannot run forever.
+    max_seconds : float or None
+        A run that takes longer (wall time) stops likewise.
     F_d : float or str
         The desired force in N: a number (the default for ``run``; each run may give
         another) or an expression of time t such as ``"2 + 0.5*sin(2*t)"`` (parsed safely,
@@ -110,8 +136,13 @@ class Simulator:
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
-                 F_d: float | str = 2.0, nominal: dict | None = None):
-        self.rtol, self.atol = _positive("rtol", rtol), _positive("atol", atol)
+                 F_d: float | str = 2.0, nominal: dict | None = None, max_events: int = 100_000,
+                 max_seconds: float | None = None):
+        self.rtol, self.atol = _in_range("rtol", rtol, RTOL_RANGE), _in_range("atol", atol, ATOL_RANGE)
+        if int(max_events) != max_events or max_events < 1:
+            raise ValueError(f"max_events must be a positive integer, got {max_events}")
+        self.max_events = int(max_events)
+        self.max_seconds = None if max_seconds is None else _positive("max_seconds", max_seconds)
         self.dt = _positive("dt", dt)
         self.check_step = None if check_step is None else _positive("check_step", check_step)
         self.model = load(model)
@@ -136,6 +167,7 @@ class Simulator:
         self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
         self._maps: dict = {}
         self.stats: dict = {}
+        self._stops = Stops()
 
     def _with_default_gains(self, ctrl, F_d, nominal):
         """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
@@ -194,6 +226,8 @@ class Simulator:
         try:
             return (times, *self._mode.advance(X, P, t, times))
         except RuntimeError as exc:
+            if self._stops.reason:  # a signal or the time budget, not a solver failure
+                raise KeyboardInterrupt from None
             self.stats["solver_failures"] += 1
             if len(times) > 1:
                 return self._advance(X, P, t, times[:len(times) // 2])
@@ -204,6 +238,8 @@ class Simulator:
             try:
                 Xs, w = self._mode.advance(X, P, t, np.array([t + mid]))
             except RuntimeError:
+                if self._stops.reason:
+                    raise KeyboardInterrupt from None
                 hi = mid
                 continue
             if not np.all(np.isfinite(Xs)):
@@ -233,14 +269,21 @@ class Simulator:
     # -- the run ------------------------------------------------------------------------
     def run(self, duration: float = 40.0, *, q0: float = 0.0, qdot0: float = 0.0,
             int_F_err0: float = 0.0, params: dict | None = None, F_d: float | None = None,
-            progress: bool = False) -> Result:
+            progress: bool | None = None) -> Result:
         """Simulate from t = 0 to ``duration`` seconds. ``F_d`` (N) is a step applied at
         t = 0 (default: the Simulator's); a Simulator built with F_d(t) tracks that.
+        ``progress``: print progress to stderr (default: on a terminal, after 2 s).
 
         Raises ``SimulationError`` (with the partial ``result``) when the solver fails or
-        the closed loop becomes ill-posed.
+        the closed loop becomes ill-posed, and ``SimulationStopped`` (likewise) on Ctrl-C,
+        SIGTERM or a budget.
         """
         T = _positive("duration", duration)
+        n_rows = T / self.dt
+        if n_rows > MAX_ROWS:
+            mem = n_rows * (self.loop.nx + 8) * 8 / 1e9
+            raise ValueError(f"duration / dt = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
+                             "give a larger dt or a shorter duration")
         q0, qdot0, int_F_err0 = (_finite(n, v) for n, v in (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0)))
         if isinstance(self.F_d, str):
             if F_d is not None:
@@ -255,6 +298,7 @@ class Simulator:
         p = self.model.params(params)
         X = np.concatenate([[q0, qdot0], self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
+        self._retried = None  # the time of the last unconfirmed freeze integrated again
         self._mode.reset_totals()
         start = time.perf_counter()
         grid = self._grid(T)
@@ -265,55 +309,118 @@ class Simulator:
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
         next_report = 0.1
-        try:
-            self._check(0.0, X, P)
-            while k < len(grid):
-                if progress and t >= next_report * T:
-                    print(f"  t = {t:7.3f} s ({100 * t / T:3.0f} %), {len(events)} events", file=sys.stderr)
-                    next_report = (math.floor(10 * t / T) + 1) / 10
-                on_grid = t == (grid[k - 1] if k else 0.0)
-                # after an event the first call reaches the next output time only, so that
-                # every later call integrates a regular grid at one speed
-                times = grid[k:k + self._mode.fit(len(grid) - k)] if on_grid else grid[k:k + 1]
-                times, Xs, w = self._advance(X, P, t, times)
-                if w[-1] == 0.0:  # no step ended past a guard
-                    rows.add(times, Xs, mode)
-                    t, X, k = times[-1], Xs[-1], k + len(times)
-                    continue
-                t, X, mode, P, passed = self._event(t, times, Xs, w[-1], p, F_d, mode, rows, events)
-                k += passed
-        except SimulationError as err:
-            err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
-            raise
+        if progress is None:  # on a terminal, for runs longer than a few seconds
+            progress = sys.stderr.isatty() and "auto"
+        with Stops(self.max_seconds) as self._stops:
+            try:
+                self._check(0.0, X, P)
+                while k < len(grid):
+                    if self._stops.reason:
+                        raise KeyboardInterrupt
+                    elapsed = time.perf_counter() - start
+                    if self.max_seconds and elapsed > self.max_seconds:
+                        self._stops.reason = self._stops.reason or "time budget"
+                        raise KeyboardInterrupt
+                    if progress and t >= next_report * T and (progress is True or elapsed > 2.0):
+                        print(f"  t = {t:7.3f} s ({100 * t / T:3.0f} %), {len(events)} events, "
+                              f"{elapsed:.1f} s", file=sys.stderr)
+                        next_report = (math.floor(10 * t / T) + 1) / 10
+                    t, X, k, mode, P = self._step(t, X, k, mode, P, p, F_d, grid, rows, events)
+            except KeyboardInterrupt:
+                if not self._stops.reason:
+                    raise
+                err = self._stopped(t, X, len(events))
+                err.result = self._result(rows, p, F_d, events, start, status=err.status, message=str(err))
+                raise err from None
+            except SimulationError as err:
+                err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
+                raise
         return self._result(rows, p, F_d, events, start)
 
-    def _event(self, t, times, Xs, w_end, p, F_d, mode, rows, events):
+    def _step(self, t, X, k, mode, P, p, F_d, grid, rows, events):
+        """One CVODES call from (t, X): its rows, and the event it froze at, if any.
+        Returns (t, X, output times passed, mode, P)."""
+        on_grid = t == (grid[k - 1] if k else 0.0)
+        # after an event the first call reaches the next output time only, so that every
+        # later call integrates a regular grid at one speed
+        times = grid[k:k + self._mode.fit(len(grid) - k)] if on_grid else grid[k:k + 1]
+        times, Xs, w = self._advance(X, P, t, times)
+        if w[-1] == 0.0:  # no step ended past a guard
+            rows.add(times, Xs, mode)
+            return times[-1], Xs[-1], k + len(times), mode, P
+        t, X, mode, P, passed = self._event(t, X, times, Xs, w[-1], p, F_d, mode, rows, events)
+        if len(events) >= self.max_events:
+            self._stops.reason = "event budget"
+            raise KeyboardInterrupt
+        return t, X, k + passed, mode, P
+
+    def _stopped(self, t, X, n_events) -> SimulationStopped:
+        """The exception of a stopped run, with its one-line message."""
+        reason = self._stops.reason
+        why = {"SIGINT": "interrupted (SIGINT)", "SIGTERM": "terminated (SIGTERM)",
+               "time budget": f"stopped: the run took longer than max_seconds = {self.max_seconds:g} s"
+                              if self.max_seconds else "stopped: time budget",
+               "event budget": f"stopped: {n_events} events, the event budget (max_events; a chattering "
+                               "contact?)"}[reason]
+        err = SimulationStopped(f"{why} at t={t:.6g} s; state {self._state_text(X)}", t, self._state(X),
+                                reason, self._stops.exit_code)
+        err.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"
+        return err
+
+    def _event(self, t, X, times, Xs, w_end, p, F_d, mode, rows, events):
         """A call froze past a guard (or at a singularity): locate the crossing, record it,
         flip the switch. Returns (t_e, X_e, mode, P, output times passed)."""
         P = np.concatenate([p, mode, [F_d]])
         X_f, t_f = Xs[-1], times[-1] - w_end
         g, rate, ratio, f = self._point(t_f, X_f, P)
         fired = (g > 0) != (mode > 0.5)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ago = np.nan_to_num(np.where(rate != 0, g / rate, np.inf), nan=np.inf)  # crossed this long ago
+        horizon = 1e-6 * max(1.0, abs(t_f))
         if not np.any(fired):
             i = int(np.argmin(ratio))
-            if ratio[i] > SINGULAR:  # a step ended past a guard, and the state came back
-                j = int(np.argmin(np.abs(g)))
+            if not ratio[i] > SINGULAR:
+                raise SimulationError(
+                    f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
+                    f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X_f)}", t_f, self._state(X_f))
+            j = int(np.argmin(np.abs(ago)))
+            if abs(ago[j]) <= horizon:
+                fired[j] = True  # at the guard to round-off: the crossing is this close ahead
+            elif self._retried != t_f:
+                # w counts a Newton iterate past a guard that the accepted state is not:
+                # the rows before the freeze stand; integrate again from the last of them, once
+                self._retried = t_f
+                keep = times < t_f - 1e-9 * max(1.0, abs(t_f))
+                rows.add(times[keep], Xs[keep], mode)
+                if np.any(keep):
+                    return times[keep][-1], Xs[keep][-1], mode, P, int(np.count_nonzero(keep))
+                return t, X, mode, P, 0
+            else:  # again there: a switch below the solver's resolution
                 raise SimulationError(
                     f"unresolved switch at t={t_f:.9g} s: a CVODES step ended on the other side of "
                     f"the guard of {self.model.switches[j]!r} (now {g[j]:.3g}), below the solver's "
                     f"resolution; tighten rtol/atol; state {self._state_text(X_f)}", t_f, self._state(X_f))
-            raise SimulationError(
-                f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
-                f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X_f)}", t_f, self._state(X_f))
-        # how long ago each fired guard was crossed (one Newton step), the earliest first
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tau = np.where(fired & (rate != 0), g / rate, 0.0)
-        tau = np.clip(np.nan_to_num(tau), 0.0, t_f - t)
-        j = int(np.argmax(np.where(fired, tau, -1.0)))
-        t_e, X_e = t_f - tau[j], X_f - tau[j] * f
-        g_e = self._point(t_e, X_e, P)[0]
-        if (g_e[j] > 0) == (mode[j] > 0.5):  # round-off left it on the old side
-            t_e, X_e, g_e = t_f, X_f, g
+        # the earliest crossing among the fired guards, one Newton step back from the frozen
+        # state (forward, by round-off, for a guard it reached only to round-off)
+        tau = np.clip(np.where(fired, ago, -np.inf), -horizon, t_f - t)
+        j = int(np.argmax(np.where(fired, tau, -np.inf)))
+        new_positive = mode[j] < 0.5  # a contact: the new side is g > 0
+        t_e, X_e, g_e = t_f, X_f, g
+        for k in range(4):  # land just beyond the guard, on the new side
+            eta = abs(rate[j]) * 1e-15 * 10**k * (1.0 + abs(t_f))
+            step = (g[j] - (eta if new_positive else -eta)) / rate[j] if rate[j] != 0 else 0.0
+            step = float(np.clip(step, -horizon, t_f - t))
+            X_try = X_f - step * f
+            g_try = self._point(t_f - step, X_try, P)[0]
+            if (g_try[j] > 0) == new_positive:
+                t_e, X_e, g_e = t_f - step, X_try, g_try
+                break
+        else:
+            if (g[j] > 0) != new_positive:
+                raise SimulationError(
+                    f"unresolved switch at t={t_f:.9g} s: the guard of {self.model.switches[j]!r} "
+                    f"stays at {g[j]:.3g}, on neither side within round-off; tighten rtol/atol; "
+                    f"state {self._state_text(X_f)}", t_f, self._state(X_f))
         keep = times < t_e
         rows.add(times[keep], Xs[keep], mode)
         new = (g_e > 0).astype(float)

@@ -8,10 +8,12 @@ only line the freshness check ignores).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import hashlib
 import importlib.metadata
+import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -256,9 +258,23 @@ def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:
     paths = []
     for mech in mechs:
         path = out / f"{mech.name}.py"
-        path.write_text(render(derive(mech), (commands or {}).get(mech.name, "apfc derive")))
+        _write_whole(path, render(derive(mech), (commands or {}).get(mech.name, "apfc derive")))
         paths.append(path)
     return paths
+
+
+def _write_whole(path: Path, text: str) -> None:
+    """Write a temporary file beside ``path`` and rename it into place: a running
+    simulation loading the module, or an interrupted derive, never sees half of it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def check(mechs, out: Path = GENERATED, commands: dict | None = None) -> str:

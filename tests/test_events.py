@@ -162,16 +162,23 @@ def test_stats_report_cvodes_totals_and_time():
     assert long["cvodes_steps"] > short["cvodes_steps"]
 
 
-def test_a_freeze_the_state_does_not_confirm_is_reported_not_dropped():
-    """If a step ended past a guard (w > 0) but the frozen state is back on its side (a
-    grazing touch below the solver's resolution), the run stops with a message naming
-    the switch; it never continues as if nothing happened."""
+def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported():
+    """If a call froze (w > 0) but its frozen state is on the mode's side of every guard (a
+    Newton iterate past a guard, or a grazing touch), the rows before the freeze stand and
+    the integration is done again from the last of them; if that freezes at the same time
+    again, the run stops with a message naming the switch: never continues as if nothing
+    happened."""
     from apfc.result import Rows
     from apfc.simulate import SimulationError
 
     sim = Simulator("single_link", "adaptive")
+    sim._retried = None
     p = sim.model.params()
     X = np.zeros(sim.loop.nx)  # x = 0: far on the free side of the guard
     mode = np.zeros(1)
+    P = np.concatenate([p, mode, [2.0]])
+    rows = Rows(0.0, X, mode)
+    t, X1, mode1, P1, passed = sim._event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+    assert (t, passed) == (0.0, 0) and np.array_equal(X1, X) and np.array_equal(P1, P)
     with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
-        sim._event(0.0, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, Rows(0.0, X, mode), [])
+        sim._event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])

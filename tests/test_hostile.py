@@ -188,3 +188,157 @@ def test_special_files_are_refused_without_reading_them(tmp_path):
     os.mkfifo(fifo)
     refused(fifo, "not a regular file")
     assert time.perf_counter() - start < 2
+
+
+# -- a run stops cleanly, and says so ---------------------------------------------------------
+
+def _start(tmp_path, *args):
+    return subprocess.Popen([sys.executable, "-m", "apfc.cli", "simulate", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "MPLBACKEND": "Agg"})
+
+
+def _rows(path):
+    return path.read_text().splitlines()
+
+
+@pytest.mark.parametrize("sig, code, word", [("SIGINT", 130, "interrupted (SIGINT)"),
+                                             ("SIGTERM", 143, "terminated (SIGTERM)")])
+def test_a_signal_stops_the_run_and_keeps_its_rows(tmp_path, sig, code, word):
+    """A real apfc process gets SIGINT or SIGTERM mid-run (PI, whose spinning link makes a
+    40 s run take seconds): it stops (before, Ctrl-C was swallowed by CasADi and the run
+    went on), prints one line, exits 130 or 143, and writes the rows so far, a prefix of
+    the full run's, with status 'interrupted' in its record."""
+    import json
+    import signal
+
+    full = apfc("simulate", "--controller", "pi", "--duration", 12, "--out", tmp_path / "full.csv")
+    assert full.returncode == 0, full.stderr
+    proc = _start(tmp_path, "--controller", "pi", "--duration", 40, "--out", tmp_path / "cut.csv")
+    time.sleep(2.5)
+    proc.send_signal(getattr(signal, sig))
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert err.count("\n") == 1 and word in err and "Traceback" not in err and "rhs failed" not in err
+    rec = json.loads((tmp_path / "cut.json").read_text())["record"]
+    assert rec["status"] == "interrupted" and rec["summary"]["t_end"] < 40
+    import numpy as np
+
+    cut = np.loadtxt(tmp_path / "cut.csv", delimiter=",", skiprows=1)
+    whole = np.loadtxt(tmp_path / "full.csv", delimiter=",", skiprows=1)
+    # the same rows before the first contact (2.09 s): after it the link's motion is
+    # chaotic and amplifies the round-off by which runs of other lengths differ
+    early = (cut[:, 0] <= 2.0).sum()
+    assert early > 150 and np.allclose(cut[:early], whole[:early], rtol=1e-9, atol=1e-9)
+    assert len(cut) > early
+
+
+def test_a_chattering_run_stops_at_its_event_budget(tmp_path):
+    """PI on a 1e9 N/m wall chatters (hundreds of events in a few seconds): --max-events 200
+    stops it in one line with exit 1, status 'stopped' and the rows so far."""
+    import json
+
+    res = apfc("simulate", "--controller", "pi", "--set", "k=1e9", "--max-events", 200,
+               "--out", tmp_path / "c.csv", timeout=300)
+    assert res.returncode == 1 and res.stderr.count("\n") == 1, res.stderr
+    assert "200 events, the event budget" in res.stderr
+    assert json.loads((tmp_path / "c.json").read_text())["record"]["status"] == "stopped"
+
+
+def test_a_run_stops_at_its_time_budget(tmp_path):
+    """--max-seconds 1 on a run that takes about ten: stopped after about a second, one line."""
+    start = time.perf_counter()
+    res = apfc("simulate", "--controller", "pi", "--max-seconds", 1, "--out", tmp_path / "c.csv")
+    assert res.returncode == 1 and "longer than max_seconds = 1 s" in res.stderr and res.stderr.count("\n") == 1
+    assert time.perf_counter() - start < 8
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--rtol", "1e3"], "rtol must be in [1e-14, 0.1]"),
+    (["--rtol", "1e-16"], "rtol must be in [1e-14, 0.1]"),
+    (["--atol", "1e3"], "atol must be in [1e-20, 1]"),
+    (["--duration", "1e9"], "output rows (about"),
+    (["--dt", "1e-7"], "output rows (about"),
+    (["--max-events", "0"], "--max-events must be >= 1"),
+])
+def test_settings_that_make_no_sense_are_refused_up_front(tmp_path, args, message):
+    """Tolerances outside what CVODES can honour, and runs whose rows would not fit in
+    memory, are refused in one line, at once (before: meaningless numbers, or gigabytes)."""
+    start = time.perf_counter()
+    res = apfc("simulate", "--controller", "pi", *args, "--out", tmp_path / "x.csv")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
+    assert time.perf_counter() - start < 10 and not (tmp_path / "x.csv").exists()
+
+
+def test_unwritable_outputs_are_refused_before_the_run(tmp_path):
+    """Every bad --out is one line and exit 2, before any simulation: under /proc, a device,
+    a folder, a parent that is a file, an events file that is a folder, an empty path."""
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir.csv").mkdir()
+    (tmp_path / "e.events.csv").mkdir()
+    cases = {"/proc/apfc/x.csv": "cannot write", "/dev/full": "not a regular file",
+             str(tmp_path / "dir.csv"): "is a folder", str(tmp_path / "file" / "x.csv"): "is not a folder",
+             str(tmp_path / "e.csv"): "is a folder", "": "empty path"}
+    for out, message in cases.items():
+        start = time.perf_counter()
+        res = apfc("simulate", "--controller", "adaptive", "--out", out)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, (out, res.stderr)
+        assert time.perf_counter() - start < 10
+
+
+def test_outputs_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    """A write that fails half way (here: the rename into place) leaves the previous file
+    as it was and no temporary file behind."""
+    from apfc import Simulator, files
+
+    r = Simulator("single_link", "nonadaptive").run(1.0)
+    path = tmp_path / "run.csv"
+    path.write_text("previous\n")
+
+    def broken(*a):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(files.os, "replace", broken)
+    with pytest.raises(OSError):
+        r.to_csv(path)
+    assert path.read_text() == "previous\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+
+
+def test_progress_is_shown_on_a_terminal_for_long_runs(tmp_path):
+    """With stderr on a terminal, a run longer than 2 s prints progress without being asked."""
+    import pty
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "pi", "--duration", "30",
+                             "--out", str(tmp_path / "p.csv")], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=slave, env={**os.environ, "MPLBACKEND": "Agg"})
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(master)
+    text = b"".join(chunks).decode()
+    assert proc.returncode == 0 and "t = " in text and "events" in text, text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["reproduce", "--duration", "0"], "--duration must be positive and finite"),
+    (["reproduce", "--duration", "nan"], "--duration must be positive and finite"),
+    (["reproduce", "--out", "/proc/apfc"], "--out: cannot create /proc/apfc"),
+    (["reproduce", "--out", "/dev/null"], "--out: /dev/null is not a folder"),
+    (["bench", "--runs", "0"], "--runs must be >= 1"),
+    (["bench", "--duration", "inf"], "--duration positive and finite"),
+])
+def test_reproduce_and_bench_refuse_bad_values_in_one_line(args, message):
+    """reproduce and bench with a duration of 0, nan or inf, --runs 0, or an output that
+    cannot be a folder: exit 2 with one line, at once."""
+    res = apfc(*args)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr

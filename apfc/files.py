@@ -1,0 +1,53 @@
+"""Output files: checked before any work, written whole or not at all.
+
+Every output (CSV, events, run record, figures) is written to a temporary file in the
+same folder and renamed into place, so a reader, or an interrupted run, never sees a
+partial file: the old file stays until the new one is complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic", "check_writable"]
+
+
+@contextlib.contextmanager
+def atomic(path: str | Path, mode: str = "w", **open_args):
+    """Open a temporary file beside ``path``; on success rename it to ``path``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode, **open_args) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def check_writable(*paths: str | Path) -> None:
+    """Raise ValueError (one line) unless each path can be written as a regular file:
+    not empty, not a folder or a device, its folder existing and writable (tried with a
+    temporary file there: this also refuses /proc and /sys)."""
+    for path in paths:
+        text = str(path)
+        if not text.strip():
+            raise ValueError("--out: empty path")
+        path = Path(path)
+        if path.exists() and not path.is_file():
+            kind = "a folder" if path.is_dir() else "not a regular file"
+            raise ValueError(f"{path}: is {kind}; give the path of a file to write")
+        parent = path.parent
+        if not parent.is_dir():
+            what = "is not a folder" if parent.exists() else "does not exist"
+            raise ValueError(f"{path}: cannot write: {parent} {what}")
+        try:
+            with tempfile.TemporaryFile(dir=parent):
+                pass
+        except OSError as err:
+            raise ValueError(f"{path}: cannot write in {parent}: {err.strerror}") from None
