@@ -96,14 +96,15 @@ class Result:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         cols = self.columns()
-        with atomic(path, newline="") as fh:  # whole or not at all
+        events = path.with_name(path.stem + ".events.csv")
+        # both written whole before either is renamed into place: never a new CSV beside
+        # the events of an earlier run
+        with atomic(path, newline="") as fh, atomic(events, newline="") as fe:
             w = csv.writer(fh)
             w.writerow(cols)
             for row in zip(*cols.values()):
                 w.writerow([repr(float(v)) for v in row])
-        events = path.with_name(path.stem + ".events.csv")
-        with atomic(events, newline="") as fh:
-            w = csv.writer(fh)
+            w = csv.writer(fe)
             w.writerow(["t", "kind", "switch"])
             for e in self.events:
                 w.writerow([repr(e.t), e.kind, e.switch])

@@ -258,9 +258,27 @@ def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:
     paths = []
     for mech in mechs:
         path = out / f"{mech.name}.py"
+        _refuse_other_source(path, mech)
         _write_whole(path, render(derive(mech), (commands or {}).get(mech.name, "apfc derive")))
         paths.append(path)
     return paths
+
+
+def _refuse_other_source(path: Path, mech: Mechanism) -> None:
+    """Refuse to replace a module that another mechanism file generated (two files with one
+    mechanism name, in one derive or in two): the user would lose one silently."""
+    try:
+        with open(path) as fh:
+            first = fh.readline()
+    except (OSError, UnicodeDecodeError):
+        return
+    if not first.startswith(HEADER_PREFIX):
+        return
+    source = first[len(HEADER_PREFIX):].removeprefix(" from ").rsplit(". Do NOT modify", 1)[0]
+    mine = _printable(mech.source or mech.name)
+    if source != mine and Path(source).name != Path(mine).name:
+        raise ValueError(f"{mine}: mechanism.name: {path} holds the mechanism {mech.name!r} generated from "
+                         f"{source}; give another --out, or another name")
 
 
 def _write_whole(path: Path, text: str) -> None:

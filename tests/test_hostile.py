@@ -342,3 +342,15 @@ def test_reproduce_and_bench_refuse_bad_values_in_one_line(args, message):
     cannot be a folder: exit 2 with one line, at once."""
     res = apfc(*args)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
+
+
+def test_a_module_another_file_generated_is_not_replaced(tmp_path):
+    """Two files naming the same mechanism, derived one after the other into one folder:
+    the second does not silently replace the first's module; the first derives again."""
+    a = variant(tmp_path, "# The paper", "# A", name="a.toml")
+    b = variant(tmp_path, "# The paper", "# B", name="b.toml")
+    assert apfc("derive", a, "--out", tmp_path / "gen").returncode == 0
+    res = apfc("derive", b, "--out", tmp_path / "gen")
+    assert res.returncode == 2 and "holds the mechanism 'single_link' generated from" in res.stderr
+    assert "a.toml" in (tmp_path / "gen" / "single_link.py").read_text().splitlines()[0]
+    assert apfc("derive", a, "--out", tmp_path / "gen").returncode == 0

@@ -306,7 +306,7 @@ def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
 def test_adaptive_law_converges_with_default_gains(name):
     """Without any [gamma] entry, apfc.gains' rule sets every gain and the adaptive law
     still brings F to F_d on every built-in mechanism: |F - F_d| < 1e-4 N at 40 s, settled
-    (measured: 2.5e-12, 4.6e-13, 6.4e-6, 6.6e-7, 1.3e-13 N)."""
+    (measured: 2.7e-12, 4.1e-13, 6.4e-6, 6.6e-7, 1.3e-15 N)."""
     model = load(name)
     model.gamma = {}
     sim = Simulator(model, Adaptive())
