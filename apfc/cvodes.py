@@ -118,6 +118,7 @@ class ModeIntegrator:
                 _jit.warn("no C compiler found: set CC or install cc, gcc or clang")
         self._cache: dict[int, Buffered] = {}
         self._jac_calls: dict[int, int] = {}
+        self.stops = None  # an apfc.stops.Stops while a run lasts
         self.reset_totals()
 
     def jit_options(self, name: str) -> dict | None:
@@ -172,9 +173,14 @@ class ModeIntegrator:
                 b[m - 1] = times[-1] - times[-2]
                 a[m - 1] = times[-2] - b[m - 1] * (m - 1)
         start = time.perf_counter()
+        stops = self.stops
         try:
+            if stops is not None:
+                stops.armed = True  # a signal may abort this call, and only this
             B()
         finally:
+            if stops is not None:
+                stops.armed = False
             self._count(n, B, time.perf_counter() - start)
         out = B.res[0][:, :m]
         return out[:-1].T.copy(), out[-1].copy()

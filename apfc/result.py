@@ -143,14 +143,15 @@ class Rows:
     """Output rows collected during a run, as blocks of arrays."""
 
     def __init__(self, t, X, mode):
-        self.t, self.X, self.s = [np.array([t])], [np.asarray(X)[None, :]], [mode[None, :].copy()]
+        self.blocks = [(np.array([t]), np.asarray(X)[None, :], mode[None, :].copy())]
 
     def add(self, ts, Xs, mode, keep=None):
         ts, Xs = np.asarray(ts, float), np.asarray(Xs)
         if keep is not None:
             ts, Xs = ts[keep], Xs[keep]
-        if len(ts):
-            self.t.append(ts); self.X.append(Xs); self.s.append(np.tile(mode, (len(ts), 1)))
+        if len(ts):  # one append of a whole block: rows stay consistent whatever stops the run
+            self.blocks.append((ts, Xs, np.tile(mode, (len(ts), 1))))
 
     def arrays(self):
-        return np.concatenate(self.t), np.vstack(self.X), np.vstack(self.s)
+        t, X, s = zip(*self.blocks)
+        return np.concatenate(t), np.vstack(X), np.vstack(s)

@@ -312,6 +312,7 @@ class Simulator:
         if progress is None:  # on a terminal, for runs longer than a few seconds
             progress = sys.stderr.isatty() and "auto"
         with Stops(self.max_seconds) as self._stops:
+            self._mode.stops = self._stops
             try:
                 self._check(0.0, X, P)
                 while k < len(grid):
@@ -335,6 +336,8 @@ class Simulator:
             except SimulationError as err:
                 err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
                 raise
+            finally:
+                self._mode.stops = None
         return self._result(rows, p, F_d, events, start)
 
     def _step(self, t, X, k, mode, P, p, F_d, grid, rows, events):

@@ -50,13 +50,15 @@ class Stops:
 
     def __init__(self, max_seconds: float | None = None):
         self.max_seconds, self.reason = max_seconds, None
+        self.armed = False  # inside a solver call: only there does a signal raise
         self._saved: dict = {}
 
     def _handler(self, signum, frame):
         if self.reason:  # the first stop wins; later signals must not break its clean-up
             return
         self.reason = NAMES.get(signum, "time budget")
-        raise KeyboardInterrupt
+        if self.armed:  # abort the CVODES call; elsewhere the simulator sees the reason
+            raise KeyboardInterrupt  # between two of its steps, with its state consistent
 
     def __enter__(self) -> Stops:
         self.reason = None

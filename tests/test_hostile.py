@@ -214,12 +214,14 @@ def test_a_signal_stops_the_run_and_keeps_its_rows(tmp_path, sig, code, word):
 
     full = apfc("simulate", "--controller", "pi", "--duration", 12, "--out", tmp_path / "full.csv")
     assert full.returncode == 0, full.stderr
-    proc = _start(tmp_path, "--controller", "pi", "--duration", 40, "--out", tmp_path / "cut.csv")
-    time.sleep(2.5)
+    proc = _start(tmp_path, "--controller", "pi", "--duration", 40, "--progress", "--out", tmp_path / "cut.csv")
+    first = proc.stderr.readline()  # the run has started: its first progress line (at 4 s of 40)
+    assert first.startswith("  t = "), first
     proc.send_signal(getattr(signal, sig))
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
-    assert err.count("\n") == 1 and word in err and "Traceback" not in err and "rhs failed" not in err
+    lines = [l for l in err.splitlines() if not l.startswith("  t = ")]
+    assert len(lines) == 1 and word in lines[0] and "Traceback" not in err and "rhs failed" not in err
     rec = json.loads((tmp_path / "cut.json").read_text())["record"]
     assert rec["status"] == "interrupted" and rec["summary"]["t_end"] < 40
     import numpy as np
