@@ -225,7 +225,9 @@ def _main(argv=None) -> int:
         description="Simulate one controller on one model. Settings come from --scenario FILE "
                     "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
                     "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
-                    "model's SHA-256, the versions: --scenario <stem>.json runs it again).",
+                    "model's SHA-256, the versions: --scenario <stem>.json runs it again). Scenario "
+                    "keys: model, controller, duration, dt, rtol, atol, q0, qdot0, F_d, K_i, K_p, jit, "
+                    "and the tables [set], [gamma], [theta0]; a model path is relative to the file.",
         epilog="examples:\n"
                "  apfc simulate --controller adaptive --out run.csv --plot\n"
                "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
