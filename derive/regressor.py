@@ -79,23 +79,26 @@ def identifier(name: str) -> str:
     return out if out.isidentifier() else "p_" + out
 
 
-def _split(term: sp.Expr, unknown: set) -> tuple[sp.Expr, sp.Expr]:
+STATE = (q, qdot, F)
+
+
+def _split(term: sp.Expr, unknown: set, state=STATE) -> tuple[sp.Expr, sp.Expr]:
     """term = column * parameter, the parameter part holding every unknown."""
     col, par = term.as_independent(*sorted(unknown, key=str), as_Add=False)
-    if par.free_symbols & {q, qdot, F}:
+    if par.free_symbols & set(state):
         raise NotLinearInParameters(
             f"the term {term} of (3.7) is not linear in any function of the unknown "
             f"parameters: its factor {par} mixes unknowns with the state")
     return col, par
 
 
-def _split_part(part: sp.Expr, unknown: set) -> list:
+def _split_part(part: sp.Expr, unknown: set, state=STATE) -> list:
     """[(term, column, parameter)] for the products of one part of (3.7). The part is
     expanded; where an expanded denominator mixes unknowns with the state (an inertia
     I + M J(q)^2 over m J gives m (l^2 - a^2 cos^2 q) J), the part is expanded again over
     its factored common denominator, which splits."""
     def split(terms):
-        return [(t, *_split(t, unknown)) for t in sorted(terms, key=sp.default_sort_key) if t != 0]
+        return [(t, *_split(t, unknown, state)) for t in sorted(terms, key=sp.default_sort_key) if t != 0]
 
     try:
         return split(sp.Add.make_args(sp.expand(part)))
@@ -108,6 +111,89 @@ def _split_part(part: sp.Expr, unknown: set) -> list:
             raise first from None
 
 
+@dataclass(frozen=True)
+class Space:
+    """What a regressor's columns depend on, for the extraction: the state symbols with
+    the ranges random points are drawn from, the opaque symbols that vary with the state
+    (J, J') and how to put them back, the known parameters and switches."""
+
+    states: tuple          # ((symbol, low, high), ...), drawn in this order
+    opaque: tuple          # symbols standing for functions of the state
+    back: dict             # opaque symbol -> its expression in the state
+    known: tuple           # known parameters
+    known_switches: tuple  # switches the controller measures
+    defaults: dict         # parameter name -> value
+
+    @property
+    def varying(self) -> set:
+        """Symbols that vary along a trajectory: a column is never "a constant multiple"
+        of another through them (a known switch included: that would divide theta* by it)."""
+        return {s for s, _, _ in self.states} | set(self.opaque) | set(self.known_switches)
+
+
+def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list:
+    """Steps 1-3 and 4's signs for (3.7) written per component: ``parts`` are tuples of
+    the n components of each part of the right-hand side, ``origin`` the file field each
+    comes from. Returns [(column (tuple of n), parameter group)] with constant numeric
+    factors moved into the columns."""
+    n = len(parts[0])
+    state = tuple(s for s, _, _ in space.states) + tuple(space.opaque)
+    groups: dict[sp.Expr, list] = {}
+    for part, field in zip(parts, origin):
+        for i, component in enumerate(part):
+            here = f"{where}: {field}" + (f" (component {i + 1})" if n > 1 else "")
+            try:
+                split = _split_part(component, unknown, state)
+            except NotLinearInParameters as err:
+                raise NotLinearInParameters(f"{here}: {err}") from None
+            for term, col, par in split:
+                if not par.free_symbols & unknown:
+                    raise NotLinearInParameters(
+                        f"{here}: the term {term} of (3.7) holds no unknown parameter; it belongs to "
+                        f"no parameter group (is a known quantity declared unknown?)")
+                groups.setdefault(par, [sp.Integer(0)] * n)[i] += col
+    # Columns stay in the opaque form (J, J' as symbols) until the end: the algebra is
+    # rational there, and an identity that holds for a free J holds for every J(q).
+    varying = space.varying
+    merged: list[tuple[tuple, sp.Expr]] = []  # (column, parameter)
+    for par, col in groups.items():
+        col = tuple(sp.cancel(c) for c in col)
+        for i, (mcol, mpar) in enumerate(merged):
+            ratio = _ratio(col, mcol)
+            if ratio is not None and not ratio.free_symbols & varying:
+                merged[i] = (mcol, sp.factor(mpar + ratio * par))
+                break
+        else:
+            merged.append((col, par))
+    merged = _merge_dependent(space, merged)
+    out = []
+    for col, par in merged:
+        if par == 0:
+            continue
+        coeff, rest = sp.factor(par).as_coeff_Mul()
+        # Numeric factors move into the column so that theta is a plain parameter product.
+        out.append((tuple(sp.cancel(c * coeff) for c in col), rest))
+    return out
+
+
+def _ratio(col: tuple, mcol: tuple):
+    """c with col == c * mcol in every component, or None (c may still depend on the state)."""
+    k = next((i for i, c in enumerate(mcol) if c != 0), None)
+    if k is None:
+        return None
+    ratio = sp.cancel(col[k] / mcol[k])
+    if any(sp.cancel(a - ratio * b) != 0 for i, (a, b) in enumerate(zip(col, mcol)) if i != k):
+        return None
+    return ratio
+
+
+def space_of(mech: Mechanism, back: dict) -> Space:
+    """The one-joint mechanism's :class:`Space`."""
+    known_sw = tuple(sw for sw in mech.switch_symbols if sw not in mech.unknown_switches)
+    return Space(states=((q, -1.2, 1.2), (qdot, -2.0, 2.0), (F, -5.0, 5.0)), opaque=(_J, _Jdot),
+                 back=back, known=mech.known, known_switches=known_sw, defaults=mech.defaults)
+
+
 def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     """Derive (Phi, theta*) for ``mech``, with (3.7) proved in the opaque form (J, J' as
     symbols); ``verify`` checks the result once more (``codegen.derive`` calls it)."""
@@ -115,47 +201,11 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     target = sp.Add(*target_37(js))
     parts = target_37(opaque(mech, js))
     back = {_J: js.J, _Jdot: js.Jdot}
-    # 1-3: group products by their parameter part, in order of first appearance.
-    groups: dict[sp.Expr, sp.Expr] = {}
     f = mech.fields
     origin = (f"{f['H']} and {f['Hp_star']}", f"{f['Cp_star']} (or {f['Hp_star']})", f["Gp_star"], f["C"], f["G"])
-    for part, field in zip(parts, origin):
-        where = f"{mech.source or mech.name}: {field}"
-        try:
-            split = _split_part(part, unknown)
-        except NotLinearInParameters as err:
-            raise NotLinearInParameters(f"{where}: {err}") from None
-        for term, col, par in split:
-            if not par.free_symbols & unknown:
-                raise NotLinearInParameters(
-                    f"{where}: the term {term} of (3.7) holds no unknown parameter; it belongs to "
-                    f"no parameter group (is a known quantity declared unknown?)")
-            groups[par] = groups.get(par, 0) + col
-    # Columns stay in the opaque form (J, J' as symbols) until the end: the algebra is
-    # rational there, and an identity that holds for a free J holds for every J(q).
-    # Known switches vary with the state like q does: a column is never "a constant
-    # multiple" of another through a switch (that would divide theta* by it).
-    varying = {q, qdot, F, _J, _Jdot} | (set(mech.switch_symbols) - set(mech.unknown_switches))
-    merged: list[tuple[sp.Expr, sp.Expr]] = []  # (column, parameter)
-    for par, col in groups.items():
-        col = sp.cancel(col)
-        for i, (mcol, mpar) in enumerate(merged):
-            ratio = sp.cancel(col / mcol)
-            if not ratio.free_symbols & varying:
-                merged[i] = (mcol, sp.factor(mpar + ratio * par))
-                break
-        else:
-            merged.append((col, par))
-    merged = _merge_dependent(mech, merged, back)
-    # 4: signs and names.
-    opaque_cols, theta = [], []
-    for col, par in merged:
-        if par == 0:
-            continue
-        coeff, rest = sp.factor(par).as_coeff_Mul()
-        # Numeric factors move into the column so that theta is a plain parameter product.
-        opaque_cols.append(sp.cancel(col * coeff))
-        theta.append(rest)
+    columns = group_columns([(p,) for p in parts], origin, unknown, space_of(mech, back), mech.source or mech.name)
+    opaque_cols = [c for (c,), _ in columns]
+    theta = [t for _, t in columns]
     resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
     if not _zero_for_the_jacobian(resid, back):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
@@ -170,23 +220,23 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     return reg
 
 
-def _column_values(mech, cols, points=40, seed=1):
-    """Columns evaluated at random states, known parameters and known switch values."""
-    known_sw = [sw for sw in mech.switch_symbols if sw not in mech.unknown_switches]
-    syms = [q, qdot, F, *mech.known, *known_sw]
+def _column_values(space: Space, cols, points=40, seed=1):
+    """Rows of the columns' components evaluated at random states, known parameters and
+    known switch values (n rows per point for columns of n components)."""
     rng = random.Random(seed)
     rows = []
     for _ in range(points):
-        vals = {q: rng.uniform(-1.2, 1.2), qdot: rng.uniform(-2, 2), F: rng.uniform(-5, 5)}
-        for p in mech.known:
-            vals[p] = float(mech.defaults[str(p)]) * rng.uniform(0.7, 1.3)
-        for sw in known_sw:
+        vals = {s: rng.uniform(lo, hi) for s, lo, hi in space.states}
+        for p in space.known:
+            vals[p] = float(space.defaults[str(p)]) * rng.uniform(0.7, 1.3)
+        for sw in space.known_switches:
             vals[sw] = float(rng.randint(0, 1))
-        rows.append([complex(sp.N(c.xreplace(vals))) for c in cols])
-    return syms, rows
+        for i in range(len(cols[0])):
+            rows.append([complex(sp.N(c[i].xreplace(vals))) for c in cols])
+    return rows
 
 
-def _merge_dependent(mech, merged, back):
+def _merge_dependent(space: Space, merged):
     """Merge a column that is a constant linear combination of earlier ones.
 
     Found by least squares on the columns evaluated at random points, the coefficients
@@ -195,15 +245,16 @@ def _merge_dependent(mech, merged, back):
     """
     if len(merged) < 2:
         return merged
-    _, rows = _column_values(mech, [c.xreplace(back) for c, _ in merged])
-    A = np.array(rows)
+    back = space.back
+    A = np.array(_column_values(space, [tuple(e.xreplace(back) for e in c) for c, _ in merged]))
     if not np.all(np.isfinite(A)):
         return merged
     kept: list[int] = []
     out = list(merged)
+    zero = lambda col: all(is_zero(e.xreplace(back)) for e in col)  # noqa: E731
     for j in range(len(merged)):
         tiny = np.linalg.norm(A[:, j]) <= 1e-12 * max(1.0, float(np.max(np.linalg.norm(A, axis=0))))
-        if tiny and is_zero(out[j][0].xreplace(back)):
+        if tiny and zero(out[j][0]):
             # e.g. J' q'^2/J where J is constant, or M J J' q' from H/H_p C_p cancelling
             # the M J J_q q'^2 of C (a configuration-dependent inertia)
             out[j] = (out[j][0], sp.Integer(0))
@@ -214,10 +265,10 @@ def _merge_dependent(mech, merged, back):
             resid = np.linalg.norm(B @ coef - A[:, j])
             if resid <= 1e-9 * max(1.0, np.linalg.norm(A[:, j])):
                 c = [sp.nsimplify(round(float(v.real), 12), rational=True) for v in coef]
-                combo = sum(ci * out[i][0] for ci, i in zip(c, kept))
-                if not is_zero((out[j][0] - combo).xreplace(back)):
+                combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept)) for k in range(len(out[j][0]))]
+                if not zero(tuple(a - b for a, b in zip(out[j][0], combo))):
                     raise NotLinearInParameters(
-                        f"regressor column {out[j][0]} is numerically a combination of others "
+                        f"regressor column {_shown(out[j][0])} is numerically a combination of others "
                         "but the combination could not be proved; refusing to guess")
                 for ci, i in zip(c, kept):
                     out[i] = (out[i][0], sp.factor(out[i][1] + ci * out[j][1]))
@@ -227,38 +278,56 @@ def _merge_dependent(mech, merged, back):
     return [(c, p) for c, p in out if p != 0]
 
 
+def _shown(col: tuple):
+    return col[0] if len(col) == 1 else list(col)
+
+
 def verify(mech: Mechanism, reg: Regressor, points: int = 20, seed: int = 0,
            symbolic: bool = True) -> None:
     """Refuse a regressor that does not satisfy (3.7), symbolically (unless the caller
     proved it already) and at random points."""
-    if len(set(reg.names)) != len(reg.names):
+    ranges = {q: mech.q_range or (-1.2, 1.2)}
+    check_identity(mech, reg.names, reg.theta, [(c,) for c in reg.Phi], (reg.target,),
+                   [(c,) for c in reg.Phi_opaque], (reg.target_opaque,), dict(reg.back),
+                   {q, qdot, F}, ranges, points, seed, symbolic)
+
+
+def check_identity(mech, names, theta, Phi, target, Phi_opaque, target_opaque, back, state, ranges,
+                   points=20, seed=0, symbolic=True) -> None:
+    """(3.7) per component: the columns ``Phi`` (tuples of components) use nothing the
+    controller does not know; Phi . theta* == target symbolically (unless ``symbolic`` is
+    False: the caller proved it), for every combination of switch values (in the opaque
+    form), and numerically at random points near the defaults with each coordinate in
+    ``ranges`` (symbol -> (low, high); others in [-2, 2])."""
+    if len(set(names)) != len(names):
         raise RuntimeError(f"{mech.name}: two parameter groups share a name")
-    allowed = {q, qdot, F} | set(mech.known) | (set(mech.switch_symbols) - set(mech.unknown_switches))
-    for name, col in zip(reg.names, reg.Phi):
-        leak = col.free_symbols - allowed
+    allowed = set(state) | set(mech.known) | (set(mech.switch_symbols) - set(mech.unknown_switches))
+    for name, col in zip(names, Phi):
+        leak = set().union(*(c.free_symbols for c in col)) - allowed
         if leak:
             raise RuntimeError(f"{mech.name}: the column of {name} uses {leak}, unknown to the controller")
-    resid = sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))) - reg.target
-    if symbolic and not is_zero(resid):
-        raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
-    _check_switch_values(mech, reg)
+    lhs = [sp.Add(*(c[i] * t for c, t in zip(Phi, theta))) for i in range(len(target))]
+    if symbolic:
+        for i, (l, r) in enumerate(zip(lhs, target)):
+            if not is_zero(l - r):
+                raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {l - r}")
+    _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, back)
     rng = random.Random(seed)
-    symbols = sorted(resid.free_symbols | reg.target.free_symbols, key=str)
-    lhs_f = sp.lambdify(symbols, sp.Add(*(c * t for c, t in zip(reg.Phi, reg.theta))), "math")
-    rhs_f = sp.lambdify(symbols, reg.target, "math")
-    lo, hi = mech.q_range or (-1.2, 1.2)
+    symbols = sorted(set().union(*(e.free_symbols for e in (*lhs, *target))), key=str)
+    lhs_f = sp.lambdify(symbols, lhs, "math")
+    rhs_f = sp.lambdify(symbols, list(target), "math")
     switches = set(mech.switch_symbols)
     checked = 0
     for _ in range(10 * points):
         # near the defaults, on the operating range: where the mechanism is defined
         vals = {s: float(rng.randint(0, 1)) if s in switches else
                 mech.defaults[str(s)] * rng.uniform(0.8, 1.2) if str(s) in mech.defaults else
-                rng.uniform(lo, hi) if s == q else rng.uniform(-2.0, 2.0) for s in symbols}
+                rng.uniform(*ranges[s]) if s in ranges else rng.uniform(-2.0, 2.0) for s in symbols}
         try:
-            lhs, rhs = lhs_f(*vals.values()), rhs_f(*vals.values())
+            got, want = lhs_f(*vals.values()), rhs_f(*vals.values())
         except (ValueError, ZeroDivisionError, OverflowError):
             continue  # outside the domain of some function: another point
-        if abs(lhs - rhs) > 1e-10 * max(1.0, abs(rhs)):
+        if any(abs(a - b) > 1e-10 * max(1.0, abs(b)) for a, b in zip(got, want)):
             raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {vals}")
         checked += 1
         if checked == points:
@@ -273,7 +342,7 @@ def _zero_for_the_jacobian(expr: sp.Expr, back: dict) -> bool:
     return is_zero(expr.xreplace(zeros)) or is_zero(expr.xreplace(back))
 
 
-def _check_switch_values(mech: Mechanism, reg: Regressor) -> None:
+def _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, back) -> None:
     """Every combination of switch values in {0, 1}: each theta* entry and each column is
     finite, and (3.7) holds with the values substituted (a switch divided out of a group
     would pass the symbolic check for a free switch symbol and fail here). The identity is
@@ -283,11 +352,12 @@ def _check_switch_values(mech: Mechanism, reg: Regressor) -> None:
     for values in itertools.product((0, 1), repeat=len(switches)):
         sub = dict(zip(switches, map(sp.Integer, values)))
         where = ", ".join(f"{k} = {v}" for k, v in sub.items())
-        for kind, exprs in (("parameter group", reg.theta), ("regressor column of", reg.Phi)):
-            for name, e in zip(reg.names, exprs):
-                if sp.cancel(e.xreplace(sub)).has(*bad):
+        for kind, exprs in (("parameter group", [(t,) for t in theta]), ("regressor column of", Phi)):
+            for name, e in zip(names, exprs):
+                if any(sp.cancel(c.xreplace(sub)).has(*bad) for c in e):
                     raise NotLinearInParameters(
                         f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")
-        lhs = sp.Add(*(c.xreplace(sub) * t.xreplace(sub) for c, t in zip(reg.Phi_opaque, reg.theta)))
-        if not _zero_for_the_jacobian(lhs - reg.target_opaque.xreplace(sub), dict(reg.back)):
-            raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) where {where}")
+        for i, want in enumerate(target_opaque):
+            lhs = sp.Add(*(c[i].xreplace(sub) * t.xreplace(sub) for c, t in zip(Phi_opaque, theta)))
+            if not _zero_for_the_jacobian(lhs - want.xreplace(sub), back):
+                raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) where {where}")
