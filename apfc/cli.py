@@ -66,6 +66,29 @@ def _pairs(flag, items):
     return out
 
 
+def _numbers(flag):
+    """argparse type: a number, or comma-separated numbers (one per joint)."""
+    def parse(text):
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number or numbers separated by commas, got {text!r}") from None
+        return values[0] if len(values) == 1 else values
+    parse.__name__ = flag
+    return parse
+
+
+def _force(text: str):
+    """--F-d: a number or an expression of t, or n of them separated by ';' (n joints)."""
+    def one(part):
+        try:
+            return float(part)
+        except ValueError:
+            return part.strip()  # an expression of t
+    parts = text.split(";")
+    return one(parts[0]) if len(parts) == 1 else [one(v) for v in parts]
+
+
 def _scenario(args):
     """The scenario of ``apfc simulate``: --scenario FILE, then the flags over it."""
     from apfc.scenario import Scenario
@@ -76,10 +99,7 @@ def _scenario(args):
              "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0"}
     values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0")}
     if values["F_d"] is not None:
-        try:
-            values["F_d"] = float(values["F_d"])
-        except ValueError:
-            pass  # an expression of t
+        values["F_d"] = _force(values["F_d"])
     values["jit"] = True if args.jit else None
     for key in ("set", "gamma", "theta0"):
         values[key] = _pairs(flags[key], getattr(args, key)) or None
@@ -139,8 +159,10 @@ def _simulate(args) -> int:
         _plots(result, out)
     s = result.summary()
     settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
+    err = s["final_F_minus_F_d"]
+    err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
     print(f"{sim.controller.name}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
-          f"{s['final_F_minus_F_d']:.3g} N, {settle}; wrote {csv}, {events} and {record}")
+          f"{err} N, {settle}; wrote {csv}, {events} and {record}")
     return 0
 
 
@@ -240,8 +262,10 @@ def _main(argv=None) -> int:
     sim.add_argument("--controller", help="pi, nonadaptive or adaptive (required here or in the scenario)")
     sim.add_argument("--model", help="built-in name or path of a generated .py (default single_link)")
     sim.add_argument("--duration", type=float, help="seconds (default 40)")
-    sim.add_argument("--q0", type=float, help="initial joint position, rad or m (default 0)")
-    sim.add_argument("--qdot0", type=float, help="initial joint rate, rad/s or m/s (default 0)")
+    sim.add_argument("--q0", type=_numbers("--q0"),
+                     help="initial joint position, rad or m (default 0); n joints: Q1,Q2,...")
+    sim.add_argument("--qdot0", type=_numbers("--qdot0"),
+                     help="initial joint rate, rad/s or m/s (default 0); n joints: V1,V2,...")
     sim.add_argument("--F-d", dest="F_d", metavar="F_D",
                      help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default 2)")
     sim.add_argument("--K-i", dest="K_i", type=float, metavar="K_I",

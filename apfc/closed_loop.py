@@ -45,17 +45,20 @@ def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
-    is the constant parameter F_d, the last entry of P (which stays in P either way).
+    is the constant parameter F_d, the last entries of P (which stay in P either way). For
+    an n-joint model q, qdot, F and F_d are n-vectors; X = [q, qdot, controller states].
     """
-    names = ["q", "qdot"] + controller.state_names(model)
+    n = model.n
+    q_names, qdot_names = model.state_labels()
+    names = q_names + qdot_names + controller.state_names(model)
     t = ca.SX.sym("t")
     X = ca.SX.sym("X", len(names))
     p = ca.SX.sym("p", len(model.parameters))
     s = ca.SX.sym("s", len(model.switches))
-    F_d_par = ca.SX.sym("F_d")
+    F_d_par = ca.SX.sym("F_d", n)
     F_d = F_d_par if desired is None else ca.SX(desired(t))
-    F = ca.SX.sym("F")
-    q, qdot, xc = X[0], X[1], X[2:]
+    F = ca.SX.sym("F", n)
+    q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
     def signals(force):
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s)
@@ -65,7 +68,7 @@ def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
     if ca.depends_on(tau_F, F):
         raise ValueError(f"controller {controller.name!r}: the torque is not affine in the "
                          "measured force F; the force/torque loop cannot be solved exactly")
-    tau0 = ca.substitute(tau_free, F, ca.SX(0))
+    tau0 = ca.substitute(tau_free, F, ca.SX.zeros(n))
     qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau0, tau_F)
     sig = signals(force)
     tau, xc_dot = controller.law(model, sig)
@@ -75,7 +78,8 @@ def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
     x_pos = model.joint_space(q, qdot, p, s)[0]
     guard, guard_rate = model.guards(q, qdot, p)
     V = controller.lyapunov(model, sig)
-    sing = [("the force loop determinant H + (J - dtau/dF) Hp", den, den_scale)]
+    loop = "H + (J - dtau/dF) Hp" if n == 1 else "det(H + (J^T - dtau/dF) Hp)"
+    sing = [(f"the force loop determinant {loop}", den, den_scale)]
     sing += controller.singularities(model, sig)
     sing_ratio = ca.vertcat(*[ca.fabs(v) / sc for _, v, sc in sing])
     theta_star = model.theta(p, s)

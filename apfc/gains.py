@@ -4,8 +4,9 @@
 
 - |theta*_i| is the group's true value at the defaults, the largest over the switch values
   (a contact group is zero out of contact): the estimate must be able to travel that far;
-- rms(Psi_i) is the size of its column of Psi = Phi/J along a nominal run: the
-  non-adaptive law (exact theta*) over the same scenario, which follows F_d exactly;
+- rms(Psi_i) is the size of its column of Psi = Phi/J (J^-T Phi for n joints: the column's
+  Euclidean norm) along a nominal run: the non-adaptive law (exact theta*) over the same
+  scenario, which follows F_d exactly;
 - F_d,rms / K_i is the scale of int F~, the signal that drives the adaptation.
 
 With these, theta_hat_i' = Gamma_i Psi_i int F~ moves every estimate by about its own size
@@ -27,11 +28,12 @@ __all__ = ["T_A", "default_gains"]
 T_A = 200.0  # s
 
 
-def default_gains(model, K_i: float = 800.0, F_d=2.0, duration: float = 40.0, q0: float = 0.0,
-                  qdot0: float = 0.0, params: dict | None = None) -> dict[str, float]:
+def default_gains(model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
+                  qdot0=None, params: dict | None = None) -> dict[str, float]:
     """Gamma per parameter group (by name) by the rule above, for ``model`` under the
     adaptive law with gain ``K_i`` and desired force ``F_d`` (a number or an expression
-    of t), from a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0)."""
+    of t), from a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0); F_d,
+    q0 and qdot0 default to the Simulator's (the mechanism file's [start], else 2 N, 0, 0)."""
     from apfc.controllers import NonAdaptive
     from apfc.simulate import SimulationError, Simulator
 
@@ -44,9 +46,12 @@ def default_gains(model, K_i: float = 800.0, F_d=2.0, duration: float = 40.0, q0
     p = m.params(params)
     known = np.array(m.known_values(p))
     n = len(r.t)
-    Psi = np.array(m.psi.map(n)(r.q, r.qdot, r.F, np.tile(known, (n, 1)).T, r.switches.T))
+    rows = lambda a: a.reshape(len(r.t), -1).T  # noqa: E731  (N,) or (N, n) -> n x N
+    Psi = np.array(m.psi.map(n)(rows(r.q), rows(r.qdot), rows(r.F), np.tile(known, (n, 1)).T, r.switches.T))
+    if m.multi:  # n x (N m): Psi at each point, side by side; a column's size is its norm
+        Psi = np.sqrt(np.sum(Psi.reshape(m.n, n, -1) ** 2, axis=0)).T
     rms_psi = np.sqrt(np.mean(Psi**2, axis=1))
-    rms_F = float(np.sqrt(np.mean(r.F_d**2)))
+    rms_F = float(np.sqrt(np.mean(np.sum(rows(r.F_d) ** 2, axis=0))))
     combos = itertools.product((0.0, 1.0), repeat=len(m.switches))
     theta = np.max([np.abs(np.array(m.theta(p, list(c))).ravel()) for c in combos], axis=0)
     gains = {}

@@ -38,7 +38,12 @@ class Model:
     q_range : (float, float) or None
         The operating range of q the mechanism file gives (J != 0, x(q) monotonic there).
     joint : str
-        ``"revolute"`` (q in rad, tau in N m) or ``"prismatic"`` (q in m, tau in N).
+        ``"revolute"`` (q in rad, tau in N m) or ``"prismatic"`` (q in m, tau in N); for an
+        n-joint model a tuple, one per joint.
+    n : int
+        The number of joints (and of force components). ``coordinates`` names the joint
+        coordinates, ``endpoint`` the passive mechanism's; ``q_ranges`` gives an interval
+        per joint (or None).
     """
 
     def __init__(self, module: ModuleType):
@@ -56,9 +61,18 @@ class Model:
         self.known_switches = tuple(module.KNOWN_SWITCHES)
         self.gamma = dict(module.GAMMA)
         self.positive = tuple(getattr(module, "POSITIVE", ()))
-        self.joint = getattr(module, "JOINT", "revolute")
+        self.n = int(getattr(module, "JOINTS", 1))
+        self.multi = hasattr(module, "JOINTS")  # written for n joints (vectors, an n x m Phi)
+        self.coordinates = tuple(getattr(module, "COORDINATES", ("q",)))
+        self.endpoint = tuple(getattr(module, "ENDPOINT", ("x",)))
         q_range = getattr(module, "Q_RANGE", None)
-        self.q_range = None if q_range is None else (float(q_range[0]), float(q_range[1]))
+        if self.multi:
+            self.joint = tuple(module.JOINT)
+            self.q_range = None if q_range is None else tuple((float(a), float(b)) for a, b in q_range)
+        else:
+            self.joint = getattr(module, "JOINT", "revolute")
+            self.q_range = None if q_range is None else (float(q_range[0]), float(q_range[1]))
+        self.start = dict(getattr(module, "START", {}))  # the file's default q0, qdot0, F_d
         self.source = getattr(module, "__file__", self.name)
 
     def __repr__(self) -> str:
@@ -88,6 +102,31 @@ class Model:
     @cached_property
     def guards(self):
         return self.module.guards()
+
+    @property
+    def q_ranges(self):
+        """An operating interval per joint, or None (``q_range`` is one pair for one joint)."""
+        if self.q_range is None:
+            return None
+        return self.q_range if self.multi else (self.q_range,)
+
+    def Phi(self, q, qdot, F, known, s):
+        """The regressor as an n x m matrix (a one-joint module's column, transposed)."""
+        out = self.regressor(q, qdot, F, known, s)
+        return out if self.multi else out.T
+
+    def Psi(self, q, qdot, F, known, s):
+        """Psi = J^-T Phi as an n x m matrix."""
+        out = self.psi(q, qdot, F, known, s)
+        return out if self.multi else out.T
+
+    def state_labels(self) -> tuple[list[str], list[str]]:
+        """Names of the joint coordinates and of their rates (``q``, ``qdot`` for one joint)."""
+        return list(self.coordinates), [c + "dot" for c in self.coordinates]
+
+    def component_names(self, base: str) -> list[str]:
+        """``base`` for one joint, else ``base1`` ... ``basen`` (F1, F_d2, int_F_err1, tau2)."""
+        return [base] if self.n == 1 else [f"{base}{i + 1}" for i in range(self.n)]
 
     def params(self, values: dict | None = None) -> np.ndarray:
         """Parameter vector in ``parameters`` order: defaults overridden by ``values``.

@@ -47,6 +47,10 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
     When F leaves [-10|F_d|, 10|F_d|] (a diverging run) a second, symmetric-log panel
     shows the whole range, and the first panel is limited to t <= ``zoom``.
     """
+    if r.n > 1:
+        labels = [f"F{i + 1}, along {e} [N]" for i, e in enumerate(r.endpoint)]
+        return _components_figure(r, title, [("F", "applied force F", "-"), ("F_d", "desired force $F_d$", "--")],
+                                  "force [N]", labels)
     diverges = np.nanmax(np.abs(r.F)) > 10 * np.nanmax(np.abs(r.F_d))
     fig, axes = _figure(2 if diverges else 1)
     spans = [(axes[0], zoom if diverges and zoom else None, "linear")]
@@ -69,6 +73,26 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
     return fig
 
 
+def _components_figure(r: Result, title: str, series, unit: str, labels=None) -> Figure:
+    """One panel per component of an n-joint result: ``series`` are (array name, label,
+    line style) drawn in each; panel i is labelled ``labels[i]`` (default: component i+1)."""
+    fig, axes = _figure(r.n, height=2.4)
+    for i, ax in enumerate(axes):
+        _contacts(ax, r, legend=i == 0)
+        for name, label, style in series:
+            y = r.component(name, i)
+            ax.plot(r.t, y, style, lw=1.0, label=label)
+            finite = np.abs(y[np.isfinite(y)])
+            if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
+                ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
+        ax.set_ylabel(labels[i] if labels else f"component {i + 1}\n{unit}")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(title)
+    return fig
+
+
 def angle_figure(r: Result, title: str, q_ref: float | None = None) -> Figure:
     """Joint position q against time, with the steady contact position when given."""
     fig, (ax,) = _figure()
@@ -87,13 +111,16 @@ def angle_figure(r: Result, title: str, q_ref: float | None = None) -> Figure:
 def motion_figure(r: Result, title: str) -> Figure:
     """The joint q and the passive mechanism's coordinate x against time, with the
     intervals where each switch is 1 shaded."""
-    fig, axes = _figure(2, height=2.6)
-    for ax, y, label in ((axes[0], r.q, f"q [{r.units['q']}]"), (axes[1], r.x, "x (passive mechanism)")):
+    panels = [(r.component("q", i), f"{c} [{r.joint_units(i)['q']}]") for i, c in enumerate(r.coordinates)]
+    panels += [(r.component("x", i), f"{c} (passive)" if r.n > 1 else "x (passive mechanism)")
+               for i, c in enumerate(r.endpoint)]
+    fig, axes = _figure(len(panels), height=2.6 if r.n == 1 else 2.0)
+    for ax, (y, label) in zip(axes, panels):
         _contacts(ax, r, legend=ax is axes[0])
         ax.plot(r.t, y, lw=1.0)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("t [s]")
     if r.switch_names:
         axes[0].legend(loc="best", fontsize=8)
     axes[0].set_title(title)
@@ -101,7 +128,11 @@ def motion_figure(r: Result, title: str) -> Figure:
 
 
 def torque_figure(r: Result, title: str) -> Figure:
-    """The control input tau against time (symmetric-log when it spans decades)."""
+    """The control input tau against time (symmetric-log when it spans decades); one panel
+    per joint for n joints."""
+    if r.n > 1:
+        labels = [f"tau{i + 1} [{r.joint_units(i)['tau']}]" for i in range(r.n)]
+        return _components_figure(r, title, [("tau", "tau", "-")], "", labels)
     fig, (ax,) = _figure()
     _contacts(ax, r, legend=True)
     ax.plot(r.t, r.tau, lw=1.0, label="tau")
@@ -151,7 +182,8 @@ def parameters_figure(r: Result, title: str) -> Figure:
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
     ax = axes[-1, 1]
-    ax.semilogy(r.t, np.maximum(np.abs(r.F_err), 1e-16), lw=1.0)
+    err = np.abs(r.F_err) if r.n == 1 else np.linalg.norm(r.F_err, axis=1)
+    ax.semilogy(r.t, np.maximum(err, 1e-16), lw=1.0)
     ax.set_title("|F - F_d|", fontsize=9)
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)

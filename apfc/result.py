@@ -55,14 +55,32 @@ class Result:
     stats: dict = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
-    joint: str = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic)
+    joint: str | tuple = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic); per joint for n
+    coordinates: tuple[str, ...] = ("q",)  # the joint coordinates' names
+    endpoint: tuple[str, ...] = ("x",)     # the passive coordinates' names
+
+    @property
+    def n(self) -> int:
+        """The number of joints: q, qdot, x, F, F_d, int_F_err and tau have shape (N, n)
+        for n > 1, (N,) for one joint."""
+        return len(self.coordinates)
+
+    def component(self, name: str, i: int) -> np.ndarray:
+        """Component i of the array ``name`` (the array itself for one joint)."""
+        a = getattr(self, name)
+        return a if a.ndim == 1 else a[:, i]
+
+    def joint_units(self, i: int = 0) -> dict:
+        """Units of q, qdot and tau of joint i."""
+        kind = self.joint if isinstance(self.joint, str) else self.joint[i]
+        if kind == "prismatic":
+            return {"q": "m", "qdot": "m/s", "tau": "N"}
+        return {"q": "rad", "qdot": "rad/s", "tau": "N m"}
 
     @property
     def units(self) -> dict:
-        """Units of q, qdot and tau for labels: rad, rad/s, N m or m, m/s, N."""
-        if self.joint == "prismatic":
-            return {"q": "m", "qdot": "m/s", "tau": "N"}
-        return {"q": "rad", "qdot": "rad/s", "tau": "N m"}
+        """Units of q, qdot and tau for labels: rad, rad/s, N m or m, m/s, N (joint 1)."""
+        return self.joint_units(0)
 
     @property
     def delta(self) -> np.ndarray:
@@ -75,12 +93,21 @@ class Result:
         return self.F_d - self.F
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Every named array as one CSV column each."""
-        cols = {"t": self.t, "q": self.q, "qdot": self.qdot, "x": self.x, "F": self.F,
-                "F_d": self.F_d, "int_F_err": self.int_F_err}
+        """Every named array as one CSV column each; for n joints one column per component,
+        named after the coordinate (q1, q1dot, x1) or numbered (F1, F_d1, int_F_err1, tau1)."""
+        n = self.n
+        def each(name, labels):
+            return {lab: self.component(name, i) for i, lab in enumerate(labels)}
+        num = lambda base: [base] if n == 1 else [f"{base}{i + 1}" for i in range(n)]  # noqa: E731
+        cols = {"t": self.t}
+        cols.update(each("q", self.coordinates))
+        cols.update(each("qdot", [c + "dot" for c in self.coordinates]))
+        cols.update(each("x", self.endpoint))
+        for base in ("F", "F_d", "int_F_err"):
+            cols.update(each(base, num(base)))
         for i, name in enumerate(self.switch_names):
             cols[name] = self.switches[:, i]
-        cols["tau"] = self.tau
+        cols.update(each("tau", num("tau")))
         if self.V is not None:
             cols["V"] = self.V
         if self.theta_hat is not None:
@@ -111,13 +138,16 @@ class Result:
         return path, events
 
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
-        """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it.
+        """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it
+        (for n components, Euclidean norms).
 
         None ("not settled") when the run ends outside the band or leaves it in the
         final ``final`` fraction of its duration (it cannot be said to stay there).
         """
-        err = np.abs(self.F_err)
-        tol = band * np.maximum(np.abs(self.F_d), 1e-12)
+        err, size = np.abs(self.F_err), np.abs(self.F_d)
+        if err.ndim == 2:  # n components: the Euclidean norms
+            err, size = np.linalg.norm(self.F_err, axis=1), np.linalg.norm(self.F_d, axis=1)
+        tol = band * np.maximum(size, 1e-12)
         outside = np.nonzero(err > tol)[0]
         if len(outside) == 0:
             return float(self.t[0])
@@ -132,7 +162,8 @@ class Result:
             "controller": self.controller,
             "status": self.status,
             "t_end": float(self.t[-1]),
-            "final_F_minus_F_d": float(self.F[-1] - self.F_d[-1]),
+            "final_F_minus_F_d": float(self.F[-1] - self.F_d[-1]) if self.n == 1
+            else [float(v) for v in self.F[-1] - self.F_d[-1]],
             "settling_time": self.settling_time(),
             "contacts": sum(e.kind == "contact" for e in self.events),
             "releases": sum(e.kind == "release" for e in self.events),

@@ -30,9 +30,10 @@ KEYS = {
     "dt": (float, "output interval, s (default 0.01)"),
     "rtol": (float, "CVODES relative tolerance (default 1e-10)"),
     "atol": (float, "CVODES absolute tolerance (default 1e-11)"),
-    "q0": (float, "initial joint position, rad or m (default 0)"),
-    "qdot0": (float, "initial joint rate, rad/s or m/s (default 0)"),
-    "F_d": ((float, str), "desired force, N: a number or an expression of t (default 2)"),
+    "q0": ((float, list), "initial joint position, rad or m (default 0); a list for n joints"),
+    "qdot0": ((float, list), "initial joint rate, rad/s or m/s (default 0); a list for n joints"),
+    "F_d": ((float, str, list), "desired force, N: a number or an expression of t (default 2); "
+                                "a list for n joints"),
     "K_i": (float, "integral force gain, 1/s (default: the law's, 800; PI 10)"),
     "K_p": (float, "proportional force gain of PI (default 1)"),
     "jit": (bool, "compile the model to C first (default false)"),
@@ -107,8 +108,14 @@ class Scenario:
             kind = KEYS[key][0]
             if kind is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
-            if kind == (float, str) and isinstance(value, int) and not isinstance(value, bool):
+            if isinstance(kind, tuple) and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
+            if isinstance(kind, tuple) and list in kind and isinstance(value, list):
+                allowed = (str, int, float) if str in kind else (int, float)
+                if not value or any(isinstance(v, bool) or not isinstance(v, allowed) for v in value):
+                    what = "numbers or expressions" if str in kind else "numbers"
+                    raise ScenarioError(f"{where(key)}: expected a list of {what}, got {value!r}")
+                value = [float(v) if isinstance(v, int) else v for v in value]
             if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
                 raise ScenarioError(f"{where(key)}: expected {getattr(kind, '__name__', 'a number or an expression')}, "
                                     f"got {type(value).__name__} {value!r}")
@@ -154,10 +161,21 @@ class Scenario:
         if sha and sha != self.model_sha256(model):
             raise ScenarioError(f"{self.where('model')}: the model changed since this run was recorded "
                                 f"(SHA-256 {self.model_sha256(model)[:12]}..., recorded {sha[:12]}...)")
-        rng = model.q_range
-        if rng is not None and not rng[0] <= self.get("q0") <= rng[1]:
-            raise ScenarioError(f"{self.where('q0')}: q0 = {self.get('q0'):g} is outside the operating range of "
-                                f"{model.name}, q_range = [{rng[0]:g}, {rng[1]:g}]")
+        for key, value in model.start.items():  # the mechanism file's default scenario
+            if key not in self.settings:
+                self.settings[key] = value
+                self.origin[key] = f"{model.name}'s [start] {key}"
+        q0 = self.get("q0")
+        q0 = q0 if isinstance(q0, list) else [q0] * model.n
+        if len(q0) != model.n:
+            raise ScenarioError(f"{self.where('q0')}: {len(q0)} values for the {model.n} joints of {model.name} "
+                                f"({', '.join(model.coordinates)})")
+        for i, value in enumerate(q0):
+            rng = model.q_ranges[i] if model.q_ranges else None
+            if rng is not None and not rng[0] <= value <= rng[1]:
+                label, field = ("q0", "q_range") if model.n == 1 else (f"q0 ({model.coordinates[i]})", f"q_range[{i + 1}]")
+                raise ScenarioError(f"{self.where('q0')}: {label} = {value:g} is outside the operating range of "
+                                    f"{model.name}, {field} = [{rng[0]:g}, {rng[1]:g}]")
         params = self.get("set") or {}
         for name in params:
             if name not in model.parameters:
@@ -179,7 +197,8 @@ class Scenario:
             raise ScenarioError(f"{self.where(key)}: {err}") from None
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
                    "params": params}
-        kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "F_d")}
+        kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit")}
+        kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
         try:
             model.params(params)
         except ValueError as err:
@@ -187,7 +206,8 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, **kw)
         except ValueError as err:
-            key = next((k for k in ("rtol", "atol", "dt", "F_d") if str(err).startswith(k)), "controller")
+            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0") if str(err).startswith(k)),
+                       "controller")
             msg = str(err).removeprefix("F_d: ")
             raise ScenarioError(f"{self.where(key)}: {msg}") from None
         run = {"q0": self.get("q0"), "qdot0": self.get("qdot0"), "params": params}
@@ -213,13 +233,14 @@ class Scenario:
                "controller": ctrl.name}
         for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
             out[k] = self.get(k)
+        out["F_d"] = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d  # as in effect
         out["K_i"] = ctrl.K_i
         if ctrl.name == "pi":
             out["K_p"] = ctrl.K_p
         out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))
         if isinstance(ctrl, Adaptive):
             out["gamma"] = ctrl.gains(model)
-            x0 = ctrl.initial_state(model)[1:]
+            x0 = ctrl.initial_state(model)[model.n:]
             out["theta0"] = dict(zip(model.theta_names, map(float, x0)))
         return out
 

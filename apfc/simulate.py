@@ -123,10 +123,11 @@ class Simulator:
         kept): a chattering contact cannot run forever.
     max_seconds : float or None
         A run that takes longer (wall time) stops likewise.
-    F_d : float or str
+    F_d : float or str, or a list of them
         The desired force in N: a number (the default for ``run``; each run may give
         another) or an expression of time t such as ``"2 + 0.5*sin(2*t)"`` (parsed safely,
-        ``apfc.expr``), tracked by every run.
+        ``apfc.expr``), tracked by every run. For an n-joint model, a list of n such
+        components.
     nominal : dict, optional
         The scenario (``duration``, ``q0``, ``qdot0``, ``params``) of the nominal run from
         which ``apfc.gains`` sets the adaptation gains no one gave (default: 40 s from rest
@@ -136,7 +137,7 @@ class Simulator:
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
-                 F_d: float | str = 2.0, nominal: dict | None = None, max_events: int = 100_000,
+                 F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None):
         self.rtol, self.atol = _in_range("rtol", rtol, RTOL_RANGE), _in_range("atol", atol, ATOL_RANGE)
         if int(max_events) != max_events or max_events < 1:
@@ -146,16 +147,13 @@ class Simulator:
         self.dt = _positive("dt", dt)
         self.check_step = None if check_step is None else _positive("check_step", check_step)
         self.model = load(model)
+        if F_d is None:  # the mechanism file's [start], else 2 N (on every component)
+            F_d = self.model.start.get("F_d", 2.0 if self.model.n == 1 else [2.0] * self.model.n)
         self.controller = make(controller) if isinstance(controller, str) else controller
         self.default_gains: dict = {}
         if isinstance(self.controller, Adaptive) and self.controller.missing_gains(self.model):
             self.controller = self._with_default_gains(self.controller, F_d, nominal or {})
-        self.F_d, desired = F_d, None
-        if isinstance(F_d, str):
-            desired = lambda t: expr.parse(F_d, {"t": t}, "F_d")  # noqa: E731
-            expr.function(F_d, ["t"], "F_d")  # refuse a bad expression now, by name
-        else:
-            self.F_d = _finite("F_d", F_d)
+        self.F_d, desired = self._desired(F_d)
         self.loop = lp = build(self.model, self.controller, desired)
         max_step = None if self.check_step is None else self.check_step / self.dt
         self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
@@ -168,6 +166,37 @@ class Simulator:
         self._maps: dict = {}
         self.stats: dict = {}
         self._stops = Stops()
+
+    def _desired(self, F_d):
+        """(F_d as kept, desired(t) or None): a number or an expression of t for one joint;
+        n of them (a list) for n joints. Expressions are refused now, by name."""
+        n = self.model.n
+        if n == 1 and not isinstance(F_d, (list, tuple)):
+            F_d = [F_d]
+        if not isinstance(F_d, (list, tuple)) or len(F_d) != n:
+            raise ValueError(f"F_d must give {n} components for the {n}-joint model {self.model.name} "
+                             f"({', '.join(self.model.component_names('F_d'))}), got {F_d!r}")
+        names = self.model.component_names("F_d")
+        values = []
+        for name, v in zip(names, F_d):
+            if isinstance(v, str):
+                expr.function(v, ["t"], name)
+                values.append(v)
+            else:
+                values.append(_finite(name, v))
+        kept = values[0] if n == 1 else tuple(values)
+        if not any(isinstance(v, str) for v in values):
+            return kept, None
+
+        def desired(t):
+            return ca.vertcat(*[expr.parse(v, {"t": t}, nm) if isinstance(v, str) else v
+                                for nm, v in zip(names, values)])
+        return kept, desired
+
+    def _tracks(self) -> bool:
+        """Whether this Simulator tracks an F_d(t) given as expressions."""
+        values = self.F_d if isinstance(self.F_d, tuple) else (self.F_d,)
+        return any(isinstance(v, str) for v in values)
 
     def _with_default_gains(self, ctrl, F_d, nominal):
         """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
@@ -251,11 +280,22 @@ class Simulator:
         flag = re.search(r'returned "(\w+)"', str(failure))
         flag = flag.group(1) if flag else str(failure).strip().splitlines()[-1][:120]
         ratio = self._point(t + lo, X_lo, P)[2]
-        i = int(np.argmin(ratio))
+        order = np.argsort(ratio)
+        near = [i for i in order if ratio[i] < 1e-2] or [int(order[0])]  # every one it is close to
+        what = "; ".join(f"{self.loop.singularity_names[i]}, |value|/scale = {ratio[i]:.3g}" for i in near)
         raise SimulationError(
             f"CVODES failed at t={t + lo:.9g} s ({flag}); state {self._state_text(X_lo)}; "
-            f"nearest singularity: {self.loop.singularity_names[i]}, |value|/scale = {ratio[i]:.3g}",
-            t + lo, self._state(X_lo))
+            f"nearest singularit{'ies' if len(near) > 1 else 'y'}: {what}", t + lo, self._state(X_lo))
+
+    def _components(self, name, value) -> np.ndarray:
+        """``value`` as n finite numbers: a number (one joint; for n joints, all alike) or n."""
+        n = self.model.n
+        vals = np.atleast_1d(np.array(value, dtype=object))
+        if vals.ndim != 1 or len(vals) not in (1, n):
+            raise ValueError(f"{name} must be a number or {n} numbers "
+                             f"({', '.join(self.model.coordinates)}), got {value!r}")
+        out = np.array([_finite(name, v) for v in vals])
+        return np.repeat(out, n) if len(out) == 1 else out
 
     def _grid(self, T):
         """Output times in (0, T]: multiples of dt, and T."""
@@ -267,7 +307,7 @@ class Simulator:
         return grid
 
     # -- the run ------------------------------------------------------------------------
-    def run(self, duration: float = 40.0, *, q0: float = 0.0, qdot0: float = 0.0,
+    def run(self, duration: float = 40.0, *, q0=None, qdot0=None,
             int_F_err0: float = 0.0, params: dict | None = None, F_d: float | None = None,
             progress: bool | None = None) -> Result:
         """Simulate from t = 0 to ``duration`` seconds. ``F_d`` (N) is a step applied at
@@ -284,27 +324,34 @@ class Simulator:
             mem = n_rows * (self.loop.nx + 8) * 8 / 1e9
             raise ValueError(f"duration / dt = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
                              "give a larger dt or a shorter duration")
-        q0, qdot0, int_F_err0 = (_finite(n, v) for n, v in (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0)))
-        if isinstance(self.F_d, str):
+        q0 = self.model.start.get("q0", 0.0) if q0 is None else q0
+        qdot0 = self.model.start.get("qdot0", 0.0) if qdot0 is None else qdot0
+        q0, qdot0, int_F_err0 = (self._components(nm, v) for nm, v in
+                                 (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0)))
+        n = self.model.n
+        if self._tracks():
             if F_d is not None:
                 raise ValueError(f"this Simulator tracks F_d(t) = {self.F_d}; build another for a constant F_d")
-            F_d = 0.0  # unused: the closed loop reads its expression
+            F_d = np.zeros(n)  # unused: the closed loop reads its expression
         else:
-            F_d = self.F_d if F_d is None else _finite("F_d", F_d)
-        rng = self.model.q_range
-        if rng is not None and not rng[0] <= q0 <= rng[1]:
-            raise ValueError(f"q0 = {q0:g} is outside the operating range of {self.model.name}, "
-                             f"q_range = [{rng[0]:g}, {rng[1]:g}] (its file's kinematics.q_range)")
+            F_d = np.array(self._desired(self.F_d if F_d is None else F_d)[0], dtype=float).reshape(n)
+        for i, (name, value) in enumerate(zip(self.model.coordinates, q0)):
+            rng = self.model.q_ranges[i] if self.model.q_ranges else None
+            if rng is not None and not rng[0] <= value <= rng[1]:
+                label = "q0" if n == 1 else f"q0 ({name})"
+                field = "q_range" if n == 1 else f"q_range[{i + 1}]"
+                raise ValueError(f"{label} = {value:g} is outside the operating range of {self.model.name}, "
+                                 f"{field} = [{rng[0]:g}, {rng[1]:g}] (its file's kinematics.{field})")
         p = self.model.params(params)
-        X = np.concatenate([[q0, qdot0], self.controller.initial_state(self.model, int_F_err0)])
+        X = np.concatenate([q0, qdot0, self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
         self._retried = None  # the time of the last unconfirmed freeze integrated again
         self._mode.reset_totals()
         start = time.perf_counter()
         grid = self._grid(T)
-        P = np.concatenate([p, np.zeros(self.ns), [F_d]])
+        P = np.concatenate([p, np.zeros(self.ns), F_d])
         mode = (self._point(0.0, X, P)[0] > 0).astype(float)
-        P = np.concatenate([p, mode, [F_d]])
+        P = np.concatenate([p, mode, F_d])
         rows = Rows(0.0, X, mode)
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
@@ -373,7 +420,8 @@ class Simulator:
     def _event(self, t, X, times, Xs, w_end, p, F_d, mode, rows, events):
         """A call froze past a guard (or at a singularity): locate the crossing, record it,
         flip the switch. Returns (t_e, X_e, mode, P, output times passed)."""
-        P = np.concatenate([p, mode, [F_d]])
+        F_d = np.atleast_1d(F_d)
+        P = np.concatenate([p, mode, F_d])
         X_f, t_f = Xs[-1], times[-1] - w_end
         g, rate, ratio, f = self._point(t_f, X_f, P)
         fired = (g > 0) != (mode > 0.5)
@@ -431,14 +479,14 @@ class Simulator:
         for i in np.nonzero(new != mode)[0]:
             events.append(Event(float(t_e), "contact" if new[i] else "release", self.model.switches[i]))
         rows.add([t_e], [X_e], new)
-        P = np.concatenate([p, new, [F_d]])
+        P = np.concatenate([p, new, F_d])
         self._check(t_e, X_e, P)
         return t_e, X_e, new, P, int(np.count_nonzero(keep))
 
     def _result(self, rows, p, F_d, events, start, status="ok", message=""):
         t, X, S = rows.arrays()
         n = len(t)
-        P = np.column_stack([np.tile(p, (n, 1)), S, np.full(n, F_d)])
+        P = np.column_stack([np.tile(p, (n, 1)), S, np.tile(F_d, (n, 1))])
         if n not in self._maps:  # one size at a time (repeated runs repeat sizes)
             self._maps = {n: Buffered(self._resultf.map(n))}
         B = self._maps[n]
@@ -449,14 +497,18 @@ class Simulator:
         stats = dict(self.stats)
         stats.update({f"cvodes_{k}": v for k, v in self._mode.totals.items()})
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
+        m, k = self.model, self.model.n
+        vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731
+        ctrl = X[:, 2 * k:]
         return Result(
-            model=self.model.name, controller=self.controller.name, t=t, q=X[:, 0], qdot=X[:, 1],
-            x=o["x"].ravel(), F=o["F"].ravel(), F_d=o["F_d"].ravel(), int_F_err=X[:, 2],
-            tau=o["tau"].ravel(), V=None if np.all(np.isnan(V)) else V, switches=S,
-            switch_names=self.model.switches,
-            theta_hat=X[:, 3:] if X.shape[1] > 3 else None, theta_star=o["theta_star"].T,
-            theta_names=self.model.theta_names, theta_ids=self.model.theta_ids,
-            events=events, stats=stats, status=status, message=message, joint=self.model.joint)
+            model=m.name, controller=self.controller.name, t=t, q=vec(X[:, :k].T), qdot=vec(X[:, k:2 * k].T),
+            x=vec(o["x"]), F=vec(o["F"]), F_d=vec(o["F_d"]), int_F_err=vec(ctrl[:, :k].T),
+            tau=vec(o["tau"]), V=None if np.all(np.isnan(V)) else V, switches=S,
+            switch_names=m.switches,
+            theta_hat=ctrl[:, k:] if ctrl.shape[1] > k else None, theta_star=o["theta_star"].T,
+            theta_names=m.theta_names, theta_ids=m.theta_ids,
+            events=events, stats=stats, status=status, message=message, joint=m.joint,
+            coordinates=m.coordinates, endpoint=m.endpoint)
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,

@@ -21,7 +21,8 @@ from pathlib import Path
 import sympy as sp
 
 from derive.joint_space import Plant, joint_space, plant, verify_plant
-from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, q, qdot, x
+from derive import multi
+from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, MultiMechanism, q, qdot, x
 from derive.printer import casadi_code
 from derive.regressor import Regressor, extract, opaque, verify
 from derive.safe_expr import ExpressionError, parse
@@ -45,8 +46,13 @@ class Derivation:
     psi: tuple[sp.Expr, ...]
 
 
-def derive(mech: Mechanism) -> Derivation:
-    """Validate ``mech`` and derive (2.6)-(2.9), the plant and the regressor (3.7)."""
+def derive(mech: Mechanism | MultiMechanism):
+    """Validate ``mech`` and derive (2.6)-(2.9), the plant and the regressor (3.7): a
+    :class:`Derivation`, or for an n-joint mechanism a ``multi.MultiDerivation``."""
+    if isinstance(mech, MultiMechanism):
+        d = multi.derive(mech)
+        gamma = {_group(mech, d, k): v for k, v in mech.gamma.items()}
+        return dataclasses.replace(d, mechanism=dataclasses.replace(mech, gamma=gamma))
     mech.validate()
     js = joint_space(mech)
     js_opaque = opaque(mech, js)
@@ -135,9 +141,10 @@ def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], ou
     w()
 
 
-def render(d: Derivation, command: str = "apfc derive") -> str:
+def render(d, command: str = "apfc derive") -> str:
     """The generated module's source text; ``command`` regenerates it (for the header)."""
-    mech, js, pl, reg = d.mechanism, d.joint, d.plant, d.regressor
+    mech = d.mechanism
+    reg = d if isinstance(d, multi.MultiDerivation) else d.regressor
     params = [str(p) for p in mech.parameters]
     known = [str(p) for p in mech.known]
     switches = [str(s) for s in mech.switch_symbols]
@@ -150,9 +157,15 @@ def render(d: Derivation, command: str = "apfc derive") -> str:
     w(f"# Regenerate with: {_printable(command)}")
     w(f'"""Generated model {mech.name} (its description: DESCRIPTION).')
     w()
-    w("Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),")
-    w("F (measured force), p (all parameters, in PARAMETERS order), known (the controller's")
-    w("known parameters, in KNOWN order), s (contact switches, in SWITCHES order).")
+    if reg is d:
+        w(f"Builders of CasADi functions for this {mech.n}-joint mechanism. Inputs: q, qdot (joint")
+        w("coordinates/rates, in COORDINATES order), F (measured force, one component per ENDPOINT")
+        w("coordinate), p (all parameters, in PARAMETERS order), known (the controller's known")
+        w("parameters, in KNOWN order), s (contact switches, in SWITCHES order).")
+    else:
+        w("Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),")
+        w("F (measured force), p (all parameters, in PARAMETERS order), known (the controller's")
+        w("known parameters, in KNOWN order), s (contact switches, in SWITCHES order).")
     w('"""')
     w()
     w("import casadi as ca")
@@ -167,8 +180,16 @@ def render(d: Derivation, command: str = "apfc derive") -> str:
     for p in params:
         w(f"{p!r}: {float(mech.defaults[p])!r},", 1)
     w("}")
-    w(f"Q_RANGE = {mech.q_range!r}  # operating range of q given by the file (None: none given)")
-    w(f"JOINT = {mech.joint!r}  # q in rad and tau in N m (revolute), or m and N (prismatic)")
+    if reg is d:
+        w(f"JOINTS = {mech.n}")
+        w(f"COORDINATES = {tuple(str(s) for s in mech.q)!r}")
+        w(f"ENDPOINT = {tuple(str(s) for s in mech.x)!r}  # the passive mechanism's coordinates")
+        w(f"Q_RANGE = {mech.q_range!r}  # operating interval per joint given by the file (None: none given)")
+        w(f"JOINT = {mech.joint!r}  # per joint: rad and N m (revolute), or m and N (prismatic)")
+        w(f"START = {mech.start!r}  # the file's default scenario ([start]: q0, qdot0, F_d)")
+    else:
+        w(f"Q_RANGE = {mech.q_range!r}  # operating range of q given by the file (None: none given)")
+        w(f"JOINT = {mech.joint!r}  # q in rad and tau in N m (revolute), or m and N (prismatic)")
     w(f"SWITCHES = {tuple(switches)!r}")
     w(f"KNOWN_SWITCHES = {tuple(str(sw.symbol) for sw in mech.switches if sw.known)!r}")
     w("# Each switch is 1 where its guard is > 0, else 0.")
@@ -190,6 +211,10 @@ def render(d: Derivation, command: str = "apfc derive") -> str:
     w("}")
     w()
     w()
+    if reg is d:
+        multi.render_into(w, d)
+        return seal(w.text())
+    js, pl = d.joint, d.plant
     sx = lambda n, size=None: f"ca.SX.sym({n!r})" if size is None else f"ca.SX.sym({n!r}, {size})"
     q_in = [("q", sx("q")), ("qdot", sx("qdot"))]
     p_in = ("p", sx("p", len(params)))

@@ -53,8 +53,26 @@ class Switch:
     known: bool = False  # known to the controller (measured): then it enters Phi, not theta*
 
 
+class _Declared:
+    """What both kinds of mechanism derive from their declarations."""
+
+    @property
+    def parameters(self) -> tuple[sp.Symbol, ...]:
+        """All parameters, known first, in declaration order."""
+        return self.known + self.unknown
+
+    @property
+    def switch_symbols(self) -> tuple[sp.Symbol, ...]:
+        return tuple(s.symbol for s in self.switches)
+
+    @property
+    def unknown_switches(self) -> tuple[sp.Symbol, ...]:
+        """Switches the controller does not measure: part of theta*."""
+        return tuple(s.symbol for s in self.switches if not s.known)
+
+
 @dataclass(frozen=True)
-class Mechanism:
+class Mechanism(_Declared):
     """A one-degree-of-freedom robot attached to a passive mechanism.
 
     Parameters
@@ -105,20 +123,6 @@ class Mechanism:
     source_sha256: str = ""
     fields: dict[str, str] = field(default_factory=lambda: dict(FIELDS))
 
-    @property
-    def parameters(self) -> tuple[sp.Symbol, ...]:
-        """All parameters, known first, in declaration order."""
-        return self.known + self.unknown
-
-    @property
-    def switch_symbols(self) -> tuple[sp.Symbol, ...]:
-        return tuple(s.symbol for s in self.switches)
-
-    @property
-    def unknown_switches(self) -> tuple[sp.Symbol, ...]:
-        """Switches the controller does not measure: part of theta*."""
-        return tuple(s.symbol for s in self.switches if not s.known)
-
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field when the description is inconsistent."""
         if not self.name.isidentifier():
@@ -155,3 +159,111 @@ class Mechanism:
                              "know; the adaptive law needs J = dx/dq")
         if sp.diff(self.x_of_q, q) == 0:
             raise ValueError(f"{self.name}: field x_of_q: J = dx/dq is identically zero")
+
+
+MAX_JOINTS = 4  # the force loop is solved by Cramer's rule, printed entry by entry
+
+
+def force_symbols(n: int) -> tuple[sp.Symbol, ...]:
+    """The measured force's components F1 ... Fn of an n-joint mechanism."""
+    return tuple(sp.Symbol(f"F{i + 1}", real=True) for i in range(n))
+
+
+def reserved_for(n: int) -> frozenset:
+    """Names an n-joint mechanism's generated code uses for its own variables."""
+    own = {f"F{i + 1}" for i in range(n)} | {"detJ", "Mq", "rq", "passive", "Hp_star", "Cp_star", "Gp_star"}
+    own |= {f"{base}{i + 1}{j + 1}" for base in ("J", "Jdot", "Mq") for i in range(n) for j in range(n)}
+    own |= {f"rq{i + 1}" for i in range(n)}
+    return RESERVED | own
+
+
+@dataclass(frozen=True)
+class MultiMechanism(_Declared):
+    """An n-joint robot attached to an n-dimensional passive mechanism (n >= 1).
+
+    The matrix form of :class:`Mechanism`: ``q``, ``qdot`` (the joint coordinates and
+    rates, named by the file), ``x``, ``xdot`` (the passive mechanism's), ``F`` (the
+    measured force's components); ``H`` (n x n), ``C``, ``G`` (n x 1) in the joint
+    coordinates; ``x_of_q`` (n x 1); ``Hp_star`` (n x n), ``Cp_star``, ``Gp_star`` in x.
+    ``q_range`` gives an operating interval per joint, ``joint`` a kind per joint.
+    """
+
+    name: str
+    known: tuple[sp.Symbol, ...]
+    unknown: tuple[sp.Symbol, ...]
+    q: tuple[sp.Symbol, ...]
+    qdot: tuple[sp.Symbol, ...]
+    x: tuple[sp.Symbol, ...]
+    xdot: tuple[sp.Symbol, ...]
+    H: sp.Matrix
+    C: sp.Matrix
+    G: sp.Matrix
+    x_of_q: sp.Matrix
+    Hp_star: sp.Matrix
+    Cp_star: sp.Matrix
+    Gp_star: sp.Matrix
+    switches: tuple[Switch, ...] = ()
+    defaults: dict[str, float] = field(default_factory=dict)
+    description: str = ""
+    q_range: tuple | None = None
+    joint: tuple[str, ...] = ()
+    gamma: dict[str, float] = field(default_factory=dict)
+    source: str = ""
+    source_sha256: str = ""
+    fields: dict[str, str] = field(default_factory=lambda: dict(FIELDS))
+    start: dict = field(default_factory=dict)  # default scenario: q0, qdot0, F_d (lists of n)
+
+    @property
+    def n(self) -> int:
+        return len(self.q)
+
+    @property
+    def F(self) -> tuple[sp.Symbol, ...]:
+        return force_symbols(self.n)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field when the description is inconsistent."""
+        n = self.n
+        if not self.name.isidentifier():
+            raise ValueError(f"mechanism name {self.name!r} is not a Python identifier")
+        if not 1 <= n <= MAX_JOINTS:
+            raise ValueError(f"{self.name}: field coordinates.q: {n} joints (1 to {MAX_JOINTS} are supported)")
+        reserved = reserved_for(n)
+        names = [str(s) for s in self.parameters + self.switch_symbols + self.q + self.qdot + self.x + self.xdot]
+        for nm in names:
+            if nm in reserved or not nm.isidentifier():
+                raise ValueError(f"{self.name}: field parameters: the name {nm!r} is reserved or not an identifier")
+        if len(set(names)) != len(names):
+            twice = sorted({nm for nm in names if names.count(nm) > 1})
+            raise ValueError(f"{self.name}: field parameters: {', '.join(twice)} declared twice "
+                             "(a parameter, switch or coordinate name)")
+        shapes = {"H": (n, n), "C": (n, 1), "G": (n, 1), "x_of_q": (n, 1),
+                  "Hp_star": (n, n), "Cp_star": (n, 1), "Gp_star": (n, 1)}
+        for fname, shape in shapes.items():
+            got = getattr(self, fname).shape
+            if got != shape:
+                raise ValueError(f"{self.name}: field {fname}: is {got[0]} x {got[1]}, expected "
+                                 f"{shape[0]} x {shape[1]} for {n} joints")
+        params, switch_syms = set(self.parameters), set(self.switch_symbols)
+        robot, passive = set(self.q) | set(self.qdot), set(self.x) | set(self.xdot)
+        allowed = {"H": robot, "C": robot, "G": robot, "x_of_q": set(self.q),
+                   "Hp_star": passive, "Cp_star": passive, "Gp_star": passive}
+        for fname, coords in allowed.items():
+            expr = getattr(self, fname)
+            extra = expr.free_symbols - coords - params - switch_syms
+            if extra:
+                names_ = ", ".join(sorted(str(s) for s in extra))
+                raise ValueError(f"{self.name}: field {fname} uses undeclared symbol(s) {names_}")
+        for s in self.switches:
+            extra = s.guard.free_symbols - set(self.x) - params
+            if extra:
+                names_ = ", ".join(sorted(str(e) for e in extra))
+                raise ValueError(f"{self.name}: guard of {s.symbol} uses undeclared symbol(s) {names_}")
+        missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
+        if missing:
+            raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
+        unknown_in_x = self.x_of_q.free_symbols - set(self.q) - set(self.known)
+        if unknown_in_x:
+            names_ = ", ".join(sorted(str(s) for s in unknown_in_x))
+            raise ValueError(f"{self.name}: field x_of_q: uses {names_}, which the controller does not "
+                             "know; the adaptive law needs J = dx/dq")

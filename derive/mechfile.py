@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import FIELDS, Mechanism, Switch, q, qdot, x, xdot
+from derive.mechanism import FIELDS, MAX_JOINTS, Mechanism, MultiMechanism, Switch, q, qdot, x, xdot
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
@@ -67,6 +67,7 @@ MAX_TERMS = 20_000     # products a field may expand into (the derivation expand
 # The tables and keys a file may have ([defaults] and [gamma] hold names of its own).
 SCHEMA = {
     "mechanism": {"name", "description"},
+    "coordinates": {"q", "x"},
     "parameters": {"known", "unknown", "positive"},
     "robot": {"H", "C", "G", "kinetic", "potential", "dissipation"},
     "kinematics": {"x", "q_range", "joint"},
@@ -74,6 +75,7 @@ SCHEMA = {
     "switch": {"name", "guard", "known", "description"},
     "defaults": None,
     "gamma": None,
+    "start": {"q0", "qdot0", "F_d"},
 }
 # Names a parameter or switch may not take: Python's keywords and the names expressions call.
 FORBIDDEN = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(FUNCTIONS) | {"ifelse", "pi"}
@@ -259,8 +261,8 @@ class _Reader:
             return sp.simplify(H), sp.expand(C), sp.expand(sp.diff(U, coord))
         return tuple(self.expr(f"{table}.{k}", self.get(table, k), symbols) for k in ("H", "C", "G"))
 
-    def mechanism(self) -> Mechanism:
-        self.check_keys()
+    def declarations(self):
+        """(name, known, unknown, positive, parameter symbols, raw switches, switch symbols)."""
         name = self.name("mechanism.name", self.get("mechanism", "name"))
         known = self.names("parameters", "known")
         unknown = self.names("parameters", "unknown")
@@ -281,6 +283,16 @@ class _Reader:
             if sname in sym or sname in sw_syms:
                 self.fail(f"switch[{i}].name", f"{sname!r} is already declared")
             sw_syms[sname] = sp.Symbol(sname, nonnegative=True)
+        return name, known, unknown, positive, sym, switches_raw, sw_syms
+
+    def mechanism(self) -> Mechanism | MultiMechanism:
+        self.check_keys()
+        if "coordinates" in self.doc:
+            from derive.multifile import read
+
+            return read(self)
+        name, known, unknown, positive, sym, switches_raw, sw_syms = self.declarations()
+        declared = known + unknown
         robot_syms = {**sym, **sw_syms, "q": q, "qdot": qdot}
         passive_syms = {**sym, **sw_syms, "x": x, "xdot": xdot}
         H, C, G = self.dynamics("robot", q, qdot, robot_syms)
@@ -295,18 +307,48 @@ class _Reader:
         if joint not in ("revolute", "prismatic"):
             self.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", got {joint!r}")
         Hp, Cp, Gp = self.dynamics("passive", x, xdot, passive_syms)
+        switches = self.switches(switches_raw, sym, sw_syms, {"x": x})
+        defaults, gamma = self.defaults(declared, positive), self.gamma()
+        mech = Mechanism(
+            name=name, description=self.text("mechanism.description", self.get("mechanism", "description", default="")),
+            known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
+            H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
+            switches=tuple(switches), defaults=defaults, q_range=q_range, joint=joint, gamma=gamma,
+            source=self.where, fields={a: self.fields[f] for a, f in FIELDS.items()})
+        return self.validated(mech)
+
+    def validated(self, mech, check=None):
+        """``mech`` once its own validation passes (its messages name the file's fields)
+        and its numbers are checked on the operating range (by ``check``, default
+        ``check_numbers``)."""
+        try:
+            mech.validate()
+        except ValueError as err:
+            msg = str(err).split(": ", 1)[1]  # drop the mechanism name; name the file's field
+            for attr, fld in mech.fields.items():
+                msg = msg.replace(f"field {attr}:", f"{fld}:").replace(f"field {attr} ", f"{fld}: ")
+            raise MechanismFileError(f"{self.where}: {msg}") from None
+        (check or self.check_numbers)(mech)
+        return mech
+
+    def switches(self, switches_raw, sym, sw_syms, coords) -> list[Switch]:
+        """[[switch]] tables: each guard a comparison of the passive coordinates ``coords``."""
         switches = []
         for i, s in enumerate(switches_raw):
             guard = self.expr(f"switch[{i}].guard", self.get(f"switch[{i}]", "guard", doc=s),
-                              {**sym, "x": x}, comparison=True)
+                              {**sym, **coords}, comparison=True)
             if not isinstance(guard, sp.core.relational.Relational):  # "1 > 0" evaluates to True
                 self.fail(f"switch[{i}].guard", "is always true or always false; a guard compares x with a threshold")
             g = guard.lhs - guard.rhs if guard.rel_op in (">", ">=") else guard.rhs - guard.lhs
-            if x not in g.free_symbols:
+            if not g.free_symbols & set(coords.values()):
                 self.fail(f"switch[{i}].guard", "does not depend on x; a guard compares x with a threshold")
             desc = self.text(f"switch[{i}].description", self.get(f"switch[{i}]", "description", default="", doc=s))
             switches.append(Switch(sw_syms[s["name"]], g, desc,
                                    self.get(f"switch[{i}]", "known", bool, default=False, doc=s)))
+        return switches
+
+    def defaults(self, declared, positive) -> dict:
+        """[defaults]: a finite number for every declared parameter, and nothing else."""
         defaults = {}
         for n in declared:
             v = self.get("defaults", n, float)
@@ -318,6 +360,10 @@ class _Reader:
         extra = set(self.doc.get("defaults", {})) - set(declared)
         if extra:
             self.fail("defaults", f"not declared: {', '.join(sorted(extra))}")
+        return defaults
+
+    def gamma(self) -> dict:
+        """[gamma]: a positive finite gain per named group (matched to groups by derive)."""
         gamma = {}
         for k, v in (self.doc.get("gamma") or {}).items():
             try:
@@ -327,21 +373,7 @@ class _Reader:
             if not ok:
                 self.fail(f"gamma.{_short(repr(k), 40)}", f"expected a positive finite number, got {_short(repr(v), 40)}")
             gamma[self.text(f"gamma.{_short(repr(k), 40)}", k)] = float(v)
-        mech = Mechanism(
-            name=name, description=self.text("mechanism.description", self.get("mechanism", "description", default="")),
-            known=tuple(sym[n] for n in known), unknown=tuple(sym[n] for n in unknown),
-            H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp, Gp_star=Gp,
-            switches=tuple(switches), defaults=defaults, q_range=q_range, joint=joint, gamma=gamma,
-            source=self.where, fields={a: self.fields[f] for a, f in FIELDS.items()})
-        try:
-            mech.validate()
-        except ValueError as err:
-            msg = str(err).split(": ", 1)[1]  # drop the mechanism name; name the file's field
-            for attr, fld in mech.fields.items():
-                msg = msg.replace(f"field {attr}:", f"{fld}:").replace(f"field {attr} ", f"{fld}: ")
-            raise MechanismFileError(f"{self.where}: {msg}") from None
-        self.check_numbers(mech)
-        return mech
+        return gamma
 
     def check_numbers(self, mech: Mechanism) -> None:
         """J != 0, x(q) monotonic and inertias > 0 on the operating range, and no fractional

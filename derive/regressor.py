@@ -156,9 +156,12 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
     # rational there, and an identity that holds for a free J holds for every J(q).
     varying = space.varying
     merged: list[tuple[tuple, sp.Expr]] = []  # (column, parameter)
+    probe = _Probe(groups.values(), varying)
     for par, col in groups.items():
         col = tuple(sp.cancel(c) for c in col)
         for i, (mcol, mpar) in enumerate(merged):
+            if not probe.maybe_proportional(col, mcol):
+                continue
             ratio = _ratio(col, mcol)
             if ratio is not None and not ratio.free_symbols & varying:
                 merged[i] = (mcol, sp.factor(mpar + ratio * par))
@@ -174,6 +177,43 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
         # Numeric factors move into the column so that theta is a plain parameter product.
         out.append((tuple(sp.cancel(c * coeff) for c in col), rest))
     return out
+
+
+class _Probe:
+    """A fast numeric pre-test for "col is a constant multiple of mcol": the columns at
+    two points that share every parameter and differ in everything that varies. A pair
+    whose ratio differs between the points, or between components, is not proportional;
+    any other pair (or one that cannot be evaluated) goes to the exact test."""
+
+    def __init__(self, columns, varying, seed: int = 3):
+        symbols = sorted(set().union(*(e.free_symbols for col in columns for e in col)), key=str)
+        rng = random.Random(seed)
+        fixed = {s: sp.Float(rng.uniform(0.5, 1.5), 20) for s in symbols}
+        self.points = [{s: sp.Float(rng.uniform(0.3, 1.7), 20) if s in varying else v for s, v in fixed.items()}
+                       for _ in range(2)]
+        self.cache: dict = {}
+
+    def values(self, col):
+        key = col
+        if key not in self.cache:
+            try:
+                self.cache[key] = np.array([[complex(sp.N(e.xreplace(pt), 20)) for e in col]
+                                            for pt in self.points])
+            except (TypeError, ValueError, ZeroDivisionError):
+                self.cache[key] = None
+        return self.cache[key]
+
+    def maybe_proportional(self, col, mcol) -> bool:
+        a, b = self.values(col), self.values(mcol)
+        if a is None or b is None or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            return True
+        nz = np.abs(b) > 1e-12 * max(1.0, float(np.max(np.abs(b))))
+        if np.any(np.abs(a[~nz]) > 1e-9 * max(1.0, float(np.max(np.abs(a))))):
+            return False  # col is nonzero where mcol vanishes
+        if not np.any(nz):
+            return True
+        r = a[nz] / b[nz]
+        return bool(np.all(np.abs(r - r[0]) <= 1e-8 * max(1.0, float(np.max(np.abs(r))))))
 
 
 def _ratio(col: tuple, mcol: tuple):

@@ -63,9 +63,14 @@ def crank_slider(q, qd, p, delta):
 HAND = {f.__name__: f for f in (single_link, prismatic_hunt_crossley, slotted_lever, cubic_spring, crank_slider)}
 
 
+def one_joint_models():
+    return [n for n in builtin_models() if load(n).n == 1]
+
+
 def test_every_builtin_mechanism_has_hand_forms():
-    """No built-in mechanism escapes the hand-written check."""
-    assert sorted(HAND) == builtin_models()
+    """No one-joint built-in mechanism escapes the hand-written check (the n-joint ones:
+    tests/test_joints.py)."""
+    assert sorted(HAND) == one_joint_models()
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +124,7 @@ def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delt
 
 def test_regressor_sizes():
     """The number of regressor columns of each mechanism (after merging)."""
-    sizes = {n: len(load(n).theta_names) for n in builtin_models()}
+    sizes = {n: len(load(n).theta_names) for n in one_joint_models()}
     assert sizes == {"single_link": 6, "prismatic_hunt_crossley": 4, "slotted_lever": 5, "cubic_spring": 8,
                      "crank_slider": 9}
 
@@ -269,7 +274,7 @@ def test_adaptive_with_known_contact_converges(tmp_path):
 def loops():
     from apfc.closed_loop import build
 
-    return {n: build(load(n), Adaptive()) for n in builtin_models()}
+    return {n: build(load(n), Adaptive()) for n in one_joint_models()}
 
 
 @pytest.mark.parametrize("name", sorted(HAND))

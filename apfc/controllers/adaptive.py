@@ -3,6 +3,10 @@
     tau = Phi(q, q', F) theta_hat + J [F_d + K_i int F~]
     d theta_hat/dt = Gamma Psi int F~,      Psi = Phi / J
 
+and for n joints (F, F_d, s = int F~ in R^n, Phi n x m, Psi = J^-T Phi):
+
+    tau = Phi theta_hat + J^T [F_d + K_i s],   d theta_hat/dt = Gamma Psi^T s
+
 Only the known parameters (those the model lists in KNOWN) enter the law. Gamma is
 given per parameter group *by name* (READING.md item 3), never by position.
 """
@@ -12,8 +16,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from apfc.controllers.base import Controller, Signals
-from apfc.controllers.nonadaptive import _jacobian_singularity
+from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
 from apfc.controllers.pi import _positive
 
 
@@ -64,34 +67,35 @@ class Adaptive(Controller):
         return np.array([given[n] for n in model.theta_names])
 
     def state_names(self, model) -> list[str]:
-        """int F~, then one estimate per parameter group (named by identifier)."""
-        return ["int_F_err"] + [f"theta_hat_{i}" for i in model.theta_ids]
+        """int F~ (n of them), then one estimate per parameter group (named by identifier)."""
+        return super().state_names(model) + [f"theta_hat_{i}" for i in model.theta_ids]
 
-    def initial_state(self, model, int_F_err0: float = 0.0) -> np.ndarray:
+    def initial_state(self, model, int_F_err0=0.0) -> np.ndarray:
         """int F~(0) and theta_hat(0) (``theta0`` by name, else 0)."""
         x0 = super().initial_state(model, int_F_err0)
         for name, value in self.theta0.items():
-            x0[1 + model.theta_index(name)] = float(value)
+            x0[model.n + model.theta_index(name)] = float(value)
         return x0
 
     def law(self, model, sig: Signals):
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
-        Phi = model.regressor(sig.q, sig.qdot, sig.F, known, sig.s)
-        Psi = model.psi(sig.q, sig.qdot, sig.F, known, sig.s)
-        J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
-        z, theta_hat = sig.xc[0], sig.xc[1:]
-        tau = ca.dot(Phi, theta_hat) + J * (sig.F_d + self.K_i * z)
+        Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
+        Psi = model.Psi(sig.q, sig.qdot, sig.F, known, sig.s)
+        z, theta_hat = integral(model, sig), sig.xc[model.n:]
+        tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + self.K_i * z)
         gamma = ca.DM(self.gamma_vector(model))
-        return tau, ca.vertcat(sig.F_d - sig.F, gamma * Psi * z)
+        # (Gamma Psi^T) s: for one joint the paper's (Gamma Psi) int F~, in its order
+        return tau, ca.vertcat(sig.F_d - sig.F, ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z))
 
     def lyapunov(self, model, sig: Signals):
-        """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 (int F~)^2, theta* of the current mode (3.13)."""
-        theta_err = sig.xc[1:] - model.theta(sig.p, sig.s)
+        """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 s's, s = int F~, theta* of the current mode (3.13)."""
+        z = integral(model, sig)
+        theta_err = sig.xc[model.n:] - model.theta(sig.p, sig.s)
         gamma = ca.DM(self.gamma_vector(model))
-        return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * sig.xc[0] ** 2
+        return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)
 
     def singularities(self, model, sig: Signals):
-        return _jacobian_singularity(model, sig)
+        return jacobian_singularity(model, sig)
 
     def describe(self) -> str:
         gains = "the model's" if self.gamma is None else ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())

@@ -15,14 +15,14 @@ import numpy as np
 
 @dataclass
 class Signals:
-    """Symbolic signals a controller law reads (CasADi SX scalars/vectors)."""
+    """Symbolic signals a controller law reads (CasADi SX; q, qdot, F, F_d have n entries)."""
 
     t: ca.SX
     q: ca.SX
     qdot: ca.SX
     F: ca.SX        # measured force
     F_d: ca.SX      # desired force
-    xc: ca.SX       # controller states; xc[0] is z = int F~
+    xc: ca.SX       # controller states; xc[:n] is z = int F~
     p: ca.SX        # true plant parameters (only the non-adaptive law may read them)
     s: ca.SX        # contact switches (only the non-adaptive law may read them)
 
@@ -33,13 +33,14 @@ class Controller:
     name = "controller"
 
     def state_names(self, model) -> list[str]:
-        """Names of the controller states; the first is always int F~."""
-        return ["int_F_err"]
+        """Names of the controller states; the first n are always int F~ (one per force
+        component: ``int_F_err`` for one joint, ``int_F_err1``, ... for n)."""
+        return model.component_names("int_F_err")
 
-    def initial_state(self, model, int_F_err0: float = 0.0) -> np.ndarray:
-        """Initial controller states."""
+    def initial_state(self, model, int_F_err0=0.0) -> np.ndarray:
+        """Initial controller states (``int_F_err0``: a number, or n of them)."""
         x0 = np.zeros(len(self.state_names(model)))
-        x0[0] = int_F_err0
+        x0[:model.n] = int_F_err0
         return x0
 
     def law(self, model, sig: Signals):
@@ -57,3 +58,30 @@ class Controller:
     def describe(self) -> str:
         """One line naming the law and its gains."""
         return self.name
+
+
+def integral(model, sig: Signals):
+    """z = int F~, the first n controller states."""
+    return sig.xc[:model.n]
+
+
+def jacobian_transpose(model, sig: Signals):
+    """J^T (J for one joint): it maps a force at the passive mechanism to joint torques."""
+    return model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2].T
+
+
+def jacobian_singularity(model, sig: Signals):
+    """Phi and Psi divide by J (by det J for n joints): the law is undefined where J is
+    singular. For n joints |det J| is judged against the product of J's row norms (an
+    upper bound, Hadamard's), so the ratio is 1 for orthogonal rows and 0 at a
+    singularity (an outstretched arm)."""
+    J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
+    if model.n == 1:
+        J_q = ca.jacobian(J, sig.q)
+        return [("the Jacobian J (Phi and Psi divide by it)", J, ca.sqrt(J**2 + J_q**2))]
+    rows = [ca.norm_2(J[i, :]) for i in range(model.n)]
+    scale = rows[0]
+    for r in rows[1:]:
+        scale = scale * r
+    return [("the Jacobian J (det J = 0: a singular configuration; Phi and Psi divide by det J)",
+             ca.det(J), scale)]

@@ -1,8 +1,11 @@
-"""PI force control (4.1): tau = K_p F~ + K_i int F~. Uses no model at all."""
+"""PI force control (4.1): tau = K_p F~ + K_i int F~. Uses no model at all (for n joints:
+tau = J^T (K_p F~ + K_i int F~), the kinematics only)."""
 
 from __future__ import annotations
 
-from apfc.controllers.base import Controller, Signals
+import casadi as ca
+
+from apfc.controllers.base import Controller, Signals, integral, jacobian_transpose
 
 
 class PI(Controller):
@@ -15,8 +18,12 @@ class PI(Controller):
 
     def law(self, model, sig: Signals):
         F_err = sig.F_d - sig.F
-        z = sig.xc[0]
-        return self.K_p * F_err + self.K_i * z, F_err
+        z = integral(model, sig)
+        if model.n == 1:  # the paper's (4.1): the force error is the torque's
+            return self.K_p * F_err + self.K_i * z, F_err
+        # n joints: a force error in the passive coordinates is mapped to joint torques by
+        # J^T (Jacobian-transpose force control); for one joint the paper uses gain 1
+        return ca.mtimes(jacobian_transpose(model, sig), self.K_p * F_err + self.K_i * z), F_err
 
     def describe(self) -> str:
         """One line naming the law and its gains."""

@@ -1,0 +1,234 @@
+"""Mechanism files with n joints: the ``[coordinates]`` form of :mod:`derive.mechfile`.
+
+A file with a ``[coordinates]`` table names its joint coordinates and the passive
+mechanism's; every other field then holds a list (a vector, one entry per coordinate) or a
+list of rows (a matrix)::
+
+    [coordinates]
+    q = ["q1", "q2"]                     # joint coordinates; rates are q1dot, q2dot
+    x = ["x1", "x2"]                     # passive coordinates; rates x1dot, x2dot
+
+    [robot]                              # H (rows), C, G in q and qdot ...
+    H = [["a + 2*c*cos(q2)", "b + c*cos(q2)"], ["b + c*cos(q2)", "b"]]
+    C = ["...", "..."]
+    G = ["...", "..."]
+    # ... or energies, scalars: kinetic = "...", potential = "...", dissipation = "..."
+
+    [kinematics]
+    x = ["l1*cos(q1) + l2*cos(q1 + q2)", "l1*sin(q1) + l2*sin(q1 + q2)"]
+    q_range = [[-1.0, 1.0], [0.3, 2.8]]  # optional: an interval per joint
+    joint = "revolute"                   # optional: one kind for all, or a list
+
+    [passive]                            # H (rows), C, G in x and xdot, or energies
+    H = [["m", "0"], ["0", "m"]]
+    ...
+
+Entries are named by 1-based indices in messages: ``robot.H[1,2]``, ``passive.G[2]``.
+Everything else (parameters, switches, defaults, gamma) is read as for one joint.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import sympy as sp
+
+from derive.mechanism import MAX_JOINTS, MultiMechanism, reserved_for
+
+__all__ = ["read"]
+
+
+def read(r) -> MultiMechanism:
+    """The n-joint mechanism of the reader ``r`` (a ``mechfile._Reader``)."""
+    name, known, unknown, positive, sym, switches_raw, sw_syms = r.declarations()
+    q_names = r.names("coordinates", "q")
+    x_names = r.names("coordinates", "x")
+    n = len(q_names)
+    if not 1 <= n <= MAX_JOINTS:
+        r.fail("coordinates.q", f"{n} joint coordinates; 1 to {MAX_JOINTS} are supported")
+    if len(x_names) != n:
+        r.fail("coordinates.x", f"{len(x_names)} passive coordinates for {n} joints: J = dx/dq must be "
+                                f"square ({n} x {n}); give {n}")
+    reserved = reserved_for(n)
+    for field, names in (("coordinates.q", q_names), ("coordinates.x", x_names)):
+        for nm in names:
+            r.name(field, nm + "dot")  # the rate's name is a name too (length, keywords)
+            for used in (nm, nm + "dot"):
+                if used in reserved:
+                    r.fail(field, f"{used!r} is a name the generated code uses itself; choose another")
+    qs = tuple(sp.Symbol(nm, real=True) for nm in q_names)
+    qds = tuple(sp.Symbol(nm + "dot", real=True) for nm in q_names)
+    xs = tuple(sp.Symbol(nm, real=True) for nm in x_names)
+    xds = tuple(sp.Symbol(nm + "dot", real=True) for nm in x_names)
+    robot_syms = {**sym, **sw_syms, **{str(s): s for s in qs + qds}}
+    passive_syms = {**sym, **sw_syms, **{str(s): s for s in xs + xds}}
+    H, C, G = _dynamics(r, "robot", qs, qds, robot_syms)
+    x_of_q = _vector(r, "kinematics", "x", n, {**sym, **{str(s): s for s in qs}})
+    q_range = _ranges(r, n)
+    joint = r.doc.get("kinematics", {}).get("joint", "revolute") if isinstance(r.doc.get("kinematics"), dict) else "revolute"
+    joints = [joint] * n if isinstance(joint, str) else joint
+    if len(joints) != n or any(j not in ("revolute", "prismatic") for j in joints):
+        r.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", or a list of {n} of them, got {joint!r}")
+    Hp, Cp, Gp = _dynamics(r, "passive", xs, xds, passive_syms)
+    switches = r.switches(switches_raw, sym, sw_syms, {str(s): s for s in xs})
+    defaults, gamma = r.defaults(known + unknown, positive), r.gamma()
+    fields = {"x_of_q": "kinematics.x", "Hp_star": r.fields["passive.H"], "Cp_star": r.fields["passive.C"],
+              "Gp_star": r.fields["passive.G"], "H": r.fields["robot.H"], "C": r.fields["robot.C"],
+              "G": r.fields["robot.G"]}
+    mech = MultiMechanism(
+        name=name, description=r.text("mechanism.description", r.get("mechanism", "description", default="")),
+        known=tuple(sym[nm] for nm in known), unknown=tuple(sym[nm] for nm in unknown),
+        q=qs, qdot=qds, x=xs, xdot=xds, H=H, C=C, G=G, x_of_q=x_of_q, Hp_star=Hp, Cp_star=Cp,
+        Gp_star=Gp, switches=tuple(switches), defaults=defaults, q_range=q_range, joint=tuple(joints),
+        gamma=gamma, source=r.where, fields=fields, start=_start(r, n))
+    return r.validated(mech, lambda m: check_numbers(r, m))
+
+
+def _start(r, n) -> dict:
+    """[start]: the default scenario, q0, qdot0 and F_d as n finite numbers each (q0
+    inside q_range is checked when a run starts)."""
+    tab = r.doc.get("start")
+    if tab is None:
+        return {}
+    if not isinstance(tab, dict):
+        r.fail("start", "expected a table")
+    out = {}
+    for key in ("q0", "qdot0", "F_d"):
+        if key not in tab:
+            continue
+        v = tab[key]
+        ok = isinstance(v, list) and len(v) == n and all(
+            isinstance(e, (int, float)) and not isinstance(e, bool) and math.isfinite(float(e)) for e in v)
+        if not ok:
+            r.fail(f"start.{key}", f"expected {n} finite numbers (one per coordinate), got {v!r}")
+        out[key] = [float(e) for e in v]
+    return out
+
+
+def _vector(r, table, key, n, symbols, doc=None) -> sp.Matrix:
+    value = r.get(table, key, list, doc=doc)
+    if len(value) != n:
+        r.fail(f"{table}.{key}", f"has {len(value)} entries, expected {n} (one per coordinate)")
+    return sp.Matrix([r.expr(f"{table}.{key}[{i + 1}]", v, symbols) for i, v in enumerate(value)])
+
+
+def _matrix(r, table, key, n, symbols) -> sp.Matrix:
+    rows = r.get(table, key, list)
+    if len(rows) != n or not all(isinstance(row, list) and len(row) == n for row in rows):
+        shape = f"{len(rows)} rows" if len(rows) != n else "rows that are not lists of n entries"
+        r.fail(f"{table}.{key}", f"expected {n} rows of {n} entries (an {n} x {n} matrix), got {shape}")
+    return sp.Matrix([[r.expr(f"{table}.{key}[{i + 1},{j + 1}]", v, symbols) for j, v in enumerate(row)]
+                      for i, row in enumerate(rows)])
+
+
+def _ranges(r, n):
+    value = r.get("kinematics", "q_range", list, default=None)
+    if value is None:
+        return None
+    ok = len(value) == n and all(
+        isinstance(pair, list) and len(pair) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)) for v in pair)
+        and pair[0] < pair[1] for pair in value)
+    if not ok:
+        r.fail("kinematics.q_range", f"expected {n} intervals [low, high] (one per joint), finite, low < high")
+    return tuple((float(lo), float(hi)) for lo, hi in value)
+
+
+def _dynamics(r, table, coords, rates, symbols):
+    """(H, C, G) of one side, given directly (matrix and vectors) or as energies."""
+    n = len(coords)
+    tab = r.doc.get(table)
+    if not isinstance(tab, dict):
+        r.fail(table, "missing table")
+    direct = [k for k in ("H", "C", "G") if k in tab]
+    energy = [k for k in ("kinetic", "potential", "dissipation") if k in tab]
+    if direct and energy:
+        r.fail(table, f"give either H, C, G or energies, not both ({', '.join(direct + energy)})")
+    if not energy:
+        return (_matrix(r, table, "H", n, symbols), _vector(r, table, "C", n, symbols),
+                _vector(r, table, "G", n, symbols))
+    r.fields.update({f"{table}.H": f"{table}.kinetic", f"{table}.C": f"{table}.kinetic/dissipation",
+                     f"{table}.G": f"{table}.potential"})
+    T = r.expr(f"{table}.kinetic", r.get(table, "kinetic"), symbols)
+    U = r.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
+    D = r.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
+    v = sp.Matrix(rates)
+    H = sp.hessian(T, rates).applyfunc(sp.simplify)
+    quadratic = sp.expand(T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates}))
+    if H.has(*rates) or quadratic.has(*rates):
+        r.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) {rates_text(rates)}' H {rates_text(rates)}, "
+                                   "quadratic in the rates")
+    # Lagrange: d/dt dT/dv - dT/dc + dD/dv = ..., with d/dt dT/dv = H v' + (dH/dc . v) v
+    C = sp.Matrix([sum(sp.diff(T, rates[i], coords[j]) * rates[j] for j in range(n))
+                   - sp.diff(T, coords[i]) + sp.diff(D, rates[i]) for i in range(n)]).applyfunc(sp.expand)
+    G = sp.Matrix([sp.expand(sp.diff(U, c)) for c in coords])
+    return H, C, G
+
+
+def rates_text(rates) -> str:
+    return "(" + ", ".join(str(s) for s in rates) + ")"
+
+
+def _grid(ranges, n, total=4000):
+    """Points of the operating box (or [-pi, pi] per joint), about ``total`` of them."""
+    per = max(3, int(round(total ** (1.0 / n))))
+    axes = [np.linspace(lo, hi, per) for lo, hi in (ranges or [(-np.pi, np.pi)] * n)]
+    return np.array(list(itertools.product(*axes))).T  # n x N
+
+
+def _values(expr: sp.Matrix, args, arrays) -> np.ndarray:
+    """``expr`` (a matrix) at N points: an array rows x cols x N."""
+    N = arrays[0].shape[0]
+    out = np.empty(expr.shape + (N,))
+    with np.errstate(all="ignore"):
+        for (i, j) in itertools.product(range(expr.rows), range(expr.cols)):
+            f = sp.lambdify(args, expr[i, j], "numpy")
+            out[i, j] = np.broadcast_to(np.asarray(f(*arrays), dtype=float), (N,))
+    return out
+
+
+def check_numbers(r, mech: MultiMechanism) -> None:
+    """On the operating box at the defaults: x(q) and J finite, J nonsingular (where a
+    q_range is given), H and H_p* symmetric and positive definite (rates 0, every switch
+    0 and every switch 1)."""
+    from derive.zero import is_zero
+
+    n = mech.n
+    subs = {p: mech.defaults[str(p)] for p in mech.parameters}
+    pts = _grid(mech.q_range, n)
+    where = lambda k: "(" + ", ".join(f"{s} = {v:.4g}" for s, v in zip(mech.q, pts[:, k])) + ")"  # noqa: E731
+    J = mech.x_of_q.jacobian(sp.Matrix(mech.q))
+    xs = _values(mech.x_of_q.subs(subs), mech.q, list(pts))[:, 0, :]
+    Js = _values(J.subs(subs), mech.q, list(pts))
+    for name, vals in (("x(q)", xs), ("J = dx/dq", Js)):
+        bad = ~np.all(np.isfinite(vals.reshape(-1, vals.shape[-1])), axis=0)
+        if np.any(bad):
+            r.fail("kinematics.x", f"{name} is not defined at {where(int(np.argmax(bad)))}, inside the operating "
+                                   "range (at the defaults)")
+    if mech.q_range is not None:
+        M = np.moveaxis(Js, -1, 0)
+        det = np.abs(np.linalg.det(M))
+        scale = np.prod(np.linalg.norm(M, axis=2), axis=1)  # Hadamard: |det J| <= this
+        small = ~(det > 1e-9 * scale)
+        if np.any(small):
+            k = int(np.argmax(small))
+            r.fail("kinematics.x", f"J = dx/dq is singular inside q_range near {where(k)} "
+                                   f"(|det J| = {det[k]:.3g}); narrow the range")
+    zero_rates = {s: 0 for s in mech.qdot + mech.xdot}
+    for attr, coords, points in (("H", mech.q, pts), ("Hp_star", mech.x, xs)):
+        field, Hm = mech.fields[attr], getattr(mech, attr)
+        for i, j in itertools.combinations(range(n), 2):
+            if not is_zero(Hm[i, j] - Hm[j, i]):
+                r.fail(field, f"inertia must be symmetric: entry [{i + 1},{j + 1}] is {Hm[i, j]}, "
+                              f"[{j + 1},{i + 1}] is {Hm[j, i]}")
+        for mode in (0, 1):
+            modes = {s: mode for s in mech.switch_symbols}
+            vals = _values(Hm.subs(subs).xreplace({**zero_rates, **modes}), coords, list(points))
+            eig = np.linalg.eigvalsh(np.moveaxis(vals, -1, 0))[:, 0]
+            bad = ~(eig > 0)
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                r.fail(field, f"inertia must be positive definite: its smallest eigenvalue is {eig[k]:.4g} "
+                              f"at {where(k)} (switches = {mode})")
