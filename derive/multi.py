@@ -50,7 +50,7 @@ class MultiDerivation:
     names: tuple
     identifiers: tuple
     switched: tuple
-    psi: tuple              # columns of J^-T Phi, opaque
+    inv_JT: sp.Matrix       # J^-T in the opaque symbols: Psi = inv_JT Phi
 
     @property
     def n(self) -> int:
@@ -118,13 +118,11 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     Phi_full = tuple(tuple(e.xreplace(full_back) for e in c) for c in Phi)
     check_identity(mech, names, theta, Phi_full, target, Phi, target_opaque, full_back,
                    set(mech.q) | set(mech.qdot) | set(mech.F), ranges)
-    inv_JT = inv_J.T
-    psi = tuple(tuple(sp.cancel(e) for e in inv_JT * sp.Matrix(c)) for c in Phi)
     return MultiDerivation(
         mechanism=mech, x=xq, J=J, Jdot=Jdot, Hp_star=Hps, Cp_star=Cps, Gp_star=Gps,
         J_opaque=Jo, Jdot_opaque=Jdo, back=back, Phi=Phi, theta=theta, names=names,
         identifiers=tuple(identifier(nm) for nm in names),
-        switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta), psi=psi)
+        switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta), inv_JT=inv_J.T)
 
 
 def _resolved(back: dict) -> dict:
@@ -239,18 +237,24 @@ def render_into(w, d: MultiDerivation) -> None:
 
     known_in = ("known", sx("known", len(known)))
     reg_in = q_in + [("F", sx("F", n)), known_in, s_in]
-    for name, doc, cols in (
+    for name, doc in (
         ("regressor", f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): one column per THETA "
-                      "(s: known switches only).", d.Phi),
-        ("psi", "Psi = J^-T Phi, one column per THETA.", d.psi),
+                      "(s: known switches only)."),
+        ("psi", "Psi = J^-T Phi (the error model's), one column per THETA."),
     ):
         header(name, doc, reg_in, base + [(F_names, "F"), (known, "known"), (switches, "s")])
-        used = set().union(*(e.free_symbols for c in cols for e in c)) if cols else set()
+        used = set().union(*(e.free_symbols for c in d.Phi for e in c)) if d.Phi else set()
+        if name == "psi":
+            used |= d.inv_JT.free_symbols
         jacobians(used)
-        w(f"{name} = ca.horzcat(", 1)
-        for c, nm in zip(cols, d.names):
+        w("regressor = ca.horzcat(" if d.Phi else f"regressor = ca.SX({n}, 0)", 1)
+        for c, nm in zip(d.Phi, d.names):
             w(f"ca.vertcat({', '.join(casadi_code(e) for e in c)}),  # {_comment(nm)}", 2)
-        w(")" if cols else f"ca.SX({n}, 0))", 1)
+        if d.Phi:
+            w(")", 1)
+        if name == "psi":
+            w(f"invJT = {_matrix_code(d.inv_JT)}", 1)
+            w("psi = ca.mtimes(invJT, regressor)", 1)
         footer(name, reg_in, [name])
 
     header("theta", "The true parameter groups theta*(p, s), one entry per THETA.", [p_in, s_in],

@@ -264,16 +264,29 @@ def _column_values(space: Space, cols, points=40, seed=1):
     """Rows of the columns' components evaluated at random states, known parameters and
     known switch values (n rows per point for columns of n components)."""
     rng = random.Random(seed)
-    rows = []
+    draws = []
     for _ in range(points):
         vals = {s: rng.uniform(lo, hi) for s, lo, hi in space.states}
         for p in space.known:
             vals[p] = float(space.defaults[str(p)]) * rng.uniform(0.7, 1.3)
         for sw in space.known_switches:
             vals[sw] = float(rng.randint(0, 1))
-        for i in range(len(cols[0])):
-            rows.append([complex(sp.N(c[i].xreplace(vals))) for c in cols])
-    return rows
+        draws.append(vals)
+    symbols = list(draws[0])
+    # complex arithmetic: a root of a negative number is a value here, not a failure
+    args = [np.array([d[s] for d in draws], dtype=complex) for s in symbols]
+    n = len(cols[0])
+    values = np.empty((points, n, len(cols)), dtype=complex)
+    with np.errstate(all="ignore"):
+        for j, col in enumerate(cols):
+            f = sp.lambdify(symbols, list(col), "numpy")
+            try:
+                out = f(*args)
+            except TypeError:  # a function numpy has for real numbers only (atan2)
+                out = [[complex(sp.N(e.xreplace(d))) for d in draws] for e in col]
+            for i, v in enumerate(out):
+                values[:, i, j] = np.broadcast_to(v, (points,))
+    return values.reshape(points * n, len(cols))
 
 
 def _merge_dependent(space: Space, merged):
@@ -394,7 +407,9 @@ def _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, bac
         where = ", ".join(f"{k} = {v}" for k, v in sub.items())
         for kind, exprs in (("parameter group", [(t,) for t in theta]), ("regressor column of", Phi)):
             for name, e in zip(names, exprs):
-                if any(sp.cancel(c.xreplace(sub)).has(*bad) for c in e):
+                # only an entry holding a switch can become infinite when it is set
+                if any(c.has(*bad) or c.free_symbols & set(switches) and sp.cancel(c.xreplace(sub)).has(*bad)
+                       for c in e):
                     raise NotLinearInParameters(
                         f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")
         for i, want in enumerate(target_opaque):

@@ -2,7 +2,7 @@
 # source sha256: f07e0c3e8b02bc5a1cf608e8815df96d258ed1a4697567a843a795bf8bdd9b9d
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 5a3588bea457b4a3159941b0a1bec593b2eb4e88978396fa563dd45eb91e20a5
+# body sha256: ea29e91e392478208a23302c445030bb38d65c9c41dc59a9254e39c5d6e0f527
 """Generated model cartesian_hertz (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -207,7 +207,7 @@ def regressor():
 
 
 def psi():
-    """Psi = J^-T Phi, one column per THETA."""
+    """Psi = J^-T Phi (the error model's), one column per THETA."""
     q = ca.SX.sym('q', 2)
     qdot = ca.SX.sym('qdot', 2)
     F = ca.SX.sym('F', 2)
@@ -218,7 +218,7 @@ def psi():
     F1, F2 = ca.vertsplit(F)
     g, h = ca.vertsplit(known)
     delta, = ca.vertsplit(s)
-    psi = ca.horzcat(
+    regressor = ca.horzcat(
         ca.vertcat(F1, 0),  # M1/m
         ca.vertcat(F1, F2),  # M2/m
         ca.vertcat(q1dot, 0),  # (-M1*b_t*delta - M2*b_t*delta + b1*m)/m
@@ -228,6 +228,11 @@ def psi():
         ca.vertcat(0, ca.fmax(0, h - q2)**(3/2)),  # M2*delta*k_h/m
         ca.vertcat(0, q2dot),  # b2
     )
+    invJT = ca.vertcat(
+        ca.horzcat(1, 0),
+        ca.horzcat(0, 1),
+    )
+    psi = ca.mtimes(invJT, regressor)
     return ca.Function('psi', [q, qdot, F, known, s], [psi],
             ['q', 'qdot', 'F', 'known', 's'], ['psi'])
 

@@ -2,7 +2,7 @@
 # source sha256: 2f4c8d413ae1ba99c5d13c4f798561b3f1899d6d5fd9fe29f4f7975bfbb0cab0
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 3f8142777357901636d4f4fe1fdf2b30bddeb10fe348fedd631a8cf0f0393cc3
+# body sha256: 91db08e8203612305dd2efbd96738c81bb0ac6bd3a53c814e1d2afe1bb092c30
 """Generated model planar_two_link (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -260,7 +260,7 @@ def regressor():
 
 
 def psi():
-    """Psi = J^-T Phi, one column per THETA."""
+    """Psi = J^-T Phi (the error model's), one column per THETA."""
     q = ca.SX.sym('q', 2)
     qdot = ca.SX.sym('qdot', 2)
     F = ca.SX.sym('F', 2)
@@ -280,35 +280,40 @@ def psi():
     Jdot21 = -l2*q2dot*ca.sin(q1 + q2) + q1dot*(-l1*ca.sin(q1) - l2*ca.sin(q1 + q2))
     Jdot22 = -l2*q1dot*ca.sin(q1 + q2) - l2*q2dot*ca.sin(q1 + q2)
     detJ = J11*J22 - J12*J21
-    psi = ca.horzcat(
-        ca.vertcat((F1*J22**2 - F2*J12*J22)/detJ**2, (-F1*J12*J22 + F2*J12**2)/detJ**2),  # (I1 + c1**2*m1 + l1**2*m2)/m
-        ca.vertcat((F1*J21**2 - 2*F1*J21*J22 + F1*J22**2 - F2*J11*J21 + F2*J11*J22 + F2*J12*J21 - F2*J12*J22)/detJ**2, (-F1*J11*J21 + F1*J11*J22 + F1*J12*J21 - F1*J12*J22 + F2*J11**2 - 2*F2*J11*J12 + F2*J12**2)/detJ**2),  # (I2 + c2**2*m2)/m
-        ca.vertcat((-2*F1*J21*J22*l1*ca.cos(q2) + 2*F1*J22**2*l1*ca.cos(q2) + F2*J11*J22*l1*ca.cos(q2) + F2*J12*J21*l1*ca.cos(q2) - 2*F2*J12*J22*l1*ca.cos(q2))/detJ**2, (F1*J11*J22*l1*ca.cos(q2) + F1*J12*J21*l1*ca.cos(q2) - 2*F1*J12*J22*l1*ca.cos(q2) - 2*F2*J11*J12*l1*ca.cos(q2) + 2*F2*J12**2*l1*ca.cos(q2))/detJ**2),  # c2*m2/m
-        ca.vertcat((J12*J22*Jdot21*q1dot + J12*J22*Jdot22*q2dot + J12*J22*g - J22**2*Jdot11*q1dot - J22**2*Jdot12*q2dot)/detJ**2, (-J12**2*Jdot21*q1dot - J12**2*Jdot22*q2dot - J12**2*g + J12*J22*Jdot11*q1dot + J12*J22*Jdot12*q2dot)/detJ**2),  # I1 + c1**2*m1
-        ca.vertcat((J11*J21*Jdot21*q1dot + J11*J21*Jdot22*q2dot + J11*J21*g - J11*J22*Jdot21*q1dot - J11*J22*Jdot22*q2dot - J11*J22*g - J12*J21*Jdot21*q1dot - J12*J21*Jdot22*q2dot - J12*J21*g + J12*J22*Jdot21*q1dot + J12*J22*Jdot22*q2dot + J12*J22*g - J21**2*Jdot11*q1dot - J21**2*Jdot12*q2dot + 2*J21*J22*Jdot11*q1dot + 2*J21*J22*Jdot12*q2dot - J22**2*Jdot11*q1dot - J22**2*Jdot12*q2dot)/detJ**2, (-J11**2*Jdot21*q1dot - J11**2*Jdot22*q2dot - J11**2*g + 2*J11*J12*Jdot21*q1dot + 2*J11*J12*Jdot22*q2dot + 2*J11*J12*g + J11*J21*Jdot11*q1dot + J11*J21*Jdot12*q2dot - J11*J22*Jdot11*q1dot - J11*J22*Jdot12*q2dot - J12**2*Jdot21*q1dot - J12**2*Jdot22*q2dot - J12**2*g - J12*J21*Jdot11*q1dot - J12*J21*Jdot12*q2dot + J12*J22*Jdot11*q1dot + J12*J22*Jdot12*q2dot)/detJ**2),  # I2 + c2**2*m2
-        ca.vertcat((J12*J22*Jdot21*l1**2*q1dot + J12*J22*Jdot22*l1**2*q2dot + J12*J22*g*l1**2 - J22**2*Jdot11*l1**2*q1dot - J22**2*Jdot12*l1**2*q2dot + J22*detJ*g*l1*ca.cos(q1))/detJ**2, (-J12**2*Jdot21*l1**2*q1dot - J12**2*Jdot22*l1**2*q2dot - J12**2*g*l1**2 + J12*J22*Jdot11*l1**2*q1dot + J12*J22*Jdot12*l1**2*q2dot - J12*detJ*g*l1*ca.cos(q1))/detJ**2),  # m2
-        ca.vertcat((-J12*J21*J22*q1dot - J12*J22**2*q2dot)/detJ**2, (J12**2*J21*q1dot + J12**2*J22*q2dot)/detJ**2),  # (-I1*b_s + b1*m - b_s*c1**2*m1 - b_s*l1**2*m2)/m
-        ca.vertcat((J11*J21**2*q1dot - J11*J21*J22*q1dot + J11*J21*J22*q2dot - J11*J22**2*q2dot - J12*J21**2*q1dot + J12*J21*J22*q1dot - J12*J21*J22*q2dot + J12*J22**2*q2dot)/detJ**2, (-J11**2*J21*q1dot - J11**2*J22*q2dot + 2*J11*J12*J21*q1dot + 2*J11*J12*J22*q2dot - J12**2*J21*q1dot - J12**2*J22*q2dot)/detJ**2),  # b_s*(I2 + c2**2*m2)/m
-        ca.vertcat((J11*J22**2*q1dot + J12*J22**2*q2dot)/detJ**2, (-J11*J12*J22*q1dot - J12**2*J22*q2dot)/detJ**2),  # (-I1*b_w*delta + b1*m - b_w*c1**2*delta*m1 - b_w*delta*l1**2*m2)/m
-        ca.vertcat((-J11*J21**2*q1dot + 2*J11*J21*J22*q1dot - J11*J22**2*q1dot - J12*J21**2*q2dot + 2*J12*J21*J22*q2dot - J12*J22**2*q2dot)/detJ**2, (J11**2*J21*q1dot - J11**2*J22*q1dot - J11*J12*J21*q1dot + J11*J12*J21*q2dot + J11*J12*J22*q1dot - J11*J12*J22*q2dot - J12**2*J21*q2dot + J12**2*J22*q2dot)/detJ**2),  # b_w*delta*(I2 + c2**2*m2)/m
-        ca.vertcat((-J11*J22*Jdot21*l1*q1dot*ca.cos(q2) - J11*J22*Jdot22*l1*q2dot*ca.cos(q2) - J11*J22*g*l1*ca.cos(q2) - J12*J21*Jdot21*l1*q1dot*ca.cos(q2) - J12*J21*Jdot22*l1*q2dot*ca.cos(q2) - J12*J21*g*l1*ca.cos(q2) + 2*J12*J22*Jdot21*l1*q1dot*ca.cos(q2) + 2*J12*J22*Jdot22*l1*q2dot*ca.cos(q2) + 2*J12*J22*g*l1*ca.cos(q2) + 2*J21*J22*Jdot11*l1*q1dot*ca.cos(q2) + 2*J21*J22*Jdot12*l1*q2dot*ca.cos(q2) - J21*detJ*g*ca.cos(q1 + q2) - J21*detJ*l1*q1dot**2*ca.sin(q2) - 2*J22**2*Jdot11*l1*q1dot*ca.cos(q2) - 2*J22**2*Jdot12*l1*q2dot*ca.cos(q2) + J22*detJ*g*ca.cos(q1 + q2) - 2*J22*detJ*l1*q1dot*q2dot*ca.sin(q2) - J22*detJ*l1*q2dot**2*ca.sin(q2))/detJ**2, (2*J11*J12*Jdot21*l1*q1dot*ca.cos(q2) + 2*J11*J12*Jdot22*l1*q2dot*ca.cos(q2) + 2*J11*J12*g*l1*ca.cos(q2) - J11*J22*Jdot11*l1*q1dot*ca.cos(q2) - J11*J22*Jdot12*l1*q2dot*ca.cos(q2) + J11*detJ*g*ca.cos(q1 + q2) + J11*detJ*l1*q1dot**2*ca.sin(q2) - 2*J12**2*Jdot21*l1*q1dot*ca.cos(q2) - 2*J12**2*Jdot22*l1*q2dot*ca.cos(q2) - 2*J12**2*g*l1*ca.cos(q2) - J12*J21*Jdot11*l1*q1dot*ca.cos(q2) - J12*J21*Jdot12*l1*q2dot*ca.cos(q2) + 2*J12*J22*Jdot11*l1*q1dot*ca.cos(q2) + 2*J12*J22*Jdot12*l1*q2dot*ca.cos(q2) - J12*detJ*g*ca.cos(q1 + q2) + 2*J12*detJ*l1*q1dot*q2dot*ca.sin(q2) + J12*detJ*l1*q2dot**2*ca.sin(q2))/detJ**2),  # c2*m2
-        ca.vertcat((-J11*J21*J22*l1*q1dot*ca.cos(q2) - J11*J22**2*l1*q2dot*ca.cos(q2) - J12*J21**2*l1*q1dot*ca.cos(q2) + 2*J12*J21*J22*l1*q1dot*ca.cos(q2) - J12*J21*J22*l1*q2dot*ca.cos(q2) + 2*J12*J22**2*l1*q2dot*ca.cos(q2))/detJ**2, (2*J11*J12*J21*l1*q1dot*ca.cos(q2) + 2*J11*J12*J22*l1*q2dot*ca.cos(q2) - 2*J12**2*J21*l1*q1dot*ca.cos(q2) - 2*J12**2*J22*l1*q2dot*ca.cos(q2))/detJ**2),  # b_s*c2*m2/m
-        ca.vertcat((2*J11*J21*J22*l1*q1dot*ca.cos(q2) - 2*J11*J22**2*l1*q1dot*ca.cos(q2) + 2*J12*J21*J22*l1*q2dot*ca.cos(q2) - 2*J12*J22**2*l1*q2dot*ca.cos(q2))/detJ**2, (-J11**2*J22*l1*q1dot*ca.cos(q2) - J11*J12*J21*l1*q1dot*ca.cos(q2) + 2*J11*J12*J22*l1*q1dot*ca.cos(q2) - J11*J12*J22*l1*q2dot*ca.cos(q2) - J12**2*J21*l1*q2dot*ca.cos(q2) + 2*J12**2*J22*l1*q2dot*ca.cos(q2))/detJ**2),  # b_w*c2*delta*m2/m
-        ca.vertcat(-J12*J22/detJ**2, J12**2/detJ**2),  # k_s*y_0*(I1 + c1**2*m1 + l1**2*m2)/m
-        ca.vertcat((-J11*J21 + J11*J22 + J12*J21 - J12*J22)/detJ**2, (J11**2 - 2*J11*J12 + J12**2)/detJ**2),  # k_s*y_0*(I2 + c2**2*m2)/m
-        ca.vertcat((J12*J22*l1*ca.sin(q1) + J12*J22*l2*ca.sin(q1 + q2))/detJ**2, (-J12**2*l1*ca.sin(q1) - J12**2*l2*ca.sin(q1 + q2))/detJ**2),  # k_s*(I1 + c1**2*m1 + l1**2*m2)/m
-        ca.vertcat(J22**2/detJ**2, -J12*J22/detJ**2),  # delta*k_w*x_w*(I1 + c1**2*m1 + l1**2*m2)/m
-        ca.vertcat((J11*J21*l1*ca.sin(q1) + J11*J21*l2*ca.sin(q1 + q2) - J11*J22*l1*ca.sin(q1) - J11*J22*l2*ca.sin(q1 + q2) - J12*J21*l1*ca.sin(q1) - J12*J21*l2*ca.sin(q1 + q2) + J12*J22*l1*ca.sin(q1) + J12*J22*l2*ca.sin(q1 + q2))/detJ**2, (-J11**2*l1*ca.sin(q1) - J11**2*l2*ca.sin(q1 + q2) + 2*J11*J12*l1*ca.sin(q1) + 2*J11*J12*l2*ca.sin(q1 + q2) - J12**2*l1*ca.sin(q1) - J12**2*l2*ca.sin(q1 + q2))/detJ**2),  # k_s*(I2 + c2**2*m2)/m
-        ca.vertcat((J21**2 - 2*J21*J22 + J22**2)/detJ**2, (-J11*J21 + J11*J22 + J12*J21 - J12*J22)/detJ**2),  # delta*k_w*x_w*(I2 + c2**2*m2)/m
-        ca.vertcat((-J22**2*l1*ca.cos(q1) - J22**2*l2*ca.cos(q1 + q2))/detJ**2, (J12*J22*l1*ca.cos(q1) + J12*J22*l2*ca.cos(q1 + q2))/detJ**2),  # delta*k_w*(I1 + c1**2*m1 + l1**2*m2)/m
-        ca.vertcat((-J21**2*l1*ca.cos(q1) - J21**2*l2*ca.cos(q1 + q2) + 2*J21*J22*l1*ca.cos(q1) + 2*J21*J22*l2*ca.cos(q1 + q2) - J22**2*l1*ca.cos(q1) - J22**2*l2*ca.cos(q1 + q2))/detJ**2, (J11*J21*l1*ca.cos(q1) + J11*J21*l2*ca.cos(q1 + q2) - J11*J22*l1*ca.cos(q1) - J11*J22*l2*ca.cos(q1 + q2) - J12*J21*l1*ca.cos(q1) - J12*J21*l2*ca.cos(q1 + q2) + J12*J22*l1*ca.cos(q1) + J12*J22*l2*ca.cos(q1 + q2))/detJ**2),  # delta*k_w*(I2 + c2**2*m2)/m
-        ca.vertcat((J11*J22*l1*ca.cos(q2) + J12*J21*l1*ca.cos(q2) - 2*J12*J22*l1*ca.cos(q2))/detJ**2, (-2*J11*J12*l1*ca.cos(q2) + 2*J12**2*l1*ca.cos(q2))/detJ**2),  # c2*k_s*m2*y_0/m
-        ca.vertcat((-J11*J22*l1**2*ca.sin(q1)*ca.cos(q2) - J11*J22*l1*l2*ca.sin(q1 + q2)*ca.cos(q2) - J12*J21*l1**2*ca.sin(q1)*ca.cos(q2) - J12*J21*l1*l2*ca.sin(q1 + q2)*ca.cos(q2) + 2*J12*J22*l1**2*ca.sin(q1)*ca.cos(q2) + 2*J12*J22*l1*l2*ca.sin(q1 + q2)*ca.cos(q2))/detJ**2, (2*J11*J12*l1**2*ca.sin(q1)*ca.cos(q2) + 2*J11*J12*l1*l2*ca.sin(q1 + q2)*ca.cos(q2) - 2*J12**2*l1**2*ca.sin(q1)*ca.cos(q2) - 2*J12**2*l1*l2*ca.sin(q1 + q2)*ca.cos(q2))/detJ**2),  # c2*k_s*m2/m
-        ca.vertcat((-2*J21*J22*l1*ca.cos(q2) + 2*J22**2*l1*ca.cos(q2))/detJ**2, (J11*J22*l1*ca.cos(q2) + J12*J21*l1*ca.cos(q2) - 2*J12*J22*l1*ca.cos(q2))/detJ**2),  # c2*delta*k_w*m2*x_w/m
-        ca.vertcat((2*J21*J22*l1**2*ca.cos(q1)*ca.cos(q2) + 2*J21*J22*l1*l2*ca.cos(q2)*ca.cos(q1 + q2) - 2*J22**2*l1**2*ca.cos(q1)*ca.cos(q2) - 2*J22**2*l1*l2*ca.cos(q2)*ca.cos(q1 + q2))/detJ**2, (-J11*J22*l1**2*ca.cos(q1)*ca.cos(q2) - J11*J22*l1*l2*ca.cos(q2)*ca.cos(q1 + q2) - J12*J21*l1**2*ca.cos(q1)*ca.cos(q2) - J12*J21*l1*l2*ca.cos(q2)*ca.cos(q1 + q2) + 2*J12*J22*l1**2*ca.cos(q1)*ca.cos(q2) + 2*J12*J22*l1*l2*ca.cos(q2)*ca.cos(q1 + q2))/detJ**2),  # c2*delta*k_w*m2/m
-        ca.vertcat(-J21*q2dot/detJ, J11*q2dot/detJ),  # b2
-        ca.vertcat(J22*g*ca.cos(q1)/detJ, -J12*g*ca.cos(q1)/detJ),  # c1*m1
+    regressor = ca.horzcat(
+        ca.vertcat((F1*J22 - F2*J12)/detJ, 0),  # (I1 + c1**2*m1 + l1**2*m2)/m
+        ca.vertcat((-F1*J21 + F1*J22 + F2*J11 - F2*J12)/detJ, (-F1*J21 + F1*J22 + F2*J11 - F2*J12)/detJ),  # (I2 + c2**2*m2)/m
+        ca.vertcat((-F1*J21*l1*ca.cos(q2) + 2*F1*J22*l1*ca.cos(q2) + F2*J11*l1*ca.cos(q2) - 2*F2*J12*l1*ca.cos(q2))/detJ, (F1*J22*l1*ca.cos(q2) - F2*J12*l1*ca.cos(q2))/detJ),  # c2*m2/m
+        ca.vertcat((J12*Jdot21*q1dot + J12*Jdot22*q2dot + J12*g - J22*Jdot11*q1dot - J22*Jdot12*q2dot)/detJ, 0),  # I1 + c1**2*m1
+        ca.vertcat((-J11*Jdot21*q1dot - J11*Jdot22*q2dot - J11*g + J12*Jdot21*q1dot + J12*Jdot22*q2dot + J12*g + J21*Jdot11*q1dot + J21*Jdot12*q2dot - J22*Jdot11*q1dot - J22*Jdot12*q2dot)/detJ, (-J11*Jdot21*q1dot - J11*Jdot22*q2dot - J11*g + J12*Jdot21*q1dot + J12*Jdot22*q2dot + J12*g + J21*Jdot11*q1dot + J21*Jdot12*q2dot - J22*Jdot11*q1dot - J22*Jdot12*q2dot)/detJ),  # I2 + c2**2*m2
+        ca.vertcat((J12*Jdot21*l1**2*q1dot + J12*Jdot22*l1**2*q2dot + J12*g*l1**2 - J22*Jdot11*l1**2*q1dot - J22*Jdot12*l1**2*q2dot + detJ*g*l1*ca.cos(q1))/detJ, 0),  # m2
+        ca.vertcat((-J12*J21*q1dot - J12*J22*q2dot)/detJ, 0),  # (-I1*b_s + b1*m - b_s*c1**2*m1 - b_s*l1**2*m2)/m
+        ca.vertcat((-J11*J21*q1dot - J11*J22*q2dot + J12*J21*q1dot + J12*J22*q2dot)/detJ, (-J11*J21*q1dot - J11*J22*q2dot + J12*J21*q1dot + J12*J22*q2dot)/detJ),  # b_s*(I2 + c2**2*m2)/m
+        ca.vertcat((J11*J22*q1dot + J12*J22*q2dot)/detJ, 0),  # (-I1*b_w*delta + b1*m - b_w*c1**2*delta*m1 - b_w*delta*l1**2*m2)/m
+        ca.vertcat((J11*J21*q1dot - J11*J22*q1dot + J12*J21*q2dot - J12*J22*q2dot)/detJ, (J11*J21*q1dot - J11*J22*q1dot + J12*J21*q2dot - J12*J22*q2dot)/detJ),  # b_w*delta*(I2 + c2**2*m2)/m
+        ca.vertcat((-J11*Jdot21*l1*q1dot*ca.cos(q2) - J11*Jdot22*l1*q2dot*ca.cos(q2) - J11*g*l1*ca.cos(q2) + 2*J12*Jdot21*l1*q1dot*ca.cos(q2) + 2*J12*Jdot22*l1*q2dot*ca.cos(q2) + 2*J12*g*l1*ca.cos(q2) + J21*Jdot11*l1*q1dot*ca.cos(q2) + J21*Jdot12*l1*q2dot*ca.cos(q2) - 2*J22*Jdot11*l1*q1dot*ca.cos(q2) - 2*J22*Jdot12*l1*q2dot*ca.cos(q2) + detJ*g*ca.cos(q1 + q2) - 2*detJ*l1*q1dot*q2dot*ca.sin(q2) - detJ*l1*q2dot**2*ca.sin(q2))/detJ, (J12*Jdot21*l1*q1dot*ca.cos(q2) + J12*Jdot22*l1*q2dot*ca.cos(q2) + J12*g*l1*ca.cos(q2) - J22*Jdot11*l1*q1dot*ca.cos(q2) - J22*Jdot12*l1*q2dot*ca.cos(q2) + detJ*g*ca.cos(q1 + q2) + detJ*l1*q1dot**2*ca.sin(q2))/detJ),  # c2*m2
+        ca.vertcat((-J11*J21*l1*q1dot*ca.cos(q2) - J11*J22*l1*q2dot*ca.cos(q2) + 2*J12*J21*l1*q1dot*ca.cos(q2) + 2*J12*J22*l1*q2dot*ca.cos(q2))/detJ, (J12*J21*l1*q1dot*ca.cos(q2) + J12*J22*l1*q2dot*ca.cos(q2))/detJ),  # b_s*c2*m2/m
+        ca.vertcat((J11*J21*l1*q1dot*ca.cos(q2) - 2*J11*J22*l1*q1dot*ca.cos(q2) + J12*J21*l1*q2dot*ca.cos(q2) - 2*J12*J22*l1*q2dot*ca.cos(q2))/detJ, (-J11*J22*l1*q1dot*ca.cos(q2) - J12*J22*l1*q2dot*ca.cos(q2))/detJ),  # b_w*c2*delta*m2/m
+        ca.vertcat(-J12/detJ, 0),  # k_s*y_0*(I1 + c1**2*m1 + l1**2*m2)/m
+        ca.vertcat((J11 - J12)/detJ, (J11 - J12)/detJ),  # k_s*y_0*(I2 + c2**2*m2)/m
+        ca.vertcat((J12*l1*ca.sin(q1) + J12*l2*ca.sin(q1 + q2))/detJ, 0),  # k_s*(I1 + c1**2*m1 + l1**2*m2)/m
+        ca.vertcat(J22/detJ, 0),  # delta*k_w*x_w*(I1 + c1**2*m1 + l1**2*m2)/m
+        ca.vertcat((-J11*l1*ca.sin(q1) - J11*l2*ca.sin(q1 + q2) + J12*l1*ca.sin(q1) + J12*l2*ca.sin(q1 + q2))/detJ, (-J11*l1*ca.sin(q1) - J11*l2*ca.sin(q1 + q2) + J12*l1*ca.sin(q1) + J12*l2*ca.sin(q1 + q2))/detJ),  # k_s*(I2 + c2**2*m2)/m
+        ca.vertcat((-J21 + J22)/detJ, (-J21 + J22)/detJ),  # delta*k_w*x_w*(I2 + c2**2*m2)/m
+        ca.vertcat((-J22*l1*ca.cos(q1) - J22*l2*ca.cos(q1 + q2))/detJ, 0),  # delta*k_w*(I1 + c1**2*m1 + l1**2*m2)/m
+        ca.vertcat((J21*l1*ca.cos(q1) + J21*l2*ca.cos(q1 + q2) - J22*l1*ca.cos(q1) - J22*l2*ca.cos(q1 + q2))/detJ, (J21*l1*ca.cos(q1) + J21*l2*ca.cos(q1 + q2) - J22*l1*ca.cos(q1) - J22*l2*ca.cos(q1 + q2))/detJ),  # delta*k_w*(I2 + c2**2*m2)/m
+        ca.vertcat((J11*l1*ca.cos(q2) - 2*J12*l1*ca.cos(q2))/detJ, -J12*l1*ca.cos(q2)/detJ),  # c2*k_s*m2*y_0/m
+        ca.vertcat((-J11*l1**2*ca.sin(q1)*ca.cos(q2) - J11*l1*l2*ca.sin(q1 + q2)*ca.cos(q2) + 2*J12*l1**2*ca.sin(q1)*ca.cos(q2) + 2*J12*l1*l2*ca.sin(q1 + q2)*ca.cos(q2))/detJ, (J12*l1**2*ca.sin(q1)*ca.cos(q2) + J12*l1*l2*ca.sin(q1 + q2)*ca.cos(q2))/detJ),  # c2*k_s*m2/m
+        ca.vertcat((-J21*l1*ca.cos(q2) + 2*J22*l1*ca.cos(q2))/detJ, J22*l1*ca.cos(q2)/detJ),  # c2*delta*k_w*m2*x_w/m
+        ca.vertcat((J21*l1**2*ca.cos(q1)*ca.cos(q2) + J21*l1*l2*ca.cos(q2)*ca.cos(q1 + q2) - 2*J22*l1**2*ca.cos(q1)*ca.cos(q2) - 2*J22*l1*l2*ca.cos(q2)*ca.cos(q1 + q2))/detJ, (-J22*l1**2*ca.cos(q1)*ca.cos(q2) - J22*l1*l2*ca.cos(q2)*ca.cos(q1 + q2))/detJ),  # c2*delta*k_w*m2/m
+        ca.vertcat(0, q2dot),  # b2
+        ca.vertcat(g*ca.cos(q1), 0),  # c1*m1
     )
+    invJT = ca.vertcat(
+        ca.horzcat(J22/detJ, -J21/detJ),
+        ca.horzcat(-J12/detJ, J11/detJ),
+    )
+    psi = ca.mtimes(invJT, regressor)
     return ca.Function('psi', [q, qdot, F, known, s], [psi],
             ['q', 'qdot', 'F', 'known', 's'], ['psi'])
 

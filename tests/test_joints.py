@@ -391,3 +391,18 @@ def test_bad_n_joint_file_is_one_line_naming_the_field(tmp_path, old, new, messa
     assert out.returncode == 2, out.stdout + out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.toml" in lines[0] and message in lines[0], lines
+
+
+def test_three_joint_example_derives_and_converges(tmp_path):
+    """examples/three_link_arm.toml (three joints; the body's position and orientation)
+    derives with (3.7) proved (58 groups; about 15 s here) and the adaptive law with the
+    default-gain rule brings all three force components to F_d: |F_i - F_d,i| < 1e-4 at
+    40 s (measured 8e-8, 8e-7, 2.7e-6), settled."""
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    (path,) = write([load_file(REPO / "examples" / "three_link_arm.toml")], tmp_path)
+    model = load(str(path))
+    assert model.n == 3 and len(model.theta_names) == 58
+    r = Simulator(model, "adaptive").run(40.0)
+    assert np.all(np.abs(r.F[-1] - r.F_d[-1]) < 1e-4) and r.settling_time() is not None
