@@ -267,9 +267,10 @@ def _main(argv=None) -> int:
     sim.add_argument("--qdot0", type=_numbers("--qdot0"),
                      help="initial joint rate, rad/s or m/s (default 0); n joints: V1,V2,...")
     sim.add_argument("--F-d", dest="F_d", metavar="F_D",
-                     help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default 2)")
-    sim.add_argument("--K-i", dest="K_i", type=float, metavar="K_I",
-                     help="integral force gain, 1/s (default: 800; PI 10)")
+                     help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default: "
+                          "the model's [start], else 2); n joints: F1;F2;... (each a number or an expression)")
+    sim.add_argument("--K-i", dest="K_i", type=_numbers("--K-i"), metavar="K_I",
+                     help="integral force gain, 1/s (default: 800; PI 10); n joints: one, or K1,K2,... (diagonal)")
     sim.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain (default 1)")
     sim.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
     sim.add_argument("--gamma", action="append", metavar="GROUP=VALUE",

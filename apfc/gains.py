@@ -54,10 +54,11 @@ def default_gains(model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q
     rms_F = float(np.sqrt(np.mean(np.sum(rows(r.F_d) ** 2, axis=0))))
     combos = itertools.product((0.0, 1.0), repeat=len(m.switches))
     theta = np.max([np.abs(np.array(m.theta(p, list(c))).ravel()) for c in combos], axis=0)
+    k = float(np.exp(np.mean(np.log(K_i))))  # a diagonal K_i: its geometric mean
     gains = {}
     for name, th, ps in zip(m.theta_names, theta, rms_psi):
         if not (th > 0 and ps > 0 and rms_F > 0):
             raise ValueError(f"default adaptation gains: group {name} has |theta*| = {th:.3g} and "
                              f"rms(Psi) = {ps:.3g} on the nominal run; give its gain")
-        gains[name] = float(K_i * th / (T_A * ps * rms_F))
+        gains[name] = float(k * th / (T_A * ps * rms_F))
     return gains

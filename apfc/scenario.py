@@ -34,7 +34,8 @@ KEYS = {
     "qdot0": ((float, list), "initial joint rate, rad/s or m/s (default 0); a list for n joints"),
     "F_d": ((float, str, list), "desired force, N: a number or an expression of t (default 2); "
                                 "a list for n joints"),
-    "K_i": (float, "integral force gain, 1/s (default: the law's, 800; PI 10)"),
+    "K_i": ((float, list), "integral force gain, 1/s (default: the law's, 800; PI 10); n joints: "
+                           "a number or a list (a diagonal gain)"),
     "K_p": (float, "proportional force gain of PI (default 1)"),
     "jit": (bool, "compile the model to C first (default false)"),
     "set": (dict, "parameter values by name, overriding the model's defaults"),
@@ -206,7 +207,7 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, **kw)
         except ValueError as err:
-            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0") if str(err).startswith(k)),
+            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
                        "controller")
             msg = str(err).removeprefix("F_d: ")
             raise ScenarioError(f"{self.where(key)}: {msg}") from None
@@ -234,7 +235,7 @@ class Scenario:
         for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
             out[k] = self.get(k)
         out["F_d"] = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d  # as in effect
-        out["K_i"] = ctrl.K_i
+        out["K_i"] = list(ctrl.K_i) if isinstance(ctrl.K_i, tuple) else ctrl.K_i
         if ctrl.name == "pi":
             out["K_p"] = ctrl.K_p
         out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))

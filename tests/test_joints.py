@@ -231,15 +231,18 @@ def test_the_paper_written_for_n_joints_with_n_1_is_the_paper(tmp_path):
     assert np.allclose(a.F, b.F, atol=1e-9) and np.allclose(a.q, b.q, atol=1e-9)
 
 
+@pytest.mark.parametrize("K_i", [4.0, (4.0, 9.0)], ids=["scalar", "diagonal"])
 @pytest.mark.parametrize("name", sorted(HAND))
-def test_nonadaptive_force_error_decays_exactly_per_component(name):
+def test_nonadaptive_force_error_decays_exactly_per_component(name, K_i):
     """Under the non-adaptive law F~ + K_i int F~ = 0 exactly, per component: from
-    int F~(0) = s0 the error is F~(t) = -K_i s0 exp(-K_i t), through contact and release
-    (a controller using J instead of J^T, or one component's gain, fails here)."""
-    K_i, s0 = 4.0, np.array([0.05, -0.08])
+    int F~(0) = s0 the error is F~(t) = -K_i s0 exp(-K_i t), through contact and release,
+    with a scalar gain or a diagonal one (each component at its own rate): a controller
+    using J instead of J^T, or the wrong component's gain, fails here."""
+    s0 = np.array([0.05, -0.08])
     r = Simulator(name, NonAdaptive(K_i=K_i)).run(3.0, int_F_err0=s0)
+    K_i = np.array(K_i)
     assert r.events  # the run crosses a contact
-    want = -K_i * s0[None, :] * np.exp(-K_i * r.t)[:, None]
+    want = -K_i * s0[None, :] * np.exp(-np.outer(r.t, K_i))
     assert np.max(np.abs(r.F_err - want)) < 1e-7 * np.max(np.abs(want))
 
 
@@ -339,7 +342,7 @@ def test_csv_columns_are_named_per_component(adaptive_runs):
 def test_simulate_command_runs_an_n_joint_model(tmp_path):
     """`apfc simulate` for an n-joint model: --q0 and --F-d take one value per component
     (',' and ';' separated), the figures have one panel per component, and a wrong
-    number of components is one line naming the flag."""
+    number of components (of q0, or of a diagonal K_i) is one line naming the flag."""
     cmd = [sys.executable, "-m", "apfc.cli", "simulate", "--model", "planar_two_link", "--controller",
            "adaptive", "--duration", "2", "--q0", "0.1,1.4", "--F-d", "8;12", "--out", str(tmp_path / "r.csv"),
            "--plot"]
@@ -353,6 +356,9 @@ def test_simulate_command_runs_an_n_joint_model(tmp_path):
                          capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert "--q0" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run(cmd[:-5] + ["--K-i", "800,400,3", "--out", str(tmp_path / "b.csv")],
+                         capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 2 and bad.stderr.startswith("apfc simulate: error: --K-i: K_i has 3 entries")
 
 
 # -- bad files: one line naming the field ------------------------------------------------

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
-from apfc.controllers.pi import _positive
+from apfc.controllers.pi import _gain, _positive, gain_of, shown
 
 
 
@@ -26,8 +26,9 @@ class Adaptive(Controller):
 
     Parameters
     ----------
-    K_i : float
-        Integral force gain (the paper: 800).
+    K_i : float or tuple
+        Integral force gain (the paper: 800); for n joints a number or a diagonal (n
+        positive gains).
     gamma : dict, optional
         Adaptation gain per parameter group, keyed by name (any spelling of the same
         expression) or identifier; it overrides the model's GAMMA (its mechanism file's
@@ -40,7 +41,7 @@ class Adaptive(Controller):
     name = "adaptive"
 
     def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None):
-        self.K_i = _positive(K_i=K_i)
+        self.K_i = _gain(K_i=K_i)
         self.gamma = None if gamma is None else dict(gamma)
         self.theta0 = dict(theta0 or {})
         for name, value in (self.gamma or {}).items():
@@ -82,7 +83,8 @@ class Adaptive(Controller):
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         Psi = model.Psi(sig.q, sig.qdot, sig.F, known, sig.s)
         z, theta_hat = integral(model, sig), sig.xc[model.n:]
-        tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + self.K_i * z)
+        K_i = gain_of(model, "K_i", self.K_i)
+        tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
         gamma = ca.DM(self.gamma_vector(model))
         # (Gamma Psi^T) s: for one joint the paper's (Gamma Psi) int F~, in its order
         return tau, ca.vertcat(sig.F_d - sig.F, ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z))
@@ -99,4 +101,4 @@ class Adaptive(Controller):
 
     def describe(self) -> str:
         gains = "the model's" if self.gamma is None else ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())
-        return f"adaptive (4.2)-(4.3), K_i = {self.K_i:g}, Gamma = {{{gains}}}"
+        return f"adaptive (4.2)-(4.3), K_i = {shown(self.K_i)}, Gamma = {{{gains}}}"

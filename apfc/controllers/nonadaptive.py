@@ -9,7 +9,7 @@ from __future__ import annotations
 import casadi as ca
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
-from apfc.controllers.pi import _positive
+from apfc.controllers.pi import _gain, gain_of, shown
 
 
 class NonAdaptive(Controller):
@@ -18,14 +18,15 @@ class NonAdaptive(Controller):
     name = "nonadaptive"
 
     def __init__(self, K_i: float = 800.0):
-        self.K_i = _positive(K_i=K_i)
+        self.K_i = _gain(K_i=K_i)
 
     def law(self, model, sig: Signals):
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         theta = model.theta(sig.p, sig.s)
         z = integral(model, sig)
-        tau = ca.mtimes(Phi, theta) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + self.K_i * z)
+        K_i = gain_of(model, "K_i", self.K_i)
+        tau = ca.mtimes(Phi, theta) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
         return tau, sig.F_d - sig.F
 
     def lyapunov(self, model, sig: Signals):
@@ -37,4 +38,4 @@ class NonAdaptive(Controller):
 
     def describe(self) -> str:
         """One line naming the law and its gains."""
-        return f"non-adaptive (3.1), K_i = {self.K_i:g}"
+        return f"non-adaptive (3.1), K_i = {shown(self.K_i)}"

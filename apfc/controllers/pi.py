@@ -14,20 +14,21 @@ class PI(Controller):
     name = "pi"
 
     def __init__(self, K_p: float = 1.0, K_i: float = 10.0):
-        self.K_p, self.K_i = _positive(K_p=K_p), _positive(K_i=K_i)
+        self.K_p, self.K_i = _gain(K_p=K_p), _gain(K_i=K_i)
 
     def law(self, model, sig: Signals):
         F_err = sig.F_d - sig.F
         z = integral(model, sig)
+        K_p, K_i = gain_of(model, "K_p", self.K_p), gain_of(model, "K_i", self.K_i)
         if model.n == 1:  # the paper's (4.1): the force error is the torque's
-            return self.K_p * F_err + self.K_i * z, F_err
+            return K_p * F_err + K_i * z, F_err
         # n joints: a force error in the passive coordinates is mapped to joint torques by
         # J^T (Jacobian-transpose force control); for one joint the paper uses gain 1
-        return ca.mtimes(jacobian_transpose(model, sig), self.K_p * F_err + self.K_i * z), F_err
+        return ca.mtimes(jacobian_transpose(model, sig), K_p * F_err + K_i * z), F_err
 
     def describe(self) -> str:
         """One line naming the law and its gains."""
-        return f"PI (4.1), K_p = {self.K_p:g}, K_i = {self.K_i:g}"
+        return f"PI (4.1), K_p = {shown(self.K_p)}, K_i = {shown(self.K_i)}"
 
 
 def _positive(**kw) -> float:
@@ -36,3 +37,26 @@ def _positive(**kw) -> float:
     if not value > 0:
         raise ValueError(f"{name} must be positive, got {value}")
     return value
+
+
+def _gain(**kw):
+    """A positive gain, or (for n joints) a diagonal one: a tuple of positive gains."""
+    (name, value), = kw.items()
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError(f"{name} must be positive, got {value}")
+        return tuple(_positive(**{f"{name}[{i + 1}]": v}) for i, v in enumerate(value))
+    return _positive(**kw)
+
+
+def gain_of(model, name: str, value):
+    """``value`` for the closed loop: the number, or the diagonal as a column of n."""
+    if not isinstance(value, tuple):
+        return value
+    if len(value) != model.n:
+        raise ValueError(f"{name} has {len(value)} entries for the {model.n} force components of {model.name}")
+    return ca.DM(value)
+
+
+def shown(value) -> str:
+    return f"{value:g}" if not isinstance(value, tuple) else "diag(" + ", ".join(f"{v:g}" for v in value) + ")"
