@@ -234,11 +234,36 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# flags whose value may start with '-' (a negative number first): "--q0 -0.5,1" is
+# read as "--q0=-0.5,1", not as an unknown option
+VALUE_FLAGS = ("--q0", "--qdot0", "--F-d", "--K-i", "--K-p", "--duration", "--dt", "--rtol", "--atol")
+
+
+def _joined(argv: list[str]) -> list[str]:
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in VALUE_FLAGS and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in "0123456789.":
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def _main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = _joined(list(sys.argv[1:] if argv is None else argv))
     if argv and argv[0] == "derive":
         return _derive(argv[1:])
-    ap = argparse.ArgumentParser(prog="apfc", description="Adaptive pure force control toolkit.")
+    ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
     sim = sub.add_parser(

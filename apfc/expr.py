@@ -109,9 +109,15 @@ class _Builder:
             if isinstance(node.op, ast.Pow):
                 if isinstance(b, float) and abs(b) > MAX_EXPONENT:
                     self.fail(node, f"exponent {b:g} is out of range (|n| <= {MAX_EXPONENT})")
-                return a ** b
+                try:
+                    return a ** b
+                except (ZeroDivisionError, OverflowError) as err:
+                    self.fail(node, f"{a!r} ** {b!r} has no finite value ({type(err).__name__})")
             if type(node.op) in BINARY:
-                return BINARY[type(node.op)](a, b)
+                try:
+                    return BINARY[type(node.op)](a, b)
+                except ZeroDivisionError:
+                    self.fail(node, "division by zero")
             self.fail(node, f"operator {type(node.op).__name__} is not allowed")
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
             v = self.build(node.operand)

@@ -21,6 +21,7 @@ def atomic(path: str | Path, mode: str = "w", **open_args):
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # as open() would create it, not mkstemp's 0600
         with os.fdopen(fd, mode, **open_args) as fh:
             yield fh
         os.replace(tmp, path)
@@ -28,6 +29,12 @@ def atomic(path: str | Path, mode: str = "w", **open_args):
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def check_writable(*paths: str | Path) -> None:

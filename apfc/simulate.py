@@ -154,6 +154,9 @@ class Simulator:
         if isinstance(self.controller, Adaptive) and self.controller.missing_gains(self.model):
             self.controller = self._with_default_gains(self.controller, F_d, nominal or {})
         self.F_d, desired = self._desired(F_d)
+        if desired is not None:  # F_d(t) at given times, to refuse a non-finite one up front
+            t_sym = ca.SX.sym("t")
+            self._F_d_of_t = ca.Function("F_d_of_t", [t_sym], [desired(t_sym)])
         self.loop = lp = build(self.model, self.controller, desired)
         max_step = None if self.check_step is None else self.check_step / self.dt
         self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
@@ -192,6 +195,17 @@ class Simulator:
             return ca.vertcat(*[expr.parse(v, {"t": t}, nm) if isinstance(v, str) else v
                                 for nm, v in zip(names, values)])
         return kept, desired
+
+    def _check_desired(self, times) -> None:
+        """Refuse an F_d(t) that is not finite at some output time (log(t) at 0, 1/(t - 1))."""
+        values = np.array(self._F_d_of_t.map(len(times))(times)).reshape(self.model.n, -1)
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            i, k = (int(v[0]) for v in np.nonzero(bad))
+            names = self.model.component_names("F_d")
+            given = self.F_d if isinstance(self.F_d, tuple) else (self.F_d,)
+            raise ValueError(f"F_d: {names[i]} = {given[i]} is not finite at t = {times[k]:g} s "
+                             f"({values[i, k]})")
 
     def _tracks(self) -> bool:
         """Whether this Simulator tracks an F_d(t) given as expressions."""
@@ -349,6 +363,8 @@ class Simulator:
         self._mode.reset_totals()
         start = time.perf_counter()
         grid = self._grid(T)
+        if self._tracks():
+            self._check_desired(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
         mode = (self._point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -17,6 +18,23 @@ from derive.safe_expr import ExpressionError
 ERRORS = (MechanismFileError, ExpressionError, NotLinearInParameters, ValueError)
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _writable_folder(out: Path) -> str | None:
+    """Why ``out`` cannot receive the generated modules, or None: checked before the
+    derivation (which can take a minute), not after it."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as err:
+        return f"--out {out}: cannot write there: {err.strerror or err}"
+    return None
+
+
 def main(argv=None) -> int:
     """``apfc derive``: exit status."""
     return run(argv)[0]
@@ -24,7 +42,7 @@ def main(argv=None) -> int:
 
 def run(argv=None) -> tuple[int, list[Path]]:
     """``apfc derive``: (exit status, the modules written for the files given)."""
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="apfc derive",
         description="Derive regressors and write one generated module per mechanism. Without "
                     "files: the built-in mechanisms into generated/. With files: those "
@@ -37,6 +55,11 @@ def run(argv=None) -> tuple[int, list[Path]]:
     args = ap.parse_args(argv)
     start = time.perf_counter()
     failed = 0
+    if not args.check:
+        problem = _writable_folder(args.out or (Path(".") if args.files else GENERATED))
+        if problem:
+            print(f"apfc derive: error: {problem}", file=sys.stderr)
+            return 2, []
     if args.files:
         out = args.out or Path(".")
         jobs = []  # (mechanism loader, regenerate command), one per file
@@ -50,6 +73,9 @@ def run(argv=None) -> tuple[int, list[Path]]:
     for loader, cmd in jobs:
         try:
             mechs = loader()
+            if sys.stderr.isatty():  # a derivation of several joints can take a while
+                for m in mechs:
+                    print(f"deriving {m.name} ...", file=sys.stderr, flush=True)
             for m in mechs:
                 if m.name in names:
                     raise ValueError(f"{m.source}: mechanism.name: {m.name!r} is also the name of "

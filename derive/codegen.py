@@ -311,6 +311,9 @@ def _write_whole(path: Path, text: str) -> None:
     simulation loading the module, or an interrupted derive, never sees half of it."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        mask = os.umask(0)
+        os.umask(mask)
+        os.fchmod(fd, 0o666 & ~mask)  # as open() would create it, not mkstemp's 0600
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)

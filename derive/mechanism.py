@@ -131,6 +131,10 @@ class Mechanism(_Declared):
         for sym in self.parameters + self.switch_symbols:
             if str(sym) in RESERVED or not str(sym).isidentifier():
                 raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an identifier")
+        for sym in self.switch_symbols:
+            if str(sym) in column_names(1) or is_column_prefix(str(sym)):
+                raise ValueError(f"{self.name}: field parameters: the switch name {str(sym)!r} is a column of "
+                                 "the results (t, tau, V, ...); choose another")
         if len(params) != len(self.parameters):
             raise ValueError(f"{self.name}: a parameter is declared twice")
         allowed = {
@@ -159,6 +163,18 @@ class Mechanism(_Declared):
                              "know; the adaptive law needs J = dx/dq")
         if sp.diff(self.x_of_q, q) == 0:
             raise ValueError(f"{self.name}: field x_of_q: J = dx/dq is identically zero")
+
+
+def column_names(n: int) -> frozenset:
+    """Names of the result's own CSV columns for n joints: a switch or coordinate (each a
+    column too) may not take one."""
+    names = {"t", "V", "tau", "F_d", "int_F_err", "F"}
+    names |= {f"{b}{i + 1}" for b in ("tau", "F_d", "int_F_err", "F") for i in range(n)}
+    return frozenset(names)
+
+
+def is_column_prefix(name: str) -> bool:
+    return name.startswith(("theta_hat_", "theta_star_"))
 
 
 MAX_JOINTS = 4  # the force loop is solved by Cramer's rule, printed entry by entry
@@ -233,6 +249,11 @@ class MultiMechanism(_Declared):
         for nm in names:
             if nm in reserved or not nm.isidentifier():
                 raise ValueError(f"{self.name}: field parameters: the name {nm!r} is reserved or not an identifier")
+        columns = [str(s) for s in self.switch_symbols + self.q + self.qdot + self.x]
+        for nm in columns:
+            if nm in column_names(n) or is_column_prefix(nm):
+                raise ValueError(f"{self.name}: field parameters: the name {nm!r} (a switch or coordinate, so a "
+                                 "column of the results) is one of the results' own columns; choose another")
         if len(set(names)) != len(names):
             twice = sorted({nm for nm in names if names.count(nm) > 1})
             raise ValueError(f"{self.name}: field parameters: {', '.join(twice)} declared twice "

@@ -57,7 +57,8 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import FIELDS, MAX_JOINTS, Mechanism, MultiMechanism, Switch, q, qdot, x, xdot
+from derive.mechanism import (FIELDS, Mechanism, MultiMechanism, Switch, column_names, is_column_prefix,
+                              q, qdot, x, xdot)
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
@@ -261,8 +262,9 @@ class _Reader:
             return sp.simplify(H), sp.expand(C), sp.expand(sp.diff(U, coord))
         return tuple(self.expr(f"{table}.{k}", self.get(table, k), symbols) for k in ("H", "C", "G"))
 
-    def declarations(self):
-        """(name, known, unknown, positive, parameter symbols, raw switches, switch symbols)."""
+    def declarations(self, n: int = 1):
+        """(name, known, unknown, positive, parameter symbols, raw switches, switch symbols)
+        for a mechanism of ``n`` joints."""
         name = self.name("mechanism.name", self.get("mechanism", "name"))
         known = self.names("parameters", "known")
         unknown = self.names("parameters", "unknown")
@@ -282,6 +284,9 @@ class _Reader:
             sname = self.name(f"switch[{i}].name", self.get(f"switch[{i}]", "name", doc=s))
             if sname in sym or sname in sw_syms:
                 self.fail(f"switch[{i}].name", f"{sname!r} is already declared")
+            if sname in column_names(n) or is_column_prefix(sname):
+                self.fail(f"switch[{i}].name", f"{sname!r} is one of the results' own columns (t, tau, V, ...), "
+                                               "and a switch is a column too; choose another")
             sw_syms[sname] = sp.Symbol(sname, nonnegative=True)
         return name, known, unknown, positive, sym, switches_raw, sw_syms
 

@@ -35,15 +35,15 @@ import math
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import MAX_JOINTS, MultiMechanism, reserved_for
+from derive.mechanism import MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, reserved_for
 
 __all__ = ["read"]
 
 
 def read(r) -> MultiMechanism:
     """The n-joint mechanism of the reader ``r`` (a ``mechfile._Reader``)."""
-    name, known, unknown, positive, sym, switches_raw, sw_syms = r.declarations()
     q_names = r.names("coordinates", "q")
+    name, known, unknown, positive, sym, switches_raw, sw_syms = r.declarations(len(q_names))
     x_names = r.names("coordinates", "x")
     n = len(q_names)
     if not 1 <= n <= MAX_JOINTS:
@@ -51,13 +51,18 @@ def read(r) -> MultiMechanism:
     if len(x_names) != n:
         r.fail("coordinates.x", f"{len(x_names)} passive coordinates for {n} joints: J = dx/dq must be "
                                 f"square ({n} x {n}); give {n}")
-    reserved = reserved_for(n)
+    reserved = reserved_for(n) | column_names(n)
+    everything = q_names + x_names + known + unknown + list(sw_syms)
     for field, names in (("coordinates.q", q_names), ("coordinates.x", x_names)):
+        twice = sorted({nm for nm in names if everything.count(nm) > 1})
+        if twice:
+            r.fail(field, f"{', '.join(twice)} declared twice (as a coordinate, parameter or switch)")
         for nm in names:
             r.name(field, nm + "dot")  # the rate's name is a name too (length, keywords)
             for used in (nm, nm + "dot"):
-                if used in reserved:
-                    r.fail(field, f"{used!r} is a name the generated code uses itself; choose another")
+                if used in reserved or is_column_prefix(used):
+                    r.fail(field, f"{used!r} is a name apfc uses itself (in generated code or as a result column); "
+                                  "choose another")
     qs = tuple(sp.Symbol(nm, real=True) for nm in q_names)
     qds = tuple(sp.Symbol(nm + "dot", real=True) for nm in q_names)
     xs = tuple(sp.Symbol(nm, real=True) for nm in x_names)
@@ -69,7 +74,7 @@ def read(r) -> MultiMechanism:
     q_range = _ranges(r, n)
     joint = r.doc.get("kinematics", {}).get("joint", "revolute") if isinstance(r.doc.get("kinematics"), dict) else "revolute"
     joints = [joint] * n if isinstance(joint, str) else joint
-    if len(joints) != n or any(j not in ("revolute", "prismatic") for j in joints):
+    if not isinstance(joints, list) or len(joints) != n or any(j not in ("revolute", "prismatic") for j in joints):
         r.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", or a list of {n} of them, got {joint!r}")
     Hp, Cp, Gp = _dynamics(r, "passive", xs, xds, passive_syms)
     switches = r.switches(switches_raw, sym, sw_syms, {str(s): s for s in xs})
@@ -110,7 +115,8 @@ def _start(r, n) -> dict:
 def _vector(r, table, key, n, symbols, doc=None) -> sp.Matrix:
     value = r.get(table, key, list, doc=doc)
     if len(value) != n:
-        r.fail(f"{table}.{key}", f"has {len(value)} entries, expected {n} (one per coordinate)")
+        r.fail(f"{table}.{key}", f"has {len(value)} {'entry' if len(value) == 1 else 'entries'}, expected {n} "
+                                 "(one per coordinate)")
     return sp.Matrix([r.expr(f"{table}.{key}[{i + 1}]", v, symbols) for i, v in enumerate(value)])
 
 
@@ -118,7 +124,7 @@ def _matrix(r, table, key, n, symbols) -> sp.Matrix:
     rows = r.get(table, key, list)
     if len(rows) != n or not all(isinstance(row, list) and len(row) == n for row in rows):
         shape = f"{len(rows)} rows" if len(rows) != n else "rows that are not lists of n entries"
-        r.fail(f"{table}.{key}", f"expected {n} rows of {n} entries (an {n} x {n} matrix), got {shape}")
+        r.fail(f"{table}.{key}", f"expected {n} rows of {n} entries (a {n} x {n} matrix), got {shape}")
     return sp.Matrix([[r.expr(f"{table}.{key}[{i + 1},{j + 1}]", v, symbols) for j, v in enumerate(row)]
                       for i, row in enumerate(rows)])
 
@@ -212,6 +218,12 @@ def check_numbers(r, mech: MultiMechanism) -> None:
         det = np.abs(np.linalg.det(M))
         scale = np.prod(np.linalg.norm(M, axis=2), axis=1)  # Hadamard: |det J| <= this
         small = ~(det > 1e-9 * scale)
+        # det J changing sign between neighbouring points: singular in between
+        signed = np.sign(np.linalg.det(M)).reshape([len(np.unique(pts[i])) for i in range(n)])
+        for axis in range(n):
+            flips = np.diff(signed, axis=axis) != 0
+            if np.any(flips):  # mark the point before each flip
+                small |= np.pad(flips, [(0, 1) if a == axis else (0, 0) for a in range(n)]).reshape(-1)
         if np.any(small):
             k = int(np.argmax(small))
             r.fail("kinematics.x", f"J = dx/dq is singular inside q_range near {where(k)} "

@@ -262,10 +262,19 @@ def test_a_run_stops_at_its_time_budget(tmp_path):
     (["--duration", "1e9"], "output rows (about"),
     (["--dt", "1e-7"], "output rows (about"),
     (["--max-events", "0"], "--max-events must be >= 1"),
+    (["--F-d", "1/0"], "--F-d: column 1: division by zero"),
+    (["--F-d", "0**-1"], "--F-d: column 1: 0.0 ** -1.0 has no finite value"),
+    (["--F-d", "log(t)"], "F_d: F_d = log(t) is not finite at t = 0 s"),
+    (["--F-d", "1/(t - 0.5)"], "F_d: F_d = 1/(t - 0.5) is not finite at t = 0.5 s"),
+    (["--duration", "abc"], "argument --duration: invalid float value: 'abc' (see apfc simulate --help)"),
+    (["--q0", "0.2,,1"], "argument --q0: expected a number or numbers separated by commas"),
 ])
 def test_settings_that_make_no_sense_are_refused_up_front(tmp_path, args, message):
-    """Tolerances outside what CVODES can honour, and runs whose rows would not fit in
-    memory, are refused in one line, at once (before: meaningless numbers, or gigabytes)."""
+    """Tolerances outside what CVODES can honour, runs whose rows would not fit in memory,
+    a desired force that divides by zero or is not finite at an output time, and flags of
+    the wrong type are refused in one line, at once (before: meaningless numbers,
+    gigabytes, a ZeroDivisionError traceback, a CVODES failure blamed on the Jacobian, or
+    the usage block)."""
     start = time.perf_counter()
     res = apfc("simulate", "--controller", "pi", *args, "--out", tmp_path / "x.csv")
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
@@ -356,3 +365,28 @@ def test_a_module_another_file_generated_is_not_replaced(tmp_path):
     assert res.returncode == 2 and "holds the mechanism 'single_link' generated from" in res.stderr
     assert "a.toml" in (tmp_path / "gen" / "single_link.py").read_text().splitlines()[0]
     assert apfc("derive", a, "--out", tmp_path / "gen").returncode == 0
+
+
+def test_derive_refuses_an_unwritable_out_before_deriving(tmp_path):
+    """`apfc derive FILE --out DIR` with DIR unwritable (under /proc, or an existing file)
+    says so in one line, exit 2, before the derivation (which can take a minute; before:
+    a traceback after it)."""
+    (tmp_path / "file").write_text("x")
+    for out in ("/proc/apfc_nope", tmp_path / "file"):
+        res = apfc("derive", FOLDER / "single_link.toml", "--out", out)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot write there" in res.stderr, res.stderr
+
+
+def test_outputs_follow_the_umask(tmp_path):
+    """A run's CSV and record and a derived module are created as open() would create
+    them, mode 0666 less the umask (before: 0600, unreadable to colleagues)."""
+    old = os.umask(0o022)
+    try:
+        res = apfc("simulate", "--controller", "pi", "--duration", "0.1", "--out", tmp_path / "r.csv")
+        assert res.returncode == 0, res.stderr
+        res = apfc("derive", FOLDER / "single_link.toml", "--out", tmp_path / "gen")
+        assert res.returncode == 0, res.stderr
+    finally:
+        os.umask(old)
+    for path in (tmp_path / "r.csv", tmp_path / "r.json", tmp_path / "gen" / "single_link.py"):
+        assert path.stat().st_mode & 0o777 == 0o644, path

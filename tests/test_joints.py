@@ -341,10 +341,10 @@ def test_csv_columns_are_named_per_component(adaptive_runs):
 
 def test_simulate_command_runs_an_n_joint_model(tmp_path):
     """`apfc simulate` for an n-joint model: --q0 and --F-d take one value per component
-    (',' and ';' separated), the figures have one panel per component, and a wrong
+    (',' and ';' separated; a negative first value is a value, not an option), the figures have one panel per component, and a wrong
     number of components (of q0, or of a diagonal K_i) is one line naming the flag."""
     cmd = [sys.executable, "-m", "apfc.cli", "simulate", "--model", "planar_two_link", "--controller",
-           "adaptive", "--duration", "2", "--q0", "0.1,1.4", "--F-d", "8;12", "--out", str(tmp_path / "r.csv"),
+           "adaptive", "--duration", "2", "--q0", "-0.1,1.4", "--F-d", "8;12", "--out", str(tmp_path / "r.csv"),
            "--plot"]
     ok = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert ok.returncode == 0, ok.stderr
@@ -374,23 +374,33 @@ def _two_link_with(tmp_path, old, new):
 BAD = [
     ('x = ["x1", "x2"]', 'x = ["x1", "x2", "x3"]', "coordinates.x: 3 passive coordinates for 2 joints"),
     ('x = ["l1*cos(q1) + l2*cos(q1 + q2)", "l1*sin(q1) + l2*sin(q1 + q2)"]', 'x = ["l1*cos(q1) + l2*cos(q1 + q2)"]',
-     "kinematics.x: has 1 entries, expected 2"),
+     "kinematics.x: has 1 entry, expected 2"),
     ("q_range = [[-1.2, 1.2], [0.3, 2.8]]", "q_range = [[-1.2, 1.2], [-0.3, 2.8]]",
      "kinematics.x: J = dx/dq is singular inside q_range"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "0"], ["0", "m"], ["0", "0"]]', "passive.H: expected 2 rows of 2"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "m/10"], ["0", "m"]]', "passive.H: inertia must be symmetric"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "2*m"], ["2*m", "m"]]', "passive.H: inertia must be positive definite"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m + b_s*x1**2", "0"], ["0", "m"]]', "not linear in any function"),
-    ('q = ["q1", "q2"]', 'q = ["q1", "q"]', "coordinates.q: 'q' is a name the generated code uses"),
+    ('q = ["q1", "q2"]', 'q = ["q1", "q"]', "coordinates.q: 'q' is a name apfc uses itself"),
+    ('q = ["q1", "q2"]', 'q = ["q1", "t"]', "coordinates.q: 't' is a name apfc uses itself"),
+    ('x = ["x1", "x2"]', 'x = ["x1", "tau1"]', "coordinates.x: 'tau1' is a name apfc uses itself"),
+    ('q = ["q1", "q2"]', 'q = ["q1", "q1"]', "coordinates.q: q1 declared twice"),
+    ('name = "delta"', 'name = "int_F_err1"', "one of the results' own columns"),
+    ('q_range = [[-1.2, 1.2], [0.3, 2.8]]', 'q_range = [[-1.2, 1.2], [0.3, 2.8]]\njoint = 3',
+     "kinematics.joint: expected"),
+    ("q_range = [[-1.2, 1.2], [0.3, 2.8]]", "q_range = [[-1.2, 1.2], [-0.5, 2.8]]",
+     "kinematics.x: J = dx/dq is singular inside q_range near (q1 = -1.2, q2 = -0.02"),
 ]
 
 
 @pytest.mark.parametrize("old,new,message", BAD, ids=[m.split(":")[0] for *_, m in BAD])
 def test_bad_n_joint_file_is_one_line_naming_the_field(tmp_path, old, new, message):
     """Each malformed n-joint file (a non-square J, a wrong vector length, a singular J on
-    the range, a matrix of the wrong size, an asymmetric or indefinite inertia, a full
-    unknown passive inertia, a reserved coordinate name) fails `apfc derive` with exit 2
-    and one line that names file and field."""
+    the range (at a grid point, or between two where det J changes sign), a matrix of the
+    wrong size, an asymmetric or indefinite inertia, a passive inertia not linear in the
+    unknowns, a coordinate or switch named like generated code or a result column (which
+    would overwrite that CSV column), a name twice, a joint kind that is not a name)
+    fails `apfc derive` with exit 2 and one line that names file and field."""
     path = _two_link_with(tmp_path, old, new)
     out = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(path), "--out", str(tmp_path)],
                          capture_output=True, text=True, cwd=REPO)
