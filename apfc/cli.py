@@ -201,6 +201,15 @@ def _reproduce(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.control_step:
+        from apfc.step import benchmark, print_benchmark
+
+        try:
+            print_benchmark(benchmark(args.model, args.controller, repeats=max(1, args.runs)))
+        except ValueError as err:
+            print(f"apfc bench: error: {err}", file=sys.stderr)
+            return 2
+        return 0
     from apfc.bench import main
 
     if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
@@ -325,8 +334,53 @@ def _main(argv=None) -> int:
     bench.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
     bench.add_argument("--out", default="bench", help="folder for work_precision.png (default bench/)")
     bench.add_argument("--quick", action="store_true", help="two tolerances per method only")
+    bench.add_argument("--control-step", dest="control_step", action="store_true",
+                       help="instead: ns per control step, compiled C against CasADi (needs no extra)")
+    bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
+    bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
+                       help="with --control-step: the law (default adaptive)")
+    cg = sub.add_parser("codegen", help="write one control step of a law as self-contained C (for a fixed-rate loop)")
+    cg.add_argument("--model", default="single_link", help="built-in name or path of a generated .py (default single_link)")
+    cg.add_argument("--controller", required=True, choices=["pi", "nonadaptive", "adaptive"])
+    cg.add_argument("--out", required=True, help="folder for <model>_<controller>_step.c, .h, _apfc.h and _main.c")
+    cg.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
+    cg.add_argument("--K-i", dest="K_i", type=_numbers("--K-i"), metavar="K_I", help="integral force gain")
+    cg.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain")
+    cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
     args = ap.parse_args(argv)
-    return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench}[args.command](args)
+    return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench, "codegen": _codegen}[args.command](args)
+
+
+def _codegen(args) -> int:
+    from apfc.controllers import make
+    from apfc.model import load
+    from apfc.step import generate
+
+    try:
+        model = load(args.model)
+        options = {k: getattr(args, k) for k in ("K_i", "K_p") if getattr(args, k) is not None}
+        gamma = _pairs("--gamma", args.gamma)
+        if gamma:
+            if args.controller != "adaptive":
+                raise ValueError("--gamma: applies to the adaptive law only")
+            options["gamma"] = gamma
+        if "K_p" in options and args.controller != "pi":
+            raise ValueError("--K-p: applies to the PI law only")
+        params = _pairs("--set", args.set)
+        model.params(params)
+        paths = generate(model, make(args.controller, **options), args.out, params)
+    except (ValueError, KeyError) as err:
+        print(f"apfc codegen: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"apfc codegen: error: --out {args.out}: cannot write there: {err.strerror or err}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(f"wrote {path}")
+    main = paths[-1]
+    print(f"build the example loop: cc -O2 {main.name} {paths[0].name} -lm -o {main.stem.removesuffix('_main')}_loop "
+          f"(in {main.parent})")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,239 @@
+"""One sample of a controller, for a fixed-rate loop: a CasADi Function and its C code.
+
+A control step maps what a controller reads at a sample to the torque it holds until the
+next one and its own next state::
+
+    (q, qdot, F, F_d, xc, h, s)  ->  (tau, xc_next),   xc_next = xc + h xc'
+
+xc are the law's states (int F~ per force component, then theta_hat for the adaptive
+law), h the sample time, s the contact switches (read by the non-adaptive law, which
+uses theta* of the current mode, and, when the model declares them known, by the
+adaptive law; otherwise ignored). tau is the continuous law evaluated at the sample;
+the states advance by one forward-Euler step of their continuous law (the discrete
+update the C code uses). The model's parameters and the law's gains are constants of
+the step, fixed when it is built.
+
+``generate`` writes the step as self-contained C (CasADi's code generator: no dynamic
+allocation, the caller owns every array) with a header that records where it came
+from and the work sizes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from apfc.controllers import Adaptive, Controller, make
+from apfc.controllers.base import Signals
+from apfc.files import atomic
+from apfc.model import Model, load
+
+__all__ = ["control_step", "generate", "INPUTS", "OUTPUTS"]
+
+INPUTS = ("q", "qdot", "F", "F_d", "xc", "h", "s")
+OUTPUTS = ("tau", "xc_next")
+
+
+def _controller(model: Model, controller, params) -> Controller:
+    ctrl = make(controller) if isinstance(controller, str) else controller
+    if isinstance(ctrl, Adaptive) and ctrl.missing_gains(model):
+        from apfc.simulate import Simulator  # the Simulator's default gains, for its scenario
+
+        ctrl = Simulator(model, ctrl, nominal={"params": params or {}}).controller
+    return ctrl
+
+
+def control_step(model: str | Model, controller: str | Controller = "adaptive",
+                 params: dict | None = None, name: str | None = None) -> ca.Function:
+    """The control step of ``controller`` on ``model`` with parameters ``params`` (the
+    model's defaults by default) as a CasADi Function named ``name`` (default
+    ``<model>_<controller>_step``). An adaptive law without gains for every group gets
+    the Simulator's default gains (``apfc.gains``) for the model's default scenario."""
+    model = load(model)
+    ctrl = _controller(model, controller, params)
+    n = model.n
+    q, qdot, F, F_d = (ca.SX.sym(nm, n) for nm in ("q", "qdot", "F", "F_d"))
+    xc = ca.SX.sym("xc", len(ctrl.state_names(model)))
+    h = ca.SX.sym("h")
+    s = ca.SX.sym("s", len(model.switches))
+    p = ca.DM(model.params(params))
+    sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=F, F_d=F_d, xc=xc, p=p, s=s)
+    tau, xc_dot = ctrl.law(model, sig)
+    name = name or f"{model.name}_{ctrl.name}_step"
+    f = ca.Function(name, [q, qdot, F, F_d, xc, h, s], [tau, xc + h * xc_dot], list(INPUTS), list(OUTPUTS))
+    if f.has_free():
+        raise ValueError(f"controller {ctrl.name!r} reads a signal the control step has not: {f.get_free()}")
+    f.controller = ctrl  # for the header: gains in effect
+    return f
+
+
+def _sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("apfc")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def generate(model: str | Model, controller: str | Controller, out: str | Path,
+             params: dict | None = None) -> list[Path]:
+    """Write ``out/<name>.c`` and ``out/<name>.h`` (CasADi's code) and ``out/<name>_apfc.h``
+    (provenance, sizes, a call with static work arrays) and ``out/<name>_main.c`` (an
+    example fixed-rate loop that also times the step); return the paths."""
+    model = load(model)
+    f = control_step(model, controller, params)
+    ctrl, name = f.controller, f.name()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
+    cg.add(f)
+    cg.generate(str(out) + "/")
+    sizes = {"ARG": f.sz_arg(), "RES": f.sz_res(), "IW": f.sz_iw(), "W": f.sz_w()}
+    dims = {nm: f.numel_in(i) for i, nm in enumerate(INPUTS)} | {nm: f.numel_out(i) for i, nm in enumerate(OUTPUTS)}
+    p = model.params(params)
+    up = name.upper()
+    lines = [
+        f"/* {name}_apfc.h: written by apfc {_version()} (apfc codegen); do not edit, regenerate.",
+        f" * Model: {model.name} ({model.source}), SHA-256 {_sha256(model.source)}.",
+        f" * Controller: {ctrl.describe()}.",
+        " * Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
+        " *",
+        " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler).",
+        f" * xc: {', '.join(ctrl.state_names(model))}.",
+        f" * s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds).",
+        " * No dynamic allocation: the work arrays below are static, sized by the macros.",
+        " */",
+        f"#ifndef {up}_APFC_H",
+        f"#define {up}_APFC_H",
+        f'#include "{name}.h"',
+        "",
+        *[f"#define {up}_N_{k.upper()} {v}" for k, v in dims.items()],
+        *[f"#define {up}_SZ_{k} {max(v, 1)}" for k, v in sizes.items()],
+        "",
+        f"/* One control step; returns 0 on success. Not reentrant (one set of static work arrays). */",
+        f"static inline int {name}_apfc(const double* q, const double* qdot, const double* F, const double* F_d,",
+        "                                const double* xc, double h, const double* s, double* tau, double* xc_next) {",
+        f"    static const casadi_real* arg[{up}_SZ_ARG];",
+        f"    static casadi_real* res[{up}_SZ_RES];",
+        f"    static casadi_int iw[{up}_SZ_IW];",
+        f"    static casadi_real w[{up}_SZ_W];",
+        "    arg[0] = q; arg[1] = qdot; arg[2] = F; arg[3] = F_d; arg[4] = xc; arg[5] = &h; arg[6] = s;",
+        "    res[0] = tau; res[1] = xc_next;",
+        f"    return {name}(arg, res, iw, w, 0);",
+        "}",
+        "",
+        "#endif",
+        "",
+    ]
+    header = out / f"{name}_apfc.h"
+    with atomic(header) as fh:
+        fh.write("\n".join(lines))
+    main = out / f"{name}_main.c"
+    with atomic(main) as fh:
+        fh.write(_MAIN.replace("NAME", name).replace("UP", up))
+    return [out / f"{name}.c", out / f"{name}.h", header, main]
+
+
+_MAIN = r"""/* NAME_main.c: an example fixed-rate loop around the control step (apfc codegen).
+ * A real loop reads q, qdot, F (and the switches) from the robot at each sample and
+ * writes tau to it; here the inputs stay at a fixed point, and the loop times the step.
+ * Build: cc -O2 NAME_main.c NAME.c -lm -o NAME_loop;  run: ./NAME_loop [steps] [rate_hz]
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "NAME_apfc.h"
+
+int main(int argc, char** argv) {
+    long steps = argc > 1 ? atol(argv[1]) : 1000000;
+    double rate = argc > 2 ? atof(argv[2]) : 1000.0, h = 1.0 / rate;
+    static double q[UP_N_Q], qdot[UP_N_QDOT], F[UP_N_F], F_d[UP_N_F_D], s[UP_N_S + 1];
+    static double xc[UP_N_XC + 1], xc_next[UP_N_XC + 1], tau[UP_N_TAU];
+    for (int i = 0; i < UP_N_Q; i++) { q[i] = 0.1 * (i + 1); qdot[i] = 0.0; }
+    for (int i = 0; i < UP_N_F; i++) { F[i] = 1.0; F_d[i] = 2.0; }
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (long k = 0; k < steps; k++) {
+        /* a hardware loop: read q, qdot, F here; wait for the next sample */
+        if (NAME_apfc(q, qdot, F, F_d, xc, h, s, tau, xc_next)) { fprintf(stderr, "step failed\n"); return 1; }
+        for (int i = 0; i < UP_N_XC; i++) xc[i] = xc_next[i];
+        /* ... and write tau here */
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / (double) steps;
+    printf("%ld steps, %.1f ns per step; tau[0] = %.17g\n", steps, ns, tau[0]);
+    return 0;
+}
+"""
+
+
+def benchmark(model: str = "single_link", controller: str = "adaptive", calls: int = 1_000_000,
+              repeats: int = 5) -> dict:
+    """Nanoseconds per control step, median of ``repeats``, three ways in one process:
+    the generated C compiled with -O2 and timed in C over ``calls`` steps; the CasADi
+    Function through its buffer interface (preallocated arrays, no conversions); a plain
+    call with numpy arguments. None for the C timing where no C compiler is found."""
+    import re
+    import statistics
+    import subprocess
+    import tempfile
+    import time
+
+    from apfc import jit
+    from apfc.cvodes import Buffered
+
+    model = load(model)
+    f = control_step(model, controller)
+    inputs = [np.full(f.numel_in(i), 0.1) for i in range(f.n_in())]
+    inputs[3][:] = 2.0  # F_d
+    inputs[5][:] = 1e-3  # h
+    out = {"model": model.name, "controller": f.controller.name, "c_ns": None}
+    cc = jit.compiler()
+    if cc:
+        with tempfile.TemporaryDirectory() as tmp:
+            paths = generate(model, f.controller, tmp)
+            exe = Path(tmp) / "loop"
+            subprocess.run([cc, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True,
+                           capture_output=True)
+            runs = []
+            for _ in range(repeats):
+                text = subprocess.run([str(exe), str(calls)], capture_output=True, text=True, check=True).stdout
+                runs.append(float(re.search(r"([0-9.]+) ns per step", text).group(1)))
+            out["c_ns"] = statistics.median(runs)
+    B = Buffered(f)
+    for a, v in zip(B.args, inputs):
+        a[:] = v.reshape(a.shape)
+    n_buf, n_plain = max(1000, calls // 10), max(100, calls // 100)
+    buf, plain = [], []
+    for _ in range(repeats):  # interleaved
+        t0 = time.perf_counter()
+        for _ in range(n_buf):
+            B()
+        buf.append((time.perf_counter() - t0) / n_buf * 1e9)
+        t0 = time.perf_counter()
+        for _ in range(n_plain):
+            f(*inputs)
+        plain.append((time.perf_counter() - t0) / n_plain * 1e9)
+    out["buffer_ns"], out["plain_ns"] = statistics.median(buf), statistics.median(plain)
+    return out
+
+
+def print_benchmark(results: dict) -> None:
+    """The table ``apfc bench --control-step`` prints."""
+    c = results["c_ns"]
+    print(f"control step of {results['controller']} on {results['model']} (median ns per step):")
+    rows = [("compiled C (timed in C)", c), ("CasADi, buffer interface", results["buffer_ns"]),
+            ("CasADi, plain call", results["plain_ns"])]
+    for label, v in rows:
+        if v is None:
+            print(f"  {label:<28}  no C compiler found")
+            continue
+        ratio = f"  {v / c:8.1f}x the C step" if c else ""
+        print(f"  {label:<28}{v:10.1f} ns{ratio}")

@@ -1,0 +1,127 @@
+"""The control step for a fixed-rate loop: the continuous law at a sample, and its C code
+compiled with the system compiler against the Python-side step."""
+
+import ctypes
+import hashlib
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from apfc import Simulator, load
+from apfc.closed_loop import build
+from apfc.step import control_step, generate
+
+REPO = Path(__file__).resolve().parent.parent
+CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+CASES = [("single_link", "adaptive"), ("single_link", "pi"), ("planar_two_link", "adaptive"),
+         ("cartesian_hertz", "nonadaptive")]
+
+
+def _random_inputs(model, f, rng):
+    n = model.n
+    lo, hi = (np.array(model.q_ranges).T if model.q_ranges else (-np.ones(n), np.ones(n)))
+    q = rng.uniform(lo, hi)
+    return [q, rng.uniform(-1, 1, n), rng.uniform(-5, 5, n), rng.uniform(1, 10, n),
+            rng.uniform(-0.5, 0.5, f.numel_in(4)), rng.uniform(1e-4, 1e-2), rng.integers(0, 2, f.numel_in(6))]
+
+
+@pytest.mark.parametrize("name,controller", CASES)
+def test_step_is_the_continuous_law_at_the_sample(name, controller):
+    """At random states the step's tau is the simulated closed loop's torque (given the
+    force the plant produces there) and xc_next = xc + h xc' with the closed loop's own
+    xc': the C code runs the same law the simulations check."""
+    sim = Simulator(name, controller)
+    model, ctrl = sim.model, sim.controller
+    f = control_step(model, ctrl)
+    lp = build(model, ctrl)
+    names = lp.output_names
+    rng = np.random.default_rng(5)
+    p = model.params()
+    for _ in range(30):
+        q, qd, _, F_d, xc, h, s = _random_inputs(model, f, rng)
+        X = np.concatenate([q, qd, xc])
+        out = lp.outputs(0.0, X, np.concatenate([p, s, F_d]))
+        F, tau, rhs = (np.array(out[names.index(k)]).ravel() for k in ("F", "tau", "rhs"))
+        tau_step, xc_next = (np.array(v).ravel() for v in f(q, qd, F, F_d, xc, h, s))
+        assert np.allclose(tau_step, tau, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(tau))))
+        assert np.allclose(xc_next, xc + h * rhs[2 * model.n:], rtol=1e-12, atol=1e-14)
+
+
+def _compile(tmp_path, name, controller):
+    paths = generate(name, controller, tmp_path)
+    lib = tmp_path / "step.so"
+    subprocess.run([CC, "-O2", "-shared", "-fPIC", str(paths[0]), "-o", str(lib), "-lm"], check=True,
+                   capture_output=True)
+    return paths, ctypes.CDLL(str(lib))
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+@pytest.mark.parametrize("name,controller", CASES)
+def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
+    """The C source apfc codegen writes, compiled with the system compiler and called
+    through its CasADi calling convention at 200 seeded random points, gives the Python
+    step's tau and next state to 1e-12 relative."""
+    model = load(name)
+    f = control_step(model, controller)
+    paths, lib = _compile(tmp_path, name, controller)
+    fn = getattr(lib, f.name())
+    dbl = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [ctypes.POINTER(dbl), ctypes.POINTER(dbl), ctypes.POINTER(ctypes.c_longlong), dbl, ctypes.c_int]
+    iw = (ctypes.c_longlong * max(1, f.sz_iw()))()
+    w = (ctypes.c_double * max(1, f.sz_w()))()
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        inputs = [np.ascontiguousarray(np.atleast_1d(v), dtype=float) for v in _random_inputs(model, f, rng)]
+        outs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
+        arg = (dbl * max(1, f.sz_arg()))(*[a.ctypes.data_as(dbl) for a in inputs])
+        res = (dbl * max(1, f.sz_res()))(*[o.ctypes.data_as(dbl) for o in outs])
+        assert fn(arg, res, iw, w, 0) == 0
+        want = [np.array(v).ravel() for v in f(*inputs)]
+        for got, ref in zip(outs, want):
+            assert np.all(np.abs(got - ref) <= 1e-12 * np.maximum(1.0, np.abs(ref))), (got, ref)
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
+    """The generated C calls no allocator; its header records the model's SHA-256, the
+    law and its gains, and the work sizes as macros; the example fixed-rate loop compiles
+    and runs, printing the time per step."""
+    paths = generate("planar_two_link", "adaptive", tmp_path)
+    source = paths[0].read_text()
+    assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", source)
+    header = paths[2].read_text()
+    sha = hashlib.sha256(Path(load("planar_two_link").source).read_bytes()).hexdigest()
+    assert sha in header and "adaptive (4.2)-(4.3), K_i = 800" in header
+    assert "#define PLANAR_TWO_LINK_ADAPTIVE_STEP_SZ_W" in header
+    exe = tmp_path / "loop"
+    subprocess.run([CC, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True, capture_output=True)
+    out = subprocess.run([str(exe), "1000", "1000"], capture_output=True, text=True, check=True).stdout
+    assert re.match(r"1000 steps, [0-9.]+ ns per step; tau\[0\] = ", out), out
+
+
+def test_codegen_command_refuses_bad_input_in_one_line(tmp_path):
+    """`apfc codegen` with an option of another law, an unknown parameter or an unwritable
+    --out: exit 2 and one line."""
+    base = [sys.executable, "-m", "apfc.cli", "codegen"]
+    for args, message in ((["--controller", "nonadaptive", "--K-p", "3", "--out", tmp_path], "--K-p: applies to"),
+                          (["--controller", "pi", "--set", "zz=1", "--out", tmp_path], "unknown parameter"),
+                          (["--controller", "pi", "--out", "/proc/apfc_nope"], "cannot write there")):
+        res = subprocess.run(base + [str(a) for a in args], capture_output=True, text=True, cwd=REPO)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
+
+
+def test_bench_prints_the_step_three_ways():
+    """`apfc bench --control-step` prints ns per step of the compiled C (timed in C), the
+    buffer interface and a plain call, with ratios to the C step (no bench extra needed)."""
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "bench", "--control-step", "--runs", "1"],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    for label in ("CasADi, buffer interface", "CasADi, plain call"):
+        assert re.search(label + r"\s+[0-9.]+ ns", res.stdout), res.stdout
+    if CC:
+        assert re.search(r"compiled C \(timed in C\)\s+[0-9.]+ ns\s+1\.0x", res.stdout), res.stdout
