@@ -96,7 +96,8 @@ def _scenario(args):
     sc = Scenario.from_file(args.scenario) if args.scenario else Scenario()
     flags = {"model": "--model", "controller": "--controller", "duration": "--duration", "dt": "--dt",
              "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
-             "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0"}
+             "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0",
+             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": "--seed"}
     values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0")}
     if values["F_d"] is not None:
         values["F_d"] = _force(values["F_d"])
@@ -322,6 +323,14 @@ def _main(argv=None) -> int:
                      help="stop (keeping the rows so far) after this many events (default 100000)")
     sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
                      help="stop (keeping the rows so far) after this much wall time, s (default: none)")
+    sim.add_argument("--rate", type=float, metavar="HZ",
+                     help="run the law at HZ samples per second with a zero-order hold on tau (default: continuous)")
+    sim.add_argument("--noise-F", dest="noise_F", type=float, metavar="SIGMA",
+                     help="with --rate: Gaussian noise on the measured F, N (default 0)")
+    sim.add_argument("--noise-q", dest="noise_q", type=float, metavar="SIGMA",
+                     help="with --rate: Gaussian noise on the measured q, rad or m (default 0)")
+    sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU", help="with --rate: torque saturation")
+    sim.add_argument("--seed", type=int, help="with --rate: seed of the noise (default 0)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",

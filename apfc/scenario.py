@@ -38,12 +38,18 @@ KEYS = {
                            "a number or a list (a diagonal gain)"),
     "K_p": (float, "proportional force gain of PI (default 1)"),
     "jit": (bool, "compile the model to C first (default false)"),
+    "rate": (float, "run the law at this many samples per second, zero-order hold on tau (default: continuous)"),
+    "noise_F": (float, "with rate: std. dev. of Gaussian noise on the measured F, N (default 0)"),
+    "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
+    "tau_max": (float, "with rate: saturation of every torque component (default none)"),
+    "seed": (float, "with rate: seed of the noise (default 0)"),
     "set": (dict, "parameter values by name, overriding the model's defaults"),
     "gamma": (dict, "adaptation gains by parameter group (any spelling of its expression)"),
     "theta0": (dict, "initial estimates by parameter group (default 0)"),
 }
 DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10, "atol": 1e-11,
             "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False}
+SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
 CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",)}
 RECORD = "record"  # the table of a run's record that is not a setting
 
@@ -196,6 +202,18 @@ class Scenario:
         except ValueError as err:
             key = next((k for k in ("K_i", "K_p", "gamma") if k in str(err)), "controller")
             raise ScenarioError(f"{self.where(key)}: {err}") from None
+        sampling = [k for k in SAMPLING if k in self.settings]
+        if sampling and "rate" not in self.settings:
+            raise ScenarioError(f"{self.where(sampling[0])}: applies to a sampled law only; give a rate too")
+        if "rate" in self.settings:
+            from apfc.controllers import Sampled
+
+            kw = {k: self.settings[k] for k in SAMPLING if k in self.settings}
+            try:
+                ctrl = Sampled(ctrl, self.settings["rate"], **kw)
+            except ValueError as err:
+                key = next((k for k in ("rate", *SAMPLING) if str(err).startswith(k)), "rate")
+                raise ScenarioError(f"{self.where(key)}: {err}") from None
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
                    "params": params}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit")}
@@ -235,7 +253,13 @@ class Scenario:
         for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
             out[k] = self.get(k)
         out["F_d"] = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d  # as in effect
+        out["dt"] = sim.dt  # a sampled law: the sample time
         out["K_i"] = list(ctrl.K_i) if isinstance(ctrl.K_i, tuple) else ctrl.K_i
+        if hasattr(ctrl, "rate"):  # a sampled law: its sampling, then the inner law's gains
+            out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)
+            if ctrl.tau_max is not None:
+                out["tau_max"] = ctrl.tau_max
+            ctrl = ctrl.inner
         if ctrl.name == "pi":
             out["K_p"] = ctrl.K_p
         out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))

@@ -35,7 +35,7 @@ import numpy as np
 
 from apfc import expr, gains, jit
 from apfc.closed_loop import build
-from apfc.controllers import Adaptive, Controller, make
+from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
@@ -153,6 +153,13 @@ class Simulator:
         self.default_gains: dict = {}
         if isinstance(self.controller, Adaptive) and self.controller.missing_gains(self.model):
             self.controller = self._with_default_gains(self.controller, F_d, nominal or {})
+        sampled = self.controller if isinstance(self.controller, Sampled) else None
+        if sampled and isinstance(sampled.inner, Adaptive) and sampled.inner.missing_gains(self.model):
+            inner = self._with_default_gains(sampled.inner, F_d, nominal or {})
+            self.controller = sampled = Sampled(inner, sampled.rate, sampled.noise_F, sampled.noise_q,
+                                                sampled.tau_max, sampled.seed)
+        if sampled:
+            self.dt = 1.0 / sampled.rate  # the output grid is the sample grid
         self.F_d, desired = self._desired(F_d)
         if desired is not None:  # F_d(t) at given times, to refuse a non-finite one up front
             t_sym = ca.SX.sym("t")
@@ -169,6 +176,11 @@ class Simulator:
         self._maps: dict = {}
         self.stats: dict = {}
         self._stops = Stops()
+        if sampled:  # the control step (apfc.step, what the C code runs) and the force measured
+            from apfc.step import control_step
+
+            self._control = Buffered(control_step(self.model, sampled.inner))
+            self._measure = Buffered(ca.Function("measure", [lp.t, lp.X, lp.P], [out["F"], out["F_d"]]))
 
     def _desired(self, F_d):
         """(F_d as kept, desired(t) or None): a number or an expression of t for one joint;
@@ -369,6 +381,9 @@ class Simulator:
         mode = (self._point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
         rows = Rows(0.0, X, mode)
+        sampled = self.controller if isinstance(self.controller, Sampled) else None
+        noise = np.random.default_rng(sampled.seed) if sampled else None
+        t_sample = 0.0  # the next sample time
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
         next_report = 0.1
@@ -389,6 +404,10 @@ class Simulator:
                         print(f"  t = {t:7.3f} s ({100 * t / T:3.0f} %), {len(events)} events, "
                               f"{elapsed:.1f} s", file=sys.stderr)
                         next_report = (math.floor(10 * t / T) + 1) / 10
+                    if sampled and t >= t_sample - 1e-12 * max(1.0, t_sample):
+                        X = self._sample(t, X, P, mode, noise)
+                        rows.add([t], [X], mode)
+                        t_sample = grid[k] if k < len(grid) else np.inf  # the next output time
                     t, X, k, mode, P = self._step(t, X, k, mode, P, p, F_d, grid, rows, events)
             except KeyboardInterrupt:
                 if not self._stops.reason:
@@ -409,7 +428,9 @@ class Simulator:
         on_grid = t == (grid[k - 1] if k else 0.0)
         # after an event the first call reaches the next output time only, so that every
         # later call integrates a regular grid at one speed
-        times = grid[k:k + self._mode.fit(len(grid) - k)] if on_grid else grid[k:k + 1]
+        # (a sampled law: one sample interval per call, its torque held)
+        many = on_grid and not isinstance(self.controller, Sampled)
+        times = grid[k:k + self._mode.fit(len(grid) - k)] if many else grid[k:k + 1]
         times, Xs, w = self._advance(X, P, t, times)
         if w[-1] == 0.0:  # no step ended past a guard
             rows.add(times, Xs, mode)
@@ -419,6 +440,33 @@ class Simulator:
             self._stops.reason = "event budget"
             raise KeyboardInterrupt
         return t, X, k + passed, mode, P
+
+    def _sample(self, t, X, P, mode, noise):
+        """A sample at t: measure (with noise), run the control step, hold its torque
+        (saturated) and keep the law's next state. Returns the state after the update."""
+        n, ctrl = self.model.n, self.controller
+        M = self._measure
+        M.args[0][0, 0], M.args[1][:, 0], M.args[2][:, 0] = t, X, P
+        M()
+        F, F_d = M.res[0][:, 0].copy(), M.res[1][:, 0].copy()
+        q, qdot, xc = X[:n].copy(), X[n:2 * n], X[3 * n:]
+        if ctrl.noise_q:
+            q = q + noise.normal(0.0, ctrl.noise_q, n)
+        if ctrl.noise_F:
+            F = F + noise.normal(0.0, ctrl.noise_F, n)
+        S = self._control
+        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)):
+            arg.reshape(-1, order="F")[:] = value
+        S()
+        tau, xc_next = S.res[0][:, 0], S.res[1][:, 0]
+        if ctrl.tau_max is not None:
+            tau = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)
+        out = X.copy()
+        out[2 * n:3 * n], out[3 * n:] = tau, xc_next
+        if not np.all(np.isfinite(out)):
+            raise SimulationError(f"the control step gave a non-finite torque or state at t={t:.6g} s; "
+                                  f"state {self._state_text(X)}", t, self._state(X))
+        return out
 
     def _stopped(self, t, X, n_events) -> SimulationStopped:
         """The exception of a stopped run, with its one-line message."""
@@ -515,7 +563,7 @@ class Simulator:
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
         m, k = self.model, self.model.n
         vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731
-        ctrl = X[:, 2 * k:]
+        ctrl = X[:, 2 * k + self.controller.held_states(m):]
         return Result(
             model=m.name, controller=self.controller.name, t=t, q=vec(X[:, :k].T), qdot=vec(X[:, k:2 * k].T),
             x=vec(o["x"]), F=vec(o["F"]), F_d=vec(o["F_d"]), int_F_err=vec(ctrl[:, :k].T),

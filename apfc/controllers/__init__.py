@@ -4,6 +4,7 @@ from apfc.controllers.adaptive import Adaptive
 from apfc.controllers.base import Controller, Signals
 from apfc.controllers.nonadaptive import NonAdaptive
 from apfc.controllers.pi import PI
+from apfc.controllers.sampled import Sampled
 
 CONTROLLERS = {"pi": PI, "nonadaptive": NonAdaptive, "adaptive": Adaptive}
 
@@ -15,4 +16,4 @@ def make(name: str, **options) -> Controller:
     return CONTROLLERS[name](**options)
 
 
-__all__ = ["Controller", "Signals", "PI", "NonAdaptive", "Adaptive", "CONTROLLERS", "make"]
+__all__ = ["Controller", "Signals", "PI", "NonAdaptive", "Adaptive", "Sampled", "CONTROLLERS", "make"]

@@ -51,6 +51,10 @@ class Controller:
         """The controller's Lyapunov function V, or None where it has none."""
         return None
 
+    def held_states(self, model) -> int:
+        """States of the closed loop before the law's own (a sampled law's held torque)."""
+        return 0
+
     def singularities(self, model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
         """(description, value, scale): the law is undefined where value/scale -> 0."""
         return []
