@@ -107,3 +107,23 @@ def test_a_sampled_run_through_the_compiled_c_step_equals_the_python_one(tmp_pat
     c = s.run(5.0)
     assert [(e.kind, round(e.t, 9)) for e in c.events] == [(e.kind, round(e.t, 9)) for e in python.events]
     assert len(c.t) == len(python.t) and np.allclose(c.F, python.F, atol=1e-9) and np.allclose(c.q, python.q, atol=1e-9)
+
+
+def test_the_papers_adaptive_run_at_1_khz_is_pinned_to_the_readme():
+    """The README's 1 kHz row: the paper's adaptive run sampled at 1 kHz without noise
+    converges (|F - F_d| < 1e-9 N at 40 s; measured 2.5e-12), settles at 19.22 s after
+    12 contacts."""
+    r = Simulator("single_link", Sampled(make("adaptive"), 1000.0)).run(40.0)
+    assert abs(r.F[-1] - r.F_d[-1]) < 1e-9
+    assert abs(r.settling_time() - 19.22) < 0.05 and r.summary()["contacts"] == 12
+
+
+def test_at_100_hz_the_papers_gains_diverge_at_once():
+    """The README's 100 Hz row: h K_i = 8 > 2, forward Euler on int F~ is unstable and the
+    run diverges within 0.3 s (here stopped by a small event budget once the link spins)."""
+    from apfc.simulate import SimulationError
+
+    sim = Simulator("single_link", Sampled(make("adaptive"), 100.0), max_events=200)
+    with pytest.raises(SimulationError) as info:
+        sim.run(40.0)
+    assert info.value.t < 0.3 and abs(info.value.state["q"]) > 10.0
