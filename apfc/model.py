@@ -195,9 +195,9 @@ def verified_source(path: Path) -> str:
     if path.suffix != ".py":
         hint = f"; derive it first: apfc derive {where} --out DIR" if path.suffix == ".toml" else ""
         raise ValueError(f"{where}: not a generated model (a .py file written by apfc derive){hint}")
+    if not path.is_file():
+        raise ValueError(f"{where}: no such file (a generated model; derive one with apfc derive FILE.toml --out DIR)")
     try:
-        if not path.is_file():
-            raise FileNotFoundError(f"no generated model at {where}")
         with open(path, "rb") as fh:
             raw = fh.read(MAX_MODULE + 1)
     except OSError as err:

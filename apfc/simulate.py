@@ -345,7 +345,7 @@ class Simulator:
         SIGTERM or a budget.
         """
         T = _positive("duration", duration)
-        n_rows = T / self.dt
+        n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)  # a sample: two rows
         if n_rows > MAX_ROWS:
             mem = n_rows * (self.loop.nx + 8) * 8 / 1e9
             raise ValueError(f"duration / dt = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
