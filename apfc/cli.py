@@ -111,6 +111,8 @@ def _scenario(args):
 def _simulate(args) -> int:
     import json
 
+    import numpy as np
+
     from apfc.files import atomic, check_writable
     from apfc.simulate import SimulationError, SimulationStopped
 
@@ -136,6 +138,12 @@ def _simulate(args) -> int:
     if sim.default_gains:
         print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
               + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
+    rate = getattr(sim.controller, "rate", None)
+    if rate:  # forward Euler on int F~ is unstable beyond h K_i = 2
+        k_i = max(np.atleast_1d(sim.controller.K_i))
+        if k_i / rate > 2:
+            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2: the sampled integral of F~ is unstable at "
+                  f"{rate:g} Hz (K_i = {k_i:g}); raise --rate above {k_i / 2:g} Hz or lower --K-i", file=sys.stderr)
     try:
         result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
         code = 0
@@ -158,6 +166,10 @@ def _simulate(args) -> int:
         return code
     if args.plot:
         _plots(result, out)
+    sat, samples = result.stats.get("saturated_samples", 0), result.stats.get("samples", 0)
+    if sat:
+        print(f"apfc simulate: note: the torque was saturated (--tau-max) at {sat} of {samples} samples "
+              f"({100 * sat / max(samples, 1):.0f} %)", file=sys.stderr)
     s = result.summary()
     settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
     err = s["final_F_minus_F_d"]
@@ -205,6 +217,9 @@ def _bench(args) -> int:
     if args.control_step:
         from apfc.step import benchmark, print_benchmark
 
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
         try:
             print_benchmark(benchmark(args.model, args.controller, repeats=max(1, args.runs)))
         except ValueError as err:
@@ -330,7 +345,7 @@ def _main(argv=None) -> int:
     sim.add_argument("--noise-q", dest="noise_q", type=float, metavar="SIGMA",
                      help="with --rate: Gaussian noise on the measured q, rad or m (default 0)")
     sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU", help="with --rate: torque saturation")
-    sim.add_argument("--seed", type=int, help="with --rate: seed of the noise (default 0)")
+    sim.add_argument("--seed", type=int, help="with --rate: seed of the noise, an integer >= 0 (default 0)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",
@@ -377,15 +392,18 @@ def _codegen(args) -> int:
             raise ValueError("--K-p: applies to the PI law only")
         params = _pairs("--set", args.set)
         model.params(params)
+        if not str(args.out).strip():
+            raise ValueError("--out: empty path")
         paths = generate(model, make(args.controller, **options), args.out, params)
     except (ValueError, KeyError) as err:
-        print(f"apfc codegen: error: {err}", file=sys.stderr)
+        print(f"apfc codegen: error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"apfc codegen: error: --out {args.out}: cannot write there: {err.strerror or err}", file=sys.stderr)
         return 2
     for path in paths:
         print(f"wrote {path}")
+    print(f"the law, its gains and the parameters are recorded in {paths[2]}")
     main = paths[-1]
     print(f"build the example loop: cc -O2 {main.name} {paths[0].name} -lm -o {main.stem.removesuffix('_main')}_loop "
           f"(in {main.parent})")

@@ -178,7 +178,8 @@ def parameters_figure(r: Result, title: str) -> Figure:
     ax = axes[-1, 0]
     if r.V is not None:
         ax.semilogy(r.t, np.maximum(r.V, 1e-300), lw=1.0)
-    ax.set_title("Lyapunov function V (3.13)", fontsize=9)
+    ax.set_title("Lyapunov function V (3.13)" if r.V is not None else
+                 "Lyapunov function V: none (a sampled law)", fontsize=9)
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
     ax = axes[-1, 1]

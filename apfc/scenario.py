@@ -205,6 +205,9 @@ class Scenario:
         sampling = [k for k in SAMPLING if k in self.settings]
         if sampling and "rate" not in self.settings:
             raise ScenarioError(f"{self.where(sampling[0])}: applies to a sampled law only; give a rate too")
+        if "rate" in self.settings and "dt" in self.settings and not self.record:
+            raise ScenarioError(f"{self.where('dt')}: with a rate the output interval is the sample time "
+                                "1/rate; give one of them")
         if "rate" in self.settings:
             from apfc.controllers import Sampled
 

@@ -386,7 +386,7 @@ class Simulator:
         t_sample = 0.0  # the next sample time
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
-        next_report = 0.1
+        next_report, last_print = 0.1, 0.0
         if progress is None:  # on a terminal, for runs longer than a few seconds
             progress = sys.stderr.isatty() and "auto"
         with Stops(self.max_seconds) as self._stops:
@@ -400,10 +400,12 @@ class Simulator:
                     if self.max_seconds and elapsed > self.max_seconds:
                         self._stops.reason = self._stops.reason or "time budget"
                         raise KeyboardInterrupt
-                    if progress and t >= next_report * T and (progress is True or elapsed > 2.0):
+                    due = t >= next_report * T or elapsed > last_print + 10.0  # also when stuck
+                    if progress and due and (progress is True or elapsed > 2.0):
                         print(f"  t = {t:7.3f} s ({100 * t / T:3.0f} %), {len(events)} events, "
                               f"{elapsed:.1f} s", file=sys.stderr)
                         next_report = (math.floor(10 * t / T) + 1) / 10
+                        last_print = elapsed
                     if sampled and t >= t_sample - 1e-12 * max(1.0, t_sample):
                         X = self._sample(t, X, P, mode, noise)
                         rows.add([t], [X], mode)
@@ -460,7 +462,11 @@ class Simulator:
         S()
         tau, xc_next = S.res[0][:, 0], S.res[1][:, 0]
         if ctrl.tau_max is not None:
-            tau = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)
+            clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)
+            if np.any(clipped != tau):
+                self.stats["saturated_samples"] = self.stats.get("saturated_samples", 0) + 1
+            tau = clipped
+        self.stats["samples"] = self.stats.get("samples", 0) + 1
         out = X.copy()
         out[2 * n:3 * n], out[3 * n:] = tau, xc_next
         if not np.all(np.isfinite(out)):

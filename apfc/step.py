@@ -82,6 +82,11 @@ def _version() -> str:
         return "unknown"
 
 
+def _units(model) -> str:
+    kinds = model.joint if isinstance(model.joint, tuple) else (model.joint,)
+    return ", ".join("rad" if k == "revolute" else "m" for k in kinds)
+
+
 def generate(model: str | Model, controller: str | Controller, out: str | Path,
              params: dict | None = None) -> list[Path]:
     """Write ``out/<name>.c`` and ``out/<name>.h`` (CasADi's code) and ``out/<name>_apfc.h``
@@ -103,11 +108,21 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
         f"/* {name}_apfc.h: written by apfc {_version()} (apfc codegen); do not edit, regenerate.",
         f" * Model: {model.name} ({model.source}), SHA-256 {_sha256(model.source)}.",
         f" * Controller: {ctrl.describe()}.",
+        *([f" * Gamma in effect: " + ", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items()) + "."]
+          if isinstance(ctrl, Adaptive) else []),
         " * Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
         " *",
         " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler).",
-        f" * xc: {', '.join(ctrl.state_names(model))}.",
-        f" * s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds).",
+        f" * q, qdot: joint coordinates {', '.join(model.coordinates)} ({_units(model)}) and their rates"
+        + (f"; operating range {list(model.q_ranges)}" if model.q_ranges else "") + ".",
+        f" * F, F_d: measured and desired force, one component per passive coordinate ({', '.join(model.endpoint)}).",
+        f" * xc: {', '.join(ctrl.state_names(model))}; start from zeros (theta_hat(0) = 0) unless you know better.",
+        " * h: the sample time in seconds (the input; not a model parameter of the same name).",
+        f" * s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds); "
+        + ("read by this law." if ctrl.name == "nonadaptive" or (ctrl.name == "adaptive" and model.known_switches)
+           else "not read by this law (pass zeros)."),
+        " * The step does not check its inputs: a NaN in, or q outside the range, gives a meaningless tau;",
+        " * check the inputs, and that tau is finite, in the loop. Return value: 0 (CasADi's convention).",
         " * No dynamic allocation: the work arrays below are static, sized by the macros.",
         " */",
         f"#ifndef {up}_APFC_H",
@@ -146,6 +161,7 @@ _MAIN = r"""/* NAME_main.c: an example fixed-rate loop around the control step (
  * writes tau to it; here the inputs stay at a fixed point, and the loop times the step.
  * Build: cc -O2 NAME_main.c NAME.c -lm -o NAME_loop;  run: ./NAME_loop [steps] [rate_hz]
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -154,6 +170,7 @@ _MAIN = r"""/* NAME_main.c: an example fixed-rate loop around the control step (
 int main(int argc, char** argv) {
     long steps = argc > 1 ? atol(argv[1]) : 1000000;
     double rate = argc > 2 ? atof(argv[2]) : 1000.0, h = 1.0 / rate;
+    if (steps < 1 || !(rate > 0)) { fprintf(stderr, "usage: %s [steps >= 1] [rate_hz > 0]\n", argv[0]); return 2; }
     static double q[UP_N_Q], qdot[UP_N_QDOT], F[UP_N_F], F_d[UP_N_F_D], s[UP_N_S + 1];
     static double xc[UP_N_XC + 1], xc_next[UP_N_XC + 1], tau[UP_N_TAU];
     for (int i = 0; i < UP_N_Q; i++) { q[i] = 0.1 * (i + 1); qdot[i] = 0.0; }

@@ -97,6 +97,8 @@ def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
     header = paths[2].read_text()
     sha = hashlib.sha256(Path(load("planar_two_link").source).read_bytes()).hexdigest()
     assert sha in header and "adaptive (4.2)-(4.3), K_i = 800" in header
+    assert "Gamma in effect: " in header and "joint coordinates q1, q2 (rad, rad)" in header
+    assert "not read by this law" in header and "does not check its inputs" in header
     assert "#define PLANAR_TWO_LINK_ADAPTIVE_STEP_SZ_W" in header
     exe = tmp_path / "loop"
     subprocess.run([CC, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True, capture_output=True)
@@ -105,12 +107,15 @@ def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
 
 
 def test_codegen_command_refuses_bad_input_in_one_line(tmp_path):
-    """`apfc codegen` with an option of another law, an unknown parameter or an unwritable
-    --out: exit 2 and one line."""
+    """`apfc codegen` with an option of another law, an unknown parameter, an unwritable or
+    empty --out, or an infinite gain (which reached the C code as inf): exit 2 and one
+    line."""
     base = [sys.executable, "-m", "apfc.cli", "codegen"]
     for args, message in ((["--controller", "nonadaptive", "--K-p", "3", "--out", tmp_path], "--K-p: applies to"),
                           (["--controller", "pi", "--set", "zz=1", "--out", tmp_path], "unknown parameter"),
-                          (["--controller", "pi", "--out", "/proc/apfc_nope"], "cannot write there")):
+                          (["--controller", "pi", "--out", "/proc/apfc_nope"], "cannot write there"),
+                          (["--controller", "adaptive", "--K-i", "inf", "--out", tmp_path], "positive and finite"),
+                          (["--controller", "pi", "--out", ""], "--out: empty path")):
         res = subprocess.run(base + [str(a) for a in args], capture_output=True, text=True, cwd=REPO)
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
 

@@ -127,3 +127,20 @@ def test_at_100_hz_the_papers_gains_diverge_at_once():
     with pytest.raises(SimulationError) as info:
         sim.run(40.0)
     assert info.value.t < 0.3 and abs(info.value.state["q"]) > 10.0
+
+
+def test_the_command_line_says_what_a_sampled_run_cannot_vouch_for(tmp_path):
+    """`apfc simulate --rate`: a rate at which forward Euler on int F~ is unstable
+    (h K_i > 2) and a torque saturated at most samples are said in one line each; --dt
+    beside --rate (ignored before) is refused, naming the flag."""
+    import sys
+
+    base = [sys.executable, "-m", "apfc.cli", "simulate", "--controller", "adaptive", "--duration", "1"]
+    res = subprocess.run(base + ["--rate", "3", "--out", str(tmp_path / "a.csv")], capture_output=True, text=True)
+    assert "h K_i = 267 > 2" in res.stderr, res.stderr
+    res = subprocess.run(base + ["--rate", "1000", "--tau-max", "5", "--out", str(tmp_path / "b.csv")],
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and "the torque was saturated (--tau-max) at" in res.stderr, res.stderr
+    res = subprocess.run(base + ["--rate", "1000", "--dt", "0.01", "--out", str(tmp_path / "c.csv")],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and res.stderr.startswith("apfc simulate: error: --dt: with a rate"), res.stderr

@@ -3,6 +3,8 @@ tau = J^T (K_p F~ + K_i int F~), the kinematics only)."""
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_transpose
@@ -34,8 +36,8 @@ class PI(Controller):
 def _positive(**kw) -> float:
     (name, value), = kw.items()
     value = float(value)
-    if not value > 0:
-        raise ValueError(f"{name} must be positive, got {value}")
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be positive and finite, got {value}")
     return value
 
 

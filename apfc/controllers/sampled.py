@@ -60,8 +60,8 @@ class Sampled(Controller):
             if not (math.isfinite(tau_max) and tau_max > 0):
                 raise ValueError(f"tau_max must be positive and finite, got {tau_max}")
         self.tau_max = tau_max
-        if int(seed) != seed:
-            raise ValueError(f"seed must be an integer, got {seed}")
+        if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed}")
         self.seed = int(seed)
 
     @property
