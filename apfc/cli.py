@@ -165,7 +165,7 @@ def _simulate(args) -> int:
               file=sys.stderr)
         return code
     if args.plot:
-        _plots(result, out)
+        _plots(result, out, _sampling(sim.controller))
     sat, samples = result.stats.get("saturated_samples", 0), result.stats.get("samples", 0)
     if sat:
         print(f"apfc simulate: note: the torque was saturated (--tau-max) at {sat} of {samples} samples "
@@ -179,10 +179,21 @@ def _simulate(args) -> int:
     return 0
 
 
-def _plots(result, csv: Path) -> None:
+def _sampling(ctrl) -> str:
+    """', 1000 Hz, noise F 0.01 N, |tau| <= 5' for a sampled law (figure titles), else ''."""
+    if not hasattr(ctrl, "rate"):
+        return ""
+    parts = [f"{ctrl.rate:g} Hz"]
+    parts += [f"noise F {ctrl.noise_F:g} N"] if ctrl.noise_F else []
+    parts += [f"noise q {ctrl.noise_q:g}"] if ctrl.noise_q else []
+    parts += [f"|tau| <= {ctrl.tau_max:g}"] if ctrl.tau_max else []
+    return ", " + ", ".join(parts)
+
+
+def _plots(result, csv: Path, sampling: str = "") -> None:
     from apfc import plot
 
-    name = f"{result.model}, {result.controller} control"
+    name = f"{result.model}, {result.controller} control{sampling}"
     figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
             "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
             "torque": plot.torque_figure(result, f"{name}: control input")}
