@@ -70,6 +70,30 @@ class _Declared:
         """Switches the controller does not measure: part of theta*."""
         return tuple(s.symbol for s in self.switches if not s.known)
 
+    def _check_symbols(self, allowed: dict, guard_coords: set, q_coords: set) -> None:
+        """Every field uses only its coordinates (``allowed``: field -> coordinates),
+        parameters and switches; guards only ``guard_coords`` and parameters; every
+        parameter has a default; x(q) only ``q_coords`` and known parameters."""
+        params, switch_syms = set(self.parameters), set(self.switch_symbols)
+        for fname, coords in allowed.items():
+            extra = getattr(self, fname).free_symbols - coords - params - switch_syms
+            if extra:
+                names = ", ".join(sorted(str(s) for s in extra))
+                raise ValueError(f"{self.name}: field {fname} uses undeclared symbol(s) {names}")
+        for s in self.switches:
+            extra = s.guard.free_symbols - guard_coords - params
+            if extra:
+                names = ", ".join(sorted(str(e) for e in extra))
+                raise ValueError(f"{self.name}: guard of {s.symbol} uses undeclared symbol(s) {names}")
+        missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
+        if missing:
+            raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
+        unknown_in_x = self.x_of_q.free_symbols - q_coords - set(self.known)
+        if unknown_in_x:
+            names = ", ".join(sorted(str(s) for s in unknown_in_x))
+            raise ValueError(f"{self.name}: field x_of_q: uses {names}, which the controller does not "
+                             "know; the adaptive law needs J = dx/dq")
+
 
 @dataclass(frozen=True)
 class Mechanism(_Declared):
@@ -137,30 +161,8 @@ class Mechanism(_Declared):
                                  "the results (t, tau, V, ...); choose another")
         if len(params) != len(self.parameters):
             raise ValueError(f"{self.name}: a parameter is declared twice")
-        allowed = {
-            "H": {q, qdot}, "C": {q, qdot}, "G": {q, qdot}, "x_of_q": {q},
-            "Hp_star": {x, xdot}, "Cp_star": {x, xdot}, "Gp_star": {x, xdot},
-        }
-        switch_syms = set(self.switch_symbols)
-        for fname, coords in allowed.items():
-            expr = getattr(self, fname)
-            extra = expr.free_symbols - coords - params - switch_syms
-            if extra:
-                names = ", ".join(sorted(str(s) for s in extra))
-                raise ValueError(f"{self.name}: field {fname} uses undeclared symbol(s) {names}")
-        for s in self.switches:
-            extra = s.guard.free_symbols - {x} - params
-            if extra:
-                names = ", ".join(sorted(str(e) for e in extra))
-                raise ValueError(f"{self.name}: guard of {s.symbol} uses undeclared symbol(s) {names}")
-        missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
-        if missing:
-            raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
-        unknown_in_x = self.x_of_q.free_symbols - {q} - set(self.known)
-        if unknown_in_x:
-            names = ", ".join(sorted(str(s) for s in unknown_in_x))
-            raise ValueError(f"{self.name}: field x_of_q: uses {names}, which the controller does not "
-                             "know; the adaptive law needs J = dx/dq")
+        self._check_symbols({"H": {q, qdot}, "C": {q, qdot}, "G": {q, qdot}, "x_of_q": {q},
+                             "Hp_star": {x, xdot}, "Cp_star": {x, xdot}, "Gp_star": {x, xdot}}, {x}, {q})
         if sp.diff(self.x_of_q, q) == 0:
             raise ValueError(f"{self.name}: field x_of_q: J = dx/dq is identically zero")
 
@@ -265,26 +267,6 @@ class MultiMechanism(_Declared):
             if got != shape:
                 raise ValueError(f"{self.name}: field {fname}: is {got[0]} x {got[1]}, expected "
                                  f"{shape[0]} x {shape[1]} for {n} joints")
-        params, switch_syms = set(self.parameters), set(self.switch_symbols)
         robot, passive = set(self.q) | set(self.qdot), set(self.x) | set(self.xdot)
-        allowed = {"H": robot, "C": robot, "G": robot, "x_of_q": set(self.q),
-                   "Hp_star": passive, "Cp_star": passive, "Gp_star": passive}
-        for fname, coords in allowed.items():
-            expr = getattr(self, fname)
-            extra = expr.free_symbols - coords - params - switch_syms
-            if extra:
-                names_ = ", ".join(sorted(str(s) for s in extra))
-                raise ValueError(f"{self.name}: field {fname} uses undeclared symbol(s) {names_}")
-        for s in self.switches:
-            extra = s.guard.free_symbols - set(self.x) - params
-            if extra:
-                names_ = ", ".join(sorted(str(e) for e in extra))
-                raise ValueError(f"{self.name}: guard of {s.symbol} uses undeclared symbol(s) {names_}")
-        missing = [str(p) for p in self.parameters if str(p) not in self.defaults]
-        if missing:
-            raise ValueError(f"{self.name}: no default value for {', '.join(missing)}")
-        unknown_in_x = self.x_of_q.free_symbols - set(self.q) - set(self.known)
-        if unknown_in_x:
-            names_ = ", ".join(sorted(str(s) for s in unknown_in_x))
-            raise ValueError(f"{self.name}: field x_of_q: uses {names_}, which the controller does not "
-                             "know; the adaptive law needs J = dx/dq")
+        self._check_symbols({"H": robot, "C": robot, "G": robot, "x_of_q": set(self.q),
+                             "Hp_star": passive, "Cp_star": passive, "Gp_star": passive}, set(self.x), set(self.q))

@@ -158,9 +158,10 @@ def render_into(w, d: MultiDerivation) -> None:
     F_names = [str(s) for s in mech.F]
     sx = lambda nm, *size: f"ca.SX.sym({nm!r}{''.join(f', {k}' for k in size)})"  # noqa: E731
 
+    from derive.codegen import _printable, _unpack  # the one-joint module's helpers
+
     def unpack(names, vector):
-        if names:
-            w(f"{', '.join(names)}{',' if len(names) == 1 else ''} = ca.vertsplit({vector})", 1)
+        _unpack(w, names, vector)
 
     def header(name, doc, inputs, unpacks):
         w(f"def {name}():")
@@ -249,7 +250,7 @@ def render_into(w, d: MultiDerivation) -> None:
         jacobians(used)
         w("regressor = ca.horzcat(" if d.Phi else f"regressor = ca.SX({n}, 0)", 1)
         for c, nm in zip(d.Phi, d.names):
-            w(f"ca.vertcat({', '.join(casadi_code(e) for e in c)}),  # {_comment(nm)}", 2)
+            w(f"ca.vertcat({', '.join(casadi_code(e) for e in c)}),  # {_printable(nm)}", 2)
         if d.Phi:
             w(")", 1)
         if name == "psi":
@@ -278,7 +279,3 @@ def render_into(w, d: MultiDerivation) -> None:
     w("jac = ca.jacobian(ca.vertcat(qdot, qddot), ca.vertcat(q, qdot))", 1)
     w("return ca.Function('plant_jacobian', [q, qdot, p, s, tau0, tau_F], [jac],", 1)
     w("['q', 'qdot', 'p', 's', 'tau0', 'tau_F'], ['jac'])", 3)
-
-
-def _comment(text: str) -> str:
-    return text if text.isprintable() else repr(text)
