@@ -97,7 +97,8 @@ def _scenario(args):
     flags = {"model": "--model", "controller": "--controller", "duration": "--duration", "dt": "--dt",
              "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
              "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0",
-             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": "--seed"}
+             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": "--seed",
+             "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping"}
     values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0")}
     if values["F_d"] is not None:
         values["F_d"] = _force(values["F_d"])
@@ -225,6 +226,14 @@ def _reproduce(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.sensor:
+        from apfc.compliance import convergence, print_convergence
+
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
+        print_convergence(convergence(runs=args.runs))
+        return 0
     if args.control_step:
         from apfc.step import benchmark, print_benchmark
 
@@ -357,6 +366,12 @@ def _main(argv=None) -> int:
                      help="with --rate: Gaussian noise on the measured q, rad or m (default 0)")
     sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU", help="with --rate: torque saturation")
     sim.add_argument("--seed", type=int, help="with --rate: seed of the noise, an integer >= 0 (default 0)")
+    sim.add_argument("--sensor-stiffness", dest="sensor_stiffness", type=float, metavar="K_S",
+                     help="a compliant force sensor between the end-effector and the mass, N/m (default: rigid); "
+                          "the mass's position becomes a state and the contact guards act on it")
+    sim.add_argument("--sensor-damping", dest="sensor_damping", type=float, metavar="B_S",
+                     help="with --sensor-stiffness: the sensor's damping, N s/m (default 0; an integral force "
+                          "law needs enough of it, see the README)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--plot", action="store_true",
@@ -371,6 +386,9 @@ def _main(argv=None) -> int:
     bench.add_argument("--quick", action="store_true", help="two tolerances per method only")
     bench.add_argument("--control-step", dest="control_step", action="store_true",
                        help="instead: ns per control step, compiled C against CasADi (needs no extra)")
+    bench.add_argument("--sensor", action="store_true",
+                       help="instead: a compliant sensor against the rigid model, error and time per run against "
+                            "k_s = 1e4 ... 1e7 N/m (needs no extra)")
     bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
     bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
                        help="with --control-step: the law (default adaptive)")

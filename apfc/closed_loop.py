@@ -5,10 +5,17 @@ first written with F as a free symbol, split as tau = tau0 + tau_F F (refused if
 not affine in F), and the generated ``plant`` solves robot and mass together for
 (q'', F). The result is an ODE in X = [q, q', controller states] with parameters
 P = [p, s, F_d]: no algebraic loop is left for the integrator.
+
+With a compliant sensor (:class:`Sensor`) there is no loop to solve: the sensor is a
+spring-damper between the end-effector x(q) and the mass at x_m, F = k_s (x(q) - x_m) +
+b_s (J q' - x_m'), the robot and the passive mechanism (in its own coordinates, guards on
+x_m) are integrated separately, and X = [q, q', x_m, x_m', controller states]. The rigid
+model is its limit as k_s grows.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -16,7 +23,26 @@ import casadi as ca
 from apfc.controllers.base import Controller, Signals
 from apfc.model import Model
 
-__all__ = ["ClosedLoop", "build"]
+__all__ = ["ClosedLoop", "Sensor", "build"]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A compliant force sensor: stiffness k_s (N/m, or N/rad for an angular passive
+    coordinate) and damping b_s (N s/m), the same on every force component."""
+
+    stiffness: float
+    damping: float = 0.0
+
+    def __post_init__(self):
+        for name, value, low in (("sensor stiffness", self.stiffness, 0.0), ("sensor damping", self.damping, None)):
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be a number, got {value!r}") from None
+            if not math.isfinite(v) or (v <= 0 if low is not None else v < 0):
+                raise ValueError(f"{name} must be {'positive' if low is not None else '>= 0'} and finite, got {v}")
+            object.__setattr__(self, "stiffness" if low is not None else "damping", v)
 
 
 @dataclass
@@ -36,27 +62,37 @@ class ClosedLoop:
     ode: ca.Function
     outputs: ca.Function
 
+    sensor: Sensor | None = None
+
     @property
     def nx(self) -> int:
         return self.X.numel()
 
+    @property
+    def plant_states(self) -> int:
+        """States before the controller's: q, q' (and x_m, x_m' with a compliant sensor)."""
+        return (4 if self.sensor else 2) * self.model.n
 
-def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
+
+def sensor_labels(model: Model) -> tuple[list[str], list[str]]:
+    """Names of the sensed mass's coordinates and rates: x_m, x_mdot (x1_m, x1_mdot, ...)."""
+    names = [f"{c}_m" for c in model.endpoint]
+    return names, [c + "dot" for c in names]
+
+
+def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
     is the constant parameter F_d, the last entries of P (which stay in P either way). For
     an n-joint model q, qdot, F and F_d are n-vectors; X = [q, qdot, controller states].
+    ``sensor``: a compliant :class:`Sensor` (default None: rigid).
     """
+    if sensor is not None:
+        return _compliant(model, controller, desired, sensor)
     n = model.n
-    q_names, qdot_names = model.state_labels()
-    names = q_names + qdot_names + controller.state_names(model)
-    t = ca.SX.sym("t")
-    X = ca.SX.sym("X", len(names))
-    p = ca.SX.sym("p", len(model.parameters))
-    s = ca.SX.sym("s", len(model.switches))
-    F_d_par = ca.SX.sym("F_d", n)
-    F_d = F_d_par if desired is None else ca.SX(desired(t))
+    names = sum(model.state_labels(), []) + controller.state_names(model)
+    t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     F = ca.SX.sym("F", n)
     q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
@@ -92,3 +128,52 @@ def build(model: Model, controller: Controller, desired=None) -> ClosedLoop:
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _, _ in sing],
                       t, X, P, s, rhs, ode, outputs)
+
+
+def _symbols(model: Model, names, desired):
+    """t, X (one entry per name), p, s, the parameter F_d and the desired force (F_d or desired(t))."""
+    t = ca.SX.sym("t")
+    X = ca.SX.sym("X", len(names))
+    F_d_par = ca.SX.sym("F_d", model.n)
+    F_d = F_d_par if desired is None else ca.SX(desired(t))
+    return t, X, ca.SX.sym("p", len(model.parameters)), ca.SX.sym("s", len(model.switches)), F_d_par, F_d
+
+
+def _compliant(model: Model, controller: Controller, desired, sensor: Sensor) -> ClosedLoop:
+    """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
+    n = model.n
+    names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
+    t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
+    q, qdot, x_m, xdot_m, xc = X[:n], X[n:2 * n], X[2 * n:3 * n], X[3 * n:4 * n], X[4 * n:]
+    x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
+    force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
+    sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s)
+    tau, xc_dot = controller.law(model, sig)
+    Hp, Cp, Gp, guard, guard_rate = model.passive(x_m, xdot_m, p, s)
+    robot = tau - C - G - ca.mtimes(J.T, force)
+    mass = force - Cp - Gp
+    qddot = robot / H if n == 1 else ca.solve(H, robot)
+    xddot_m = mass / Hp if n == 1 else ca.solve(Hp, mass)
+    rhs = ca.vertcat(qdot, qddot, xdot_m, xddot_m, xc_dot)
+    P = ca.vertcat(p, s, F_d_par)
+    V = controller.lyapunov(model, sig)
+
+    def det_ratio(M):
+        if n == 1:
+            return ca.fabs(M) / ca.fmax(ca.fabs(M), 1e-300)  # 1, or NaN/0 where M is 0 or NaN
+        scale = ca.norm_2(M[0, :])
+        for i in range(1, n):
+            scale = scale * ca.norm_2(M[i, :])
+        return ca.fabs(ca.det(M)) / scale
+
+    sing = [("the robot inertia H", det_ratio(H)), ("the passive inertia H_p* (a sensed mass needs one)", det_ratio(Hp))]
+    sing += [(d, ca.fabs(v) / sc) for d, v, sc in controller.singularities(model, sig)]
+    outs = {
+        "x": x_pos, "F": force, "F_d": F_d, "tau": tau, "V": ca.SX(float("nan")) if V is None else V,
+        "guard": guard, "guard_rate": guard_rate, "singularity": ca.vertcat(*[r for _, r in sing]),
+        "theta_star": model.theta(p, s), "rhs": rhs,
+    }
+    ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
+    outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
+    return ClosedLoop(model, controller, names, list(outs), [d for d, _ in sing],
+                      t, X, P, s, rhs, ode, outputs, sensor)

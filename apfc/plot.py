@@ -117,9 +117,13 @@ def motion_figure(r: Result, title: str) -> Figure:
     fig, axes = _figure(len(panels), height=2.6 if r.n == 1 else 2.0)
     for ax, (y, label) in zip(axes, panels):
         _contacts(ax, r, legend=ax is axes[0])
-        ax.plot(r.t, y, lw=1.0)
+        ax.plot(r.t, y, lw=1.0, label="end-effector x(q)" if r.x_m is not None and "passive" in label else None)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    if r.x_m is not None:  # a compliant sensor: the mass is where x_m is, not at x(q)
+        for i, ax in enumerate(axes[r.n:]):
+            ax.plot(r.t, r.component("x_m", i), lw=1.0, ls="--", label="mass x_m (guards act on it)")
+            ax.legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     if r.switch_names:
         axes[0].legend(loc="best", fontsize=8)

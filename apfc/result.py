@@ -58,6 +58,7 @@ class Result:
     joint: str | tuple = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic); per joint for n
     coordinates: tuple[str, ...] = ("q",)  # the joint coordinates' names
     endpoint: tuple[str, ...] = ("x",)     # the passive coordinates' names
+    x_m: np.ndarray | None = None  # the sensed mass's position (a compliant sensor's), else None
 
     @property
     def n(self) -> int:
@@ -103,6 +104,8 @@ class Result:
         cols.update(each("q", self.coordinates))
         cols.update(each("qdot", [c + "dot" for c in self.coordinates]))
         cols.update(each("x", self.endpoint))
+        if self.x_m is not None:
+            cols.update(each("x_m", [f"{c}_m" for c in self.endpoint]))
         for base in ("F", "F_d", "int_F_err"):
             cols.update(each(base, num(base)))
         for i, name in enumerate(self.switch_names):

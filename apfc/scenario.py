@@ -43,6 +43,8 @@ KEYS = {
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
     "tau_max": (float, "with rate: saturation of every torque component (default none)"),
     "seed": (float, "with rate: seed of the noise (default 0)"),
+    "sensor_stiffness": (float, "a compliant force sensor of this stiffness, N/m (default: rigid)"),
+    "sensor_damping": (float, "with sensor_stiffness: the sensor's damping, N s/m (default 0)"),
     "set": (dict, "parameter values by name, overriding the model's defaults"),
     "gamma": (dict, "adaptation gains by parameter group (any spelling of its expression)"),
     "theta0": (dict, "initial estimates by parameter group (default 0)"),
@@ -217,6 +219,19 @@ class Scenario:
             except ValueError as err:
                 key = next((k for k in ("rate", *SAMPLING) if str(err).startswith(k)), "rate")
                 raise ScenarioError(f"{self.where(key)}: {err}") from None
+        if "sensor_damping" in self.settings and "sensor_stiffness" not in self.settings:
+            raise ScenarioError(f"{self.where('sensor_damping')}: applies to a compliant sensor only; "
+                                "give a sensor stiffness too")
+        if "sensor_stiffness" in self.settings:
+            from apfc.closed_loop import Sensor
+
+            try:
+                kw_sensor = Sensor(self.settings["sensor_stiffness"], self.settings.get("sensor_damping", 0.0))
+            except ValueError as err:
+                key = "sensor_damping" if "damping" in str(err) else "sensor_stiffness"
+                raise ScenarioError(f"{self.where(key)}: {err}") from None
+        else:
+            kw_sensor = None
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
                    "params": params}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit")}
@@ -226,7 +241,7 @@ class Scenario:
         except ValueError as err:
             raise ScenarioError(f"{self.where('set')}: {err}") from None
         try:
-            sim = Simulator(model, ctrl, nominal=nominal, **kw)
+            sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, **kw)
         except ValueError as err:
             key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
                        "controller")
@@ -263,6 +278,8 @@ class Scenario:
             if ctrl.tau_max is not None:
                 out["tau_max"] = ctrl.tau_max
             ctrl = ctrl.inner
+        if sim.sensor is not None:
+            out.update(sensor_stiffness=sim.sensor.stiffness, sensor_damping=sim.sensor.damping)
         if ctrl.name == "pi":
             out["K_p"] = ctrl.K_p
         out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))

@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from apfc import expr, gains, jit
-from apfc.closed_loop import build
+from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
 from apfc.model import Model, load
@@ -132,13 +132,21 @@ class Simulator:
         The scenario (``duration``, ``q0``, ``qdot0``, ``params``) of the nominal run from
         which ``apfc.gains`` sets the adaptation gains no one gave (default: 40 s from rest
         at q = 0, default parameters). The gains it set are ``default_gains``.
+    sensor : Sensor or (stiffness, damping), optional
+        A compliant force sensor between the end-effector and the mass (``apfc.closed_loop.
+        Sensor``): the mass's position x_m and rate become states, the contact guards act
+        on x_m, and each run starts with the sensor relaxed (x_m = x(q0), x_m' = J q0').
+        Default None: the paper's rigid attachment.
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
-                 max_seconds: float | None = None):
+                 max_seconds: float | None = None, sensor: Sensor | tuple | None = None):
+        if sensor is not None and not isinstance(sensor, Sensor):
+            sensor = Sensor(*sensor) if isinstance(sensor, (tuple, list)) else Sensor(sensor)
+        self.sensor = sensor
         self.rtol, self.atol = _in_range("rtol", rtol, RTOL_RANGE), _in_range("atol", atol, ATOL_RANGE)
         if int(max_events) != max_events or max_events < 1:
             raise ValueError(f"max_events must be a positive integer, got {max_events}")
@@ -164,7 +172,8 @@ class Simulator:
         if desired is not None:  # F_d(t) at given times, to refuse a non-finite one up front
             t_sym = ca.SX.sym("t")
             self._F_d_of_t = ca.Function("F_d_of_t", [t_sym], [desired(t_sym)])
-        self.loop = lp = build(self.model, self.controller, desired)
+        self.loop = lp = build(self.model, self.controller, desired, sensor)
+        self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
         self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
         out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
@@ -311,7 +320,16 @@ class Simulator:
         what = "; ".join(f"{self.loop.singularity_names[i]}, |value|/scale = {ratio[i]:.3g}" for i in near)
         raise SimulationError(
             f"CVODES failed at t={t + lo:.9g} s ({flag}); state {self._state_text(X_lo)}; "
-            f"nearest singularit{'ies' if len(near) > 1 else 'y'}: {what}", t + lo, self._state(X_lo))
+            f"nearest singularit{'ies' if len(near) > 1 else 'y'}: {what}{self._sensor_hint()}", t + lo,
+            self._state(X_lo))
+
+    def _sensor_hint(self) -> str:
+        """With a compliant sensor, the likeliest cause of a blow-up (README, "A compliant sensor")."""
+        if self.sensor is None:
+            return ""
+        return (f"; with a compliant sensor (k_s = {self.sensor.stiffness:g}, b_s = {self.sensor.damping:g}) an "
+                "integral force law is unstable unless b_s > K_i H / J^2 in the stiff limit: give more "
+                "--sensor-damping or a lower --K-i")
 
     def _components(self, name, value) -> np.ndarray:
         """``value`` as n finite numbers: a number (one joint; for n joints, all alike) or n."""
@@ -369,7 +387,8 @@ class Simulator:
                 raise ValueError(f"{label} = {value:g} is outside the operating range of {self.model.name}, "
                                  f"{field} = [{rng[0]:g}, {rng[1]:g}] (its file's kinematics.{field})")
         p = self.model.params(params)
-        X = np.concatenate([q0, qdot0, self.controller.initial_state(self.model, int_F_err0)])
+        X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),
+                            self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
         self._retried = None  # the time of the last unconfirmed freeze integrated again
         self._mode.reset_totals()
@@ -451,7 +470,7 @@ class Simulator:
         M.args[0][0, 0], M.args[1][:, 0], M.args[2][:, 0] = t, X, P
         M()
         F, F_d = M.res[0][:, 0].copy(), M.res[1][:, 0].copy()
-        q, qdot, xc = X[:n].copy(), X[n:2 * n], X[3 * n:]
+        q, qdot, xc = X[:n].copy(), X[n:2 * n], X[self._np + n:]
         if ctrl.noise_q:
             q = q + noise.normal(0.0, ctrl.noise_q, n)
         if ctrl.noise_F:
@@ -468,11 +487,18 @@ class Simulator:
             tau = clipped
         self.stats["samples"] = self.stats.get("samples", 0) + 1
         out = X.copy()
-        out[2 * n:3 * n], out[3 * n:] = tau, xc_next
+        out[self._np:self._np + n], out[self._np + n:] = tau, xc_next
         if not np.all(np.isfinite(out)):
             raise SimulationError(f"the control step gave a non-finite torque or state at t={t:.6g} s; "
                                   f"state {self._state_text(X)}", t, self._state(X))
         return out
+
+    def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
+        """x_m = x(q0), x_m' = J q0': a compliant sensor starts relaxed (none: empty)."""
+        if self.sensor is None:
+            return np.zeros(0)
+        out = self.model.joint_space(q0, qdot0, p, np.zeros(len(self.model.switches)))
+        return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])
 
     def _stopped(self, t, X, n_events) -> SimulationStopped:
         """The exception of a stopped run, with its one-line message."""
@@ -569,7 +595,7 @@ class Simulator:
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
         m, k = self.model, self.model.n
         vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731
-        ctrl = X[:, 2 * k + self.controller.held_states(m):]
+        ctrl = X[:, self._np + self.controller.held_states(m):]
         return Result(
             model=m.name, controller=self.controller.name, t=t, q=vec(X[:, :k].T), qdot=vec(X[:, k:2 * k].T),
             x=vec(o["x"]), F=vec(o["F"]), F_d=vec(o["F_d"]), int_F_err=vec(ctrl[:, :k].T),
@@ -578,7 +604,8 @@ class Simulator:
             theta_hat=ctrl[:, k:] if ctrl.shape[1] > k else None, theta_star=o["theta_star"].T,
             theta_names=m.theta_names, theta_ids=m.theta_ids,
             events=events, stats=stats, status=status, message=message, joint=m.joint,
-            coordinates=m.coordinates, endpoint=m.endpoint)
+            coordinates=m.coordinates, endpoint=m.endpoint,
+            x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,

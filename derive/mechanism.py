@@ -33,7 +33,7 @@ J_SYM, JDOT_SYM = sp.Symbol("J", real=True), sp.Symbol("Jdot", real=True)
 RESERVED = frozenset({
     "q", "qdot", "F", "x", "xdot", "p", "s", "known", "ca", "tau0", "tau_F", "J", "Jdot",
     "H", "C", "G", "Hp", "Cp", "Gp", "qddot", "den", "den_scale", "regressor", "psi",
-    "theta", "guard", "guard_rate",
+    "theta", "guard", "guard_rate", "Hp_star", "Cp_star", "Gp_star",
 })
 
 

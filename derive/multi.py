@@ -271,6 +271,20 @@ def render_into(w, d: MultiDerivation) -> None:
     w(f"guard_rate = {_vector_code(rates) if rates else 'ca.SX(0, 1)'}", 1)
     footer("guards", q_in + [p_in], ["guard", "guard_rate"])
 
+    from derive.codegen import PASSIVE_DOC
+
+    x_in = [("x", sx("x", n)), ("xdot", sx("xdot", n))]
+    header("passive", PASSIVE_DOC, x_in + [p_in, s_in],
+           [([str(v) for v in mech.x], "x"), ([str(v) for v in mech.xdot], "xdot"), (params, "p"), (switches, "s")])
+    x_guards = [s.guard for s in mech.switches]
+    x_rates = [sum(sp.diff(g, xi) * xdi for xi, xdi in zip(mech.x, mech.xdot)) for g in x_guards]
+    for nm, code in (("Hp_star", _matrix_code(mech.Hp_star)), ("Cp_star", _vector_code(mech.Cp_star)),
+                     ("Gp_star", _vector_code(mech.Gp_star)),
+                     ("guard", _vector_code(x_guards) if x_guards else "ca.SX(0, 1)"),
+                     ("guard_rate", _vector_code(x_rates) if x_rates else "ca.SX(0, 1)")):
+        w(f"{nm} = {code}", 1)
+    footer("passive", x_in + [p_in, s_in], ["Hp_star", "Cp_star", "Gp_star", "guard", "guard_rate"])
+
     w("def plant_jacobian():")
     w('"""d(qdot, qddot)/d(q, qdot) of the plant for a given torque law (CasADi AD)."""', 1)
     w("f = plant()", 1)

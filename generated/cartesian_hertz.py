@@ -2,7 +2,7 @@
 # source sha256: f07e0c3e8b02bc5a1cf608e8815df96d258ed1a4697567a843a795bf8bdd9b9d
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: ea29e91e392478208a23302c445030bb38d65c9c41dc59a9254e39c5d6e0f527
+# body sha256: d2d6c606f2f33e7215e1cd34cbe4e2f197e5dffd5890fb2358c69a3b4f35d15e
 """Generated model cartesian_hertz (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -273,6 +273,39 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x', 2)
+    xdot = ca.SX.sym('xdot', 2)
+    p = ca.SX.sym('p', 12)
+    s = ca.SX.sym('s', 1)
+    x1, x2 = ca.vertsplit(x)
+    x1dot, x2dot = ca.vertsplit(xdot)
+    g, h, M1, M2, b1, b2, m, k_h, b_h, k_c, c, b_t = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = ca.vertcat(
+        ca.horzcat(m, 0),
+        ca.horzcat(0, m),
+    )
+    Cp_star = ca.vertcat(
+        b_t*delta*x1dot,
+        b_h*delta*x2dot*ca.fmax(0, h - x2)**(3/2),
+    )
+    Gp_star = ca.vertcat(
+        k_c*(-c + x1),
+        -delta*k_h*ca.fmax(0, h - x2)**(3/2) + g*m,
+    )
+    guard = ca.vertcat(
+        h - x2,
+    )
+    guard_rate = ca.vertcat(
+        -x2dot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

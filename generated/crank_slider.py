@@ -2,7 +2,7 @@
 # source sha256: 30c0540cbdc63c64241efcaebbfd5c3cc54929ed51612afe72ffa8e99c204644
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 8ddfca21f31d042e5801eb4fc3c61344c2fa2f81eba3bf61478ecb75e10dab99
+# body sha256: d6fc505745299324423aa50b71097a9b858e20235f4e4f75c2960493c6650e5c
 """Generated model crank_slider (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
@@ -195,6 +195,28 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x')
+    xdot = ca.SX.sym('xdot')
+    p = ca.SX.sym('p', 9)
+    s = ca.SX.sym('s', 1)
+    a, l, I, M, b_r, m, k, b, L = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = m
+    Cp_star = b*delta*xdot
+    Gp_star = delta*k*(-L + x)
+    guard = ca.vertcat(
+        -L + x,
+    )
+    guard_rate = ca.vertcat(
+        xdot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

@@ -2,7 +2,7 @@
 # source sha256: 4c8eb69609e505802eb307573029893580351db6b9a4491655f464fef5e9f392
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 56d5f0f61cde7dfeedc6efdb9fdf73a16fc8002bfe42c8414479bb344c0602fc
+# body sha256: bc2d4a4200aa0039d15a414be22e3255a8d51edeac21ab855936883fc112d104
 """Generated model cubic_spring (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
@@ -190,6 +190,28 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x')
+    xdot = ca.SX.sym('xdot')
+    p = ca.SX.sym('p', 9)
+    s = ca.SX.sym('s', 1)
+    r, g, d, m_r, m, b, k_1, k_3, h = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = m
+    Cp_star = b*delta*xdot
+    Gp_star = -delta*(k_1*(-h - x) + k_3*(-h - x)**3) + g*m
+    guard = ca.vertcat(
+        -h - x,
+    )
+    guard_rate = ca.vertcat(
+        -xdot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

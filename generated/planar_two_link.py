@@ -2,7 +2,7 @@
 # source sha256: 2f4c8d413ae1ba99c5d13c4f798561b3f1899d6d5fd9fe29f4f7975bfbb0cab0
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 91db08e8203612305dd2efbd96738c81bb0ac6bd3a53c814e1d2afe1bb092c30
+# body sha256: 5e9fc0a82d2056c561a626141e05ea91b0083aa1ce42f6779ed5cfed2906600a
 """Generated model planar_two_link (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -373,6 +373,39 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x', 2)
+    xdot = ca.SX.sym('xdot', 2)
+    p = ca.SX.sym('p', 18)
+    s = ca.SX.sym('s', 1)
+    x1, x2 = ca.vertsplit(x)
+    x1dot, x2dot = ca.vertsplit(xdot)
+    l1, l2, g, m1, m2, I1, I2, c1, c2, b1, b2, m, k_w, b_w, x_w, k_s, b_s, y_0 = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = ca.vertcat(
+        ca.horzcat(m, 0),
+        ca.horzcat(0, m),
+    )
+    Cp_star = ca.vertcat(
+        b_w*delta*x1dot,
+        b_s*x2dot,
+    )
+    Gp_star = ca.vertcat(
+        delta*k_w*(x1 - x_w),
+        g*m + k_s*(x2 - y_0),
+    )
+    guard = ca.vertcat(
+        x1 - x_w,
+    )
+    guard_rate = ca.vertcat(
+        x1dot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

@@ -2,7 +2,7 @@
 # source sha256: 94caf2c09f62529e3fb4f61d7c58988aaceb6afe9b00066ee1a9541e6e032b66
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 395de09e91906322cbc20caf2ead16372e99f533053d579fd26a353e413c022c
+# body sha256: d0d61f7f312fddc9575117ebef44945c0635c040f4431ea6f78393959541e2b3
 """Generated model prismatic_hunt_crossley (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
@@ -167,6 +167,28 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x')
+    xdot = ca.SX.sym('xdot')
+    p = ca.SX.sym('p', 8)
+    s = ca.SX.sym('s', 1)
+    a, n, L, M, b_r, m, k, b = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = m
+    Cp_star = b*delta*xdot*ca.fmax(0, -L + x)**n
+    Gp_star = delta*k*ca.fmax(0, -L + x)**n
+    guard = ca.vertcat(
+        -L + x,
+    )
+    guard_rate = ca.vertcat(
+        xdot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

@@ -2,7 +2,7 @@
 # source sha256: 71fc72ceea9bc41d2c6962318df616644adf8d86390d432e99632d9440eb94c4
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: ba30f748f0d291dc9b812c3aa55a387b4da3d254a76e5bf38507d3f096d8cc43
+# body sha256: 29d684fcdb18df182b70af0d559da89db6abbe16b915154fa7976bc4bf81ef8b
 """Generated model single_link (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
@@ -180,6 +180,28 @@ def guards():
     )
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x')
+    xdot = ca.SX.sym('xdot')
+    p = ca.SX.sym('p', 9)
+    s = ca.SX.sym('s', 1)
+    r, g, d, m_r, m, b, k, L_m, L_r = ca.vertsplit(p)
+    delta, = ca.vertsplit(s)
+    Hp_star = m
+    Cp_star = b*delta*xdot
+    Gp_star = delta*k*(L_m - L_r + x)
+    guard = ca.vertcat(
+        L_m - L_r + x,
+    )
+    guard_rate = ca.vertcat(
+        xdot,
+    )
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():

@@ -2,7 +2,7 @@
 # source sha256: e20d394c3836943a07169198868d2d35aa508551fdf444dd6a3241856a354d20
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 4f74a475c0ebd040eba5a0eed86828defe7e0fb4e945d428194f58ed69f07e94
+# body sha256: 0131e15b598572769aba3616724652b29318b1f2ef8303074ba4bc841f01971c
 """Generated model slotted_lever (its description: DESCRIPTION).
 
 Builders of CasADi functions for this mechanism. Inputs: q, qdot (joint angle/rate),
@@ -165,6 +165,23 @@ def guards():
     guard_rate = ca.SX(0, 1)
     return ca.Function('guards', [q, qdot, p], [guard, guard_rate],
             ['q', 'qdot', 'p'], ['guard', 'guard_rate'])
+
+
+def passive():
+    """The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*
+    = F; its contact guards and their rates."""
+    x = ca.SX.sym('x')
+    xdot = ca.SX.sym('xdot')
+    p = ca.SX.sym('p', 9)
+    s = ca.SX.sym('s', 0)
+    r, D, eps, d, b_v, f_c, I_p, b_p, k_p = ca.vertsplit(p)
+    Hp_star = I_p
+    Cp_star = b_p*xdot
+    Gp_star = k_p*x
+    guard = ca.SX(0, 1)
+    guard_rate = ca.SX(0, 1)
+    return ca.Function('passive', [x, xdot, p, s], [Hp_star, Cp_star, Gp_star, guard, guard_rate],
+            ['x', 'xdot', 'p', 's'], ['Hp_star', 'Cp_star', 'Gp_star', 'guard', 'guard_rate'])
 
 
 def plant_jacobian():
