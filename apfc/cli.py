@@ -66,6 +66,33 @@ def _pairs(flag, items):
     return out
 
 
+def _bounds(flag, items):
+    """GROUP=LO:HI strings as {group: (lo, hi)}; an empty side is unbounded (GROUP=0: is >= 0)."""
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        lo, colon, hi = value.partition(":")
+        try:
+            if not sep or not colon or not name.strip():
+                raise ValueError
+            out[name.strip()] = (float(lo) if lo.strip() else -math.inf, float(hi) if hi.strip() else math.inf)
+        except ValueError:
+            raise ValueError(f"{flag}: expected GROUP=LO:HI (a side may be empty), got {item!r}") from None
+    return out
+
+
+def _robust_flags(parser) -> None:
+    """--sigma, --dead-zone and --bound (robust adaptation), for simulate and codegen."""
+    parser.add_argument("--sigma", type=float, metavar="SIGMA",
+                        help="adaptive law: sigma-modification, a leak of the estimates towards theta0 at this "
+                             "rate, 1/s (default 0: none)")
+    parser.add_argument("--bound", action="append", metavar="GROUP=LO:HI",
+                        help="adaptive law: project the estimate of a group onto [LO, HI] (repeatable; a side may "
+                             "be empty: GROUP=0: keeps it >= 0)")
+    parser.add_argument("--dead-zone", dest="dead_zone", type=float, metavar="N",
+                        help="adaptive law: no adaptation while |K_i int F~| <= N, full beyond 2 N (default 0: none)")
+
+
 def _numbers(flag):
     """argparse type: a number, or comma-separated numbers (one per joint)."""
     def parse(text):
@@ -98,8 +125,10 @@ def _scenario(args):
              "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
              "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0",
              "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": "--seed",
-             "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping"}
-    values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0")}
+             "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping",
+             "sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound"}
+    values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0", "bounds")}
+    values["bounds"] = {k: list(v) for k, v in _bounds("--bound", args.bound).items()} or None
     if values["F_d"] is not None:
         values["F_d"] = _force(values["F_d"])
     values["jit"] = True if args.jit else None
@@ -241,7 +270,16 @@ def _bench(args) -> int:
             print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
             return 2
         try:
-            print_benchmark(benchmark(args.model, args.controller, repeats=max(1, args.runs)))
+            robust = {"sigma": args.sigma, "dead_zone": args.dead_zone, "bounds": _bounds("--bound", args.bound) or None}
+            robust = {k: v for k, v in robust.items() if v is not None}
+            controller = args.controller
+            if robust:
+                from apfc.controllers import make
+
+                if controller != "adaptive":
+                    raise ValueError("--sigma, --bound, --dead-zone: apply to the adaptive law only")
+                controller = make("adaptive", **robust)
+            print_benchmark(benchmark(args.model, controller, repeats=max(1, args.runs)))
         except ValueError as err:
             print(f"apfc bench: error: {err}", file=sys.stderr)
             return 2
@@ -348,6 +386,7 @@ def _main(argv=None) -> int:
                           "groups without one get apfc.gains' default)")
     sim.add_argument("--theta0", action="append", metavar="GROUP=VALUE",
                      help="initial estimate of a parameter group (repeatable; default 0)")
+    _robust_flags(sim)
     sim.add_argument("--dt", type=float, help="output interval, s (default 0.01)")
     sim.add_argument("--rtol", type=float, help="CVODES relative tolerance (default 1e-10)")
     sim.add_argument("--atol", type=float, help="CVODES absolute tolerance (default 1e-11)")
@@ -392,6 +431,7 @@ def _main(argv=None) -> int:
     bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
     bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
                        help="with --control-step: the law (default adaptive)")
+    _robust_flags(bench)
     cg = sub.add_parser("codegen", help="write one control step of a law as self-contained C (for a fixed-rate loop)")
     cg.add_argument("--model", default="single_link", help="built-in name or path of a generated .py (default single_link)")
     cg.add_argument("--controller", required=True, choices=["pi", "nonadaptive", "adaptive"])
@@ -400,6 +440,7 @@ def _main(argv=None) -> int:
     cg.add_argument("--K-i", dest="K_i", type=_numbers("--K-i"), metavar="K_I", help="integral force gain")
     cg.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain")
     cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
+    _robust_flags(cg)
     args = ap.parse_args(argv)
     return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench, "codegen": _codegen}[args.command](args)
 
@@ -417,6 +458,12 @@ def _codegen(args) -> int:
             if args.controller != "adaptive":
                 raise ValueError("--gamma: applies to the adaptive law only")
             options["gamma"] = gamma
+        robust = {"sigma": args.sigma, "dead_zone": args.dead_zone, "bounds": _bounds("--bound", args.bound) or None}
+        robust = {k: v for k, v in robust.items() if v is not None}
+        if robust and args.controller != "adaptive":
+            flag = {"sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound"}[next(iter(robust))]
+            raise ValueError(f"{flag}: applies to the adaptive law only")
+        options.update(robust)
         if "K_p" in options and args.controller != "pi":
             raise ValueError("--K-p: applies to the PI law only")
         params = _pairs("--set", args.set)

@@ -48,11 +48,15 @@ KEYS = {
     "set": (dict, "parameter values by name, overriding the model's defaults"),
     "gamma": (dict, "adaptation gains by parameter group (any spelling of its expression)"),
     "theta0": (dict, "initial estimates by parameter group (default 0)"),
+    "sigma": (float, "adaptive law: sigma-modification rate, 1/s (default 0: none)"),
+    "dead_zone": (float, "adaptive law: dead zone of the update on |K_i int F~|, N (default 0: none)"),
+    "bounds": ("bounds", "adaptive law: [lo, hi] per parameter group, the estimate projected onto it"),
 }
 DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10, "atol": 1e-11,
             "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False}
 SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
-CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",)}
+CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",), "sigma": ("adaptive",),
+                   "dead_zone": ("adaptive",), "bounds": ("adaptive",)}
 RECORD = "record"  # the table of a run's record that is not a setting
 
 
@@ -115,6 +119,9 @@ class Scenario:
                 hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
                 raise ScenarioError(f"{where(key)}: unknown setting{hint}")
             kind = KEYS[key][0]
+            if kind == "bounds":
+                self._set_bounds(value, where)
+                continue
             if kind is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
             if isinstance(kind, tuple) and isinstance(value, int) and not isinstance(value, bool):
@@ -138,6 +145,22 @@ class Scenario:
                 value = merged
             self.settings[key] = value
             self.origin[key] = where(key)
+
+    def _set_bounds(self, value, where) -> None:
+        """bounds: {group: [lo, hi]}, merged into any given before; +-inf for an open side."""
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{where('bounds')}: expected a table of [lo, hi] by parameter group, "
+                                f"got {type(value).__name__} {value!r}")
+        merged = dict(self.settings.get("bounds", {}))
+        for name, pair in value.items():
+            ok = (isinstance(pair, (list, tuple)) and len(pair) == 2
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair))
+            if not ok:
+                raise ScenarioError(f"{where('bounds')}: {name}: expected [lo, hi], got {pair!r}")
+            merged[name] = [float(pair[0]), float(pair[1])]
+            self.origin["bounds", name] = where("bounds")
+        self.settings["bounds"] = merged
+        self.origin["bounds"] = where("bounds")
 
     def get(self, key):
         return self.settings.get(key, DEFAULTS.get(key))
@@ -196,13 +219,16 @@ class Scenario:
         for key in ("K_i", "K_p"):
             if key in self.settings:
                 options[key] = self.settings[key]
-        for key in ("gamma", "theta0"):
+        for key in ("gamma", "theta0", "bounds"):
             if key in self.settings:
                 options[key] = {self._group(model, key, n): v for n, v in self.settings[key].items()}
+        for key in ("sigma", "dead_zone"):
+            if key in self.settings:
+                options[key] = self.settings[key]
         try:
             ctrl = make(controller, **options)
         except ValueError as err:
-            key = next((k for k in ("K_i", "K_p", "gamma") if k in str(err)), "controller")
+            key = next((k for k in ("K_i", "K_p", "gamma", "sigma", "dead_zone", "bounds") if k in str(err)), "controller")
             raise ScenarioError(f"{self.where(key)}: {err}") from None
         sampling = [k for k in SAMPLING if k in self.settings]
         if sampling and "rate" not in self.settings:
@@ -287,6 +313,12 @@ class Scenario:
             out["gamma"] = ctrl.gains(model)
             x0 = ctrl.initial_state(model)[model.n:]
             out["theta0"] = dict(zip(model.theta_names, map(float, x0)))
+            if ctrl.sigma:
+                out["sigma"] = ctrl.sigma
+            if ctrl.dead_zone:
+                out["dead_zone"] = ctrl.dead_zone
+            if ctrl.bounds:
+                out["bounds"] = {k: list(v) for k, v in ctrl.bounds.items()}
         return out
 
     def record_of(self, sim, result) -> dict:

@@ -25,6 +25,7 @@ Simulator (for sweeps: build once, call ``run`` many times).
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 import sys
@@ -238,7 +239,9 @@ class Simulator:
         missing = ctrl.missing_gains(self.model)
         rule = gains.default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)
         self.default_gains = {n: rule[n] for n in missing}
-        return Adaptive(K_i=ctrl.K_i, gamma={**ctrl.gains(self.model), **self.default_gains}, theta0=ctrl.theta0)
+        out = copy.copy(ctrl)  # every other option (theta0, robust modifications) kept
+        out.gamma = {**ctrl.gains(self.model), **self.default_gains}
+        return out
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""

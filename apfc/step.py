@@ -10,7 +10,8 @@ law), h the sample time, s the contact switches (read by the non-adaptive law, w
 uses theta* of the current mode, and, when the model declares them known, by the
 adaptive law; otherwise ignored). tau is the continuous law evaluated at the sample;
 the states advance by one forward-Euler step of their continuous law (the discrete
-update the C code uses). The model's parameters and the law's gains are constants of
+update the C code uses; an adaptive law with projection then clips its estimates to
+their bounds). The model's parameters and the law's gains are constants of
 the step, fixed when it is built.
 
 ``generate`` writes the step as self-contained C (CasADi's code generator: no dynamic
@@ -64,7 +65,8 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
     sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=F, F_d=F_d, xc=xc, p=p, s=s)
     tau, xc_dot = ctrl.law(model, sig)
     name = name or f"{model.name}_{ctrl.name}_step"
-    f = ca.Function(name, [q, qdot, F, F_d, xc, h, s], [tau, xc + h * xc_dot], list(INPUTS), list(OUTPUTS))
+    f = ca.Function(name, [q, qdot, F, F_d, xc, h, s], [tau, ctrl.advance(model, xc, xc_dot, h)],
+                    list(INPUTS), list(OUTPUTS))
     if f.has_free():
         raise ValueError(f"controller {ctrl.name!r} reads a signal the control step has not: {f.get_free()}")
     f.controller = ctrl  # for the header: gains in effect
@@ -112,7 +114,8 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
           if isinstance(ctrl, Adaptive) else []),
         " * Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
         " *",
-        " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler).",
+        " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
+        + ("; then the bounded estimates are clipped to their bounds." if getattr(ctrl, "bounds", None) else "."),
         f" * q, qdot: joint coordinates {', '.join(model.coordinates)} ({_units(model)}) and their rates"
         + (f"; operating range {list(model.q_ranges)}" if model.q_ranges else "") + ".",
         f" * F, F_d: measured and desired force, one component per passive coordinate ({', '.join(model.endpoint)}).",

@@ -14,12 +14,14 @@ import pytest
 
 from apfc import Simulator, load
 from apfc.closed_loop import build
+from apfc.controllers import Adaptive
 from apfc.step import control_step, generate
 
 REPO = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+ROBUST = Adaptive(sigma=0.5, bounds={"d/m": (0.5, 3.0), "m_r": (-0.2, None)}, dead_zone=0.3)
 CASES = [("single_link", "adaptive"), ("single_link", "pi"), ("planar_two_link", "adaptive"),
-         ("cartesian_hertz", "nonadaptive")]
+         ("cartesian_hertz", "nonadaptive"), pytest.param("single_link", ROBUST, id="single_link-robust")]
 
 
 def _random_inputs(model, f, rng):
@@ -34,7 +36,8 @@ def _random_inputs(model, f, rng):
 def test_step_is_the_continuous_law_at_the_sample(name, controller):
     """At random states the step's tau is the simulated closed loop's torque (given the
     force the plant produces there) and xc_next = xc + h xc' with the closed loop's own
-    xc': the C code runs the same law the simulations check."""
+    xc' (for projection, clipped to the bounds): the C code runs the same law the
+    simulations check, robust modifications included."""
     sim = Simulator(name, controller)
     model, ctrl = sim.model, sim.controller
     f = control_step(model, ctrl)
@@ -42,6 +45,7 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
     names = lp.output_names
     rng = np.random.default_rng(5)
     p = model.params()
+    clipped = 0
     for _ in range(30):
         q, qd, _, F_d, xc, h, s = _random_inputs(model, f, rng)
         X = np.concatenate([q, qd, xc])
@@ -49,7 +53,13 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
         F, tau, rhs = (np.array(out[names.index(k)]).ravel() for k in ("F", "tau", "rhs"))
         tau_step, xc_next = (np.array(v).ravel() for v in f(q, qd, F, F_d, xc, h, s))
         assert np.allclose(tau_step, tau, rtol=1e-12, atol=1e-12 * max(1.0, np.max(np.abs(tau))))
-        assert np.allclose(xc_next, xc + h * rhs[2 * model.n:], rtol=1e-12, atol=1e-14)
+        want = xc + h * rhs[2 * model.n:]
+        if getattr(ctrl, "bounds", None):  # projection: the estimates clipped to their bounds
+            lo, hi = ctrl.bound_vectors(model)
+            want[model.n:] = np.clip(want[model.n:], lo, hi)
+            clipped += int(np.any((xc[model.n:] + h * rhs[3 * model.n:] < lo) | (xc[model.n:] + h * rhs[3 * model.n:] > hi)))
+        assert np.allclose(xc_next, want, rtol=1e-12, atol=1e-14)
+    assert clipped > 5 or not getattr(ctrl, "bounds", None)  # the clip was exercised
 
 
 def _compile(tmp_path, name, controller):

@@ -9,15 +9,30 @@ and for n joints (F, F_d, s = int F~ in R^n, Phi n x m, Psi = J^-T Phi):
 
 Only the known parameters (those the model lists in KNOWN) enter the law. Gamma is
 given per parameter group *by name* (READING.md item 3), never by position.
+
+Robust adaptation (each off by default; the paper's law is the default):
+
+* sigma-modification: ``- sigma (theta_hat - theta_hat(0))`` is added to the update, a
+  leak towards the initial estimate at the rate sigma (1/s, the same for every group);
+* projection: ``bounds`` per group; the update of a group is stopped where it would
+  leave [lo, hi] (continuous time), and the discrete step clips the estimate to it;
+* dead zone: the update is scaled by w = clip(e/dead_zone - 1, 0, 1) with e = |K_i int F~|
+  (in N): off inside e <= dead_zone, full beyond twice it, continuous in between so that
+  CVODES need not stop at its edge. e is the force error the update is driven by (the
+  integral part of the error model F~ + K_i int F~ = -Psi theta~, the term of V' that
+  the update must dominate); a dead zone on the measured |F~| itself was tried: it stops
+  the update when F~ is small but int F~ is not, and the paper's run then never settles.
 """
 
 from __future__ import annotations
+
+import math
 
 import casadi as ca
 import numpy as np
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
-from apfc.controllers.pi import _gain, _positive, gain_of, shown
+from apfc.controllers.pi import _gain, _nonnegative, _positive, gain_of, shown
 
 
 
@@ -35,17 +50,50 @@ class Adaptive(Controller):
         ``[gamma]`` table; for the paper's example the gains of section 4.2). A Simulator
         gives the groups left without a gain the default of ``apfc.gains``.
     theta0 : dict, optional
-        Initial estimate per group (default 0 for every group).
+        Initial estimate per group (default 0 for every group; a bounded group starts at
+        the point of its bounds nearest to it).
+    sigma : float
+        sigma-modification rate, 1/s (default 0: none).
+    bounds : dict, optional
+        {group: (lo, hi)}: projection of those estimates onto [lo, hi] (either may be
+        infinite or None, not both).
+    dead_zone : float
+        Dead zone of the update on |K_i int F~|, N (default 0: none).
     """
 
     name = "adaptive"
 
-    def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None):
+    def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None,
+                 sigma: float = 0.0, bounds: dict | None = None, dead_zone: float = 0.0):
         self.K_i = _gain(K_i=K_i)
         self.gamma = None if gamma is None else dict(gamma)
         self.theta0 = dict(theta0 or {})
         for name, value in (self.gamma or {}).items():
             _positive(**{f"gamma[{name}]": value})
+        self.sigma, self.dead_zone = _nonnegative("sigma", sigma), _nonnegative("dead_zone", dead_zone)
+        self.bounds = {}
+        for name, pair in (bounds or {}).items():
+            try:
+                a, b = pair
+                lo, hi = -math.inf if a is None else float(a), math.inf if b is None else float(b)
+            except (TypeError, ValueError):
+                raise ValueError(f"bounds[{name}] must be a pair (lo, hi), got {pair!r}") from None
+            if math.isnan(lo) or math.isnan(hi) or not lo < hi or (math.isinf(lo) and math.isinf(hi)):
+                raise ValueError(f"bounds[{name}] must have lo < hi, at least one finite, got ({lo:g}, {hi:g})")
+            self.bounds[name] = (lo, hi)
+
+    @property
+    def robust(self) -> bool:
+        """Whether any robust modification is on."""
+        return bool(self.sigma or self.dead_zone or self.bounds)
+
+    def bound_vectors(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) in THETA order, -inf/inf where a group is not bounded."""
+        lo, hi = np.full(len(model.theta_names), -np.inf), np.full(len(model.theta_names), np.inf)
+        for name, (a, b) in self.bounds.items():
+            i = model.theta_index(name)
+            lo[i], hi[i] = a, b
+        return lo, hi
 
     def gains(self, model) -> dict:
         """{group name: gain}: the model's table overridden by this controller's, by name."""
@@ -76,7 +124,22 @@ class Adaptive(Controller):
         x0 = super().initial_state(model, int_F_err0)
         for name, value in self.theta0.items():
             x0[model.n + model.theta_index(name)] = float(value)
+        if self.bounds:
+            lo, hi = self.bound_vectors(model)
+            x0[model.n:] = np.clip(x0[model.n:], lo, hi)
         return x0
+
+    def advance(self, model, xc, xc_dot, h):
+        """The discrete update: forward Euler, then the estimates clipped to their bounds."""
+        nxt = xc + h * xc_dot
+        if not self.bounds:
+            return nxt
+        lo, hi = self.bound_vectors(model)
+        n = model.n
+        theta = nxt[n:]
+        parts = [ca.fmin(ca.fmax(theta[i], lo[i]), hi[i]) if np.isfinite(lo[i]) or np.isfinite(hi[i]) else theta[i]
+                 for i in range(theta.numel())]
+        return ca.vertcat(nxt[:n], *parts)
 
     def law(self, model, sig: Signals):
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
@@ -87,7 +150,31 @@ class Adaptive(Controller):
         tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
         gamma = ca.DM(self.gamma_vector(model))
         # (Gamma Psi^T) s: for one joint the paper's (Gamma Psi) int F~, in its order
-        return tau, ca.vertcat(sig.F_d - sig.F, ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z))
+        rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)
+        if self.robust:
+            rate = self._robust(model, sig, theta_hat, rate)
+        return tau, ca.vertcat(sig.F_d - sig.F, rate)
+
+    def _robust(self, model, sig, theta_hat, rate):
+        """The update with the dead zone, sigma-modification and projection, in that order."""
+        K_i = gain_of(model, "K_i", self.K_i)
+        if self.dead_zone:
+            err = ca.norm_2(K_i * integral(model, sig))
+            rate = rate * ca.fmin(ca.fmax(err / self.dead_zone - 1.0, 0.0), 1.0)
+        if self.sigma:
+            rate = rate - self.sigma * (theta_hat - ca.DM(self.initial_state(model)[model.n:]))
+        if self.bounds:
+            lo, hi = self.bound_vectors(model)
+            parts = []
+            for i in range(rate.numel()):
+                r = rate[i]
+                if np.isfinite(lo[i]) or np.isfinite(hi[i]):
+                    outward = ca.logic_or(ca.logic_and(theta_hat[i] >= hi[i], r > 0),
+                                          ca.logic_and(theta_hat[i] <= lo[i], r < 0))
+                    r = ca.if_else(outward, 0.0, r)
+                parts.append(r)
+            rate = ca.vertcat(*parts)
+        return rate
 
     def lyapunov(self, model, sig: Signals):
         """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 s's, s = int F~, theta* of the current mode (3.13)."""
@@ -101,4 +188,11 @@ class Adaptive(Controller):
 
     def describe(self) -> str:
         gains = "the model's" if self.gamma is None else ", ".join(f"{k}: {v:g}" for k, v in self.gamma.items())
-        return f"adaptive (4.2)-(4.3), K_i = {shown(self.K_i)}, Gamma = {{{gains}}}"
+        out = f"adaptive (4.2)-(4.3), K_i = {shown(self.K_i)}, Gamma = {{{gains}}}"
+        if self.sigma:
+            out += f", sigma-modification {self.sigma:g} 1/s"
+        if self.bounds:
+            out += ", projection onto " + ", ".join(f"{k} in [{a:g}, {b:g}]" for k, (a, b) in self.bounds.items())
+        if self.dead_zone:
+            out += f", dead zone {self.dead_zone:g} N"
+        return out

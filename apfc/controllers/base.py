@@ -47,6 +47,10 @@ class Controller:
         """Return (tau, d(xc)/dt) as CasADi expressions."""
         raise NotImplementedError
 
+    def advance(self, model, xc, xc_dot, h):
+        """The discrete update of the law's states over a sample time h (forward Euler)."""
+        return xc + h * xc_dot
+
     def lyapunov(self, model, sig: Signals):
         """The controller's Lyapunov function V, or None where it has none."""
         return None

@@ -41,6 +41,16 @@ def _positive(**kw) -> float:
     return value
 
 
+def _nonnegative(name, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be >= 0 and finite, got {value}")
+    return value
+
+
 def _gain(**kw):
     """A positive gain, or (for n joints) a diagonal one: a tuple of positive gains."""
     (name, value), = kw.items()

@@ -17,15 +17,9 @@ import casadi as ca
 import numpy as np
 
 from apfc.controllers.base import Controller, Signals
+from apfc.controllers.pi import _nonnegative
 
 __all__ = ["Sampled"]
-
-
-def _nonnegative(name, value) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be >= 0 and finite, got {value}")
-    return value
 
 
 class Sampled(Controller):
