@@ -4,7 +4,8 @@ from apfc.controllers import PI, Adaptive, NonAdaptive, make
 from apfc.model import Model, builtin_models, load
 from apfc.result import Event, Result
 from apfc.simulate import SimulationError, Simulator, simulate
+from apfc.study import sweep
 
 __all__ = ["PI", "Adaptive", "NonAdaptive", "make", "Model", "load", "builtin_models",
-           "Event", "Result", "SimulationError", "Simulator", "simulate"]
+           "Event", "Result", "SimulationError", "Simulator", "simulate", "sweep"]
 __version__ = "0.1.0"

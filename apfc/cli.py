@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -116,22 +117,26 @@ def _force(text: str):
     return one(parts[0]) if len(parts) == 1 else [one(v) for v in parts]
 
 
-def _scenario(args):
-    """The scenario of ``apfc simulate``: --scenario FILE, then the flags over it."""
+def _scenario(args, seed_flag: str = "--seed"):
+    """The scenario of ``apfc simulate`` (and ``sweep``, whose noise seed is --noise-seed):
+    --scenario FILE, then the flags over it."""
     from apfc.scenario import Scenario
 
     sc = Scenario.from_file(args.scenario) if args.scenario else Scenario()
     flags = {"model": "--model", "controller": "--controller", "duration": "--duration", "dt": "--dt",
              "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
              "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0",
-             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": "--seed",
+             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": seed_flag,
              "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping",
-             "sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound"}
-    values = {k: getattr(args, k) for k in flags if k not in ("set", "gamma", "theta0", "bounds")}
+             "sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound",
+             "stop_outside_range": "--stop-outside-range"}
+    dest = {"seed": "seed" if seed_flag == "--seed" else "noise_seed"}
+    values = {k: getattr(args, dest.get(k, k)) for k in flags if k not in ("set", "gamma", "theta0", "bounds")}
     values["bounds"] = {k: list(v) for k, v in _bounds("--bound", args.bound).items()} or None
     if values["F_d"] is not None:
         values["F_d"] = _force(values["F_d"])
     values["jit"] = True if args.jit else None
+    values["stop_outside_range"] = True if args.stop_outside_range else None
     for key in ("set", "gamma", "theta0"):
         values[key] = _pairs(flags[key], getattr(args, key)) or None
     sc.update(values, lambda key: flags.get(key, "--jit"))
@@ -255,6 +260,19 @@ def _reproduce(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.sweep:
+        import importlib.util
+
+        if importlib.util.find_spec("scipy") is None:
+            print("apfc bench --sweep needs scipy (its baseline): pip install -e '.[bench]'", file=sys.stderr)
+            return 2
+        from apfc.bench import print_sweep_benchmark, sweep_benchmark
+
+        if not 1 <= args.sweep_runs <= 100_000:
+            print("apfc bench: error: --sweep-runs must be in [1, 100000]", file=sys.stderr)
+            return 2
+        print_sweep_benchmark(sweep_benchmark(args.sweep_runs, args.duration, out=args.out))
+        return 0
     if args.sensor:
         from apfc.compliance import convergence, print_convergence
 
@@ -342,30 +360,8 @@ def _joined(argv: list[str]) -> list[str]:
     return out
 
 
-def _main(argv=None) -> int:
-    argv = _joined(list(sys.argv[1:] if argv is None else argv))
-    if argv and argv[0] == "derive":
-        return _derive(argv[1:])
-    ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
-    sub = ap.add_subparsers(dest="command", required=True)
-    sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
-    sim = sub.add_parser(
-        "simulate", help="simulate one controller and write a CSV, its events and a run record",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Simulate one controller on one model. Settings come from --scenario FILE "
-                    "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
-                    "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
-                    "model's SHA-256, the versions: --scenario <stem>.json runs it again). Scenario "
-                    "keys: model, controller, duration, dt, rtol, atol, q0, qdot0, F_d, K_i, K_p, jit, "
-                    "and the tables [set], [gamma], [theta0]; a model path is relative to the file.",
-        epilog="examples:\n"
-               "  apfc simulate --controller adaptive --out run.csv --plot\n"
-               "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
-               "  apfc simulate --model gen/my.py --controller adaptive --set k=2000 "
-               "--gamma 'd*k*delta/m=500' --out my.csv\n"
-               "  apfc simulate --scenario run.json --out again.csv\n"
-               "A --model PATH.py is a generated module, which is imported (it is Python code): "
-               "use only modules you generated.")
+def _scenario_flags(sim, seed_flag: str = "--seed") -> None:
+    """The flags that set a scenario (simulate and sweep)."""
     sim.add_argument("--scenario", help="a scenario file (.toml) or a run's record (.json)")
     sim.add_argument("--controller", help="pi, nonadaptive or adaptive (required here or in the scenario)")
     sim.add_argument("--model", help="built-in name or path of a generated .py (default single_link)")
@@ -390,13 +386,6 @@ def _main(argv=None) -> int:
     sim.add_argument("--dt", type=float, help="output interval, s (default 0.01)")
     sim.add_argument("--rtol", type=float, help="CVODES relative tolerance (default 1e-10)")
     sim.add_argument("--atol", type=float, help="CVODES absolute tolerance (default 1e-11)")
-    sim.add_argument("--out", required=True, help="CSV path; also <stem>.events.csv and <stem>.json")
-    sim.add_argument("--progress", action="store_true",
-                     help="print progress to stderr (default: on a terminal, for runs over 2 s)")
-    sim.add_argument("--max-events", dest="max_events", type=int, default=100_000,
-                     help="stop (keeping the rows so far) after this many events (default 100000)")
-    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
-                     help="stop (keeping the rows so far) after this much wall time, s (default: none)")
     sim.add_argument("--rate", type=float, metavar="HZ",
                      help="run the law at HZ samples per second with a zero-order hold on tau (default: continuous)")
     sim.add_argument("--noise-F", dest="noise_F", type=float, metavar="SIGMA",
@@ -404,7 +393,8 @@ def _main(argv=None) -> int:
     sim.add_argument("--noise-q", dest="noise_q", type=float, metavar="SIGMA",
                      help="with --rate: Gaussian noise on the measured q, rad or m (default 0)")
     sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU", help="with --rate: torque saturation")
-    sim.add_argument("--seed", type=int, help="with --rate: seed of the noise, an integer >= 0 (default 0)")
+    sim.add_argument(seed_flag, dest="seed" if seed_flag == "--seed" else "noise_seed", type=int,
+                     help="with --rate: seed of the noise, an integer >= 0 (default 0)")
     sim.add_argument("--sensor-stiffness", dest="sensor_stiffness", type=float, metavar="K_S",
                      help="a compliant force sensor between the end-effector and the mass, N/m (default: rigid); "
                           "the mass's position becomes a state and the contact guards act on it")
@@ -413,8 +403,76 @@ def _main(argv=None) -> int:
                           "law needs enough of it, see the README)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
+    sim.add_argument("--stop-outside-range", dest="stop_outside_range", action="store_true",
+                     help="stop a run where q leaves the model's operating range (its file's q_range)")
+
+
+def _main(argv=None) -> int:
+    argv = _joined(list(sys.argv[1:] if argv is None else argv))
+    if argv and argv[0] == "derive":
+        return _derive(argv[1:])
+    ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
+    sim = sub.add_parser(
+        "simulate", help="simulate one controller and write a CSV, its events and a run record",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate one controller on one model. Settings come from --scenario FILE "
+                    "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
+                    "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
+                    "model's SHA-256, the versions: --scenario <stem>.json runs it again). Scenario "
+                    "keys: model, controller, duration, dt, rtol, atol, q0, qdot0, F_d, K_i, K_p, jit, "
+                    "and the tables [set], [gamma], [theta0]; a model path is relative to the file.",
+        epilog="examples:\n"
+               "  apfc simulate --controller adaptive --out run.csv --plot\n"
+               "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
+               "  apfc simulate --model gen/my.py --controller adaptive --set k=2000 "
+               "--gamma 'd*k*delta/m=500' --out my.csv\n"
+               "  apfc simulate --scenario run.json --out again.csv\n"
+               "A --model PATH.py is a generated module, which is imported (it is Python code): "
+               "use only modules you generated.")
+    _scenario_flags(sim)
+    sim.add_argument("--out", required=True, help="CSV path; also <stem>.events.csv and <stem>.json")
+    sim.add_argument("--progress", action="store_true",
+                     help="print progress to stderr (default: on a terminal, for runs over 2 s)")
+    sim.add_argument("--max-events", dest="max_events", type=int, default=100_000,
+                     help="stop (keeping the rows so far) after this many events (default 100000)")
+    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
+                     help="stop (keeping the rows so far) after this much wall time, s (default: none)")
     sim.add_argument("--plot", action="store_true",
                      help="also draw <stem>.force.png, .motion.png, .torque.png (and .parameters.png)")
+    sw = sub.add_parser(
+        "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run a base scenario (the flags of apfc simulate, or --scenario) over axes: every "
+                    "combination of the --grid values, times --samples draws of the --random axes. "
+                    "Axis names: set.PARAM, gamma.GROUP, K_i, K_p, F_d, q0, qdot0, duration, rtol, atol. "
+                    "Rows go to --out as runs finish; the same command again resumes (runs already in "
+                    "the table are skipped). Gains the base scenario leaves to apfc.gains are computed "
+                    "once, at the base scenario, and held for every run.",
+        epilog="examples:\n"
+               "  apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 "
+               "--out map.csv --plot\n"
+               "  apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 "
+               "--workers 2 --out mc.csv --plot\n"
+               "  apfc sweep ... --scheduler tcp://10.0.0.5:8786   (a dask.distributed scheduler)")
+    _scenario_flags(sw, seed_flag="--noise-seed")
+    sw.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
+                    help="V1,V2,..., A:B:N (N linearly spaced) or log:A:B:N (repeatable)")
+    sw.add_argument("--random", action="append", default=[], metavar="NAME=DIST",
+                    help="uniform(A,B), normal(MU,SIGMA) or loguniform(A,B) (repeatable)")
+    sw.add_argument("--samples", type=int, default=1, help="draws of the random axes (default 1)")
+    sw.add_argument("--seed", type=int, default=0, help="seed of the random axes (default 0)")
+    sw.add_argument("--workers", type=int, default=None,
+                    help="local worker processes (default: the number of cores)")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this dask.distributed scheduler instead")
+    sw.add_argument("--out", required=True, help="the table, CSV (also .parquet when pyarrow is installed)")
+    sw.add_argument("--plot", action="store_true", help="also draw <stem>.png (outcomes against the axes)")
+    sw.add_argument("--progress", action="store_true", help="progress lines on stderr (default: on a terminal)")
+    sw.add_argument("--max-events", dest="max_events", type=int, default=100_000,
+                    help="a run that reaches this many events fails (default 100000)")
+    sw.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
+                    help="a run that takes longer fails, s of wall time (default 600)")
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
@@ -425,6 +483,11 @@ def _main(argv=None) -> int:
     bench.add_argument("--quick", action="store_true", help="two tolerances per method only")
     bench.add_argument("--control-step", dest="control_step", action="store_true",
                        help="instead: ns per control step, compiled C against CasADi (needs no extra)")
+    bench.add_argument("--sweep", action="store_true",
+                       help="instead: runs per minute of a 200-run paper study with 1 and 2 workers, and of a "
+                            "plain scipy solve_ivp loop (needs scipy)")
+    bench.add_argument("--sweep-runs", dest="sweep_runs", type=int, default=200,
+                       help="with --sweep: the study's size (default 200)")
     bench.add_argument("--sensor", action="store_true",
                        help="instead: a compliant sensor against the rigid model, error and time per run against "
                             "k_s = 1e4 ... 1e7 N/m (needs no extra)")
@@ -442,7 +505,42 @@ def _main(argv=None) -> int:
     cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
     _robust_flags(cg)
     args = ap.parse_args(argv)
-    return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench, "codegen": _codegen}[args.command](args)
+    return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench, "codegen": _codegen,
+            "sweep": _sweep}[args.command](args)
+
+
+def _sweep(args) -> int:
+    from apfc import study
+    from apfc.files import check_writable
+
+    try:
+        if not args.out.strip():
+            raise ValueError("--out: empty path")
+        out = Path(args.out)
+        check_writable(out, *([out.with_suffix(".png")] if args.plot else []))
+        axes = [study.parse_grid(g) for g in args.grid] + [study.parse_random(r) for r in args.random]
+        if args.random and not args.samples >= 1:
+            raise ValueError(f"--samples must be >= 1, got {args.samples}")
+        if args.max_events < 1 or not (args.max_seconds > 0 and math.isfinite(args.max_seconds)):
+            raise ValueError("--max-events must be >= 1 and --max-seconds positive and finite")
+        sc = _scenario(args, seed_flag="--noise-seed")
+        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+        rows = study.run(sc, axes, out, samples=args.samples, seed=args.seed, workers=workers,
+                         scheduler=args.scheduler, progress=True if args.progress else None,
+                         max_events=args.max_events, max_seconds=args.max_seconds)
+    except KeyboardInterrupt as stop:
+        print(f"apfc sweep: interrupted: {stop.args[0] if stop.args else ''}", file=sys.stderr)
+        return 143 if isinstance(stop, _Terminated) else 130
+    except ValueError as err:
+        print(f"apfc sweep: error: {err}", file=sys.stderr)
+        return 2
+    failed = sum(r["status"] != "ok" for r in rows)
+    print(f"{len(rows)} runs ({failed} failed); wrote {out}")
+    if args.plot:
+        from apfc.plot import save, study_figure
+
+        print(f"wrote {save(study_figure([study.typed(r, axes) for r in rows], axes, sc.get('controller')), out.with_suffix('.png'))}")
+    return 0
 
 
 def _codegen(args) -> int:

@@ -80,16 +80,32 @@ def sensor_labels(model: Model) -> tuple[list[str], list[str]]:
     return names, [c + "dot" for c in names]
 
 
-def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None) -> ClosedLoop:
+def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
+    """(description, margin, scale) per joint with an operating range: the margin is 0 at
+    or beyond the range's ends, so a run that leaves it stops there like at a singularity."""
+    out = []
+    for i, (name, rng) in enumerate(zip(model.coordinates, model.q_ranges or ())):
+        if rng is None:
+            continue
+        lo, hi = rng
+        label = "q_range" if model.n == 1 else f"q_range[{i + 1}]"
+        out.append((f"the margin of {name} to its operating range [{lo:g}, {hi:g}] (the file's {label}; "
+                    "stop_outside_range)", ca.fmax(ca.fmin(q[i] - lo, hi - q[i]), 0.0), ca.SX(hi - lo)))
+    return out
+
+
+def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None,
+          stop_outside_range: bool = False) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
     is the constant parameter F_d, the last entries of P (which stay in P either way). For
     an n-joint model q, qdot, F and F_d are n-vectors; X = [q, qdot, controller states].
-    ``sensor``: a compliant :class:`Sensor` (default None: rigid).
+    ``sensor``: a compliant :class:`Sensor` (default None: rigid). ``stop_outside_range``:
+    a run stops where q leaves the model's operating range (``range_margins``).
     """
     if sensor is not None:
-        return _compliant(model, controller, desired, sensor)
+        return _compliant(model, controller, desired, sensor, stop_outside_range)
     n = model.n
     names = sum(model.state_labels(), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
@@ -117,6 +133,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     loop = "H + (J - dtau/dF) Hp" if n == 1 else "det(H + (J^T - dtau/dF) Hp)"
     sing = [(f"the force loop determinant {loop}", den, den_scale)]
     sing += controller.singularities(model, sig)
+    sing += range_margins(model, q) if stop_outside_range else []
     sing_ratio = ca.vertcat(*[ca.fabs(v) / sc for _, v, sc in sing])
     theta_star = model.theta(p, s)
     outs = {
@@ -139,7 +156,7 @@ def _symbols(model: Model, names, desired):
     return t, X, ca.SX.sym("p", len(model.parameters)), ca.SX.sym("s", len(model.switches)), F_d_par, F_d
 
 
-def _compliant(model: Model, controller: Controller, desired, sensor: Sensor) -> ClosedLoop:
+def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
     names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
@@ -167,7 +184,8 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor) ->
         return ca.fabs(ca.det(M)) / scale
 
     sing = [("the robot inertia H", det_ratio(H)), ("the passive inertia H_p* (a sensed mass needs one)", det_ratio(Hp))]
-    sing += [(d, ca.fabs(v) / sc) for d, v, sc in controller.singularities(model, sig)]
+    more = controller.singularities(model, sig) + (range_margins(model, q) if stop_outside_range else [])
+    sing += [(d, ca.fabs(v) / sc) for d, v, sc in more]
     outs = {
         "x": x_pos, "F": force, "F_d": F_d, "tau": tau, "V": ca.SX(float("nan")) if V is None else V,
         "guard": guard, "guard_rate": guard_rate, "singularity": ca.vertcat(*[r for _, r in sing]),

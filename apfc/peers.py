@@ -122,7 +122,8 @@ def run_scipy(sc: Scenario, method: str, rtol: float, atol: float, engine: str =
                         args=(delta,), rtol=rtol, atol=atol)
         if sol.status == -1:
             raise RuntimeError(f"scipy {method} failed at t={sol.t[-1] if len(sol.t) else t0}: {sol.message}")
-        _collect(ts, Xs, sol.t, sol.y.T)
+        # no output time left in the interval: solve_ivp gives y as an empty list
+        _collect(ts, Xs, sol.t, np.asarray(sol.y, dtype=float).reshape(n, -1).T)
         if sol.status != 1:
             break
         t0, X = float(sol.t_events[0][0]), sol.y_events[0][0]

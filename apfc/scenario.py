@@ -45,6 +45,7 @@ KEYS = {
     "seed": (float, "with rate: seed of the noise (default 0)"),
     "sensor_stiffness": (float, "a compliant force sensor of this stiffness, N/m (default: rigid)"),
     "sensor_damping": (float, "with sensor_stiffness: the sensor's damping, N s/m (default 0)"),
+    "stop_outside_range": (bool, "stop a run where q leaves the model's q_range (default false)"),
     "set": (dict, "parameter values by name, overriding the model's defaults"),
     "gamma": (dict, "adaptation gains by parameter group (any spelling of its expression)"),
     "theta0": (dict, "initial estimates by parameter group (default 0)"),
@@ -53,7 +54,7 @@ KEYS = {
     "bounds": ("bounds", "adaptive law: [lo, hi] per parameter group, the estimate projected onto it"),
 }
 DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10, "atol": 1e-11,
-            "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False}
+            "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False, "stop_outside_range": False}
 SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
 CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",), "sigma": ("adaptive",),
                    "dead_zone": ("adaptive",), "bounds": ("adaptive",)}
@@ -260,7 +261,7 @@ class Scenario:
             kw_sensor = None
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
                    "params": params}
-        kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit")}
+        kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "stop_outside_range")}
         kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
         try:
             model.params(params)
@@ -304,6 +305,8 @@ class Scenario:
             if ctrl.tau_max is not None:
                 out["tau_max"] = ctrl.tau_max
             ctrl = ctrl.inner
+        if sim.stop_outside_range:
+            out["stop_outside_range"] = True
         if sim.sensor is not None:
             out.update(sensor_stiffness=sim.sensor.stiffness, sensor_damping=sim.sensor.damping)
         if ctrl.name == "pi":

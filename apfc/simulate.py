@@ -138,13 +138,19 @@ class Simulator:
         Sensor``): the mass's position x_m and rate become states, the contact guards act
         on x_m, and each run starts with the sensor relaxed (x_m = x(q0), x_m' = J q0').
         Default None: the paper's rigid attachment.
+    stop_outside_range : bool
+        Stop a run (a SimulationError naming joint, range and state) where q leaves the
+        model's operating range (its file's q_range, where derive checked J), instead of
+        integrating a model no one vouched for there. Default False: the paper's PI run
+        turns the link over, and reproducing it needs that.
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
-                 max_seconds: float | None = None, sensor: Sensor | tuple | None = None):
+                 max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
+                 stop_outside_range: bool = False):
         if sensor is not None and not isinstance(sensor, Sensor):
             sensor = Sensor(*sensor) if isinstance(sensor, (tuple, list)) else Sensor(sensor)
         self.sensor = sensor
@@ -173,7 +179,8 @@ class Simulator:
         if desired is not None:  # F_d(t) at given times, to refuse a non-finite one up front
             t_sym = ca.SX.sym("t")
             self._F_d_of_t = ca.Function("F_d_of_t", [t_sym], [desired(t_sym)])
-        self.loop = lp = build(self.model, self.controller, desired, sensor)
+        self.stop_outside_range = bool(stop_outside_range)
+        self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range)
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
         self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)

@@ -132,3 +132,15 @@ def test_every_public_function_is_documented():
                 if not attr.startswith("_") and callable(member) and not inspect.getdoc(member):
                     missing.append(f"{name}.{attr}")
     assert not missing, missing
+
+
+def test_example_paper_studies_quick(tmp_path):
+    """The studies example (--quick: a 2 x 2 Gamma x K_i map and four Monte Carlo draws,
+    10 s each) writes both tables and figures and prints a summary line for each."""
+    res = run("examples/paper_studies.py", str(tmp_path), "--quick")
+    assert res.returncode == 0, res.stderr
+    for name in ("map", "monte_carlo"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+        header, rows = read_csv(tmp_path / f"{name}.csv")
+        assert len(rows) == 4 and header[-1] == "key"
+    assert res.stdout.count(" runs in ") == 2

@@ -182,3 +182,20 @@ def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported()
     assert (t, passed) == (0.0, 0) and np.array_equal(X1, X) and np.array_equal(P1, P)
     with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
         sim._event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+
+
+def test_a_run_can_stop_where_q_leaves_the_operating_range():
+    """With stop_outside_range the paper's PI run, which turns the link over, stops where q
+    reaches the end of single_link's q_range (1.5 rad, at 2.256 s) with an error naming
+    the range, the rows up to there kept; the default integrates on (the paper's figure
+    needs it), and the adaptive run, which stays inside, is unchanged by the option."""
+    from apfc.simulate import SimulationError
+
+    with pytest.raises(SimulationError, match=r"operating range \[-1.5, 1.5\]") as err:
+        Simulator("single_link", "pi", stop_outside_range=True).run(10.0)
+    assert err.value.t == pytest.approx(2.2559, abs=1e-3) and err.value.state["q"] == pytest.approx(1.5, abs=1e-6)
+    assert np.max(np.abs(err.value.result.q)) <= 1.5
+    assert np.max(np.abs(Simulator("single_link", "pi").run(10.0).q)) > 1.5
+    a = Simulator("single_link", "adaptive", stop_outside_range=True).run(25.0)
+    b = Simulator("single_link", "adaptive").run(25.0)
+    assert np.array_equal(a.q, b.q) and [e.t for e in a.events] == [e.t for e in b.events]

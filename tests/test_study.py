@@ -1,0 +1,244 @@
+"""Studies (apfc sweep): axes, the run plan, rows against single runs, resume after a
+kill, local processes against a dask.distributed cluster, failed runs, plots."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import apfc
+from apfc.study import Axis, SweepError, parse_grid, parse_random, plan, typed
+
+REPO = Path(__file__).resolve().parent.parent
+APFC = [sys.executable, "-m", "apfc.cli"]
+OUTCOME = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact", "key")
+
+
+def _table(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_grid_axes_parse_lists_linear_and_log_ranges():
+    """V1,V2,... as given; A:B:N linearly spaced including both ends; log:A:B:N geometric."""
+    assert parse_grid("K_i=400,800").values == (400.0, 800.0)
+    assert parse_grid("set.m=1:3:5").values == pytest.approx((1.0, 1.5, 2.0, 2.5, 3.0))
+    assert parse_grid("gamma.d/m=log:1:100:3").values == pytest.approx((1.0, 10.0, 100.0))
+    assert parse_grid("duration=5:5:1").values == (5.0,)
+    assert parse_random("set.k=loguniform(100,1e4)").dist == ("loguniform", 100.0, 1e4)
+
+
+@pytest.mark.parametrize("flag, text, message", [
+    ("grid", "mass=1,2", "unknown axis 'mass'"), ("grid", "K_I=1,2", "did you mean 'K_i'"),
+    ("grid", "K_i", "expected NAME=VALUES"), ("grid", "K_i=", "expected NAME=VALUES"),
+    ("grid", "K_i=1:1:3", "empty range"), ("grid", "K_i=1:2:0", "count must be"),
+    ("grid", "K_i=log:-1:1:3", "positive ends"), ("grid", "K_i=1,x", "not a number"),
+    ("grid", "K_i=1,nan", "not finite"), ("grid", "K_i=1:2", "expected V1,V2"),
+    ("grid", "K_i=1,1", "repeated"), ("grid", "set.=1,2", "unknown axis"),
+    ("random", "set.m=gauss(1,2)", "unknown distribution"), ("random", "set.m=uniform(2,1)", "A < B"),
+    ("random", "set.m=normal(1,-1)", "SIGMA > 0"), ("random", "set.m=loguniform(0,1)", "A > 0"),
+    ("random", "set.m=uniform(1,2", "expected uniform"),
+])
+def test_bad_axes_are_refused_in_one_line(flag, text, message):
+    """Each malformed axis: a SweepError (a ValueError) of one line naming the flag."""
+    parse = parse_grid if flag == "grid" else parse_random
+    with pytest.raises(SweepError, match=message) as err:
+        parse(text)
+    assert "\n" not in str(err.value) and f"--{flag}" in str(err.value)
+
+
+def test_the_plan_crosses_grids_and_repeats_the_same_draws_at_every_grid_point():
+    """2 x 3 grid points times 4 draws = 24 runs; draw j is the same at every grid point and
+    depends on the seed only; another seed gives other draws."""
+    axes = [parse_grid("K_i=1,2"), parse_grid("F_d=1,2,3"), parse_random("set.m=uniform(3,7)")]
+    runs = plan(axes, samples=4, seed=7)
+    assert len(runs) == 24 and len({(r["K_i"], r["F_d"]) for r in runs}) == 6
+    by_point = {}
+    for r in runs:
+        by_point.setdefault((r["K_i"], r["F_d"]), []).append(r["set.m"])
+    assert len({tuple(v) for v in by_point.values()}) == 1
+    assert plan(axes, 4, 7) == runs and plan(axes, 4, 8) != runs
+    assert all(3 <= r["set.m"] <= 7 for r in runs)
+    with pytest.raises(SweepError, match="given twice"):
+        plan([parse_grid("K_i=1,2"), parse_grid("K_i=3,4")])
+
+
+def test_rows_equal_individual_apfc_simulate_runs(tmp_path):
+    """A 2 x 2 study (K_i x a drawn mass) of the paper's adaptive law, 8 s: each row's
+    final |F - F_d|, settling time and contact count are those of `apfc simulate` with the
+    same flags and the row's axis values (bit for bit), and max |F - F_d| after the first
+    contact is that run's CSV's."""
+    out = tmp_path / "study.csv"
+    base = ["--controller", "adaptive", "--duration", "8"]
+    res = subprocess.run(APFC + ["sweep", *base, "--grid", "K_i=400,800", "--random", "set.m=uniform(3.5,6.5)",
+                                 "--samples", "2", "--seed", "3", "--workers", "1", "--out", str(out)],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    rows = _table(out)
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    for i, row in enumerate(rows[::3]):
+        run = tmp_path / f"single{i}.csv"
+        res = subprocess.run(APFC + ["simulate", *base, "--K-i", row["K_i"], "--set", f"m={row['set.m']}",
+                                     "--out", str(run)], capture_output=True, text=True, cwd=REPO)
+        assert res.returncode == 0, res.stderr
+        summary = json.loads(run.with_suffix(".json").read_text())["record"]["summary"]
+        assert float(row["final_F_err"]) == abs(summary["final_F_minus_F_d"])
+        assert (float(row["settling_time"]) if row["settling_time"] else None) == summary["settling_time"]
+        assert int(row["contacts"]) == summary["contacts"]
+        single = _table(run)
+        first = float(_table(run.with_name(run.stem + ".events.csv"))[0]["t"])
+        after = [abs(float(r["F"]) - float(r["F_d"])) for r in single if float(r["t"]) >= first]
+        assert float(row["max_F_err_after_contact"]) == max(after)
+
+
+def _sweep_cmd(out, workers=1, extra=(), duration=3):
+    # a sampled law: each run takes about half a second, long enough to be killed mid-study
+    return APFC + ["sweep", "--controller", "nonadaptive", "--K-i", "50", "--rate", "1000", "--duration", str(duration),
+                   "--grid", "F_d=1:3:5", "--grid", "q0=0,0.2", "--workers", str(workers), "--out", str(out),
+                   *extra]
+
+
+def test_a_killed_study_resumes_without_losing_or_repeating_a_run(tmp_path):
+    """The study is killed (SIGKILL: no clean-up at all) once three rows are on disk; the
+    same command again runs only the missing runs: every key once, and the table equals
+    that of an uninterrupted study (every column but wall time)."""
+    out = tmp_path / "killed.csv"
+    proc = subprocess.Popen(_sweep_cmd(out), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if out.exists() and len(out.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = _table(out)
+    assert 3 <= len(before) < 10, len(before)  # killed mid-study
+    res = subprocess.run(_sweep_cmd(out), cwd=REPO, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    after = _table(out)
+    keys = [r["key"] for r in after]
+    assert len(keys) == len(set(keys)) == 10
+    assert {r["key"]: r["wall_s"] for r in before}.items() <= {r["key"]: r["wall_s"] for r in after}.items()
+    clean = tmp_path / "clean.csv"
+    assert subprocess.run(_sweep_cmd(clean), cwd=REPO, capture_output=True).returncode == 0
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(after) == strip(_table(clean))
+
+
+def test_an_interrupted_study_says_so_and_resumes(tmp_path):
+    """Ctrl-C (SIGINT) mid-study: exit 130, one line naming how many runs are in the
+    table; no row is written for the run the signal cut short (it would be skipped on
+    resume); the same command again completes the table."""
+    out = tmp_path / "interrupted.csv"
+    proc = subprocess.Popen(_sweep_cmd(out), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out.exists() and len(out.read_text().splitlines()) >= 3):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "run the same command again to resume" in err, err
+    rows = _table(out)
+    assert all(r["status"] == "ok" for r in rows) and len(rows) < 10
+    assert subprocess.run(_sweep_cmd(out), cwd=REPO, capture_output=True).returncode == 0
+    assert len({r["key"] for r in _table(out)}) == 10
+
+
+def test_local_processes_and_a_dask_cluster_give_the_same_table(tmp_path):
+    """The same study on two local worker processes and on a dask.distributed LocalCluster
+    (a scheduler and two worker processes on 127.0.0.1, started here): identical tables
+    but for wall time, and identical to one process."""
+    distributed = pytest.importorskip("dask.distributed", reason="dask.distributed is not installed (apfc[studies])")
+    local, remote, single = tmp_path / "local.csv", tmp_path / "dask.csv", tmp_path / "single.csv"
+    base = ["sweep", "--controller", "adaptive", "--duration", "6", "--grid", "K_i=400,800",
+            "--random", "set.m=uniform(3.5,6.5)", "--samples", "3"]
+    assert subprocess.run(APFC + base + ["--workers", "2", "--out", str(local)], cwd=REPO).returncode == 0
+    assert subprocess.run(APFC + base + ["--workers", "1", "--out", str(single)], cwd=REPO).returncode == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+        res = subprocess.run(APFC + base + ["--scheduler", cluster.scheduler_address, "--out", str(remote)],
+                             cwd=REPO, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    strip = lambda p: [{k: v for k, v in r.items() if k != "wall_s"} for r in _table(p)]  # noqa: E731
+    assert len(strip(local)) == 6 and strip(local) == strip(remote) == strip(single)
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path):
+    """--scheduler at a port nobody listens on: exit 2 and one line naming it."""
+    pytest.importorskip("dask.distributed", reason="dask.distributed is not installed (apfc[studies])")
+    res = subprocess.run(APFC + ["sweep", "--controller", "adaptive", "--grid", "K_i=1,2", "--scheduler",
+                                 "tcp://127.0.0.1:9", "--out", str(tmp_path / "x.csv")],
+                         capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot reach" in res.stderr, res.stderr
+
+
+def test_a_failed_run_is_a_row_and_the_study_goes_on(tmp_path):
+    """q0 = 2 rad lies outside single_link's operating range: that run's row is failed with
+    the reason; the runs on either side of it are ok."""
+    rows = apfc.sweep({"controller": "adaptive", "duration": 2.0}, grid=["q0=0,2,0.1"], out=tmp_path / "f.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert "outside the operating range" in rows[1]["message"] and rows[1]["final_F_err"] is None
+
+
+def test_the_api_returns_typed_rows_in_plan_order(tmp_path):
+    """apfc.sweep returns one dict per run in plan order, numbers as numbers (None where a
+    run did not settle), the axis values under their names."""
+    rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["F_d=1,2", "K_i=100,200"],
+                      out=tmp_path / "t.csv")
+    assert [(r["F_d"], r["K_i"]) for r in rows] == [(1.0, 100.0), (1.0, 200.0), (2.0, 100.0), (2.0, 200.0)]
+    assert all(isinstance(r["final_F_err"], float) and isinstance(r["contacts"], int) for r in rows)
+
+
+@pytest.mark.parametrize("axes", [["K_i=200,400,800"], ["K_i=200,800", "F_d=1,2"]], ids=["one", "two"])
+def test_plots_for_one_and_two_grid_axes_and_for_random_axes(tmp_path, axes):
+    """--plot writes <stem>.png: for one grid axis two panels against it, for two a heat map
+    (with a colour bar), for random axes histograms and scatters; titles count runs and
+    failures."""
+    from apfc.plot import study_figure
+
+    rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=axes, out=tmp_path / "p.csv")
+    parsed = [parse_grid(a) for a in axes]
+    fig = study_figure(rows, parsed, "nonadaptive")
+    titles = " ".join(ax.get_title() for ax in fig.axes)
+    assert f"{len(rows)} runs, 0 failed" in titles
+    assert len(fig.axes) == 2  # two panels, or a heat map and its colour bar
+    rand = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, random=["F_d=uniform(1,3)"], samples=5,
+                      out=tmp_path / "r.csv")
+    fig = study_figure(rand, [parse_random("F_d=uniform(1,3)")], "nonadaptive")
+    assert "5 runs" in fig._suptitle.get_text() and sum(ax.get_visible() for ax in fig.axes) == 3
+    res = subprocess.run(APFC + ["sweep", "--controller", "nonadaptive", "--duration", "1", *sum((["--grid", a] for a in axes), []),
+                                 "--out", str(tmp_path / "cli.csv"), "--plot"], capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0 and (tmp_path / "cli.png").stat().st_size > 10_000, res.stderr
+
+
+def test_local_workers_exit_when_the_study_is_killed(tmp_path):
+    """SIGKILL to a study with two local workers, in runs of several seconds each: the
+    workers notice their parent is gone and exit within 2.5 s (they would otherwise finish
+    their run and the next one queued for them, which no one records)."""
+    out = tmp_path / "orphans.csv"
+    proc = subprocess.Popen(_sweep_cmd(out, workers=2, duration=40), cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    time.sleep(4.0)  # the workers have started and are inside their first runs
+    children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+    assert len(children) >= 2
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 2.5
+    alive = children
+    while alive and time.time() < deadline:
+        time.sleep(0.1)
+        alive = [c for c in children if Path(f"/proc/{c}").exists() and "spawn" in _cmdline(c)]
+    assert not alive, alive
+
+
+def _cmdline(pid):
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text()
+    except OSError:
+        return ""
