@@ -76,9 +76,12 @@ def _bounds(flag, items):
         try:
             if not sep or not colon or not name.strip():
                 raise ValueError
-            out[name.strip()] = (float(lo) if lo.strip() else -math.inf, float(hi) if hi.strip() else math.inf)
+            pair = (float(lo) if lo.strip() else -math.inf, float(hi) if hi.strip() else math.inf)
         except ValueError:
             raise ValueError(f"{flag}: expected GROUP=LO:HI (a side may be empty), got {item!r}") from None
+        if name.strip() in out:
+            raise ValueError(f"{flag}: {name.strip()!r} is bounded twice")
+        out[name.strip()] = pair
     return out
 
 
@@ -132,7 +135,8 @@ def _scenario(args, seed_flag: str = "--seed"):
              "stop_outside_range": "--stop-outside-range"}
     dest = {"seed": "seed" if seed_flag == "--seed" else "noise_seed"}
     values = {k: getattr(args, dest.get(k, k)) for k in flags if k not in ("set", "gamma", "theta0", "bounds")}
-    values["bounds"] = {k: list(v) for k, v in _bounds("--bound", args.bound).items()} or None
+    values["bounds"] = {k: [v if math.isfinite(v) else None for v in pair]
+                        for k, pair in _bounds("--bound", args.bound).items()} or None
     if values["F_d"] is not None:
         values["F_d"] = _force(values["F_d"])
     values["jit"] = True if args.jit else None
@@ -200,12 +204,17 @@ def _simulate(args) -> int:
               file=sys.stderr)
         return code
     if args.plot:
-        _plots(result, out, _sampling(sim.controller))
+        _plots(result, out, _sampling(sim.controller, sim.sensor))
     sat, samples = result.stats.get("saturated_samples", 0), result.stats.get("samples", 0)
     if sat:
         print(f"apfc simulate: note: the torque was saturated (--tau-max) at {sat} of {samples} samples "
               f"({100 * sat / max(samples, 1):.0f} %)", file=sys.stderr)
     s = result.summary()
+    far = np.max(np.abs(np.atleast_1d(s["final_F_minus_F_d"]))) > max(1.0, float(np.max(np.abs(result.F_d[-1]))))
+    if far:  # a completed run of a closed loop that does not hold F near F_d: say so
+        hint = sim._sensor_hint().removeprefix("; ") if sim.sensor is not None else ""
+        print(f"apfc simulate: note: the run ends far from F_d (|F - F_d| larger than |F_d| and 1 N): the closed "
+              f"loop may be unstable{'; ' + hint if hint else ''}", file=sys.stderr)
     settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
     err = s["final_F_minus_F_d"]
     err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
@@ -214,11 +223,16 @@ def _simulate(args) -> int:
     return 0
 
 
-def _sampling(ctrl) -> str:
-    """', 1000 Hz, noise F 0.01 N, |tau| <= 5' for a sampled law (figure titles), else ''."""
+def _sampling(ctrl, sensor=None) -> str:
+    """', 1000 Hz, noise F 0.01 N, |tau| <= 5, sensor 1e+06 N/m, sigma 0.1' (figure titles)."""
+    law = getattr(ctrl, "inner", ctrl)
+    parts = [f"sensor {sensor.stiffness:g} N/m, {sensor.damping:g} N s/m"] if sensor is not None else []
+    parts += [f"sigma {law.sigma:g}"] if getattr(law, "sigma", 0) else []
+    parts += [f"bounds on {len(law.bounds)} group(s)"] if getattr(law, "bounds", None) else []
+    parts += [f"dead zone {law.dead_zone:g} N"] if getattr(law, "dead_zone", 0) else []
     if not hasattr(ctrl, "rate"):
-        return ""
-    parts = [f"{ctrl.rate:g} Hz"]
+        return ", " + ", ".join(parts) if parts else ""
+    parts = [f"{ctrl.rate:g} Hz"] + parts
     parts += [f"noise F {ctrl.noise_F:g} N"] if ctrl.noise_F else []
     parts += [f"noise q {ctrl.noise_q:g}"] if ctrl.noise_q else []
     parts += [f"|tau| <= {ctrl.tau_max:g}"] if ctrl.tau_max else []
@@ -228,7 +242,9 @@ def _sampling(ctrl) -> str:
 def _plots(result, csv: Path, sampling: str = "") -> None:
     from apfc import plot
 
-    name = f"{result.model}, {result.controller} control{sampling}"
+    import textwrap
+
+    name = textwrap.fill(f"{result.model}, {result.controller} control{sampling}", 70)
     figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
             "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
             "torque": plot.torque_figure(result, f"{name}: control input")}
@@ -298,8 +314,8 @@ def _bench(args) -> int:
                     raise ValueError("--sigma, --bound, --dead-zone: apply to the adaptive law only")
                 controller = make("adaptive", **robust)
             print_benchmark(benchmark(args.model, controller, repeats=max(1, args.runs)))
-        except ValueError as err:
-            print(f"apfc bench: error: {err}", file=sys.stderr)
+        except (ValueError, KeyError) as err:
+            print(f"apfc bench: error: {_flagged(err)}", file=sys.stderr)
             return 2
         return 0
     from apfc.bench import main
@@ -411,6 +427,8 @@ def _main(argv=None) -> int:
     argv = _joined(list(sys.argv[1:] if argv is None else argv))
     if argv and argv[0] == "derive":
         return _derive(argv[1:])
+    from apfc.scenario import KEYS
+
     ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
@@ -421,8 +439,9 @@ def _main(argv=None) -> int:
                     "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
                     "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
                     "model's SHA-256, the versions: --scenario <stem>.json runs it again). Scenario "
-                    "keys: model, controller, duration, dt, rtol, atol, q0, qdot0, F_d, K_i, K_p, jit, "
-                    "and the tables [set], [gamma], [theta0]; a model path is relative to the file.",
+                    f"keys: {', '.join(k for k in KEYS if KEYS[k][0] not in (dict, 'bounds'))}, and the tables "
+                    "[set], [gamma], [theta0], [bounds] (GROUP = [lo, hi], inf or null for an open side); "
+                    "a model path is relative to the file.",
         epilog="examples:\n"
                "  apfc simulate --controller adaptive --out run.csv --plot\n"
                "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
@@ -509,6 +528,16 @@ def _main(argv=None) -> int:
             "sweep": _sweep}[args.command](args)
 
 
+def _flagged(err) -> str:
+    """An error of a robust option (or a KeyError of a group name) as one line naming its flag."""
+    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+    for key, flag in (("sigma", "--sigma"), ("dead_zone", "--dead-zone"), ("bounds", "--bound"),
+                      ("is not a parameter group", "--bound")):
+        if (text.startswith(key) or key in text) and not text.startswith("--"):
+            return f"{flag}: {text}"
+    return text
+
+
 def _sweep(args) -> int:
     from apfc import study
     from apfc.files import check_writable
@@ -529,8 +558,11 @@ def _sweep(args) -> int:
                          scheduler=args.scheduler, progress=True if args.progress else None,
                          max_events=args.max_events, max_seconds=args.max_seconds)
     except KeyboardInterrupt as stop:
+        import signal
+
         print(f"apfc sweep: interrupted: {stop.args[0] if stop.args else ''}", file=sys.stderr)
-        return 143 if isinstance(stop, _Terminated) else 130
+        term = isinstance(stop, _Terminated) or getattr(stop, "signum", None) == signal.SIGTERM
+        return 143 if term else 130
     except ValueError as err:
         print(f"apfc sweep: error: {err}", file=sys.stderr)
         return 2
@@ -570,7 +602,7 @@ def _codegen(args) -> int:
             raise ValueError("--out: empty path")
         paths = generate(model, make(args.controller, **options), args.out, params)
     except (ValueError, KeyError) as err:
-        print(f"apfc codegen: error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
+        print(f"apfc codegen: error: {_flagged(err)}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"apfc codegen: error: --out {args.out}: cannot write there: {err.strerror or err}", file=sys.stderr)

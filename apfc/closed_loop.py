@@ -26,6 +26,9 @@ from apfc.model import Model
 __all__ = ["ClosedLoop", "Sensor", "build"]
 
 
+SENSOR_MAX = 1e12  # N/m and N s/m: stiffer or more damped than any sensor, and past CVODES' reach
+
+
 @dataclass(frozen=True)
 class Sensor:
     """A compliant force sensor: stiffness k_s (N/m, or N/rad for an angular passive
@@ -36,12 +39,15 @@ class Sensor:
 
     def __post_init__(self):
         for name, value, low in (("sensor stiffness", self.stiffness, 0.0), ("sensor damping", self.damping, None)):
+            if isinstance(value, (bool, str)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
             try:
                 v = float(value)
             except (TypeError, ValueError):
                 raise ValueError(f"{name} must be a number, got {value!r}") from None
-            if not math.isfinite(v) or (v <= 0 if low is not None else v < 0):
-                raise ValueError(f"{name} must be {'positive' if low is not None else '>= 0'} and finite, got {v}")
+            if not math.isfinite(v) or (v <= 0 if low is not None else v < 0) or v > SENSOR_MAX:
+                raise ValueError(f"{name} must be {'positive' if low is not None else '>= 0'} and at most "
+                                 f"{SENSOR_MAX:g}, got {v:g}")
             object.__setattr__(self, "stiffness" if low is not None else "damping", v)
 
 
@@ -173,7 +179,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     xddot_m = mass / Hp if n == 1 else ca.solve(Hp, mass)
     rhs = ca.vertcat(qdot, qddot, xdot_m, xddot_m, xc_dot)
     P = ca.vertcat(p, s, F_d_par)
-    V = controller.lyapunov(model, sig)
+    V = None  # (3.13) is the rigid loop's: with a sensor V' is not -K_i s's
 
     def det_ratio(M):
         if n == 1:

@@ -155,10 +155,11 @@ class Scenario:
         merged = dict(self.settings.get("bounds", {}))
         for name, pair in value.items():
             ok = (isinstance(pair, (list, tuple)) and len(pair) == 2
-                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair))
+                  and all(v is None or isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair))
             if not ok:
-                raise ScenarioError(f"{where('bounds')}: {name}: expected [lo, hi], got {pair!r}")
-            merged[name] = [float(pair[0]), float(pair[1])]
+                raise ScenarioError(f"{where('bounds')}: {name}: expected [lo, hi] (null or inf for an open side), "
+                                    f"got {pair!r}")
+            merged[name] = [None if v is None else float(v) for v in pair]
             self.origin["bounds", name] = where("bounds")
         self.settings["bounds"] = merged
         self.origin["bounds"] = where("bounds")
@@ -320,8 +321,8 @@ class Scenario:
                 out["sigma"] = ctrl.sigma
             if ctrl.dead_zone:
                 out["dead_zone"] = ctrl.dead_zone
-            if ctrl.bounds:
-                out["bounds"] = {k: list(v) for k, v in ctrl.bounds.items()}
+            if ctrl.bounds:  # an open side as null: JSON has no infinity
+                out["bounds"] = {k: [v if math.isfinite(v) else None for v in pair] for k, pair in ctrl.bounds.items()}
         return out
 
     def record_of(self, sim, result) -> dict:

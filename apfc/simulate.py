@@ -152,7 +152,10 @@ class Simulator:
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
                  stop_outside_range: bool = False):
         if sensor is not None and not isinstance(sensor, Sensor):
-            sensor = Sensor(*sensor) if isinstance(sensor, (tuple, list)) else Sensor(sensor)
+            if not (isinstance(sensor, (tuple, list)) and len(sensor) in (1, 2)):
+                raise ValueError(f"sensor must be a Sensor(stiffness, damping) or a pair (stiffness, damping), "
+                                 f"got {sensor!r}")
+            sensor = Sensor(*sensor)
         self.sensor = sensor
         self.rtol, self.atol = _in_range("rtol", rtol, RTOL_RANGE), _in_range("atol", atol, ATOL_RANGE)
         if int(max_events) != max_events or max_events < 1:
@@ -338,8 +341,9 @@ class Simulator:
         if self.sensor is None:
             return ""
         return (f"; with a compliant sensor (k_s = {self.sensor.stiffness:g}, b_s = {self.sensor.damping:g}) an "
-                "integral force law is unstable unless b_s > K_i H / J^2 in the stiff limit: give more "
-                "--sensor-damping or a lower --K-i")
+                "integral force law needs enough sensor damping for its K_i (README, 'A compliant sensor': "
+                "for one joint, b_s > K_i H (m J/den)^2 in the stiff limit, K_i H/J^2 for the non-adaptive "
+                "law); if it is short of that, give more --sensor-damping or a lower --K-i")
 
     def _components(self, name, value) -> np.ndarray:
         """``value`` as n finite numbers: a number (one joint; for n joints, all alike) or n."""
@@ -376,8 +380,11 @@ class Simulator:
         n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)  # a sample: two rows
         if n_rows > MAX_ROWS:
             mem = n_rows * (self.loop.nx + 8) * 8 / 1e9
-            raise ValueError(f"duration / dt = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
-                             "give a larger dt or a shorter duration")
+            what = ("duration x rate x 2 (two rows per sample)" if isinstance(self.controller, Sampled)
+                    else "duration / dt")
+            fix = "a lower rate" if isinstance(self.controller, Sampled) else "a larger dt"
+            raise ValueError(f"{what} = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
+                             f"give {fix} or a shorter duration")
         q0 = self.model.start.get("q0", 0.0) if q0 is None else q0
         qdot0 = self.model.start.get("qdot0", 0.0) if qdot0 is None else qdot0
         q0, qdot0, int_F_err0 = (self._components(nm, v) for nm, v in

@@ -119,7 +119,10 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
         f" * q, qdot: joint coordinates {', '.join(model.coordinates)} ({_units(model)}) and their rates"
         + (f"; operating range {list(model.q_ranges)}" if model.q_ranges else "") + ".",
         f" * F, F_d: measured and desired force, one component per passive coordinate ({', '.join(model.endpoint)}).",
-        f" * xc: {', '.join(ctrl.state_names(model))}; start from zeros (theta_hat(0) = 0) unless you know better.",
+        f" * xc: {', '.join(ctrl.state_names(model))}; start from "
+        + ("the law's initial state: " + ", ".join(f"{v:.17g}" for v in ctrl.initial_state(model))
+           + " (theta_hat(0) clipped into its bounds; the sigma leak pulls towards it)"
+           if getattr(ctrl, "bounds", None) else "zeros (theta_hat(0) = 0) unless you know better") + ".",
         " * h: the sample time in seconds (the input; not a model parameter of the same name).",
         f" * s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds); "
         + ("read by this law." if ctrl.name == "nonadaptive" or (ctrl.name == "adaptive" and model.known_switches)

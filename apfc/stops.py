@@ -81,6 +81,11 @@ class Stops:
             signal.signal(sig, old)
         self._saved.clear()
         sys.stderr = self._stderr
+        if exc[0] is None and self.reason in ("SIGINT", "SIGTERM"):
+            # the signal came after the run's last look at ``reason``: deliver it again to
+            # the handler now in place, so that the caller (a study's loop) is not left
+            # unaware of it
+            signal.raise_signal(signal.SIGINT if self.reason == "SIGINT" else signal.SIGTERM)
 
     @property
     def exit_code(self) -> int:

@@ -412,6 +412,39 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Stud
     return Study(base, axes, model, runs, docs, keys)
 
 
+class StudyInterrupted(KeyboardInterrupt):
+    """A study stopped by SIGINT or SIGTERM (``signum``); its rows so far are in the table."""
+
+    def __init__(self, message: str, signum=None):
+        super().__init__(message)
+        self.signum = signum
+
+
+class _Signals:
+    """SIGINT and SIGTERM recorded, not raised, while a study runs (main thread only): a
+    signal between two runs would otherwise raise inside CasADi, which can swallow it. A
+    run's own handlers (apfc.stops) take over during the run and hand a signal back here."""
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.signum, self._saved = None, {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._record)
+
+    def _record(self, signum, frame):
+        self.signum = self.signum or signum
+
+    def restore(self):
+        import signal
+
+        for sig, old in self._saved.items():
+            signal.signal(sig, old)
+        self._saved.clear()
+
+
 class _Progress:
     """tqdm on a terminal (if installed), else a line every 10 s and at the end."""
 
@@ -554,9 +587,10 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     bar = _Progress(len(study.keys), len(study.keys) - len(todo), progress)
     options = {"max_events": max_events, "max_seconds": max_seconds}
     interrupted = False
+    caught = _Signals()
     try:
         for j, row in _execute([study.docs[i] for i in todo], options, int(workers), scheduler):
-            if row["status"] == "interrupted":  # a signal reached the run: stop, keep the rest
+            if row["status"] == "interrupted" or caught.signum:  # stop, keep the rows so far
                 interrupted = True
                 break
             i = todo[j]
@@ -566,11 +600,12 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        caught.restore()
         bar.close()
         table.close(study.keys)
-    if interrupted:
-        raise KeyboardInterrupt(f"{len(table.rows)} of {len(study.keys)} runs are in {out}; "
-                                "run the same command again to resume")
+    if interrupted or caught.signum:
+        raise StudyInterrupted(f"{len(table.rows)} of {len(study.keys)} runs are in {out}; "
+                               "run the same command again to resume", caught.signum)
     rows = [table.rows[k] for k in study.keys]
     _parquet(Path(out), rows, study.columns)
     return rows

@@ -107,3 +107,48 @@ def test_a_bounded_estimate_starts_inside_its_bounds():
     model = load("single_link")
     x0 = Adaptive(bounds={"d/m": (1.0, 10.0)}, theta0={"d": 5.0}).initial_state(model)
     assert x0[1 + model.theta_index("d/m")] == 1.0 and x0[1 + model.theta_index("d")] == 5.0
+
+
+def test_robust_flags_refuse_bad_input_in_one_line(tmp_path):
+    """An unknown group, a group bounded twice, an excessive sigma: exit 2 and one line
+    naming the flag, from simulate, codegen and bench --control-step alike."""
+    import subprocess
+    import sys
+
+    base = [sys.executable, "-m", "apfc.cli"]
+    cases = [(["simulate", "--controller", "adaptive", "--bound", "d/m=0:3", "--bound", "d/m=1:2", "--out",
+               str(tmp_path / "a.csv")], "--bound: 'd/m' is bounded twice"),
+             (["simulate", "--controller", "adaptive", "--sigma", "1e300", "--out", str(tmp_path / "b.csv")],
+              "--sigma: sigma must be at most"),
+             (["codegen", "--controller", "adaptive", "--sigma", "nan", "--out", str(tmp_path)], "--sigma: sigma"),
+             (["bench", "--control-step", "--bound", "q=0:1", "--runs", "1"], "--bound: 'q' is not a parameter group")]
+    for args, message in cases:
+        res = subprocess.run(base + args, capture_output=True, text=True)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, (args, res.stderr)
+
+
+def test_an_open_bound_is_null_in_the_run_record_and_reruns(tmp_path):
+    """--bound "m_r=0:" is written [0.0, null] (JSON has no infinity) and --scenario of that
+    record reruns it byte for byte; the record shows no V (the modified law has none)."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "b.csv"
+    cmd = [sys.executable, "-m", "apfc.cli", "simulate", "--controller", "adaptive", "--bound", "m_r=0:",
+           "--duration", "2", "--out", str(out)]
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    text = out.with_suffix(".json").read_text()
+    assert json.loads(text)["bounds"] == {"m_r": [0.0, None]} and "Infinity" not in text
+    again = tmp_path / "again.csv"
+    assert subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--scenario", str(out.with_suffix(".json")),
+                           "--out", str(again)], capture_output=True).returncode == 0
+    assert again.read_bytes() == out.read_bytes() and ",V," not in out.read_text().splitlines()[0]
+
+
+def test_bad_bounds_in_the_api_are_value_errors():
+    """A list instead of a dict, a group named by a number, a bound beyond 1e15."""
+    for kw, match in (({"bounds": [(0, 1)]}, "must be a dict"), ({"bounds": {0: (0, 3)}}, "named by a string"),
+                      ({"bounds": {"d/m": (1e300, 1e301)}}, "within")):
+        with pytest.raises(ValueError, match=match):
+            Adaptive(**kw)

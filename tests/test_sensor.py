@@ -111,3 +111,32 @@ def test_bad_sensors_are_refused_in_one_line():
     for args in ((0.0,), (-1.0,), (float("inf"),), (1e6, -1.0), ("stiff",)):
         with pytest.raises(ValueError, match="sensor (stiffness|damping)"):
             Sensor(*args)
+
+
+def test_a_sensor_is_given_as_a_sensor_or_a_pair_of_numbers():
+    """Strings, booleans and bare numbers are refused (a bare 5 would silently have been
+    a 5 N/m sensor); stiffness or damping beyond 1e12 are refused by name; the package
+    exports Sensor."""
+    import apfc
+
+    assert apfc.Sensor is Sensor
+    for args in (("1e6", "1000"), (True,), (1e13,), (1e6, 1e13)):
+        with pytest.raises(ValueError, match="sensor (stiffness|damping)"):
+            Sensor(*args)
+    with pytest.raises(ValueError, match="a pair"):
+        Simulator("single_link", "adaptive", sensor=5)
+    assert Simulator("single_link", "nonadaptive", sensor=(1e6, 1e3)).sensor == Sensor(1e6, 1e3)
+
+
+def test_a_run_that_ends_far_from_F_d_says_so(tmp_path):
+    """The non-adaptive law through an under-damped stiff sensor (k_s = 1e7, b_s = 2.4e4,
+    below the damping it needs) completes with |F - F_d| in the tens of kN: apfc simulate
+    prints a note that the loop may be unstable, naming the sensor condition."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "nonadaptive",
+                          "--sensor-stiffness", "1e7", "--sensor-damping", "24000", "--duration", "6",
+                          "--out", str(tmp_path / "u.csv")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "may be unstable" in res.stderr and "enough sensor damping" in res.stderr, res.stderr

@@ -242,3 +242,23 @@ def _cmdline(pid):
         return Path(f"/proc/{pid}/cmdline").read_text()
     except OSError:
         return ""
+
+
+def test_progress_lines_report_rate_and_eta_off_a_terminal(tmp_path):
+    """--progress without a terminal: plain lines with runs done, failures, runs/min and
+    the ETA (at least the final one)."""
+    res = subprocess.run(APFC + ["sweep", "--controller", "nonadaptive", "--duration", "1", "--grid", "K_i=100,200",
+                                 "--workers", "1", "--progress", "--out", str(tmp_path / "p.csv")],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    assert "2/2 runs (0 failed)" in res.stderr and "runs/min, ETA 0.0 min" in res.stderr, res.stderr
+
+
+def test_the_table_is_also_written_as_parquet_when_pyarrow_is_installed(tmp_path):
+    """With pyarrow, <stem>.parquet holds the same rows and columns as the CSV."""
+    pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow is not installed (the Parquet copy is optional)")
+    rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["K_i=100,200"], out=tmp_path / "t.csv")
+    table = pq.read_table(tmp_path / "t.parquet").to_pylist()
+    csv_rows = _table(tmp_path / "t.csv")
+    assert [r["key"] for r in table] == [r["key"] for r in csv_rows] == [r["key"] for r in rows]
+    assert list(table[0]) == list(csv_rows[0])

@@ -71,8 +71,16 @@ class Adaptive(Controller):
         for name, value in (self.gamma or {}).items():
             _positive(**{f"gamma[{name}]": value})
         self.sigma, self.dead_zone = _nonnegative("sigma", sigma), _nonnegative("dead_zone", dead_zone)
+        if self.sigma > 1e6 or self.dead_zone > 1e9:
+            raise ValueError(f"{'sigma' if self.sigma > 1e6 else 'dead_zone'} must be at most "
+                             f"{'1e6 (1/s)' if self.sigma > 1e6 else '1e9 (N)'}, got "
+                             f"{self.sigma if self.sigma > 1e6 else self.dead_zone:g}")
         self.bounds = {}
+        if bounds is not None and not isinstance(bounds, dict):
+            raise ValueError(f"bounds must be a dict {{group: (lo, hi)}}, got {type(bounds).__name__}")
         for name, pair in (bounds or {}).items():
+            if not isinstance(name, str):
+                raise ValueError(f"bounds: a group is named by a string, got {name!r}")
             try:
                 a, b = pair
                 lo, hi = -math.inf if a is None else float(a), math.inf if b is None else float(b)
@@ -80,6 +88,8 @@ class Adaptive(Controller):
                 raise ValueError(f"bounds[{name}] must be a pair (lo, hi), got {pair!r}") from None
             if math.isnan(lo) or math.isnan(hi) or not lo < hi or (math.isinf(lo) and math.isinf(hi)):
                 raise ValueError(f"bounds[{name}] must have lo < hi, at least one finite, got ({lo:g}, {hi:g})")
+            if max(abs(v) for v in (lo, hi) if math.isfinite(v)) > 1e15:
+                raise ValueError(f"bounds[{name}] must lie within +-1e15, got ({lo:g}, {hi:g})")
             self.bounds[name] = (lo, hi)
 
     @property
@@ -177,7 +187,10 @@ class Adaptive(Controller):
         return rate
 
     def lyapunov(self, model, sig: Signals):
-        """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 s's, s = int F~, theta* of the current mode (3.13)."""
+        """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 s's, s = int F~, theta* of the current mode (3.13);
+        None with a robust modification (its V' is not -K_i s's)."""
+        if self.robust:
+            return None
         z = integral(model, sig)
         theta_err = sig.xc[model.n:] - model.theta(sig.p, sig.s)
         gamma = ca.DM(self.gamma_vector(model))
