@@ -26,6 +26,9 @@ def test_compliant_runs_converge_to_the_rigid_one_about_like_one_over_k_s():
         ratios = [a / b for a, b in zip(e, e[1:])]
         assert all(r > 3.5 for r in ratios) and all(7.0 < r < 14.0 for r in ratios[1:]), (key, e)
     assert rows[-1]["q_err"] < 1e-3 and rows[-1]["event_err"] < 3e-5 and rows[-1]["F_err"] < 2e-2
+    # the README's table
+    assert [r["q_err"] for r in rows] == pytest.approx([0.244, 0.0583, 0.00633, 0.000638], rel=0.05)
+    assert [r["event_err"] for r in rows] == pytest.approx([6.59e-3, 1.48e-3, 1.24e-4, 1.22e-5], rel=0.05)
 
 
 def test_contact_guards_act_on_the_mass_not_the_end_effector():

@@ -262,3 +262,37 @@ def test_the_table_is_also_written_as_parquet_when_pyarrow_is_installed(tmp_path
     csv_rows = _table(tmp_path / "t.csv")
     assert [r["key"] for r in table] == [r["key"] for r in csv_rows] == [r["key"] for r in rows]
     assert list(table[0]) == list(csv_rows[0])
+
+
+def _paper_monte_carlo(samples, out):
+    from apfc.model import load
+
+    d = load("single_link").defaults
+    random = [f"set.{p}=uniform({0.7 * d[p]:.6g},{1.3 * d[p]:.6g})" for p in ("d", "m_r", "m", "b", "k", "L_m", "L_r")]
+    return apfc.sweep({"controller": "adaptive", "duration": 40.0, "stop_outside_range": True}, random=random,
+                      samples=samples, seed=1, out=out, workers=1)
+
+
+def test_the_readme_studies_hold_their_numbers(tmp_path):
+    """Three cells of the README's Gamma x K_i map: settles at 20.66 s at the paper's
+    gains, not at gamma 100 with K_i 800, at 37.8 s at gamma 100 with K_i 1600."""
+    rows = apfc.sweep({"controller": "adaptive", "duration": 40.0, "stop_outside_range": True},
+                      grid=["gamma.d*delta*k/m=100,1000", "K_i=800,1600"], out=tmp_path / "map.csv")
+    cell = {(r["gamma.d*delta*k/m"], r["K_i"]): r["settling_time"] for r in rows}
+    assert cell[1000.0, 800.0] == pytest.approx(20.66, abs=0.01) and cell[100.0, 800.0] is None
+    assert cell[100.0, 1600.0] == pytest.approx(37.81, abs=0.05)
+
+
+def test_the_readme_monte_carlo_in_full(tmp_path):
+    """All 200 draws: 102 failed (69 leaving the range, 33 a singular force loop), 40
+    settled; 98 of the 100 draws with L_r above 1.12 m failed (all 91 above 1.17 m), 4 of
+    the 100 below."""
+    mc = _paper_monte_carlo(200, tmp_path / "mc.csv")
+    failed = [r for r in mc if r["status"] == "failed"]
+    assert len(failed) == 102 and sum("operating range" in r["message"] for r in failed) == 69
+    assert sum("force loop determinant" in r["message"] for r in failed) == 33
+    assert sum(r["settling_time"] is not None for r in mc) == 40
+    far, near = [r for r in mc if r["set.L_r"] > 1.12], [r for r in mc if r["set.L_r"] <= 1.12]
+    assert (len(far), sum(r["status"] == "failed" for r in far)) == (100, 98)
+    assert all(r["status"] == "failed" for r in mc if r["set.L_r"] > 1.17)
+    assert sum(r["status"] == "failed" for r in near) == 4
