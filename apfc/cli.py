@@ -465,7 +465,8 @@ def _main(argv=None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Run a base scenario (the flags of apfc simulate, or --scenario) over axes: every "
                     "combination of the --grid values, times --samples draws of the --random axes. "
-                    "Axis names: set.PARAM, gamma.GROUP, K_i, K_p, F_d, q0, qdot0, duration, rtol, atol. "
+                    "Axis names: set.PARAM, gamma.GROUP, K_i, K_p, F_d, q0, qdot0, duration, rtol, atol "
+                    "(for n joints q0.I, qdot0.I, F_d.I, K_i.I: component I alone). "
                     "Rows go to --out as runs finish; the same command again resumes (runs already in "
                     "the table are skipped). Gains the base scenario leaves to apfc.gains are computed "
                     "once, at the base scenario, and held for every run.",

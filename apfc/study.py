@@ -80,13 +80,19 @@ def _split(flag: str, text: str) -> tuple[str, str]:
     return _check_name(flag, name), spec
 
 
+COMPONENT = re.compile(r"(q0|qdot0|F_d|K_i)\.([1-9])")  # one component of an n-joint setting
+
+
 def _check_name(flag: str, name: str) -> str:
     if name in SIMPLE or (name.startswith(("set.", "gamma.")) and name.split(".", 1)[1].strip()):
+        return name
+    if COMPONENT.fullmatch(name):
         return name
     same_letters = [n for n in SIMPLE if n.lower() == name.lower()]
     near = same_letters or difflib.get_close_matches(name, list(SIMPLE) + ["set.PARAM", "gamma.GROUP"], n=1)
     hint = f"; did you mean {near[0]!r}?" if near else ""
-    raise SweepError(f"{flag}: unknown axis {name!r}{hint} (axes: set.PARAM, gamma.GROUP, {', '.join(SIMPLE)})")
+    raise SweepError(f"{flag}: unknown axis {name!r}{hint} (axes: set.PARAM, gamma.GROUP, {', '.join(SIMPLE)}; "
+                     "for n joints also q0.I, qdot0.I, F_d.I, K_i.I, component I)")
 
 
 def _float(flag, name, text) -> float:
@@ -207,6 +213,10 @@ def apply(base: dict, values: dict, model) -> dict:
             doc["set"][name[4:]] = v
         elif name.startswith("gamma."):
             doc["gamma"][model.theta_names[model.theta_index(name[6:])]] = v
+        elif COMPONENT.fullmatch(name):
+            base_name, i = name.split(".")
+            doc[base_name] = list(doc[base_name])
+            doc[base_name][int(i) - 1] = v
         elif name in ("q0", "qdot0", "K_i", "F_d") and isinstance(doc.get(name), list):
             doc[name] = [v] * len(doc[name])
         else:
@@ -403,6 +413,12 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Stud
                 model.theta_index(a.name[6:])
             except KeyError as err:
                 raise SweepError(f"axis {a.name}: {err.args[0]}") from None
+        m = COMPONENT.fullmatch(a.name)
+        if m and (model.n == 1 or int(m.group(2)) > model.n):
+            raise SweepError(f"axis {a.name}: " + (f"{model.name} has one joint: use {m.group(1)}" if model.n == 1 else
+                             f"{model.name} has {model.n} joints: the axes are {m.group(1)}.1 ... {m.group(1)}.{model.n}"))
+        if m and not isinstance(base.get(m.group(1)), list):
+            base[m.group(1)] = [base[m.group(1)]] * model.n  # a number for every component: now a list
         if a.name == "K_p" and law.name != "pi":
             raise SweepError(f"axis K_p: applies to the PI law only, not {law.name}")
     runs = plan(axes, samples, seed)

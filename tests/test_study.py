@@ -296,3 +296,22 @@ def test_the_readme_monte_carlo_in_full(tmp_path):
     assert (len(far), sum(r["status"] == "failed" for r in far)) == (100, 98)
     assert all(r["status"] == "failed" for r in mc if r["set.L_r"] > 1.17)
     assert sum(r["status"] == "failed" for r in near) == 4
+
+
+def test_component_axes_of_an_n_joint_model(tmp_path):
+    """planar_two_link: q0.1 moves joint 1 only (joint 2 keeps its [start] 1.5 rad) and
+    F_d.2 the second force component only; a row equals the Simulator's run with that
+    q0 and F_d. q0.3 and, on a one-joint model, q0.1 are refused by name."""
+    from apfc import Simulator
+
+    rows = apfc.sweep({"model": "planar_two_link", "controller": "nonadaptive", "duration": 1.0},
+                      grid=["q0.1=0,0.1", "F_d.2=5,10"], out=tmp_path / "n.csv")
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    r = rows[2]  # q0.1 = 0.1, F_d.2 = 5
+    sim = Simulator("planar_two_link", "nonadaptive", F_d=[10.0, 5.0])
+    res = sim.run(1.0, q0=[0.1, 1.5])
+    assert r["final_F_err"] == float(np.linalg.norm(res.F[-1] - res.F_d[-1]))
+    for model, axis, message in (("planar_two_link", "q0.3=0,1", "the axes are q0.1 ... q0.2"),
+                                 ("single_link", "q0.1=0,1", "has one joint: use q0")):
+        with pytest.raises(SweepError, match=message):
+            apfc.sweep({"model": model, "controller": "adaptive", "duration": 1.0}, grid=[axis], out=tmp_path / "x.csv")
