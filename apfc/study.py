@@ -139,6 +139,7 @@ def parse_grid(text: str) -> Axis:
         raise SweepError(f"{flag} {name}: expected V1,V2,..., A:B:N or log:A:B:N, got {spec!r}")
     if len(values) > 1 and parts[0].strip() != "log" and len(parts) == 3 and a == b:
         raise SweepError(f"{flag} {name}: an empty range {a:g}:{b:g} with {n} values")
+    values = np.array([float(f"{v:.12g}") for v in values])  # 800, not 799.9999999999995
     if len(set(values.tolist())) != len(values):
         raise SweepError(f"{flag} {name}: a value is repeated in {spec!r}")
     return Axis(name, tuple(float(v) for v in values))
@@ -327,7 +328,7 @@ class Table:
                     raise SweepError(f"--out: {self.path} holds another study (its columns are "
                                      f"{', '.join(header)}); give another --out")
                 for cells in reader:
-                    if len(cells) == len(self.columns) and cells[-1]:
+                    if len(cells) == len(self.columns) and cells[-1] and cells[-1] not in self.rows:
                         self.rows[cells[-1]] = dict(zip(self.columns, cells))
         except (OSError, UnicodeDecodeError, csv.Error) as err:
             raise SweepError(f"--out: cannot read {self.path}: {err}") from None
@@ -345,6 +346,13 @@ class Table:
             w.writerow(self.columns)
             for k in keys:
                 w.writerow([self.rows[k][c] for c in self.columns])
+
+    def drop(self, keys) -> None:
+        """Forget rows (already removed from ``rows``): the file is rewritten without them."""
+        self._fh.close()
+        self._rewrite()
+        self._fh = open(self.path, "a", newline="")
+        self._writer = csv.writer(self._fh)
 
     def add(self, row: dict) -> None:
         cells = {c: _cell(row.get(c, "")) for c in self.columns}
@@ -428,6 +436,30 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Stud
     return Study(base, axes, model, runs, docs, keys)
 
 
+def _check_resumed(table: Table, study: Study, out) -> None:
+    """Refuse a table that holds runs of another study (same axes, other settings: the
+    rows would mix), and run again the rows whose axis cells contradict their key."""
+    planned = dict(zip(study.keys, study.runs))
+    foreign = [k for k in table.rows if k not in planned]
+    if foreign:
+        raise SweepError(f"--out: {out} holds {len(foreign)} run(s) of another study (the same axes with other "
+                         "settings or values); give another --out, or remove those rows")
+    edited = []
+    for key, row in table.rows.items():
+        try:
+            same = all(float(row[name]) == value for name, value in planned[key].items())
+        except ValueError:
+            same = False
+        if not same:
+            edited.append(key)
+    for key in edited:
+        del table.rows[key]
+    if edited:
+        table.drop(edited)
+        print(f"apfc sweep: {len(edited)} row(s) of {out} contradict their key (edited?): running them again",
+              file=sys.stderr)
+
+
 class StudyInterrupted(KeyboardInterrupt):
     """A study stopped by SIGINT or SIGTERM (``signum``); its rows so far are in the table."""
 
@@ -441,12 +473,12 @@ class _Signals:
     signal between two runs would otherwise raise inside CasADi, which can swallow it. A
     run's own handlers (apfc.stops) take over during the run and hand a signal back here."""
 
-    def __init__(self):
+    def __init__(self, active: bool = True):
         import signal
         import threading
 
         self.signum, self._saved = None, {}
-        if threading.current_thread() is threading.main_thread():
+        if active and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._saved[sig] = signal.signal(sig, self._record)
 
@@ -511,6 +543,28 @@ def _worker_init(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _connect(Client, scheduler: str, seconds: float = 15.0):
+    """A dask Client of ``scheduler``, or one line saying why not. Connecting runs in a
+    thread given ``seconds``: dask can wait forever on a port that is not a scheduler's."""
+    import threading
+
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(scheduler, timeout=seconds)
+        except Exception as err:  # noqa: BLE001 - any failure to connect is one line
+            box["error"] = err
+
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(seconds + 5.0)
+    if "client" in box:
+        return box["client"]
+    why = _one_line(box["error"]) if "error" in box else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?"
+    raise SweepError(f"--scheduler: cannot reach {scheduler}: {why}")
+
+
 def _execute(docs, options, workers: int, scheduler: str | None):
     """Yield (index, row) as runs finish: in this process, in ``workers`` local processes,
     or on the dask.distributed scheduler at ``scheduler``."""
@@ -520,10 +574,10 @@ def _execute(docs, options, workers: int, scheduler: str | None):
         except ImportError:
             raise SweepError("--scheduler needs dask.distributed: pip install 'apfc[studies]' "
                              "(or distributed)") from None
-        try:
-            client = Client(scheduler, timeout=10)
-        except (OSError, TimeoutError, ValueError) as err:
-            raise SweepError(f"--scheduler: cannot reach {scheduler}: {_one_line(err)}") from None
+        client = _connect(Client, scheduler)
+        if not client.scheduler_info().get("workers"):
+            print(f"apfc sweep: the scheduler at {scheduler} has no workers yet; waiting for them "
+                  "(Ctrl-C stops)", file=sys.stderr)
         futures = client.map(run_one, docs, [options] * len(docs), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         try:
@@ -599,15 +653,20 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
         raise SweepError(f"--workers must be an integer in [1, 256], got {workers}")
     study = prepare(scenario, axes, samples, seed)
     table = Table(Path(out), study.columns)
+    _check_resumed(table, study, out)
     todo = [i for i, k in enumerate(study.keys) if k not in table.rows]
     bar = _Progress(len(study.keys), len(study.keys) - len(todo), progress)
     options = {"max_events": max_events, "max_seconds": max_seconds}
     interrupted = False
-    caught = _Signals()
+    caught = _Signals(active=scheduler is None and int(workers) <= 1)  # elsewhere Ctrl-C raises as usual
     try:
         for j, row in _execute([study.docs[i] for i in todo], options, int(workers), scheduler):
             if row["status"] == "interrupted" or caught.signum:  # stop, keep the rows so far
                 interrupted = True
+                if row["status"] == "interrupted" and not caught.signum:
+                    import signal
+
+                    caught.signum = signal.SIGTERM if "SIGTERM" in row["message"] else signal.SIGINT
                 break
             i = todo[j]
             row.update({a.name: study.runs[i][a.name] for a in study.axes}, key=study.keys[i])

@@ -132,18 +132,19 @@ def test_a_killed_study_resumes_without_losing_or_repeating_a_run(tmp_path):
     assert strip(after) == strip(_table(clean))
 
 
-def test_an_interrupted_study_says_so_and_resumes(tmp_path):
-    """Ctrl-C (SIGINT) mid-study: exit 130, one line naming how many runs are in the
-    table; no row is written for the run the signal cut short (it would be skipped on
-    resume); the same command again completes the table."""
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_study_says_so_and_resumes(tmp_path, signum, code):
+    """Ctrl-C (SIGINT) or SIGTERM mid-study: exit 130 or 143, one line naming how many runs
+    are in the table; no row is written for the run the signal cut short (it would be
+    skipped on resume); the same command again completes the table."""
     out = tmp_path / "interrupted.csv"
     proc = subprocess.Popen(_sweep_cmd(out), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline and not (out.exists() and len(out.read_text().splitlines()) >= 3):
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "run the same command again to resume" in err, err
+    assert proc.returncode == code and "run the same command again to resume" in err, (proc.returncode, err)
     rows = _table(out)
     assert all(r["status"] == "ok" for r in rows) and len(rows) < 10
     assert subprocess.run(_sweep_cmd(out), cwd=REPO, capture_output=True).returncode == 0
@@ -315,3 +316,49 @@ def test_component_axes_of_an_n_joint_model(tmp_path):
                                  ("single_link", "q0.1=0,1", "has one joint: use q0")):
         with pytest.raises(SweepError, match=message):
             apfc.sweep({"model": model, "controller": "adaptive", "duration": 1.0}, grid=[axis], out=tmp_path / "x.csv")
+
+
+def test_a_table_of_another_study_is_refused_and_edited_rows_run_again(tmp_path, capsys):
+    """The same axes over another base scenario (a longer duration) must not mix into one
+    table: refused, naming the foreign rows. A row whose axis cell was edited no longer
+    matches its key: it is run again (said on stderr) and the table is right again."""
+    out = tmp_path / "t.csv"
+    base = {"controller": "nonadaptive", "duration": 1.0}
+    first = apfc.sweep(base, grid=["K_i=100,200"], out=out)
+    with pytest.raises(SweepError, match="holds 2 run\\(s\\) of another study"):
+        apfc.sweep({**base, "duration": 2.0}, grid=["K_i=100,200"], out=out)
+    text = out.read_text().replace("\n100.0,", "\n5555.0,", 1)
+    out.write_text(text)
+    again = apfc.sweep(base, grid=["K_i=100,200"], out=out)
+    assert "contradict their key" in capsys.readouterr().err
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(again) == strip(first) and "5555" not in out.read_text()
+
+
+def test_log_grid_values_are_round_numbers():
+    """log:100:1600:5 gives 100, 200, 400, 800, 1600 exactly (a row then reruns with
+    --K-i 800), and 0:1:11 gives 0.1 steps as typed."""
+    assert parse_grid("K_i=log:100:1600:5").values == (100.0, 200.0, 400.0, 800.0, 1600.0)
+    assert parse_grid("F_d=0:1:11").values[3] == 0.3
+
+
+def test_a_port_that_is_no_scheduler_is_one_line_in_bounded_time(tmp_path):
+    """A TCP server that is not a dask scheduler (dask itself can wait forever there):
+    SweepError naming the address after the connection's time limit (2 s here)."""
+    pytest.importorskip("dask.distributed", reason="dask.distributed is not installed (apfc[studies])")
+    import socket
+    import threading
+
+    from apfc.study import _connect
+    from dask.distributed import Client
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    threading.Thread(target=lambda: [server.accept() for _ in range(5)], daemon=True).start()
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    t0 = time.time()
+    with pytest.raises(SweepError, match="cannot reach " + address):
+        _connect(Client, address, seconds=2.0)
+    assert time.time() - t0 < 15
+    server.close()
