@@ -152,3 +152,25 @@ def test_bad_bounds_in_the_api_are_value_errors():
                       ({"bounds": {"d/m": (1e300, 1e301)}}, "within")):
         with pytest.raises(ValueError, match=match):
             Adaptive(**kw)
+
+
+def test_the_noisy_10_khz_failure_is_the_sampled_force_loop_and_a_bound_on_d_m_cures_it():
+    """At 10 kHz the plain law's estimate of d/m dips to -4.5 around the first contact, so
+    the sampled force loop's gain g = theta_hat_1 m/(d + m J^2) stays below -1 for 24 ms:
+    484 samples whose |g| multiply to 3e15, which turns 0.01 N of noise into a divergence
+    (measured at 2.19 s). Projecting d/m onto [-3.5, 3.5] keeps |g| < 1 at every sample and
+    the run goes on (40 s: settles at 20.80 s, README)."""
+    def run(**robust):
+        sim = Simulator("single_link", Sampled(Adaptive(**robust), 10000.0, noise_F=0.01, seed=1), max_events=2000)
+        try:
+            return sim.run(2.4), None
+        except SimulationError as err:
+            return err.result, err.t
+
+    r, failed = run()
+    assert failed is not None and 2.15 < failed < 2.3, failed
+    r, failed = run(bounds={"d/m": (-3.5, 3.5)})
+    assert failed is None
+    d, m = 20.0, 5.0
+    g = r.theta_hat[:, r.theta_names.index("d/m")] * m / (d + m * np.cos(r.q) ** 2)
+    assert np.max(np.abs(g)) < 1.0
