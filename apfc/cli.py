@@ -85,6 +85,16 @@ def _bounds(flag, items):
     return out
 
 
+def _robust_options(args) -> dict:
+    """The robust-adaptation flags given, as Adaptive's options (refused for other laws)."""
+    robust = {"sigma": args.sigma, "dead_zone": args.dead_zone, "bounds": _bounds("--bound", args.bound) or None}
+    robust = {k: v for k, v in robust.items() if v is not None}
+    if robust and args.controller != "adaptive":
+        flag = {"sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound"}[next(iter(robust))]
+        raise ValueError(f"{flag}: applies to the adaptive law only")
+    return robust
+
+
 def _robust_flags(parser) -> None:
     """--sigma, --dead-zone and --bound (robust adaptation), for simulate and codegen."""
     parser.add_argument("--sigma", type=float, metavar="SIGMA",
@@ -304,14 +314,11 @@ def _bench(args) -> int:
             print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
             return 2
         try:
-            robust = {"sigma": args.sigma, "dead_zone": args.dead_zone, "bounds": _bounds("--bound", args.bound) or None}
-            robust = {k: v for k, v in robust.items() if v is not None}
+            robust = _robust_options(args)
             controller = args.controller
             if robust:
                 from apfc.controllers import make
 
-                if controller != "adaptive":
-                    raise ValueError("--sigma, --bound, --dead-zone: apply to the adaptive law only")
                 controller = make("adaptive", **robust)
             print_benchmark(benchmark(args.model, controller, repeats=max(1, args.runs)))
         except (ValueError, KeyError) as err:
@@ -572,7 +579,7 @@ def _sweep(args) -> int:
     if args.plot:
         from apfc.plot import save, study_figure
 
-        print(f"wrote {save(study_figure([study.typed(r, axes) for r in rows], axes, sc.get('controller')), out.with_suffix('.png'))}")
+        print(f"wrote {save(study_figure([study.typed(r) for r in rows], axes, sc.get('controller')), out.with_suffix('.png'))}")
     return 0
 
 
@@ -589,12 +596,7 @@ def _codegen(args) -> int:
             if args.controller != "adaptive":
                 raise ValueError("--gamma: applies to the adaptive law only")
             options["gamma"] = gamma
-        robust = {"sigma": args.sigma, "dead_zone": args.dead_zone, "bounds": _bounds("--bound", args.bound) or None}
-        robust = {k: v for k, v in robust.items() if v is not None}
-        if robust and args.controller != "adaptive":
-            flag = {"sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound"}[next(iter(robust))]
-            raise ValueError(f"{flag}: applies to the adaptive law only")
-        options.update(robust)
+        options.update(_robust_options(args))
         if "K_p" in options and args.controller != "pi":
             raise ValueError("--K-p: applies to the PI law only")
         params = _pairs("--set", args.set)

@@ -37,6 +37,16 @@ def _on_grid(r, dt):
     return r.t[k], np.atleast_2d(r.q.T).T[k], np.atleast_2d(r.F.T).T[k]
 
 
+def _timed(sim, duration, runs):
+    """(the last result, median seconds per run) of ``runs`` runs of ``sim``."""
+    times, result = [], None
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        result = sim.run(duration)
+        times.append(time.perf_counter() - t0)
+    return result, statistics.median(times)
+
+
 def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=None,
                 model: str = "single_link", duration: float = 5.0, runs: int = 1, settle: float = 1.0) -> dict:
     """Rigid against compliant runs. Returns {"rigid_s": median seconds per rigid run,
@@ -44,21 +54,13 @@ def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=Non
     events, steps, wall_s}, ...]}; ``F_err`` is taken after ``settle`` seconds."""
     controller = NonAdaptive(K_i=5.0) if controller is None else controller
     rigid_sim = Simulator(model, controller)
-    walls, rigid = [], None
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        rigid = rigid_sim.run(duration)
-        walls.append(time.perf_counter() - t0)
+    rigid, rigid_s = _timed(rigid_sim, duration, runs)
     t_r, q_r, F_r = _on_grid(rigid, rigid_sim.dt)
     ev_r = [e.t for e in rigid.events]
     rows = []
     for k_s in stiffnesses:
         sim = Simulator(model, rigid_sim.controller, sensor=Sensor(k_s, damping))
-        times = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            r = sim.run(duration)
-            times.append(time.perf_counter() - t0)
+        r, wall_s = _timed(sim, duration, runs)
         t_c, q_c, F_c = _on_grid(r, sim.dt)
         ev_c = [e.t for e in r.events]
         late = t_r > settle
@@ -67,9 +69,9 @@ def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=Non
             "event_err": float(max(abs(a - b) for a, b in zip(ev_r, ev_c))) if len(ev_c) == len(ev_r) and ev_r
             else float("nan"),
             "F_err": float(np.max(np.abs(F_c - F_r)[late])), "events": len(ev_c),
-            "steps": r.stats["cvodes_steps"], "wall_s": statistics.median(times),
+            "steps": r.stats["cvodes_steps"], "wall_s": wall_s,
         })
-    return {"rigid_s": statistics.median(walls), "events": len(ev_r), "rigid_steps": rigid.stats["cvodes_steps"],
+    return {"rigid_s": rigid_s, "events": len(ev_r), "rigid_steps": rigid.stats["cvodes_steps"],
             "damping": damping, "controller": rigid_sim.controller.describe(), "model": model,
             "duration": duration, "rows": rows}
 

@@ -625,10 +625,10 @@ def sweep(scenario, grid=(), random=(), *, out: str | Path, samples: int = 1, se
     axes += [a if isinstance(a, Axis) else parse_random(a) for a in random]
     rows = run(sc, axes, out, samples=samples, seed=seed, workers=workers, scheduler=scheduler,
                progress=progress, max_events=max_events, max_seconds=max_seconds)
-    return [typed(r, axes) for r in rows]
+    return [typed(r) for r in rows]
 
 
-def typed(row: dict, axes) -> dict:
+def typed(row: dict) -> dict:
     """A table row with numbers as numbers and empty cells as None."""
     out = {}
     for k, v in row.items():
