@@ -1,0 +1,88 @@
+"""The repository holds code, docs and generated modules, never run outputs.
+
+A clone once carried an 86 MB temporary CSV of the atomic writer and the logs of a long
+run, committed by accident. These tests read ``git ls-files`` and ``git check-ignore``:
+they fail when such a file is tracked, and when ``.gitignore`` stops keeping the names the
+project itself writes out of ``git add``.
+"""
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_BYTES = 1_000_000  # outside docs/ and generated/
+# temporary files (the atomic writer's .<name>.<random>.tmp among them), editor and merge
+# leftovers, run outputs and logs
+STRAY = re.compile(r"(\.tmp$|\.tmp\.|~$|\.orig$|\.rej$|\.swp$|(^|/)\.[^/]*\.csv|\.csv$|\.parquet$"
+                   r"|\.(log|out|err|rc|tty|pid)$|(^|/)nohup\.)")
+
+
+def _git(*args) -> subprocess.CompletedProcess:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=False)
+
+
+def tracked() -> list[str]:
+    out = _git("ls-files", "-z")
+    assert out.returncode == 0, out.stderr
+    return [p for p in out.stdout.split("\0") if p]
+
+
+def test_no_large_tracked_files():
+    """No tracked file outside docs/ and generated/ exceeds 1 MB (a data file or a run's
+    output committed by accident would)."""
+    big = [(p, (ROOT / p).stat().st_size) for p in tracked()
+           if not p.startswith(("docs/", "generated/")) and (ROOT / p).is_file()
+           and (ROOT / p).stat().st_size > MAX_BYTES]
+    assert not big, f"tracked files over {MAX_BYTES} bytes: {big}"
+
+
+def test_no_stray_files_tracked():
+    """No tracked file looks like a temporary file, a run output or a log."""
+    stray = [p for p in tracked() if STRAY.search(p)]
+    assert not stray, f"tracked files that look like temporary files or run outputs: {stray}"
+
+
+@pytest.mark.parametrize("name", [
+    ".run.csv.k2j4x8_q.tmp",          # apfc.files.atomic's temporary name for run.csv
+    "sub/.map.events.csv.abcd1234.tmp",
+    "run.csv", "study.parquet", "figure.png", "run.log", "longp.out", "longp.err", "longt.rc",
+    "longt.tty", "nohup.out",
+])
+def test_outputs_are_ignored(name):
+    """git ignores what runs write, so ``git add .`` cannot pick it up by accident."""
+    out = _git("check-ignore", "-q", "--no-index", name)
+    assert out.returncode == 0, f"{name} is not ignored by .gitignore"
+
+
+def test_figures_in_docs_are_not_ignored():
+    """The README's figures under docs/ stay addable (the *.png rule has its exception)."""
+    out = _git("check-ignore", "-q", "--no-index", "docs/new_figure.png")
+    assert out.returncode == 1, "docs/*.png must not be ignored"
+
+
+def test_atomic_writer_names_match_the_ignore_rule(tmp_path, monkeypatch):
+    """The temporary name apfc.files.atomic really creates is one .gitignore covers."""
+    import tempfile
+
+    from apfc import files
+
+    seen = []
+    real = tempfile.mkstemp
+
+    def spy(*args, **kwargs):
+        fd, name = real(*args, **kwargs)
+        seen.append(Path(name).name)
+        return fd, name
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", spy)
+    with files.atomic(tmp_path / "run.csv") as fh:
+        fh.write("t\n")
+    assert seen and STRAY.search(seen[0])
+    out = _git("check-ignore", "-q", "--no-index", seen[0])
+    assert out.returncode == 0, f"{seen[0]} is not ignored"
