@@ -12,12 +12,21 @@ The freezing test is part of the right-hand side, so it is evaluated at every st
 takes, and w stays exactly zero until a step ends on the other side of a guard: the guards
 are checked at every internal step, as SUNDIALS' own root finding checks them, and the
 mode's dynamics are never integrated past its guards (where they may be singular). The
-jump of the dynamics to zero is a discontinuity that CVODES' error control resolves, so
-the solver closes in on the crossing by itself and the frozen state is its own state just
-past it. w and X are advanced by the same BDF formula, so the elapsed unfrozen time
-``t_end - w`` and the frozen state are a consistent pair (to first order in the last
-step): the crossing is one Newton step back from there (see ``simulate.py``). An extra
-state costs less than a quadrature (measured: +10 % per step against +50 %).
+jump of the dynamics to zero is a discontinuity that CVODES' error control on X resolves:
+a step across the guard is accepted only once freezing changes X by less than the
+tolerances, so the solver closes in on the crossing by itself and the frozen state is its
+own state just past it. w and X are advanced by the same BDF formula, so the elapsed
+unfrozen time ``t_end - w`` and the frozen state are a consistent pair (to first order in
+the last step): the crossing is one Newton step back from there (see ``simulate.py``). An
+extra state costs less than a quadrature (measured: +10 % per step against +50 %).
+
+w itself is kept out of CVODES' error test and Newton convergence test: it is integrated
+scaled by ``W_SCALE`` x atol, so its weight in both is a thousandth of an output interval.
+Where w was error-controlled, a state that comes to rest on a guard (a mass settling at
+the threshold of a second spring) froze and thawed by round-off from step to step, and
+every step that froze failed the error test on w's kink: CVODES took 100000 steps per
+output interval and never passed the guard. Freezing a state at rest changes X by nothing,
+so X's own error test accepts it and the call goes on.
 
 Times are mapped: the integrator's variable s runs over [0, n] and interval k (s in
 [k-1, k]) covers real time t = a_k + b_k s, with (a_k, b_k) passed as CasADi's piecewise
@@ -25,7 +34,9 @@ constant input ``u``. One integrator per grid length n serves every duration; n 
 of two, and a call takes the largest one that fits (``fit``), so a grid is never padded:
 CasADi does not restart CVODES where ``u`` changes, and a padding at speed zero would be a
 discontinuity CVODES may fail on. Calls go through ``Function.buffer()``: numpy arrays in
-and out, no conversions.
+and out, no conversions. A failed call keeps the output times it completed
+(``CallFailed``): the caller goes on from the last of them instead of integrating them
+again.
 """
 
 from __future__ import annotations
@@ -37,10 +48,11 @@ import numpy as np
 
 from apfc import jit as _jit
 
-__all__ = ["Buffered", "ModeIntegrator", "SINGULAR", "MAX_POINTS"]
+__all__ = ["Buffered", "CallFailed", "ModeIntegrator", "SINGULAR", "MAX_POINTS"]
 
 SINGULAR = 1e-9     # |value|/scale at or below which a law is singular
 MAX_POINTS = 4096   # output times per CVODES call (longer runs take several calls)
+W_SCALE = 1e-3      # w is integrated as w * W_SCALE * atol: out of CVODES' error control
 # CVODES counters (reset by every call's CVodeReInit) summed into the totals.
 _COUNTERS = {"nsteps": "steps", "nfevals": "rhs_evals", "netfails": "error_test_failures",
              "nniters": "nonlinear_iterations", "nncfails": "convergence_failures"}
@@ -65,6 +77,15 @@ class Buffered:
 
     def __call__(self) -> None:
         self._eval()
+
+
+class CallFailed(RuntimeError):
+    """A CVODES call failed after completing ``len(Xs)`` of its output times: ``Xs`` and
+    ``w`` hold those (shapes (k, nx) and (k,), possibly k = 0)."""
+
+    def __init__(self, message: str, Xs: np.ndarray, w: np.ndarray):
+        super().__init__(message)
+        self.Xs, self.w = Xs, w
 
 
 def _wrong_side(guard, switch):
@@ -104,7 +125,8 @@ class ModeIntegrator:
         frozen = ca.mmax(ca.vertcat(*wrong, singular))
         s, u = ca.SX.sym("s"), ca.SX.sym("u", 2)
         t = u[0] + u[1] * s
-        ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen)
+        self._w_scale = W_SCALE * atol
+        ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen * self._w_scale)
         self._dae = {"x": ca.vertcat(lp.X, ca.SX.sym("w")), "p": lp.P, "u": u, "t": s,
                      "ode": u[1] * ca.substitute(ode, lp.t, t)}
         self._opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
@@ -155,7 +177,8 @@ class ModeIntegrator:
         """Integrate from (t, X) with parameters P to ``times`` (increasing, > t, regular
         after the first; ``len(times)`` a value of ``fit``). Returns copies (Xs, w) of
         shapes (m, nx) and (m,): w > 0 where the mode froze that long before. Raises
-        RuntimeError when CVODES fails."""
+        ``CallFailed`` (with the output times completed before the failure) when CVODES
+        fails."""
         m = n = len(times)
         if n != self.fit(n):
             raise ValueError(f"advance takes a power of two of output times, not {n}")
@@ -172,18 +195,22 @@ class ModeIntegrator:
             if last < m:
                 b[m - 1] = times[-1] - times[-2]
                 a[m - 1] = times[-2] - b[m - 1] * (m - 1)
+        out = B.res[0]
+        out[:] = np.nan  # CasADi writes each output time as CVODES reaches it
         start = time.perf_counter()
         stops = self.stops
         try:
             if stops is not None:
                 stops.armed = True  # a signal may abort this call, and only this
             B()
+        except RuntimeError as err:
+            done = int(np.argmin(np.isfinite(out).all(axis=0))) if not np.isfinite(out).all() else m
+            raise CallFailed(str(err), out[:-1, :done].T.copy(), out[-1, :done] / self._w_scale) from None
         finally:
             if stops is not None:
                 stops.armed = False
             self._count(n, B, time.perf_counter() - start)
-        out = B.res[0][:, :m]
-        return out[:-1].T.copy(), out[-1].copy()
+        return out[:-1].T.copy(), out[-1] / self._w_scale
 
     def _count(self, n, B, seconds):
         tot = self.totals

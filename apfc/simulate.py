@@ -37,7 +37,7 @@ import numpy as np
 from apfc import expr, gains, jit
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
-from apfc.cvodes import SINGULAR, Buffered, ModeIntegrator
+from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
 from apfc.stops import Stops
@@ -296,18 +296,26 @@ class Simulator:
 
     # -- integration ------------------------------------------------------------------------
     def _advance(self, X, P, t, times):
-        """(times, Xs, w) from one CVODES call. A failing call is retried on the first half
-        of its times, down to one; a failing single interval is bisected: if the mode froze
-        before the failure, that point is returned for the event to be handled, else the
-        failure is raised as a SimulationError naming time, state and nearest singularity."""
+        """(times, Xs, w) from one CVODES call. A failing call keeps the output times it
+        completed and returns them: if the mode froze before the failure, for the event to
+        be handled (a call is never integrated again for a freeze), else the next call, from
+        the last of them, covers the failing interval alone. A failing single interval
+        is bisected: if the mode froze before the failure, that point is returned likewise,
+        else the failure is raised as a SimulationError naming time, state and nearest
+        singularity."""
         try:
             return (times, *self._mode.advance(X, P, t, times))
-        except RuntimeError as exc:
+        except CallFailed as exc:
             if self._stops.reason:  # a signal or the time budget, not a solver failure
                 raise KeyboardInterrupt from None
             self.stats["solver_failures"] += 1
+            done = len(exc.Xs)
+            if done:
+                if exc.w[-1] == 0:
+                    self._retry_at = times[done - 1]  # the next call: the failing interval alone
+                return times[:done], exc.Xs, exc.w
             if len(times) > 1:
-                return self._advance(X, P, t, times[:len(times) // 2])
+                return self._advance(X, P, t, times[:1])
             failure = exc
         lo, hi, X_lo = 0.0, times[0] - t, X
         while hi - lo > 1e-9 * (times[0] - t):
@@ -408,6 +416,7 @@ class Simulator:
                             self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
         self._retried = None  # the time of the last unconfirmed freeze integrated again
+        self._retry_at = None  # the last output time a failed call completed
         self._mode.reset_totals()
         start = time.perf_counter()
         grid = self._grid(T)
@@ -467,7 +476,7 @@ class Simulator:
         # after an event the first call reaches the next output time only, so that every
         # later call integrates a regular grid at one speed
         # (a sampled law: one sample interval per call, its torque held)
-        many = on_grid and not isinstance(self.controller, Sampled)
+        many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at
         times = grid[k:k + self._mode.fit(len(grid) - k)] if many else grid[k:k + 1]
         times, Xs, w = self._advance(X, P, t, times)
         if w[-1] == 0.0:  # no step ended past a guard

@@ -152,7 +152,7 @@ def test_simulator_is_reusable_and_repeatable(adaptive_run):
 def test_adaptive_run_is_pinned_to_its_measured_numbers(adaptive_run):
     """The paper's adaptive run at the default settings, held to what the README quotes:
     13 contacts and 12 releases, the last contact at 19.180 s, settled at 20.66 s and
-    |F - F_d| < 1e-9 N at 40 s (measured 3.1e-11). A change of gains breaks it: swapping
+    |F - F_d| < 1e-9 N at 40 s (measured 3.3e-12). A change of gains breaks it: swapping
     the gains of b*d*delta/m and d*delta*k/m gives 9 contacts and no settling."""
     r = adaptive_run
     s = r.summary()

@@ -111,7 +111,7 @@ def test_a_sampled_run_through_the_compiled_c_step_equals_the_python_one(tmp_pat
 
 def test_the_papers_adaptive_run_at_1_khz_is_pinned_to_the_readme():
     """The README's 1 kHz row: the paper's adaptive run sampled at 1 kHz without noise
-    converges (|F - F_d| < 1e-9 N at 40 s; measured 2.5e-12), settles at 19.22 s after
+    converges (|F - F_d| < 1e-9 N at 40 s; measured 2.1e-12), settles at 19.22 s after
     12 contacts."""
     r = Simulator("single_link", Sampled(make("adaptive"), 1000.0)).run(40.0)
     assert abs(r.F[-1] - r.F_d[-1]) < 1e-9

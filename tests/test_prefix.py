@@ -1,0 +1,331 @@
+"""A run's result does not depend on the duration asked.
+
+A run of duration T1 gives the rows and events of a run of T2 > T1 up to T1, to the
+solver's accuracy. The runs are not bit-identical: a CVODES call ends where its output
+grid does, so the shorter run restarts CVODES at other times. The comparison allows what
+the solver itself does not resolve at rtol 1e-12: measured against rtol 1e-13 over runs
+of this family, event times differ by up to 1.3e-8 s, q by 1.2e-8 rad and q' by 4e-7
+rad/s. A missed or extra event, another mode or a run that stops fails it by orders of
+magnitude.
+
+The family spans the built-ins and mechanisms derived here: a link pressing a mass onto a
+two-stage wall (two springs engaging one after the other, switches known to the
+controller and unknown to it), at a force in the second stage and at the force where the
+mass comes to rest on the second spring's threshold; every law; continuous and sampled;
+rigid and with a compliant sensor. Resting on a threshold is where the duration once
+decided whether a run finished: the state froze and thawed by round-off at every step,
+CVODES took 100000 steps per output interval there, and whether a call reached that
+interval depended on how long the run was.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from apfc import Adaptive, NonAdaptive, Simulator
+from apfc.controllers import Sampled
+from apfc.cvodes import CallFailed
+
+TWO_STAGE = """
+[mechanism]
+name = "{name}"
+description = "A link pressing a mass onto a two-stage wall: a spring at L1, a stiffer one from L2 on."
+
+[parameters]
+known = ["r", "g", "L1", "L2"]
+unknown = ["d", "m_r", "m", "b1", "k1", "b2", "k2"]
+
+[robot]
+H = "d"
+C = "0"
+G = "-m_r*g*r*sin(q)/2"
+
+[kinematics]
+x = "r*sin(q)"
+q_range = [-1.5, 1.5]
+
+[passive]
+H = "m"
+C = "b1*d1*xdot + b2*d2*xdot"
+G = "k1*d1*(x - L1) + k2*d2*(x - L2)"
+
+[[switch]]
+name = "d1"
+guard = "x > L1"
+known = {known}
+
+[[switch]]
+name = "d2"
+guard = "x > L2"
+known = {known}
+
+[defaults]
+r = 1.0
+g = 9.81
+d = 20.0
+m_r = 20.0
+m = 5.0
+b1 = 10.0
+k1 = 1000.0
+b2 = 10.0
+k2 = 5000.0
+L1 = 0.9
+L2 = 0.902
+"""
+# At F_d = k1 (L2 - L1) = 2 N the mass comes to rest exactly where the second spring begins.
+F_REST = 2.0
+TIGHT = dict(rtol=1e-12, atol=1e-14)
+EVENT_TOL = 2e-8   # s, at TIGHT (the solver's own error: up to 1.3e-8 s, see above)
+STATE_TOL = {"q": 2e-8, "qdot": 1e-6}  # rad, rad/s (likewise: 1.2e-8, 4e-7)
+@pytest.fixture(scope="module")
+def walls(tmp_path_factory):
+    """The two-stage wall derived with known and with unknown switches: {kind: module path}."""
+    from derive.codegen import write
+    from derive.mechfile import load
+
+    folder = tmp_path_factory.mktemp("two_stage")
+    mechs = []
+    for kind, known in (("known", "true"), ("unknown", "false")):
+        path = folder / f"{kind}.toml"
+        path.write_text(TWO_STAGE.format(name=f"two_stage_{kind}", known=known))
+        mechs.append(load(path))
+    write(mechs, folder)
+    return {kind: folder / f"two_stage_{kind}.py" for kind in ("known", "unknown")}
+
+
+def _theta_law(path, K_i=5.0):
+    """The adaptive law started at theta* of the starting mode (no spring engaged; with
+    known switches theta* is the same in every mode), with the paper's kind of gains (1000
+    for a group that contains a spring, 10 for the others)."""
+    from apfc import load
+
+    model = load(path)
+    theta = np.array(model.theta(model.params(), [0.0, 0.0])).ravel()
+    theta0 = dict(zip(model.theta_names, map(float, theta)))
+    gamma = {name: 1000.0 if "k1" in name or "k2" in name else 10.0 for name in model.theta_names}
+    return Adaptive(K_i=K_i, gamma=gamma, theta0=theta0)
+
+
+def assert_prefix(short, long, T1):
+    """``short`` (duration T1) is ``long`` up to T1, to the solver's accuracy."""
+    e1 = [(e.kind, e.switch) for e in short.events]
+    e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
+    assert e1 == e2, (len(e1), len(e2))
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    assert dt < EVENT_TOL, dt
+    n = len(short.t)
+    assert np.allclose(short.t, long.t[:n], rtol=0, atol=EVENT_TOL)
+    for name, tol in STATE_TOL.items():
+        err = np.max(np.abs(getattr(short, name) - getattr(long, name)[:n]))
+        assert err < tol, (name, err)
+
+
+def steps_per_second(r):
+    return r.stats["cvodes_steps"] / r.t[-1]
+
+
+# -- resting on a guard: the hybrid integrator alone -------------------------------------
+
+def _near_the_threshold(walls, below):
+    """A Simulator of the two-stage wall and a state at rest ``below`` the second spring's
+    threshold (x = L2 - below, q' = 0, in the mode with only the first spring engaged),
+    where the non-adaptive law holds F = F_d = k1 (L2 - L1): the mass settles towards the
+    threshold, overshooting it by a little less than ``below``."""
+    sim = Simulator(walls["known"], NonAdaptive(K_i=5.0), max_num_steps=5000)
+    X = np.zeros(sim.loop.nx)
+    X[0] = math.asin(0.902 - below)  # r = 1: x = L2 - below
+    P = np.concatenate([sim.model.params(), [1.0, 0.0], [F_REST]])
+    return sim, X, P
+
+
+@pytest.mark.parametrize("below", [1e-12, 1e-10])
+@pytest.mark.parametrize("n", [16, 256, 4096])
+def test_a_state_settling_onto_a_guard_costs_few_steps_per_call(walls, n, below):
+    """From rest 1e-12 m or 1e-10 m below a guard, settling onto it (round-off decides its
+    side from step to step), a call of n output times succeeds in a few dozen steps,
+    whatever n, and freezes just past the guard (within the solver's resolution): the freeze is not error-controlled
+    through w. (With w's kink error-controlled, this call failed after 11 or 12 output
+    times with 5000 steps in the next; with the default step limit, 100000 steps.)"""
+    sim, X, P = _near_the_threshold(walls, below)
+    m = sim._mode
+    m.reset_totals()
+    Xs, w = m.advance(X, P, 0.0, 0.01 * np.arange(1, n + 1))
+    assert m.totals["steps"] < 100, m.totals
+    assert w[-1] > 0
+    g = sim._point(0.0, Xs[-1], P)[0]
+    assert 0 < g[1] < 2e-10 and g[0] > 0  # within twice the resolution rtol |x| + atol = 1e-10 m
+
+
+def test_a_run_that_comes_to_rest_on_a_threshold_finishes_at_any_duration(walls):
+    """The non-adaptive law at F_d = k1 (L2 - L1) brings the mass to rest on the second
+    spring's threshold: the 40 s run finishes (it ground at 31 s before: CV_TOO_MUCH_WORK,
+    retried in halves, minutes per call), without a solver failure, at about the 20 s run's
+    cost per simulated second, and gives the 20 s run's events and rows up to 20 s. At rest
+    on the threshold the state crosses it at the solver's resolution (|x - L2| ~ 1e-11 m),
+    which the event list records as such."""
+    sim = Simulator(walls["known"], NonAdaptive(K_i=5.0), max_seconds=120, **TIGHT)
+    short, long = sim.run(20.0, F_d=F_REST), sim.run(40.0, F_d=F_REST)
+    assert_prefix(short, long, 20.0)
+    assert short.stats["solver_failures"] == long.stats["solver_failures"] == 0
+    assert steps_per_second(long) < 1.5 * steps_per_second(short)
+    late = long.t > 38.0
+    assert np.max(np.abs(long.x[late] - 0.902)) < 1e-9
+
+
+def test_the_adaptive_law_with_known_switches_comes_to_rest_on_the_threshold(walls):
+    """The adaptive law with known switches, gains given, started at theta*: 20 s and 40 s
+    runs agree up to 20 s and the 40 s run costs about twice the 20 s one in steps (before,
+    it stopped progressing at 31.28 s until its time budget)."""
+    sim = Simulator(walls["known"], _theta_law(walls["known"]), max_seconds=120)
+    short, long = sim.run(20.0, F_d=F_REST), sim.run(40.0, F_d=F_REST)
+    assert [(e.kind, e.switch) for e in short.events] == [(e.kind, e.switch) for e in long.events if e.t <= 20.0]
+    assert long.stats["solver_failures"] == 0
+    assert long.stats["cvodes_steps"] < 3.0 * short.stats["cvodes_steps"]
+
+
+# -- a failed call keeps what it completed ------------------------------------------------
+
+def test_a_failed_call_hands_back_the_output_times_it_completed():
+    """A CVODES call that fails (here: a step limit of 50 per interval, too few to close in
+    on the paper's first contact at 2.1213 s) raises CallFailed with the output times it
+    completed before the failure, bit for bit those of a call that does not fail."""
+    ok = Simulator("single_link", "nonadaptive")
+    tight = Simulator("single_link", "nonadaptive", max_num_steps=50)
+    P = np.concatenate([ok.model.params(), [0.0], [2.0]])
+    Xs, _ = ok._mode.advance(np.zeros(ok.loop.nx), P, 0.0, 0.01 * np.arange(1, 129))
+    Xs, _ = ok._mode.advance(Xs[-1], P, 1.28, 1.28 + 0.01 * np.arange(1, 65))
+    X, times = Xs[-1], 1.92 + 0.01 * np.arange(1, 33)
+    Xs, w = ok._mode.advance(X, P, 1.92, times)
+    assert w[-1] > 0  # the call froze at the contact
+    with pytest.raises(CallFailed) as failed:
+        tight._mode.advance(X, P, 1.92, times)
+    k = len(failed.value.Xs)
+    assert k == 20  # 1.93 ... 2.12 s: the interval of the contact failed
+    assert np.array_equal(failed.value.Xs, Xs[:k]) and np.array_equal(failed.value.w, w[:k])
+
+
+def _failing_once(sim, at, frozen):
+    """Make sim's first CVODES call that passes time ``at`` fail there, after completing the
+    output times before it (with w > 0 in the last of them if ``frozen``). Returns the list
+    of calls made, as (start time, number of output times)."""
+    real = sim._mode.advance
+    calls, state = [], {"failed": False}
+
+    def advance(X, P, t, times):
+        calls.append((t, len(times)))
+        Xs, w = real(X, P, t, times)
+        if not state["failed"] and times[-1] > at:
+            state["failed"] = True
+            k = int(np.searchsorted(times, at))
+            w = w.copy()
+            if frozen:
+                w[k - 1] = 0.5 * (times[k - 1] - times[k - 2])
+            raise CallFailed("CVode returned \"CV_TOO_MUCH_WORK\"", Xs[:k], w[:k])
+        return Xs, w
+
+    sim._mode.advance = advance
+    return calls
+
+
+def test_after_a_failed_call_only_its_failing_interval_is_integrated_again():
+    """A call that failed after completing some output times is not integrated again from
+    its start (nor retried in halves): the run goes on from the last completed time with the
+    failing interval alone, and ends as the run without a failure does (rows to the
+    solver's accuracy, the same events)."""
+    ref = Simulator("single_link", "nonadaptive").run(5.0)
+    sim = Simulator("single_link", "nonadaptive")
+    calls = _failing_once(sim, 1.005, frozen=False)
+    r = sim.run(5.0)
+    i = next(i for i, (t, n) in enumerate(calls) if n > 1)
+    assert calls[i] == (0.0, 256) and calls[i + 1] == (pytest.approx(1.0), 1)
+    assert r.stats["solver_failures"] == 1
+    assert [e.kind for e in r.events] == [e.kind for e in ref.events]
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-6
+    assert len(r.t) == len(ref.t)
+
+
+def test_a_call_that_froze_before_it_failed_hands_its_event_on():
+    """A call that froze at a guard and failed later (a frozen interval cut short) is not
+    integrated again: the event is handled from its last completed output time."""
+    sim = Simulator("single_link", "nonadaptive")
+    handled = []
+    real_event = sim._event
+
+    def event(t, X, times, Xs, w_end, *args):
+        handled.append((times[-1], w_end))
+        return real_event(t, X, times, Xs, w_end, *args)
+
+    sim._event = event
+    calls = _failing_once(sim, 2.205, frozen=True)
+    r = sim.run(3.0)
+    assert handled[0] == (pytest.approx(2.2), pytest.approx(0.005))
+    i = next(i for i, (t, n) in enumerate(calls) if t < 2.2 < t + 0.01 * n)
+    assert calls[i + 1][0] > calls[i][0]  # the next call starts at the event, not again at the start
+    assert r.stats["solver_failures"] == 1
+
+
+# -- the prefix property over the family ---------------------------------------------------
+
+FAST = [
+    ("single_link", "adaptive", {}, 5.0),
+    ("single_link", "nonadaptive", {}, 5.0),
+    ("single_link", "pi", {}, 3.0),
+    ("prismatic_hunt_crossley", "adaptive", {}, 5.0),
+    ("planar_two_link", "adaptive", {}, 1.0),
+    ("known", "nonadaptive5", {"F_d": 5.0}, 6.0),
+    ("unknown", "nonadaptive5", {"F_d": 5.0}, 6.0),
+    ("single_link", "sampled", {}, 1.0),
+]
+SLOW = [
+    ("single_link", "adaptive", {}, 20.0),
+    ("single_link", "pi", {}, 6.0),
+    ("cubic_spring", "adaptive", {}, 10.0),
+    ("slotted_lever", "adaptive", {}, 2.0),
+    ("crank_slider", "adaptive", {}, 2.0),
+    ("cartesian_hertz", "adaptive", {}, 1.5),
+    ("planar_two_link", "nonadaptive", {}, 1.5),
+    ("known", "adaptive_theta", {"F_d": F_REST}, 20.0),
+    ("unknown", "nonadaptive5", {"F_d": F_REST}, 20.0),
+    ("known", "sampled_nonadaptive", {"F_d": 5.0}, 4.0),
+    ("single_link", "sensor", {}, 5.0),
+]
+
+
+def _simulator(walls, model, law):
+    model = walls.get(model, model)
+    if law == "nonadaptive5":
+        return Simulator(model, NonAdaptive(K_i=5.0), **TIGHT)
+    if law == "adaptive_theta":
+        return Simulator(model, _theta_law(model), **TIGHT)
+    if law == "sampled":
+        return Simulator(model, Sampled(Adaptive(K_i=800.0), 1000.0), **TIGHT)
+    if law == "sampled_nonadaptive":
+        return Simulator(model, Sampled(NonAdaptive(K_i=5.0), 1000.0), **TIGHT)
+    if law == "sensor":
+        return Simulator(model, NonAdaptive(K_i=5.0), sensor=(1e6, 1000.0), **TIGHT)
+    return Simulator(model, law, **TIGHT)
+
+
+def _check(walls, model, law, kw, T1):
+    sim = _simulator(walls, model, law)
+    short, long = sim.run(T1, **kw), sim.run(2 * T1, **kw)
+    assert_prefix(short, long, T1)
+    if law.startswith("sampled"):  # one CVODES call per sample: the same calls, bit for bit
+        n = len(short.t)
+        assert np.array_equal(short.q, long.q[:n]) and short.stats["cvodes_steps"] <= long.stats["cvodes_steps"]
+
+
+@pytest.mark.parametrize("model,law,kw,T1", FAST, ids=[f"{m}-{c}" for m, c, _, _ in FAST])
+def test_a_shorter_run_is_a_prefix_of_a_longer_one(walls, model, law, kw, T1):
+    """Runs of T1 and 2 T1: the same events up to T1 (kind, switch, times within 2e-8 s at
+    rtol 1e-12) and the same rows to the solver's accuracy; a sampled run, one CVODES call
+    per sample either way, is bit-identical."""
+    _check(walls, model, law, kw, T1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model,law,kw,T1", SLOW, ids=[f"{m}-{c}" for m, c, _, _ in SLOW])
+def test_a_shorter_run_is_a_prefix_of_a_longer_one_for_the_whole_family(walls, model, law, kw, T1):
+    """The prefix property over the rest of the family and longer horizons."""
+    _check(walls, model, law, kw, T1)
