@@ -33,7 +33,10 @@ Times are mapped: the integrator's variable s runs over [0, n] and interval k (s
 constant input ``u``. One integrator per grid length n serves every duration; n is a power
 of two, and a call takes the largest one that fits (``fit``), so a grid is never padded:
 CasADi does not restart CVODES where ``u`` changes, and a padding at speed zero would be a
-discontinuity CVODES may fail on. Calls go through ``Function.buffer()``: numpy arrays in
+discontinuity CVODES may fail on. A change of speed inside a call is such a discontinuity
+too (a last, shorter interval at the end of a regular grid ended such calls with
+CV_ERR_FAILURE), so the intervals of a call after its first are regular, and the
+simulator gives a shorter last interval a call of its own. Calls go through ``Function.buffer()``: numpy arrays in
 and out, no conversions. A failed call keeps the output times it completed
 (``CallFailed``): the caller goes on from the last of them instead of integrating them
 again.
@@ -190,11 +193,9 @@ class ModeIntegrator:
         if m > 1:
             # identical (a, b) on the regular intervals, else CasADi stops at each one
             h = times[1] - times[0]
-            last = m if m == 2 or abs((times[-1] - times[-2]) - h) <= 1e-9 * h else m - 1
-            b[1:last], a[1:last] = h, times[0] - h
-            if last < m:
-                b[m - 1] = times[-1] - times[-2]
-                a[m - 1] = times[-2] - b[m - 1] * (m - 1)
+            if m > 2 and abs((times[-1] - times[-2]) - h) > 1e-9 * h:
+                raise ValueError("advance takes regular output times after the first")
+            b[1:], a[1:] = h, times[0] - h
         out = B.res[0]
         out[:] = np.nan  # CasADi writes each output time as CVODES reaches it
         start = time.perf_counter()

@@ -477,7 +477,9 @@ class Simulator:
         # later call integrates a regular grid at one speed
         # (a sampled law: one sample interval per call, its torque held)
         many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at
-        times = grid[k:k + self._mode.fit(len(grid) - k)] if many else grid[k:k + 1]
+        # a last interval shorter than dt gets a call of its own (a call's intervals are regular)
+        end = len(grid) - int(len(grid) > 1 and grid[-1] - grid[-2] < (1 - 1e-9) * self.dt)
+        times = grid[k:k + self._mode.fit(end - k)] if many and k < end else grid[k:k + 1]
         times, Xs, w = self._advance(X, P, t, times)
         if w[-1] == 0.0:  # no step ended past a guard
             rows.add(times, Xs, mode)
@@ -553,6 +555,8 @@ class Simulator:
         if not np.any(fired):
             i = int(np.argmin(ratio))
             if not ratio[i] > SINGULAR:
+                before = times < t_f
+                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand
                 raise SimulationError(
                     f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
                     f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X_f)}", t_f, self._state(X_f))

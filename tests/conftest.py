@@ -30,8 +30,8 @@ def adaptive_run():
 
 @pytest.fixture(scope="session")
 def pi_run():
-    """The paper's PI run, 40 s."""
-    return Simulator("single_link", "pi").run(40.0)
+    """The paper's PI run, 12 s (long enough to fail; the 40 s run is a slow test)."""
+    return Simulator("single_link", "pi").run(12.0)
 
 
 def row_inputs(model, r, i):

@@ -321,8 +321,9 @@ def test_cartesian_adaptive_run_reaches_the_hand_solved_force_balance(adaptive_r
 def test_an_outstretched_arm_stops_with_an_error_naming_the_jacobian():
     """Pulled outwards with no wall in reach, the arm stretches towards q2 = 0 where
     det J = 0: the run stops with one error naming the time, the state (q2 near 0) and the
-    singular Jacobian, and keeps the rows computed."""
-    sim = Simulator("planar_two_link", "nonadaptive", F_d=[40.0, 0.0])
+    singular Jacobian, and keeps the rows computed. (A step limit of 5000 per output
+    interval instead of 100000: the same error, found in a seventh of the time.)"""
+    sim = Simulator("planar_two_link", "nonadaptive", F_d=[40.0, 0.0], max_num_steps=5000)
     with pytest.raises(SimulationError) as info:
         sim.run(10.0, params={"x_w": 5.0})
     message = str(info.value)

@@ -128,13 +128,35 @@ def test_adaptive_estimates_do_not_converge_to_theta_star(adaptive_run):
 
 def test_pi_fails(pi_run):
     """Section 4.1: PI force control does not achieve F -> F_d. What the simulation shows:
-    the force oscillates with growing amplitude after the first contact and the link
-    turns over (q leaves [-2 pi, 2 pi])."""
+    the force oscillates with growing amplitude after the first contact (2 s by 2 s, up
+    to 12 s) and the link turns over (q leaves [-2 pi, 2 pi])."""
     r = pi_run
-    late = r.t > 30
-    assert np.max(np.abs(r.F_err[late])) > 100.0
+    amplitude = [np.max(np.abs(r.F_err[(r.t > a) & (r.t <= a + 2)])) for a in (2, 4, 6, 8, 10)]
+    assert amplitude[0] > 100.0 and np.all(np.diff(amplitude) > 0), amplitude
     assert np.max(np.abs(r.q)) > 2 * math.pi
     assert r.settling_time() is None
+
+
+@pytest.mark.slow
+def test_the_pi_run_over_40_s_is_the_readmes():
+    """README, "What the simulation shows": the 40 s PI run at the defaults spins the link
+    to |q| of about 3e4 rad with about 5300 contacts, and ends with |F - F_d| between 1e6
+    and 1e7 N (measured 33244 rad, 5292 contacts, 2.8e6 N)."""
+    r = Simulator("single_link", "pi").run(40.0)
+    assert 5000 < sum(e.kind == "contact" for e in r.events) < 5600
+    assert 2e4 < np.max(np.abs(r.q)) < 5e4
+    assert 1e6 < abs(r.F_err[-1]) < 1e7
+
+
+def test_the_pi_runs_agree_across_tolerances_until_the_link_spins():
+    """README: between rtol 1e-8 and 1e-11 the PI runs agree on q to 1.3e-5 rad up to 4 s
+    and find the same 212 contacts and releases in the first 10 s."""
+    a = Simulator("single_link", "pi", rtol=1e-8, atol=1e-9).run(10.0)
+    b = Simulator("single_link", "pi", rtol=1e-11, atol=1e-12).run(10.0)
+    assert len(a.events) == len(b.events) == 212
+    assert [e.kind for e in a.events] == [e.kind for e in b.events]
+    early = a.t <= 4.0
+    assert np.max(np.abs(a.q[early] - np.interp(a.t[early], b.t, b.q))) < 2e-5
 
 
 def test_simulator_is_reusable_and_repeatable(adaptive_run):

@@ -1,0 +1,375 @@
+"""The simulator's core, pinned where each behaviour lives.
+
+Each test names the bug it exists to catch; each was run once against that bug, planted
+by hand, and failed. The event machinery (the Newton step back to a crossing, the order of
+the two rows at an event, a singular law freezing the mode, the time map of a call's last
+interval), the stops (budget, signals), the sampled loop (its row budget, saturation, the
+rebuild with default gains), the compliant sensor, robust adaptation and the laws' own
+formulas (PI's J^T, the non-adaptive V) are checked against values worked out by hand.
+"""
+
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from apfc import Adaptive, NonAdaptive, Simulator, load
+from apfc.closed_loop import Sensor, build
+from apfc.controllers import PI, Sampled
+from apfc.cvodes import CallFailed
+from apfc.result import Rows
+from apfc.simulate import MAX_ROWS, SimulationError, SimulationStopped
+from apfc.stops import Stops
+
+
+# -- the event: one Newton step back, two rows, the old mode first ----------------------
+
+def test_the_event_is_one_newton_step_back_from_the_frozen_state():
+    """From a frozen state past the guard (x = L + 1e-9 m, x' = J q'), the event is at
+    t_f - (x - L)/x' with the state moved back by that step along the mode's own
+    dynamics, on the new side by round-off only. Catches: the step taken forward (t_f +
+    tau, twice as far past the guard), or not taken."""
+    sim = Simulator("single_link", "nonadaptive")
+    p = sim.model.params()
+    L = 1.1 - 0.2  # L_r - L_m: the wall, where x = sin q reaches it
+    X_f = np.zeros(sim.loop.nx)
+    X_f[0], X_f[1] = math.asin(L + 1e-9), 0.5
+    mode, times, w_end = np.zeros(1), np.array([2.0, 2.01]), 0.004
+    t_f = times[-1] - w_end
+    rows, events = Rows(1.99, X_f, mode), []
+    t_e, X_e, new, _, passed = sim._event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
+    rate = math.cos(X_f[0]) * 0.5  # x' = J q'
+    assert t_e == pytest.approx(t_f - 1e-9 / rate, abs=1e-13)  # the step: 4e-9 s
+    assert 0 < math.sin(X_e[0]) - L < 1e-14  # just past the guard, on the contact side
+    assert [(e.kind, e.t) for e in events] == [("contact", t_e)] and new[0] == 1.0 and passed == 1
+
+
+def test_the_two_rows_at_an_event_are_the_left_then_the_right_limit():
+    """At every event of the paper's adaptive run the two rows share t and the state (q, q',
+    int F~, theta_hat, bit for bit); the first has the old switch value and theta* of the
+    old mode, the second the new ones, and F jumps there (the passive dynamics change).
+    Catches: the rows swapped (new mode first), or the state moved between them."""
+    r = Simulator("single_link", "adaptive").run(8.0)
+    model = load("single_link")
+    p = model.params()
+    pairs = [k for k in range(1, len(r.t)) if r.t[k] == r.t[k - 1]]
+    assert len(pairs) == len(r.events) >= 4
+    for k, e in zip(pairs, r.events):
+        old, new = (0.0, 1.0) if e.kind == "contact" else (1.0, 0.0)
+        assert (r.delta[k - 1], r.delta[k]) == (old, new) and r.t[k] == e.t
+        assert np.array_equal(r.q[k - 1], r.q[k]) and np.array_equal(r.qdot[k - 1], r.qdot[k])
+        assert np.array_equal(r.theta_hat[k - 1], r.theta_hat[k])
+        assert np.array_equal(r.theta_star[k - 1], np.ravel(model.theta(p, [old])))
+        assert np.array_equal(r.theta_star[k], np.ravel(model.theta(p, [new])))
+        assert abs(r.F[k] - r.F[k - 1]) > 1e-3
+
+
+def test_the_first_contact_is_located_to_1e9_s_at_tight_tolerances():
+    """Under the non-adaptive law F = F_d, so from rest the mass reaches the wall at
+    sqrt(2 m (L_r - L_m)/F_d) exactly; at rtol 1e-12, atol 1e-14 the event is within 1e-9 s
+    of it (measured 2.2e-10 s) on output grids of 0.5, 0.01 and 0.001 s."""
+    exact = math.sqrt(2 * 5.0 * 0.9 / 2.0)
+    for dt in (0.5, 0.01, 0.001):
+        r = Simulator("single_link", "nonadaptive", rtol=1e-12, atol=1e-14, dt=dt).run(2.2)
+        assert [e.kind for e in r.events] == ["contact"]
+        assert abs(r.events[0].t - exact) < 1e-9, (dt, r.events[0].t - exact)
+
+
+def test_a_singular_law_freezes_the_mode_where_it_becomes_singular():
+    """With the wall out of reach (L_r = 3) the link, pulled with F = F_d = m x'', reaches
+    x = r = 1 at t = sqrt(2 m r/F_d) = sqrt(5) s, where J = cos q = 0 and the force loop is
+    singular: the run stops there with the ill-posed error naming it, at that time. Catches:
+    a singular law no longer freezing the mode (the solver then runs into the singularity
+    and fails elsewhere, naming a CVODES flag)."""
+    with pytest.raises(SimulationError, match=r"ill-posed at t=2\.236\d* s: the force loop determinant") as err:
+        Simulator("single_link", "nonadaptive").run(5.0, params={"L_r": 3.0})
+    assert err.value.t == pytest.approx(math.sqrt(5.0), abs=1e-6)
+    # the rows up to the freeze are kept
+    assert err.value.result is not None and err.value.result.t[-1] == pytest.approx(2.23, abs=0.01)
+
+
+@pytest.mark.parametrize("T", [0.0537, 0.0712, 12.3456])
+def test_a_run_ending_off_the_output_grid_is_mapped_to_its_own_times(T):
+    """A tracking run F_d(t) = 2 + sin(20 t) under the non-adaptive law has F = F_d(t) at
+    every row, the last one too, which ends off the output grid (T not a multiple of dt),
+    and no solver failure: the shorter last interval has a CVODES call of its own, since a
+    change of speed inside a call is a kink CVODES failed on (CV_ERR_FAILURE, then a
+    retry, in every such run). Catches: that interval put back at the end of a regular
+    call, or mapped to other times (the state at T would be the one for F_d(T + dt))."""
+    r = Simulator("single_link", "nonadaptive", F_d="2 + sin(20*t)").run(T)
+    assert r.t[-1] == T and r.t[-2] == pytest.approx(math.floor(T / 0.01) * 0.01)
+    assert np.max(np.abs(r.F - (2 + np.sin(20 * r.t)))) < 1e-9
+    assert r.stats["solver_failures"] == 0
+    sim = Simulator("single_link", "nonadaptive")
+    with pytest.raises(ValueError, match="regular output times"):
+        sim._mode.advance(np.zeros(sim.loop.nx), np.concatenate([sim.model.params(), [0.0], [2.0]]), 0.0,
+                          np.array([0.01, 0.02, 0.03, 0.0312]))
+
+
+# -- stops: the budget between calls, signals ------------------------------------------
+
+def test_the_time_budget_is_checked_between_solver_calls(monkeypatch):
+    """Without the alarm (off the main thread there is none) the wall-time budget still
+    stops a run: between two CVODES calls. Catches: the budget checked by the alarm only."""
+    monkeypatch.setattr(signal, "setitimer", lambda *args: None)
+    with pytest.raises(SimulationStopped, match="max_seconds = 0.05 s") as err:
+        Simulator("single_link", "pi", max_seconds=0.05).run(10.0)
+    assert err.value.reason == "time budget" and err.value.result.t[-1] < 10.0
+
+
+def test_a_call_cut_short_by_a_stop_is_not_retried_as_a_solver_failure():
+    """A call that fails because a stop came during it (the handler aborts the call) ends
+    the run at once as stopped: not counted as a solver failure, not retried. Catches: the
+    stop reason not looked at before retrying."""
+    sim = Simulator("single_link", "adaptive")
+    real, calls = sim._mode.advance, []
+
+    def advance(X, P, t, times):
+        calls.append(t)
+        if len(calls) == 2:
+            sim._stops.reason = "time budget"
+            raise CallFailed("rhs failed: KeyboardInterrupt", np.zeros((0, len(X))), np.zeros(0))
+        return real(X, P, t, times)
+
+    sim._mode.advance = advance
+    with pytest.raises(SimulationStopped) as err:
+        sim.run(5.0)
+    assert len(calls) == 2 and err.value.result.stats["solver_failures"] == 0
+
+
+def test_the_first_stop_wins():
+    """A second signal does not replace the first one's reason (its clean-up must not be
+    broken, nor its exit status changed). Catches: the last signal overriding the first."""
+    stops = Stops()
+    stops._handler(signal.SIGTERM, None)
+    stops._handler(signal.SIGINT, None)
+    assert stops.reason == "SIGTERM" and stops.exit_code == 143
+
+
+def test_a_signal_after_the_runs_last_look_is_handed_back():
+    """A SIGTERM that arrives after the run's last look at the stop reason is delivered
+    again, to the handler in place before the run, when the run's context ends. Catches:
+    such a signal dropped (a study's loop would not know it was asked to stop)."""
+    seen = []
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        with Stops():
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert seen == []  # held by the run's own handler
+        assert seen == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+# -- the sampled loop -------------------------------------------------------------------
+
+def test_a_sampled_run_counts_two_rows_per_sample_against_the_row_budget():
+    """A sampled run writes two rows per sample (before and after the update), so its
+    budget is duration x rate x 2: 6000 s at 2 kHz is 2.4e7 rows, over the 2e7 limit
+    although duration x rate is not. Catches: the factor 2 forgotten (the run would start;
+    a time budget stops it within a second here)."""
+    T, rate = 6000.0, 2000.0
+    assert T * rate < MAX_ROWS < 2 * T * rate
+    sim = Simulator("single_link", Sampled(NonAdaptive(), rate), max_seconds=1.0)
+    with pytest.raises(ValueError, match=r"two rows per sample\) = 2\.4e\+07 output rows"):
+        sim.run(T)
+
+
+def test_saturation_is_symmetric():
+    """The unsaturated sampled run's torque spans -905 to 87 N m in 5 s; with tau_max = 50
+    the held torque reaches both -50 and 50 and never leaves [-50, 50]. Catches: saturation
+    from above only."""
+    r = Simulator("single_link", Sampled(NonAdaptive(), 1000.0, tau_max=50.0)).run(5.0)
+    assert np.min(r.tau) == -50.0 and np.max(r.tau) == 50.0
+
+
+def test_a_sampled_law_given_default_gains_keeps_its_settings():
+    """A sampled adaptive law without all its gains (cartesian_hertz's file gives none) is
+    rebuilt with the default gains: rate, noise on F and on q, saturation and seed all
+    kept, each in its place. Catches: two of them swapped in the rebuild (noise_F and
+    noise_q, say)."""
+    sim = Simulator("cartesian_hertz", Sampled(Adaptive(), 500.0, noise_F=0.01, noise_q=0.002, tau_max=300.0,
+                                                seed=7))
+    c = sim.controller
+    assert isinstance(c, Sampled) and sim.default_gains
+    assert all(c.inner.gamma[name] == value for name, value in sim.default_gains.items())
+    assert (c.rate, c.noise_F, c.noise_q, c.tau_max, c.seed) == (500.0, 0.01, 0.002, 300.0, 7)
+
+
+# -- the compliant sensor -----------------------------------------------------------------
+
+def test_a_compliant_sensor_starts_relaxed_when_the_link_moves():
+    """Started at q0' = 0.5 rad/s, the sensor starts relaxed: x_m = x(q0), x_m' = J q0', so
+    F(0) = k_s (x - x_m) + b_s (x' - x_m') = 0. Catches: x_m' = 0 (F(0) = b_s J q0' = 500 N)."""
+    r = Simulator("single_link", "nonadaptive", sensor=(1e6, 1000.0)).run(0.05, qdot0=0.5)
+    assert r.F[0] == 0.0
+
+
+def test_a_sensed_mass_must_have_inertia(tmp_path):
+    """A mass parameter the file does not declare positive may be set to 0: under the PI
+    law (which does not divide by m) the rigid loop runs, but through a compliant sensor the mass's
+    acceleration divides by H_p* = m: that run is refused at t = 0 naming it. Catches: the
+    guard on the sensed mass removed."""
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    (tmp_path / "m.toml").write_text(MASS_MAY_VANISH)
+    write([load_file(tmp_path / "m.toml")], tmp_path)
+    path = tmp_path / "mass_may_vanish.py"
+    assert Simulator(path, "pi").run(0.5, params={"m": 0.0}).t[-1] == 0.5
+    with pytest.raises(SimulationError, match=r"t=0 s.*the passive inertia H_p\* \(a sensed mass needs one\)"):
+        Simulator(path, "pi", sensor=(1e6, 1000.0)).run(0.5, params={"m": 0.0})
+
+
+MASS_MAY_VANISH = """
+[mechanism]
+name = "mass_may_vanish"
+description = "A link pressing a mass onto a spring wall; the mass is not declared positive."
+
+[parameters]
+known = ["r", "L"]
+unknown = ["d", "m", "k"]
+positive = ["r", "L", "d", "k"]
+
+[robot]
+H = "d"
+C = "0"
+G = "0"
+
+[kinematics]
+x = "r*sin(q)"
+q_range = [-1.2, 1.2]
+
+[passive]
+H = "m"
+C = "0"
+G = "delta*k*(x - L)"
+
+[[switch]]
+name = "delta"
+guard = "x > L"
+
+[defaults]
+r = 1.0
+L = 0.5
+d = 2.0
+m = 1.0
+k = 1000.0
+"""
+
+
+def test_a_sensor_may_be_undamped():
+    """b_s = 0 is a sensor (an undamped spring; the integral laws then need damping
+    elsewhere, README): accepted, negative refused. Catches: zero damping refused."""
+    assert Sensor(1e6, 0.0).damping == 0.0
+    with pytest.raises(ValueError, match="sensor damping"):
+        Sensor(1e6, -1e-9)
+
+
+# -- robust adaptation, the laws' own formulas -------------------------------------------
+
+def _law_rates(controller, X_fill):
+    """The closed loop's rhs at a state on the paper's model (no contact), and the model."""
+    model = load("single_link")
+    loop = build(model, controller, None, None, False)
+    X = np.zeros(loop.nx)
+    X_fill(model, X)
+    P = np.concatenate([model.params(), [0.0], [2.0]])
+    return np.array(loop.ode(0.0, X, P)).ravel(), model
+
+
+def test_the_sigma_leak_pulls_towards_theta_hat_0_also_inside_the_dead_zone():
+    """With int F~ = 0 the gradient update is zero and the state is inside any dead zone,
+    so theta_hat' = -sigma (theta_hat - theta_hat(0)) exactly. Catches: the leak pulling
+    towards 0, and the dead zone switching the leak off with the gradient."""
+    model = load("single_link")
+    theta0 = {name: 0.5 * (i + 1) for i, name in enumerate(model.theta_names)}
+    gamma = {name: 10.0 for name in model.theta_names}
+    ctrl = Adaptive(gamma=gamma, theta0=theta0, sigma=0.1, dead_zone=0.5)
+    start = np.array(list(theta0.values()))
+    offset = np.linspace(-1.0, 2.0, len(start))
+
+    def fill(model, X):
+        X[3:] = start + offset  # q, q', int F~, then theta_hat
+
+    rhs, model = _law_rates(ctrl, fill)
+    assert np.allclose(rhs[3:], -0.1 * offset, rtol=1e-12, atol=0)
+
+
+def test_the_non_adaptive_lyapunov_function_is_half_s_squared():
+    """V = s's/2 with s = int F~ (3.13 without the estimate term): a run started at
+    int F~(0) = 0.05 has V(0) = 0.00125 and V = s's/2 at every row. Catches: V = s's."""
+    r = Simulator("single_link", NonAdaptive(K_i=2.0)).run(1.0, int_F_err0=0.05)
+    assert r.V[0] == pytest.approx(0.00125, rel=1e-12)
+    s = r.int_F_err if hasattr(r, "int_F_err") else r.columns()["int_F_err"]
+    assert np.allclose(r.V, 0.5 * s**2, rtol=1e-12, atol=1e-18)
+
+
+def test_the_n_joint_pi_law_maps_the_force_error_through_J_transpose():
+    """PI for n joints: tau = J^T (K_p F~ + K_i int F~), evaluated by hand at a state of the
+    two-link arm with J from its kinematics. Catches: J^T left out (the force error used as
+    a joint torque)."""
+    model = load("planar_two_link")
+    ctrl = PI(K_p=0.3, K_i=2.0)
+    sim = Simulator("planar_two_link", ctrl)
+    X = np.zeros(sim.loop.nx)
+    X[:2], X[4:6] = [0.3, 1.1], [0.02, -0.01]  # q1, q2; int F~ (two components)
+    p = model.params()
+    P = np.concatenate([p, np.zeros(sim.ns), [4.0, 1.0]])
+    out = dict(zip(sim.loop.outputs.name_out(), sim.loop.outputs(0.0, X, P)))
+    F, tau = np.array(out["F"]).ravel(), np.array(out["tau"]).ravel()
+    l1, l2 = (p[model.parameters.index(n)] for n in ("l1", "l2"))
+    q1, q2 = X[:2]
+    J = np.array([[-l1 * math.sin(q1) - l2 * math.sin(q1 + q2), -l2 * math.sin(q1 + q2)],
+                  [l1 * math.cos(q1) + l2 * math.cos(q1 + q2), l2 * math.cos(q1 + q2)]])
+    expected = J.T @ (0.3 * (np.array([4.0, 1.0]) - F) + 2.0 * X[4:6])
+    assert np.allclose(tau, expected, rtol=1e-12, atol=1e-12)
+
+
+# -- default gains --------------------------------------------------------------------------
+
+def test_the_gain_rule_scales_by_the_rms_of_F_d():
+    """apfc.gains' rule, Gamma_i = K_i |theta*_i| / (T_a rms(Psi_i) F_d,rms), recomputed
+    here row by row from its own nominal run, for F_d(t) = 2 + 1.5 sin(3 t), whose rms
+    (2.26 N) is not its mean (2 N). Catches: the mean |F_d| used for the rms, or rms(Psi)
+    taken over another run."""
+    from apfc.gains import T_A, default_gains
+
+    model, F_d = load("single_link"), "2 + 1.5*sin(3*t)"
+    gains = default_gains(model, K_i=800.0, F_d=F_d, duration=10.0)
+    r = Simulator(model, NonAdaptive(K_i=800.0), F_d=F_d).run(10.0)
+    p = model.params()
+    known = np.array(model.known_values(p))
+    Psi = np.array([np.ravel(model.psi(r.q[i], r.qdot[i], r.F[i], known, r.switches[i])) for i in range(len(r.t))])
+    rms_psi = np.sqrt(np.mean(Psi**2, axis=0))
+    rms_F = np.sqrt(np.mean(r.F_d**2))
+    assert abs(rms_F - np.mean(np.abs(r.F_d))) > 0.2
+    theta = np.max([np.abs(np.ravel(model.theta(p, [s]))) for s in (0.0, 1.0)], axis=0)
+    for name, th, ps in zip(model.theta_names, theta, rms_psi):
+        assert gains[name] == pytest.approx(800.0 * th / (T_A * ps * rms_F), rel=1e-9), name
+
+
+def test_codegen_computes_default_gains_at_the_set_parameters(tmp_path):
+    """`apfc codegen --set` for a model without gains (cartesian_hertz): the gains in
+    effect, recorded in the header, are the default rule's at the --set parameters, not at
+    the file's defaults (they differ: m enters theta* and the nominal run). Catches: the
+    default gains computed at the default parameters."""
+    import subprocess
+    import sys
+
+    from apfc.gains import default_gains
+
+    model = load("cartesian_hertz")
+    cmd = [sys.executable, "-m", "apfc.cli", "codegen", "--model", "cartesian_hertz", "--controller", "adaptive",
+           "--set", "m=2", "--out", str(tmp_path)]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    header = next(tmp_path.glob("*_apfc.h")).read_text()
+    line = next(ln for ln in header.splitlines() if "Gamma in effect:" in ln)
+    written = line.split("Gamma in effect: ", 1)[1].rstrip(".")
+    at_set, at_defaults = default_gains(model, params={"m": 2.0}), default_gains(model)
+    for name, value in at_set.items():
+        assert f"{name}: {value:.17g}" in written, name
+    assert any(at_set[n] != pytest.approx(at_defaults[n], rel=1e-6) for n in at_set)
