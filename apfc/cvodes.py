@@ -82,6 +82,12 @@ class Buffered:
         self._eval()
 
 
+def regular(step: float, h: float, t: float) -> bool:
+    """Whether an output interval ``step`` ending at time ``t`` is the regular ``h``, to
+    1e-9 h and the round-off of times near t."""
+    return abs(step - h) <= 1e-9 * h + 4e-16 * abs(t)
+
+
 class CallFailed(RuntimeError):
     """A CVODES call failed after completing ``len(Xs)`` of its output times: ``Xs`` and
     ``w`` hold those (shapes (k, nx) and (k,), possibly k = 0)."""
@@ -193,7 +199,7 @@ class ModeIntegrator:
         if m > 1:
             # identical (a, b) on the regular intervals, else CasADi stops at each one
             h = times[1] - times[0]
-            if m > 2 and abs((times[-1] - times[-2]) - h) > 1e-9 * h:
+            if m > 2 and not regular(times[-1] - times[-2], h, times[-1]):
                 raise ValueError("advance takes regular output times after the first")
             b[1:], a[1:] = h, times[0] - h
         out = B.res[0]

@@ -37,7 +37,7 @@ import numpy as np
 from apfc import expr, gains, jit
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
-from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator
+from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator, regular as _regular
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
 from apfc.stops import Stops
@@ -477,8 +477,9 @@ class Simulator:
         # later call integrates a regular grid at one speed
         # (a sampled law: one sample interval per call, its torque held)
         many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at
-        # a last interval shorter than dt gets a call of its own (a call's intervals are regular)
-        end = len(grid) - int(len(grid) > 1 and grid[-1] - grid[-2] < (1 - 1e-9) * self.dt)
+        # a last interval other than dt (shorter, or longer by round-off: ``_grid`` puts T
+        # there) gets a call of its own: a call's intervals are regular
+        end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))
         times = grid[k:k + self._mode.fit(end - k)] if many and k < end else grid[k:k + 1]
         times, Xs, w = self._advance(X, P, t, times)
         if w[-1] == 0.0:  # no step ended past a guard

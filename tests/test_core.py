@@ -24,6 +24,16 @@ from apfc.simulate import MAX_ROWS, SimulationError, SimulationStopped
 from apfc.stops import Stops
 
 
+def test_a_run_passes_each_output_time_once():
+    """The rows are the output grid, each time once, plus two rows per event: 1 + T/dt +
+    2 x events, increasing. Under a budget of 20 s (the run takes a tenth of a second),
+    and first in this file, so that a loop which stops advancing fails in seconds.
+    Catches: output times passed counted one short (the run then never ends)."""
+    r = Simulator("single_link", "adaptive", max_seconds=20.0).run(6.0)
+    assert len(r.t) == 1 + 600 + 2 * len(r.events) and np.all(np.diff(r.t) >= 0)
+    assert len(np.unique(r.t)) == 1 + 600 + len(r.events)
+
+
 # -- the event: one Newton step back, two rows, the old mode first ----------------------
 
 def test_the_event_is_one_newton_step_back_from_the_frozen_state():
@@ -106,6 +116,77 @@ def test_a_run_ending_off_the_output_grid_is_mapped_to_its_own_times(T):
     with pytest.raises(ValueError, match="regular output times"):
         sim._mode.advance(np.zeros(sim.loop.nx), np.concatenate([sim.model.params(), [0.0], [2.0]]), 0.0,
                           np.array([0.01, 0.02, 0.03, 0.0312]))
+
+
+def test_a_duration_a_hair_past_the_grid_runs():
+    """T = 0.24 s (1 + 5e-10) puts its last output time at T, a hair longer than dt from
+    the one before: that interval has a call of its own, like a shorter one. Catches: only
+    shorter last intervals given their own call (this run then stopped with 'advance takes
+    regular output times')."""
+    r = Simulator("single_link", "pi").run(0.24 * (1 + 5e-10))
+    assert r.t[-1] == 0.24 * (1 + 5e-10) and len(r.t) == 25 and r.stats["solver_failures"] == 0
+
+
+def test_an_unconfirmed_freeze_is_integrated_again_once_per_freeze():
+    """A call that froze with its frozen state on the mode's side of every guard is
+    integrated again once for each such freeze: a second one, at another time, is
+    integrated again too (only the same freeze twice is an unresolved switch). Catches:
+    one retry per run."""
+    sim = Simulator("single_link", "adaptive")
+    sim._retried = None
+    p = sim.model.params()
+    X, mode = np.zeros(sim.loop.nx), np.zeros(1)
+    rows = Rows(0.0, X, mode)
+    for w_end in (0.5, 0.3):
+        t, _, _, _, passed = sim._event(0.0, X, np.array([1.0]), X[None, :], w_end, p, 2.0, mode, rows, [])
+        assert (t, passed) == (0.0, 0)
+
+
+def test_a_guard_reached_to_round_off_is_crossed_just_ahead():
+    """A call that froze 1e-10 m short of the guard (the frozen state on the old side, to
+    the solver's resolution) records the contact just ahead, one Newton step forward
+    (within the round-off horizon of 1e-6 s), on the new side. Catches: a horizon too small
+    to accept it (the freeze would be integrated again as unconfirmed)."""
+    sim = Simulator("single_link", "nonadaptive")
+    sim._retried = None
+    p = sim.model.params()
+    L = 0.9
+    X_f = np.zeros(sim.loop.nx)
+    X_f[0], X_f[1] = math.asin(L - 1e-10), 0.5
+    mode, times, w_end = np.zeros(1), np.array([2.0, 2.01]), 0.004
+    rows, events = Rows(1.99, X_f, mode), []
+    t_e, X_e, new, _, _ = sim._event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
+    rate = math.cos(X_f[0]) * 0.5
+    assert [e.kind for e in events] == ["contact"] and new[0] == 1.0
+    assert t_e == pytest.approx(2.006 + 1e-10 / rate, abs=1e-13) and math.sin(X_e[0]) > L
+
+
+def test_a_failed_call_hands_back_w_in_seconds():
+    """When a call fails after completing output times at which the mode had frozen, the
+    w it hands back is in seconds (the integrator's scaled w divided back), as a
+    successful call's. Catches: the scaled w handed back from a failed call."""
+    sim = Simulator("single_link", "nonadaptive")
+    r = sim.run(2.1)
+    X = np.array([r.q[-1], r.qdot[-1], r.int_F_err[-1]])
+    P = np.concatenate([sim.model.params(), [0.0], [2.0]])
+    times = 2.1 + 0.01 * np.arange(1, 5)  # 2.11 ... 2.14 s
+    m = sim._mode
+    Xs, w = m.advance(X, P, 2.1, times)
+    assert w[1] == 0 < w[2]  # the contact at 2.1213 s froze the third interval
+    real = m._integrator(4)
+
+    class FailsAfterThree:
+        args, res, buffer, function = real.args, real.res, real.buffer, real.function
+
+        def __call__(self):
+            real()
+            self.res[0][:, 3:] = np.nan
+            raise RuntimeError('CVode returned "CV_TOO_MUCH_WORK"')
+
+    m._cache[4] = FailsAfterThree()
+    with pytest.raises(CallFailed) as failed:
+        m.advance(X, P, 2.1, times)
+    assert np.array_equal(failed.value.w, w[:3]) and np.array_equal(failed.value.Xs, Xs[:3])
 
 
 # -- stops: the budget between calls, signals ------------------------------------------
@@ -373,3 +454,90 @@ def test_codegen_computes_default_gains_at_the_set_parameters(tmp_path):
     for name, value in at_set.items():
         assert f"{name}: {value:.17g}" in written, name
     assert any(at_set[n] != pytest.approx(at_defaults[n], rel=1e-6) for n in at_set)
+
+
+def test_default_gains_fill_only_the_missing_groups_at_the_laws_K_i():
+    """cartesian_hertz's file gives no gains: a gain the user gives is kept, the others come
+    from the rule at the law's own K_i (under the exact non-adaptive law F = F_d whatever
+    K_i, so the rule's gains scale with K_i: a quarter at 200 of those at 800), and a
+    diagonal K_i counts by its geometric mean ([100, 400] as 200). Catches: the rule
+    overriding a given gain; the rule at K_i = 800 whatever the law's; the arithmetic mean."""
+    from apfc.gains import default_gains
+
+    model = load("cartesian_hertz")
+    mine = model.theta_names[0]
+    sim = Simulator(model, Adaptive(K_i=200.0, gamma={mine: 123.0}))
+    assert sim.controller.gamma[mine] == 123.0 and mine not in sim.default_gains
+    at_200, at_800 = default_gains(model, K_i=200.0), default_gains(model, K_i=800.0)
+    for name, value in sim.default_gains.items():
+        assert value == at_200[name] and at_800[name] == pytest.approx(4 * value, rel=1e-6)
+    diagonal = default_gains(model, K_i=[100.0, 400.0])
+    assert all(diagonal[n] == pytest.approx(at_200[n], rel=1e-6) for n in at_200)
+
+
+def test_the_control_step_is_built_at_the_parameters_it_is_given():
+    """control_step(..., params) evaluates the law at those parameters: its torque equals
+    the law's own at the same signals with m = 7 instead of 5, not the defaults'. Catches:
+    the step built at the default parameters."""
+    import casadi as ca
+
+    from apfc.controllers.base import Signals
+    from apfc.step import control_step
+
+    model, params = load("single_link"), {"m": 7.0}
+    q, qdot, F, F_d, z = 0.4, 0.3, 1.5, 2.0, 0.01
+    tau = float(control_step(model, "nonadaptive", params)(q, qdot, F, F_d, [z], 1e-3, [1.0])[0])
+    default = float(control_step(model, "nonadaptive")(q, qdot, F, F_d, [z], 1e-3, [1.0])[0])
+    sig = Signals(t=ca.SX(0), q=ca.SX(q), qdot=ca.SX(qdot), F=ca.SX(F), F_d=ca.SX(F_d), xc=ca.SX(z),
+                  p=ca.DM(model.params(params)), s=ca.SX(1.0))
+    expected = float(ca.evalf(NonAdaptive().law(model, sig)[0]))
+    assert tau == pytest.approx(expected, rel=1e-12) and abs(tau - default) > 1e-3
+
+
+def test_noise_on_q_is_drawn_with_its_own_deviation():
+    """A sampled run with noise on q only (noise_F = 0) differs from the noise-free run,
+    and at the first sample the torque's deviation is ten times larger for ten times the
+    deviation (same seed: the same standard normal draws). Catches: q's noise drawn with
+    noise_F's deviation (here: none at all)."""
+    def tau(noise_q):
+        return Simulator("single_link", Sampled(NonAdaptive(), 1000.0, noise_q=noise_q, seed=3)).run(0.01).tau
+
+    clean, small, large = tau(0.0), tau(1e-6), tau(1e-5)
+    first = 1  # the row after the first sample's update
+    d_small, d_large = small[first] - clean[first], large[first] - clean[first]
+    assert abs(d_small) > 0 and d_large / d_small == pytest.approx(10.0, rel=1e-3)
+
+
+def test_a_torque_not_affine_in_the_measured_force_is_refused():
+    """The closed loop solves the force/torque loop exactly only for a torque affine in F:
+    a law with an F^2 term is refused in one line saying so. Catches: the check removed
+    (the loop would be solved as if tau were affine, wrongly)."""
+    class Squared(NonAdaptive):
+        def law(self, model, sig):
+            tau, rate = super().law(model, sig)
+            return tau + 1e-3 * sig.F**2, rate
+
+    with pytest.raises(ValueError, match="not affine in the measured force F"):
+        Simulator("single_link", Squared())
+
+
+def test_a_nan_singularity_at_the_start_is_refused(tmp_path):
+    """A law that divides by a parameter set to 0 (the non-adaptive law's m) has a NaN
+    force-loop determinant at t = 0: refused there as not defined, never integrated.
+    Catches: the state check letting a NaN ratio through (only ratios below the threshold
+    refused)."""
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    (tmp_path / "m.toml").write_text(MASS_MAY_VANISH)
+    write([load_file(tmp_path / "m.toml")], tmp_path)
+    with pytest.raises(SimulationError, match=r"ill-posed at t=0 s: .* is not defined \(NaN\)"):
+        Simulator(tmp_path / "mass_may_vanish.py", "nonadaptive").run(0.5, params={"m": 0.0})
+
+
+def test_the_time_budgets_alarm_is_cleared_after_the_run():
+    """A run with max_seconds arms an alarm (SIGALRM) for its budget; when the run ends the
+    alarm is off, so it cannot fire later in the caller's process. Catches: the timer left
+    running."""
+    Simulator("single_link", "nonadaptive", max_seconds=30.0).run(0.5)
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)

@@ -1,0 +1,625 @@
+#!/usr/bin/env python3
+"""Mutation check: does the test suite notice plausible bugs in the simulator's core?
+
+A fixed list of hand-written mutants (``MUTANTS`` below: each one plausible bug, an exact
+source snippet of one core module and its replacement, and the test files that should
+catch it) is planted one at a time in a scratch copy of the repository (its tracked
+files, ``git ls-files``, plus any untracked test files under tests/), and the mutant's
+test files are run there with ``python -m pytest -x -q -p no:cacheprovider`` (and ``-n 0``
+where pytest-xdist is installed: the mutants run in parallel instead; cwd = the copy,
+PYTHONPATH = the copy, so the copy's ``apfc``, ``derive`` and ``generated`` shadow
+the editable install). pytest failing kills the mutant; passing, it survives. A mutant
+that runs longer than ``--timeout`` counts as killed (reported as "timeout"); pytest exit
+4 or 5 (usage error, no tests collected) is an error of this tool, not a kill.
+tests/test_core.py, when it exists, is added to every mutant's test files.
+
+Before anything runs, every mutant's snippet must occur exactly once in its file and its
+replacement must change the file (so the list stays honest as the code changes), and the
+selected test files must pass on the unmutated copy (the baseline).
+
+Usage (from the repository root, in its venv; standard library only)::
+
+    python tools/mutate.py                    # every mutant, one at a time
+    python tools/mutate.py --jobs 2           # two at a time, each in its own copy
+    python tools/mutate.py --list             # the mutants and their test files
+    python tools/mutate.py --only E1,E2 --report /tmp/mutants.md   # (.md or .csv)
+    python tools/mutate.py --timeout 300      # per mutant, seconds (default 600)
+
+It prints one line per mutant as it finishes (id, killed/survived/timeout, seconds,
+description) and at the end "killed K of N (P %)" with the survivors. Exit status: 0 if
+at least 90 % are killed, 1 otherwise, 2 on an error of the tool (a stale snippet, a
+failing baseline, a mutant whose tests could not be collected).
+
+How long: about 10 minutes with ``--jobs 2`` on a 2-core machine (88 mutants, measured
+9.3 min: a baseline of about 2-3 minutes, then most mutants are killed by their first
+failing test within seconds; a surviving one runs all its files, up to a minute or two;
+a mutant that hangs costs its timeout). With ``--jobs 1``, about twice that.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import csv
+import importlib.util
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORE_TEST = "tests/test_core.py"  # added to every mutant's tests when it exists
+# pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
+# themselves are run in parallel (--jobs), and -x stops at the first failure at once
+XDIST_OFF = ["-n", "0"] if importlib.util.find_spec("xdist") else []
+KILL_RATE = 0.90
+
+
+@dataclass(frozen=True)
+class Mutant:
+    id: str
+    file: str          # relative to the repository root
+    old: str           # exact snippet; must occur exactly once in the file
+    new: str           # its replacement
+    description: str   # the bug, in one line
+    tests: tuple       # test files to run, relative to the root
+
+
+def M(id, file, old, new, description, *tests):
+    return Mutant(id, file, old, new, description, tuple(tests))
+
+
+# test files, by area
+EV, PF, PM, ER = "tests/test_events.py", "tests/test_prefix.py", "tests/test_paper_math.py", "tests/test_errors.py"
+SA, SE, RO = "tests/test_sampled.py", "tests/test_sensor.py", "tests/test_robust.py"
+HO, JO, CS = "tests/test_hostile.py", "tests/test_joints.py", "tests/test_control_step.py"
+SC, CL, ME = "tests/test_scenario.py", "tests/test_cli_and_examples.py", "tests/test_mechanisms.py"
+
+CV, SIM, ST, CLP = "apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py"
+AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
+                        "apfc/controllers/sampled.py", "apfc/controllers/base.py")
+STP, GA = "apfc/step.py", "apfc/gains.py"
+
+MUTANTS = [
+    # -- cvodes.py: the mode integrator ---------------------------------------------------------
+    # (W_SCALE = 1 is no mutant: w is then integrated scaled by atol and stays out of the
+    # error test in practice; measured: the same few steps per call on a guard. Unscaled, it
+    # is back under error control: a call settling onto a guard fails, as before the fix.)
+    M("C1", CV, "self._w_scale = W_SCALE * atol", "self._w_scale = 1.0",
+      "w integrated unscaled: back under CVODES' error control (W_SCALE lost)", PF, EV),
+    M("C2", CV, "frozen = ca.mmax(ca.vertcat(*wrong, singular))", "frozen = ca.mmax(ca.vertcat(*wrong))",
+      "a singular law no longer freezes the mode (only guards do)", ER, EV),
+    M("C3", CV, "return ca.if_else(switch > 0.5, guard <= 0, guard > 0)",
+      "return ca.if_else(switch > 0.5, guard < 0, guard >= 0)",
+      "wrong side of a guard: a state exactly on it no longer counts as crossed", PF, EV),
+    M("C4", SIM, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
+      "end = len(grid)",
+      "the shorter last output interval put back at the end of a regular call", PF, EV, SC),
+    M("C12", SIM, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
+      "end = len(grid) - int(len(grid) > 1 and grid[-1] - grid[-2] < (1 - 1e-9) * self.dt)",
+      "only a shorter last interval gets its own call (a hair longer one is refused by advance)", PF, EV),
+    M("C5", CV, "b[0], a[0] = times[0] - t, t", "b[0], a[0] = times[0] - t, times[0]",
+      "a call's first (or lone last) interval mapped one interval late (t wrong in F_d(t))", SC, PF, EV),
+    M("C6", CV, "b[1:], a[1:] = h, times[0] - h", "b[1:], a[1:] = h, times[0]",
+      "regular intervals' time offset one interval late (F_d(t) read h ahead)", SC, PF),
+    M("C11", CV, "            if m > 2 and not regular(times[-1] - times[-2], h, times[-1]):\n"
+      "                raise ValueError(\"advance takes regular output times after the first\")\n", "",
+      "advance no longer refuses irregular output times after the first", PF, EV),
+    M("C7", CV, "out[-1, :done] / self._w_scale) from None", "out[-1, :done]) from None",
+      "a failed call's w handed back unscaled", PF),
+    M("C8", CV, "done = int(np.argmin(np.isfinite(out).all(axis=0)))",
+      "done = int(np.argmin(np.isfinite(out).all(axis=0))) - 1",
+      "a failed call keeps one completed output time fewer", PF),
+    M("C9", CV, "ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen * self._w_scale)",
+      "ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), (1 - frozen) * self._w_scale)",
+      "w counts the unfrozen time instead of the frozen time", EV, PM),
+    M("C10", CV, "SINGULAR = 1e-9 ", "SINGULAR = 1e-3 ",
+      "the singularity threshold too coarse (1e-3): a law is declared singular far from where it is", ER, EV),
+
+    # -- simulate.py: event location ---------------------------------------------------------------
+    M("E1", SIM, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
+      "the located event moved one Newton step forward instead of back", PM, EV),
+    M("E2", SIM, "rows.add([t_e], [X_e], mode)\n        for i in np.nonzero(new != mode)[0]:\n"
+      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.model.switches[i]))\n"
+      "        rows.add([t_e], [X_e], new)",
+      "rows.add([t_e], [X_e], new)\n        for i in np.nonzero(new != mode)[0]:\n"
+      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.model.switches[i]))\n"
+      "        rows.add([t_e], [X_e], mode)",
+      "the left- and right-limit rows at an event swapped (new mode first)", EV),
+    M("E3", SIM, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
+      "with several guards fired, the latest (or an unfired one) taken instead of the earliest", PF, EV),
+    M("E4", SIM, "step = (g[j] - (eta if new_positive else -eta)) / rate[j]",
+      "step = (g[j] - (-eta if new_positive else eta)) / rate[j]",
+      "the landing offset eta on the old side of the guard instead of the new", EV, PM),
+    M("E5", SIM, "elif self._retried != t_f:", "elif self._retried is None:",
+      "an unconfirmed freeze is retried once per run instead of once per freeze", EV, PF),
+    M("E6", SIM, "horizon = 1e-6 * max(1.0, abs(t_f))", "horizon = 1e-12 * max(1.0, abs(t_f))",
+      "the round-off horizon of a crossing too small (1e-12 instead of 1e-6)", PF, EV),
+    M("E7", SIM, "fired = (g > 0) != (mode > 0.5)", "fired = (g > 0) == (mode > 0.5)",
+      "a fired guard detected with the comparison inverted", EV),
+    M("E8", SIM, "keep = times < t_e\n", "keep = np.ones(len(times), bool)\n",
+      "the frozen output rows after the located event kept (and counted as passed)", EV, PM),
+    M("E9", SIM, "                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand\n", "",
+      "a run that turns singular drops the rows it computed before the freeze", ER, EV),
+
+    # -- simulate.py: the run loop, calls, retries ----------------------------------------------
+    M("R1", SIM, "            elapsed = time.perf_counter() - start\n"
+      "                    if self.max_seconds and elapsed > self.max_seconds:\n"
+      "                        self._stops.reason = self._stops.reason or \"time budget\"\n"
+      "                        raise KeyboardInterrupt\n",
+      "            elapsed = time.perf_counter() - start\n",
+      "the wall-time budget checked only by the alarm, not between solver calls", HO),
+    M("R2", SIM, "if self._stops.reason:  # a signal or the time budget, not a solver failure\n"
+      "                raise KeyboardInterrupt from None\n",
+      "pass\n",
+      "a call cut short by a signal retried as if it were a solver failure", HO),
+    M("R3", SIM, "n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)", "n_rows = T / self.dt",
+      "the row budget of a sampled run forgets its two rows per sample", HO, SA),
+    M("R4", SIM, "            done = len(exc.Xs)\n", "            done = 0\n",
+      "the CallFailed salvage dropped: a failed call's completed outputs discarded", PF),
+    M("R5", SIM, "many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at",
+      "many = on_grid and not isinstance(self.controller, Sampled)",
+      "the single-interval retry after a failed call dropped", PF),
+    M("R6", SIM, "many = on_grid and not isinstance(self.controller, Sampled) and",
+      "many = on_grid and",
+      "a sampled run integrates many sample intervals per call (torque not updated)", SA),
+    M("R7", SIM, "on_grid = t == (grid[k - 1] if k else 0.0)", "on_grid = t == (grid[k] if k else 0.0)",
+      "on-grid test off by one: every call integrates a single output interval", PF, EV),
+    M("R8", SIM, "return times[-1], Xs[-1], k + len(times), mode, P",
+      "return times[-1], Xs[-1], k + len(times) - 1, mode, P",
+      "output times passed counted one short", PF, EV),
+    M("R9", SIM, "if exc.w[-1] == 0:", "if exc.w[-1] != 0:",
+      "after a failed call the retry mark set when the mode froze instead of when it did not", PF),
+    M("R10", SIM, "n = int(math.floor(T / self.dt + 1e-9))", "n = int(math.ceil(T / self.dt + 1e-9))",
+      "the output grid has one interval too many (a duplicate final time)", PF, EV),
+    M("R11", SIM, "bad = np.nonzero(~(ratio > SINGULAR))[0]", "bad = np.nonzero(ratio < SINGULAR)[0]",
+      "the state check lets a NaN singularity ratio through", ER),
+    M("R12", SIM, "X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),",
+      "X = np.concatenate([qdot0, q0, self._relaxed_sensor(q0, qdot0, p),",
+      "q0 and qdot0 swapped in the initial state", ER, PM),
+    M("R13", SIM, "self.default_gains = {n: rule[n] for n in missing}", "self.default_gains = dict(rule)",
+      "the default rule overrides the gains the user or the file gave", SC, ME),
+    M("R14", SIM, "rule = gains.default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)",
+      "rule = gains.default_gains(self.model, F_d=F_d, **nominal)",
+      "default gains computed for K_i = 800 whatever the law's K_i", SC, ME, SE),
+
+    # -- simulate.py: sampled-data runs and the compliant sensor --------------------------------
+    M("S1", SIM, "clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)", "clipped = np.minimum(tau, ctrl.tau_max)",
+      "torque saturation applied only from above (no lower bound at -tau_max)", SA),
+    M("S2", SIM, "Sampled(inner, sampled.rate, sampled.noise_F, sampled.noise_q,",
+      "Sampled(inner, sampled.rate, sampled.noise_q, sampled.noise_F,",
+      "a sampled adaptive law given default gains is rebuilt with noise_F and noise_q swapped", SA, RO),
+    M("S3", SIM, "return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])",
+      "return np.concatenate([out[0].full().ravel(), np.zeros(self.model.n)])",
+      "a compliant sensor starts with x_m' = 0 instead of J q0'", SE),
+    M("S4", SIM, "        if sampled:\n            self.dt = 1.0 / sampled.rate  # the output grid is the sample grid\n", "",
+      "the output grid not set to the sample grid (samples only every dt)", SA),
+    M("S5", SIM, "if sampled and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if sampled and t > t_sample:",
+      "sample-time test strict: no sample at t = 0, and samples at events", SA),
+    M("S6", SIM, "(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)", "(q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode)",
+      "measured and desired force swapped at the control step", SA),
+    M("S7", SIM, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
+      "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
+      "the held torque written at the rigid loop's offset (wrong with a compliant sensor)", SE, SA),
+    M("S8", SIM, "                        rows.add([t], [X], mode)\n                        t_sample", "                        t_sample",
+      "the row after a sample's update not recorded", SA),
+    M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
+      "the result's x_m read from the sensed mass's rate", SE),
+    M("S10", SIM, "q = q + noise.normal(0.0, ctrl.noise_q, n)", "q = q + noise.normal(0.0, ctrl.noise_F, n)",
+      "the noise on q drawn with noise_F's deviation", SA),
+
+    # -- stops.py --------------------------------------------------------------------------------
+    M("T1", ST, "        if self.reason:  # the first stop wins; later signals must not break its clean-up\n"
+      "            return\n", "",
+      "a second signal overrides the first's stop reason", HO),
+    M("T2", ST, "            signal.raise_signal(signal.SIGINT if self.reason == \"SIGINT\" else signal.SIGTERM)",
+      "            pass",
+      "a signal arriving after the run's last look at its stop reason is not handed back", HO),
+    M("T3", ST, "EXIT = {\"SIGINT\": 130, \"SIGTERM\": 143}", "EXIT = {\"SIGINT\": 143, \"SIGTERM\": 130}",
+      "exit codes of SIGINT and SIGTERM swapped", HO),
+    M("T4", ST, "self.reason = NAMES.get(signum, \"time budget\")", "self.reason = NAMES.get(signum, \"SIGINT\")",
+      "the alarm of the time budget reported as SIGINT", HO),
+    M("T5", ST, "if not (self._stops.reason or self._held):", "if not self._held:",
+      "CasADi's 'failed: KeyboardInterrupt' lines no longer filtered while stopping", HO),
+    M("T6", ST, "        if self.armed:  # abort the CVODES call", "        if not self.armed:  # abort the CVODES call",
+      "a signal raises outside solver calls and not inside them", HO),
+    M("T7", ST, "        if signal.SIGALRM in self._saved:\n            signal.setitimer(signal.ITIMER_REAL, 0)\n", "",
+      "the budget's alarm timer left running after the run", HO, PF),
+
+    # -- closed_loop.py ----------------------------------------------------------------------------
+    M("L1", CLP, "qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau0, tau_F)",
+      "qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau_F, tau0)",
+      "tau0 and tau_F swapped in the plant call", PM),
+    M("L2", CLP, "    if ca.depends_on(tau_F, F):", "    if False and ca.depends_on(tau_F, F):",
+      "a torque not affine in F is no longer refused", ER, CS, PM),
+    M("L3", CLP, "    sing = [(f\"the force loop determinant {loop}\", den, den_scale)]\n", "    sing = []\n",
+      "the force loop determinant dropped from the singularities", ER),
+    M("L4", CLP, "ca.fmax(ca.fmin(q[i] - lo, hi - q[i]), 0.0)", "ca.fmin(q[i] - lo, hi - q[i])",
+      "the range margin not clipped at 0 (beyond the range counts as regular)", EV),
+    M("L5", CLP, "sing_ratio = ca.vertcat(*[ca.fabs(v) / sc for _, v, sc in sing])",
+      "sing_ratio = ca.vertcat(*[v / sc for _, v, sc in sing])",
+      "the singularity ratio without |.| (a negative determinant counts as singular)", ER, PF, PM),
+    M("L6", CLP, "+ sensor.damping * (xdot - xdot_m)", "+ sensor.damping * (xdot_m - xdot)",
+      "sensor damping force of the wrong sign", SE),
+    M("L7", CLP, "robot = tau - C - G - ca.mtimes(J.T, force)", "robot = tau - C - G + ca.mtimes(J.T, force)",
+      "the sensor's reaction on the robot of the wrong sign", SE),
+    M("L8", CLP, "    sing = [(\"the robot inertia H\", det_ratio(H)), "
+      "(\"the passive inertia H_p* (a sensed mass needs one)\", det_ratio(Hp))]",
+      "    sing = [(\"the robot inertia H\", det_ratio(H))]",
+      "the guard against a vanishing sensed mass removed", SE),
+    M("L9", CLP, "(v <= 0 if low is not None else v < 0)", "(v <= 0)",
+      "Sensor refuses zero damping", SE),
+    M("L10", CLP, "(v <= 0 if low is not None else v < 0)", "(v < 0)",
+      "Sensor accepts zero stiffness", SE),
+    M("L11", CLP, "return (4 if self.sensor else 2) * self.model.n", "return (4 if self.sensor else 2)",
+      "plant_states without the factor n (wrong for n joints)", PF, JO),
+
+    # -- controllers -------------------------------------------------------------------------------
+    M("A1", AD, "rate = rate - self.sigma * (theta_hat - ca.DM(self.initial_state(model)[model.n:]))",
+      "rate = rate - self.sigma * theta_hat",
+      "the sigma-modification leaks towards 0 instead of towards theta_hat(0)", RO),
+    M("A2", AD, "        if self.dead_zone:\n            err = ca.norm_2(K_i * integral(model, sig))\n"
+      "            rate = rate * ca.fmin(ca.fmax(err / self.dead_zone - 1.0, 0.0), 1.0)\n"
+      "        if self.sigma:\n"
+      "            rate = rate - self.sigma * (theta_hat - ca.DM(self.initial_state(model)[model.n:]))\n",
+      "        if self.sigma:\n"
+      "            rate = rate - self.sigma * (theta_hat - ca.DM(self.initial_state(model)[model.n:]))\n"
+      "        if self.dead_zone:\n            err = ca.norm_2(K_i * integral(model, sig))\n"
+      "            rate = rate * ca.fmin(ca.fmax(err / self.dead_zone - 1.0, 0.0), 1.0)\n",
+      "the dead zone switches the sigma leak off too", RO),
+    M("A3", AD, "err / self.dead_zone - 1.0, 0.0), 1.0)", "err / self.dead_zone, 0.0), 1.0)",
+      "dead zone off by one: the full update already at |K_i int F~| = D", RO),
+    M("A4", AD, "ca.logic_and(theta_hat[i] >= hi[i], r > 0)", "ca.logic_and(theta_hat[i] >= hi[i], r < 0)",
+      "projection at the upper bound stops the inward update instead of the outward one", RO),
+    M("A5", AD, "ca.fmin(ca.fmax(theta[i], lo[i]), hi[i])", "ca.fmax(ca.fmin(theta[i], lo[i]), hi[i])",
+      "the discrete step's clip with min and max swapped", RO, CS),
+    M("A6", AD, "            x0[model.n:] = np.clip(x0[model.n:], lo, hi)\n", "",
+      "a bounded estimate may start outside its bounds", RO),
+    M("A7", AD, "return bool(self.sigma or self.dead_zone or self.bounds)", "return bool(self.sigma or self.dead_zone)",
+      "projection alone does not turn the robust update on (continuous projection lost)", RO),
+    M("A8", AD, "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)", "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Phi.T), z)",
+      "the update uses Phi instead of Psi = Phi/J", PM),
+    M("A9", AD, "tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)",
+      "tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d - K_i * z)",
+      "the adaptive law's integral term of the wrong sign", PM),
+    M("A10", AD, "return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)",
+      "return 0.5 * ca.sum1(theta_err**2 * gamma) + 0.5 * ca.dot(z, z)",
+      "V weighs theta~ by Gamma instead of Gamma^-1", PM),
+    M("A11", AD, "out[model.theta_names[model.theta_index(name)]] = float(value)",
+      "out.setdefault(model.theta_names[model.theta_index(name)], float(value))",
+      "the model's gains override the controller's instead of the reverse", ER, SC),
+    M("A12", AD, "not lo < hi or", "lo > hi or",
+      "an empty bound interval lo == hi accepted", RO),
+    M("N1", NA, "        return 0.5 * ca.dot(z, z)", "        return ca.dot(z, z)",
+      "the non-adaptive law's V = s's instead of s's/2", PM),
+    M("N2", NA, "sig.F_d + K_i * z)", "sig.F_d + z)",
+      "the non-adaptive law without its gain K_i", PM),
+    M("P1", PIF, "return ca.mtimes(jacobian_transpose(model, sig), K_p * F_err + K_i * z), F_err",
+      "return K_p * F_err + K_i * z, F_err",
+      "the n-joint PI law without J^T (force error used as a joint torque)", PF, JO),
+    M("P2", PIF, "return K_p * F_err + K_i * z, F_err", "return K_i * F_err + K_p * z, F_err",
+      "PI gains K_p and K_i swapped", PM),
+    M("B1", BA, "return [(\"the Jacobian J (Phi and Psi divide by it)\", J, ca.sqrt(J**2 + J_q**2))]",
+      "return [(\"the Jacobian J (Phi and Psi divide by it)\", J, ca.fabs(J))]",
+      "the Jacobian's singularity judged against |J| itself (ratio always 1)", ER),
+    M("B2", SAF, "        return model.n\n", "        return 0\n",
+      "a sampled law's held torque not counted before the law's states", SA, RO),
+
+    # -- step.py, gains.py --------------------------------------------------------------------------
+    M("G1", STP, "ctrl = Simulator(model, ctrl, nominal={\"params\": params or {}}).controller",
+      "ctrl = Simulator(model, ctrl).controller",
+      "apfc codegen's default gains computed at the default parameters, not the --set ones", CS),
+    M("G2", STP, "[tau, ctrl.advance(model, xc, xc_dot, h)]", "[tau, xc + h * xc_dot]",
+      "the control step bypasses the law's discrete update (no clip of bounded estimates)", CS, RO),
+    M("G3", STP, "p = ca.DM(model.params(params))", "p = ca.DM(model.params())",
+      "the control step ignores the parameters it is given", CS),
+    M("G4", GA, "rms_F = float(np.sqrt(np.mean(np.sum(rows(r.F_d) ** 2, axis=0))))",
+      "rms_F = float(np.mean(np.sqrt(np.sum(rows(r.F_d) ** 2, axis=0))))",
+      "the gain rule uses the mean |F_d| instead of its rms", ME, SC),
+    M("G5", GA, "theta = np.max([np.abs(", "theta = np.min([np.abs(",
+      "the gain rule takes the smallest |theta*| over the switch values", ME, SC),
+    M("G6", GA, "T_A = 200.0  # s", "T_A = 100.0  # s",
+      "the gain rule's time constant halved", SC, ME),
+    M("G7", GA, "k = float(np.exp(np.mean(np.log(K_i))))", "k = float(np.mean(K_i))",
+      "a diagonal K_i's arithmetic mean instead of its geometric mean", ME),
+]
+
+
+# -- the machinery -----------------------------------------------------------------------------
+
+def fail(message: str) -> None:
+    print(f"mutate.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def validate(mutants) -> None:
+    """Every snippet occurs exactly once and its replacement changes the file; ids are
+    unique; every named test file exists."""
+    seen = set()
+    for m in mutants:
+        if m.id in seen:
+            fail(f"mutant {m.id}: duplicate id")
+        seen.add(m.id)
+        path = ROOT / m.file
+        if not path.is_file():
+            fail(f"mutant {m.id}: no file {m.file}")
+        text = path.read_text()
+        count = text.count(m.old)
+        if count != 1:
+            fail(f"mutant {m.id}: its snippet occurs {count} times in {m.file} (must be exactly once): {m.old[:60]!r}")
+        mutated = text.replace(m.old, m.new)
+        if mutated == text:
+            fail(f"mutant {m.id}: its replacement leaves {m.file} unchanged")
+        if m.file.endswith(".py"):
+            try:
+                compile(mutated, m.file, "exec")
+            except SyntaxError as err:
+                fail(f"mutant {m.id}: the mutated {m.file} does not compile: {err.msg} (line {err.lineno})")
+        for t in m.tests:
+            if not (ROOT / t).is_file():
+                fail(f"mutant {m.id}: no test file {t}")
+
+
+def tests_of(m: Mutant) -> list[str]:
+    """The mutant's test files, tests/test_core.py first when it exists (it is quick and
+    pinned to the core's behaviours: a mutant it kills stops there, with -x)."""
+    out = [t for t in m.tests if t != CORE_TEST]
+    return [CORE_TEST] + out if (ROOT / CORE_TEST).is_file() else out
+
+
+def repo_files() -> list[str]:
+    """Tracked files (as in the work tree) and untracked, not ignored, files under tests/."""
+    def ls(*args):
+        res = subprocess.run(["git", "ls-files", "-z", *args], cwd=ROOT, capture_output=True, text=True)
+        if res.returncode != 0:
+            fail(f"git ls-files failed in {ROOT}: {res.stderr.strip()}")
+        return [p for p in res.stdout.split("\0") if p]
+
+    files = ls() + ls("--others", "--exclude-standard", "--", "tests")
+    return sorted({f for f in files if (ROOT / f).is_file()})
+
+
+def make_copy(dest: Path, files) -> None:
+    for f in files:
+        target = dest / f
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, target)
+
+
+def env_for(copy: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(copy)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"  # a mutated file of the original's size and mtime must not meet a stale .pyc
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def check_shadowing(copy: Path) -> None:
+    code = "import apfc, derive, generated; print(apfc.__file__); print(derive.__file__); print(generated.__file__)"
+    res = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env_for(copy), capture_output=True, text=True)
+    paths = res.stdout.split()
+    if res.returncode != 0 or len(paths) != 3 or not all(Path(p).resolve().is_relative_to(copy.resolve()) for p in paths):
+        fail(f"the scratch copy does not shadow the installed packages: in {copy}, import apfc, derive, generated "
+             f"gave {paths or res.stderr.strip()[-200:]} (PYTHONPATH={copy}); the mutants would not be tested")
+
+
+_running: set = set()  # process groups of pytest runs under way
+_lock = threading.Lock()
+
+
+def run_pytest(copy: Path, tests, timeout: float):
+    """(exit code or 'timeout', seconds, output) of pytest on ``tests`` in ``copy``."""
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *XDIST_OFF, *tests]
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=copy, env=env_for(copy), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    with _lock:
+        _running.add(proc.pid)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+        code = proc.returncode
+    except subprocess.TimeoutExpired:
+        _kill(proc.pid)
+        out, _ = proc.communicate()
+        code = "timeout"
+    finally:
+        with _lock:
+            _running.discard(proc.pid)
+    return code, time.perf_counter() - start, out or ""
+
+
+def _kill(pgid: int) -> None:
+    try:
+        os.killpg(pgid, signal.SIGKILL)  # pytest and the processes its tests started
+    except ProcessLookupError:
+        pass
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def first_failure(output: str) -> str:
+    """The first failing test of a pytest output, else the line that says what happened."""
+    for line in output.splitlines():
+        if line.startswith(("FAILED ", "ERROR ")):
+            return line.split(" - ")[0].split(" ", 1)[1]
+    lines = [l.strip() for l in output.strip().splitlines() if l.strip()]
+    for line in reversed(lines):
+        if line.startswith(("!!!", "E ", "KeyboardInterrupt", "Interrupted", "Fatal", "Traceback")) or "Error" in line:
+            return line[:160]
+    return lines[-1][:160] if lines else "no output"
+
+
+@dataclass
+class Outcome:
+    mutant: Mutant
+    status: str        # killed, survived, timeout, error
+    seconds: float
+    detail: str        # the first failing test, or what went wrong
+
+
+def run_mutant(m: Mutant, copies: queue.Queue, timeout: float) -> Outcome:
+    copy = copies.get()
+    path = copy / m.file
+    original = path.read_text()
+    try:
+        if original.count(m.old) != 1:
+            return Outcome(m, "error", 0.0, f"the copy's {m.file} does not hold the snippet once")
+        path.write_text(original.replace(m.old, m.new))
+        code, seconds, out = run_pytest(copy, tests_of(m), timeout)
+    finally:
+        path.write_text(original)
+        copies.put(copy)
+    if code == "timeout":
+        return Outcome(m, "timeout", seconds, f"over {timeout:g} s")
+    if code == 0:
+        return Outcome(m, "survived", seconds, "")
+    if code in (4, 5):
+        return Outcome(m, "error", seconds, f"pytest exit {code} (usage error / no tests collected): "
+                                            f"{first_failure(out)}")
+    detail = first_failure(out)
+    return Outcome(m, "killed", seconds, detail if code == 1 else f"pytest exit {code}: {detail}")
+
+
+def baseline(copies: list[Path], tests: list[str], timeout: float) -> float:
+    """Run the selected test files on the unmutated copies (split among them); abort if any fail."""
+    start = time.perf_counter()
+    durations = {t: (ROOT / t).stat().st_size for t in tests}  # a stand-in for cost
+    shares = [[] for _ in copies]
+    for t in sorted(tests, key=durations.get, reverse=True):
+        min(shares, key=lambda s: sum(durations[x] for x in s)).append(t)
+    with concurrent.futures.ThreadPoolExecutor(len(copies)) as pool:
+        futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0)) for c, s in zip(copies, shares) if s]
+        for f in futures:
+            code, seconds, out = f.result()
+            if code != 0:
+                tail = "\n".join(out.strip().splitlines()[-15:])
+                fail(f"the suite fails without mutants: pytest exit {code}\n{tail}")
+    return time.perf_counter() - start
+
+
+def write_report(path: Path, outcomes, summary: str, total: float) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".csv":
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["id", "file", "status", "seconds", "description", "detail", "tests"])
+            for o in outcomes:
+                w.writerow([o.mutant.id, o.mutant.file, o.status, f"{o.seconds:.1f}", o.mutant.description, o.detail,
+                            " ".join(tests_of(o.mutant))])
+        return
+    lines = ["# Mutation check", "", f"{summary}; total wall time {total / 60:.1f} min.", "",
+             "| id | file | result | s | bug | first failing test / note |", "| --- | --- | --- | ---: | --- | --- |"]
+    for o in outcomes:
+        cell = lambda s: s.replace("|", "\\|")  # noqa: E731
+        lines.append(f"| {o.mutant.id} | {o.mutant.file} | {o.status} | {o.seconds:.0f} | {cell(o.mutant.description)} "
+                     f"| {cell(o.detail)} |")
+    survivors = [o for o in outcomes if o.status == "survived"]
+    if survivors:
+        lines += ["", "## Survivors", ""] + [f"- {o.mutant.id} ({o.mutant.file}): {o.mutant.description}; tests run: "
+                                             f"{', '.join(tests_of(o.mutant))}" for o in survivors]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Plant hand-written bugs in apfc's core, one at a time, and run the "
+                                             "tests that should catch each.")
+    ap.add_argument("--list", action="store_true", help="print the mutants and exit")
+    ap.add_argument("--only", metavar="ID[,ID...]", help="run these mutants only")
+    ap.add_argument("--jobs", type=int, default=1, metavar="N", help="mutants run in parallel (default 1)")
+    ap.add_argument("--timeout", type=float, default=600.0, metavar="S", help="seconds per mutant (default 600)")
+    ap.add_argument("--report", metavar="FILE", help="write a table (.csv: CSV, else markdown)")
+    ap.add_argument("--keep", action="store_true", help="keep the scratch copies (their paths are printed)")
+    args = ap.parse_args(argv)
+    if args.jobs < 1:
+        fail("--jobs must be >= 1")
+    if not args.timeout > 0:
+        fail("--timeout must be positive")
+
+    validate(MUTANTS)
+    selected = MUTANTS
+    if args.only:
+        ids = [i.strip() for i in args.only.split(",") if i.strip()]
+        known = {m.id: m for m in MUTANTS}
+        unknown = [i for i in ids if i not in known]
+        if unknown:
+            fail(f"--only: unknown mutant(s) {', '.join(unknown)}")
+        selected = [known[i] for i in ids]
+    if args.list:
+        for m in selected:
+            print(f"{m.id:<5} {m.file:<30} {m.description}\n      tests: {' '.join(tests_of(m))}")
+        print(f"{len(selected)} mutants")
+        return 0
+
+    signal.signal(signal.SIGTERM, _interrupt)  # a SIGTERM, like Ctrl-C, ends the pytest runs under way too
+    start = time.perf_counter()
+    files = repo_files()
+    scratch = Path(tempfile.mkdtemp(prefix="apfc-mutate-"))
+    copies = [scratch / f"copy{i}" for i in range(min(args.jobs, len(selected)))]
+    try:
+        for c in copies:
+            make_copy(c, files)
+            check_shadowing(c)
+        tests = sorted({t for m in selected for t in tests_of(m)})
+        print(f"{len(selected)} mutants, {len(files)} files copied to {scratch}; baseline: {' '.join(tests)}",
+              flush=True)
+        seconds = baseline(copies, tests, args.timeout)
+        print(f"baseline passed in {seconds:.0f} s", flush=True)
+
+        pool_copies: queue.Queue = queue.Queue()
+        for c in copies:
+            pool_copies.put(c)
+        outcomes = {}
+        pool = concurrent.futures.ThreadPoolExecutor(len(copies))
+        try:
+            futures = {pool.submit(run_mutant, m, pool_copies, args.timeout): m for m in selected}
+            for f in concurrent.futures.as_completed(futures):
+                o = f.result()
+                outcomes[o.mutant.id] = o
+                note = f"  [{o.detail}]" if o.status in ("killed", "error") and o.detail else ""
+                print(f"{o.mutant.id:<5} {o.status:<8} {o.seconds:6.1f} s  {o.mutant.description}{note}", flush=True)
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+    except KeyboardInterrupt:
+        with _lock:
+            for pgid in list(_running):
+                _kill(pgid)
+        print("mutate.py: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if args.keep:
+            print(f"scratch copies kept in {scratch}")
+        else:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+    ordered = [outcomes[m.id] for m in selected]
+    errors = [o for o in ordered if o.status == "error"]
+    killed = [o for o in ordered if o.status in ("killed", "timeout")]
+    n = len(ordered)
+    rate = len(killed) / n if n else 1.0
+    total = time.perf_counter() - start
+    summary = f"killed {len(killed)} of {n} ({100 * rate:.1f} %)"
+    print(summary + f" in {total / 60:.1f} min" + (f"; {len(errors)} errors" if errors else ""))
+    survivors = [o for o in ordered if o.status == "survived"]
+    if survivors:
+        print("survivors: " + ", ".join(f"{o.mutant.id} ({o.mutant.description})" for o in survivors))
+    for o in errors:
+        print(f"error: {o.mutant.id}: {o.detail}", file=sys.stderr)
+    if args.report:
+        write_report(Path(args.report), ordered, summary, total)
+        print(f"wrote {args.report}")
+    if errors:
+        return 2
+    return 0 if rate >= KILL_RATE else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
