@@ -531,9 +531,42 @@ def _main(argv=None) -> int:
     cg.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain")
     cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
     _robust_flags(cg)
+    pl = sub.add_parser("plot", help="redraw a run's figures from the files it wrote (no simulation)",
+                        description="Read a run's CSV, its events and (if there) its .json record back and "
+                                    "draw the figures `apfc simulate --plot` draws: <stem>.force.png, "
+                                    ".motion.png, .torque.png and (adaptive) .parameters.png.")
+    pl.add_argument("csv", help="the run's CSV (with <stem>.events.csv and <stem>.json beside it)")
+    pl.add_argument("--out", help="folder for the figures (default: the CSV's)")
+    pl.add_argument("--model", help="the run's model, where there is no .json record to name it")
     args = ap.parse_args(argv)
     return {"simulate": _simulate, "reproduce": _reproduce, "bench": _bench, "codegen": _codegen,
-            "sweep": _sweep}[args.command](args)
+            "sweep": _sweep, "plot": _plot}[args.command](args)
+
+
+def _plot(args) -> int:
+    from apfc.files import check_writable
+    from apfc.result import Result
+    from apfc.scenario import Scenario
+
+    path = Path(args.csv)
+    out = Path(args.out) if args.out else path.parent
+    try:
+        if not path.is_file():
+            raise ValueError(f"{path}: no such file")
+        result = Result.from_csv(path, model=args.model)
+        record = path.with_name(path.stem + ".json")
+        sampling = ""
+        if record.is_file():  # the titles name the sampling, sensor and robust options, as simulate's do
+            sim, _ = Scenario.from_file(record).simulator()
+            sampling = _sampling(sim.controller, sim.sensor)
+        out.mkdir(parents=True, exist_ok=True)
+        check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))
+    except (ValueError, OSError, UnicodeDecodeError) as err:
+        print(f"apfc plot: error: {getattr(err, 'strerror', None) and f'{path}: {err.strerror}' or err}",
+              file=sys.stderr)
+        return 2
+    _plots(result, out / path.name, sampling)
+    return 0
 
 
 def _flagged(err) -> str:

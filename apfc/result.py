@@ -140,6 +140,65 @@ class Result:
                 w.writerow([repr(e.t), e.kind, e.switch])
         return path, events
 
+    @classmethod
+    def from_csv(cls, path: str | Path, model=None) -> Result:
+        """A run read back from the files it wrote: ``path`` (the CSV of ``to_csv``),
+        ``<stem>.events.csv`` and, where there is one, ``<stem>.json`` (the record `apfc
+        simulate` writes: model, law, status). ``model`` (a name, path or Model) is needed
+        only without a record. The arrays are those written, bit for bit (every float is
+        written with repr); ``stats`` are not in the files and come back empty."""
+        import json
+
+        from apfc.model import load
+
+        path = Path(path)
+        record_path = path.with_name(path.stem + ".json")
+        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
+        if model is None and "model" not in record:
+            raise ValueError(f"{path}: no record {record_path.name} beside it to name its model; give the model "
+                             "(model=, or --model)")
+        m = load(model if model is not None else record["model"])
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+        if not rows or "t" not in rows[0]:
+            raise ValueError(f"{path}: not a run's CSV (no column t)")
+        try:
+            data = np.array(rows[1:], dtype=float).reshape(len(rows) - 1, len(rows[0]))
+        except ValueError:
+            raise ValueError(f"{path}: not a run's CSV (a row that is not {len(rows[0])} numbers)") from None
+        col = dict(zip(rows[0], data.T))
+        n = m.n
+        num = [""] if n == 1 else [str(i + 1) for i in range(n)]
+
+        def get(names):
+            missing = [nm for nm in names if nm not in col]
+            if missing:
+                raise ValueError(f"{path}: not a run of {m.name}: no column {missing[0]!r}")
+            a = np.column_stack([col[nm] for nm in names])
+            return a[:, 0].copy() if n == 1 and a.shape[1] == 1 else a
+
+        theta = lambda kind: [f"{kind}_{i}" for i in m.theta_ids]  # noqa: E731
+        events = []
+        events_path = path.with_name(path.stem + ".events.csv")
+        if events_path.is_file():
+            with open(events_path, newline="") as fh:
+                events = [Event(float(t), kind, sw) for t, kind, sw in list(csv.reader(fh))[1:]]
+        info = record.get("record", {})
+        return cls(
+            model=m.name, controller=record.get("controller") or info.get("summary", {}).get("controller", ""),
+            t=col["t"].copy(), q=get(list(m.coordinates)), qdot=get([c + "dot" for c in m.coordinates]),
+            x=get(list(m.endpoint)), F=get([f"F{i}" for i in num]), F_d=get([f"F_d{i}" for i in num]),
+            int_F_err=get([f"int_F_err{i}" for i in num]), tau=get([f"tau{i}" for i in num]),
+            V=col["V"].copy() if "V" in col else None,
+            switches=np.column_stack([col[s] for s in m.switches]) if m.switches else np.zeros((len(data), 0)),
+            switch_names=m.switches,
+            theta_hat=np.column_stack([col[c] for c in theta("theta_hat")]) if "theta_hat_" + m.theta_ids[0] in col
+            else None,
+            theta_star=np.column_stack([col[c] for c in theta("theta_star")]), theta_names=m.theta_names,
+            theta_ids=m.theta_ids, events=events, status=info.get("status", "ok"), message=info.get("message", ""),
+            joint=m.joint, coordinates=m.coordinates, endpoint=m.endpoint,
+            x_m=get([f"{c}_m" for c in m.endpoint]) if f"{m.endpoint[0]}_m" in col else None)
+
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
         """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it
         (for n components, Euclidean norms).

@@ -1,4 +1,4 @@
-"""The result object: settling time as documented, on synthetic runs."""
+"""The result object: settling time as documented, on synthetic runs; a run read back from its files."""
 
 import numpy as np
 import pytest
@@ -37,3 +37,68 @@ def test_summary_reports_F_minus_F_d_with_its_sign():
     """summary() gives the final F - F_d (not F_d - F) and 'not settled' as None."""
     s = synthetic([OUT] * 10).summary()
     assert s["final_F_minus_F_d"] == pytest.approx(0.1) and s["settling_time"] is None
+
+
+FIELDS = ("t", "q", "qdot", "x", "x_m", "F", "F_d", "int_F_err", "tau", "V", "switches", "theta_hat", "theta_star")
+
+
+def _same(a, b):
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+
+@pytest.mark.parametrize("model,law,options", [
+    ("single_link", "adaptive", {}),
+    ("planar_two_link", "adaptive", {}),
+    ("single_link", "nonadaptive5", {"sensor": (1e6, 1000.0)}),
+    ("single_link", "sampled", {}),
+], ids=["paper", "two_joints", "sensor", "sampled"])
+def test_a_run_read_back_from_its_csv_is_the_run(model, law, options, tmp_path):
+    """Result.from_csv gives back every array of a run bit for bit (floats are written
+    with repr), its events, and its names (n joints, a sensed mass's position, no theta_hat
+    for a law without one). Catches: a column read into the wrong field, a lossy format, a
+    component order swapped for n joints."""
+    from apfc import NonAdaptive, Simulator
+    from apfc.controllers import Adaptive, Sampled
+
+    ctrl = {"nonadaptive5": NonAdaptive(K_i=5.0), "sampled": Sampled(Adaptive(), 1000.0, noise_F=0.01)}.get(law, law)
+    r = Simulator(model, ctrl, **options).run(3.0)
+    csv, _ = r.to_csv(tmp_path / "run.csv")
+    back = Result.from_csv(csv, model=model)
+    for name in FIELDS:
+        assert _same(getattr(r, name), getattr(back, name)), name
+    assert back.events == r.events and back.theta_names == r.theta_names and back.coordinates == r.coordinates
+    assert back.summary() == {**r.summary(), "controller": ""}  # no record: the law is not in the CSV
+
+
+def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
+    """`apfc simulate --plot` then `apfc plot` on its CSV: the record names model and law,
+    and every figure drawn from the files has the data of the one drawn from the run (each
+    line of each panel, point by point); the PNGs are written. A file that is not a run's
+    CSV, or a missing one, is one line and exit 2."""
+    import subprocess
+    import sys
+
+    from apfc import Simulator, plot
+
+    csv = tmp_path / "run.csv"
+    cmd = [sys.executable, "-m", "apfc.cli"]
+    done = subprocess.run(cmd + ["simulate", "--controller", "adaptive", "--duration", "4", "--out", str(csv)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    done = subprocess.run(cmd + ["plot", str(csv), "--out", str(tmp_path / "figs")], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
+    back = Result.from_csv(csv)
+    assert back.controller == "adaptive" and back.status == "ok"
+    run = Simulator("single_link", "adaptive").run(4.0)
+    for draw in (plot.force_figure, plot.motion_figure, plot.torque_figure, plot.parameters_figure):
+        a, b = draw(run, "x"), draw(back, "x")
+        lines = [(la.get_xydata(), lb.get_xydata()) for xa, xb in zip(a.axes, b.axes)
+                 for la, lb in zip(xa.get_lines(), xb.get_lines())]
+        assert len(a.axes) == len(b.axes) and lines
+        assert all(np.array_equal(p, q) for p, q in lines), draw.__name__
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    for args in (["plot", str(tmp_path / "bad.csv"), "--model", "single_link"], ["plot", str(tmp_path / "none.csv")]):
+        bad = subprocess.run(cmd + args, capture_output=True, text=True)
+        assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
