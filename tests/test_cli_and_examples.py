@@ -144,3 +144,19 @@ def test_example_paper_studies_quick(tmp_path):
         header, rows = read_csv(tmp_path / f"{name}.csv")
         assert len(rows) == 4 and header[-1] == "key"
     assert res.stdout.count(" runs in ") == 2
+
+
+def test_example_own_law(tmp_path):
+    """examples/own_law.py, a law the project does not ship (explicit force control with
+    force feed-forward): it runs on the paper's mechanism and settles in one contact
+    (README and docs/own_law.md: 1.5e-10 N, 16.66 s), draws its figures, runs sampled at
+    1 kHz with noise, and writes its C step."""
+    res = run("examples/own_law.py", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    row = next(line.split() for line in res.stdout.splitlines() if line.startswith("explicit "))
+    assert abs(float(row[1])) < 1e-8 and row[2:] == ["16.66", "s", "1"], row
+    assert (tmp_path / "explicit.force.png").stat().st_size > 10_000 and (tmp_path / "explicit.csv").is_file()
+    sampled = float(res.stdout.split("0.01 N noise: final F - F_d = ")[1].split()[0])
+    assert abs(sampled) < 0.05
+    header = (tmp_path / "c" / "single_link_explicit_step_apfc.h").read_text()
+    assert "Controller: explicit force control, K_p = 3, K_i = 2, K_v = 150." in header
