@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from derive.mechanism import MultiMechanism
-from derive.printer import casadi_code
+from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.regressor import Space, check_identity, group_columns, identifier
 
 __all__ = ["MultiDerivation", "derive", "render"]
@@ -158,8 +158,6 @@ def render_into(w, d: MultiDerivation) -> None:
     F_names = [str(s) for s in mech.F]
     sx = lambda nm, *size: f"ca.SX.sym({nm!r}{''.join(f', {k}' for k in size)})"  # noqa: E731
 
-    from derive.codegen import _printable, _unpack  # the one-joint module's helpers
-
     def unpack(names, vector):
         _unpack(w, names, vector)
 
@@ -270,8 +268,6 @@ def render_into(w, d: MultiDerivation) -> None:
     w(f"guard = {_vector_code(guards) if guards else 'ca.SX(0, 1)'}", 1)
     w(f"guard_rate = {_vector_code(rates) if rates else 'ca.SX(0, 1)'}", 1)
     footer("guards", q_in + [p_in], ["guard", "guard_rate"])
-
-    from derive.codegen import PASSIVE_DOC
 
     x_in = [("x", sx("x", n)), ("xdot", sx("xdot", n))]
     header("passive", PASSIVE_DOC, x_in + [p_in, s_in],

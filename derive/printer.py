@@ -133,3 +133,21 @@ def casadi_code(expr: sp.Expr) -> str:
 
 
 __all__ = ["casadi_code", "CasadiPrinter", "precedence"]
+
+
+# -- pieces of the generated modules' source, shared by the one-joint and n-joint writers --
+
+PASSIVE_DOC = ("The passive mechanism in its own coordinates x (for a compliant sensor): H_p* x'' + C_p* + G_p*\n"
+               "    = F; its contact guards and their rates.")
+
+
+def printable(text: str) -> str:
+    """``text`` as it may stand in a generated comment or docstring (else its repr)."""
+    return text if text.isprintable() else repr(text)
+
+
+def unpack(w, names, vector: str) -> None:
+    """Emit ``a, b = ca.vertsplit(vector)`` through the writer ``w`` (nothing for no names)."""
+    if names:
+        lhs = ", ".join(names) + ("," if len(names) == 1 else "")
+        w(f"{lhs} = ca.vertsplit({vector})", 1)
