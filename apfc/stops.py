@@ -81,10 +81,11 @@ class Stops:
             signal.signal(sig, old)
         self._saved.clear()
         sys.stderr = self._stderr
-        if exc[0] is None and self.reason in ("SIGINT", "SIGTERM"):
-            # the signal came after the run's last look at ``reason``: deliver it again to
-            # the handler now in place, so that the caller (a study's loop) is not left
-            # unaware of it
+        reported = getattr(exc[1], "reason", None) == self.reason  # a stop the run raised for it
+        if self.reason in ("SIGINT", "SIGTERM") and not reported:
+            # the signal came after the run's last look at ``reason`` (the run ended, or
+            # failed for another cause): deliver it again to the handler now in place, so
+            # that the caller (a study's loop) is not left unaware of it
             signal.raise_signal(signal.SIGINT if self.reason == "SIGINT" else signal.SIGTERM)
 
     @property

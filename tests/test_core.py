@@ -244,6 +244,28 @@ def test_a_signal_after_the_runs_last_look_is_handed_back():
         signal.signal(signal.SIGTERM, old)
 
 
+def test_a_signal_before_a_failure_is_handed_back_too():
+    """A SIGTERM that arrives outside a solver call, followed by a failure of the run for
+    another cause before it looks at its stop reason, is delivered again when the run
+    ends: the caller gets the failure and the signal. Catches: a signal handed back only
+    when the run ends without an exception (a study would record 'failed' and go on)."""
+    seen = []
+    old = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        sim = Simulator("single_link", "adaptive")
+
+        def advance(X, P, t, times):
+            os.kill(os.getpid(), signal.SIGTERM)  # outside a call: only recorded
+            raise SimulationError("a failure of another cause", t, {})
+
+        sim._mode.advance = advance
+        with pytest.raises(SimulationError, match="another cause"):
+            sim.run(1.0)
+        assert seen == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 # -- the sampled loop -------------------------------------------------------------------
 
 def test_a_sampled_run_counts_two_rows_per_sample_against_the_row_budget():
