@@ -310,17 +310,24 @@ def test_a_compliant_sensor_starts_relaxed_when_the_link_moves():
     assert r.F[0] == 0.0
 
 
-def test_a_sensed_mass_must_have_inertia(tmp_path):
+@pytest.fixture(scope="module")
+def mass_may_vanish(tmp_path_factory):
+    """MASS_MAY_VANISH (below) derived into a temporary folder: the module's path."""
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    folder = tmp_path_factory.mktemp("mass_may_vanish")
+    (folder / "m.toml").write_text(MASS_MAY_VANISH)
+    write([load_file(folder / "m.toml")], folder)
+    return folder / "mass_may_vanish.py"
+
+
+def test_a_sensed_mass_must_have_inertia(mass_may_vanish):
     """A mass parameter the file does not declare positive may be set to 0: under the PI
     law (which does not divide by m) the rigid loop runs, but through a compliant sensor the mass's
     acceleration divides by H_p* = m: that run is refused at t = 0 naming it. Catches: the
     guard on the sensed mass removed."""
-    from derive.codegen import write
-    from derive.mechfile import load as load_file
-
-    (tmp_path / "m.toml").write_text(MASS_MAY_VANISH)
-    write([load_file(tmp_path / "m.toml")], tmp_path)
-    path = tmp_path / "mass_may_vanish.py"
+    path = mass_may_vanish
     assert Simulator(path, "pi").run(0.5, params={"m": 0.0}).t[-1] == 0.5
     with pytest.raises(SimulationError, match=r"t=0 s.*the passive inertia H_p\* \(a sensed mass needs one\)"):
         Simulator(path, "pi", sensor=(1e6, 1000.0)).run(0.5, params={"m": 0.0})
@@ -373,16 +380,6 @@ def test_a_sensor_may_be_undamped():
 
 # -- robust adaptation, the laws' own formulas -------------------------------------------
 
-def _law_rates(controller, X_fill):
-    """The closed loop's rhs at a state on the paper's model (no contact), and the model."""
-    model = load("single_link")
-    loop = build(model, controller, None, None, False)
-    X = np.zeros(loop.nx)
-    X_fill(model, X)
-    P = np.concatenate([model.params(), [0.0], [2.0]])
-    return np.array(loop.ode(0.0, X, P)).ravel(), model
-
-
 def test_the_sigma_leak_pulls_towards_theta_hat_0_also_inside_the_dead_zone():
     """With int F~ = 0 the gradient update is zero and the state is inside any dead zone,
     so theta_hat' = -sigma (theta_hat - theta_hat(0)) exactly. Catches: the leak pulling
@@ -393,11 +390,10 @@ def test_the_sigma_leak_pulls_towards_theta_hat_0_also_inside_the_dead_zone():
     ctrl = Adaptive(gamma=gamma, theta0=theta0, sigma=0.1, dead_zone=0.5)
     start = np.array(list(theta0.values()))
     offset = np.linspace(-1.0, 2.0, len(start))
-
-    def fill(model, X):
-        X[3:] = start + offset  # q, q', int F~, then theta_hat
-
-    rhs, model = _law_rates(ctrl, fill)
+    loop = build(model, ctrl, None, None, False)
+    X = np.zeros(loop.nx)
+    X[3:] = start + offset  # q, q', int F~ (= 0), then theta_hat, no contact
+    rhs = np.ravel(loop.ode(0.0, X, np.concatenate([model.params(), [0.0], [2.0]])))
     assert np.allclose(rhs[3:], -0.1 * offset, rtol=1e-12, atol=0)
 
 
@@ -543,18 +539,13 @@ def test_a_torque_not_affine_in_the_measured_force_is_refused():
         Simulator("single_link", Squared())
 
 
-def test_a_nan_singularity_at_the_start_is_refused(tmp_path):
+def test_a_nan_singularity_at_the_start_is_refused(mass_may_vanish):
     """A law that divides by a parameter set to 0 (the non-adaptive law's m) has a NaN
     force-loop determinant at t = 0: refused there as not defined, never integrated.
     Catches: the state check letting a NaN ratio through (only ratios below the threshold
     refused)."""
-    from derive.codegen import write
-    from derive.mechfile import load as load_file
-
-    (tmp_path / "m.toml").write_text(MASS_MAY_VANISH)
-    write([load_file(tmp_path / "m.toml")], tmp_path)
     with pytest.raises(SimulationError, match=r"ill-posed at t=0 s: .* is not defined \(NaN\)"):
-        Simulator(tmp_path / "mass_may_vanish.py", "nonadaptive").run(0.5, params={"m": 0.0})
+        Simulator(mass_may_vanish, "nonadaptive").run(0.5, params={"m": 0.0})
 
 
 def test_the_time_budgets_alarm_is_cleared_after_the_run():
