@@ -278,13 +278,11 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
         sim.max_seconds = options.get("max_seconds")
         r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False)
         row.update(_metrics(r))
-    except SimulationStopped as err:
-        row.update(status="interrupted" if err.reason in ("SIGINT", "SIGTERM") else "failed",
-                   message=_one_line(err))
-    except SimulationError as err:
-        row.update(status="failed", message=_one_line(err))
-        if err.result is not None and len(err.result.t):
-            row.update({k: v for k, v in _metrics(err.result).items() if k == "contacts"})
+    except SimulationError as err:  # a solver stop, a budget or a signal (SimulationStopped)
+        signalled = isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM")
+        row.update(status="interrupted" if signalled else "failed", message=_one_line(err))
+        if not signalled and err.result is not None and len(err.result.t):
+            row["contacts"] = _metrics(err.result)["contacts"]  # made before it failed
     except (ValueError, KeyError, RuntimeError, ArithmeticError) as err:
         row.update(status="failed", message=_one_line(err))
     row["wall_s"] = time.perf_counter() - t0

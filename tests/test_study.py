@@ -189,11 +189,20 @@ def test_a_failed_run_is_a_row_and_the_study_goes_on(tmp_path):
 
 def test_the_api_returns_typed_rows_in_plan_order(tmp_path):
     """apfc.sweep returns one dict per run in plan order, numbers as numbers (None where a
-    run did not settle), the axis values under their names."""
-    rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["F_d=1,2", "K_i=100,200"],
+    run did not settle), the axis values under their names; each row is the run of its own
+    F_d and K_i (PI, whose final error depends on both), bit for bit. Catches: a cached
+    Simulator reused for another F_d or K_i."""
+    from apfc import Simulator
+    from apfc.controllers import PI
+
+    rows = apfc.sweep({"controller": "pi", "duration": 1.0}, grid=["F_d=1,2", "K_i=5,10"],
                       out=tmp_path / "t.csv")
-    assert [(r["F_d"], r["K_i"]) for r in rows] == [(1.0, 100.0), (1.0, 200.0), (2.0, 100.0), (2.0, 200.0)]
+    assert [(r["F_d"], r["K_i"]) for r in rows] == [(1.0, 5.0), (1.0, 10.0), (2.0, 5.0), (2.0, 10.0)]
     assert all(isinstance(r["final_F_err"], float) and isinstance(r["contacts"], int) for r in rows)
+    for r in rows:
+        single = Simulator("single_link", PI(K_i=r["K_i"]), F_d=r["F_d"]).run(1.0)
+        assert r["final_F_err"] == abs(float(single.F_err[-1]))
+    assert len({r["final_F_err"] for r in rows}) == 4
 
 
 @pytest.mark.parametrize("axes", [["K_i=200,400,800"], ["K_i=200,800", "F_d=1,2"]], ids=["one", "two"])
@@ -362,3 +371,145 @@ def test_a_port_that_is_no_scheduler_is_one_line_in_bounded_time(tmp_path):
         _connect(Client, address, seconds=2.0)
     assert time.time() - t0 < 15
     server.close()
+
+
+def test_samples_without_a_random_axis_run_each_grid_point_once():
+    """--samples multiplies the draws of random axes only: on grid axes alone, each point is
+    one run (before: five identical runs of every point). Catches: samples applied to grids."""
+    runs = plan([parse_grid("K_i=1,2,3"), parse_grid("F_d=1,2")], samples=5, seed=0)
+    assert len(runs) == 6 and len({tuple(r.values()) for r in runs}) == 6
+
+
+def test_loguniform_draws_are_uniform_in_the_logarithm():
+    """loguniform(1, 1e4): 400 draws inside [1, 1e4], about a quarter in each decade (a
+    uniform draw would put 0.1 % below 10). Catches: loguniform drawn uniformly."""
+    draws = np.array([r["set.k"] for r in plan([parse_random("set.k=loguniform(1,1e4)")], samples=400, seed=2)])
+    assert draws.min() >= 1.0 and draws.max() <= 1e4
+    per_decade = np.histogram(np.log10(draws), bins=[0, 1, 2, 3, 4])[0] / len(draws)
+    assert np.all(np.abs(per_decade - 0.25) < 0.07), per_decade
+
+
+def test_a_table_with_other_axes_is_refused_and_left_as_it_was(tmp_path):
+    """A table written by a study over K_i, then a study over F_d on the same --out (as
+    many columns, other names): refused naming the table's columns, the file untouched.
+    Catches: the header compared by its length only."""
+    out = tmp_path / "t.csv"
+    base = {"controller": "nonadaptive", "duration": 0.5}
+    apfc.sweep(base, grid=["K_i=100,200"], out=out)
+    before = out.read_bytes()
+    with pytest.raises(SweepError, match=r"holds another study \(its columns are K_i, status, "):
+        apfc.sweep(base, grid=["F_d=1,2"], out=out)
+    assert out.read_bytes() == before
+
+
+def test_each_row_is_on_disk_before_the_next_run(tmp_path, monkeypatch):
+    """Every row is written, flushed and fsynced as its run finishes: at each fsync of the
+    table the file already holds that row (1, 2, 3 rows), so a crash of the machine loses at
+    most the run under way. Catches: rows buffered, or not fsynced."""
+    from apfc import study
+
+    out = tmp_path / "t.csv"
+    seen, real = [], os.fsync
+
+    def fsync(fd):
+        real(fd)
+        if os.path.samefile(f"/proc/self/fd/{fd}", out):
+            seen.append(len(_table(out)))
+
+    monkeypatch.setattr(study.os, "fsync", fsync)
+    apfc.sweep({"controller": "nonadaptive", "duration": 0.5}, grid=["K_i=100,200,300"], out=out)
+    assert seen == [1, 2, 3]
+
+
+def test_a_row_cut_off_mid_write_is_dropped_and_run_again(tmp_path):
+    """A table whose last row was cut off part way (a kill or a full disk during the
+    append): the partial row is dropped, its run done again, and the table equals the
+    uncut one but for wall time. Catches: a partial row kept (it then reads as a run of
+    another study, or a wrong result)."""
+    out = tmp_path / "t.csv"
+    base, grid = {"controller": "nonadaptive", "duration": 0.5}, ["K_i=100,200,300"]
+    first = apfc.sweep(base, grid=grid, out=out)
+    lines = out.read_text().splitlines(keepends=True)
+    out.write_text("".join(lines[:-1]) + lines[-1][:len(lines[-1]) // 3])
+    again = apfc.sweep(base, grid=grid, out=out)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(again) == strip(first) and len(_table(out)) == 3
+
+
+def test_a_run_a_signal_cuts_short_is_not_a_row(tmp_path, monkeypatch):
+    """SIGTERM while the second of two runs is under way (in this process): the study stops
+    with StudyInterrupted naming SIGTERM, the table holds the first run only (the cut run
+    is not recorded, so a resume runs it), and the same study again completes the table."""
+    import threading
+
+    from apfc import study
+
+    out = tmp_path / "t.csv"
+    real, calls = study.run_one, []
+
+    def run_one(doc, options=None):
+        calls.append(doc)
+        if len(calls) == 2:
+            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        return real(doc, options)
+
+    monkeypatch.setattr(study, "run_one", run_one)
+    settings = {"controller": "nonadaptive", "K_i": 50.0, "rate": 1000.0, "duration": 20.0}
+    with pytest.raises(study.StudyInterrupted) as exc:
+        apfc.sweep(settings, grid=["F_d=1,2"], out=out)
+    assert exc.value.signum == signal.SIGTERM and "1 of 2 runs are in" in str(exc.value)
+    rows = _table(out)
+    assert [(r["F_d"], r["status"]) for r in rows] == [("1.0", "ok")]
+    monkeypatch.setattr(study, "run_one", real)
+    assert [r["status"] for r in apfc.sweep(settings, grid=["F_d=1,2"], out=out)] == ["ok", "ok"]
+
+
+def test_a_run_a_worker_reports_interrupted_stops_the_study_unrecorded(tmp_path, monkeypatch):
+    """A worker process whose run a signal cut short returns status 'interrupted' (the
+    study's own process saw no signal): the study stops as if it had been signalled, with
+    the signal the row names (SIGTERM here, exit 143 from the CLI), and records neither
+    that row nor later ones. Catches: an interrupted row recorded; SIGTERM reported as SIGINT."""
+    from apfc import study
+
+    def execute(docs, options, workers, scheduler):
+        done = {"status": "ok", "message": "", "final_F_err": 0.5, "settling_time": "", "contacts": 0,
+                "max_F_err_after_contact": "", "wall_s": 0.1}
+        yield 0, done
+        yield 1, {**done, "status": "interrupted", "message": "stopped: terminated (SIGTERM) at t=0.3 s"}
+        yield 2, done
+
+    monkeypatch.setattr(study, "_execute", execute)
+    with pytest.raises(study.StudyInterrupted) as exc:
+        apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["K_i=1,2,3"], out=tmp_path / "t.csv")
+    assert exc.value.signum == signal.SIGTERM
+    assert [(r["K_i"], r["status"]) for r in _table(tmp_path / "t.csv")] == [("1.0", "ok")]
+
+
+def test_max_error_after_contact_counts_the_contact_rows(tmp_path):
+    """PI from q0 = -0.3 rad hits the wall hard: the largest |F - F_d| after the first
+    contact is at the contact itself (its right-limit row, 200 N), and the row's
+    max_F_err_after_contact is that value, bit for bit the run's own. Catches: the rows at
+    the contact time left out (the largest then is 164 N)."""
+    from apfc import Simulator
+
+    (row,) = apfc.sweep({"controller": "pi", "duration": 3.0, "q0": -0.3}, grid=["K_i=10"], out=tmp_path / "t.csv")
+    r = Simulator("single_link", "pi").run(3.0, q0=-0.3)
+    first = next(e.t for e in r.events if e.kind == "contact")
+    err = np.abs(r.F_err)
+    assert row["max_F_err_after_contact"] == float(err[r.t >= first].max()) == float(err[r.t == first].max())
+    assert row["max_F_err_after_contact"] > 1.2 * err[r.t > first].max()
+
+
+def test_a_failed_run_keeps_the_contacts_it_made(tmp_path):
+    """A run stopped by its event budget (max_events = 3: contact, release, contact) is a
+    failed row that still counts its 2 contacts, as the stopped run's own partial result
+    does. Catches: a failed row's contacts dropped."""
+    from apfc import Simulator, SimulationError
+
+    (row,) = apfc.sweep({"controller": "adaptive", "duration": 40.0}, grid=["K_i=800"], out=tmp_path / "t.csv",
+                        max_events=3)
+    with pytest.raises(SimulationError) as exc:
+        Simulator("single_link", "adaptive", max_events=3).run(40.0)
+    contacts = sum(e.kind == "contact" for e in exc.value.result.events)
+    assert row["status"] == "failed" and "event budget" in row["message"]
+    assert row["contacts"] == contacts == 2
