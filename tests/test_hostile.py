@@ -316,6 +316,77 @@ def test_outputs_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
 
 
+def test_an_atomic_write_is_invisible_until_it_is_whole(tmp_path):
+    """While an output is being written, readers see the previous file (the new text goes
+    to a temporary file beside it, renamed at the end); a write that fails part way leaves
+    the previous file and no temporary file. Catches: atomic() writing in place, or not
+    cleaning up after a failure."""
+    from apfc.files import atomic
+
+    path = tmp_path / "out.csv"
+    path.write_text("previous\n")
+    with atomic(path) as fh:
+        fh.write("new\n")
+        fh.flush()
+        assert path.read_text() == "previous\n"
+        assert [p.name.startswith(".out.csv.") for p in tmp_path.iterdir() if p != path] == [True]
+    assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
+    with pytest.raises(RuntimeError, match="cut short"):
+        with atomic(path) as fh:
+            fh.write("half")
+            raise RuntimeError("cut short")
+    assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
+
+
+# -- expressions: a whitelist, limits, one line ----------------------------------------------
+
+RUNTIME_REFUSED = [  # (F_d text, message): apfc/expr.py, which builds CasADi
+    ("sin(t, y=1)", "column 1: sin(): keyword arguments are not allowed"),
+    ("2*(t > 1)", "column 4: Compare is not allowed in an expression"),
+    ("1e300", "column 1: number 1e+300 is out of range (limit 1e+15)"),
+    ("2 + 1e16*sin(t)", "column 5: number 1e+16 is out of range (limit 1e+15)"),
+    ("t**65", "column 1: exponent 65 is out of range (|n| <= 64)"),
+    ("sin(t, 1)", "column 1: sin() takes 1 argument(s), got 2"),
+    ("+".join(["t"] * 300), "expression has 1199 syntax nodes (limit 500)"),
+]
+
+
+@pytest.mark.parametrize("text, message", RUNTIME_REFUSED, ids=[m.split(": ")[-1][:24] for _, m in RUNTIME_REFUSED])
+def test_a_force_expression_outside_the_whitelist_or_its_limits_is_refused(text, message):
+    """Each F_d expression is refused with one line naming where and what (before: a
+    keyword argument dropped silently, sin(t, y=1) run as sin(t); a comparison, a huge
+    literal or exponent, an extra argument or a huge tree passed on to CasADi)."""
+    import casadi as ca
+
+    from apfc.expr import ExpressionError, parse
+
+    with pytest.raises(ExpressionError) as exc:
+        parse(text, {"t": ca.SX.sym("t")}, "--F-d")
+    assert str(exc.value) == f"--F-d: {message}", exc.value
+
+
+DERIVE_REFUSED = [  # (expression, message): derive/safe_expr.py, which builds SymPy
+    ("sin(x, y=1)", "column 1: sin(): keyword arguments are not allowed"),
+    ("b*(x > 1)", "column 4: Compare is not allowed in an expression"),
+    ("1e300*x", "column 1: number 1e+300 is too large (limit 1e+15)"),
+    ("sin(" * 13 + "x" + ")" * 13, "function calls are nested 13 deep (limit 12)"),
+]
+
+
+@pytest.mark.parametrize("text, message", DERIVE_REFUSED, ids=[m.split(": ")[-1][:24] for _, m in DERIVE_REFUSED])
+def test_a_mechanism_expression_outside_the_whitelist_or_its_limits_is_refused(text, message):
+    """The same whitelist in mechanism files, where a comparison is allowed only as a whole
+    guard (before: b*(x > 1) reached SymPy, a keyword argument was dropped)."""
+    import sympy as sp
+
+    from derive.safe_expr import ExpressionError, parse
+
+    with pytest.raises(ExpressionError) as exc:
+        parse(text, {"x": sp.Symbol("x"), "b": sp.Symbol("b")}, "m.toml: passive.C")
+    assert str(exc.value) == f"m.toml: passive.C: {message}", exc.value
+    assert parse("x > 1", {"x": sp.Symbol("x")}, "guard", comparison=True) == (sp.Symbol("x") > 1)
+
+
 def test_progress_is_shown_on_a_terminal_for_long_runs(tmp_path):
     """With stderr on a terminal, a run longer than 2 s prints progress without being asked."""
     import pty

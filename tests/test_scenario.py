@@ -140,3 +140,47 @@ def test_a_solver_stop_writes_partial_results_and_a_failed_record(tmp_path):
     assert len(errors) == 1 and "ill-posed at t=0 s" in errors[0] and "Traceback" not in res.stderr
     assert (tmp_path / "bad.csv").is_file() and (tmp_path / "bad.events.csv").is_file()
     assert json.loads((tmp_path / "bad.json").read_text())["record"]["status"] == "failed"
+
+
+@pytest.mark.parametrize("args", [
+    ["--controller", "adaptive", "--sensor-stiffness", "1e6", "--sensor-damping", "1000", "--duration", 2],
+    ["--controller", "nonadaptive", "--K-i", 50, "--rate", 1000, "--noise-F", 0.01, "--noise-q", 1e-4,
+     "--seed", 3, "--tau-max", 500, "--duration", 2],
+    ["--model", "planar_two_link", "--controller", "adaptive", "--duration", 1],
+], ids=["sensed", "sampled", "n-joint-start"])
+def test_the_record_of_every_kind_of_run_reruns_it_byte_for_byte(tmp_path, args):
+    """A compliant sensor's run, a sampled run with noise, saturation and a seed, and an
+    n-joint run of its mechanism file's [start] (F_d = 10 N, 10 N; q0 = 0, 1.5 rad): each
+    run's record holds what made it (the sensor's damping, the noise seed, the F_d in
+    effect) and --scenario run.json gives the same CSV and events, byte for byte.
+    Catches: a record that drops a setting (a sensed run re-run undamped, a noisy run with
+    seed 0, F_d re-run at the default 2 N), or refuses its own rate and dt."""
+    res = apfc("simulate", *args, "--out", tmp_path / "a.csv")
+    assert res.returncode == 0, res.stderr
+    rec = json.loads((tmp_path / "a.json").read_text())
+    again = apfc("simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert (tmp_path / "a.events.csv").read_bytes() == (tmp_path / "b.events.csv").read_bytes()
+    if "--sensor-damping" in args:
+        assert (rec["sensor_stiffness"], rec["sensor_damping"]) == (1e6, 1000.0)
+    if "--rate" in args:
+        assert (rec["rate"], rec["seed"], rec["noise_F"], rec["tau_max"], rec["dt"]) == (1000.0, 3, 0.01, 500.0, 0.001)
+    if "planar_two_link" in args:
+        assert rec["F_d"] == [10.0, 10.0] and rec["q0"] == [0.0, 1.5]
+
+
+def test_a_scenario_file_names_its_model_relative_to_itself_and_flags_beat_start(tmp_path):
+    """model = "m.py" in a scenario file is the file beside it, whatever the working folder;
+    and a flag overrides the mechanism file's [start] (planar_two_link: q0 = 0, 1.5 rad).
+    Catches: the model path read from the working folder; [start] overriding flags."""
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / "m.py").write_text((ROOT / "generated" / "planar_two_link.py").read_text())
+    (folder / "s.toml").write_text('model = "m.py"\ncontroller = "nonadaptive"\nduration = 0.5\n')
+    res = apfc("simulate", "--scenario", folder / "s.toml", "--q0", "0.1,1.2", "--out", tmp_path / "a.csv",
+               cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rec = json.loads((tmp_path / "a.json").read_text())
+    assert Path(rec["model"]) == (folder / "m.py").resolve() and rec["q0"] == [0.1, 1.2]
+    assert rec["F_d"] == [10.0, 10.0]  # [start] fills what no flag gives
