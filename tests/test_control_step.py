@@ -62,6 +62,55 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
     assert clipped > 5 or not getattr(ctrl, "bounds", None)  # the clip was exercised
 
 
+def _hand_phi(q, qdot, F, p):
+    """The paper's regressor (READING.md item 2) by hand, numerically, keyed by group name."""
+    x, J = p["r"] * np.sin(q), p["r"] * np.cos(q)
+    return {"d/m": F / J, "b*d*delta/m": -qdot, "d*delta*k/m": -x / J, "d": np.tan(q) * qdot**2,
+            "m_r": -0.5 * p["g"] * p["r"] * np.sin(q), "d*delta*k*(L_m - L_r)/m": -1 / J}
+
+
+def _hand_theta(p, delta):
+    d, m, b, k = p["d"], p["m"], p["b"], p["k"]
+    return {"d/m": d / m, "b*d*delta/m": d * b * delta / m, "d*delta*k/m": d * k * delta / m, "d": d,
+            "m_r": p["m_r"], "d*delta*k*(L_m - L_r)/m": d * k * delta * (p["L_m"] - p["L_r"]) / m}
+
+
+@pytest.mark.parametrize("law", ["pi", "nonadaptive", "adaptive"])
+def test_the_single_link_step_is_the_papers_law_written_by_hand(law):
+    """At 50 random samples the step of the paper's mechanism equals the paper's laws typed
+    in by hand from the formulas, not built from the code's own law: PI (4.1)
+    tau = K_p F~ + K_i z; non-adaptive (3.1) tau = Phi theta*(delta) + J (F_d + K_i z);
+    adaptive (4.2)-(4.3) tau = Phi theta_hat + J (F_d + K_i z) and theta_hat_next =
+    theta_hat + h Gamma (Phi/J) z; z_next = z + h F~ with F~ = F_d - F. Catches a law
+    wrong in the same way in the step and in the closed loop it is compared with above."""
+    from conftest import PAPER
+
+    model = load("single_link")
+    ctrl = Simulator(model, law).controller
+    f = control_step(model, ctrl)
+    rng = np.random.default_rng(17)
+    for _ in range(50):
+        q, qd, F, F_d = rng.uniform(-1.2, 1.2), rng.uniform(-2, 2), rng.uniform(-20, 20), rng.uniform(1, 10)
+        h, s = rng.uniform(1e-4, 1e-2), float(rng.integers(0, 2))
+        names = model.theta_names
+        xc = rng.uniform(-0.5, 0.5, f.numel_in(4))
+        tau, xc_next = (np.array(v).ravel() for v in f(q, qd, F, F_d, xc, h, s))
+        z, J, phi = xc[0], PAPER["r"] * np.cos(q), _hand_phi(q, qd, F, PAPER)
+        if law == "pi":
+            want = ctrl.K_p * (F_d - F) + ctrl.K_i * z
+        else:
+            est = _hand_theta(PAPER, s) if law == "nonadaptive" else {n: xc[1 + model.theta_index(n)] for n in phi}
+            want = sum(phi[n] * est[n] for n in phi) + J * (F_d + ctrl.K_i * z)
+        assert tau[0] == pytest.approx(want, rel=1e-11, abs=1e-9)
+        assert xc_next[0] == pytest.approx(z + h * (F_d - F), rel=1e-13, abs=1e-15)
+        if law == "adaptive":
+            gains = ctrl.gains(model)
+            for n in phi:
+                i = model.theta_index(n)
+                assert xc_next[1 + i] == pytest.approx(xc[1 + i] + h * gains[names[i]] * phi[n] / J * z, rel=1e-11,
+                                                       abs=1e-13)
+
+
 def _compile(tmp_path, name, controller):
     paths = generate(name, controller, tmp_path)
     lib = tmp_path / "step.so"

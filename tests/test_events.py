@@ -148,18 +148,41 @@ def test_event_rows_are_left_and_right_limits_on_the_new_side(model):
     assert np.allclose(grid, np.round(grid / 0.01) * 0.01, atol=1e-12)
 
 
-def test_stats_report_cvodes_totals_and_time():
-    """Result.stats sums CVODES' counters over every call and times the calls: steps,
-    evaluations and calls are positive, the time inside CVODES is part of the wall time,
-    and a longer run takes more steps."""
-    short = Simulator("single_link", "adaptive").run(3.0).stats
-    long = Simulator("single_link", "adaptive").run(10.0).stats
-    for s in (short, long):
-        assert s["cvodes_calls"] >= 2 * s["events"] >= 2
-        assert s["cvodes_steps"] > 0 and s["cvodes_rhs_evals"] >= s["cvodes_steps"]
-        assert s["cvodes_jacobian_evals"] > 0 and s["cvodes_error_test_failures"] >= 0
-        assert 0 < s["cvodes_time"] < s["wall_time"]
-    assert long["cvodes_steps"] > short["cvodes_steps"]
+def test_stats_report_cvodes_totals_and_time(monkeypatch):
+    """Result.stats sums CVODES' counters over every call and times the calls: each total
+    equals the sum of the counters CVODES itself reports after each integrator call
+    (read here independently, by wrapping the call), error-test failures included (the
+    paper's run has some: a bounce makes CVODES reject steps), Newton iterations cover
+    every step attempt, the time inside CVODES is part of the wall time, and a longer run
+    takes more steps. Catches: a counter not summed, read from the wrong key, or counted
+    twice."""
+    from apfc import cvodes
+
+    seen, call = [], cvodes.Buffered.__call__
+
+    def counted(self):
+        try:
+            call(self)
+        finally:
+            st = self.buffer.stats()
+            if "netfails" in st:  # an integrator call, not a plain function's
+                seen.append(st)
+
+    monkeypatch.setattr(cvodes.Buffered, "__call__", counted)
+    runs = []
+    for duration in (3.0, 10.0):
+        seen.clear()
+        s = Simulator("single_link", "adaptive").run(duration).stats
+        runs.append(s)
+        assert s["cvodes_calls"] == len(seen) >= 2 * s["events"] >= 2
+        for key, name in (("nsteps", "steps"), ("nfevals", "rhs_evals"), ("netfails", "error_test_failures"),
+                          ("nniters", "nonlinear_iterations"), ("nncfails", "convergence_failures")):
+            assert s[f"cvodes_{name}"] == sum(int(st[key]) for st in seen), name
+        assert s["cvodes_error_test_failures"] > 0 and s["cvodes_rhs_evals"] >= s["cvodes_steps"] > 0
+        attempts = s["cvodes_steps"] + s["cvodes_error_test_failures"] + s["cvodes_convergence_failures"]
+        assert s["cvodes_nonlinear_iterations"] >= attempts
+        assert s["cvodes_jacobian_evals"] > 0 and 0 < s["cvodes_time"] < s["wall_time"]
+    assert runs[1]["cvodes_steps"] > runs[0]["cvodes_steps"]
 
 
 def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported():

@@ -20,6 +20,12 @@ print(" ".join(repr(e.t) for e in r.events), repr(float(r.q[-1])))
 """
 
 
+def _virtual_machine_run() -> str:
+    """What RUN prints for the run on CasADi's virtual machine (no JIT), computed here."""
+    r = Simulator("single_link", "adaptive").run(3.0)
+    return " ".join(repr(e.t) for e in r.events) + " " + repr(float(r.q[-1])) + "\n"
+
+
 def run_python(code, env):
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
 
@@ -58,18 +64,19 @@ def test_compiled_objects_are_cached_across_processes(tmp_path):
 
 
 def test_jit_falls_back_without_a_compiler(tmp_path):
-    """No C compiler on PATH: one line says so, and the run is the virtual machine's."""
+    """No C compiler on PATH: one line says so, and the run is the virtual machine's (its
+    events and final angle, bit for bit)."""
     env = {**os.environ, "PATH": str(tmp_path), "XDG_CACHE_HOME": str(tmp_path)}
     env.pop("CC", None)
     res = run_python(RUN, env)
     assert res.returncode == 0, res.stderr
     assert res.stderr.count("JIT compilation not used (no C compiler found") == 1
-    events = [e.t for e in Simulator("single_link", "adaptive").run(3.0).events]
-    assert res.stdout.split()[:-1] == [repr(t) for t in events]
+    assert res.stdout == _virtual_machine_run()
 
 
 def test_jit_falls_back_when_compilation_fails(tmp_path):
-    """A compiler that fails: one line says so, no traceback, and the run completes."""
+    """A compiler that fails: one line says so, no traceback, and the run completes with the
+    virtual machine's values (events and final angle, bit for bit)."""
     cc = tmp_path / "broken-cc"
     cc.write_text("#!/bin/sh\necho 'broken compiler' >&2\nexit 1\n")
     cc.chmod(0o755)
@@ -78,5 +85,5 @@ def test_jit_falls_back_when_compilation_fails(tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stderr.count("JIT compilation not used (compilation failed") == 1
     assert "Traceback" not in res.stderr
-    assert len(res.stdout.split()) == 3  # two events and the final angle
+    assert res.stdout == _virtual_machine_run()  # its two events and final angle, bit for bit
     assert shutil.which("sh")

@@ -74,9 +74,20 @@ def test_every_n_joint_builtin_has_hand_forms():
     assert sorted(HAND) == joint_models()
 
 
-def _point(name, data):
+@pytest.fixture(scope="module")
+def derived(tmp_path_factory):
+    """The n-joint built-ins derived afresh from their mechanism files (about 6 s), so
+    that the hand-form tests below check what derive/ produces today, not the checked-in
+    modules (a derive bug would otherwise be caught by the freshness check alone)."""
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    out = tmp_path_factory.mktemp("derived")
+    return {name: load(str(write([load_file(FOLDER / f"{name}.toml")], out / name)[0])) for name in HAND}
+
+
+def _point(model, data):
     """Random joint state on the operating range, parameters within 20 % of the defaults."""
-    model = load(name)
     (lo1, hi1), (lo2, hi2) = model.q_range
     q = np.array([data.draw(st.floats(lo1, hi1)), data.draw(st.floats(lo2, hi2))])
     qd = np.array([data.draw(st.floats(-2, 2)), data.draw(st.floats(-2, 2))])
@@ -88,11 +99,11 @@ def _point(name, data):
 @pytest.mark.parametrize("name", sorted(HAND))
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
-def test_joint_space_equals_hand_forms(name, data):
+def test_joint_space_equals_hand_forms(derived, name, data):
     """x, J, J', H, C, G and the joint-space passive model H_p = H_p* J,
-    C_p = C_p* + H_p* J' q', G_p = G_p* of the generated module equal the hand forms at
-    random states, parameters and switch values."""
-    model, q, qd, p, delta = _point(name, data)
+    C_p = C_p* + H_p* J' q', G_p = G_p* of the freshly derived module equal the hand forms
+    at random states, parameters and switch values."""
+    model, q, qd, p, delta = _point(derived[name], data)
     pv = np.array([p[n] for n in model.parameters])
     out = dict(zip(model.joint_space.name_out(), (np.array(v) for v in model.joint_space(q, qd, pv, [delta]))))
     x, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
@@ -106,11 +117,11 @@ def test_joint_space_equals_hand_forms(name, data):
 @pytest.mark.parametrize("name", sorted(HAND))
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
-def test_regressor_satisfies_37_against_hand_forms(name, data):
+def test_regressor_satisfies_37_against_hand_forms(derived, name, data):
     """Phi(q, q', F) theta* = H H_p^-1 [F - C_p - G_p] + C + G with every right-hand
     term by hand (the matrix (3.7)), Psi = J^-T Phi, and Phi uses only what the
     controller knows (unknown parameters set to NaN in its input change nothing)."""
-    model, q, qd, p, delta = _point(name, data)
+    model, q, qd, p, delta = _point(derived[name], data)
     F = np.array([data.draw(st.floats(-20, 20)), data.draw(st.floats(-20, 20))])
     pv = np.array([p[n] for n in model.parameters])
     known = model.known_values(pv)
@@ -129,11 +140,11 @@ def test_regressor_satisfies_37_against_hand_forms(name, data):
 @pytest.mark.parametrize("name", sorted(HAND))
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
-def test_plant_solves_robot_and_passive_mechanism_together(name, data):
+def test_plant_solves_robot_and_passive_mechanism_together(derived, name, data):
     """For any torque law tau = tau0 + tau_F F (tau_F a full 2 x 2 matrix), the generated
     plant's (q'', F) satisfy H q'' + C + G + J^T F = tau and H_p* (J q'' + J' q') + C_p* +
     G_p* = F by hand, and den is det(H + (J^T - tau_F) H_p* J)."""
-    model, q, qd, p, delta = _point(name, data)
+    model, q, qd, p, delta = _point(derived[name], data)
     tau0 = np.array([data.draw(st.floats(-50, 50)), data.draw(st.floats(-50, 50))])
     tau_F = np.array([[data.draw(st.floats(-1, 1)) for _ in range(2)] for _ in range(2)])
     pv = np.array([p[n] for n in model.parameters])
