@@ -29,14 +29,14 @@ def _groups(path: Path) -> None:
 
     import numpy as np
 
-    from apfc import gains
     from apfc.model import load
+    from apfc.simulate import default_gains
 
     model = load(str(path))
     p = model.params()
     values = [np.array(model.theta(p, list(c))).ravel()
               for c in itertools.product((0.0, 1.0), repeat=len(model.switches))]
-    rule = {} if all(n in model.gamma for n in model.theta_names) else gains.default_gains(model)
+    rule = {} if all(n in model.gamma for n in model.theta_names) else default_gains(model)
     print(f"{model.name}: {len(model.theta_names)} parameter groups")
     width = max(len(n) for n in model.theta_names) + 2
     print(f"  {'group':<{width}}{'switches':<10}{'value at defaults':>20}  gain")
@@ -308,7 +308,7 @@ def _bench(args) -> int:
         print_convergence(convergence(runs=args.runs))
         return 0
     if args.control_step:
-        from apfc.step import benchmark, print_benchmark
+        from apfc.bench import print_step_benchmark, step_benchmark
 
         if args.runs < 1:
             print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
@@ -320,7 +320,7 @@ def _bench(args) -> int:
                 from apfc.controllers import make
 
                 controller = make("adaptive", **robust)
-            print_benchmark(benchmark(args.model, controller, repeats=max(1, args.runs)))
+            print_step_benchmark(step_benchmark(args.model, controller, repeats=max(1, args.runs)))
         except (ValueError, KeyError) as err:
             print(f"apfc bench: error: {_flagged(err)}", file=sys.stderr)
             return 2
@@ -619,6 +619,7 @@ def _sweep(args) -> int:
 def _codegen(args) -> int:
     from apfc.controllers import make
     from apfc.model import load
+    from apfc.simulate import with_default_gains
     from apfc.step import generate
 
     try:
@@ -636,7 +637,8 @@ def _codegen(args) -> int:
         model.params(params)
         if not str(args.out).strip():
             raise ValueError("--out: empty path")
-        paths = generate(model, make(args.controller, **options), args.out, params)
+        law = with_default_gains(model, make(args.controller, **options), params)  # for --set's scenario
+        paths = generate(model, law, args.out, params)
     except (ValueError, KeyError) as err:
         print(f"apfc codegen: error: {_flagged(err)}", file=sys.stderr)
         return 2

@@ -23,26 +23,22 @@ import itertools
 
 import numpy as np
 
-__all__ = ["T_A", "default_gains"]
+__all__ = ["T_A", "rule"]
 
 T_A = 200.0  # s
 
 
-def default_gains(model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
-                  qdot0=None, params: dict | None = None) -> dict[str, float]:
+def rule(model, run_nominal, K_i: float = 800.0, params: dict | None = None) -> dict[str, float]:
     """Gamma per parameter group (by name) by the rule above, for ``model`` under the
-    adaptive law with gain ``K_i`` and desired force ``F_d`` (a number or an expression
-    of t), from a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0); F_d,
-    q0 and qdot0 default to the Simulator's (the mechanism file's [start], else 2 N, 0, 0)."""
+    adaptive law with gain ``K_i`` (a number or a diagonal) at parameters ``params``.
+    ``run_nominal(controller)`` runs the scenario under the given controller (here the
+    non-adaptive law with the same K_i) and returns its ``apfc.result.Result``; the
+    caller owns the scenario (``apfc.simulate.default_gains`` runs it on a Simulator),
+    so this module needs no simulator."""
     from apfc.controllers import NonAdaptive
-    from apfc.simulate import SimulationError, Simulator
 
-    sim = Simulator(model, NonAdaptive(K_i=K_i), F_d=F_d)
-    try:
-        r = sim.run(duration, q0=q0, qdot0=qdot0, params=params)
-    except SimulationError as err:
-        raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}") from None
-    m = sim.model
+    r = run_nominal(NonAdaptive(K_i=K_i))
+    m = model
     p = m.params(params)
     known = np.array(m.known_values(p))
     n = len(r.t)

@@ -42,7 +42,7 @@ from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
 from apfc.stops import Stops
 
-__all__ = ["Simulator", "SimulationError", "SimulationStopped", "simulate"]
+__all__ = ["Simulator", "SimulationError", "SimulationStopped", "default_gains", "simulate", "with_default_gains"]
 
 
 class SimulationError(RuntimeError):
@@ -247,7 +247,7 @@ class Simulator:
     def _with_default_gains(self, ctrl, F_d, nominal):
         """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
         missing = ctrl.missing_gains(self.model)
-        rule = gains.default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)
+        rule = default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)
         self.default_gains = {n: rule[n] for n in missing}
         out = copy.copy(ctrl)  # every other option (theta0, robust modifications) kept
         out.gamma = {**ctrl.gains(self.model), **self.default_gains}
@@ -637,6 +637,37 @@ class Simulator:
             events=events, stats=stats, status=status, message=message, joint=m.joint,
             coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
+
+
+def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
+                  qdot0=None, params: dict | None = None) -> dict[str, float]:
+    """Gamma per parameter group by ``apfc.gains.rule`` for ``model`` under the adaptive
+    law with gain ``K_i`` and desired force ``F_d`` (a number or an expression of t), from
+    a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0) at ``params``;
+    F_d, q0 and qdot0 default to the Simulator's (the mechanism file's [start], else 2 N,
+    0, 0). A nominal run that stops is a ValueError naming it."""
+    model = load(model)
+
+    def run_nominal(law):
+        try:
+            return Simulator(model, law, F_d=F_d).run(duration, q0=q0, qdot0=qdot0, params=params)
+        except SimulationError as err:
+            raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}") from None
+
+    return gains.rule(model, run_nominal, K_i=K_i, params=params)
+
+
+def with_default_gains(model: str | Model, controller: str | Controller, params: dict | None = None) -> Controller:
+    """``controller`` as a Simulator of ``model``'s default scenario at ``params`` runs
+    it: an adaptive law (sampled or not) gets ``default_gains`` for the groups neither it
+    nor the model's table gives; any other controller is returned as it is. For
+    ``apfc.step.control_step`` and ``generate``, which need every gain."""
+    model = load(model)
+    ctrl = make(controller) if isinstance(controller, str) else controller
+    inner = getattr(ctrl, "inner", ctrl)
+    if not (isinstance(inner, Adaptive) and inner.missing_gains(model)):
+        return ctrl
+    return Simulator(model, ctrl, nominal={"params": params or {}}).controller
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,

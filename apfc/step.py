@@ -26,7 +26,6 @@ import importlib.metadata
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 from apfc.controllers import Adaptive, Controller, make
 from apfc.controllers.base import Signals
@@ -39,12 +38,13 @@ INPUTS = ("q", "qdot", "F", "F_d", "xc", "h", "s")
 OUTPUTS = ("tau", "xc_next")
 
 
-def _controller(model: Model, controller, params) -> Controller:
+def _controller(model: Model, controller) -> Controller:
     ctrl = make(controller) if isinstance(controller, str) else controller
-    if isinstance(ctrl, Adaptive) and ctrl.missing_gains(model):
-        from apfc.simulate import Simulator  # the Simulator's default gains, for its scenario
-
-        ctrl = Simulator(model, ctrl, nominal={"params": params or {}}).controller
+    missing = ctrl.missing_gains(model) if isinstance(ctrl, Adaptive) else []
+    if missing:
+        raise ValueError(f"the adaptive law has no adaptation gain for {', '.join(missing)} on {model.name}: "
+                         "give them (gamma), or pass apfc.simulate.with_default_gains(model, law, params), "
+                         "which fills them by the default rule as a Simulator does")
     return ctrl
 
 
@@ -52,10 +52,11 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
                  params: dict | None = None, name: str | None = None) -> ca.Function:
     """The control step of ``controller`` on ``model`` with parameters ``params`` (the
     model's defaults by default) as a CasADi Function named ``name`` (default
-    ``<model>_<controller>_step``). An adaptive law without gains for every group gets
-    the Simulator's default gains (``apfc.gains``) for the model's default scenario."""
+    ``<model>_<controller>_step``). An adaptive law must give every group a gain (its
+    own or the model's table): ``apfc.simulate.with_default_gains`` fills the missing
+    ones by the default rule, as ``apfc codegen`` does."""
     model = load(model)
-    ctrl = _controller(model, controller, params)
+    ctrl = _controller(model, controller)
     n = model.n
     q, qdot, F, F_d = (ca.SX.sym(nm, n) for nm in ("q", "qdot", "F", "F_d"))
     xc = ca.SX.sym("xc", len(ctrl.state_names(model)))
@@ -195,68 +196,3 @@ int main(int argc, char** argv) {
     return 0;
 }
 """
-
-
-def benchmark(model: str = "single_link", controller: str = "adaptive", calls: int = 1_000_000,
-              repeats: int = 5) -> dict:
-    """Nanoseconds per control step, median of ``repeats``, three ways in one process:
-    the generated C compiled with -O2 and timed in C over ``calls`` steps; the CasADi
-    Function through its buffer interface (preallocated arrays, no conversions); a plain
-    call with numpy arguments. None for the C timing where no C compiler is found."""
-    import re
-    import statistics
-    import subprocess
-    import tempfile
-    import time
-
-    from apfc import jit
-    from apfc.cvodes import Buffered
-
-    model = load(model)
-    f = control_step(model, controller)
-    inputs = [np.full(f.numel_in(i), 0.1) for i in range(f.n_in())]
-    inputs[3][:] = 2.0  # F_d
-    inputs[5][:] = 1e-3  # h
-    out = {"model": model.name, "controller": f.controller.name, "c_ns": None}
-    cc = jit.compiler()
-    if cc:
-        with tempfile.TemporaryDirectory() as tmp:
-            paths = generate(model, f.controller, tmp)
-            exe = Path(tmp) / "loop"
-            subprocess.run([cc, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True,
-                           capture_output=True)
-            runs = []
-            for _ in range(repeats):
-                text = subprocess.run([str(exe), str(calls)], capture_output=True, text=True, check=True).stdout
-                runs.append(float(re.search(r"([0-9.]+) ns per step", text).group(1)))
-            out["c_ns"] = statistics.median(runs)
-    B = Buffered(f)
-    for a, v in zip(B.args, inputs):
-        a[:] = v.reshape(a.shape)
-    n_buf, n_plain = max(1000, calls // 10), max(100, calls // 100)
-    buf, plain = [], []
-    for _ in range(repeats):  # interleaved
-        t0 = time.perf_counter()
-        for _ in range(n_buf):
-            B()
-        buf.append((time.perf_counter() - t0) / n_buf * 1e9)
-        t0 = time.perf_counter()
-        for _ in range(n_plain):
-            f(*inputs)
-        plain.append((time.perf_counter() - t0) / n_plain * 1e9)
-    out["buffer_ns"], out["plain_ns"] = statistics.median(buf), statistics.median(plain)
-    return out
-
-
-def print_benchmark(results: dict) -> None:
-    """The table ``apfc bench --control-step`` prints."""
-    c = results["c_ns"]
-    print(f"control step of {results['controller']} on {results['model']} (median ns per step):")
-    rows = [("compiled C (timed in C)", c), ("CasADi, buffer interface", results["buffer_ns"]),
-            ("CasADi, plain call", results["plain_ns"])]
-    for label, v in rows:
-        if v is None:
-            print(f"  {label:<28}  no C compiler found")
-            continue
-        ratio = f"  {v / c:8.1f}x the C step" if c else ""
-        print(f"  {label:<28}{v:10.1f} ns{ratio}")

@@ -15,6 +15,7 @@ import pytest
 from apfc import Simulator, load
 from apfc.closed_loop import build
 from apfc.controllers import Adaptive
+from apfc.simulate import with_default_gains
 from apfc.step import control_step, generate
 
 REPO = Path(__file__).resolve().parent.parent
@@ -126,6 +127,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
     through its CasADi calling convention at 200 seeded random points, gives the Python
     step's tau and next state to 1e-12 relative."""
     model = load(name)
+    controller = with_default_gains(model, controller)
     f = control_step(model, controller)
     paths, lib = _compile(tmp_path, name, controller)
     fn = getattr(lib, f.name())
@@ -150,7 +152,7 @@ def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
     """The generated C calls no allocator; its header records the model's SHA-256, the
     law and its gains, and the work sizes as macros; the example fixed-rate loop compiles
     and runs, printing the time per step."""
-    paths = generate("planar_two_link", "adaptive", tmp_path)
+    paths = generate("planar_two_link", with_default_gains("planar_two_link", "adaptive"), tmp_path)
     source = paths[0].read_text()
     assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", source)
     header = paths[2].read_text()
@@ -163,6 +165,26 @@ def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
     subprocess.run([CC, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True, capture_output=True)
     out = subprocess.run([str(exe), "1000", "1000"], capture_output=True, text=True, check=True).stdout
     assert re.match(r"1000 steps, [0-9.]+ ns per step; tau\[0\] = ", out), out
+
+
+def test_a_step_without_every_gain_is_refused_and_with_default_gains_fills_them():
+    """planar_two_link's file gives no adaptation gains: its adaptive step is refused in one
+    line that names the groups and the remedy; with_default_gains gives it the rule's
+    gains for the model's default scenario, exactly the Simulator's, and the step builds.
+    Catches: a step built with gains missing."""
+    model = load("planar_two_link")
+    with pytest.raises(ValueError) as exc:
+        control_step(model, "adaptive")
+    assert "no adaptation gain for" in str(exc.value) and "with_default_gains" in str(exc.value)
+    assert "\n" not in str(exc.value)
+    law = with_default_gains(model, "adaptive")
+    assert law.gains(model) == Simulator(model, "adaptive").controller.gains(model)
+    assert len(law.gains(model)) == len(model.theta_names)
+    assert control_step(model, law).numel_out(1) == model.n + len(model.theta_names)
+    from apfc.controllers import PI
+
+    pi = PI(K_i=7.0)
+    assert with_default_gains(model, pi) is pi  # any other law as it is
 
 
 def test_codegen_command_refuses_bad_input_in_one_line(tmp_path):

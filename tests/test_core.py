@@ -434,7 +434,8 @@ def test_the_gain_rule_scales_by_the_rms_of_F_d():
     here row by row from its own nominal run, for F_d(t) = 2 + 1.5 sin(3 t), whose rms
     (2.26 N) is not its mean (2 N). Catches: the mean |F_d| used for the rms, or rms(Psi)
     taken over another run."""
-    from apfc.gains import T_A, default_gains
+    from apfc.gains import T_A
+    from apfc.simulate import default_gains
 
     model, F_d = load("single_link"), "2 + 1.5*sin(3*t)"
     gains = default_gains(model, K_i=800.0, F_d=F_d, duration=10.0)
@@ -458,7 +459,7 @@ def test_codegen_computes_default_gains_at_the_set_parameters(tmp_path):
     import subprocess
     import sys
 
-    from apfc.gains import default_gains
+    from apfc.simulate import default_gains
 
     model = load("cartesian_hertz")
     cmd = [sys.executable, "-m", "apfc.cli", "codegen", "--model", "cartesian_hertz", "--controller", "adaptive",
@@ -480,7 +481,7 @@ def test_default_gains_fill_only_the_missing_groups_at_the_laws_K_i():
     K_i, so the rule's gains scale with K_i: a quarter at 200 of those at 800), and a
     diagonal K_i counts by its geometric mean ([100, 400] as 200). Catches: the rule
     overriding a given gain; the rule at K_i = 800 whatever the law's; the arithmetic mean."""
-    from apfc.gains import default_gains
+    from apfc.simulate import default_gains
 
     model = load("cartesian_hertz")
     mine = model.theta_names[0]

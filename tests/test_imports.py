@@ -2,15 +2,15 @@
 
 Every import statement of every module counts, those inside functions too (a deferred
 import is still a dependency). Package ``__init__`` files only re-export, and are left
-out. derive/ has no circle; apfc/ has one left, the default-gain rule and the control
-step calling the Simulator back (issue 17 removes it), and no other may appear.
+out. Neither derive/ nor apfc/ has a circle: the default-gain rule is handed a function
+that runs its nominal simulation, and the control step needs every gain given (the
+layer above, apfc.simulate, fills the missing ones), so neither calls the Simulator back.
 """
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-KNOWN_CIRCLES = {frozenset({"apfc.gains", "apfc.simulate", "apfc.step"})}
 
 
 def graph(package: str) -> dict[str, set[str]]:
@@ -61,9 +61,9 @@ def circles(edges: dict[str, set[str]]) -> set[frozenset]:
 
 
 def test_the_graph_sees_deferred_imports():
-    """The parser counts an import inside a function (apfc.gains imports the Simulator
-    there): without it the test below would pass vacuously."""
-    assert "apfc.simulate" in graph("apfc")["apfc.gains"]
+    """The parser counts an import inside a function (apfc.simulate imports the control
+    step there, for a sampled law): without it the tests below would pass vacuously."""
+    assert "apfc.step" in graph("apfc")["apfc.simulate"]
 
 
 def test_derive_has_no_import_circle():
@@ -72,6 +72,8 @@ def test_derive_has_no_import_circle():
     assert circles(graph("derive")) == set()
 
 
-def test_apfc_has_no_import_circle_but_the_known_one():
-    """apfc/'s only circle is the known one (gains, simulate, step): no new one appears."""
-    assert circles(graph("apfc")) <= KNOWN_CIRCLES
+def test_apfc_has_no_import_circle():
+    """No module of apfc/ imports, directly or through others, one that imports it.
+    Catches: the gain rule or the control step importing the Simulator back (as they
+    did); the control step's benchmark kept beside the step."""
+    assert circles(graph("apfc")) == set()

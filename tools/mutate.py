@@ -200,8 +200,8 @@ MUTANTS = [
       "q0 and qdot0 swapped in the initial state", ER, PM),
     M("R13", SIM, "self.default_gains = {n: rule[n] for n in missing}", "self.default_gains = dict(rule)",
       "the default rule overrides the gains the user or the file gave", SC, ME),
-    M("R14", SIM, "rule = gains.default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)",
-      "rule = gains.default_gains(self.model, F_d=F_d, **nominal)",
+    M("R14", SIM, "rule = default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)",
+      "rule = default_gains(self.model, F_d=F_d, **nominal)",
       "default gains computed for K_i = 800 whatever the law's K_i", SC, ME, SE),
 
     # -- simulate.py: sampled-data runs and the compliant sensor --------------------------------
@@ -330,8 +330,8 @@ MUTANTS = [
       "a sampled law's held torque not counted before the law's states", SA, RO),
 
     # -- step.py, gains.py --------------------------------------------------------------------------
-    M("G1", STP, "ctrl = Simulator(model, ctrl, nominal={\"params\": params or {}}).controller",
-      "ctrl = Simulator(model, ctrl).controller",
+    M("G1", SIM, "return Simulator(model, ctrl, nominal={\"params\": params or {}}).controller",
+      "return Simulator(model, ctrl).controller",
       "apfc codegen's default gains computed at the default parameters, not the --set ones", CORE_TEST, CS),
     M("G2", STP, "[tau, ctrl.advance(model, xc, xc_dot, h)]", "[tau, xc + h * xc_dot]",
       "the control step bypasses the law's discrete update (no clip of bounded estimates)", CORE_TEST, CS, RO),
@@ -351,7 +351,7 @@ MUTANTS = [
     M("G9", GA, "Psi = np.sqrt(np.sum(Psi.reshape(m.n, n, -1) ** 2, axis=0)).T",
       "Psi = np.abs(Psi.reshape(m.n, n, -1)[0]).T",
       "an n-joint regressor column sized by its first component only, not its norm", CORE_TEST, ME),
-    M("G10", STP, "if isinstance(ctrl, Adaptive) and ctrl.missing_gains(model):", "if False:",
+    M("G10", STP, "missing = ctrl.missing_gains(model) if isinstance(ctrl, Adaptive) else []", "missing = []",
       "the control step of an adaptive law without every gain is built with gains missing", CORE_TEST, CS),
 
     # -- study.py: plan, table, resume, signals ------------------------------------------------
