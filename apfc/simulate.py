@@ -1,33 +1,18 @@
-"""Simulate a closed loop with CVODES, locating every contact switch.
+"""The Simulator: a scenario resolved, then run on the layers below, in one place.
 
-Guarantee: every guard is checked at every step CVODES takes, and at every output time, so
-a contact or release is missed only if it begins and ends inside one internal step of the
-solver (which SUNDIALS' own root finding would miss too).
-
-How (see ``cvodes.py``): each contact mode is integrated with its switches held and its
-dynamics frozen from the first step whose state is on the other side of a guard; one more
-state w, the time spent frozen, tells whether and how long before the end of the call that
-happened. Then
-
-1. the frozen state X_f and the time it was reached, t_f = t_end - w, are CVODES' own
-   state and time just past the crossing of guard j;
-2. the crossing is one Newton step back: tau = g_j(X_f) / g_j'(X_f), t_e = t_f - tau,
-   X_e = X_f - tau f(X_f) (tau is about as small as the last step, about 1e-9 s at rtol 1e-8);
-3. the switch flips, two rows are recorded at t_e (left and right limits) and a new
-   call starts there.
-
-Nothing is re-integrated and no scan grid is needed: a mode costs one CVODES call to the
-next output time and one to the end of the run (in calls of a power of two of output
-times, at most 4096). CVODES gets
-the exact Jacobian from CasADi's AD of the SX graph. Integrators are built once per
-Simulator (for sweeps: build once, call ``run`` many times).
+A Simulator resolves what a run needs (the model, the law and its default gains, F_d,
+the sensor), builds the closed loop (``apfc.closed_loop``) and runs it on the hybrid
+integrator (``apfc.hybrid``: one contact mode at a time, every guard checked at every
+solver step, events located), with the samples of a fixed-rate law around it
+(``apfc.sampling``). Here and only here: the output grid, the budgets (rows, events,
+wall time), signals (``apfc.stops``), progress, and the result assembled. Integrators are
+built once per Simulator (for sweeps: build once, call ``run`` many times).
 """
 
 from __future__ import annotations
 
 import copy
 import math
-import re
 import sys
 import time
 
@@ -37,20 +22,14 @@ import numpy as np
 from apfc import expr, gains, jit
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
-from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator, regular as _regular
+from apfc.cvodes import Buffered
+from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
+from apfc.sampling import SampledLoop
 from apfc.stops import Stops
 
 __all__ = ["Simulator", "SimulationError", "SimulationStopped", "default_gains", "simulate", "with_default_gains"]
-
-
-class SimulationError(RuntimeError):
-    """The simulation stopped early. ``result`` holds what was computed up to ``t``."""
-
-    def __init__(self, message: str, t: float, state: dict, result: Result | None = None):
-        super().__init__(message)
-        self.t, self.state, self.result = t, state, result
 
 
 class SimulationStopped(SimulationError):
@@ -186,21 +165,17 @@ class Simulator:
         self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range)
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
-        self._mode = ModeIntegrator(lp, self.rtol, self.atol, max_step, max_num_steps, jit=jit)
+        self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit, self.dt,
+                                       one_interval=sampled is not None, hint=self._sensor_hint())
         out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
         self.ns = lp.S.numel()
-        self._scan = Buffered(ca.Function("scan", [lp.t, lp.X, lp.P], [
-            out["guard"], out["guard_rate"], out["singularity"], lp.rhs]))
         self._result_names = ["x", "F", "F_d", "tau", "V", "theta_star"]
         self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
         self._maps: dict = {}
         self.stats: dict = {}
         self._stops = Stops()
-        if sampled:  # the control step (apfc.step, what the C code runs) and the force measured
-            from apfc.step import control_step
-
-            self._control = Buffered(control_step(self.model, sampled.inner))
-            self._measure = Buffered(ca.Function("measure", [lp.t, lp.X, lp.P], [out["F"], out["F_d"]]))
+        # the samples: the control step (apfc.step, what the C code runs) and the force measured
+        self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid) if sampled else None
 
     def _desired(self, F_d):
         """(F_d as kept, desired(t) or None): a number or an expression of t for one joint;
@@ -255,7 +230,7 @@ class Simulator:
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
-        opts = self._mode.jit_options(name)
+        opts = self.hybrid.mode.jit_options(name)
         if opts:
             try:
                 with jit.building():
@@ -265,85 +240,7 @@ class Simulator:
         return ca.Function(name, args, outs)
 
     # -- point evaluations ----------------------------------------------------------------
-    def _point(self, t, X, P):
-        """(guard, guard rate, singularity ratios, rhs) at one point, as copies."""
-        S = self._scan
-        S.args[0][0, 0], S.args[1][:, 0], S.args[2][:, 0] = t, X, P
-        S()
-        return tuple(r[:, 0].copy() for r in S.res)
-
-    def _state_text(self, X) -> str:
-        return ", ".join(f"{n}={v:.6g}" for n, v in zip(self.loop.state_names, X))
-
-    def _state(self, X) -> dict:
-        return dict(zip(self.loop.state_names, map(float, X)))
-
-    def _check(self, t, X, P):
-        """Raise a clear error where the state is not finite or a law is singular."""
-        if not np.all(np.isfinite(X)):
-            raise SimulationError(f"non-finite state at t={t:.6g} s: {self._state_text(X)}", t, self._state(X))
-        ratio = self._point(t, X, P)[2]
-        bad = np.nonzero(~(ratio > SINGULAR))[0]
-        if len(bad):
-            i = bad[0]
-            if np.isnan(ratio[i]):
-                raise SimulationError(
-                    f"ill-posed at t={t:.6g} s: {self.loop.singularity_names[i]} is not defined (NaN) "
-                    f"at the state {self._state_text(X)}; is it outside the mechanism's range?", t, self._state(X))
-            raise SimulationError(
-                f"ill-posed at t={t:.6g} s: {self.loop.singularity_names[i]} vanishes "
-                f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X)}", t, self._state(X))
-
     # -- integration ------------------------------------------------------------------------
-    def _advance(self, X, P, t, times):
-        """(times, Xs, w) from one CVODES call. A failing call keeps the output times it
-        completed and returns them: if the mode froze before the failure, for the event to
-        be handled (a call is never integrated again for a freeze), else the next call, from
-        the last of them, covers the failing interval alone. A failing single interval
-        is bisected: if the mode froze before the failure, that point is returned likewise,
-        else the failure is raised as a SimulationError naming time, state and nearest
-        singularity."""
-        try:
-            return (times, *self._mode.advance(X, P, t, times))
-        except CallFailed as exc:
-            if self._stops.reason:  # a signal or the time budget, not a solver failure
-                raise KeyboardInterrupt from None
-            self.stats["solver_failures"] += 1
-            done = len(exc.Xs)
-            if done:
-                if exc.w[-1] == 0:
-                    self._retry_at = times[done - 1]  # the next call: the failing interval alone
-                return times[:done], exc.Xs, exc.w
-            if len(times) > 1:
-                return self._advance(X, P, t, times[:1])
-            failure = exc
-        lo, hi, X_lo = 0.0, times[0] - t, X
-        while hi - lo > 1e-9 * (times[0] - t):
-            mid = 0.5 * (lo + hi)
-            try:
-                Xs, w = self._mode.advance(X, P, t, np.array([t + mid]))
-            except RuntimeError:
-                if self._stops.reason:
-                    raise KeyboardInterrupt from None
-                hi = mid
-                continue
-            if not np.all(np.isfinite(Xs)):
-                hi = mid
-                continue
-            lo, X_lo = mid, Xs[0]
-            if w[0] > 0:  # frozen: a guard was crossed before the failure
-                return np.array([t + mid]), Xs, w
-        flag = re.search(r'returned "(\w+)"', str(failure))
-        flag = flag.group(1) if flag else str(failure).strip().splitlines()[-1][:120]
-        ratio = self._point(t + lo, X_lo, P)[2]
-        order = np.argsort(ratio)
-        near = [i for i in order if ratio[i] < 1e-2] or [int(order[0])]  # every one it is close to
-        what = "; ".join(f"{self.loop.singularity_names[i]}, |value|/scale = {ratio[i]:.3g}" for i in near)
-        raise SimulationError(
-            f"CVODES failed at t={t + lo:.9g} s ({flag}); state {self._state_text(X_lo)}; "
-            f"nearest singularit{'ies' if len(near) > 1 else 'y'}: {what}{self._sensor_hint()}", t + lo,
-            self._state(X_lo))
-
     def _sensor_hint(self) -> str:
         """With a compliant sensor, the likeliest cause of a blow-up (README, "A compliant sensor")."""
         if self.sensor is None:
@@ -415,19 +312,16 @@ class Simulator:
         X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),
                             self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
-        self._retried = None  # the time of the last unconfirmed freeze integrated again
-        self._retry_at = None  # the last output time a failed call completed
-        self._mode.reset_totals()
+        if self.sampler:
+            self.sampler.reset(self.stats)  # the noise from the law's seed
         start = time.perf_counter()
         grid = self._grid(T)
         if self._tracks():
             self._check_desired(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
-        mode = (self._point(0.0, X, P)[0] > 0).astype(float)
+        mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
         rows = Rows(0.0, X, mode)
-        sampled = self.controller if isinstance(self.controller, Sampled) else None
-        noise = np.random.default_rng(sampled.seed) if sampled else None
         t_sample = 0.0  # the next sample time
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
@@ -435,9 +329,9 @@ class Simulator:
         if progress is None:  # on a terminal, for runs longer than a few seconds
             progress = sys.stderr.isatty() and "auto"
         with Stops(self.max_seconds) as self._stops:
-            self._mode.stops = self._stops
+            self.hybrid.reset(self.stats, self._stops)
             try:
-                self._check(0.0, X, P)
+                self.hybrid.check(0.0, X, P)
                 while k < len(grid):
                     if self._stops.reason:
                         raise KeyboardInterrupt
@@ -451,11 +345,14 @@ class Simulator:
                               f"{elapsed:.1f} s", file=sys.stderr)
                         next_report = (math.floor(10 * t / T) + 1) / 10
                         last_print = elapsed
-                    if sampled and t >= t_sample - 1e-12 * max(1.0, t_sample):
-                        X = self._sample(t, X, P, mode, noise)
+                    if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):
+                        X = self.sampler.sample(t, X, P, mode)
                         rows.add([t], [X], mode)
                         t_sample = grid[k] if k < len(grid) else np.inf  # the next output time
-                    t, X, k, mode, P = self._step(t, X, k, mode, P, p, F_d, grid, rows, events)
+                    t, X, k, mode, P = self.hybrid.step(t, X, k, mode, P, p, F_d, grid, rows, events)
+                    if len(events) >= self.max_events:
+                        self._stops.reason = "event budget"
+                        raise KeyboardInterrupt
             except KeyboardInterrupt:
                 if not self._stops.reason:
                     raise
@@ -466,61 +363,8 @@ class Simulator:
                 err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
                 raise
             finally:
-                self._mode.stops = None
+                self.hybrid.release()
         return self._result(rows, p, F_d, events, start)
-
-    def _step(self, t, X, k, mode, P, p, F_d, grid, rows, events):
-        """One CVODES call from (t, X): its rows, and the event it froze at, if any.
-        Returns (t, X, output times passed, mode, P)."""
-        on_grid = t == (grid[k - 1] if k else 0.0)
-        # after an event the first call reaches the next output time only, so that every
-        # later call integrates a regular grid at one speed
-        # (a sampled law: one sample interval per call, its torque held)
-        many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at
-        # a last interval other than dt (shorter, or longer by round-off: ``_grid`` puts T
-        # there) gets a call of its own: a call's intervals are regular
-        end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))
-        times = grid[k:k + self._mode.fit(end - k)] if many and k < end else grid[k:k + 1]
-        times, Xs, w = self._advance(X, P, t, times)
-        if w[-1] == 0.0:  # no step ended past a guard
-            rows.add(times, Xs, mode)
-            return times[-1], Xs[-1], k + len(times), mode, P
-        t, X, mode, P, passed = self._event(t, X, times, Xs, w[-1], p, F_d, mode, rows, events)
-        if len(events) >= self.max_events:
-            self._stops.reason = "event budget"
-            raise KeyboardInterrupt
-        return t, X, k + passed, mode, P
-
-    def _sample(self, t, X, P, mode, noise):
-        """A sample at t: measure (with noise), run the control step, hold its torque
-        (saturated) and keep the law's next state. Returns the state after the update."""
-        n, ctrl = self.model.n, self.controller
-        M = self._measure
-        M.args[0][0, 0], M.args[1][:, 0], M.args[2][:, 0] = t, X, P
-        M()
-        F, F_d = M.res[0][:, 0].copy(), M.res[1][:, 0].copy()
-        q, qdot, xc = X[:n].copy(), X[n:2 * n], X[self._np + n:]
-        if ctrl.noise_q:
-            q = q + noise.normal(0.0, ctrl.noise_q, n)
-        if ctrl.noise_F:
-            F = F + noise.normal(0.0, ctrl.noise_F, n)
-        S = self._control
-        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)):
-            arg.reshape(-1, order="F")[:] = value
-        S()
-        tau, xc_next = S.res[0][:, 0], S.res[1][:, 0]
-        if ctrl.tau_max is not None:
-            clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)
-            if np.any(clipped != tau):
-                self.stats["saturated_samples"] = self.stats.get("saturated_samples", 0) + 1
-            tau = clipped
-        self.stats["samples"] = self.stats.get("samples", 0) + 1
-        out = X.copy()
-        out[self._np:self._np + n], out[self._np + n:] = tau, xc_next
-        if not np.all(np.isfinite(out)):
-            raise SimulationError(f"the control step gave a non-finite torque or state at t={t:.6g} s; "
-                                  f"state {self._state_text(X)}", t, self._state(X))
-        return out
 
     def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
         """x_m = x(q0), x_m' = J q0': a compliant sensor starts relaxed (none: empty)."""
@@ -537,78 +381,10 @@ class Simulator:
                               if self.max_seconds else "stopped: time budget",
                "event budget": f"stopped: {n_events} events, the event budget (max_events; a chattering "
                                "contact?)"}[reason]
-        err = SimulationStopped(f"{why} at t={t:.6g} s; state {self._state_text(X)}", t, self._state(X),
+        err = SimulationStopped(f"{why} at t={t:.6g} s; state {self.hybrid.state_text(X)}", t, self.hybrid.state(X),
                                 reason, self._stops.exit_code)
         err.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"
         return err
-
-    def _event(self, t, X, times, Xs, w_end, p, F_d, mode, rows, events):
-        """A call froze past a guard (or at a singularity): locate the crossing, record it,
-        flip the switch. Returns (t_e, X_e, mode, P, output times passed)."""
-        F_d = np.atleast_1d(F_d)
-        P = np.concatenate([p, mode, F_d])
-        X_f, t_f = Xs[-1], times[-1] - w_end
-        g, rate, ratio, f = self._point(t_f, X_f, P)
-        fired = (g > 0) != (mode > 0.5)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ago = np.nan_to_num(np.where(rate != 0, g / rate, np.inf), nan=np.inf)  # crossed this long ago
-        horizon = 1e-6 * max(1.0, abs(t_f))
-        if not np.any(fired):
-            i = int(np.argmin(ratio))
-            if not ratio[i] > SINGULAR:
-                before = times < t_f
-                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand
-                raise SimulationError(
-                    f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
-                    f"(|value|/scale = {ratio[i]:.3g}); state {self._state_text(X_f)}", t_f, self._state(X_f))
-            j = int(np.argmin(np.abs(ago)))
-            if abs(ago[j]) <= horizon:
-                fired[j] = True  # at the guard to round-off: the crossing is this close ahead
-            elif self._retried != t_f:
-                # w counts a Newton iterate past a guard that the accepted state is not:
-                # the rows before the freeze stand; integrate again from the last of them, once
-                self._retried = t_f
-                keep = times < t_f - 1e-9 * max(1.0, abs(t_f))
-                rows.add(times[keep], Xs[keep], mode)
-                if np.any(keep):
-                    return times[keep][-1], Xs[keep][-1], mode, P, int(np.count_nonzero(keep))
-                return t, X, mode, P, 0
-            else:  # again there: a switch below the solver's resolution
-                raise SimulationError(
-                    f"unresolved switch at t={t_f:.9g} s: a CVODES step ended on the other side of "
-                    f"the guard of {self.model.switches[j]!r} (now {g[j]:.3g}), below the solver's "
-                    f"resolution; tighten rtol/atol; state {self._state_text(X_f)}", t_f, self._state(X_f))
-        # the earliest crossing among the fired guards, one Newton step back from the frozen
-        # state (forward, by round-off, for a guard it reached only to round-off)
-        tau = np.clip(np.where(fired, ago, -np.inf), -horizon, t_f - t)
-        j = int(np.argmax(np.where(fired, tau, -np.inf)))
-        new_positive = mode[j] < 0.5  # a contact: the new side is g > 0
-        t_e, X_e, g_e = t_f, X_f, g
-        for k in range(4):  # land just beyond the guard, on the new side
-            eta = abs(rate[j]) * 1e-15 * 10**k * (1.0 + abs(t_f))
-            step = (g[j] - (eta if new_positive else -eta)) / rate[j] if rate[j] != 0 else 0.0
-            step = float(np.clip(step, -horizon, t_f - t))
-            X_try = X_f - step * f
-            g_try = self._point(t_f - step, X_try, P)[0]
-            if (g_try[j] > 0) == new_positive:
-                t_e, X_e, g_e = t_f - step, X_try, g_try
-                break
-        else:
-            if (g[j] > 0) != new_positive:
-                raise SimulationError(
-                    f"unresolved switch at t={t_f:.9g} s: the guard of {self.model.switches[j]!r} "
-                    f"stays at {g[j]:.3g}, on neither side within round-off; tighten rtol/atol; "
-                    f"state {self._state_text(X_f)}", t_f, self._state(X_f))
-        keep = times < t_e
-        rows.add(times[keep], Xs[keep], mode)
-        new = (g_e > 0).astype(float)
-        rows.add([t_e], [X_e], mode)
-        for i in np.nonzero(new != mode)[0]:
-            events.append(Event(float(t_e), "contact" if new[i] else "release", self.model.switches[i]))
-        rows.add([t_e], [X_e], new)
-        P = np.concatenate([p, new, F_d])
-        self._check(t_e, X_e, P)
-        return t_e, X_e, new, P, int(np.count_nonzero(keep))
 
     def _result(self, rows, p, F_d, events, start, status="ok", message=""):
         t, X, S = rows.arrays()
@@ -622,7 +398,7 @@ class Simulator:
         o = {name: r.copy() for name, r in zip(self._result_names, B.res)}
         V = o["V"].ravel()
         stats = dict(self.stats)
-        stats.update({f"cvodes_{k}": v for k, v in self._mode.totals.items()})
+        stats.update({f"cvodes_{k}": v for k, v in self.hybrid.mode.totals.items()})
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
         m, k = self.model, self.model.n
         vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731

@@ -49,7 +49,7 @@ def test_the_event_is_one_newton_step_back_from_the_frozen_state():
     mode, times, w_end = np.zeros(1), np.array([2.0, 2.01]), 0.004
     t_f = times[-1] - w_end
     rows, events = Rows(1.99, X_f, mode), []
-    t_e, X_e, new, _, passed = sim._event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
+    t_e, X_e, new, _, passed = sim.hybrid.event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
     rate = math.cos(X_f[0]) * 0.5  # x' = J q'
     assert t_e == pytest.approx(t_f - 1e-9 / rate, abs=1e-13)  # the step: 4e-9 s
     assert 0 < math.sin(X_e[0]) - L < 1e-14  # just past the guard, on the contact side
@@ -114,7 +114,7 @@ def test_a_run_ending_off_the_output_grid_is_mapped_to_its_own_times(T):
     assert r.stats["solver_failures"] == 0
     sim = Simulator("single_link", "nonadaptive")
     with pytest.raises(ValueError, match="regular output times"):
-        sim._mode.advance(np.zeros(sim.loop.nx), np.concatenate([sim.model.params(), [0.0], [2.0]]), 0.0,
+        sim.hybrid.mode.advance(np.zeros(sim.loop.nx), np.concatenate([sim.model.params(), [0.0], [2.0]]), 0.0,
                           np.array([0.01, 0.02, 0.03, 0.0312]))
 
 
@@ -133,12 +133,12 @@ def test_an_unconfirmed_freeze_is_integrated_again_once_per_freeze():
     integrated again too (only the same freeze twice is an unresolved switch). Catches:
     one retry per run."""
     sim = Simulator("single_link", "adaptive")
-    sim._retried = None
+    sim.hybrid.retried = None
     p = sim.model.params()
     X, mode = np.zeros(sim.loop.nx), np.zeros(1)
     rows = Rows(0.0, X, mode)
     for w_end in (0.5, 0.3):
-        t, _, _, _, passed = sim._event(0.0, X, np.array([1.0]), X[None, :], w_end, p, 2.0, mode, rows, [])
+        t, _, _, _, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], w_end, p, 2.0, mode, rows, [])
         assert (t, passed) == (0.0, 0)
 
 
@@ -148,14 +148,14 @@ def test_a_guard_reached_to_round_off_is_crossed_just_ahead():
     (within the round-off horizon of 1e-6 s), on the new side. Catches: a horizon too small
     to accept it (the freeze would be integrated again as unconfirmed)."""
     sim = Simulator("single_link", "nonadaptive")
-    sim._retried = None
+    sim.hybrid.retried = None
     p = sim.model.params()
     L = 0.9
     X_f = np.zeros(sim.loop.nx)
     X_f[0], X_f[1] = math.asin(L - 1e-10), 0.5
     mode, times, w_end = np.zeros(1), np.array([2.0, 2.01]), 0.004
     rows, events = Rows(1.99, X_f, mode), []
-    t_e, X_e, new, _, _ = sim._event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
+    t_e, X_e, new, _, _ = sim.hybrid.event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
     rate = math.cos(X_f[0]) * 0.5
     assert [e.kind for e in events] == ["contact"] and new[0] == 1.0
     assert t_e == pytest.approx(2.006 + 1e-10 / rate, abs=1e-13) and math.sin(X_e[0]) > L
@@ -170,7 +170,7 @@ def test_a_failed_call_hands_back_w_in_seconds():
     X = np.array([r.q[-1], r.qdot[-1], r.int_F_err[-1]])
     P = np.concatenate([sim.model.params(), [0.0], [2.0]])
     times = 2.1 + 0.01 * np.arange(1, 5)  # 2.11 ... 2.14 s
-    m = sim._mode
+    m = sim.hybrid.mode
     Xs, w = m.advance(X, P, 2.1, times)
     assert w[1] == 0 < w[2]  # the contact at 2.1213 s froze the third interval
     real = m._integrator(4)
@@ -205,7 +205,7 @@ def test_a_call_cut_short_by_a_stop_is_not_retried_as_a_solver_failure():
     the run at once as stopped: not counted as a solver failure, not retried. Catches: the
     stop reason not looked at before retrying."""
     sim = Simulator("single_link", "adaptive")
-    real, calls = sim._mode.advance, []
+    real, calls = sim.hybrid.mode.advance, []
 
     def advance(X, P, t, times):
         calls.append(t)
@@ -214,7 +214,7 @@ def test_a_call_cut_short_by_a_stop_is_not_retried_as_a_solver_failure():
             raise CallFailed("rhs failed: KeyboardInterrupt", np.zeros((0, len(X))), np.zeros(0))
         return real(X, P, t, times)
 
-    sim._mode.advance = advance
+    sim.hybrid.mode.advance = advance
     with pytest.raises(SimulationStopped) as err:
         sim.run(5.0)
     assert len(calls) == 2 and err.value.result.stats["solver_failures"] == 0
@@ -258,7 +258,7 @@ def test_a_signal_before_a_failure_is_handed_back_too():
             os.kill(os.getpid(), signal.SIGTERM)  # outside a call: only recorded
             raise SimulationError("a failure of another cause", t, {})
 
-        sim._mode.advance = advance
+        sim.hybrid.mode.advance = advance
         with pytest.raises(SimulationError, match="another cause"):
             sim.run(1.0)
         assert seen == [signal.SIGTERM]

@@ -195,16 +195,16 @@ def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported()
     from apfc.simulate import SimulationError
 
     sim = Simulator("single_link", "adaptive")
-    sim._retried = None
+    sim.hybrid.retried = None
     p = sim.model.params()
     X = np.zeros(sim.loop.nx)  # x = 0: far on the free side of the guard
     mode = np.zeros(1)
     P = np.concatenate([p, mode, [2.0]])
     rows = Rows(0.0, X, mode)
-    t, X1, mode1, P1, passed = sim._event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+    t, X1, mode1, P1, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
     assert (t, passed) == (0.0, 0) and np.array_equal(X1, X) and np.array_equal(P1, P)
     with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
-        sim._event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+        sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
 
 
 def test_a_run_can_stop_where_q_leaves_the_operating_range():

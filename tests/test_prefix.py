@@ -148,12 +148,12 @@ def test_a_state_settling_onto_a_guard_costs_few_steps_per_call(walls, n, below)
     through w. (With w's kink error-controlled, this call failed after 11 or 12 output
     times with 5000 steps in the next; with the default step limit, 100000 steps.)"""
     sim, X, P = _near_the_threshold(walls, below)
-    m = sim._mode
+    m = sim.hybrid.mode
     m.reset_totals()
     Xs, w = m.advance(X, P, 0.0, 0.01 * np.arange(1, n + 1))
     assert m.totals["steps"] < 100, m.totals
     assert w[-1] > 0
-    g = sim._point(0.0, Xs[-1], P)[0]
+    g = sim.hybrid.point(0.0, Xs[-1], P)[0]
     assert 0 < g[1] < 2e-10 and g[0] > 0  # within twice the resolution rtol |x| + atol = 1e-10 m
 
 
@@ -193,13 +193,13 @@ def test_a_failed_call_hands_back_the_output_times_it_completed():
     ok = Simulator("single_link", "nonadaptive")
     tight = Simulator("single_link", "nonadaptive", max_num_steps=50)
     P = np.concatenate([ok.model.params(), [0.0], [2.0]])
-    Xs, _ = ok._mode.advance(np.zeros(ok.loop.nx), P, 0.0, 0.01 * np.arange(1, 129))
-    Xs, _ = ok._mode.advance(Xs[-1], P, 1.28, 1.28 + 0.01 * np.arange(1, 65))
+    Xs, _ = ok.hybrid.mode.advance(np.zeros(ok.loop.nx), P, 0.0, 0.01 * np.arange(1, 129))
+    Xs, _ = ok.hybrid.mode.advance(Xs[-1], P, 1.28, 1.28 + 0.01 * np.arange(1, 65))
     X, times = Xs[-1], 1.92 + 0.01 * np.arange(1, 33)
-    Xs, w = ok._mode.advance(X, P, 1.92, times)
+    Xs, w = ok.hybrid.mode.advance(X, P, 1.92, times)
     assert w[-1] > 0  # the call froze at the contact
     with pytest.raises(CallFailed) as failed:
-        tight._mode.advance(X, P, 1.92, times)
+        tight.hybrid.mode.advance(X, P, 1.92, times)
     k = len(failed.value.Xs)
     assert k == 20  # 1.93 ... 2.12 s: the interval of the contact failed
     assert np.array_equal(failed.value.Xs, Xs[:k]) and np.array_equal(failed.value.w, w[:k])
@@ -209,7 +209,7 @@ def _failing_once(sim, at, frozen):
     """Make sim's first CVODES call that passes time ``at`` fail there, after completing the
     output times before it (with w > 0 in the last of them if ``frozen``). Returns the list
     of calls made, as (start time, number of output times)."""
-    real = sim._mode.advance
+    real = sim.hybrid.mode.advance
     calls, state = [], {"failed": False}
 
     def advance(X, P, t, times):
@@ -224,7 +224,7 @@ def _failing_once(sim, at, frozen):
             raise CallFailed("CVode returned \"CV_TOO_MUCH_WORK\"", Xs[:k], w[:k])
         return Xs, w
 
-    sim._mode.advance = advance
+    sim.hybrid.mode.advance = advance
     return calls
 
 
@@ -250,13 +250,13 @@ def test_a_call_that_froze_before_it_failed_hands_its_event_on():
     integrated again: the event is handled from its last completed output time."""
     sim = Simulator("single_link", "nonadaptive")
     handled = []
-    real_event = sim._event
+    real_event = sim.hybrid.event
 
     def event(t, X, times, Xs, w_end, *args):
         handled.append((times[-1], w_end))
         return real_event(t, X, times, Xs, w_end, *args)
 
-    sim._event = event
+    sim.hybrid.event = event
     calls = _failing_once(sim, 2.205, frozen=True)
     r = sim.run(3.0)
     assert handled[0] == (pytest.approx(2.2), pytest.approx(0.005))

@@ -103,7 +103,7 @@ def test_a_sampled_run_through_the_compiled_c_step_equals_the_python_one(tmp_pat
     lib = tmp_path / "step.so"
     subprocess.run([CC, "-O2", "-shared", "-fPIC", str(paths[0]), "-o", str(lib), "-lm"], check=True,
                    capture_output=True)
-    s._control = _CStep(s._control.function, ctypes.CDLL(str(lib)))
+    s.sampler.control = _CStep(s.sampler.control.function, ctypes.CDLL(str(lib)))
     c = s.run(5.0)
     assert [(e.kind, round(e.t, 9)) for e in c.events] == [(e.kind, round(e.t, 9)) for e in python.events]
     assert len(c.t) == len(python.t) and np.allclose(c.F, python.F, atol=1e-9) and np.allclose(c.q, python.q, atol=1e-9)

@@ -66,7 +66,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it exists
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
-CORE_FILES = ("apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py", "apfc/controllers/")
+CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py",
+              "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
 # themselves are run in parallel (--jobs), and -x stops at the first failure at once
@@ -95,6 +96,7 @@ HO, JO, CS = "tests/test_hostile.py", "tests/test_joints.py", "tests/test_contro
 SC, CL, ME = "tests/test_scenario.py", "tests/test_cli_and_examples.py", "tests/test_mechanisms.py"
 
 CV, SIM, ST, CLP = "apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py"
+HYB, SMP = "apfc/hybrid.py", "apfc/sampling.py"
 AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
                         "apfc/controllers/sampled.py", "apfc/controllers/base.py")
 STP, GA = "apfc/step.py", "apfc/gains.py"
@@ -113,10 +115,10 @@ MUTANTS = [
     M("C3", CV, "return ca.if_else(switch > 0.5, guard <= 0, guard > 0)",
       "return ca.if_else(switch > 0.5, guard < 0, guard >= 0)",
       "wrong side of a guard: a state exactly on it no longer counts as crossed", PF, EV),
-    M("C4", SIM, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
+    M("C4", HYB, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
       "end = len(grid)",
       "the shorter last output interval put back at the end of a regular call", PF, EV, SC),
-    M("C12", SIM, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
+    M("C12", HYB, "end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))",
       "end = len(grid) - int(len(grid) > 1 and grid[-1] - grid[-2] < (1 - 1e-9) * self.dt)",
       "only a shorter last interval gets its own call (a hair longer one is refused by advance)", PF, EV),
     M("C5", CV, "b[0], a[0] = times[0] - t, t", "b[0], a[0] = times[0] - t, times[0]",
@@ -138,29 +140,29 @@ MUTANTS = [
       "the singularity threshold too coarse (1e-3): a law is declared singular far from where it is", ER, EV),
 
     # -- simulate.py: event location ---------------------------------------------------------------
-    M("E1", SIM, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
+    M("E1", HYB, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
       "the located event moved one Newton step forward instead of back", PM, EV),
-    M("E2", SIM, "rows.add([t_e], [X_e], mode)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.model.switches[i]))\n"
+    M("E2", HYB, "rows.add([t_e], [X_e], mode)\n        for i in np.nonzero(new != mode)[0]:\n"
+      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
       "        rows.add([t_e], [X_e], new)",
       "rows.add([t_e], [X_e], new)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.model.switches[i]))\n"
+      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
       "        rows.add([t_e], [X_e], mode)",
       "the left- and right-limit rows at an event swapped (new mode first)", EV),
-    M("E3", SIM, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
+    M("E3", HYB, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
       "with several guards fired, the latest (or an unfired one) taken instead of the earliest", PF, EV),
-    M("E4", SIM, "step = (g[j] - (eta if new_positive else -eta)) / rate[j]",
+    M("E4", HYB, "step = (g[j] - (eta if new_positive else -eta)) / rate[j]",
       "step = (g[j] - (-eta if new_positive else eta)) / rate[j]",
       "the landing offset eta on the old side of the guard instead of the new", EV, PM),
-    M("E5", SIM, "elif self._retried != t_f:", "elif self._retried is None:",
+    M("E5", HYB, "elif self.retried != t_f:", "elif self.retried is None:",
       "an unconfirmed freeze is retried once per run instead of once per freeze", EV, PF),
-    M("E6", SIM, "horizon = 1e-6 * max(1.0, abs(t_f))", "horizon = 1e-12 * max(1.0, abs(t_f))",
+    M("E6", HYB, "horizon = 1e-6 * max(1.0, abs(t_f))", "horizon = 1e-12 * max(1.0, abs(t_f))",
       "the round-off horizon of a crossing too small (1e-12 instead of 1e-6)", PF, EV),
-    M("E7", SIM, "fired = (g > 0) != (mode > 0.5)", "fired = (g > 0) == (mode > 0.5)",
+    M("E7", HYB, "fired = (g > 0) != (mode > 0.5)", "fired = (g > 0) == (mode > 0.5)",
       "a fired guard detected with the comparison inverted", EV),
-    M("E8", SIM, "keep = times < t_e\n", "keep = np.ones(len(times), bool)\n",
+    M("E8", HYB, "keep = times < t_e\n", "keep = np.ones(len(times), bool)\n",
       "the frozen output rows after the located event kept (and counted as passed)", EV, PM),
-    M("E9", SIM, "                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand\n", "",
+    M("E9", HYB, "                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand\n", "",
       "a run that turns singular drops the rows it computed before the freeze", ER, EV),
 
     # -- simulate.py: the run loop, calls, retries ----------------------------------------------
@@ -170,30 +172,30 @@ MUTANTS = [
       "                        raise KeyboardInterrupt\n",
       "            elapsed = time.perf_counter() - start\n",
       "the wall-time budget checked only by the alarm, not between solver calls", HO),
-    M("R2", SIM, "if self._stops.reason:  # a signal or the time budget, not a solver failure\n"
+    M("R2", HYB, "if self.stops.reason:  # a signal or the time budget, not a solver failure\n"
       "                raise KeyboardInterrupt from None\n",
       "pass\n",
       "a call cut short by a signal retried as if it were a solver failure", HO),
     M("R3", SIM, "n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)", "n_rows = T / self.dt",
       "the row budget of a sampled run forgets its two rows per sample", HO, SA),
-    M("R4", SIM, "            done = len(exc.Xs)\n", "            done = 0\n",
+    M("R4", HYB, "            done = len(exc.Xs)\n", "            done = 0\n",
       "the CallFailed salvage dropped: a failed call's completed outputs discarded", PF),
-    M("R5", SIM, "many = on_grid and not isinstance(self.controller, Sampled) and t != self._retry_at",
-      "many = on_grid and not isinstance(self.controller, Sampled)",
+    M("R5", HYB, "many = on_grid and not self.one_interval and t != self.retry_at",
+      "many = on_grid and not self.one_interval",
       "the single-interval retry after a failed call dropped", PF),
-    M("R6", SIM, "many = on_grid and not isinstance(self.controller, Sampled) and",
+    M("R6", HYB, "many = on_grid and not self.one_interval and",
       "many = on_grid and",
       "a sampled run integrates many sample intervals per call (torque not updated)", SA),
-    M("R7", SIM, "on_grid = t == (grid[k - 1] if k else 0.0)", "on_grid = t == (grid[k] if k else 0.0)",
+    M("R7", HYB, "on_grid = t == (grid[k - 1] if k else 0.0)", "on_grid = t == (grid[k] if k else 0.0)",
       "on-grid test off by one: every call integrates a single output interval", PF, EV),
-    M("R8", SIM, "return times[-1], Xs[-1], k + len(times), mode, P",
+    M("R8", HYB, "return times[-1], Xs[-1], k + len(times), mode, P",
       "return times[-1], Xs[-1], k + len(times) - 1, mode, P",
       "output times passed counted one short", PF, EV),
-    M("R9", SIM, "if exc.w[-1] == 0:", "if exc.w[-1] != 0:",
+    M("R9", HYB, "if exc.w[-1] == 0:", "if exc.w[-1] != 0:",
       "after a failed call the retry mark set when the mode froze instead of when it did not", PF),
     M("R10", SIM, "n = int(math.floor(T / self.dt + 1e-9))", "n = int(math.ceil(T / self.dt + 1e-9))",
       "the output grid has one interval too many (a duplicate final time)", PF, EV),
-    M("R11", SIM, "bad = np.nonzero(~(ratio > SINGULAR))[0]", "bad = np.nonzero(ratio < SINGULAR)[0]",
+    M("R11", HYB, "bad = np.nonzero(~(ratio > SINGULAR))[0]", "bad = np.nonzero(ratio < SINGULAR)[0]",
       "the state check lets a NaN singularity ratio through", ER),
     M("R12", SIM, "X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),",
       "X = np.concatenate([qdot0, q0, self._relaxed_sensor(q0, qdot0, p),",
@@ -205,7 +207,7 @@ MUTANTS = [
       "default gains computed for K_i = 800 whatever the law's K_i", SC, ME, SE),
 
     # -- simulate.py: sampled-data runs and the compliant sensor --------------------------------
-    M("S1", SIM, "clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)", "clipped = np.minimum(tau, ctrl.tau_max)",
+    M("S1", SMP, "clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)", "clipped = np.minimum(tau, ctrl.tau_max)",
       "torque saturation applied only from above (no lower bound at -tau_max)", SA),
     M("S2", SIM, "Sampled(inner, sampled.rate, sampled.noise_F, sampled.noise_q,",
       "Sampled(inner, sampled.rate, sampled.noise_q, sampled.noise_F,",
@@ -215,18 +217,18 @@ MUTANTS = [
       "a compliant sensor starts with x_m' = 0 instead of J q0'", SE),
     M("S4", SIM, "        if sampled:\n            self.dt = 1.0 / sampled.rate  # the output grid is the sample grid\n", "",
       "the output grid not set to the sample grid (samples only every dt)", SA),
-    M("S5", SIM, "if sampled and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if sampled and t > t_sample:",
+    M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
-    M("S6", SIM, "(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)", "(q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode)",
+    M("S6", SMP, "(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)", "(q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode)",
       "measured and desired force swapped at the control step", SA),
-    M("S7", SIM, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
+    M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
       "the held torque written at the rigid loop's offset (wrong with a compliant sensor)", SE, SA),
     M("S8", SIM, "                        rows.add([t], [X], mode)\n                        t_sample", "                        t_sample",
       "the row after a sample's update not recorded", SA),
     M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
       "the result's x_m read from the sensed mass's rate", SE),
-    M("S10", SIM, "q = q + noise.normal(0.0, ctrl.noise_q, n)", "q = q + noise.normal(0.0, ctrl.noise_F, n)",
+    M("S10", SMP, "q = q + noise.normal(0.0, ctrl.noise_q, n)", "q = q + noise.normal(0.0, ctrl.noise_F, n)",
       "the noise on q drawn with noise_F's deviation", SA),
 
     # -- stops.py --------------------------------------------------------------------------------
