@@ -61,9 +61,9 @@ def circles(edges: dict[str, set[str]]) -> set[frozenset]:
 
 
 def test_the_graph_sees_deferred_imports():
-    """The parser counts an import inside a function (apfc.study imports apfc.scenario
-    only there): without it the tests below would pass vacuously."""
-    assert "apfc.scenario" in graph("apfc")["apfc.study"]
+    """The parser counts an import inside a function (apfc.study.runs imports
+    apfc.scenario only there): without it the tests below would pass vacuously."""
+    assert "apfc.scenario" in graph("apfc")["apfc.study.runs"]
 
 
 def test_derive_has_no_import_circle():

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import apfc
-from apfc.study import Axis, SweepError, parse_grid, parse_random, plan, typed
+from apfc.study import SweepError, parse_grid, parse_random, plan
 
 REPO = Path(__file__).resolve().parent.parent
 APFC = [sys.executable, "-m", "apfc.cli"]
@@ -358,7 +358,7 @@ def test_a_port_that_is_no_scheduler_is_one_line_in_bounded_time(tmp_path):
     import socket
     import threading
 
-    from apfc.study import _connect
+    from apfc.study.executors import _connect
     from dask.distributed import Client
 
     server = socket.socket()
@@ -406,7 +406,7 @@ def test_each_row_is_on_disk_before_the_next_run(tmp_path, monkeypatch):
     """Every row is written, flushed and fsynced as its run finishes: at each fsync of the
     table the file already holds that row (1, 2, 3 rows), so a crash of the machine loses at
     most the run under way. Catches: rows buffered, or not fsynced."""
-    from apfc import study
+    from apfc.study import table
 
     out = tmp_path / "t.csv"
     seen, real = [], os.fsync
@@ -416,7 +416,7 @@ def test_each_row_is_on_disk_before_the_next_run(tmp_path, monkeypatch):
         if os.path.samefile(f"/proc/self/fd/{fd}", out):
             seen.append(len(_table(out)))
 
-    monkeypatch.setattr(study.os, "fsync", fsync)
+    monkeypatch.setattr(table.os, "fsync", fsync)
     apfc.sweep({"controller": "nonadaptive", "duration": 0.5}, grid=["K_i=100,200,300"], out=out)
     assert seen == [1, 2, 3]
 
@@ -442,10 +442,10 @@ def test_a_run_a_signal_cuts_short_is_not_a_row(tmp_path, monkeypatch):
     is not recorded, so a resume runs it), and the same study again completes the table."""
     import threading
 
-    from apfc import study
+    from apfc.study import StudyInterrupted, executors
 
     out = tmp_path / "t.csv"
-    real, calls = study.run_one, []
+    real, calls = executors.run_one, []
 
     def run_one(doc, options=None):
         calls.append(doc)
@@ -453,14 +453,14 @@ def test_a_run_a_signal_cuts_short_is_not_a_row(tmp_path, monkeypatch):
             threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
         return real(doc, options)
 
-    monkeypatch.setattr(study, "run_one", run_one)
+    monkeypatch.setattr(executors, "run_one", run_one)
     settings = {"controller": "nonadaptive", "K_i": 50.0, "rate": 1000.0, "duration": 20.0}
-    with pytest.raises(study.StudyInterrupted) as exc:
+    with pytest.raises(StudyInterrupted) as exc:
         apfc.sweep(settings, grid=["F_d=1,2"], out=out)
     assert exc.value.signum == signal.SIGTERM and "1 of 2 runs are in" in str(exc.value)
     rows = _table(out)
     assert [(r["F_d"], r["status"]) for r in rows] == [("1.0", "ok")]
-    monkeypatch.setattr(study, "run_one", real)
+    monkeypatch.setattr(executors, "run_one", real)
     assert [r["status"] for r in apfc.sweep(settings, grid=["F_d=1,2"], out=out)] == ["ok", "ok"]
 
 
@@ -469,7 +469,7 @@ def test_a_run_a_worker_reports_interrupted_stops_the_study_unrecorded(tmp_path,
     study's own process saw no signal): the study stops as if it had been signalled, with
     the signal the row names (SIGTERM here, exit 143 from the CLI), and records neither
     that row nor later ones. Catches: an interrupted row recorded; SIGTERM reported as SIGINT."""
-    from apfc import study
+    from apfc.study import StudyInterrupted, runner
 
     def execute(docs, options, workers, scheduler):
         done = {"status": "ok", "message": "", "final_F_err": 0.5, "settling_time": "", "contacts": 0,
@@ -478,8 +478,8 @@ def test_a_run_a_worker_reports_interrupted_stops_the_study_unrecorded(tmp_path,
         yield 1, {**done, "status": "interrupted", "message": "stopped: terminated (SIGTERM) at t=0.3 s"}
         yield 2, done
 
-    monkeypatch.setattr(study, "_execute", execute)
-    with pytest.raises(study.StudyInterrupted) as exc:
+    monkeypatch.setattr(runner, "execute", execute)
+    with pytest.raises(StudyInterrupted) as exc:
         apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["K_i=1,2,3"], out=tmp_path / "t.csv")
     assert exc.value.signum == signal.SIGTERM
     assert [(r["K_i"], r["status"]) for r in _table(tmp_path / "t.csv")] == [("1.0", "ok")]

@@ -100,7 +100,9 @@ HYB, SMP = "apfc/hybrid.py", "apfc/sampling.py"
 AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
                         "apfc/controllers/sampled.py", "apfc/controllers/base.py")
 STP, GA = "apfc/step.py", "apfc/gains.py"
-STU, SCN, EXP, SEX, FIL = "apfc/study.py", "apfc/scenario.py", "apfc/expr.py", "derive/safe_expr.py", "apfc/files.py"
+SCN, EXP, SEX, FIL = "apfc/scenario.py", "apfc/expr.py", "derive/safe_expr.py", "apfc/files.py"
+STA, STR, STT, STE, STN = ("apfc/study/axes.py", "apfc/study/runs.py", "apfc/study/table.py", "apfc/study/executors.py",
+                           "apfc/study/runner.py")
 STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
 
 MUTANTS = [
@@ -356,42 +358,42 @@ MUTANTS = [
     M("G10", STP, "missing = ctrl.missing_gains(model) if isinstance(ctrl, Adaptive) else []", "missing = []",
       "the control step of an adaptive law without every gain is built with gains missing", CORE_TEST, CS),
 
-    # -- study.py: plan, table, resume, signals ------------------------------------------------
-    M("Y1", STU, "samples = int(samples) if rand else 1", "samples = int(samples)",
+    # -- study/: plan, table, resume, signals --------------------------------------------------
+    M("Y1", STA, "samples = int(samples) if rand else 1", "samples = int(samples)",
       "--samples on grid-only axes runs every point repeatedly", STY),
-    M("Y2", STU, "if header != self.columns:", "if len(header) != len(self.columns):",
+    M("Y2", STT, "if header != self.columns:", "if len(header) != len(self.columns):",
       "a table of another study with other axes (as many columns) is overwritten", STY),
-    M("Y3", STU, "if row[\"status\"] == \"interrupted\" or caught.signum:", "if caught.signum:",
+    M("Y3", STN, "if row[\"status\"] == \"interrupted\" or caught.signum:", "if caught.signum:",
       "a run cut short by a signal is recorded as a row", STY),
-    M("Y4", STU, "        os.fsync(self._fh.fileno())\n", "",
+    M("Y4", STT, "        os.fsync(self._fh.fileno())\n", "",
       "a row is not fsynced when appended (lost to a crash of the machine)", STY),
-    M("Y5", STU, "if len(cells) == len(self.columns) and cells[-1] and cells[-1] not in self.rows:",
+    M("Y5", STT, "if len(cells) == len(self.columns) and cells[-1] and cells[-1] not in self.rows:",
       "if cells and cells[-1] not in self.rows:",
       "a row cut off mid-write is kept on resume", STY),
-    M("Y6", STU, "math.exp(rng.uniform(math.log(p1), math.log(p2)))", "rng.uniform(p1, p2)",
+    M("Y6", STA, "math.exp(rng.uniform(math.log(p1), math.log(p2)))", "rng.uniform(p1, p2)",
       "loguniform draws uniformly", STY),
-    M("Y7", STU, "after = err[r.t >= contacts[0]]", "after = err[r.t > contacts[0]]",
+    M("Y7", STR, "after = err[r.t >= contacts[0]]", "after = err[r.t > contacts[0]]",
       "max_F_err_after_contact leaves out the contact's own rows", STY),
-    M("Y8", STU, "contacts = [e.t for e in r.events if e.kind == \"contact\"]", "contacts = [e.t for e in r.events]",
+    M("Y8", STR, "contacts = [e.t for e in r.events if e.kind == \"contact\"]", "contacts = [e.t for e in r.events]",
       "releases counted as contacts", STY),
-    M("Y9", STU, "todo = [i for i, k in enumerate(study.keys) if k not in table.rows]",
+    M("Y9", STN, "todo = [i for i, k in enumerate(study.keys) if k not in table.rows]",
       "todo = list(range(len(study.keys)))",
       "a resumed study runs again the runs its table holds", STY),
-    M("Y10", STU, "        self._rewrite(order)\n", "        self._rewrite()\n",
+    M("Y10", STT, "        self._rewrite(order)\n", "        self._rewrite()\n",
       "the finished table in the order runs finished, not plan order", STY),
-    M("Y11", STU, "caught.signum = signal.SIGTERM if \"SIGTERM\" in row[\"message\"] else signal.SIGINT",
+    M("Y11", STN, "caught.signum = signal.SIGTERM if \"SIGTERM\" in row[\"message\"] else signal.SIGINT",
       "caught.signum = signal.SIGINT",
       "a SIGTERM that cut a run short is reported as SIGINT (exit 130)", STY),
-    M("Y12", STU, "RUN_KEYS = (\"duration\", \"q0\", \"qdot0\", \"set\")",
+    M("Y12", STR, "RUN_KEYS = (\"duration\", \"q0\", \"qdot0\", \"set\")",
       "RUN_KEYS = (\"duration\", \"q0\", \"qdot0\", \"set\", \"F_d\")",
       "a cached Simulator reused across F_d values (F_d is built into it)", STY),
-    M("Y13", STU, "same = all(float(row[name]) == value for name, value in planned[key].items())", "same = True",
+    M("Y13", STN, "same = all(float(row[name]) == value for name, value in planned[key].items())", "same = True",
       "a row whose axis cell contradicts its key is kept", STY),
-    M("Y14", STU, "row[\"contacts\"] = _metrics(err.result)[\"contacts\"]  # made before it failed", "pass",
+    M("Y14", STR, "row[\"contacts\"] = _metrics(err.result)[\"contacts\"]  # made before it failed", "pass",
       "a failed run's row loses the contacts made before it failed", STY),
-    M("Y15", STU, "doc[base_name][int(i) - 1] = v", "doc[base_name][0] = v",
+    M("Y15", STR, "doc[base_name][int(i) - 1] = v", "doc[base_name][0] = v",
       "a component axis sets the first component whatever its index", STY),
-    M("Y16", STU, "rng = np.random.default_rng([int(seed), j])", "rng = np.random.default_rng(j)",
+    M("Y16", STA, "rng = np.random.default_rng([int(seed), j])", "rng = np.random.default_rng(j)",
       "the draws ignore the seed", STY),
 
     # -- scenario.py: files, flags, run records ------------------------------------------------

@@ -1,0 +1,142 @@
+"""The ``apfc`` command: its parser, one sub-command per job (``runs``, ``sweep``,
+``tools``), and one line with exit status 130 or 143 for Ctrl-C or SIGTERM outside a run."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from apfc.cli import runs, sweep, tools
+from apfc.cli.options import Parser, Terminated, joined, numbers, robust_flags, scenario_flags, terminated
+
+__all__ = ["main"]
+
+
+def main(argv=None) -> int:
+    """The ``apfc`` command. Ctrl-C or SIGTERM outside a simulation (a run handles them
+    itself, keeping its rows) ends it with one line and exit status 130 or 143."""
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, terminated) if argv is None else None
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as err:
+        print("apfc: terminated (SIGTERM)" if isinstance(err, Terminated) else "apfc: interrupted (SIGINT)",
+              file=sys.stderr)
+        return 143 if isinstance(err, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv=None) -> int:
+    argv = joined(list(sys.argv[1:] if argv is None else argv))
+    if argv and argv[0] == "derive":
+        return tools.derive(argv[1:])
+    from apfc.scenario import KEYS
+
+    ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
+    sim = sub.add_parser(
+        "simulate", help="simulate one controller and write a CSV, its events and a run record",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate one controller on one model. Settings come from --scenario FILE "
+                    "(TOML, or the .json a run wrote) and the flags, which override it. Writes "
+                    "<stem>.csv, <stem>.events.csv and <stem>.json (every setting in effect, the "
+                    "model's SHA-256, the versions: --scenario <stem>.json runs it again). Scenario "
+                    f"keys: {', '.join(k for k in KEYS if KEYS[k][0] not in (dict, 'bounds'))}, and the tables "
+                    "[set], [gamma], [theta0], [bounds] (GROUP = [lo, hi], inf or null for an open side); "
+                    "a model path is relative to the file.",
+        epilog="examples:\n"
+               "  apfc simulate --controller adaptive --out run.csv --plot\n"
+               "  apfc simulate --controller adaptive --F-d '2 + 0.5*sin(2*t)' --duration 20 --out track.csv\n"
+               "  apfc simulate --model gen/my.py --controller adaptive --set k=2000 "
+               "--gamma 'd*k*delta/m=500' --out my.csv\n"
+               "  apfc simulate --scenario run.json --out again.csv\n"
+               "A --model PATH.py is a generated module, which is imported (it is Python code): "
+               "use only modules you generated.")
+    scenario_flags(sim)
+    sim.add_argument("--out", required=True, help="CSV path; also <stem>.events.csv and <stem>.json")
+    sim.add_argument("--progress", action="store_true",
+                     help="print progress to stderr (default: on a terminal, for runs over 2 s)")
+    sim.add_argument("--max-events", dest="max_events", type=int, default=100_000,
+                     help="stop (keeping the rows so far) after this many events (default 100000)")
+    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
+                     help="stop (keeping the rows so far) after this much wall time, s (default: none)")
+    sim.add_argument("--plot", action="store_true",
+                     help="also draw <stem>.force.png, .motion.png, .torque.png (and .parameters.png)")
+    sw = sub.add_parser(
+        "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run a base scenario (the flags of apfc simulate, or --scenario) over axes: every "
+                    "combination of the --grid values, times --samples draws of the --random axes. "
+                    "Axis names: set.PARAM, gamma.GROUP, K_i, K_p, F_d, q0, qdot0, duration, rtol, atol "
+                    "(for n joints q0.I, qdot0.I, F_d.I, K_i.I: component I alone). "
+                    "Rows go to --out as runs finish; the same command again resumes (runs already in "
+                    "the table are skipped). Gains the base scenario leaves to apfc.gains are computed "
+                    "once, at the base scenario, and held for every run.",
+        epilog="examples:\n"
+               "  apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 "
+               "--out map.csv --plot\n"
+               "  apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 "
+               "--workers 2 --out mc.csv --plot\n"
+               "  apfc sweep ... --scheduler tcp://10.0.0.5:8786   (a dask.distributed scheduler)")
+    scenario_flags(sw, seed_flag="--noise-seed")
+    sw.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
+                    help="V1,V2,..., A:B:N (N linearly spaced) or log:A:B:N (repeatable)")
+    sw.add_argument("--random", action="append", default=[], metavar="NAME=DIST",
+                    help="uniform(A,B), normal(MU,SIGMA) or loguniform(A,B) (repeatable)")
+    sw.add_argument("--samples", type=int, default=1, help="draws of the random axes (default 1)")
+    sw.add_argument("--seed", type=int, default=0, help="seed of the random axes (default 0)")
+    sw.add_argument("--workers", type=int, default=None,
+                    help="local worker processes (default: the number of cores)")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this dask.distributed scheduler instead")
+    sw.add_argument("--out", required=True, help="the table, CSV (also .parquet when pyarrow is installed)")
+    sw.add_argument("--plot", action="store_true", help="also draw <stem>.png (outcomes against the axes)")
+    sw.add_argument("--progress", action="store_true", help="progress lines on stderr (default: on a terminal)")
+    sw.add_argument("--max-events", dest="max_events", type=int, default=100_000,
+                    help="a run that reaches this many events fails (default 100000)")
+    sw.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
+                    help="a run that takes longer fails, s of wall time (default 600)")
+    rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
+    rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
+    rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
+    bench = sub.add_parser("bench", help="work-precision benchmark against scipy and SUNDIALS (needs the bench extra)")
+    bench.add_argument("--runs", type=int, default=3, help="interleaved timed runs of each (default 3)")
+    bench.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
+    bench.add_argument("--out", default="bench", help="folder for work_precision.png (default bench/)")
+    bench.add_argument("--quick", action="store_true", help="two tolerances per method only")
+    bench.add_argument("--control-step", dest="control_step", action="store_true",
+                       help="instead: ns per control step, compiled C against CasADi (needs no extra)")
+    bench.add_argument("--sweep", action="store_true",
+                       help="instead: runs per minute of a 200-run paper study with 1 and 2 workers, and of a "
+                            "plain scipy solve_ivp loop (needs scipy)")
+    bench.add_argument("--sweep-runs", dest="sweep_runs", type=int, default=200,
+                       help="with --sweep: the study's size (default 200)")
+    bench.add_argument("--sensor", action="store_true",
+                       help="instead: a compliant sensor against the rigid model, error and time per run against "
+                            "k_s = 1e4 ... 1e7 N/m (needs no extra)")
+    bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
+    bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
+                       help="with --control-step: the law (default adaptive)")
+    robust_flags(bench)
+    cg = sub.add_parser("codegen", help="write one control step of a law as self-contained C (for a fixed-rate loop)")
+    cg.add_argument("--model", default="single_link", help="built-in name or path of a generated .py (default single_link)")
+    cg.add_argument("--controller", required=True, choices=["pi", "nonadaptive", "adaptive"])
+    cg.add_argument("--out", required=True, help="folder for <model>_<controller>_step.c, .h, _apfc.h and _main.c")
+    cg.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
+    cg.add_argument("--K-i", dest="K_i", type=numbers("--K-i"), metavar="K_I", help="integral force gain")
+    cg.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain")
+    cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
+    robust_flags(cg)
+    pl = sub.add_parser("plot", help="redraw a run's figures from the files it wrote (no simulation)",
+                        description="Read a run's CSV, its events and (if there) its .json record back and "
+                                    "draw the figures `apfc simulate --plot` draws: <stem>.force.png, "
+                                    ".motion.png, .torque.png and (adaptive) .parameters.png.")
+    pl.add_argument("csv", help="the run's CSV (with <stem>.events.csv and <stem>.json beside it)")
+    pl.add_argument("--out", help="folder for the figures (default: the CSV's)")
+    pl.add_argument("--model", help="the run's model, where there is no .json record to name it")
+    args = ap.parse_args(argv)
+    return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
+            "sweep": sweep.sweep, "plot": runs.plot}[args.command](args)

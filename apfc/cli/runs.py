@@ -1,0 +1,167 @@
+"""The commands of single runs: ``apfc simulate`` (a run, its CSV, events, record and
+figures), ``apfc plot`` (the figures again, from those files) and ``apfc reproduce``
+(the paper's figures 3-6)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from apfc.cli.options import scenario
+
+__all__ = ["plot", "reproduce", "simulate"]
+
+
+def simulate(args) -> int:
+    import json
+
+    import numpy as np
+
+    from apfc.files import atomic, check_writable
+    from apfc.simulate import SimulationError, SimulationStopped
+
+    if not args.out.strip():
+        print("apfc simulate: error: --out: empty path", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    record = out.with_name(out.stem + ".json")
+    try:
+        # every output checked before any work: a run is never lost to a bad --out
+        outputs = [out, out.with_name(out.stem + ".events.csv"), record]
+        if args.plot:
+            outputs += [out.with_name(f"{out.stem}.{k}.png") for k in ("force", "motion", "torque", "parameters")]
+        check_writable(*outputs)
+        sc = scenario(args)
+        sim, run = sc.simulator()
+        sim.max_events, sim.max_seconds = args.max_events, args.max_seconds
+        if args.max_events < 1 or (args.max_seconds is not None and not args.max_seconds > 0):
+            raise ValueError("--max-events must be >= 1 and --max-seconds positive")
+    except ValueError as err:
+        print(f"apfc simulate: error: {err}", file=sys.stderr)
+        return 2
+    if sim.default_gains:
+        print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
+              + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
+    rate = getattr(sim.controller, "rate", None)
+    if rate:  # forward Euler on int F~ is unstable beyond h K_i = 2
+        k_i = max(np.atleast_1d(sim.controller.K_i))
+        if k_i / rate > 2:
+            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2: the sampled integral of F~ is unstable at "
+                  f"{rate:g} Hz (K_i = {k_i:g}); raise --rate above {k_i / 2:g} Hz or lower --K-i", file=sys.stderr)
+    try:
+        result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
+        code = 0
+    except SimulationError as err:
+        stopped = isinstance(err, SimulationStopped)
+        message = f"apfc simulate: {'' if stopped else 'error: '}{err}"
+        if err.result is None:
+            print(message, file=sys.stderr)
+            return err.exit_code if stopped else 1
+        result, code = err.result, err.exit_code if stopped else 1
+    except ValueError as err:
+        print(f"apfc simulate: error: {err}", file=sys.stderr)
+        return 2
+    csv, events = result.to_csv(out)
+    with atomic(record) as fh:
+        fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
+    if code:  # one line: what stopped the run, and where its rows are
+        print(f"{message}; wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}",
+              file=sys.stderr)
+        return code
+    if args.plot:
+        _plots(result, out, _sampling(sim.controller, sim.sensor))
+    sat, samples = result.stats.get("saturated_samples", 0), result.stats.get("samples", 0)
+    if sat:
+        print(f"apfc simulate: note: the torque was saturated (--tau-max) at {sat} of {samples} samples "
+              f"({100 * sat / max(samples, 1):.0f} %)", file=sys.stderr)
+    s = result.summary()
+    far = np.max(np.abs(np.atleast_1d(s["final_F_minus_F_d"]))) > max(1.0, float(np.max(np.abs(result.F_d[-1]))))
+    if far:  # a completed run of a closed loop that does not hold F near F_d: say so
+        hint = sim._sensor_hint().removeprefix("; ") if sim.sensor is not None else ""
+        print(f"apfc simulate: note: the run ends far from F_d (|F - F_d| larger than |F_d| and 1 N): the closed "
+              f"loop may be unstable{'; ' + hint if hint else ''}", file=sys.stderr)
+    settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
+    err = s["final_F_minus_F_d"]
+    err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
+    print(f"{sim.controller.name}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
+          f"{err} N, {settle}; wrote {csv}, {events} and {record}")
+    return 0
+
+
+def _sampling(ctrl, sensor=None) -> str:
+    """', 1000 Hz, noise F 0.01 N, |tau| <= 5, sensor 1e+06 N/m, sigma 0.1' (figure titles)."""
+    law = getattr(ctrl, "inner", ctrl)
+    parts = [f"sensor {sensor.stiffness:g} N/m, {sensor.damping:g} N s/m"] if sensor is not None else []
+    parts += [f"sigma {law.sigma:g}"] if getattr(law, "sigma", 0) else []
+    parts += [f"bounds on {len(law.bounds)} group(s)"] if getattr(law, "bounds", None) else []
+    parts += [f"dead zone {law.dead_zone:g} N"] if getattr(law, "dead_zone", 0) else []
+    if not hasattr(ctrl, "rate"):
+        return ", " + ", ".join(parts) if parts else ""
+    parts = [f"{ctrl.rate:g} Hz"] + parts
+    parts += [f"noise F {ctrl.noise_F:g} N"] if ctrl.noise_F else []
+    parts += [f"noise q {ctrl.noise_q:g}"] if ctrl.noise_q else []
+    parts += [f"|tau| <= {ctrl.tau_max:g}"] if ctrl.tau_max else []
+    return ", " + ", ".join(parts)
+
+
+def _plots(result, csv: Path, sampling: str = "") -> None:
+    from apfc import plot
+
+    import textwrap
+
+    name = textwrap.fill(f"{result.model}, {result.controller} control{sampling}", 70)
+    figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
+            "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
+            "torque": plot.torque_figure(result, f"{name}: control input")}
+    if result.theta_hat is not None:
+        figs["parameters"] = plot.parameters_figure(result, f"{name}: parameter estimates")
+    for kind, fig in figs.items():
+        print(f"wrote {plot.save(fig, csv.with_name(f'{csv.stem}.{kind}.png'))}")
+
+
+def plot(args) -> int:
+    from apfc.files import check_writable
+    from apfc.result import Result
+    from apfc.scenario import Scenario
+
+    path = Path(args.csv)
+    out = Path(args.out) if args.out else path.parent
+    try:
+        if not path.is_file():
+            raise ValueError(f"{path}: no such file")
+        result = Result.from_csv(path, model=args.model)
+        record = path.with_name(path.stem + ".json")
+        sampling = ""
+        if record.is_file():  # the titles name the sampling, sensor and robust options, as simulate's do
+            sim, _ = Scenario.from_file(record).simulator()
+            sampling = _sampling(sim.controller, sim.sensor)
+        out.mkdir(parents=True, exist_ok=True)
+        check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))
+    except (ValueError, OSError, UnicodeDecodeError) as err:
+        print(f"apfc plot: error: {getattr(err, 'strerror', None) and f'{path}: {err.strerror}' or err}",
+              file=sys.stderr)
+        return 2
+    _plots(result, out / path.name, sampling)
+    return 0
+
+
+def reproduce(args) -> int:
+    from apfc.files import check_writable
+    from apfc.reproduce import reproduce
+
+    out = Path(args.out)
+    try:
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise ValueError(f"--duration must be positive and finite, got {args.duration:g}")
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out: {out} is not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise ValueError(f"--out: cannot create {out}: {err.strerror}") from None
+        check_writable(out / "fig3_pi_force.png")
+    except ValueError as err:
+        print(f"apfc reproduce: error: {err}", file=sys.stderr)
+        return 2
+    return reproduce(out, duration=args.duration)

@@ -1,0 +1,143 @@
+"""The commands around the runs: ``apfc derive`` (generated models, with the parameter
+groups and gains of a new one), ``apfc bench`` (the benchmarks) and ``apfc codegen``
+(one control step as C)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from apfc.cli.options import flagged, pairs, robust_options
+
+__all__ = ["bench", "codegen", "derive"]
+
+
+def derive(argv) -> int:
+    # The derive step is the only part of the command that needs SymPy.
+    from derive.cli import run
+
+    code, written = run(argv)
+    for path in written:  # the user's own mechanisms: their groups and gains
+        try:
+            _groups(path)
+        except ValueError as err:
+            print(f"apfc derive: note: {path.name}: {err}", file=sys.stderr)
+    return code
+
+
+def _groups(path: Path) -> None:
+    """Print a generated model's parameter groups, values at the defaults and gains (the
+    file's, or apfc.gains' default), and a [gamma] table to paste into the file."""
+    import itertools
+
+    import numpy as np
+
+    from apfc.model import load
+    from apfc.simulate import default_gains
+
+    model = load(str(path))
+    p = model.params()
+    values = [np.array(model.theta(p, list(c))).ravel()
+              for c in itertools.product((0.0, 1.0), repeat=len(model.switches))]
+    rule = {} if all(n in model.gamma for n in model.theta_names) else default_gains(model)
+    print(f"{model.name}: {len(model.theta_names)} parameter groups")
+    width = max(len(n) for n in model.theta_names) + 2
+    print(f"  {'group':<{width}}{'switches':<10}{'value at defaults':>20}  gain")
+    table = []
+    for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched)):
+        v = values[-1][i]
+        off = values[0][i]
+        value = f"{v:.6g}" + (f" ({off:.6g} off)" if switched and off != v else "")
+        g, src = (model.gamma[name], "file") if name in model.gamma else (rule[name], "default rule")
+        print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
+        table.append(f'"{name}" = {g:.4g}')
+    if rule:
+        print("gains not in the file come from apfc.gains (see README); to fix them, paste into its [gamma]:")
+        print("[gamma]\n" + "\n".join(table))
+
+
+def bench(args) -> int:
+    if args.sweep:
+        import importlib.util
+
+        if importlib.util.find_spec("scipy") is None:
+            print("apfc bench --sweep needs scipy (its baseline): pip install -e '.[bench]'", file=sys.stderr)
+            return 2
+        from apfc.bench import print_sweep_benchmark, sweep_benchmark
+
+        if not 1 <= args.sweep_runs <= 100_000:
+            print("apfc bench: error: --sweep-runs must be in [1, 100000]", file=sys.stderr)
+            return 2
+        print_sweep_benchmark(sweep_benchmark(args.sweep_runs, args.duration, out=args.out))
+        return 0
+    if args.sensor:
+        from apfc.compliance import convergence, print_convergence
+
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
+        print_convergence(convergence(runs=args.runs))
+        return 0
+    if args.control_step:
+        from apfc.bench import print_step_benchmark, step_benchmark
+
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
+        try:
+            robust = robust_options(args)
+            controller = args.controller
+            if robust:
+                from apfc.controllers import make
+
+                controller = make("adaptive", **robust)
+            print_step_benchmark(step_benchmark(args.model, controller, repeats=max(1, args.runs)))
+        except (ValueError, KeyError) as err:
+            print(f"apfc bench: error: {flagged(err)}", file=sys.stderr)
+            return 2
+        return 0
+    from apfc.bench import main
+
+    if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
+        print("apfc bench: error: --runs must be >= 1 and --duration positive and finite", file=sys.stderr)
+        return 2
+    return main(runs=args.runs, duration=args.duration, out=args.out, quick=args.quick)
+
+
+def codegen(args) -> int:
+    from apfc.controllers import make
+    from apfc.model import load
+    from apfc.simulate import with_default_gains
+    from apfc.step import generate
+
+    try:
+        model = load(args.model)
+        options = {k: getattr(args, k) for k in ("K_i", "K_p") if getattr(args, k) is not None}
+        gamma = pairs("--gamma", args.gamma)
+        if gamma:
+            if args.controller != "adaptive":
+                raise ValueError("--gamma: applies to the adaptive law only")
+            options["gamma"] = gamma
+        options.update(robust_options(args))
+        if "K_p" in options and args.controller != "pi":
+            raise ValueError("--K-p: applies to the PI law only")
+        params = pairs("--set", args.set)
+        model.params(params)
+        if not str(args.out).strip():
+            raise ValueError("--out: empty path")
+        law = with_default_gains(model, make(args.controller, **options), params)  # for --set's scenario
+        paths = generate(model, law, args.out, params)
+    except (ValueError, KeyError) as err:
+        print(f"apfc codegen: error: {flagged(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"apfc codegen: error: --out {args.out}: cannot write there: {err.strerror or err}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(f"wrote {path}")
+    print(f"the law, its gains and the parameters are recorded in {paths[2]}")
+    main = paths[-1]
+    print(f"build the example loop: cc -O2 {main.name} {paths[0].name} -lm -o {main.stem.removesuffix('_main')}_loop "
+          f"(in {main.parent})")
+    return 0

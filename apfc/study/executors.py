@@ -1,0 +1,87 @@
+"""Where a study's runs go: this process, local worker processes, or a dask.distributed
+scheduler, all through ``run_one``; rows come back as runs finish."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from apfc.study.axes import SweepError
+from apfc.study.runs import one_line, run_one
+
+__all__ = ["execute"]
+
+
+def _worker_init(parent: int) -> None:
+    """In a local worker: exit as soon as the study's process is gone (killed, even by
+    SIGKILL), rather than finish runs no one will record."""
+    import threading
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _connect(Client, scheduler: str, seconds: float = 15.0):
+    """A dask Client of ``scheduler``, or one line saying why not. Connecting runs in a
+    thread given ``seconds``: dask can wait forever on a port that is not a scheduler's."""
+    import threading
+
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(scheduler, timeout=seconds)
+        except Exception as err:  # noqa: BLE001 - any failure to connect is one line
+            box["error"] = err
+
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(seconds + 5.0)
+    if "client" in box:
+        return box["client"]
+    why = one_line(box["error"]) if "error" in box else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?"
+    raise SweepError(f"--scheduler: cannot reach {scheduler}: {why}")
+
+
+def execute(docs, options, workers: int, scheduler: str | None):
+    """Yield (index, row) as runs finish: in this process, in ``workers`` local processes,
+    or on the dask.distributed scheduler at ``scheduler``."""
+    if scheduler:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            raise SweepError("--scheduler needs dask.distributed: pip install 'apfc[studies]' "
+                             "(or distributed)") from None
+        client = _connect(Client, scheduler)
+        if not client.scheduler_info().get("workers"):
+            print(f"apfc sweep: the scheduler at {scheduler} has no workers yet; waiting for them "
+                  "(Ctrl-C stops)", file=sys.stderr)
+        futures = client.map(run_one, docs, [options] * len(docs), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in as_completed(futures):
+                yield index[fut.key], fut.result()
+        finally:
+            client.cancel(futures)
+            client.close()
+        return
+    if workers <= 1:
+        for i, doc in enumerate(docs):
+            yield i, run_one(doc, options)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed as done
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        futures = {pool.submit(run_one, doc, options): i for i, doc in enumerate(docs)}
+        for fut in done(futures):
+            yield futures[fut], fut.result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,114 @@
+"""One run of a study, in whatever process runs it: its settings (the base scenario with
+its axis values) and key, a Simulator reused across runs that differ only in what a run
+takes, and its row of outcomes; any failure is the row's status and message."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from collections import OrderedDict
+
+import numpy as np
+
+from apfc.study.axes import COMPONENT
+
+__all__ = ["COLUMNS", "RUN_KEYS", "apply", "key_of", "one_line", "run_one"]
+
+
+COLUMNS = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact", "wall_s")
+
+
+RUN_KEYS = ("duration", "q0", "qdot0", "set")  # what Simulator.run takes: no new Simulator for these
+
+
+def apply(base: dict, values: dict, model) -> dict:
+    """The settings of one run: the resolved base scenario with its axis values."""
+    doc = copy.deepcopy(base)
+    for name, v in values.items():
+        if name.startswith("set."):
+            doc["set"][name[4:]] = v
+        elif name.startswith("gamma."):
+            doc["gamma"][model.theta_names[model.theta_index(name[6:])]] = v
+        elif COMPONENT.fullmatch(name):
+            base_name, i = name.split(".")
+            doc[base_name] = list(doc[base_name])
+            doc[base_name][int(i) - 1] = v
+        elif name in ("q0", "qdot0", "K_i", "F_d") and isinstance(doc.get(name), list):
+            doc[name] = [v] * len(doc[name])
+        else:
+            doc[name] = v
+    return doc
+
+
+def key_of(doc: dict, model_sha256: str) -> str:
+    """The run's key: SHA-256 of its settings and of the model file."""
+    text = json.dumps({"settings": doc, "model_sha256": model_sha256}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+_SIMULATORS: OrderedDict = OrderedDict()  # per process: Simulators by their build settings
+
+
+_CACHE_SIZE = 8
+
+
+def _simulator(doc: dict):
+    from apfc.scenario import Scenario
+
+    build = {k: v for k, v in doc.items() if k not in RUN_KEYS}
+    key = json.dumps(build, sort_keys=True)
+    if key in _SIMULATORS:
+        _SIMULATORS.move_to_end(key)
+        return _SIMULATORS[key]
+    sc = Scenario()
+    sc.update(build, lambda k: f"sweep: {k}")
+    sim = sc.simulator()[0]
+    _SIMULATORS[key] = sim
+    if len(_SIMULATORS) > _CACHE_SIZE:
+        _SIMULATORS.popitem(last=False)
+    return sim
+
+
+def _metrics(r) -> dict:
+    err = np.abs(r.F_err) if r.n == 1 else np.linalg.norm(r.F_err, axis=1)
+    contacts = [e.t for e in r.events if e.kind == "contact"]
+    after = err[r.t >= contacts[0]] if contacts else np.zeros(0)
+    settle = r.settling_time()
+    return {"final_F_err": float(err[-1]), "settling_time": "" if settle is None else settle,
+            "contacts": len(contacts), "max_F_err_after_contact": float(after.max()) if len(after) else ""}
+
+
+def run_one(doc: dict, options: dict | None = None) -> dict:
+    """Run one study point (its full settings ``doc``) and return its outcome columns.
+    ``options``: ``max_events``, ``max_seconds`` (budgets of the run). Any failure is the
+    row's status and message. A run interrupted by a signal has status ``interrupted``:
+    the caller must not record it (it is to be run again)."""
+    from apfc.simulate import SimulationError, SimulationStopped
+
+    options = options or {}
+    t0 = time.perf_counter()
+    row = {"status": "ok", "message": "", "final_F_err": "", "settling_time": "", "contacts": "",
+           "max_F_err_after_contact": ""}
+    try:
+        sim = _simulator(doc)
+        sim.max_events = int(options.get("max_events", 100_000))
+        sim.max_seconds = options.get("max_seconds")
+        r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False)
+        row.update(_metrics(r))
+    except SimulationError as err:  # a solver stop, a budget or a signal (SimulationStopped)
+        signalled = isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM")
+        row.update(status="interrupted" if signalled else "failed", message=one_line(err))
+        if not signalled and err.result is not None and len(err.result.t):
+            row["contacts"] = _metrics(err.result)["contacts"]  # made before it failed
+    except (ValueError, KeyError, RuntimeError, ArithmeticError) as err:
+        row.update(status="failed", message=one_line(err))
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def one_line(err) -> str:
+    text = str(err.args[0] if isinstance(err, KeyError) and err.args else err).strip().splitlines()
+    text = text[0] if text else type(err).__name__
+    return text if len(text) <= 300 else text[:297] + "..."
