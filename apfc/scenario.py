@@ -25,7 +25,8 @@ __all__ = ["KEYS", "ScenarioError", "Scenario"]
 # key: (kind, description with unit and default), in the order a record lists them
 KEYS = {
     "model": (str, "built-in name or path of a generated .py (default single_link)"),
-    "controller": (str, "pi, nonadaptive or adaptive (required)"),
+    "controller": (str, "pi, nonadaptive or adaptive (required); --controller MODULE:CLASS, on the command line "
+                        "only, names a law of your own"),
     "duration": (float, "s (default 40)"),
     "dt": (float, "output interval, s (default 0.01)"),
     "rtol": (float, "CVODES relative tolerance (default 1e-10)"),
@@ -86,6 +87,7 @@ class Scenario:
     settings: dict = field(default_factory=dict)
     origin: dict = field(default_factory=dict)
     record: dict = field(default_factory=dict)  # from a run's JSON: model_sha256, ...
+    from_files: set = field(default_factory=set)  # keys a file set (and no flag since)
 
     @classmethod
     def from_file(cls, path: str | Path) -> Scenario:
@@ -107,14 +109,16 @@ class Scenario:
         model = doc.get("model")
         if isinstance(model, str) and model.endswith(".py") and not Path(model).is_absolute():
             doc["model"] = str(path.parent / model)  # a path relative to the scenario file
-        sc.update(doc, lambda key: f"{path}: {key}")
+        sc.update(doc, lambda key: f"{path}: {key}", from_file=True)
         return sc
 
-    def update(self, values: dict, where) -> None:
-        """Set ``values`` (key: value; None means unset), ``where(key)`` naming each."""
+    def update(self, values: dict, where, from_file: bool = False) -> None:
+        """Set ``values`` (key: value; None means unset), ``where(key)`` naming each;
+        ``from_file``: they come from a file's text (which may not name code to run)."""
         for key, value in values.items():
             if value is None:
                 continue
+            (self.from_files.add if from_file else self.from_files.discard)(key)
             if key not in KEYS:
                 near = difflib.get_close_matches(key, list(KEYS), n=1)
                 hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
@@ -180,7 +184,11 @@ class Scenario:
         controller = self.get("controller")
         if controller is None:
             raise ScenarioError("--controller: required (pi, nonadaptive or adaptive), or set it in --scenario")
-        if controller not in CONTROLLERS:
+        own = ":" in controller
+        if own and "controller" in self.from_files:  # a file's text never runs code
+            raise ScenarioError(f"{self.where('controller')}: {controller!r} names a module to import (run); only "
+                                f"--controller on the command line may: give --controller {controller}")
+        if not own and controller not in CONTROLLERS:
             raise ScenarioError(f"{self.where('controller')}: unknown controller {controller!r}; "
                                 f"choose one of {', '.join(sorted(CONTROLLERS))}")
         for key, laws in CONTROLLER_KEYS.items():
@@ -295,12 +303,14 @@ class Scenario:
         model, ctrl = sim.model, sim.controller
         out = {"model": self.get("model") if model.module.__name__.startswith("generated.")
                else str(Path(model.module.__file__).resolve()),
-               "controller": ctrl.name}
+               "controller": self.get("controller") if ":" in self.get("controller") else ctrl.name}
         for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
             out[k] = self.get(k)
         out["F_d"] = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d  # as in effect
         out["dt"] = sim.dt  # a sampled law: the sample time
-        out["K_i"] = list(ctrl.K_i) if isinstance(ctrl.K_i, tuple) else ctrl.K_i
+        K_i = getattr(getattr(ctrl, "inner", ctrl), "K_i", None)  # a law of your own may have none
+        if K_i is not None:
+            out["K_i"] = list(K_i) if isinstance(K_i, tuple) else K_i
         if hasattr(ctrl, "rate"):  # a sampled law: its sampling, then the inner law's gains
             out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)
             if ctrl.tau_max is not None:

@@ -160,3 +160,66 @@ def test_example_own_law(tmp_path):
     assert abs(sampled) < 0.05
     header = (tmp_path / "c" / "single_link_explicit_step_apfc.h").read_text()
     assert "Controller: explicit force control, K_p = 3, K_i = 2, K_v = 150." in header
+
+
+CANARY_LAW = '''
+from pathlib import Path
+Path(__file__).with_name("imported").write_text("yes")  # importing this module runs this line
+
+from apfc import Controller
+from apfc.controllers.base import integral
+
+
+class Pushy(Controller):
+    name = "pushy"
+
+    def __init__(self, K_i=5.0):
+        self.K_i = float(K_i)
+
+    def law(self, model, sig):
+        return sig.F_d + self.K_i * integral(model, sig), sig.F_d - sig.F
+'''
+
+
+def test_a_law_of_your_own_from_the_command_line(tmp_path):
+    """--controller MODULE:CLASS imports MODULE from the working folder (examples/:
+    own_law:ExplicitForce) and runs the law as the Python API does (its final error, bit
+    for bit), recording MODULE:CLASS; a scenario file or record naming one is refused in
+    one line and its module is not imported (a file's text never runs code: the canary
+    module writes a file when imported), while the flag over that record reruns it byte
+    for byte; bad names are one line each. Catches: a file's controller imported."""
+    from apfc import Simulator
+
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        from own_law import ExplicitForce
+    finally:
+        sys.path.remove(str(ROOT / "examples"))
+    res = run("-m", "apfc.cli", "simulate", "--controller", "own_law:ExplicitForce", "--duration", "3",
+              "--out", str(tmp_path / "a.csv"), cwd=ROOT / "examples")
+    assert res.returncode == 0, res.stderr
+    import json
+
+    rec = json.loads((tmp_path / "a.json").read_text())
+    assert rec["controller"] == "own_law:ExplicitForce" and rec["K_i"] == 2.0
+    want = Simulator("single_link", ExplicitForce()).run(3.0).summary()["final_F_minus_F_d"]
+    assert rec["record"]["summary"]["final_F_minus_F_d"] == want
+    again = run("-m", "apfc.cli", "simulate", "--scenario", str(tmp_path / "a.json"), "--out", str(tmp_path / "b.csv"),
+                cwd=ROOT / "examples")
+    assert again.returncode == 2 and again.stderr.count("\n") == 1, again.stderr
+    assert "only --controller on the command line may" in again.stderr
+    again = run("-m", "apfc.cli", "simulate", "--scenario", str(tmp_path / "a.json"), "--controller",
+                "own_law:ExplicitForce", "--out", str(tmp_path / "b.csv"), cwd=ROOT / "examples")
+    assert again.returncode == 0 and (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    (tmp_path / "canary.py").write_text(CANARY_LAW)
+    (tmp_path / "s.toml").write_text('controller = "canary:Pushy"\nduration = 0.5\n')
+    res = run("-m", "apfc.cli", "simulate", "--scenario", "s.toml", "--out", "c.csv", cwd=tmp_path)
+    assert res.returncode == 2 and "names a module to import" in res.stderr and not (tmp_path / "imported").exists()
+    res = run("-m", "apfc.cli", "simulate", "--controller", "canary:Pushy", "--duration", "0.5", "--out", "c.csv",
+              cwd=tmp_path)
+    assert res.returncode == 0 and (tmp_path / "imported").read_text() == "yes", res.stderr
+    for spec, message in (("nosuch:Law", "no module named 'nosuch'"), ("canary:Nope", "canary has no 'Nope'"),
+                          ("os:path", "os.path is not a subclass of apfc.Controller"),
+                          ("canary:", "expected pi, nonadaptive, adaptive or MODULE:CLASS")):
+        res = run("-m", "apfc.cli", "simulate", "--controller", spec, "--out", "d.csv", cwd=tmp_path)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, (spec, res.stderr)

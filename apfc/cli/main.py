@@ -123,7 +123,8 @@ def _main(argv=None) -> int:
     robust_flags(bench)
     cg = sub.add_parser("codegen", help="write one control step of a law as self-contained C (for a fixed-rate loop)")
     cg.add_argument("--model", default="single_link", help="built-in name or path of a generated .py (default single_link)")
-    cg.add_argument("--controller", required=True, choices=["pi", "nonadaptive", "adaptive"])
+    cg.add_argument("--controller", required=True, metavar="LAW",
+                    help="pi, nonadaptive, adaptive, or MODULE:CLASS (a law of your own; imports, that is runs, MODULE)")
     cg.add_argument("--out", required=True, help="folder for <model>_<controller>_step.c, .h, _apfc.h and _main.c")
     cg.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
     cg.add_argument("--K-i", dest="K_i", type=numbers("--K-i"), metavar="K_I", help="integral force gain")

@@ -161,7 +161,10 @@ def joined(argv: list[str]) -> list[str]:
 def scenario_flags(sim, seed_flag: str = "--seed") -> None:
     """The flags that set a scenario (simulate and sweep)."""
     sim.add_argument("--scenario", help="a scenario file (.toml) or a run's record (.json)")
-    sim.add_argument("--controller", help="pi, nonadaptive or adaptive (required here or in the scenario)")
+    sim.add_argument("--controller", metavar="LAW",
+                     help="pi, nonadaptive or adaptive (required here or in the scenario), or MODULE:CLASS, a "
+                          "Controller subclass of your own: MODULE is imported from the working folder or the "
+                          "Python path, which runs its code (a scenario file or record may not name one)")
     sim.add_argument("--model", help="built-in name or path of a generated .py (default single_link)")
     sim.add_argument("--duration", type=float, help="seconds (default 40)")
     sim.add_argument("--q0", type=numbers("--q0"),

@@ -93,3 +93,38 @@ def jacobian_singularity(model, sig: Signals):
         scale = scale * r
     return [("the Jacobian J (det J = 0: a singular configuration; Phi and Psi divide by det J)",
              ca.det(J), scale)]
+
+
+def import_law(spec: str) -> type:
+    """The Controller subclass named ``MODULE:CLASS`` (``mylaws:Impedance``): MODULE is
+    imported, which runs its code, from the working folder or the Python path. For the
+    command line's ``--controller``; unlike a mechanism file, this is code you chose to run.
+    Every failure is a ValueError of one line naming the spec."""
+    import importlib
+    import os
+    import sys
+
+    module, sep, name = spec.partition(":")
+    if not (sep and name.isidentifier() and all(part.isidentifier() for part in module.split("."))):
+        raise ValueError(f"controller {spec!r}: expected pi, nonadaptive, adaptive or MODULE:CLASS "
+                         "(a Controller subclass in an importable module)")
+    cwd = os.getcwd()
+    added = cwd not in sys.path
+    if added:
+        sys.path.insert(0, cwd)
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        raise ValueError(f"controller {spec!r}: no module named {err.name!r} (in the working folder or on the "
+                         "Python path)") from None
+    except (Exception, SystemExit) as err:  # noqa: BLE001 - the module's own failure, in one line
+        raise ValueError(f"controller {spec!r}: importing {module} failed: {type(err).__name__}: {err}") from None
+    finally:
+        if added:
+            sys.path.remove(cwd)
+    cls = getattr(mod, name, None)
+    if cls is None:
+        raise ValueError(f"controller {spec!r}: {module} has no {name!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise ValueError(f"controller {spec!r}: {module}.{name} is not a subclass of apfc.Controller")
+    return cls
