@@ -19,10 +19,11 @@ import time
 import casadi as ca
 import numpy as np
 
-from apfc import expr, gains, jit
+from apfc import gains, jit
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.cvodes import Buffered
+from apfc.desired import DesiredForce, finite, resolve
 from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
@@ -43,16 +44,6 @@ class SimulationStopped(SimulationError):
 
 MAX_ROWS = 20_000_000  # output rows of one run (duration / dt): memory is bounded up front
 RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
-
-
-def _finite(name, value) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
 
 
 def _in_range(name, value, bounds):
@@ -157,10 +148,8 @@ class Simulator:
                                                 sampled.tau_max, sampled.seed)
         if sampled:
             self.dt = 1.0 / sampled.rate  # the output grid is the sample grid
-        self.F_d, desired = self._desired(F_d)
-        if desired is not None:  # F_d(t) at given times, to refuse a non-finite one up front
-            t_sym = ca.SX.sym("t")
-            self._F_d_of_t = ca.Function("F_d_of_t", [t_sym], [desired(t_sym)])
+        self.desired = DesiredForce(self.model, F_d)
+        self.F_d, desired = self.desired.kept, self.desired.expression
         self.stop_outside_range = bool(stop_outside_range)
         self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range)
         self._np = lp.plant_states  # states before the controller's
@@ -176,48 +165,6 @@ class Simulator:
         self._stops = Stops()
         # the samples: the control step (apfc.step, what the C code runs) and the force measured
         self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid) if sampled else None
-
-    def _desired(self, F_d):
-        """(F_d as kept, desired(t) or None): a number or an expression of t for one joint;
-        n of them (a list) for n joints. Expressions are refused now, by name."""
-        n = self.model.n
-        if n == 1 and not isinstance(F_d, (list, tuple)):
-            F_d = [F_d]
-        if not isinstance(F_d, (list, tuple)) or len(F_d) != n:
-            raise ValueError(f"F_d must give {n} components for the {n}-joint model {self.model.name} "
-                             f"({', '.join(self.model.component_names('F_d'))}), got {F_d!r}")
-        names = self.model.component_names("F_d")
-        values = []
-        for name, v in zip(names, F_d):
-            if isinstance(v, str):
-                expr.function(v, ["t"], name)
-                values.append(v)
-            else:
-                values.append(_finite(name, v))
-        kept = values[0] if n == 1 else tuple(values)
-        if not any(isinstance(v, str) for v in values):
-            return kept, None
-
-        def desired(t):
-            return ca.vertcat(*[expr.parse(v, {"t": t}, nm) if isinstance(v, str) else v
-                                for nm, v in zip(names, values)])
-        return kept, desired
-
-    def _check_desired(self, times) -> None:
-        """Refuse an F_d(t) that is not finite at some output time (log(t) at 0, 1/(t - 1))."""
-        values = np.array(self._F_d_of_t.map(len(times))(times)).reshape(self.model.n, -1)
-        bad = ~np.isfinite(values)
-        if np.any(bad):
-            i, k = (int(v[0]) for v in np.nonzero(bad))
-            names = self.model.component_names("F_d")
-            given = self.F_d if isinstance(self.F_d, tuple) else (self.F_d,)
-            raise ValueError(f"F_d: {names[i]} = {given[i]} is not finite at t = {times[k]:g} s "
-                             f"({values[i, k]})")
-
-    def _tracks(self) -> bool:
-        """Whether this Simulator tracks an F_d(t) given as expressions."""
-        values = self.F_d if isinstance(self.F_d, tuple) else (self.F_d,)
-        return any(isinstance(v, str) for v in values)
 
     def _with_default_gains(self, ctrl, F_d, nominal):
         """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
@@ -257,7 +204,7 @@ class Simulator:
         if vals.ndim != 1 or len(vals) not in (1, n):
             raise ValueError(f"{name} must be a number or {n} numbers "
                              f"({', '.join(self.model.coordinates)}), got {value!r}")
-        out = np.array([_finite(name, v) for v in vals])
+        out = np.array([finite(name, v) for v in vals])
         return np.repeat(out, n) if len(out) == 1 else out
 
     def _grid(self, T):
@@ -295,12 +242,12 @@ class Simulator:
         q0, qdot0, int_F_err0 = (self._components(nm, v) for nm, v in
                                  (("q0", q0), ("qdot0", qdot0), ("int_F_err0", int_F_err0)))
         n = self.model.n
-        if self._tracks():
+        if self.desired.tracks:
             if F_d is not None:
                 raise ValueError(f"this Simulator tracks F_d(t) = {self.F_d}; build another for a constant F_d")
             F_d = np.zeros(n)  # unused: the closed loop reads its expression
         else:
-            F_d = np.array(self._desired(self.F_d if F_d is None else F_d)[0], dtype=float).reshape(n)
+            F_d = np.array(resolve(self.model, self.F_d if F_d is None else F_d)[0], dtype=float).reshape(n)
         for i, (name, value) in enumerate(zip(self.model.coordinates, q0)):
             rng = self.model.q_ranges[i] if self.model.q_ranges else None
             if rng is not None and not rng[0] <= value <= rng[1]:
@@ -316,8 +263,8 @@ class Simulator:
             self.sampler.reset(self.stats)  # the noise from the law's seed
         start = time.perf_counter()
         grid = self._grid(T)
-        if self._tracks():
-            self._check_desired(np.concatenate([[0.0], grid]))
+        if self.desired.tracks:
+            self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
         mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
