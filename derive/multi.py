@@ -24,9 +24,10 @@ import sympy as sp
 
 from derive.mechanism import MultiMechanism
 from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
-from derive.regressor import Space, check_identity, group_columns, identifier
+from derive.identity import check_identity
+from derive.regressor import Space, group_columns, identifier
 
-__all__ = ["MultiDerivation", "derive", "render"]
+__all__ = ["MultiDerivation", "derive", "render_into"]
 
 DET = sp.Symbol("detJ", real=True)
 
