@@ -36,12 +36,12 @@ description) and at the end, per area, "killed K of N (P %)" with the survivors.
 status: 0 if at least 90 % are killed in every area run, 1 otherwise, 2 on an error of
 the tool (a stale snippet, a failing baseline, a mutant whose tests could not be collected).
 
-How long, with ``--jobs 2`` on a 2-core machine: the core area about 10 minutes (89
-mutants, measured 9.3 min: a baseline of 2-3 minutes, then most mutants are killed by
-their first failing test within seconds; a surviving one runs all its files, up to a
-minute or two; a mutant that hangs costs its timeout); the area around it about 13
-minutes (47 mutants, measured 13.2 min: a study mutant runs most of tests/test_study.py,
-about 80 s, before the test that kills it). With ``--jobs 1``, about twice that.
+How long, with ``--jobs 2`` on a 2-core machine: both areas about 30 minutes (129
+mutants, 83 core and 46 around; measured 29.7 min): a baseline of 3-4 minutes, then most
+mutants are killed by their first failing test within seconds; a study mutant runs most
+of tests/test_study.py, about 80 s, before the test that kills it; a surviving one runs
+all its files, up to a minute or two; a mutant that hangs costs its timeout. The core
+alone measured 9.3 min (with 89 mutants then). With ``--jobs 1``, about twice that.
 """
 
 from __future__ import annotations
