@@ -56,6 +56,9 @@ def parse(text, symbols: dict, where: str):
     count = sum(1 for _ in ast.walk(tree))
     if count > MAX_NODES:
         raise ExpressionError(f"{where}: expression has {count} syntax nodes (limit {MAX_NODES})")
+    if isinstance(tree.body, ast.Tuple):  # "8,-5": components of an n-joint F_d are split by ';'
+        raise ExpressionError(f"{where}: {len(tree.body.elts)} values separated by ',' where one is expected; "
+                              "the components of a force are separated by ';' (F1;F2)")
     try:
         return _Builder(symbols, where).build(tree.body)
     except RecursionError:

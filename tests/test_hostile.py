@@ -268,6 +268,7 @@ def test_a_run_stops_at_its_time_budget(tmp_path):
     (["--F-d", "1/(t - 0.5)"], "F_d: F_d = 1/(t - 0.5) is not finite at t = 0.5 s"),
     (["--duration", "abc"], "argument --duration: invalid float value: 'abc' (see apfc simulate --help)"),
     (["--q0", "0.2,,1"], "argument --q0: expected a number or numbers separated by commas"),
+    (["--model", "planar_two_link", "--F-d", "8,-5"], "got '8,-5'; separate them with ';' (F1;F2), not ','"),
 ])
 def test_settings_that_make_no_sense_are_refused_up_front(tmp_path, args, message):
     """Tolerances outside what CVODES can honour, runs whose rows would not fit in memory,
@@ -348,6 +349,8 @@ RUNTIME_REFUSED = [  # (F_d text, message): apfc/expr.py, which builds CasADi
     ("t**65", "column 1: exponent 65 is out of range (|n| <= 64)"),
     ("sin(t, 1)", "column 1: sin() takes 1 argument(s), got 2"),
     ("+".join(["t"] * 300), "expression has 1199 syntax nodes (limit 500)"),
+    ("8,-5", "2 values separated by ',' where one is expected; the components of a force are separated by ';' "
+             "(F1;F2)"),
 ]
 
 

@@ -86,3 +86,14 @@ def test_atomic_writer_names_match_the_ignore_rule(tmp_path, monkeypatch):
     assert seen and STRAY.search(seen[0])
     out = _git("check-ignore", "-q", "--no-index", seen[0])
     assert out.returncode == 0, f"{seen[0]} is not ignored"
+
+
+def test_the_license_pyproject_names_is_in_the_repository():
+    """pyproject.toml says MIT; the LICENSE file that grants it is tracked and is the MIT
+    licence (before: no LICENSE at all)."""
+    import tomllib
+
+    license = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"]["text"]
+    assert "LICENSE" in tracked()
+    text = (ROOT / "LICENSE").read_text()
+    assert license == "MIT" and text.startswith("MIT License") and "Permission is hereby granted" in text
