@@ -421,17 +421,19 @@ def test_each_row_is_on_disk_before_the_next_run(tmp_path, monkeypatch):
     assert seen == [1, 2, 3]
 
 
-def test_a_row_cut_off_mid_write_is_dropped_and_run_again(tmp_path):
+def test_a_row_cut_off_mid_write_is_dropped_and_run_again(tmp_path, capsys):
     """A table whose last row was cut off part way (a kill or a full disk during the
-    append): the partial row is dropped, its run done again, and the table equals the
-    uncut one but for wall time. Catches: a partial row kept (it then reads as a run of
-    another study, or a wrong result)."""
+    append): the partial row is dropped, its run done again (the resumed study says 2 of
+    3 runs were there), and the table equals the uncut one but for wall time. Catches: a
+    partial row kept (it then reads as a run of another study, or a wrong result)."""
     out = tmp_path / "t.csv"
     base, grid = {"controller": "nonadaptive", "duration": 0.5}, ["K_i=100,200,300"]
     first = apfc.sweep(base, grid=grid, out=out)
     lines = out.read_text().splitlines(keepends=True)
     out.write_text("".join(lines[:-1]) + lines[-1][:len(lines[-1]) // 3])
+    capsys.readouterr()
     again = apfc.sweep(base, grid=grid, out=out)
+    assert f"resuming: 2 of 3 runs are already in {out}; running the other 1" in capsys.readouterr().err
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
     assert strip(again) == strip(first) and len(_table(out)) == 3
 

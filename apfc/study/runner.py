@@ -204,6 +204,9 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     table = Table(Path(out), study.columns)
     _check_resumed(table, study, out)
     todo = [i for i, k in enumerate(study.keys) if k not in table.rows]
+    if len(todo) < len(study.keys):  # a resumed study says what it found
+        print(f"apfc sweep: resuming: {len(study.keys) - len(todo)} of {len(study.keys)} runs are already in {out}; "
+              f"running the other {len(todo)}", file=sys.stderr)
     bar = _Progress(len(study.keys), len(study.keys) - len(todo), progress)
     options = {"max_events": max_events, "max_seconds": max_seconds}
     interrupted = False
