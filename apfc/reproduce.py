@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 
 from apfc import plot
+from apfc.files import atomic
 from apfc.simulate import SimulationError, Simulator
 
 
@@ -44,7 +45,8 @@ def summary_lines(results: dict) -> list[str]:
 
 
 def reproduce(out: Path, duration: float = 40.0) -> int:
-    """Write fig3..fig6 (and the adaptive parameters) as PNG into ``out``."""
+    """Write fig3..fig6 (and the adaptive parameters) as PNG into ``out``, and the summary
+    it prints as ``out/summary.txt``."""
     results = run_paper(duration)
     pi, ad = results["pi"], results["adaptive"]
     from apfc.model import load
@@ -59,8 +61,11 @@ def reproduce(out: Path, duration: float = 40.0) -> int:
     }
     for name, fig in figs.items():
         print(f"wrote {plot.save(fig, out / name)}")
-    print()
-    for line in summary_lines(results):
+    lines = summary_lines(results)
+    with atomic(out / "summary.txt") as fh:
+        fh.write("\n".join(lines) + "\n")
+    print(f"wrote {out / 'summary.txt'}\n")
+    for line in lines:
         print(line)
     ok = all(r.status == "ok" for r in results.values())
     return 0 if ok else 1

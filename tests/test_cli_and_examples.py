@@ -100,12 +100,15 @@ def test_example_new_mechanism(tmp_path):
 
 
 def test_reproduce_command(tmp_path):
-    """`apfc reproduce` writes figures 3-6 and prints a summary line per controller."""
+    """`apfc reproduce` writes figures 3-6, prints a summary line per controller and writes
+    the same summary to summary.txt (before: printed only)."""
     res = run("-m", "apfc.cli", "reproduce", "--out", str(tmp_path), "--duration", "6")
     assert res.returncode == 0, res.stderr
     for name in ["fig3_pi_force", "fig4_pi_angle", "fig5_adaptive_force", "fig6_adaptive_angle"]:
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "pi " in res.stdout and "adaptive" in res.stdout and "settling" in res.stdout
+    summary = (tmp_path / "summary.txt").read_text().splitlines()
+    assert len(summary) == 3 and summary[0].startswith("controller") and all(l in res.stdout for l in summary)
 
 
 def test_apfc_derive_check_via_the_apfc_command():
