@@ -204,7 +204,9 @@ class Result:
         (for n components, Euclidean norms).
 
         None ("not settled") when the run ends outside the band or leaves it in the
-        final ``final`` fraction of its duration (it cannot be said to stay there).
+        final ``final`` fraction of its duration (it cannot be said to stay there). The
+        time is that row's to 15 significant digits: 18.4, not the output grid's
+        18.400000000000002 (a difference far below the solver's accuracy).
         """
         err, size = np.abs(self.F_err), np.abs(self.F_d)
         if err.ndim == 2:  # n components: the Euclidean norms
@@ -216,7 +218,7 @@ class Result:
         last = outside[-1]
         if last == len(self.t) - 1 or self.t[last] > self.t[-1] - final * (self.t[-1] - self.t[0]):
             return None
-        return float(self.t[last + 1])
+        return float(f"{self.t[last + 1]:.15g}")
 
     def summary(self) -> dict:
         """Final F - F_d, settling time (2 % band, ``settling_time``), contacts, releases."""

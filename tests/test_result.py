@@ -33,6 +33,21 @@ def test_settling_time_is_the_last_entry_into_the_band(F, want):
     assert synthetic(F).settling_time() == want
 
 
+def test_a_settling_time_on_the_output_grid_prints_as_typed():
+    """On a 0.01 s grid the row at 18.4 s has t = 1840 * 0.01 = 18.400000000000002: the
+    settling time is 18.4 (its repr too), within 1e-12 s of the row's time; an entry off
+    the grid (an event time) keeps its digits to 1e-12. Before: the sweep table, records
+    and the API printed 18.400000000000002."""
+    t = np.arange(0, 4001) * 0.01
+    assert repr(float(t[1840])) == "18.400000000000002"
+    F = np.where(t < 18.4 - 1e-9, OUT, IN)
+    settle = synthetic(F, t=t).settling_time()
+    assert repr(settle) == "18.4" and abs(settle - t[1840]) < 1e-12
+    t2 = t.copy()
+    t2[1840] = 18.395123456789  # an event time inside the last interval
+    assert synthetic(F, t=t2).settling_time() == pytest.approx(18.395123456789, abs=1e-12)
+
+
 def test_summary_reports_F_minus_F_d_with_its_sign():
     """summary() gives the final F - F_d (not F_d - F) and 'not settled' as None."""
     s = synthetic([OUT] * 10).summary()
