@@ -16,7 +16,7 @@ model is its limit as k_s grows.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 
@@ -69,6 +69,13 @@ class ClosedLoop:
     outputs: ca.Function
 
     sensor: Sensor | None = None
+    _expressions: dict | None = field(default=None, repr=False, compare=False)
+
+    def expressions(self) -> dict:
+        """The outputs as SX expressions of (t, X, P), by name (built once)."""
+        if self._expressions is None:
+            self._expressions = dict(zip(self.outputs.name_out(), self.outputs(self.t, self.X, self.P)))
+        return self._expressions
 
     @property
     def nx(self) -> int:

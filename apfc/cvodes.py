@@ -127,7 +127,7 @@ class ModeIntegrator:
     def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
                  max_num_steps: int = 100000, jit: bool = False):
         self.loop = lp = loop
-        out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
+        out = lp.expressions()
         wrong = [_wrong_side(out["guard"][j], lp.S[j]) for j in range(lp.S.numel())]
         regular = [out["singularity"][i] > SINGULAR for i in range(out["singularity"].numel())]
         singular = 1 - ca.mmin(ca.vertcat(*regular))  # NaN ratios count as singular

@@ -71,7 +71,7 @@ class HybridIntegrator:
         self.loop, self.switches, self.dt = loop, model.switches, dt
         self.one_interval, self.hint = one_interval, hint
         self.mode = ModeIntegrator(loop, rtol, atol, max_step, max_num_steps, jit=jit)
-        out = dict(zip(loop.outputs.name_out(), loop.outputs(loop.t, loop.X, loop.P)))
+        out = loop.expressions()
         self._scan = Buffered(ca.Function("scan", [loop.t, loop.X, loop.P], [
             out["guard"], out["guard_rate"], out["singularity"], loop.rhs]))
         self.stops = None

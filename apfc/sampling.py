@@ -28,7 +28,7 @@ class SampledLoop:
     def __init__(self, model, controller, loop, plant_states: int, hybrid):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
         self.control = Buffered(control_step(model, controller.inner))
-        out = dict(zip(loop.outputs.name_out(), loop.outputs(loop.t, loop.X, loop.P)))
+        out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
         self.reset({})
 

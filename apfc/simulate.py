@@ -137,15 +137,9 @@ class Simulator:
         self.model = load(model)
         if F_d is None:  # the mechanism file's [start], else 2 N (on every component)
             F_d = self.model.start.get("F_d", 2.0 if self.model.n == 1 else [2.0] * self.model.n)
-        self.controller = make(controller) if isinstance(controller, str) else controller
-        self.default_gains: dict = {}
-        if isinstance(self.controller, Adaptive) and self.controller.missing_gains(self.model):
-            self.controller = self._with_default_gains(self.controller, F_d, nominal or {})
+        controller = make(controller) if isinstance(controller, str) else controller
+        self.controller, self.default_gains = _fill_gains(self.model, controller, F_d, nominal or {})
         sampled = self.controller if isinstance(self.controller, Sampled) else None
-        if sampled and isinstance(sampled.inner, Adaptive) and sampled.inner.missing_gains(self.model):
-            inner = self._with_default_gains(sampled.inner, F_d, nominal or {})
-            self.controller = sampled = Sampled(inner, sampled.rate, sampled.noise_F, sampled.noise_q,
-                                                sampled.tau_max, sampled.seed)
         if sampled:
             self.dt = 1.0 / sampled.rate  # the output grid is the sample grid
         self.desired = DesiredForce(self.model, F_d)
@@ -156,7 +150,7 @@ class Simulator:
         max_step = None if self.check_step is None else self.check_step / self.dt
         self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit, self.dt,
                                        one_interval=sampled is not None, hint=self._sensor_hint())
-        out = dict(zip(lp.outputs.name_out(), lp.outputs(lp.t, lp.X, lp.P)))
+        out = lp.expressions()
         self.ns = lp.S.numel()
         self._result_names = ["x", "F", "F_d", "tau", "V", "theta_star"]
         self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
@@ -165,15 +159,6 @@ class Simulator:
         self._stops = Stops()
         # the samples: the control step (apfc.step, what the C code runs) and the force measured
         self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid) if sampled else None
-
-    def _with_default_gains(self, ctrl, F_d, nominal):
-        """The adaptive controller with ``apfc.gains``' defaults for its missing groups."""
-        missing = ctrl.missing_gains(self.model)
-        rule = default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)
-        self.default_gains = {n: rule[n] for n in missing}
-        out = copy.copy(ctrl)  # every other option (theta0, robust modifications) kept
-        out.gamma = {**ctrl.gains(self.model), **self.default_gains}
-        return out
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -380,6 +365,22 @@ def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: fl
     return gains.rule(model, run_nominal, K_i=K_i, params=params)
 
 
+def _fill_gains(model: Model, ctrl: Controller, F_d, nominal: dict) -> tuple[Controller, dict]:
+    """(``ctrl`` with ``default_gains`` for the groups neither it nor the model's table
+    gives, those gains): an adaptive law, sampled or not; any other law as it is."""
+    law = ctrl.inner if isinstance(ctrl, Sampled) else ctrl
+    missing = law.missing_gains(model) if isinstance(law, Adaptive) else []
+    if not missing:
+        return ctrl, {}
+    rule = default_gains(model, K_i=law.K_i, F_d=F_d, **nominal)
+    filled = {n: rule[n] for n in missing}
+    out = copy.copy(law)  # every other option (theta0, robust modifications) kept
+    out.gamma = {**law.gains(model), **filled}
+    if isinstance(ctrl, Sampled):
+        out = Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed)
+    return out, filled
+
+
 def with_default_gains(model: str | Model, controller: str | Controller, params: dict | None = None) -> Controller:
     """``controller`` as a Simulator of ``model``'s default scenario at ``params`` runs
     it: an adaptive law (sampled or not) gets ``default_gains`` for the groups neither it
@@ -387,10 +388,7 @@ def with_default_gains(model: str | Model, controller: str | Controller, params:
     ``apfc.step.control_step`` and ``generate``, which need every gain."""
     model = load(model)
     ctrl = make(controller) if isinstance(controller, str) else controller
-    inner = getattr(ctrl, "inner", ctrl)
-    if not (isinstance(inner, Adaptive) and inner.missing_gains(model)):
-        return ctrl
-    return Simulator(model, ctrl, nominal={"params": params or {}}).controller
+    return _fill_gains(model, ctrl, None, {"params": params or {}})[0]
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,

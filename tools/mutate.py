@@ -202,17 +202,17 @@ MUTANTS = [
     M("R12", SIM, "X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),",
       "X = np.concatenate([qdot0, q0, self._relaxed_sensor(q0, qdot0, p),",
       "q0 and qdot0 swapped in the initial state", ER, PM),
-    M("R13", SIM, "self.default_gains = {n: rule[n] for n in missing}", "self.default_gains = dict(rule)",
+    M("R13", SIM, "filled = {n: rule[n] for n in missing}", "filled = dict(rule)",
       "the default rule overrides the gains the user or the file gave", SC, ME),
-    M("R14", SIM, "rule = default_gains(self.model, K_i=ctrl.K_i, F_d=F_d, **nominal)",
-      "rule = default_gains(self.model, F_d=F_d, **nominal)",
+    M("R14", SIM, "rule = default_gains(model, K_i=law.K_i, F_d=F_d, **nominal)",
+      "rule = default_gains(model, F_d=F_d, **nominal)",
       "default gains computed for K_i = 800 whatever the law's K_i", SC, ME, SE),
 
     # -- simulate.py: sampled-data runs and the compliant sensor --------------------------------
     M("S1", SMP, "clipped = np.clip(tau, -ctrl.tau_max, ctrl.tau_max)", "clipped = np.minimum(tau, ctrl.tau_max)",
       "torque saturation applied only from above (no lower bound at -tau_max)", SA),
-    M("S2", SIM, "Sampled(inner, sampled.rate, sampled.noise_F, sampled.noise_q,",
-      "Sampled(inner, sampled.rate, sampled.noise_q, sampled.noise_F,",
+    M("S2", SIM, "Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q,",
+      "Sampled(out, ctrl.rate, ctrl.noise_q, ctrl.noise_F,",
       "a sampled adaptive law given default gains is rebuilt with noise_F and noise_q swapped", SA, RO),
     M("S3", SIM, "return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])",
       "return np.concatenate([out[0].full().ravel(), np.zeros(self.model.n)])",
@@ -334,8 +334,8 @@ MUTANTS = [
       "a sampled law's held torque not counted before the law's states", SA, RO),
 
     # -- step.py, gains.py --------------------------------------------------------------------------
-    M("G1", SIM, "return Simulator(model, ctrl, nominal={\"params\": params or {}}).controller",
-      "return Simulator(model, ctrl).controller",
+    M("G1", SIM, "return _fill_gains(model, ctrl, None, {\"params\": params or {}})[0]",
+      "return _fill_gains(model, ctrl, None, {})[0]",
       "apfc codegen's default gains computed at the default parameters, not the --set ones", CORE_TEST, CS),
     M("G2", STP, "[tau, ctrl.advance(model, xc, xc_dot, h)]", "[tau, xc + h * xc_dot]",
       "the control step bypasses the law's discrete update (no clip of bounded estimates)", CORE_TEST, CS, RO),
