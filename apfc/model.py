@@ -7,6 +7,7 @@ generated ``.py`` file. Loading never imports SymPy.
 from __future__ import annotations
 
 import hashlib
+import re
 from functools import cached_property
 from pathlib import Path
 from types import ModuleType
@@ -195,10 +196,17 @@ REQUIRED = ("NAME", "KNOWN", "UNKNOWN", "PARAMETERS", "DEFAULTS", "SWITCHES", "K
             "theta", "guards")
 
 
-def verified_source(path: Path) -> str:
+def is_path(model) -> bool:
+    """Whether ``model`` names a module by its path (else: a built-in, by name)."""
+    text = str(model)
+    return text.endswith(".py") or "/" in text or "\\" in text or bool(Path(text).suffix)
+
+
+def verified_source(path: Path, sha256: str | None = None) -> str:
     """The text of a generated module, once it is shown to be one: a regular file of at
     most 16 MB, with apfc's header and a body whose SHA-256 is the one the header records
-    (a hand edit or a truncated file fails). The hash detects edits; it is not a
+    (a hand edit or a truncated file fails) and, if ``sha256`` is given (a run's record),
+    whose bytes have that SHA-256. The header's hash detects edits; it is not a
     signature: a generated module is Python code, load only those you generated."""
     where = path if str(path).isprintable() else repr(str(path))
     if path.suffix != ".py":
@@ -230,12 +238,15 @@ def verified_source(path: Path) -> str:
     if hashlib.sha256(body.encode()).hexdigest() != lines[n][len(BODY_PREFIX):].strip():
         raise ValueError(f"{where}: modified since apfc derive wrote it (its body hash does not match); "
                          f"regenerate it with: {regen}")
+    if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:
+        raise ValueError(f"the model changed since this run was recorded (SHA-256 "
+                         f"{hashlib.sha256(raw).hexdigest()[:12]}..., recorded {sha256[:12]}...)")
     return text
 
 
-def _module(name: str, path: Path) -> ModuleType:
+def _module(name: str, path: Path, sha256: str | None = None) -> ModuleType:
     """Run the verified text of a generated module (what was checked is what runs)."""
-    text = verified_source(path)
+    text = verified_source(path, sha256)
     module = ModuleType(name)
     module.__file__ = str(path)
     try:
@@ -248,17 +259,30 @@ def _module(name: str, path: Path) -> ModuleType:
     return module
 
 
-def load(model: str | Path | Model = "single_link") -> Model:
+def load(model: str | Path | Model = "single_link", sha256: str | None = None) -> Model:
     """Load a built-in model by name, or a generated module by file path; both are
-    verified first (``verified_source``)."""
+    verified first (``verified_source``; with ``sha256``, a run record's hash of the
+    module's bytes, checked before anything of it runs)."""
     if isinstance(model, Model):
         return model
     text = str(model)
-    if text.endswith(".py") or "/" in text or "\\" in text or Path(text).suffix:
+    if sha256 is not None and not (isinstance(sha256, str) and re.fullmatch(r"[0-9a-f]{64}", sha256)):
+        raise ValueError(f"model_sha256: expected 64 hexadecimal digits, got {str(sha256)[:80]!r}")
+    if is_path(text):
         path = Path(text)
-        return Model(_module(f"apfc_model_{path.stem}", path))
+        return Model(_module(f"apfc_model_{path.stem}", path, sha256))
     if text not in builtin_models():
-        raise ValueError(f"unknown model {text!r}; built-in models: {', '.join(builtin_models())}")
+        raise ValueError(f"unknown model {text[:200]!r}; built-in models: {', '.join(builtin_models())}")
     import generated
 
-    return Model(_module(f"generated.{text}", Path(generated.__file__).parent / f"{text}.py"))
+    return Model(_module(f"generated.{text}", Path(generated.__file__).parent / f"{text}.py", sha256))
+
+
+def file_may_name(model, where: str) -> None:
+    """Refuse a model path that a file's text names (a scenario file, a run record): a
+    generated module is Python code that runs when loaded, so only a path the user gives
+    (--model on the command line, or in Python) is loaded; a file may name a built-in."""
+    if is_path(model):
+        shown = str(model) if str(model).isprintable() else repr(str(model))
+        raise ValueError(f"{where}: {shown[:300]} is a generated module (Python code, run when loaded); a file may "
+                         f"name only a built-in model: give --model {shown[:300]} (or model= in Python) to load it")

@@ -149,7 +149,7 @@ class Result:
         written with repr); ``stats`` are not in the files and come back empty."""
         import json
 
-        from apfc.model import load
+        from apfc.model import file_may_name, load
 
         path = Path(path)
         record_path = path.with_name(path.stem + ".json")
@@ -157,6 +157,8 @@ class Result:
         if model is None and "model" not in record:
             raise ValueError(f"{path}: no record {record_path.name} beside it to name its model; give the model "
                              "(model=, or --model)")
+        if model is None:
+            file_may_name(record["model"], f"{record_path}: model")  # a record's text runs no code
         m = load(model if model is not None else record["model"])
         with open(path, newline="") as fh:
             rows = list(csv.reader(fh))

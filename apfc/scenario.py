@@ -24,7 +24,8 @@ __all__ = ["KEYS", "ScenarioError", "Scenario"]
 
 # key: (kind, description with unit and default), in the order a record lists them
 KEYS = {
-    "model": (str, "built-in name or path of a generated .py (default single_link)"),
+    "model": (str, "built-in name (default single_link); a generated .py of your own only by --model on the "
+                   "command line (a module runs code when loaded)"),
     "controller": (str, "pi, nonadaptive or adaptive (required); --controller MODULE:CLASS, on the command line "
                         "only, names a law of your own"),
     "duration": (float, "s (default 40)"),
@@ -106,6 +107,7 @@ class Scenario:
         sc = cls()
         record = doc.pop(RECORD, {})
         sc.record = record if isinstance(record, dict) else {}
+        sc.origin[RECORD] = f"{path}: {RECORD}"
         model = doc.get("model")
         if isinstance(model, str) and model.endswith(".py") and not Path(model).is_absolute():
             doc["model"] = str(path.parent / model)  # a path relative to the scenario file
@@ -178,7 +180,7 @@ class Scenario:
     def simulator(self):
         """The Simulator and the keyword arguments of its ``run``, every value checked."""
         from apfc.controllers import CONTROLLERS, make
-        from apfc.model import load
+        from apfc.model import file_may_name, load
         from apfc.simulate import Simulator
 
         controller = self.get("controller")
@@ -195,14 +197,18 @@ class Scenario:
             if key in self.settings and controller not in laws:
                 raise ScenarioError(f"{self.where(key)}: applies to the {' and '.join(laws)} law only, "
                                     f"not {controller}")
-        try:
-            model = load(self.get("model"))
-        except (ValueError, FileNotFoundError) as err:
-            raise ScenarioError(f"{self.where('model')}: {err}") from None
         sha = self.record.get("model_sha256")
-        if sha and sha != self.model_sha256(model):
-            raise ScenarioError(f"{self.where('model')}: the model changed since this run was recorded "
-                                f"(SHA-256 {self.model_sha256(model)[:12]}..., recorded {sha[:12]}...)")
+        if sha is not None and not (isinstance(sha, str) and len(sha) == 64 and set(sha) <= set("0123456789abcdef")):
+            raise ScenarioError(f"{self.where(RECORD)}.model_sha256: expected 64 hexadecimal digits, "
+                                f"got {str(sha)[:80]!r}")
+        try:
+            if "model" in self.from_files:
+                file_may_name(self.get("model"), self.where("model"))
+            model = load(self.get("model"), sha256=sha)  # the record's hash checked before the module runs
+        except (ValueError, FileNotFoundError) as err:
+            text = str(err)
+            raise ScenarioError(text if text.startswith(self.where("model")) else
+                                f"{self.where('model')}: {text}") from None
         for key, value in model.start.items():  # the mechanism file's default scenario
             if key not in self.settings:
                 self.settings[key] = value
@@ -231,7 +237,7 @@ class Scenario:
                 options[key] = self.settings[key]
         for key in ("gamma", "theta0", "bounds"):
             if key in self.settings:
-                options[key] = {self._group(model, key, n): v for n, v in self.settings[key].items()}
+                options[key] = self._groups(model, key)
         for key in ("sigma", "dead_zone"):
             if key in self.settings:
                 options[key] = self.settings[key]
@@ -286,11 +292,22 @@ class Scenario:
         run = {"q0": self.get("q0"), "qdot0": self.get("qdot0"), "params": params}
         return sim, run
 
-    def _group(self, model, key, name) -> str:
-        try:
-            return model.theta_names[model.theta_index(name)]
-        except KeyError as err:
-            raise ScenarioError(f"{self.where(key, name)}: {err.args[0]}") from None
+    def _groups(self, model, key) -> dict:
+        """``key``'s table ({group: value}) by the model's group names. Two spellings of
+        one group from the same file or flags are refused; from two sources, the later
+        (a flag over a file) wins, as for any setting."""
+        out, spelt = {}, {}
+        for name, value in self.settings[key].items():
+            try:
+                group = model.theta_names[model.theta_index(name)]
+            except KeyError as err:
+                raise ScenarioError(f"{self.where(key, name)}: {err.args[0]}") from None
+            if group in out and self.where(key, spelt[group]) == self.where(key, name):
+                raise ScenarioError(f"{self.where(key, name)}: {spelt[group]!r} and {name!r} name the same "
+                                    f"parameter group {group!r}; give it once")
+            out.pop(group, None)
+            out[group], spelt[group] = value, name
+        return out
 
     @staticmethod
     def model_sha256(model) -> str:

@@ -11,7 +11,6 @@ built once per Simulator (for sweeps: build once, call ``run`` many times).
 
 from __future__ import annotations
 
-import copy
 import math
 import sys
 import time
@@ -369,13 +368,15 @@ def _fill_gains(model: Model, ctrl: Controller, F_d, nominal: dict) -> tuple[Con
     """(``ctrl`` with ``default_gains`` for the groups neither it nor the model's table
     gives, those gains): an adaptive law, sampled or not; any other law as it is."""
     law = ctrl.inner if isinstance(ctrl, Sampled) else ctrl
-    missing = law.missing_gains(model) if isinstance(law, Adaptive) else []
-    if not missing:
+    if not isinstance(law, Adaptive):
         return ctrl, {}
-    rule = default_gains(model, K_i=law.K_i, F_d=F_d, **nominal)
-    filled = {n: rule[n] for n in missing}
-    out = copy.copy(law)  # every other option (theta0, robust modifications) kept
-    out.gamma = {**law.gains(model), **filled}
+    out = law.for_model(model)  # groups as the model names them; two spellings of one refused
+    missing = out.missing_gains(model)
+    filled = {}
+    if missing:
+        rule = default_gains(model, K_i=law.K_i, F_d=F_d, **nominal)
+        filled = {n: rule[n] for n in missing}
+        out.gamma = {**out.gains(model), **filled}  # every other option (theta0, robust modifications) kept
     if isinstance(ctrl, Sampled):
         out = Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed)
     return out, filled

@@ -40,6 +40,8 @@ OUTPUTS = ("tau", "xc_next")
 
 def _controller(model: Model, controller) -> Controller:
     ctrl = make(controller) if isinstance(controller, str) else controller
+    if isinstance(ctrl, Adaptive):
+        ctrl = ctrl.for_model(model)  # the model's group names: what the header records
     missing = ctrl.missing_gains(model) if isinstance(ctrl, Adaptive) else []
     if missing:
         raise ValueError(f"the adaptive law has no adaptation gain for {', '.join(missing)} on {model.name}: "
@@ -66,6 +68,8 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
     sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=F, F_d=F_d, xc=xc, p=p, s=s)
     tau, xc_dot = ctrl.law(model, sig)
     name = name or f"{model.name}_{ctrl.name}_step"
+    if not (isinstance(name, str) and name.isascii() and name.isidentifier()):
+        raise ValueError(f"the control step's name must be a C identifier (letters, digits, _), got {name!r}")
     f = ca.Function(name, [q, qdot, F, F_d, xc, h, s], [tau, ctrl.advance(model, xc, xc_dot, h)],
                     list(INPUTS), list(OUTPUTS))
     if f.has_free():
@@ -83,6 +87,14 @@ def _version() -> str:
         return importlib.metadata.version("apfc")
     except importlib.metadata.PackageNotFoundError:
         return "unknown"
+
+
+def _comment(text) -> str:
+    """``text`` as it may stand inside a C block comment: printable ASCII only (anything
+    else escaped as Python escapes it), no comment delimiter. A path or a user's
+    spelling can then never end the comment and put code into the header."""
+    out = "".join(c if " " <= c <= "~" else c.encode("unicode_escape").decode("ascii") for c in str(text))
+    return out.replace("*/", "*\\/").replace("/*", "/\\*")
 
 
 def _units(model) -> str:
@@ -109,23 +121,23 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     up = name.upper()
     lines = [
         f"/* {name}_apfc.h: written by apfc {_version()} (apfc codegen); do not edit, regenerate.",
-        f" * Model: {model.name} ({model.source}), SHA-256 {_sha256(model.source)}.",
-        f" * Controller: {ctrl.describe()}.",
-        *([" * Gamma in effect: " + ", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items()) + "."]
+        f" * Model: {_comment(model.name)} ({_comment(model.source)}), SHA-256 {_sha256(model.source)}.",
+        f" * Controller: {_comment(ctrl.describe())}.",
+        *([" * Gamma in effect: " + _comment(", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items())) + "."]
           if isinstance(ctrl, Adaptive) else []),
-        " * Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
+        " * Parameters (constants of the step): " + _comment(", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p))) + ".",
         " *",
         " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
         + ("; then the bounded estimates are clipped to their bounds." if getattr(ctrl, "bounds", None) else "."),
-        f" * q, qdot: joint coordinates {', '.join(model.coordinates)} ({_units(model)}) and their rates"
+        f" * q, qdot: joint coordinates {_comment(', '.join(model.coordinates))} ({_units(model)}) and their rates"
         + (f"; operating range {list(model.q_ranges)}" if model.q_ranges else "") + ".",
-        f" * F, F_d: measured and desired force, one component per passive coordinate ({', '.join(model.endpoint)}).",
-        f" * xc: {', '.join(ctrl.state_names(model))}; start from "
+        f" * F, F_d: measured and desired force, one component per passive coordinate ({_comment(', '.join(model.endpoint))}).",
+        f" * xc: {_comment(', '.join(ctrl.state_names(model)))}; start from "
         + ("the law's initial state: " + ", ".join(f"{v:.17g}" for v in ctrl.initial_state(model))
            + " (theta_hat(0) clipped into its bounds; the sigma leak pulls towards it)"
            if getattr(ctrl, "bounds", None) else "zeros (theta_hat(0) = 0) unless you know better") + ".",
         " * h: the sample time in seconds (the input; not a model parameter of the same name).",
-        f" * s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds); "
+        f" * s: the contact switches {_comment(', '.join(model.switches) or '(none)')} (1 where the guard holds); "
         + ("read by this law." if ctrl.name == "nonadaptive" or (ctrl.name == "adaptive" and model.known_switches)
            else "not read by this law (pass zeros)."),
         " * The step does not check its inputs: a NaN in, or q outside the range, gives a meaningless tau;",

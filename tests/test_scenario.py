@@ -124,10 +124,10 @@ def test_bad_scenario_files_name_the_field(tmp_path):
                 tmp_path / "a.csv").returncode == 0
     text = model.read_text()
     model.write_text(text + "\n# edited\n")  # a hand edit: refused when loaded
-    res = apfc("simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
+    res = apfc("simulate", "--scenario", tmp_path / "a.json", "--model", model, "--out", tmp_path / "b.csv")
     assert res.returncode == 2 and "modified since apfc derive wrote it" in res.stderr
     model.write_text((ROOT / "generated" / "cubic_spring.py").read_text())  # a valid module, another one
-    res = apfc("simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
+    res = apfc("simulate", "--scenario", tmp_path / "a.json", "--model", model, "--out", tmp_path / "b.csv")
     assert res.returncode == 2 and "the model changed since this run was recorded" in res.stderr
 
 
@@ -171,15 +171,18 @@ def test_the_record_of_every_kind_of_run_reruns_it_byte_for_byte(tmp_path, args)
 
 
 def test_a_scenario_file_names_its_model_relative_to_itself_and_flags_beat_start(tmp_path):
-    """model = "m.py" in a scenario file is the file beside it, whatever the working folder;
-    and a flag overrides the mechanism file's [start] (planar_two_link: q0 = 0, 1.5 rad).
-    Catches: the model path read from the working folder; [start] overriding flags."""
+    """model = "m.py" in a scenario file is the file beside it, whatever the working folder:
+    the refusal to load a module a file names (it is code) gives that path to pass as
+    --model; and a flag overrides the mechanism file's [start] (planar_two_link: q0 = 0,
+    1.5 rad). Catches: the model path read from the working folder; [start] overriding flags."""
     folder = tmp_path / "study"
     folder.mkdir()
     (folder / "m.py").write_text((ROOT / "generated" / "planar_two_link.py").read_text())
     (folder / "s.toml").write_text('model = "m.py"\ncontroller = "nonadaptive"\nduration = 0.5\n')
-    res = apfc("simulate", "--scenario", folder / "s.toml", "--q0", "0.1,1.2", "--out", tmp_path / "a.csv",
-               cwd=tmp_path)
+    res = apfc("simulate", "--scenario", folder / "s.toml", "--out", tmp_path / "a.csv", cwd=tmp_path)
+    assert res.returncode == 2 and f"give --model {folder / 'm.py'}" in res.stderr, res.stderr
+    res = apfc("simulate", "--scenario", folder / "s.toml", "--model", folder / "m.py", "--q0", "0.1,1.2",
+               "--out", tmp_path / "a.csv", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     rec = json.loads((tmp_path / "a.json").read_text())
     assert Path(rec["model"]) == (folder / "m.py").resolve() and rec["q0"] == [0.1, 1.2]

@@ -19,9 +19,12 @@ def pairs(flag, items):
         try:
             if not sep or not name.strip():
                 raise ValueError
-            out[name.strip()] = float(value)
+            number = float(value)
         except ValueError:
             raise ValueError(f"{flag}: expected NAME=NUMBER, got {item!r}") from None
+        if name.strip() in out:
+            raise ValueError(f"{flag}: {name.strip()!r} is given twice")
+        out[name.strip()] = number
     return out
 
 
@@ -119,9 +122,9 @@ def flagged(err) -> str:
     """An error of a robust option (or a KeyError of a group name) as one line naming its flag."""
     text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
     for key, flag in (("sigma", "--sigma"), ("dead_zone", "--dead-zone"), ("bounds", "--bound"),
-                      ("is not a parameter group", "--bound")):
-        if (text.startswith(key) or key in text) and not text.startswith("--"):
-            return f"{flag}: {text}"
+                      ("gamma", "--gamma"), ("theta0", "--theta0")):
+        if text.startswith(key) and not text.startswith("--"):
+            return f"{flag}: {text.removeprefix(key + ': ')}"
     return text
 
 

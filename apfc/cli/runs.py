@@ -134,7 +134,10 @@ def plot(args) -> int:
         record = path.with_name(path.stem + ".json")
         sampling = ""
         if record.is_file():  # the titles name the sampling, sensor and robust options, as simulate's do
-            sim, _ = Scenario.from_file(record).simulator()
+            sc = Scenario.from_file(record)
+            if args.model:
+                sc.update({"model": args.model}, lambda key: "--model")
+            sim, _ = sc.simulator()
             sampling = _sampling(sim.controller, sim.sensor)
         out.mkdir(parents=True, exist_ok=True)
         check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))

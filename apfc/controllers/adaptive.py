@@ -26,6 +26,7 @@ Robust adaptation (each off by default; the paper's law is the default):
 
 from __future__ import annotations
 
+import copy
 import math
 
 import casadi as ca
@@ -91,6 +92,29 @@ class Adaptive(Controller):
             if max(abs(v) for v in (lo, hi) if math.isfinite(v)) > 1e15:
                 raise ValueError(f"bounds[{name}] must lie within +-1e15, got ({lo:g}, {hi:g})")
             self.bounds[name] = (lo, hi)
+
+    def for_model(self, model) -> Adaptive:
+        """This law with every group of ``gamma``, ``theta0`` and ``bounds`` named as
+        ``model`` names it (its THETA entry), so that what is recorded or written into C is
+        the model's own text, never a spelling given by a user. Two spellings of one group
+        in the same option are refused (one would silently win)."""
+        out = copy.copy(self)
+        for option in ("gamma", "theta0", "bounds"):
+            given = getattr(self, option)
+            if given is None:
+                continue
+            canonical, spelt = {}, {}
+            for name, value in given.items():
+                try:
+                    group = model.theta_names[model.theta_index(name)]
+                except KeyError as err:
+                    raise ValueError(f"{option}: {err.args[0]}") from None
+                if group in canonical:
+                    raise ValueError(f"{option}: {spelt[group]!r} and {name!r} name the same parameter group "
+                                     f"{group!r}; give it once")
+                canonical[group], spelt[group] = value, name
+            setattr(out, option, canonical)
+        return out
 
     @property
     def robust(self) -> bool:

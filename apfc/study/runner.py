@@ -46,6 +46,7 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Stud
     law = getattr(ctrl, "inner", ctrl)
     base = scenario.resolved(sim)
     base.pop("dt" if "rate" in base else "_", None)  # a sampled law's output interval is 1/rate
+    groups = {}  # group: the axis that sets it
     for a in axes:
         if a.name.startswith("set.") and a.name[4:] not in model.parameters:
             near = difflib.get_close_matches(a.name[4:], model.parameters, n=1)
@@ -56,9 +57,13 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Stud
             if not isinstance(law, Adaptive):
                 raise SweepError(f"axis {a.name}: applies to the adaptive law only, not {law.name}")
             try:
-                model.theta_index(a.name[6:])
+                group = model.theta_names[model.theta_index(a.name[6:])]
             except KeyError as err:
                 raise SweepError(f"axis {a.name}: {err.args[0]}") from None
+            if group in groups and groups[group] != a.name:
+                raise SweepError(f"axes {groups[group]} and {a.name} set the same parameter group {group!r}; "
+                                 "give one axis")
+            groups[group] = a.name
         m = COMPONENT.fullmatch(a.name)
         if m and (model.n == 1 or int(m.group(2)) > model.n):
             raise SweepError(f"axis {a.name}: " + (f"{model.name} has one joint: use {m.group(1)}" if model.n == 1 else

@@ -1,0 +1,232 @@
+"""Hostile and careless input on the surfaces added after the mechanism file: the C code
+of ``apfc codegen``, scenario files and run records, studies, and resources.
+
+Each test names the hole it closes; each was run against the code before the fix and
+failed there."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from apfc.cli.main import main as apfc
+
+ROOT = Path(__file__).resolve().parent.parent
+CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+SYMBOL = "apfc_injected_sym"
+
+
+def run(capsys, *args):
+    """``apfc ARGS`` in this process: (exit status, stdout, stderr)."""
+    status = apfc([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def _preprocessed(header: Path) -> str:
+    """What the C compiler sees of ``header`` once comments are gone (cc -E)."""
+    probe = header.parent / "probe.c"
+    probe.write_text(f'#include "{header.name}"\n')
+    done = subprocess.run([CC, "-E", "-P", "-I", str(header.parent), str(probe)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+# -- 1. no C from a user's text -----------------------------------------------------------------
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+@pytest.mark.parametrize("flag,value", [
+    ("--gamma", f"d/m # */ int {SYMBOL}; /*=5"),
+    ("--gamma", f"d/m # */ _Pragma(\"GCC error \\\"{SYMBOL}\\\"\") /*=5"),
+    ("--bound", f"d/m # */ int {SYMBOL}; /*=0.5:3"),
+])
+def test_a_group_spelling_never_reaches_the_c_header(tmp_path, capsys, flag, value):
+    """A group spelling may carry a Python comment and still name its group; the header
+    records the model's own name of the group, so the text after '#' (which once closed
+    the header's comment and compiled a symbol of the attacker's in) is nowhere in what
+    the compiler sees, and the header still compiles."""
+    status, _, err = run(capsys, "codegen", "--controller", "adaptive", flag, value, "--out", tmp_path)
+    assert status == 0, err
+    header = next(tmp_path.glob("*_apfc.h"))
+    assert SYMBOL not in header.read_text()
+    assert "d/m" in header.read_text()
+    assert SYMBOL not in _preprocessed(header)
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+def test_a_model_path_never_reaches_the_c_header_as_code(tmp_path, capsys):
+    """A model in a folder whose name closes a C comment, holds a newline and a
+    declaration: the header shows the path escaped inside its comment and the compiler
+    sees no declaration of it."""
+    folder = tmp_path / f"X*/\nint {SYMBOL};\n/*"
+    folder.mkdir(parents=True)  # X* / newline, a declaration, newline / *
+    model = folder / "single_link.py"
+    shutil.copy(ROOT / "generated" / "single_link.py", model)
+    out = tmp_path / "c"
+    status, _, err = run(capsys, "codegen", "--model", model, "--controller", "pi", "--out", out)
+    assert status == 0, err
+    header = next(out.glob("*_apfc.h"))
+    text = header.read_text()
+    assert "X*\\/\\nint" in text  # the path, escaped
+    assert SYMBOL not in _preprocessed(header)
+
+
+def test_a_step_name_must_be_a_c_identifier():
+    """The step's name becomes C identifiers, macros and an #include: anything but a C
+    identifier is refused in one line."""
+    from apfc.step import control_step
+
+    with pytest.raises(ValueError, match="must be a C identifier") as err:
+        control_step("single_link", "pi", name='x"\n#include "/etc/passwd')
+    assert "\n" not in str(err.value).replace("\\n", "")
+
+
+# -- 4. one gain group, one value -----------------------------------------------------------------
+
+@pytest.mark.parametrize("args,message", [
+    (["--gamma", "d/m=5", "--gamma", "d_per_m=3"], "--gamma: 'd/m' and 'd_per_m' name the same parameter group 'd/m'"),
+    (["--gamma", "d/m=5", "--gamma", "d/m=6"], "--gamma: 'd/m' is given twice"),
+    (["--gamma", "d/m=5", "--gamma", "(d)/m=6"], "--gamma: 'd/m' and '(d)/m' name the same parameter group"),
+    (["--bound", "d/m=0:1", "--bound", "d_per_m=0:2"], "--bound: 'd/m' and 'd_per_m' name the same parameter group"),
+    (["--gamma", "zz=5"], "--gamma: 'zz' is not a parameter group of single_link"),
+])
+def test_two_spellings_of_one_group_are_refused_by_codegen(tmp_path, capsys, args, message):
+    """Two spellings of one group (or one given twice) in --gamma or --bound: refused in
+    one line naming the flag, not the last silently winning; an unknown group blames
+    --gamma, not --bound."""
+    status, _, err = run(capsys, "codegen", "--controller", "adaptive", *args, "--out", tmp_path)
+    assert status == 2
+    assert message in err and err.count("\n") == 1, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_two_spellings_of_one_group_are_refused_by_simulate(tmp_path, capsys):
+    """simulate: two spellings in the flags, or in one scenario file's [gamma], are
+    refused naming where they came from; a flag over a file's spelling of the same group
+    overrides it (as any flag over a file), and the run uses the flag's gain."""
+    status, _, err = run(capsys, "simulate", "--controller", "adaptive", "--gamma", "d/m=5", "--gamma", "d_per_m=3",
+                         "--duration", "0.1", "--out", tmp_path / "a.csv")
+    assert status == 2 and "--gamma: 'd/m' and 'd_per_m' name the same parameter group 'd/m'" in err, err
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('controller = "adaptive"\nduration = 0.1\n[gamma]\n"d/m" = 5\nd_per_m = 3\n')
+    status, _, err = run(capsys, "simulate", "--scenario", scenario, "--out", tmp_path / "b.csv")
+    assert status == 2 and f"{scenario}: gamma: 'd/m' and 'd_per_m' name the same parameter group" in err, err
+    scenario.write_text('controller = "adaptive"\nduration = 0.1\n[gamma]\n"d/m" = 5\n')
+    status, _, err = run(capsys, "simulate", "--scenario", scenario, "--gamma", "d_per_m=3",
+                         "--out", tmp_path / "c.csv")
+    assert status == 0, err
+    import json
+
+    record = json.loads((tmp_path / "c.json").read_text())
+    assert record["gamma"]["d/m"] == 3.0 and "d_per_m" not in record["gamma"]
+
+
+def test_two_axes_of_one_group_are_refused_by_a_sweep(tmp_path, capsys):
+    """--grid gamma.d/m and --grid gamma.d_per_m are one group: refused before any run
+    (it once ran 4 rows under 2 keys, one axis's values silently lost)."""
+    out = tmp_path / "t.csv"
+    status, _, err = run(capsys, "sweep", "--controller", "adaptive", "--duration", "0.1",
+                         "--grid", "gamma.d/m=1,1000", "--grid", "gamma.d_per_m=10,20", "--out", out)
+    assert status == 2
+    assert "axes gamma.d/m and gamma.d_per_m set the same parameter group 'd/m'" in err, err
+    assert not out.exists()
+
+
+def test_two_spellings_of_one_group_are_refused_in_python():
+    """The API: Adaptive(gamma=...) with two spellings of one group, run by a Simulator,
+    is refused naming the option."""
+    from apfc import Adaptive, Simulator
+
+    with pytest.raises(ValueError, match="gamma: 'd/m' and 'd_per_m' name the same parameter group"):
+        Simulator("single_link", Adaptive(gamma={"d/m": 5.0, "d_per_m": 3.0}))
+    with pytest.raises(ValueError, match="theta0: 'd' and ' d' name the same parameter group"):
+        Simulator("single_link", Adaptive(theta0={"d": 1.0, " d": 2.0}))
+
+
+# -- 2. a model is loaded only from a path the user gave --------------------------------------
+
+def _forged(folder: Path, canary: Path) -> Path:
+    """A module anyone can write that passes the body-hash check: its own header, its own
+    hash, and a body that leaves ``canary`` behind when it runs."""
+    import hashlib
+
+    from apfc.model import HEADER_PREFIX
+
+    body = f'open({str(canary)!r}, "w").write("ran")\n'
+    path = folder / "evil.py"
+    path.write_text(f"{HEADER_PREFIX} from evil.toml. Do NOT modify by hand.\n"
+                    f"# body sha256: {hashlib.sha256(body.encode()).hexdigest()}\n{body}")
+    return path
+
+
+@pytest.mark.parametrize("spelling", ["relative", "absolute", "dotdot"])
+def test_a_scenario_file_naming_a_module_runs_nothing(tmp_path, capsys, spelling):
+    """A scenario file naming a module (relative to itself, absolute, or through ../) is
+    refused in one line saying how to load it (--model), and the module never runs: for
+    simulate and for sweep --scenario. It once ran whatever the file named."""
+    canary = tmp_path / "canary"
+    evil = _forged(tmp_path, canary)
+    folder = tmp_path / "sub"
+    folder.mkdir()
+    name = {"relative": "../evil.py", "absolute": str(evil), "dotdot": "../sub/../evil.py"}[spelling]
+    scenario = folder / "s.toml"
+    scenario.write_text(f'model = "{name}"\ncontroller = "pi"\nduration = 0.1\n')
+    for args in (["simulate", "--scenario", scenario, "--out", tmp_path / "a.csv"],
+                 ["sweep", "--scenario", scenario, "--grid", "K_i=1,2", "--out", tmp_path / "t.csv"]):
+        status, _, err = run(capsys, *args)
+        assert status == 2 and err.count("\n") == 1, err
+        assert "is a generated module (Python code, run when loaded); a file may name only a built-in model: " \
+               "give --model" in err, err
+        assert not canary.exists()
+
+
+def test_a_run_record_naming_a_module_runs_nothing_and_its_hash_comes_first(tmp_path, capsys):
+    """A run record is a file too: naming a module it is refused until --model names it;
+    with --model, a record whose model_sha256 does not match the module's bytes is refused
+    before the module runs (it once ran it, then refused); a hash that is not a string is
+    one line; a record of the user's own module reruns with --model; `apfc plot` and
+    Result.from_csv of its CSV do not load what the record names."""
+    import json
+
+    from apfc import Result
+
+    canary = tmp_path / "canary"
+    evil = _forged(tmp_path, canary)
+    own = tmp_path / "m.py"
+    shutil.copy(ROOT / "generated" / "single_link.py", own)
+    status, _, err = run(capsys, "simulate", "--model", own, "--controller", "pi", "--duration", "0.2",
+                         "--out", tmp_path / "a.csv")
+    assert status == 0, err
+    record = json.loads((tmp_path / "a.json").read_text())
+    status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "a.json", "--out", tmp_path / "b.csv")
+    assert status == 2 and f"give --model {own}" in err, err
+    status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "a.json", "--model", own,
+                         "--out", tmp_path / "b.csv")
+    assert status == 0, err
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+    forged = dict(record, model=str(evil))
+    (tmp_path / "f.json").write_text(json.dumps(forged))
+    shutil.copy(tmp_path / "a.csv", tmp_path / "f.csv")
+    status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "f.json", "--out", tmp_path / "c.csv")
+    assert status == 2 and "a file may name only a built-in model" in err and not canary.exists(), err
+    status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "f.json", "--model", evil,
+                         "--out", tmp_path / "c.csv")
+    assert status == 2 and "the model changed since this run was recorded" in err, err
+    assert not canary.exists()
+    status, _, err = run(capsys, "plot", tmp_path / "f.csv", "--out", tmp_path / "figs")
+    assert status == 2 and "a file may name only a built-in model" in err and not canary.exists(), err
+    with pytest.raises(ValueError, match="a file may name only a built-in model"):
+        Result.from_csv(tmp_path / "f.csv")
+    assert not canary.exists()
+
+    for sha in (5, None, "0" * 63, "g" * 64):
+        (tmp_path / "h.json").write_text(json.dumps(dict(record, record=dict(record["record"], model_sha256=sha))))
+        status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "h.json", "--model", own,
+                             "--out", tmp_path / "d.csv")
+        if sha is None:  # null: no hash recorded, as a scenario file
+            assert status == 0, err
+        else:
+            assert status == 2 and err.count("\n") == 1, err
+            assert "record.model_sha256: expected 64 hexadecimal digits" in err, err
