@@ -230,3 +230,148 @@ def test_a_run_record_naming_a_module_runs_nothing_and_its_hash_comes_first(tmp_
         else:
             assert status == 2 and err.count("\n") == 1, err
             assert "record.model_sha256: expected 64 hexadecimal digits" in err, err
+
+
+# -- 3. one writer per table; 5. resume of a cut or re-saved table ---------------------------
+
+SWEEP = ["sweep", "--controller", "nonadaptive", "--duration", "0.2", "--grid", "K_i=100,200,300"]
+
+
+def test_a_second_study_on_the_same_out_is_refused_while_the_first_runs(tmp_path, capsys):
+    """While a study holds its table (here: its lock, taken as a running study takes it),
+    a second study on the same --out is refused in one line and the table is untouched
+    (two studies once both reported success and one's rows were gone); once the first has
+    finished, the second runs."""
+    from apfc.study.table import _Lock
+
+    out = tmp_path / "t.csv"
+    out.write_text("held\n")
+    lock = _Lock(out)
+    try:
+        status, _, err = run(capsys, *SWEEP, "--out", out)
+        assert status == 2 and err.count("\n") == 1, err
+        assert f"--out: {out} is being written by another study" in err
+        assert out.read_text() == "held\n"
+    finally:
+        lock.release()
+    out.unlink()
+    status, _, err = run(capsys, *SWEEP, "--out", out)
+    assert status == 0, err
+    assert not (tmp_path / ".t.csv.lock").exists()  # released and removed
+
+
+def test_a_killed_study_leaves_no_stale_lock(tmp_path, capsys):
+    """A study killed with SIGKILL (no cleanup) leaves its lock file, but not the lock:
+    the next study on that --out runs."""
+    import signal
+    import sys
+    import textwrap
+
+    out = tmp_path / "t.csv"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import time
+        from pathlib import Path
+        from apfc.study.table import _Lock
+        lock = _Lock(Path({str(out)!r}))
+        print("locked", flush=True)
+        time.sleep(120)
+    """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        status, _, err = run(capsys, *SWEEP, "--out", out)
+        assert status == 2 and "is being written by another study" in err, err
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert (tmp_path / ".t.csv.lock").exists()
+    status, _, err = run(capsys, *SWEEP, "--out", out)
+    assert status == 0, err
+
+
+def _three_rows(tmp_path) -> tuple[Path, list[str], bytes]:
+    from apfc.study.table import Table
+
+    columns = ["K_i", "status", "message", "key"]
+    path = tmp_path / "t.csv"
+    t = Table(path, columns)
+    for i, message in enumerate(["", 'a "quoted", message', "last"]):
+        t.add({"K_i": 100.0 * (i + 1), "status": "ok", "message": message, "key": f"{i:020x}"})
+    t.close([f"{i:020x}" for i in range(3)])
+    return path, columns, path.read_bytes()
+
+
+def test_a_table_cut_anywhere_in_its_last_row_resumes_with_exactly_that_row_dropped(tmp_path):
+    """Cut at every byte offset of the last row (a kill or a full disk while appending
+    it): the table reads as its first two rows (22 of 99 such cuts were refused as
+    'another study', those inside the last cell, the key); cut after the row's line end,
+    all three. Catches: a cut key read as a run of another study; a cut row kept."""
+    from apfc.study.table import Table
+
+    path, columns, whole = _three_rows(tmp_path)
+    end = len(whole.rstrip(b"\r\n"))  # the last row's cells end here; its line end follows
+    start = whole[:end].rfind(b"\n") + 1
+    for cut in range(start, len(whole) + 1):
+        path.write_bytes(whole[:cut])
+        t = Table(path, columns)
+        expected = 3 if cut > end else 2  # from its '\r' on, the row is whole
+        assert list(t.rows) == [f"{i:020x}" for i in range(expected)], (cut, whole[start:cut])
+        t.release()
+    assert t.rows[f"{1:020x}"]["message"] == 'a "quoted", message'
+
+
+def test_a_table_saved_with_a_byte_order_mark_resumes(tmp_path):
+    """A table opened and saved by a spreadsheet (UTF-8 with a byte-order mark) resumes
+    with its rows (it was refused as another study)."""
+    from apfc.study.table import Table
+
+    path, columns, whole = _three_rows(tmp_path)
+    path.write_bytes(b"\xef\xbb\xbf" + whole)
+    t = Table(path, columns)
+    assert len(t.rows) == 3
+    t.release()
+
+
+def test_a_study_cut_inside_its_last_key_resumes_end_to_end(tmp_path, capsys):
+    """apfc sweep over a table cut inside the last row's key: resumes, runs that one run
+    again, and ends with the uncut table's rows (but for wall time)."""
+    import csv
+
+    out = tmp_path / "t.csv"
+    status, _, err = run(capsys, *SWEEP, "--out", out)
+    assert status == 0, err
+    whole = out.read_bytes()
+    out.write_bytes(whole.rstrip(b"\r\n")[:-5])
+    status, _, err = run(capsys, *SWEEP, "--out", out)
+    assert status == 0 and "resuming: 2 of 3 runs" in err, err
+    rows = lambda data: [r[:-2] + r[-1:] for r in csv.reader(data.decode().splitlines())]  # noqa: E731 (no wall_s)
+    assert rows(out.read_bytes()) == rows(whole)
+
+
+def test_a_study_started_while_another_runs_its_first_run_is_refused(tmp_path, capsys):
+    """Study A is in its first run (a 2 s sampled run at 10 kHz: its table has a header
+    and no row yet) when study B, with the same axes and another duration, starts on the
+    same --out: B is refused, A finishes with its rows. B once passed the resume check
+    (no row of another study yet), both reported success and the table kept one study's
+    rows only."""
+    import csv
+    import os
+    import sys
+    import time
+
+    out = tmp_path / "t.csv"
+    a = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate", "10000",
+                          "--duration", "2", "--grid", "K_i=5", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                         env={**os.environ, "MPLBACKEND": "Agg"})
+    try:
+        deadline = time.monotonic() + 60
+        while not (out.exists() and out.read_text().startswith("K_i,")) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        status, _, err = run(capsys, "sweep", "--controller", "nonadaptive", "--rate", "10000", "--duration", "0.1",
+                             "--grid", "K_i=5", "--out", out)
+        assert a.poll() is None, "study A ended before B started: the test proves nothing"
+        assert status == 2 and "is being written by another study" in err, err
+    finally:
+        assert a.wait(timeout=120) == 0, a.stderr.read()
+    rows = list(csv.reader(out.read_text().splitlines()))
+    assert len(rows) == 2 and rows[1][1] == "ok"

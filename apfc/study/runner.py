@@ -207,7 +207,11 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
         raise SweepError(f"--workers must be an integer in [1, 256], got {workers}")
     study = prepare(scenario, axes, samples, seed)
     table = Table(Path(out), study.columns)
-    _check_resumed(table, study, out)
+    try:
+        _check_resumed(table, study, out)
+    except BaseException:
+        table.release()
+        raise
     todo = [i for i, k in enumerate(study.keys) if k not in table.rows]
     if len(todo) < len(study.keys):  # a resumed study says what it found
         print(f"apfc sweep: resuming: {len(study.keys) - len(todo)} of {len(study.keys)} runs are already in {out}; "
