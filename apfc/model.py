@@ -184,7 +184,8 @@ class Model:
 
         near = difflib.get_close_matches(name, self.theta_names, n=1)
         hint = f"did you mean {near[0]!r}? " if near else ""
-        raise KeyError(f"{name!r} is not a parameter group of {self.name}; {hint}"
+        shown = repr(name) if len(repr(name)) <= 80 else repr(name)[:77] + "..."
+        raise KeyError(f"{shown} is not a parameter group of {self.name}; {hint}"
                        f"groups are {', '.join(self.theta_names)}")
 
 

@@ -20,13 +20,14 @@ def _steady_angle(model_defaults: dict, F_d: float) -> float:
     return math.asin((p["L_r"] - p["L_m"] + F_d / p["k"]) / p["r"])
 
 
-def run_paper(duration: float = 40.0, progress: bool = True) -> dict:
-    """Simulate the paper's PI and adaptive runs; return {controller: Result}."""
+def run_paper(duration: float = 40.0, progress: bool = True, max_seconds: float | None = None) -> dict:
+    """Simulate the paper's PI and adaptive runs (each stopped, its rows kept, after
+    ``max_seconds`` of wall time); return {controller: Result}."""
     results = {}
     for name in ("pi", "adaptive"):
         if progress:
             print(f"simulating {name} control for {duration:g} s ...", flush=True)
-        sim = Simulator("single_link", name)
+        sim = Simulator("single_link", name, max_seconds=max_seconds)
         try:
             results[name] = sim.run(duration, progress=progress)
         except SimulationError as err:
@@ -44,10 +45,10 @@ def summary_lines(results: dict) -> list[str]:
     return lines
 
 
-def reproduce(out: Path, duration: float = 40.0) -> int:
+def reproduce(out: Path, duration: float = 40.0, max_seconds: float | None = None) -> int:
     """Write fig3..fig6 (and the adaptive parameters) as PNG into ``out``, and the summary
     it prints as ``out/summary.txt``."""
-    results = run_paper(duration)
+    results = run_paper(duration, max_seconds=max_seconds)
     pi, ad = results["pi"], results["adaptive"]
     from apfc.model import load
 

@@ -61,6 +61,7 @@ SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
 CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",), "sigma": ("adaptive",),
                    "dead_zone": ("adaptive",), "bounds": ("adaptive",)}
 RECORD = "record"  # the table of a run's record that is not a setting
+MAX_FILE = 1_000_000  # bytes: a scenario or a record is a page of settings
 
 
 class ScenarioError(ValueError):
@@ -81,6 +82,29 @@ def _sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _short(value, n: int = 80) -> str:
+    """repr(value), cut to ``n`` characters: an error line never echoes a whole file."""
+    text = repr(value)
+    return text if len(text) <= n else text[:n - 3] + "..."
+
+
+def _floats(value, where):
+    """``value`` with every integer (in lists and tables too) as a float; an integer
+    beyond float range (TOML allows any) refused by field."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        try:
+            return float(value)
+        except OverflowError:
+            raise ScenarioError(f"{where()}: {str(value)[:20]}... is beyond float range") from None
+    if isinstance(value, list):
+        return [_floats(v, where) for v in value]
+    if isinstance(value, dict):
+        return {k: _floats(v, lambda k=k: f"{where()}: {str(k)[:80]}") for k, v in value.items()}
+    return value
+
+
 @dataclass
 class Scenario:
     """Settings and, for each, where it came from (a flag or a file's field)."""
@@ -95,13 +119,24 @@ class Scenario:
         """A scenario file: TOML, or the JSON record of a run (by suffix)."""
         path = Path(path)
         try:
-            text = path.read_text()
+            if not path.is_file():  # a FIFO or a device is not read (it may block or never end)
+                raise ScenarioError(f"--scenario: {path}: " + ("no such file" if not path.exists() else
+                                    "not a regular file (a scenario is a .toml or a run's .json)"))
+            if path.stat().st_size > MAX_FILE:
+                raise ScenarioError(f"--scenario: {path}: over {MAX_FILE} bytes, not a scenario")
+            with open(path, "rb") as fh:
+                text = fh.read(MAX_FILE + 1).decode("utf-8")
         except (OSError, UnicodeDecodeError) as err:
             raise ScenarioError(f"--scenario: cannot read {path}: {getattr(err, 'strerror', None) or err}") from None
+        if len(text) > MAX_FILE:
+            raise ScenarioError(f"--scenario: {path}: over {MAX_FILE} bytes, not a scenario")
+        kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
         try:
-            doc = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+            doc = json.loads(text) if kind == "JSON" else tomllib.loads(text)
         except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
-            raise ScenarioError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {err}") from None
+            raise ScenarioError(f"{path}: not valid {kind}: {err}") from None
+        except RecursionError:
+            raise ScenarioError(f"{path}: not a scenario: nested too deep") from None
         if not isinstance(doc, dict):
             raise ScenarioError(f"{path}: expected a table of settings")
         sc = cls()
@@ -111,7 +146,7 @@ class Scenario:
         model = doc.get("model")
         if isinstance(model, str) and model.endswith(".py") and not Path(model).is_absolute():
             doc["model"] = str(path.parent / model)  # a path relative to the scenario file
-        sc.update(doc, lambda key: f"{path}: {key}", from_file=True)
+        sc.update(doc, lambda key: f"{path}: {key if len(key) <= 80 else key[:77] + '...'}", from_file=True)
         return sc
 
     def update(self, values: dict, where, from_file: bool = False) -> None:
@@ -126,6 +161,7 @@ class Scenario:
                 hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
                 raise ScenarioError(f"{where(key)}: unknown setting{hint}")
             kind = KEYS[key][0]
+            value = _floats(value, lambda: where(key))
             if kind == "bounds":
                 self._set_bounds(value, where)
                 continue
@@ -137,16 +173,16 @@ class Scenario:
                 allowed = (str, int, float) if str in kind else (int, float)
                 if not value or any(isinstance(v, bool) or not isinstance(v, allowed) for v in value):
                     what = "numbers or expressions" if str in kind else "numbers"
-                    raise ScenarioError(f"{where(key)}: expected a list of {what}, got {value!r}")
+                    raise ScenarioError(f"{where(key)}: expected a list of {what}, got {_short(value)}")
                 value = [float(v) if isinstance(v, int) else v for v in value]
             if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
                 raise ScenarioError(f"{where(key)}: expected {getattr(kind, '__name__', 'a number or an expression')}, "
-                                    f"got {type(value).__name__} {value!r}")
+                                    f"got {type(value).__name__} {_short(value)}")
             if kind is dict:
                 merged = dict(self.settings.get(key, {}))
                 for name, v in value.items():
                     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                        raise ScenarioError(f"{where(key)}: {name}: expected a finite number, got {v!r}")
+                        raise ScenarioError(f"{where(key)}: {name}: expected a finite number, got {_short(v)}")
                     merged[name] = float(v)
                     self.origin[key, name] = where(key)
                 value = merged
@@ -157,14 +193,14 @@ class Scenario:
         """bounds: {group: [lo, hi]}, merged into any given before; +-inf for an open side."""
         if not isinstance(value, dict):
             raise ScenarioError(f"{where('bounds')}: expected a table of [lo, hi] by parameter group, "
-                                f"got {type(value).__name__} {value!r}")
+                                f"got {type(value).__name__} {_short(value)}")
         merged = dict(self.settings.get("bounds", {}))
         for name, pair in value.items():
             ok = (isinstance(pair, (list, tuple)) and len(pair) == 2
                   and all(v is None or isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair))
             if not ok:
                 raise ScenarioError(f"{where('bounds')}: {name}: expected [lo, hi] (null or inf for an open side), "
-                                    f"got {pair!r}")
+                                    f"got {_short(pair)}")
             merged[name] = [None if v is None else float(v) for v in pair]
             self.origin["bounds", name] = where("bounds")
         self.settings["bounds"] = merged
@@ -188,10 +224,10 @@ class Scenario:
             raise ScenarioError("--controller: required (pi, nonadaptive or adaptive), or set it in --scenario")
         own = ":" in controller
         if own and "controller" in self.from_files:  # a file's text never runs code
-            raise ScenarioError(f"{self.where('controller')}: {controller!r} names a module to import (run); only "
+            raise ScenarioError(f"{self.where('controller')}: {_short(controller)} names a module to import (run); only "
                                 f"--controller on the command line may: give --controller {controller}")
         if not own and controller not in CONTROLLERS:
-            raise ScenarioError(f"{self.where('controller')}: unknown controller {controller!r}; "
+            raise ScenarioError(f"{self.where('controller')}: unknown controller {_short(controller)}; "
                                 f"choose one of {', '.join(sorted(CONTROLLERS))}")
         for key, laws in CONTROLLER_KEYS.items():
             if key in self.settings and controller not in laws:
@@ -229,7 +265,7 @@ class Scenario:
             if name not in model.parameters:
                 near = difflib.get_close_matches(name, model.parameters, n=1)
                 hint = f"; did you mean {near[0]!r}?" if near else ""
-                raise ScenarioError(f"{self.where('set', name)}: {name!r} is not a parameter of {model.name}{hint} "
+                raise ScenarioError(f"{self.where('set', name)}: {_short(name)} is not a parameter of {model.name}{hint} "
                                     f"(parameters: {', '.join(model.parameters)})")
         options = {}
         for key in ("K_i", "K_p"):
@@ -303,7 +339,7 @@ class Scenario:
             except KeyError as err:
                 raise ScenarioError(f"{self.where(key, name)}: {err.args[0]}") from None
             if group in out and self.where(key, spelt[group]) == self.where(key, name):
-                raise ScenarioError(f"{self.where(key, name)}: {spelt[group]!r} and {name!r} name the same "
+                raise ScenarioError(f"{self.where(key, name)}: {_short(spelt[group])} and {_short(name)} name the same "
                                     f"parameter group {group!r}; give it once")
             out.pop(group, None)
             out[group], spelt[group] = value, name

@@ -308,11 +308,12 @@ class Simulator:
         """The exception of a stopped run, with its one-line message."""
         reason = self._stops.reason
         why = {"SIGINT": "interrupted (SIGINT)", "SIGTERM": "terminated (SIGTERM)",
-               "time budget": f"stopped: the run took longer than max_seconds = {self.max_seconds:g} s"
-                              if self.max_seconds else "stopped: time budget",
+               "time budget": f"stopped: the run took longer than max_seconds = {self.max_seconds:g} s of wall time,"
+                              if self.max_seconds else "stopped: time budget,",
                "event budget": f"stopped: {n_events} events, the event budget (max_events; a chattering "
                                "contact?)"}[reason]
-        err = SimulationStopped(f"{why} at t={t:.6g} s; state {self.hybrid.state_text(X)}", t, self.hybrid.state(X),
+        at = "at simulated t" if reason == "time budget" else "at t"
+        err = SimulationStopped(f"{why} {at}={t:.6g} s; state {self.hybrid.state_text(X)}", t, self.hybrid.state(X),
                                 reason, self._stops.exit_code)
         err.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"
         return err

@@ -29,7 +29,7 @@ import casadi as ca
 
 from apfc.controllers import Adaptive, Controller, make
 from apfc.controllers.base import Signals
-from apfc.files import atomic
+from apfc.files import atomic, check_writable
 from apfc.model import Model, load
 
 __all__ = ["control_step", "generate", "INPUTS", "OUTPUTS"]
@@ -112,6 +112,7 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     ctrl, name = f.controller, f.name()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    check_writable(*(out / f"{name}{end}" for end in (".c", ".h", "_apfc.h", "_main.c")))  # before CasADi writes
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
     cg.add(f)
     cg.generate(str(out) + "/")

@@ -277,6 +277,9 @@ def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:
     paths = []
     for mech in mechs:
         path = out / f"{mech.name}.py"
+        if path.exists() and not path.is_file():
+            raise ValueError(f"{mech.source or mech.name}: cannot write {path}: it is "
+                             f"{'a folder' if path.is_dir() else 'not a regular file'}; give another --out")
         _refuse_other_source(path, mech)
         _write_whole(path, render(derive(mech), (commands or {}).get(mech.name, "apfc derive")))
         paths.append(path)

@@ -305,6 +305,7 @@ class _Reader:
         q_range = self.get("kinematics", "q_range", list, default=None)
         if q_range is not None:
             if (len(q_range) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in q_range)
+                    or not all(isinstance(v, float) or abs(v) < 1e300 for v in q_range)  # no float(huge int)
                     or not all(math.isfinite(float(v)) for v in q_range) or not q_range[0] < q_range[1]):
                 self.fail("kinematics.q_range", "expected [low, high], finite numbers with low < high")
             q_range = (float(q_range[0]), float(q_range[1]))

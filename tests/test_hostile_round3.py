@@ -4,6 +4,7 @@ of ``apfc codegen``, scenario files and run records, studies, and resources.
 Each test names the hole it closes; each was run against the code before the fix and
 failed there."""
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -375,3 +376,146 @@ def test_a_study_started_while_another_runs_its_first_run_is_refused(tmp_path, c
         assert a.wait(timeout=120) == 0, a.stderr.read()
     rows = list(csv.reader(out.read_text().splitlines()))
     assert len(rows) == 2 and rows[1][1] == "ok"
+
+
+# -- 6, 7, 9: bounded reads, one line where a traceback was, the right flag and time ----------
+
+BIG = "1" + "0" * 400
+
+
+@pytest.mark.parametrize("text,suffix,message", [
+    ('controller="nonadaptive"\nrate=1000\nseed=nan\n', ".toml", "seed: seed must be an integer >= 0, got nan"),
+    ('controller="nonadaptive"\nrate=1000\nseed=inf\n', ".toml", "seed: seed must be an integer >= 0, got inf"),
+    (f'controller="nonadaptive"\nduration={BIG}\n', ".toml", "duration: 10000000000000000000... is beyond float range"),
+    (f'controller="nonadaptive"\n[set]\nm={BIG}\n', ".toml", "set: m: 10000000000000000000... is beyond float range"),
+    (f'controller="nonadaptive"\nq0=[{BIG}]\n', ".toml", "q0: 10000000000000000000... is beyond float range"),
+    ('controller="pi"\nx=' + "[" * 100000 + "]" * 100000 + "\n", ".toml", "not a scenario: nested too deep"),
+    ("[" * 100000 + "]" * 100000, ".json", "not a scenario: nested too deep"),
+    ('controller="pi"\n', ".JSON", "not valid JSON"),
+    ('controller = "' + "x" * 100000 + '"\n', ".toml", "unknown controller 'xxxxxxxx"),
+    ('controller = "pi"\n"' + "y" * 100000 + '" = 1\n', ".toml", "yyy...: unknown setting"),
+])
+def test_careless_scenario_files_are_one_short_line(tmp_path, capsys, text, suffix, message):
+    """A seed that is NaN or infinite (it blamed `rate`), TOML integers beyond float range,
+    nesting 100000 deep, a .JSON file (read as TOML), long strings (echoed whole): one line
+    of at most 600 characters naming the field; no traceback."""
+    path = tmp_path / f"s{suffix}"
+    path.write_text(text)
+    status, _, err = run(capsys, "simulate", "--scenario", path, "--duration", "0.1", "--out", tmp_path / "a.csv")
+    assert status == 2 and err.count("\n") == 1 and len(err) < 600, err[:2000]
+    assert message in err, err
+
+
+def _unblock_a_reader(fifo: Path) -> None:
+    """If anything opens ``fifo`` to read within 10 s, write it a line and close it."""
+    import errno
+    import os
+    import threading
+    import time
+
+    def writer():
+        for _ in range(100):
+            try:
+                fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+            except OSError as err:
+                if err.errno != errno.ENXIO:  # ENXIO: no reader yet
+                    return
+                time.sleep(0.1)
+                continue
+            os.write(fd, b"read = true\n")
+            os.close(fd)
+            return
+
+    threading.Thread(target=writer, daemon=True).start()
+
+
+def test_a_scenario_is_read_only_from_a_regular_file_of_bounded_size(tmp_path, capsys):
+    """/dev/zero (it read 3 GB), a FIFO (it blocked) and a 2 MB file are refused without
+    being read whole."""
+    import os
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    _unblock_a_reader(fifo)  # a regression then fails this test instead of hanging the suite
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * 2_000_000 + "\n")
+    for path, message in ((fifo, "not a regular file"), (big, "over 1000000 bytes, not a scenario")):
+        status, _, err = run(capsys, "simulate", "--scenario", path, "--out", tmp_path / "a.csv")
+        assert status == 2 and message in err and err.count("\n") == 1, err
+    # /dev/zero in a process of at most 2 GB and 60 s: a regression fails, it does not eat the machine
+    import resource
+    import sys
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    done = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--scenario", "/dev/zero", "--out",
+                           str(tmp_path / "a.csv")], capture_output=True, text=True, timeout=60, preexec_fn=limited,
+                          cwd=ROOT)
+    assert done.returncode == 2 and "/dev/zero: not a regular file" in done.stderr, done.stderr[-500:]
+
+
+def test_tracebacks_of_round_3_are_one_line(tmp_path, capsys):
+    """Each once ended in a traceback: a random axis whose range overflows; simulate --out
+    a folder; reproduce --duration 1e9; codegen --out where nothing can be written; derive
+    where the module's path is a folder; a q_range bound of 401 digits."""
+    from derive.mechanisms import FOLDER
+
+    cases = [
+        (["sweep", "--controller", "pi", "--random", "set.m=uniform(-1e308,1e308)", "--out", tmp_path / "r.csv"],
+         "uniform(A, B) needs B - A within float range"),
+        (["simulate", "--controller", "pi", "--out", "."], "--out .: is a folder"),
+        (["reproduce", "--duration", "1e9", "--out", tmp_path / "rep"], "over the limit of 2e+07"),
+        (["codegen", "--controller", "pi", "--out", "/proc/self"], "cannot write"),
+    ]
+    (tmp_path / "d" / "single_link.py").mkdir(parents=True)
+    cases.append((["derive", FOLDER / "single_link.toml", "--out", tmp_path / "d"], "single_link.py: it is a folder"))
+    wide = tmp_path / "wide.toml"
+    wide.write_text(re.sub(r"q_range = \[[^]]*\]", f"q_range = [-{BIG}, 1.5]", (FOLDER / "single_link.toml").read_text()))
+    cases.append((["derive", wide, "--out", tmp_path / "w"], "kinematics.q_range: expected [low, high], finite"))
+    for args, message in cases:
+        status, _, err = run(capsys, *args)
+        assert status == 2 and message in err and err.count("\n") == 1, (args, err)
+
+
+def test_a_resumed_table_with_a_cell_that_is_not_a_number_runs_that_row_again(tmp_path, capsys):
+    """A row whose outcome cell is not a number (edited by hand) or whose status is
+    neither ok nor failed is run again; --plot then draws (it ended in a traceback)."""
+    out = tmp_path / "t.csv"
+    args = ["sweep", "--controller", "pi", "--duration", "0.1", "--grid", "K_i=1,2", "--out", out, "--plot"]
+    assert run(capsys, *args)[0] == 0
+    lines = out.read_text().splitlines(keepends=True)
+    cells = lines[1].split(",")
+    cells[-2] = "abc"  # wall_s
+    lines[1] = ",".join(cells)
+    lines[2] = lines[2].replace(",ok,", ",maybe,", 1)
+    out.write_text("".join(lines))
+    status, _, err = run(capsys, *args)
+    assert status == 0 and "2 row(s) of" in err and "running them again" in err, err
+    assert "abc" not in out.read_text() and "maybe" not in out.read_text()
+
+
+def test_the_time_budget_says_it_is_wall_time_and_where_the_simulation_was(tmp_path, capsys, monkeypatch):
+    """A budget stop says the wall time spent and the simulated time reached (it read 'at
+    t=0 s' after 30 s of work, as if nothing had run); simulate and reproduce have a
+    budget by default (600 s) that --max-seconds 0 lifts."""
+    from apfc.cli import runs
+
+    status, _, err = run(capsys, "simulate", "--controller", "adaptive", "--sensor-stiffness", "1e6",
+                         "--duration", "40", "--max-seconds", "0.5", "--out", tmp_path / "a.csv")
+    assert status == 1
+    assert "longer than max_seconds = 0.5 s of wall time, at simulated t=" in err, err
+    seen = []
+    monkeypatch.setattr(runs, "simulate", lambda args: seen.append(args.max_seconds) or 0)
+    monkeypatch.setattr(runs, "reproduce", lambda args: seen.append(args.max_seconds) or 0)
+    run(capsys, "simulate", "--controller", "pi", "--out", tmp_path / "x.csv")
+    run(capsys, "reproduce")
+    assert seen == [600.0, 600.0]
+    monkeypatch.undo()
+    import apfc.reproduce
+
+    budgets = []
+    monkeypatch.setattr(apfc.reproduce, "reproduce", lambda out, duration, max_seconds: budgets.append(max_seconds))
+    for given in ("0", "30"):
+        run(capsys, "reproduce", "--max-seconds", given, "--out", tmp_path / "rep")
+    assert budgets == [None, 30.0]

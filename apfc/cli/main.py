@@ -62,8 +62,8 @@ def _main(argv=None) -> int:
                      help="print progress to stderr (default: on a terminal, for runs over 2 s)")
     sim.add_argument("--max-events", dest="max_events", type=int, default=100_000,
                      help="stop (keeping the rows so far) after this many events (default 100000)")
-    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
-                     help="stop (keeping the rows so far) after this much wall time, s (default: none)")
+    sim.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
+                     help="stop (keeping the rows so far) after this much wall time, s (default 600; 0: no limit)")
     sim.add_argument("--plot", action="store_true",
                      help="also draw <stem>.force.png, .motion.png, .torque.png (and .parameters.png)")
     sw = sub.add_parser(
@@ -102,6 +102,8 @@ def _main(argv=None) -> int:
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")
+    rep.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
+                     help="stop a run (keeping its rows) after this much wall time, s (default 600; 0: no limit)")
     bench = sub.add_parser("bench", help="work-precision benchmark against scipy and SUNDIALS (needs the bench extra)")
     bench.add_argument("--runs", type=int, default=3, help="interleaved timed runs of each (default 3)")
     bench.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")

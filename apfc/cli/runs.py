@@ -25,6 +25,10 @@ def simulate(args) -> int:
         print("apfc simulate: error: --out: empty path", file=sys.stderr)
         return 2
     out = Path(args.out)
+    if not out.name or out.is_dir():
+        print(f"apfc simulate: error: --out {args.out}: is a folder; give the path of the CSV to write "
+              f"(e.g. {out / 'run.csv'})", file=sys.stderr)
+        return 2
     record = out.with_name(out.stem + ".json")
     try:
         # every output checked before any work: a run is never lost to a bad --out
@@ -34,9 +38,9 @@ def simulate(args) -> int:
         check_writable(*outputs)
         sc = scenario(args)
         sim, run = sc.simulator()
-        sim.max_events, sim.max_seconds = args.max_events, args.max_seconds
-        if args.max_events < 1 or (args.max_seconds is not None and not args.max_seconds > 0):
-            raise ValueError("--max-events must be >= 1 and --max-seconds positive")
+        if args.max_events < 1 or not (0 <= args.max_seconds < math.inf):
+            raise ValueError("--max-events must be >= 1 and --max-seconds finite and >= 0 (0: no limit)")
+        sim.max_events, sim.max_seconds = args.max_events, args.max_seconds or None
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
@@ -157,6 +161,13 @@ def reproduce(args) -> int:
     try:
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise ValueError(f"--duration must be positive and finite, got {args.duration:g}")
+        from apfc.simulate import MAX_ROWS
+
+        if not (0 <= args.max_seconds < math.inf):
+            raise ValueError("--max-seconds must be finite and >= 0 (0: no limit)")
+        if args.duration / 0.01 > MAX_ROWS:  # the paper's output interval
+            raise ValueError(f"--duration {args.duration:g}: {args.duration / 0.01:.3g} output rows at dt = 0.01 s, "
+                             f"over the limit of {MAX_ROWS:.0e}; give a shorter duration")
         if out.exists() and not out.is_dir():
             raise ValueError(f"--out: {out} is not a folder")
         try:
@@ -167,4 +178,4 @@ def reproduce(args) -> int:
     except ValueError as err:
         print(f"apfc reproduce: error: {err}", file=sys.stderr)
         return 2
-    return reproduce(out, duration=args.duration)
+    return reproduce(out, duration=args.duration, max_seconds=args.max_seconds or None)

@@ -133,6 +133,8 @@ def parse_random(text: str) -> Axis:
         raise SweepError(f"{flag} {name}: unknown distribution {kind!r}{hint}")
     if not (math.isfinite(a) and math.isfinite(b)):
         raise SweepError(f"{flag} {name}: {spec!r} has a non-finite argument")
+    if kind == "uniform" and not math.isfinite(b - a):
+        raise SweepError(f"{flag} {name}: uniform(A, B) needs B - A within float range, got ({a:g}, {b:g})")
     if kind == "normal" and not b > 0:
         raise SweepError(f"{flag} {name}: normal(MU, SIGMA) needs SIGMA > 0, got {b:g}")
     if kind != "normal" and not a < b:

@@ -91,6 +91,8 @@ def _check_resumed(table: Table, study: Study, out) -> None:
     for key, row in table.rows.items():
         try:
             same = all(float(row[name]) == value for name, value in planned[key].items())
+            typed(row)  # every outcome a number or empty
+            same = same and row["status"] in ("ok", "failed")
         except ValueError:
             same = False
         if not same:
