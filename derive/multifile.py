@@ -36,6 +36,7 @@ import numpy as np
 import sympy as sp
 
 from derive.mechanism import MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, reserved_for
+from derive.zero import is_zero
 
 __all__ = ["read"]
 
@@ -162,8 +163,10 @@ def _dynamics(r, table, coords, rates, symbols):
     D = r.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
     v = sp.Matrix(rates)
     H = sp.hessian(T, rates).applyfunc(sp.simplify)
-    quadratic = sp.expand(T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates}))
-    if H.has(*rates) or quadratic.has(*rates):
+    # the residual of the quadratic form: zero as a function (decided as derive decides its
+    # identities; written the usual way, sum m |v|^2 / 2, it holds sin^2 + cos^2 - 1 terms)
+    residual = T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates})
+    if H.has(*rates) or not is_zero(residual):
         r.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) {rates_text(rates)}' H {rates_text(rates)}, "
                                    "quadratic in the rates")
     # Lagrange: d/dt dT/dv - dT/dc + dD/dv = ..., with d/dt dT/dv = H v' + (dH/dc . v) v

@@ -519,3 +519,36 @@ def test_the_time_budget_says_it_is_wall_time_and_where_the_simulation_was(tmp_p
     for given in ("0", "30"):
         run(capsys, "reproduce", "--max-seconds", given, "--out", tmp_path / "rep")
     assert budgets == [None, 30.0]
+
+
+# -- 8. a kinetic energy written the usual way -------------------------------------------------
+
+def _two_link_kinetic(tmp_path, kinetic: str) -> Path:
+    from derive.mechanisms import FOLDER
+
+    text = (FOLDER / "planar_two_link.toml").read_text()
+    text = re.sub(r'kinetic = "[^"]*"', f'kinetic = "{kinetic}"', text, count=1)
+    path = tmp_path / "arm.toml"
+    path.write_text(text.replace('name = "planar_two_link"', 'name = "arm"'))
+    return path
+
+
+def test_a_kinetic_energy_written_as_sum_of_m_v_squared_is_accepted(tmp_path):
+    """The two-link arm's kinetic energy written the usual way, sum m |v_c|^2 / 2 + I w^2 / 2
+    with the centres' velocities as sines and cosines: accepted (it was refused as 'not
+    quadratic in the rates': the residual held sin^2 + cos^2 - 1), with the textbook H of
+    planar_two_link; a kinetic energy with a term linear in a rate is still refused."""
+    import sympy as sp
+
+    from derive.mechfile import MechanismFileError, load
+
+    v1 = "(-c1*sin(q1)*q1dot)**2 + (c1*cos(q1)*q1dot)**2"
+    v2x = "(-l1*sin(q1)*q1dot - c2*sin(q1 + q2)*(q1dot + q2dot))"
+    v2y = "(l1*cos(q1)*q1dot + c2*cos(q1 + q2)*(q1dot + q2dot))"
+    usual = f"m1*({v1})/2 + I1*q1dot**2/2 + m2*({v2x}**2 + {v2y}**2)/2 + I2*(q1dot + q2dot)**2/2"
+    from derive.mechanisms import FOLDER
+
+    mine, book = load(_two_link_kinetic(tmp_path, usual)), load(FOLDER / "planar_two_link.toml")
+    assert (mine.H - book.H).applyfunc(sp.simplify) == sp.zeros(2, 2)
+    with pytest.raises(MechanismFileError, match="quadratic in the rates"):
+        load(_two_link_kinetic(tmp_path, usual + " + m1*q1dot"))
