@@ -19,7 +19,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apfc import Adaptive, Simulator, builtin_models, load
+from apfc import Simulator, builtin_models, load
 from apfc.controllers import NonAdaptive
 from apfc.simulate import SimulationError
 
