@@ -552,3 +552,26 @@ def test_a_kinetic_energy_written_as_sum_of_m_v_squared_is_accepted(tmp_path):
     assert (mine.H - book.H).applyfunc(sp.simplify) == sp.zeros(2, 2)
     with pytest.raises(MechanismFileError, match="quadratic in the rates"):
         load(_two_link_kinetic(tmp_path, usual + " + m1*q1dot"))
+
+
+def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
+    """SIGTERM to a sweep running on 2 local workers ends it as SIGTERM (exit 143, one
+    'interrupted' line), not as Ctrl-C (it exited 130)."""
+    import os
+    import signal
+    import sys
+    import time
+
+    out = tmp_path / "t.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate",
+                             "10000", "--duration", "2", "--grid", "K_i=1,2,3,4", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env={**os.environ, "MPLBACKEND": "Agg"})
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "apfc sweep: interrupted" in err and "Traceback" not in err, err

@@ -131,6 +131,8 @@ def flagged(err) -> str:
 class Terminated(KeyboardInterrupt):
     """SIGTERM outside a run: stop like Ctrl-C, with exit status 143."""
 
+    signum = 15  # SIGTERM: what a study that catches it hands on
+
 
 def terminated(signum, frame):
     raise Terminated

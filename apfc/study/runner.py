@@ -235,8 +235,12 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
             row.update({a.name: study.runs[i][a.name] for a in study.axes}, key=study.keys[i])
             table.add(row)
             bar.update(row)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:  # with workers or a scheduler, signals raise here
         interrupted = True
+        if not caught.signum:
+            import signal
+
+            caught.signum = getattr(err, "signum", None) or signal.SIGINT  # SIGTERM (apfc's Terminated) kept
     finally:
         caught.restore()
         bar.close()
