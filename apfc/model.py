@@ -197,6 +197,11 @@ REQUIRED = ("NAME", "KNOWN", "UNKNOWN", "PARAMETERS", "DEFAULTS", "SWITCHES", "K
             "theta", "guards")
 
 
+def is_sha256(value) -> bool:
+    """Whether ``value`` is a SHA-256 as hexdigest() writes it."""
+    return isinstance(value, str) and re.fullmatch(r"[0-9a-f]{64}", value) is not None
+
+
 def is_path(model) -> bool:
     """Whether ``model`` names a module by its path (else: a built-in, by name)."""
     text = str(model)
@@ -267,7 +272,7 @@ def load(model: str | Path | Model = "single_link", sha256: str | None = None) -
     if isinstance(model, Model):
         return model
     text = str(model)
-    if sha256 is not None and not (isinstance(sha256, str) and re.fullmatch(r"[0-9a-f]{64}", sha256)):
+    if sha256 is not None and not is_sha256(sha256):
         raise ValueError(f"model_sha256: expected 64 hexadecimal digits, got {str(sha256)[:80]!r}")
     if is_path(text):
         path = Path(text)

@@ -122,14 +122,13 @@ class Scenario:
             if not path.is_file():  # a FIFO or a device is not read (it may block or never end)
                 raise ScenarioError(f"--scenario: {path}: " + ("no such file" if not path.exists() else
                                     "not a regular file (a scenario is a .toml or a run's .json)"))
-            if path.stat().st_size > MAX_FILE:
-                raise ScenarioError(f"--scenario: {path}: over {MAX_FILE} bytes, not a scenario")
             with open(path, "rb") as fh:
-                text = fh.read(MAX_FILE + 1).decode("utf-8")
+                raw = fh.read(MAX_FILE + 1)
+            if len(raw) > MAX_FILE:
+                raise ScenarioError(f"--scenario: {path}: over {MAX_FILE} bytes, not a scenario")
+            text = raw.decode("utf-8")
         except (OSError, UnicodeDecodeError) as err:
             raise ScenarioError(f"--scenario: cannot read {path}: {getattr(err, 'strerror', None) or err}") from None
-        if len(text) > MAX_FILE:
-            raise ScenarioError(f"--scenario: {path}: over {MAX_FILE} bytes, not a scenario")
         kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
         try:
             doc = json.loads(text) if kind == "JSON" else tomllib.loads(text)
@@ -161,20 +160,15 @@ class Scenario:
                 hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
                 raise ScenarioError(f"{where(key)}: unknown setting{hint}")
             kind = KEYS[key][0]
-            value = _floats(value, lambda: where(key))
+            value = _floats(value, lambda: where(key))  # from here on, every number is a float
             if kind == "bounds":
                 self._set_bounds(value, where)
                 continue
-            if kind is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if isinstance(kind, tuple) and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
             if isinstance(kind, tuple) and list in kind and isinstance(value, list):
-                allowed = (str, int, float) if str in kind else (int, float)
+                allowed = (str, float) if str in kind else (float,)
                 if not value or any(isinstance(v, bool) or not isinstance(v, allowed) for v in value):
                     what = "numbers or expressions" if str in kind else "numbers"
                     raise ScenarioError(f"{where(key)}: expected a list of {what}, got {_short(value)}")
-                value = [float(v) if isinstance(v, int) else v for v in value]
             if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
                 raise ScenarioError(f"{where(key)}: expected {getattr(kind, '__name__', 'a number or an expression')}, "
                                     f"got {type(value).__name__} {_short(value)}")
@@ -216,7 +210,7 @@ class Scenario:
     def simulator(self):
         """The Simulator and the keyword arguments of its ``run``, every value checked."""
         from apfc.controllers import CONTROLLERS, make
-        from apfc.model import file_may_name, load
+        from apfc.model import file_may_name, is_sha256, load
         from apfc.simulate import Simulator
 
         controller = self.get("controller")
@@ -234,7 +228,7 @@ class Scenario:
                 raise ScenarioError(f"{self.where(key)}: applies to the {' and '.join(laws)} law only, "
                                     f"not {controller}")
         sha = self.record.get("model_sha256")
-        if sha is not None and not (isinstance(sha, str) and len(sha) == 64 and set(sha) <= set("0123456789abcdef")):
+        if sha is not None and not is_sha256(sha):
             raise ScenarioError(f"{self.where(RECORD)}.model_sha256: expected 64 hexadecimal digits, "
                                 f"got {str(sha)[:80]!r}")
         try:

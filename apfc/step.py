@@ -120,30 +120,34 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     dims = {nm: f.numel_in(i) for i, nm in enumerate(INPUTS)} | {nm: f.numel_out(i) for i, nm in enumerate(OUTPUTS)}
     p = model.params(params)
     up = name.upper()
-    lines = [
-        f"/* {name}_apfc.h: written by apfc {_version()} (apfc codegen); do not edit, regenerate.",
-        f" * Model: {_comment(model.name)} ({_comment(model.source)}), SHA-256 {_sha256(model.source)}.",
-        f" * Controller: {_comment(ctrl.describe())}.",
-        *([" * Gamma in effect: " + _comment(", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items())) + "."]
+    notes = [  # the header's comment, a line each; every line escaped for it below
+        f"{name}_apfc.h: written by apfc {_version()} (apfc codegen); do not edit, regenerate.",
+        f"Model: {model.name} ({model.source}), SHA-256 {_sha256(model.source)}.",
+        f"Controller: {ctrl.describe()}.",
+        *(["Gamma in effect: " + ", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items()) + "."]
           if isinstance(ctrl, Adaptive) else []),
-        " * Parameters (constants of the step): " + _comment(", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p))) + ".",
-        " *",
-        " * One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
+        "Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
+        "",
+        "One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
         + ("; then the bounded estimates are clipped to their bounds." if getattr(ctrl, "bounds", None) else "."),
-        f" * q, qdot: joint coordinates {_comment(', '.join(model.coordinates))} ({_units(model)}) and their rates"
+        f"q, qdot: joint coordinates {', '.join(model.coordinates)} ({_units(model)}) and their rates"
         + (f"; operating range {list(model.q_ranges)}" if model.q_ranges else "") + ".",
-        f" * F, F_d: measured and desired force, one component per passive coordinate ({_comment(', '.join(model.endpoint))}).",
-        f" * xc: {_comment(', '.join(ctrl.state_names(model)))}; start from "
+        f"F, F_d: measured and desired force, one component per passive coordinate ({', '.join(model.endpoint)}).",
+        f"xc: {', '.join(ctrl.state_names(model))}; start from "
         + ("the law's initial state: " + ", ".join(f"{v:.17g}" for v in ctrl.initial_state(model))
            + " (theta_hat(0) clipped into its bounds; the sigma leak pulls towards it)"
            if getattr(ctrl, "bounds", None) else "zeros (theta_hat(0) = 0) unless you know better") + ".",
-        " * h: the sample time in seconds (the input; not a model parameter of the same name).",
-        f" * s: the contact switches {_comment(', '.join(model.switches) or '(none)')} (1 where the guard holds); "
+        "h: the sample time in seconds (the input; not a model parameter of the same name).",
+        f"s: the contact switches {', '.join(model.switches) or '(none)'} (1 where the guard holds); "
         + ("read by this law." if ctrl.name == "nonadaptive" or (ctrl.name == "adaptive" and model.known_switches)
            else "not read by this law (pass zeros)."),
-        " * The step does not check its inputs: a NaN in, or q outside the range, gives a meaningless tau;",
-        " * check the inputs, and that tau is finite, in the loop. Return value: 0 (CasADi's convention).",
-        " * No dynamic allocation: the work arrays below are static, sized by the macros.",
+        "The step does not check its inputs: a NaN in, or q outside the range, gives a meaningless tau;",
+        "check the inputs, and that tau is finite, in the loop. Return value: 0 (CasADi's convention).",
+        "No dynamic allocation: the work arrays below are static, sized by the macros.",
+    ]
+    lines = [
+        "/* " + _comment(notes[0]),
+        *(f" * {_comment(n)}".rstrip() for n in notes[1:]),
         " */",
         f"#ifndef {up}_APFC_H",
         f"#define {up}_APFC_H",
