@@ -15,6 +15,7 @@ Conventions (the paper's section 2):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -177,6 +178,14 @@ def column_names(n: int) -> frozenset:
 
 def is_column_prefix(name: str) -> bool:
     return name.startswith(("theta_hat_", "theta_star_"))
+
+
+def is_finite_number(v) -> bool:
+    """Whether a TOML value is a finite number (an integer of any size is read by TOML:
+    one beyond float range is not, and is never passed to float())."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return abs(v) < 1e300 if isinstance(v, int) else math.isfinite(v)
 
 
 MAX_JOINTS = 4  # the force loop is solved by Cramer's rule, printed entry by entry

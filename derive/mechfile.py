@@ -58,7 +58,7 @@ import numpy as np
 import sympy as sp
 
 from derive.mechanism import (FIELDS, Mechanism, MultiMechanism, Switch, column_names, is_column_prefix,
-                              q, qdot, x, xdot)
+                              is_finite_number, q, qdot, x, xdot)
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
@@ -304,9 +304,7 @@ class _Reader:
         x_of_q = self.expr("kinematics.x", self.get("kinematics", "x"), {**sym, "q": q})
         q_range = self.get("kinematics", "q_range", list, default=None)
         if q_range is not None:
-            if (len(q_range) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in q_range)
-                    or not all(isinstance(v, float) or abs(v) < 1e300 for v in q_range)  # no float(huge int)
-                    or not all(math.isfinite(float(v)) for v in q_range) or not q_range[0] < q_range[1]):
+            if len(q_range) != 2 or not all(map(is_finite_number, q_range)) or not q_range[0] < q_range[1]:
                 self.fail("kinematics.q_range", "expected [low, high], finite numbers with low < high")
             q_range = (float(q_range[0]), float(q_range[1]))
         joint = self.get("kinematics", "joint", default="revolute")
@@ -372,11 +370,7 @@ class _Reader:
         """[gamma]: a positive finite gain per named group (matched to groups by derive)."""
         gamma = {}
         for k, v in (self.doc.get("gamma") or {}).items():
-            try:
-                ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(float(v)) and v > 0
-            except OverflowError:
-                ok = False
-            if not ok:
+            if not (is_finite_number(v) and v > 0):
                 self.fail(f"gamma.{_short(repr(k), 40)}", f"expected a positive finite number, got {_short(repr(v), 40)}")
             gamma[self.text(f"gamma.{_short(repr(k), 40)}", k)] = float(v)
         return gamma

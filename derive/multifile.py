@@ -30,12 +30,12 @@ Everything else (parameters, switches, defaults, gamma) is read as for one joint
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, reserved_for
+from derive.mechanism import (MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number,
+                              reserved_for)
 from derive.zero import is_zero
 
 __all__ = ["read"]
@@ -105,8 +105,7 @@ def _start(r, n) -> dict:
         if key not in tab:
             continue
         v = tab[key]
-        ok = isinstance(v, list) and len(v) == n and all(
-            isinstance(e, (int, float)) and not isinstance(e, bool) and math.isfinite(float(e)) for e in v)
+        ok = isinstance(v, list) and len(v) == n and all(map(is_finite_number, v))
         if not ok:
             r.fail(f"start.{key}", f"expected {n} finite numbers (one per coordinate), got {v!r}")
         out[key] = [float(e) for e in v]
@@ -136,7 +135,7 @@ def _ranges(r, n):
         return None
     ok = len(value) == n and all(
         isinstance(pair, list) and len(pair) == 2
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)) for v in pair)
+        and all(map(is_finite_number, pair))
         and pair[0] < pair[1] for pair in value)
     if not ok:
         r.fail("kinematics.q_range", f"expected {n} intervals [low, high] (one per joint), finite, low < high")

@@ -458,7 +458,7 @@ def test_a_scenario_is_read_only_from_a_regular_file_of_bounded_size(tmp_path, c
 def test_tracebacks_of_round_3_are_one_line(tmp_path, capsys):
     """Each once ended in a traceback: a random axis whose range overflows; simulate --out
     a folder; reproduce --duration 1e9; codegen --out where nothing can be written; derive
-    where the module's path is a folder; a q_range bound of 401 digits."""
+    where the module's path is a folder; a q_range bound of 401 digits (one joint or two)."""
     from derive.mechanisms import FOLDER
 
     cases = [
@@ -473,6 +473,10 @@ def test_tracebacks_of_round_3_are_one_line(tmp_path, capsys):
     wide = tmp_path / "wide.toml"
     wide.write_text(re.sub(r"q_range = \[[^]]*\]", f"q_range = [-{BIG}, 1.5]", (FOLDER / "single_link.toml").read_text()))
     cases.append((["derive", wide, "--out", tmp_path / "w"], "kinematics.q_range: expected [low, high], finite"))
+    wide2 = tmp_path / "wide2.toml"  # the n-joint reader likewise
+    wide2.write_text((FOLDER / "planar_two_link.toml").read_text().replace("[[-1.2, 1.2], [0.3, 2.8]]",
+                                                                            f"[[-{BIG}, 1.2], [0.3, 2.8]]"))
+    cases.append((["derive", wide2, "--out", tmp_path / "w2"], "kinematics.q_range: expected 2 intervals"))
     for args, message in cases:
         status, _, err = run(capsys, *args)
         assert status == 2 and message in err and err.count("\n") == 1, (args, err)
