@@ -189,6 +189,26 @@ def is_finite_number(v) -> bool:
 
 
 MAX_JOINTS = 4  # the force loop is solved by Cramer's rule, printed entry by entry
+MAX_SWITCHES = 8     # the identity (3.7) is proved for each of the 2**n switch combinations
+MAX_TERMS = 20_000   # products an expression may expand into (the derivation expands them)
+MAX_PRODUCTS = 400   # distinct parameter products in (3.7) before grouping (three links: 94)
+
+
+def expanded_terms(expr: sp.Expr, limit: int = MAX_TERMS) -> int:
+    """An upper bound (capped at ``limit + 1``) on the number of products ``expr``
+    expands into: sums add, products multiply, integer powers of sums grow as their
+    multinomials; function calls count as one (their arguments are not expanded out)."""
+    if isinstance(expr, sp.Add):
+        return min(limit + 1, sum(expanded_terms(a, limit) for a in expr.args))
+    if isinstance(expr, sp.Mul):
+        n = 1
+        for a in expr.args:
+            n = min(limit + 1, n * expanded_terms(a, limit))
+        return n
+    if isinstance(expr, sp.Pow) and expr.exp.is_Integer and expr.exp > 1:
+        k, e = expanded_terms(expr.base, limit), int(expr.exp)
+        return min(limit + 1, math.comb(e + k - 1, k - 1) if k < 1000 else limit + 1)
+    return 1
 
 
 def force_symbols(n: int) -> tuple[sp.Symbol, ...]:

@@ -46,7 +46,6 @@ import dataclasses
 import difflib
 import hashlib
 import keyword
-import math
 import os
 import stat
 import tomllib
@@ -57,14 +56,13 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import (FIELDS, Mechanism, MultiMechanism, Switch, column_names, is_column_prefix,
-                              is_finite_number, q, qdot, x, xdot)
+from derive.mechanism import (FIELDS, MAX_SWITCHES, MAX_TERMS, Mechanism, MultiMechanism, Switch, column_names,
+                              expanded_terms, is_column_prefix, is_finite_number, q, qdot, x, xdot)
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 MAX_NAME = 64          # characters in a name (a mechanism's names a file)
 MAX_PARAMETERS = 1000
-MAX_TERMS = 20_000     # products a field may expand into (the derivation expands them all)
 # The tables and keys a file may have ([defaults] and [gamma] hold names of its own).
 SCHEMA = {
     "mechanism": {"name", "description"},
@@ -91,23 +89,6 @@ def _short(text, limit: int = 80) -> str:
 def _nearest(key: str, valid) -> str:
     near = difflib.get_close_matches(key, sorted(valid), n=1)
     return f"; did you mean {near[0]!r}?" if near else f"; expected one of {', '.join(sorted(valid))}"
-
-
-def expanded_terms(expr: sp.Expr, limit: int = MAX_TERMS) -> int:
-    """An upper bound (capped at ``limit + 1``) on the number of products ``expr``
-    expands into: sums add, products multiply, integer powers of sums grow as their
-    multinomials; function calls count as one (their arguments are not expanded out)."""
-    if isinstance(expr, sp.Add):
-        return min(limit + 1, sum(expanded_terms(a, limit) for a in expr.args))
-    if isinstance(expr, sp.Mul):
-        n = 1
-        for a in expr.args:
-            n = min(limit + 1, n * expanded_terms(a, limit))
-        return n
-    if isinstance(expr, sp.Pow) and expr.exp.is_Integer and expr.exp > 1:
-        k, e = expanded_terms(expr.base, limit), int(expr.exp)
-        return min(limit + 1, math.comb(e + k - 1, k - 1) if k < 1000 else limit + 1)
-    return 1
 
 
 class MechanismFileError(ValueError):
@@ -279,6 +260,9 @@ class _Reader:
         switches_raw = self.doc.get("switch", [])
         if not isinstance(switches_raw, list):
             self.fail("switch", "expected an array of tables [[switch]]")
+        if len(switches_raw) > MAX_SWITCHES:
+            self.fail("switch", f"{len(switches_raw)} switches (limit {MAX_SWITCHES}: the derivation proves (3.7) "
+                                "for each of the 2**n combinations of their values)")
         sw_syms = {}
         for i, s in enumerate(switches_raw):
             sname = self.name(f"switch[{i}].name", self.get(f"switch[{i}]", "name", doc=s))

@@ -33,6 +33,7 @@ import itertools
 
 import numpy as np
 import sympy as sp
+from sympy.simplify.fu import TR10i
 
 from derive.mechanism import (MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number,
                               reserved_for)
@@ -161,7 +162,7 @@ def _dynamics(r, table, coords, rates, symbols):
     U = r.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
     D = r.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
     v = sp.Matrix(rates)
-    H = sp.hessian(T, rates).applyfunc(sp.simplify)
+    H = sp.hessian(T, rates).applyfunc(_trig_folded)
     # the residual of the quadratic form: zero as a function (decided as derive decides its
     # identities; written the usual way, sum m |v|^2 / 2, it holds sin^2 + cos^2 - 1 terms)
     residual = T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates})
@@ -173,6 +174,18 @@ def _dynamics(r, table, coords, rates, symbols):
                    - sp.diff(T, coords[i]) + sp.diff(D, rates[i]) for i in range(n)]).applyfunc(sp.expand)
     G = sp.Matrix([sp.expand(sp.diff(U, c)) for c in coords])
     return H, C, G
+
+
+def _trig_folded(e):
+    """``e`` expanded, with sin a sin b + cos a cos b folded into cos(a - b) (and its
+    sin/cos kin) until nothing folds, and sin^2 written as 1 - cos^2: what simplify()
+    makes of an inertia entry written the usual way, sum m |v|^2 / 2, in a second for
+    four links where simplify() takes over ten minutes."""
+    e, prev = sp.expand(e), None
+    while e != prev:
+        prev, e = e, sp.expand(TR10i(e))
+    return sp.expand(e.replace(lambda a: a.is_Pow and a.exp == 2 and isinstance(a.base, sp.sin),
+                               lambda a: 1 - sp.cos(a.base.args[0]) ** 2))
 
 
 def rates_text(rates) -> str:

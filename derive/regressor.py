@@ -29,11 +29,16 @@ import sympy as sp
 
 from derive.joint_space import JointSpace
 from derive.zero import is_zero
-from derive.mechanism import JDOT_SYM, J_SYM, F, Mechanism, q, qdot, x, xdot
+from derive.mechanism import (JDOT_SYM, J_SYM, MAX_PRODUCTS, MAX_TERMS, F, Mechanism, expanded_terms, q, qdot,
+                              x, xdot)
 
 
 class NotLinearInParameters(ValueError):
     """(3.7) cannot be written as Phi . theta* for this mechanism."""
+
+
+class TooLarge(ValueError):
+    """(3.7) for this mechanism would take too long to derive; the message names the limit."""
 
 
 @dataclass(frozen=True)
@@ -99,13 +104,19 @@ def _split_part(part: sp.Expr, unknown: set, state=STATE) -> list:
     def split(terms):
         return [(t, *_split(t, unknown, state)) for t in sorted(terms, key=sp.default_sort_key) if t != 0]
 
+    def expand(e):  # measured before it is expanded: the expansion is what takes minutes
+        if expanded_terms(e) > MAX_TERMS:
+            raise TooLarge(f"expands in joint space into more than {MAX_TERMS} products (the limit); "
+                           "write it in a simpler form")
+        return sp.expand(e)
+
     try:
-        return split(sp.Add.make_args(sp.expand(part)))
+        return split(sp.Add.make_args(expand(part)))
     except NotLinearInParameters as first:
         num, den = sp.fraction(sp.together(part))
         den = sp.factor(den)
         try:
-            return split([t / den for t in sp.Add.make_args(sp.expand(num))])
+            return split([t / den for t in sp.Add.make_args(expand(num))])
         except NotLinearInParameters:
             raise first from None
 
@@ -143,14 +154,17 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
             here = f"{where}: {field}" + (f" (component {i + 1})" if n > 1 else "")
             try:
                 split = _split_part(component, unknown, state)
-            except NotLinearInParameters as err:
-                raise NotLinearInParameters(f"{here}: {err}") from None
+            except (NotLinearInParameters, TooLarge) as err:
+                raise type(err)(f"{here}: {err}") from None
             for term, col, par in split:
                 if not par.free_symbols & unknown:
                     raise NotLinearInParameters(
                         f"{here}: the term {term} of (3.7) holds no unknown parameter; it belongs to "
                         f"no parameter group (is a known quantity declared unknown?)")
                 groups.setdefault(par, [sp.Integer(0)] * n)[i] += col
+            if len(groups) > MAX_PRODUCTS:  # each is factored below, and each would be an estimate
+                raise TooLarge(f"{here}: (3.7) holds more than {MAX_PRODUCTS} distinct products of unknown "
+                               "parameters (the limit); write the mechanism in a simpler form")
     # Columns stay in the opaque form (J, J' as symbols) until the end: the algebra is
     # rational there, and an identity that holds for a free J holds for every J(q).
     varying = space.varying

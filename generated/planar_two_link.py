@@ -2,7 +2,7 @@
 # source sha256: 2f4c8d413ae1ba99c5d13c4f798561b3f1899d6d5fd9fe29f4f7975bfbb0cab0
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: 5e9fc0a82d2056c561a626141e05ea91b0083aa1ce42f6779ed5cfed2906600a
+# body sha256: d60b500a5f704492dbac1bfbefb2b4e61f1edcbbc220c7965c2bd38b37d75438
 """Generated model planar_two_link (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -115,8 +115,8 @@ def joint_space():
         ca.horzcat(-l2*q2dot*ca.sin(q1 + q2) + q1dot*(-l1*ca.sin(q1) - l2*ca.sin(q1 + q2)), -l2*q1dot*ca.sin(q1 + q2) - l2*q2dot*ca.sin(q1 + q2)),
     )
     H = ca.vertcat(
-        ca.horzcat(I1 + I2 + c1**2*m1 + m2*(c2**2 + 2*c2*l1*ca.cos(q2) + l1**2), I2 + c2*m2*(c2 + l1*ca.cos(q2))),
-        ca.horzcat(I2 + c2*m2*(c2 + l1*ca.cos(q2)), I2 + c2**2*m2),
+        ca.horzcat(I1 + I2 + c1**2*m1 + c2**2*m2 + 2*c2*l1*m2*ca.cos(q2) + l1**2*m2, I2 + c2**2*m2 + c2*l1*m2*ca.cos(q2)),
+        ca.horzcat(I2 + c2**2*m2 + c2*l1*m2*ca.cos(q2), I2 + c2**2*m2),
     )
     C = ca.vertcat(
         b1*q1dot - 2*c2*l1*m2*q1dot*q2dot*ca.sin(q2) - c2*l1*m2*q2dot**2*ca.sin(q2),
@@ -166,8 +166,8 @@ def plant():
         ca.horzcat(-l2*q2dot*ca.sin(q1 + q2) + q1dot*(-l1*ca.sin(q1) - l2*ca.sin(q1 + q2)), -l2*q1dot*ca.sin(q1 + q2) - l2*q2dot*ca.sin(q1 + q2)),
     )
     H = ca.vertcat(
-        ca.horzcat(I1 + I2 + c1**2*m1 + m2*(c2**2 + 2*c2*l1*ca.cos(q2) + l1**2), I2 + c2*m2*(c2 + l1*ca.cos(q2))),
-        ca.horzcat(I2 + c2*m2*(c2 + l1*ca.cos(q2)), I2 + c2**2*m2),
+        ca.horzcat(I1 + I2 + c1**2*m1 + c2**2*m2 + 2*c2*l1*m2*ca.cos(q2) + l1**2*m2, I2 + c2**2*m2 + c2*l1*m2*ca.cos(q2)),
+        ca.horzcat(I2 + c2**2*m2 + c2*l1*m2*ca.cos(q2), I2 + c2**2*m2),
     )
     C = ca.vertcat(
         b1*q1dot - 2*c2*l1*m2*q1dot*q2dot*ca.sin(q2) - c2*l1*m2*q2dot**2*ca.sin(q2),

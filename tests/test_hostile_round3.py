@@ -558,6 +558,48 @@ def test_a_kinetic_energy_written_as_sum_of_m_v_squared_is_accepted(tmp_path):
         load(_two_link_kinetic(tmp_path, usual + " + m1*q1dot"))
 
 
+def _four_link_usual(tmp_path) -> Path:
+    """A four-link planar arm whose kinetic energy is written the usual way."""
+    phi = lambda i: "(" + " + ".join(f"q{j}" for j in range(1, i + 1)) + ")"  # noqa: E731
+    rate = lambda i: "(" + " + ".join(f"q{j}dot" for j in range(1, i + 1)) + ")"  # noqa: E731
+    T = []
+    for i in range(1, 5):
+        vx = " + ".join([f"(-l{j}*sin({phi(j)})*{rate(j)})" for j in range(1, i)] + [f"(-c{i}*sin({phi(i)})*{rate(i)})"])
+        vy = " + ".join([f"(l{j}*cos({phi(j)})*{rate(j)})" for j in range(1, i)] + [f"(c{i}*cos({phi(i)})*{rate(i)})"])
+        T.append(f"m{i}*(({vx})**2 + ({vy})**2)/2 + I{i}*{rate(i)}**2/2")
+    tip = [" + ".join(f"l{j}*{f}({phi(j)})" for j in range(1, 5)) for f in ("cos", "sin")]
+    unknown = [f"{p}{i}" for p in "mIc" for i in range(1, 5)] + ["m", "k_w", "x_w", "k_s"]
+    text = "\n".join([
+        '[mechanism]', 'name = "four_link"', '[coordinates]', 'q = ["q1", "q2", "q3", "q4"]',
+        'x = ["x1", "x2", "x3", "x4"]', '[parameters]', 'known = ["l1", "l2", "l3", "l4"]',
+        f"unknown = {unknown!r}".replace("'", '"'), '[robot]', f'kinetic = "{" + ".join(T)}"', '[kinematics]',
+        f'x = ["{tip[0]}", "{tip[1]}", "{phi(4)}", "q4"]', 'q_range = [[-0.5, 0.5], [0.3, 1.2], [0.3, 1.2], [0.3, 1.2]]',
+        '[passive]', 'H = [["m", "0", "0", "0"], ["0", "m", "0", "0"], ["0", "0", "m", "0"], ["0", "0", "0", "m"]]',
+        'C = ["0", "0", "0", "0"]', 'G = ["k_w*delta*(x1 - x_w)", "k_s*x2", "k_s*x3", "k_s*x4"]',
+        '[[switch]]', 'name = "delta"', 'guard = "x1 > x_w"', '[defaults]',
+        *(f"{p} = {v}" for p, v in zip(["l1", "l2", "l3", "l4"], [1.0, 0.8, 0.5, 0.3])),
+        *(f"{p} = 0.5" for p in unknown if p != "x_w"), "x_w = 1.5", ""])
+    path = tmp_path / "four_link.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_four_link_kinetic_energy_written_the_usual_way_is_read_in_seconds(tmp_path):
+    """Four links, sum m |v_c|^2 / 2 + I w^2 / 2: each inertia entry was simplified by
+    simplify(), over ten minutes (the refusal before that took 282 s); now the sines'
+    and cosines' products are folded into cosines of angle differences, and the file is
+    read within the child's 60 s (3.6 s here) with the textbook H: cosines of joint
+    angles and their sums only, no sine left, and I1 + ... as the first entry's constant."""
+    import sys
+
+    code = ("import sympy as sp, sys; from derive.mechfile import load; m = load(sys.argv[1]); "
+            "print(all(not e.has(sp.sin) for e in m.H), m.H[3, 3])")
+    done = subprocess.run([sys.executable, "-c", code, str(_four_link_usual(tmp_path))], capture_output=True,
+                          text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "I4", "+", "c4**2*m4"], done.stdout
+
+
 def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
     """SIGTERM to a sweep running on 2 local workers ends it as SIGTERM (exit 143, one
     'interrupted' line), not as Ctrl-C (it exited 130)."""
@@ -579,3 +621,71 @@ def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
     assert "apfc sweep: interrupted" in err and "Traceback" not in err, err
+
+
+# -- 6. derive work that grows combinatorially is measured before it is done ---------------------
+
+def _derive_in_child(path: Path, seconds: float = 60):
+    """``apfc derive PATH`` in a child with a deadline: (exit status, stderr). A refusal
+    that came only after the work (minutes) fails the deadline instead of hanging."""
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "derive", str(path), "--out", str(path.parent / "out")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=seconds)
+    return done.returncode, done.stderr
+
+
+def _single_link(tmp_path, **replace) -> Path:
+    from derive.mechanisms import FOLDER
+
+    text = (FOLDER / "single_link.toml").read_text().split("# Gamma")[0]
+    for old, new in replace.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "big.toml"
+    path.write_text(text.replace('name = "single_link"', 'name = "big"'))
+    return path
+
+
+def test_more_switches_than_the_limit_are_refused_by_the_reader(tmp_path):
+    """30 switches once ran for minutes (the identity is proved for each of 2**31 switch
+    combinations); more than MAX_SWITCHES are refused in one line naming the limit, and
+    exactly MAX_SWITCHES are read."""
+    from derive.mechanism import MAX_SWITCHES
+    from derive.mechfile import MechanismFileError, load
+
+    def file(n):
+        extra = "".join(f'[[switch]]\nname = "d{i}"\nguard = "x > L_r - L_m + {i + 1}/100"\n\n' for i in range(n - 1))
+        c = " + ".join(f"b*d{i}*xdot" for i in range(n - 1))
+        return _single_link(tmp_path, **{'C = "b*delta*xdot"': f'C = "b*delta*xdot + {c}"' if c else 'C = "b*delta*xdot"',
+                                         "[defaults]": extra + "[defaults]"})
+
+    assert len(load(file(MAX_SWITCHES)).switches) == MAX_SWITCHES
+    with pytest.raises(MechanismFileError, match=rf"switch: {MAX_SWITCHES + 1} switches \(limit {MAX_SWITCHES}"):
+        load(file(MAX_SWITCHES + 1))
+
+
+def test_a_field_that_expands_in_joint_space_past_the_limit_is_refused_before_expanding(tmp_path):
+    """A two-link G with (x1 + x2 + k_w + b_w)**20 is 1771 products as written but over
+    50000 once x1, x2 are the arm's kinematics; it ran for over 600 s and 609 MB. Now the
+    joint-space part is measured before it is expanded and refused in one line."""
+    from derive.mechanisms import FOLDER
+
+    text = (FOLDER / "planar_two_link.toml").read_text().replace('name = "planar_two_link"', 'name = "big"')
+    path = tmp_path / "big.toml"
+    path.write_text(text.replace('"k_w*delta*(x1 - x_w)"', '"k_w*delta*(x1 - x_w) + (x1 + x2 + k_w + b_w)**20"'))
+    status, err = _derive_in_child(path)
+    assert status == 2, err
+    assert err.strip().count("\n") == 0 and "passive.G (component 1)" in err and "20000 products" in err, err
+
+
+def test_more_parameter_products_than_the_limit_are_refused_before_grouping(tmp_path):
+    """(x + k + m)**30 in the passive G is 496 products (under the field limit) but as
+    many distinct parameter products, each factored (30 s) and each an estimate of the
+    adaptive law; more than MAX_PRODUCTS are refused in one line before grouping."""
+    from derive.mechanism import MAX_PRODUCTS
+
+    path = _single_link(tmp_path, **{'G = "k*delta*(x + L_m - L_r)"': 'G = "k*delta*(x + L_m - L_r) + (x + k + m)**30"'})
+    status, err = _derive_in_child(path, seconds=20)
+    assert status == 2, err
+    assert err.strip().count("\n") == 0 and f"more than {MAX_PRODUCTS} distinct products" in err, err
