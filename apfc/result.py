@@ -237,18 +237,41 @@ class Result:
 
 
 class Rows:
-    """Output rows collected during a run, as blocks of arrays."""
+    """Output rows collected during a run: (t, X, switches) side by side in chunks of
+    ``CHUNK`` rows, so that a sampled run's one-row additions cost a row, not an array."""
+
+    CHUNK = 4096
 
     def __init__(self, t, X, mode):
-        self.blocks = [(np.array([t]), np.asarray(X)[None, :], mode[None, :].copy())]
+        X, mode = np.asarray(X, float), np.asarray(mode, float)
+        self.nx, self.width = len(X), 1 + len(X) + len(mode)
+        self.chunks: list[np.ndarray] = []
+        self.n = 0  # rows committed: what a run stopped at any instant keeps
+        self.add([t], [X], mode)
 
     def add(self, ts, Xs, mode, keep=None):
-        ts, Xs = np.asarray(ts, float), np.asarray(Xs)
+        ts, Xs = np.asarray(ts, float), np.asarray(Xs, float)
         if keep is not None:
             ts, Xs = ts[keep], Xs[keep]
-        if len(ts):  # one append of a whole block: rows stay consistent whatever stops the run
-            self.blocks.append((ts, Xs, np.tile(mode, (len(ts), 1))))
+        done, n = 0, self.n
+        while done < len(ts):
+            i, at = divmod(n + done, self.CHUNK)
+            if i == len(self.chunks):
+                self.chunks.append(np.empty((self.CHUNK, self.width)))
+            c = min(len(ts) - done, self.CHUNK - at)
+            block = self.chunks[i][at:at + c]
+            block[:, 0], block[:, 1:1 + self.nx], block[:, 1 + self.nx:] = ts[done:done + c], Xs[done:done + c], mode
+            done += c
+        self.n = n + done  # the whole block at once: rows stay consistent whatever stops the run
 
     def arrays(self):
-        t, X, s = zip(*self.blocks)
-        return np.concatenate(t), np.vstack(X), np.vstack(s)
+        """(t, X, switches) of all rows, as views of one array; the chunks are copied into
+        it one by one and let go, so the rows are held once, not twice."""
+        if len(self.chunks) != 1 or self.chunks[0].shape[0] != self.n:
+            whole = np.empty((self.n, self.width))
+            for a in range(0, self.n, self.CHUNK):
+                whole[a:a + self.CHUNK] = self.chunks[0][:min(self.CHUNK, self.n - a)]
+                del self.chunks[0]
+            self.chunks = [whole]
+        whole = self.chunks[0]
+        return whole[:, 0], whole[:, 1:1 + self.nx], whole[:, 1 + self.nx:]

@@ -42,6 +42,7 @@ class SimulationStopped(SimulationError):
 
 
 MAX_ROWS = 20_000_000  # output rows of one run (duration / dt): memory is bounded up front
+RESULT_CHUNK = 65_536  # rows the result function evaluates per call
 RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
 
 
@@ -214,12 +215,13 @@ class Simulator:
         """
         T = _positive("duration", duration)
         n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)  # a sample: two rows
-        if n_rows > MAX_ROWS:
-            mem = n_rows * (self.loop.nx + 8) * 8 / 1e9
+        mem, free = self._memory(n_rows) / 1e9, memory_available()
+        if n_rows > MAX_ROWS or free is not None and mem > free:
             what = ("duration x rate x 2 (two rows per sample)" if isinstance(self.controller, Sampled)
                     else "duration / dt")
             fix = "a lower rate" if isinstance(self.controller, Sampled) else "a larger dt"
-            raise ValueError(f"{what} = {n_rows:.3g} output rows (about {mem:.3g} GB; limit {MAX_ROWS:.0e}): "
+            limit = f"limit {MAX_ROWS:.0e}" if n_rows > MAX_ROWS else f"{free:.3g} GB of memory available"
+            raise ValueError(f"{what} = {n_rows:.3g} output rows (about {mem:.3g} GB; {limit}): "
                              f"give {fix} or a shorter duration")
         q0 = self.model.start.get("q0", 0.0) if q0 is None else q0
         qdot0 = self.model.start.get("qdot0", 0.0) if qdot0 is None else qdot0
@@ -297,6 +299,17 @@ class Simulator:
                 self.hybrid.release()
         return self._result(rows, p, F_d, events, start)
 
+    def _memory(self, n_rows: float) -> float:
+        """Bytes a run of ``n_rows`` output rows holds at its peak: the rows (t, state,
+        switches), the result function's outputs and the result's own copies of the joint
+        columns, and the result function's buffers (``RESULT_CHUNK`` rows at most). Checked
+        against the peak of Python's and numpy's allocations by tests/test_core.py."""
+        f, k = self._resultf, self.model.n
+        size = [sum(f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())),
+                sum(f.size1_out(i) * f.size2_out(i) for i in range(f.n_out()))]
+        per_row = 1 + self.loop.nx + len(self.model.switches) + size[1] + 7 * k + 2
+        return 8.0 * (n_rows * per_row + min(n_rows, RESULT_CHUNK) * sum(size))
+
     def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
         """x_m = x(q0), x_m' = J q0': a compliant sensor starts relaxed (none: empty)."""
         if self.sensor is None:
@@ -320,14 +333,19 @@ class Simulator:
 
     def _result(self, rows, p, F_d, events, start, status="ok", message=""):
         t, X, S = rows.arrays()
-        n = len(t)
-        P = np.column_stack([np.tile(p, (n, 1)), S, np.tile(F_d, (n, 1))])
-        if n not in self._maps:  # one size at a time (repeated runs repeat sizes)
-            self._maps = {n: Buffered(self._resultf.map(n))}
-        B = self._maps[n]
-        B.args[0][0], B.args[1][:], B.args[2][:] = t, X.T, P.T
-        B()
-        o = {name: r.copy() for name, r in zip(self._result_names, B.res)}
+        n, m = len(t), min(len(t), RESULT_CHUNK)
+        if m not in self._maps:  # one size at a time (repeated runs repeat sizes)
+            self._maps = {m: Buffered(self._resultf.map(m))}
+        B = self._maps[m]
+        o = {name: np.empty((r.shape[0], n), order="F") for name, r in zip(self._result_names, B.res)}
+        i_s, i_F = len(p), len(p) + S.shape[1]
+        B.args[2][:i_s], B.args[2][i_F:] = p[:, None], F_d[:, None]
+        for a in range(0, n, m):  # in chunks: no copy of the whole run's inputs and outputs at once
+            c = min(m, n - a)  # a last, shorter chunk leaves the previous chunk's rows in the rest
+            B.args[0][0, :c], B.args[1][:, :c], B.args[2][i_s:i_F, :c] = t[a:a + c], X[a:a + c].T, S[a:a + c].T
+            B()
+            for name, r in zip(self._result_names, B.res):
+                o[name][:, a:a + c] = r[:, :c]
         V = o["V"].ravel()
         stats = dict(self.stats)
         stats.update({f"cvodes_{k}": v for k, v in self.hybrid.mode.totals.items()})
@@ -345,6 +363,19 @@ class Simulator:
             events=events, stats=stats, status=status, message=message, joint=m.joint,
             coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
+
+
+def memory_available() -> float | None:
+    """GB of memory the system can give a process now (Linux's MemAvailable), or None
+    where that is not known."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024 / 1e9
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,

@@ -8,6 +8,7 @@ rebuild with default gains), the compliant sensor, robust adaptation and the law
 formulas (PI's J^T, the non-adaptive V) are checked against values worked out by hand.
 """
 
+import importlib
 import math
 import os
 import signal
@@ -278,6 +279,64 @@ def test_a_sampled_run_counts_two_rows_per_sample_against_the_row_budget():
     sim = Simulator("single_link", Sampled(NonAdaptive(), rate), max_seconds=1.0)
     with pytest.raises(ValueError, match=r"two rows per sample\) = 2\.4e\+07 output rows"):
         sim.run(T)
+
+
+@pytest.mark.parametrize("model,law,dt,T", [
+    ("single_link", "adaptive", 1e-4, 20.0),            # 2e5 rows: past the result function's chunk
+    ("planar_two_link", "adaptive", 1e-4, 10.0),        # 33 states, 36 outputs
+    ("single_link", Sampled(NonAdaptive(), 1000.0), 0.01, 20.0),  # rows one sample at a time
+])
+def test_the_memory_estimate_holds_a_run_to_it(model, law, dt, T):
+    """The peak of Python's and numpy's allocations during a run is within 0.8x to 1.25x
+    of the estimate the row check compares with the memory available (``_memory``).
+    Catches: an estimate of state size alone (the old one: 2.9 GB printed for 8 GB used),
+    rows kept as one small array each (a sampled run then used 870 bytes a row), the
+    result function evaluated over the whole run at once (its buffers grow with it)."""
+    import tracemalloc
+
+    sim = Simulator(model, law, dt=dt)
+    sim.run(0.1)  # functions built and cached outside the measurement
+    tracemalloc.start()
+    try:
+        r = sim.run(T)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert 0.8 <= peak / sim._memory(len(r.t)) <= 1.25, (peak, sim._memory(len(r.t)))
+
+
+def test_a_run_larger_than_the_memory_available_is_refused_up_front(monkeypatch):
+    """A run whose estimated memory is over what the system has free is refused before it
+    starts, naming both. Catches: the row limit as the only check (a 2e7-row run of a large
+    model would start on a machine with less memory than it needs, and be killed)."""
+    simulate = importlib.import_module("apfc.simulate")  # the module (apfc.simulate is also a function)
+
+    monkeypatch.setattr(simulate, "memory_available", lambda: 0.001)  # 1 MB
+    sim = Simulator("single_link", "adaptive")
+    with pytest.raises(ValueError, match=r"= 4e\+03 output rows \(about 0\.00[0-9]+ GB; 0\.001 GB of memory available\)"):
+        sim.run(40.0)
+    monkeypatch.setattr(simulate, "memory_available", lambda: None)  # unknown: the row limit alone
+    assert sim.run(1.0).status == "ok"
+
+
+def test_result_columns_do_not_depend_on_how_rows_are_chunked(monkeypatch):
+    """The rows collected in chunks of 7 and evaluated by the result function 6 rows at a
+    time (a last, shorter chunk holding the previous chunk's rows past its end) give the
+    same result, bit for bit, as one chunk each. Catches: a chunk's offset off by one, the
+    stale rows of a short last chunk written out, a row lost between two chunks."""
+    simulate = importlib.import_module("apfc.simulate")  # the module (apfc.simulate is also a function)
+
+    def run():
+        r = Simulator("single_link", "adaptive").run(3.0)
+        return {k: getattr(r, k).copy() for k in ("t", "q", "qdot", "F", "tau", "V", "switches", "theta_hat",
+                                                    "theta_star")}
+    whole = run()
+    monkeypatch.setattr(simulate, "RESULT_CHUNK", 6)
+    monkeypatch.setattr(Rows, "CHUNK", 7)
+    parts = run()
+    assert len(whole["t"]) % 6 and len(whole["t"]) % 7  # both last chunks are short
+    for k in whole:
+        assert np.array_equal(whole[k], parts[k]), k
 
 
 def test_saturation_is_symmetric():
