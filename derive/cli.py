@@ -62,15 +62,15 @@ def run(argv=None) -> tuple[int, list[Path]]:
             return 2, []
     if args.files:
         out = args.out or Path(".")
-        jobs = []  # (mechanism loader, regenerate command), one per file
+        jobs = []  # (mechanism loader, regenerate command, name in messages), one per file
         for f in args.files:
             cmd = f"apfc derive {shlex.quote(str(f))}" + (f" --out {shlex.quote(str(args.out))}" if args.out else "")
-            jobs.append((lambda f=f: [load(f)], cmd))
+            jobs.append((lambda f=f: [load(f)], cmd, str(f)))
     else:
         out = args.out or GENERATED
-        jobs = [(lambda: list(builtin().values()), "apfc derive")]
+        jobs = [(lambda: list(builtin().values()), "apfc derive", "the built-in mechanisms")]
     stale, done, written, names = [], 0, [], {}
-    for loader, cmd in jobs:
+    for loader, cmd, label in jobs:
         try:
             mechs = loader()
             if sys.stderr.isatty():  # a derivation of several joints can take a while
@@ -97,6 +97,10 @@ def run(argv=None) -> tuple[int, list[Path]]:
             failed += 1
         except RecursionError:
             print("apfc derive: error: an expression is nested too deeply to derive", file=sys.stderr)
+            failed += 1
+        except OverflowError:  # a constant the derivation multiplied out, (1e15*x)**64: 1e960
+            print(f"apfc derive: error: {label}: a constant of the derivation grew "
+                  "beyond float range; write the mechanism's constants in a smaller form", file=sys.stderr)
             failed += 1
     elapsed = time.perf_counter() - start
     if args.check:

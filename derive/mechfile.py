@@ -91,6 +91,16 @@ def _nearest(key: str, valid) -> str:
     return f"; did you mean {near[0]!r}?" if near else f"; expected one of {', '.join(sorted(valid))}"
 
 
+def _beyond_float(n: sp.Number) -> bool:
+    """Whether the exact number ``n`` (1e15**20*1e15**20 is the integer 10**600) has no
+    float near it: every evaluation would overflow, or be zero."""
+    try:
+        v = abs(float(n))
+    except OverflowError:
+        return True
+    return v > 1e300 or (v < 1e-300 and n != 0)
+
+
 class MechanismFileError(ValueError):
     """A mechanism file is malformed; the message is one line naming file and field."""
 
@@ -216,6 +226,8 @@ class _Reader:
             self.fail(field, "is always true or always false; a guard compares x with a threshold")
         if e.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
             self.fail(field, f"{_short(text)} is not finite (a division by zero, or log(0)?)")
+        if any(_beyond_float(n) for n in e.atoms(sp.Number)):
+            self.fail(field, f"{_short(text)} holds a constant beyond float range (1e-300 to 1e300 in magnitude)")
         n = expanded_terms(e.lhs - e.rhs if comparison else e)
         if n > MAX_TERMS:
             self.fail(field, f"expands into more than {MAX_TERMS} products; write it in a simpler form")

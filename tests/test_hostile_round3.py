@@ -689,3 +689,18 @@ def test_more_parameter_products_than_the_limit_are_refused_before_grouping(tmp_
     status, err = _derive_in_child(path, seconds=20)
     assert status == 2, err
     assert err.strip().count("\n") == 0 and f"more than {MAX_PRODUCTS} distinct products" in err, err
+
+
+@pytest.mark.parametrize("term,message", [
+    ("m*1e15**20*1e15**20", "passive.G: k*delta*(x + L_m - L_r) + m*1e15**20*1e15**20 holds a constant beyond float range"),
+    ("m*1e-15**20*1e-15**20*x", "holds a constant beyond float range"),   # 1e-600: every value zero
+    ("m*(1e15*x + 1)**64", "big.toml: a constant of the derivation grew beyond float range"),  # 1e960 once expanded
+])
+def test_a_constant_beyond_float_range_is_one_line(tmp_path, term, message):
+    """A constant with no float near it (the product of two 1e300 powers is the exact
+    integer 10**600) overflowed at every random point of the regressor's checks: an
+    OverflowError traceback. As written it is refused by field; grown by the derivation's
+    expansion it is refused for the file, one line, exit 2."""
+    path = _single_link(tmp_path, **{'G = "k*delta*(x + L_m - L_r)"': f'G = "k*delta*(x + L_m - L_r) + {term}"'})
+    status, err = _derive_in_child(path)
+    assert status == 2 and err.strip().count("\n") == 0 and message in err, err
