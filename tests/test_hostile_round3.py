@@ -704,3 +704,47 @@ def test_a_constant_beyond_float_range_is_one_line(tmp_path, term, message):
     path = _single_link(tmp_path, **{'G = "k*delta*(x + L_m - L_r)"': f'G = "k*delta*(x + L_m - L_r) + {term}"'})
     status, err = _derive_in_child(path)
     assert status == 2 and err.strip().count("\n") == 0 and message in err, err
+
+
+def _sweep_with_workers(out: Path):
+    """``apfc sweep`` of 4 sampled runs (about 8 s each) on 2 local workers, in a session of
+    its own (so that a signal can go to its whole process group, as Ctrl-C at a terminal)."""
+    import os
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate",
+                             "10000", "--duration", "8", "--grid", "K_i=1,2,3,4", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            start_new_session=True, env={**os.environ, "MPLBACKEND": "Agg"})
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:  # the table exists: workers are starting
+        time.sleep(0.02)
+    return proc
+
+
+@pytest.mark.parametrize("when,to_group", [(0.2, True), (4.0, True), (4.0, False)])
+def test_ctrl_c_to_a_sweep_with_workers_stops_it_at_once_in_one_line(tmp_path, when, to_group):
+    """SIGINT to a sweep on 2 workers, to its process group (Ctrl-C at a terminal) while the
+    workers are still importing or in their runs, or to the sweep's process alone: it
+    ends within 5 s (it took 28 s, the workers finishing their runs, and up to 86 s), exit
+    130, one 'interrupted' line and no worker's KeyboardInterrupt traceback (two were
+    printed when the workers were importing)."""
+    import os
+    import signal
+    import time
+
+    proc = _sweep_with_workers(tmp_path / "t.csv")
+    time.sleep(when)
+    start = time.monotonic()
+    if to_group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert time.monotonic() - start < 5.0, err
+    assert proc.returncode == 130 and "Traceback" not in err and "apfc sweep: interrupted" in err, err

@@ -26,6 +26,23 @@ def _worker_init(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+class _sigint_blocked:
+    """SIGINT blocked in this thread (held, not lost: delivered when unblocked), so that
+    the local workers started meanwhile inherit it blocked: a Ctrl-C at the terminal
+    reaches the whole process group, and a worker still importing would print its own
+    KeyboardInterrupt traceback. The study's process handles the signal and ends them."""
+
+    def __enter__(self):
+        import signal
+
+        self._old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def __exit__(self, *exc):
+        import signal
+
+        signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
+
+
 def _connect(Client, scheduler: str, seconds: float = 15.0):
     """A dask Client of ``scheduler``, or one line saying why not. Connecting runs in a
     thread given ``seconds``: dask can wait forever on a port that is not a scheduler's."""
@@ -79,9 +96,19 @@ def execute(docs, options, workers: int, scheduler: str | None):
 
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(),))
+    finished = False
     try:
-        futures = {pool.submit(run_one, doc, options): i for i, doc in enumerate(docs)}
+        futures = {}
+        with _sigint_blocked():  # the first submit starts the workers: they inherit SIGINT blocked
+            for i, doc in enumerate(docs[:1]):
+                futures[pool.submit(run_one, doc, options)] = i
+        futures.update({pool.submit(run_one, doc, options): i for i, doc in enumerate(docs[1:], 1)})
         for fut in done(futures):
             yield futures[fut], fut.result()
+        finished = True
     finally:
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown forgets them
         pool.shutdown(wait=False, cancel_futures=True)
+        if not finished:  # interrupted: the runs under way are run again on resume, not waited for
+            for proc in procs:
+                proc.kill()  # SIGKILL: a run catches SIGTERM, stops and would take the next
