@@ -748,3 +748,56 @@ def test_ctrl_c_to_a_sweep_with_workers_stops_it_at_once_in_one_line(tmp_path, w
             os.killpg(proc.pid, signal.SIGKILL)
     assert time.monotonic() - start < 5.0, err
     assert proc.returncode == 130 and "Traceback" not in err and "apfc sweep: interrupted" in err, err
+
+
+def _apfc_with_file_limit(limit: int, *args, cwd: Path):
+    """``apfc ARGS`` in a child whose files cannot grow past ``limit`` bytes (RLIMIT_FSIZE,
+    SIGXFSZ ignored: a write then fails as on a full disk). (exit status, stderr)."""
+    import os
+    import resource
+    import signal
+    import sys
+
+    def limited():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    done = subprocess.run([sys.executable, "-m", "apfc.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, preexec_fn=limited, timeout=300, env={**os.environ, "MPLBACKEND": "Agg",
+                                                                           "PYTHONPATH": str(ROOT)})
+    return done.returncode, done.stderr
+
+
+def test_a_full_disk_during_simulate_is_one_line_saying_what_was_lost(tmp_path):
+    """The run's CSV cannot be written (a full disk): it was an OSError traceback, the
+    computed rows lost unsaid. Now one line, exit 1, naming the rows computed and not
+    saved; no partial file is left (every output is written whole or not at all)."""
+    status, err = _apfc_with_file_limit(100_000, "simulate", "--controller", "adaptive", "--out", "run.csv",
+                                        cwd=tmp_path)
+    assert status == 1 and err.strip().count("\n") == 0, err
+    assert "cannot write (File too large); the run's 4051 rows to t=40 s were computed but not all saved" in err, err
+    assert not list(tmp_path.glob("run*")) and not list(tmp_path.glob(".run*"))
+
+
+def test_a_full_disk_during_a_sweep_is_one_line_and_the_study_resumes(tmp_path, capsys):
+    """The table stops growing after some rows (a full disk): it was two chained OSError
+    tracebacks. Now one line, exit 1, saying how many runs are in the
+    table; the same command afterwards resumes from exactly that many and completes."""
+    args = ["sweep", "--controller", "nonadaptive", "--grid", "K_i=1:2000:40", "--duration", "1",
+            "--workers", "1", "--out", "t.csv"]
+    status, err = _apfc_with_file_limit(2000, *args, cwd=tmp_path)
+    assert status == 1 and err.strip().count("\n") == 0 and "Traceback" not in err, err
+    done = int(re.search(r"\(File too large\): (\d+) of 40 runs are in it", err).group(1))
+    assert 0 < done < 40 and (tmp_path / "t.csv").stat().st_size <= 2000
+    status, out, err = run(capsys, *[tmp_path / "t.csv" if a == "t.csv" else a for a in args])
+    assert status == 0 and f"resuming: {done} of 40 runs are already in" in err, err
+    assert "40 runs (0 failed)" in out
+
+
+def test_a_full_disk_during_reproduce_is_one_line(tmp_path):
+    """reproduce's figures and tables cannot be written: one line, exit 1 (it was a
+    traceback)."""
+    status, err = _apfc_with_file_limit(3000, "reproduce", "--out", "rep", "--duration", "1", cwd=tmp_path)
+    assert status == 1 and "Traceback" not in err, err
+    assert [line for line in err.splitlines() if "error" in line] == [line for line in err.splitlines()
+                                                                        if line.startswith("apfc reproduce: error: --out rep: cannot write (File too large)")], err

@@ -24,6 +24,10 @@ def main(argv=None) -> int:
         print("apfc: terminated (SIGTERM)" if isinstance(err, Terminated) else "apfc: interrupted (SIGINT)",
               file=sys.stderr)
         return 143 if isinstance(err, Terminated) else 130
+    except OSError as err:  # the commands say what they lost; this is the net for the rest (a full disk)
+        where = f" {err.filename}" if err.filename else ""
+        print(f"apfc: error: cannot write or read{where}: {err.strerror or err}", file=sys.stderr)
+        return 1
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

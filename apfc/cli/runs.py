@@ -66,15 +66,21 @@ def simulate(args) -> int:
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
-    csv, events = result.to_csv(out)
-    with atomic(record) as fh:
-        fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
-    if code:  # one line: what stopped the run, and where its rows are
-        print(f"{message}; wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}",
-              file=sys.stderr)
-        return code
-    if args.plot:
-        _plots(result, out, _sampling(sim.controller, sim.sensor))
+    try:
+        csv, events = result.to_csv(out)
+        with atomic(record) as fh:
+            fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
+        if code:  # one line: what stopped the run, and where its rows are
+            print(f"{message}; wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}",
+                  file=sys.stderr)
+            return code
+        if args.plot:
+            _plots(result, out, _sampling(sim.controller, sim.sensor))
+    except OSError as err:  # a full disk: say what was computed and lost
+        print(f"apfc simulate: error: --out {out}: cannot write ({err.strerror or err}); the run's {len(result.t)} "
+              f"rows to t={result.t[-1]:.6g} s were computed but not all saved (each file is whole or absent); "
+              "free space and run again", file=sys.stderr)
+        return 1
     sat, samples = result.stats.get("saturated_samples", 0), result.stats.get("samples", 0)
     if sat:
         print(f"apfc simulate: note: the torque was saturated (--tau-max) at {sat} of {samples} samples "
@@ -178,4 +184,9 @@ def reproduce(args) -> int:
     except ValueError as err:
         print(f"apfc reproduce: error: {err}", file=sys.stderr)
         return 2
-    return reproduce(out, duration=args.duration, max_seconds=args.max_seconds or None)
+    try:
+        return reproduce(out, duration=args.duration, max_seconds=args.max_seconds or None)
+    except OSError as err:  # a full disk: the files written so far are whole
+        print(f"apfc reproduce: error: --out {out}: cannot write ({err.strerror or err}); the files written so far "
+              "are whole, the others absent; free space and run again", file=sys.stderr)
+        return 1

@@ -40,6 +40,9 @@ def sweep(args) -> int:
     except ValueError as err:
         print(f"apfc sweep: error: {err}", file=sys.stderr)
         return 2
+    except study.StudyWriteFailed as err:
+        print(f"apfc sweep: error: {err}", file=sys.stderr)
+        return 1
     failed = sum(r["status"] != "ok" for r in rows)
     print(f"{len(rows)} runs ({failed} failed); wrote {out}")
     if args.plot:

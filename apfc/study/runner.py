@@ -15,7 +15,7 @@ from apfc.study.executors import execute
 from apfc.study.runs import COLUMNS, apply, key_of
 from apfc.study.table import Table, parquet, typed
 
-__all__ = ["Study", "StudyInterrupted", "prepare", "run", "sweep"]
+__all__ = ["Study", "StudyInterrupted", "StudyWriteFailed", "prepare", "run", "sweep"]
 
 
 @dataclass
@@ -103,6 +103,11 @@ def _check_resumed(table: Table, study: Study, out) -> None:
         table.drop(edited)
         print(f"apfc sweep: {len(edited)} row(s) of {out} contradict their key (edited?): running them again",
               file=sys.stderr)
+
+
+class StudyWriteFailed(RuntimeError):
+    """The study's table could not be written (a full disk); the rows written so far stand
+    and a resume runs the rest."""
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -220,7 +225,7 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
               f"running the other {len(todo)}", file=sys.stderr)
     bar = _Progress(len(study.keys), len(study.keys) - len(todo), progress)
     options = {"max_events": max_events, "max_seconds": max_seconds}
-    interrupted = False
+    interrupted, failure = False, None
     caught = _Signals(active=scheduler is None and int(workers) <= 1)  # elsewhere Ctrl-C raises as usual
     try:
         for j, row in execute([study.docs[i] for i in todo], options, int(workers), scheduler):
@@ -233,7 +238,11 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
                 break
             i = todo[j]
             row.update({a.name: study.runs[i][a.name] for a in study.axes}, key=study.keys[i])
-            table.add(row)
+            try:
+                table.add(row)
+            except OSError as err:  # a full disk: stop, keep what is written
+                failure = err
+                break
             bar.update(row)
     except KeyboardInterrupt as err:  # with workers or a scheduler, signals raise here
         interrupted = True
@@ -244,7 +253,14 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     finally:
         caught.restore()
         bar.close()
-        table.close(study.keys)
+        try:
+            table.close(study.keys)
+        except OSError as err:
+            failure = failure or err
+    if failure is not None:
+        raise StudyWriteFailed(f"--out: cannot write {out} ({failure.strerror or failure}): {len(table.rows)} of "
+                               f"{len(study.keys)} runs are in it (a row the failure cut is run again); free space "
+                               "and run the same command again to resume")
     if interrupted or caught.signum:
         raise StudyInterrupted(f"{len(table.rows)} of {len(study.keys)} runs are in {out}; "
                                "run the same command again to resume", caught.signum)

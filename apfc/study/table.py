@@ -3,6 +3,7 @@ rewritten whole in plan order at the end (and copied to Parquet where pyarrow is
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 from pathlib import Path
@@ -144,8 +145,12 @@ class Table:
         self.rows[cells["key"]] = cells
 
     def close(self, order: list[str]) -> None:
+        """Rewrite the table in ``order`` (atomically) and let another study have it. An
+        OSError (a full disk) leaves the appended file as it is, its last row perhaps cut
+        (a resume drops that row), and is raised."""
         try:
-            self._fh.close()
+            with contextlib.suppress(OSError):  # bytes of a failed append: the rewrite has every row
+                self._fh.close()
             self._rewrite(order)
         finally:
             self._lock.release()
