@@ -4,6 +4,7 @@ kill, local processes against a dask.distributed cluster, failed runs, plots."""
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -177,6 +178,51 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path):
                                  "tcp://127.0.0.1:9", "--out", str(tmp_path / "x.csv")],
                          capture_output=True, text=True, cwd=REPO, timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot reach" in res.stderr, res.stderr
+
+
+def test_a_scheduler_killed_mid_study_is_one_line_and_the_study_resumes(tmp_path):
+    """The dask scheduler is killed (SIGKILL) while a study runs on it: the sweep ended in
+    dask's FutureCancelledError and its reconnect tracebacks. Now one line, exit 1, with how
+    many runs the table holds; the same study on local processes resumes from exactly those."""
+    import socket
+
+    distributed = pytest.importorskip("dask.distributed", reason="dask.distributed is not installed (apfc[studies])")
+    with socket.socket() as s:  # a free port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    spawn = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", str(port), "--no-dashboard"], **spawn)
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # the scheduler listening
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+                                   "--nthreads", "1", "--no-dashboard"], **spawn)
+        with distributed.Client(address, timeout=30) as client:
+            client.wait_for_workers(1, timeout=60)
+        out = tmp_path / "t.csv"
+        cmd = ["sweep", "--controller", "nonadaptive", "--rate", "2000", "--duration", "1", "--grid", "K_i=1:100:30"]
+        study = subprocess.Popen(APFC + cmd + ["--scheduler", address, "--out", str(out)], cwd=REPO,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while time.monotonic() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 3):
+            time.sleep(0.05)  # two runs recorded
+        os.kill(scheduler.pid, signal.SIGKILL)
+        _, err = study.communicate(timeout=120)
+    finally:
+        for proc in (scheduler, worker):
+            if proc is not None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    assert study.returncode == 1 and err.count("\n") == 1 and "Traceback" not in err, err
+    done = int(re.search(r"lost the scheduler at .* (\d+) of 30 runs are in", err).group(1))
+    assert 2 <= done < 30, err
+    res = subprocess.run(APFC + cmd + ["--workers", "1", "--out", str(out)], cwd=REPO, capture_output=True, text=True)
+    assert res.returncode == 0 and f"resuming: {done} of 30 runs are already in" in res.stderr, res.stderr
 
 
 def test_a_failed_run_is_a_row_and_the_study_goes_on(tmp_path):

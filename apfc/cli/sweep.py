@@ -40,7 +40,7 @@ def sweep(args) -> int:
     except ValueError as err:
         print(f"apfc sweep: error: {err}", file=sys.stderr)
         return 2
-    except study.StudyWriteFailed as err:
+    except study.StudyFailed as err:
         print(f"apfc sweep: error: {err}", file=sys.stderr)
         return 1
     failed = sum(r["status"] != "ok" for r in rows)

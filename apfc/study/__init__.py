@@ -22,9 +22,9 @@ row (status ``failed``, its message), never the end of the study.
 """
 
 from apfc.study.axes import Axis, SweepError, parse_grid, parse_random, plan
-from apfc.study.runner import StudyInterrupted, StudyWriteFailed, prepare, run, sweep
+from apfc.study.runner import StudyInterrupted, StudyFailed, prepare, run, sweep
 from apfc.study.runs import COLUMNS, run_one
 from apfc.study.table import typed
 
-__all__ = ["Axis", "COLUMNS", "StudyInterrupted", "StudyWriteFailed", "SweepError", "parse_grid", "parse_random", "plan", "prepare", "run",
+__all__ = ["Axis", "COLUMNS", "StudyInterrupted", "StudyFailed", "SweepError", "parse_grid", "parse_random", "plan", "prepare", "run",
            "run_one", "sweep", "typed"]

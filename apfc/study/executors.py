@@ -3,6 +3,8 @@ scheduler, all through ``run_one``; rows come back as runs finish."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import sys
 import time
@@ -10,7 +12,11 @@ import time
 from apfc.study.axes import SweepError
 from apfc.study.runs import one_line, run_one
 
-__all__ = ["execute"]
+__all__ = ["SchedulerLost", "execute"]
+
+
+class SchedulerLost(RuntimeError):
+    """The dask scheduler went away during a study (killed, a network failure)."""
 
 
 def _worker_init(parent: int) -> None:
@@ -80,12 +86,26 @@ def execute(docs, options, workers: int, scheduler: str | None):
                   "(Ctrl-C stops)", file=sys.stderr)
         futures = client.map(run_one, docs, [options] * len(docs), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
+        quiet = [logging.getLogger(n) for n in ("distributed", *logging.root.manager.loggerDict)
+                 if n.startswith("distributed")]  # each may have a level of its own
+        levels = [q.level for q in quiet]
+        for q in quiet:  # a lost scheduler is one line below, not dask's reconnect tracebacks
+            q.setLevel(logging.CRITICAL)
         try:
             for fut in as_completed(futures):
-                yield index[fut.key], fut.result()
+                try:
+                    row = fut.result()
+                except Exception as err:  # noqa: BLE001 - run_one returns rows; this is dask's own failure
+                    why = one_line(err)
+                    why = why.split("reason: ", 1)[1].rstrip(".") if "reason: " in why else why
+                    raise SchedulerLost(f"--scheduler: lost the scheduler at {scheduler} ({why})") from None
+                yield index[fut.key], row
         finally:
-            client.cancel(futures)
-            client.close()
+            with contextlib.suppress(Exception):
+                client.cancel(futures)
+                client.close(timeout=5)
+            for q, level in zip(quiet, levels):
+                q.setLevel(level)
         return
     if workers <= 1:
         for i, doc in enumerate(docs):

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from apfc.study.axes import COMPONENT, Axis, SweepError, parse_grid, parse_random, plan
-from apfc.study.executors import execute
+from apfc.study.executors import SchedulerLost, execute
 from apfc.study.runs import COLUMNS, apply, key_of
 from apfc.study.table import Table, parquet, typed
 
-__all__ = ["Study", "StudyInterrupted", "StudyWriteFailed", "prepare", "run", "sweep"]
+__all__ = ["Study", "StudyInterrupted", "StudyFailed", "prepare", "run", "sweep"]
 
 
 @dataclass
@@ -105,9 +105,9 @@ def _check_resumed(table: Table, study: Study, out) -> None:
               file=sys.stderr)
 
 
-class StudyWriteFailed(RuntimeError):
-    """The study's table could not be written (a full disk); the rows written so far stand
-    and a resume runs the rest."""
+class StudyFailed(RuntimeError):
+    """The study stopped before its end: its table could not be written (a full disk) or
+    its scheduler was lost. The rows written so far stand; a resume runs the rest."""
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -244,6 +244,8 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
                 failure = err
                 break
             bar.update(row)
+    except SchedulerLost as err:
+        failure = err
     except KeyboardInterrupt as err:  # with workers or a scheduler, signals raise here
         interrupted = True
         if not caught.signum:
@@ -257,10 +259,13 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
             table.close(study.keys)
         except OSError as err:
             failure = failure or err
+    if isinstance(failure, SchedulerLost):
+        raise StudyFailed(f"{failure}: {len(table.rows)} of {len(study.keys)} runs are in {out}; run the same "
+                          "command again to resume")
     if failure is not None:
-        raise StudyWriteFailed(f"--out: cannot write {out} ({failure.strerror or failure}): {len(table.rows)} of "
-                               f"{len(study.keys)} runs are in it (a row the failure cut is run again); free space "
-                               "and run the same command again to resume")
+        raise StudyFailed(f"--out: cannot write {out} ({failure.strerror or failure}): {len(table.rows)} of "
+                          f"{len(study.keys)} runs are in it (a row the failure cut is run again); free space "
+                          "and run the same command again to resume")
     if interrupted or caught.signum:
         raise StudyInterrupted(f"{len(table.rows)} of {len(study.keys)} runs are in {out}; "
                                "run the same command again to resume", caught.signum)
