@@ -801,3 +801,17 @@ def test_a_full_disk_during_reproduce_is_one_line(tmp_path):
     assert status == 1 and "Traceback" not in err, err
     assert [line for line in err.splitlines() if "error" in line] == [line for line in err.splitlines()
                                                                         if line.startswith("apfc reproduce: error: --out rep: cannot write (File too large)")], err
+
+
+def test_a_study_over_the_run_limit_is_refused_before_it_is_planned(capsys, tmp_path):
+    """A study is planned up front (every run's settings and key): 1e6 runs, the old limit,
+    spent 22 s and 1.1 GB (70 s and 3.3 GB with 2 workers) before the first run. The limit
+    is 1e5 (2.4 s, 150 MB); one run more is refused in one line, exit 2, suggesting a split."""
+    from apfc.study.axes import MAX_RUNS
+
+    assert MAX_RUNS == 100_000
+    status, _, err = run(capsys, "sweep", "--controller", "nonadaptive", "--grid", "K_i=1:1000:1000",
+                         "--grid", "set.m=1:10:101", "--out", tmp_path / "t.csv")
+    assert status == 2 and err == ("apfc sweep: error: 101000 runs: more than the limit of 100000; narrow the axes, "
+                                   "or split the study into several (one --out each)\n"), err
+    assert not (tmp_path / "t.csv").exists()

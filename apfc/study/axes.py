@@ -17,7 +17,7 @@ __all__ = ["Axis", "COMPONENT", "MAX_RUNS", "SIMPLE", "SweepError", "parse_grid"
 SIMPLE = ("K_i", "K_p", "F_d", "q0", "qdot0", "duration", "rtol", "atol")
 
 
-MAX_RUNS = 1_000_000
+MAX_RUNS = 100_000  # planned up front, settings and key each: 1e5 runs take 2.4 s and 150 MB (1e6: 22 s, 1.1 GB)
 
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -161,7 +161,8 @@ def plan(axes: list[Axis], samples: int = 1, seed: int = 0) -> list[dict]:
     samples = int(samples) if rand else 1
     size = math.prod(len(a.values) for a in grid) * samples
     if size > MAX_RUNS:
-        raise SweepError(f"{size} runs: more than the limit of {MAX_RUNS}; narrow the axes")
+        raise SweepError(f"{size} runs: more than the limit of {MAX_RUNS}; narrow the axes, or split the study "
+                         "into several (one --out each)")
     draws = []
     for j in range(samples):
         rng = np.random.default_rng([int(seed), j])
