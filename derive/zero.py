@@ -9,7 +9,9 @@ and simplify() come last.
 from __future__ import annotations
 
 import random
+import warnings
 
+import mpmath
 import sympy as sp
 
 __all__ = ["is_zero"]
@@ -58,8 +60,21 @@ def _vanishes_as_rational_function(expr: sp.Expr, points: int = 3, seed: int = 7
 
 def _size_at(expr: sp.Expr, point: dict, digits: int):
     """(|expr|, sum of |terms|) at ``point``, evaluated with ``digits`` digits (complex
-    values allowed: an analytic identity holds off the real domain too)."""
+    values allowed: an analytic identity holds off the real domain too). The terms are
+    evaluated by mpmath with 20 guard digits (lambdify: a four-link arm's identities in
+    seconds, where SymPy's evalf took minutes); a term mpmath cannot evaluate (a
+    comparison of complex values) falls back to evalf."""
     terms = sp.Add.make_args(sp.expand(expr, deep=False))
+    symbols = sorted(point, key=str)
+    try:
+        with mpmath.workdps(digits + 20), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            f = sp.lambdify(symbols, list(terms), "mpmath")
+            vals = [mpmath.mpmathify(v) for v in f(*(mpmath.mpf(point[s]) for s in symbols))]
+            total = abs(mpmath.fsum(vals))
+            return float(total), float(mpmath.fsum(abs(v) for v in vals))
+    except (TypeError, ValueError, ZeroDivisionError, NameError, AttributeError):
+        pass
     vals = [t.evalf(digits, subs=point) for t in terms]  # summed at this precision, not in doubles
     return float(abs(sp.Add(*vals).evalf(digits))), float(sum(abs(complex(v)) for v in vals))
 

@@ -197,3 +197,26 @@ def test_printer_piecewise_and_refusal():
     assert float(f(2.0)) == 4.0 and float(f(0.5)) == -0.5
     with pytest.raises(ValueError, match="no CasADi counterpart"):
         casadi_code(sp.besselj(0, a))
+
+
+@pytest.mark.parametrize("expr,zero", [
+    ("sin(q)**2 + cos(q)**2 - 1", True),                     # needs sin^2 + cos^2 = 1: the numeric test
+    ("sqrt(q + 2)**2*sin(q)**2 + (q + 2)*cos(q)**2 - q - 2", True),
+    ("sin(q)**2 + cos(q)**2 - 1 - 10**-30", False),            # off by 1e-30 of terms of size 1
+])
+def test_the_zero_test_decides_at_fifty_digits(expr, zero):
+    """derive's zero test where the rational test cannot decide: a trigonometric or root
+    identity is zero to 1e-35 of its terms (evaluated by mpmath with 50 digits and guard
+    digits), and an expression off by 1e-30 of its terms is not. Catches: the terms
+    evaluated in doubles (then 1e-16 of noise: the identities would be refused) or without
+    guard digits, and a fast path that disagrees with SymPy's evalf."""
+    import derive.zero as zero_test
+
+    e = sp.sympify(expr, locals={"q": q})
+    assert zero_test.is_zero(e) is zero
+    point = {q: sp.Float("0.73", 50)}
+    fast = zero_test._size_at(e, point, 50)
+    terms = sp.Add.make_args(sp.expand(e, deep=False))
+    slow = [t.evalf(50, subs=point) for t in terms]
+    assert abs(fast[0] - float(abs(sp.Add(*slow).evalf(50)))) <= 1e-45 + 1e-12 * fast[0]
+    assert fast[1] == pytest.approx(float(sum(abs(complex(v)) for v in slow)), rel=1e-12)
