@@ -9,7 +9,6 @@ and simplify() come last.
 from __future__ import annotations
 
 import random
-import warnings
 
 import mpmath
 import sympy as sp
@@ -58,22 +57,62 @@ def _vanishes_as_rational_function(expr: sp.Expr, points: int = 3, seed: int = 7
     return False
 
 
+class _Unsupported(Exception):
+    """A node _mp_value does not evaluate (a Piecewise, a comparison): evalf does."""
+
+
+_MP_FUNCTIONS = {sp.sin: mpmath.sin, sp.cos: mpmath.cos, sp.tan: mpmath.tan, sp.asin: mpmath.asin,
+                 sp.acos: mpmath.acos, sp.atan: mpmath.atan, sp.sinh: mpmath.sinh, sp.cosh: mpmath.cosh,
+                 sp.tanh: mpmath.tanh, sp.exp: mpmath.exp, sp.log: mpmath.log, sp.Abs: abs}
+
+
+def _mp_value(e, point: dict, memo: dict):
+    """``e`` at ``point`` (symbol -> mpf) in mpmath arithmetic at the working precision,
+    each distinct subexpression once (``memo``); principal branches as SymPy's evalf."""
+    if e in memo:
+        return memo[e]
+    if e.is_Symbol:
+        v = point[e]
+    elif e.is_Integer:
+        v = mpmath.mpf(int(e))
+    elif e.is_Rational:
+        v = mpmath.mpf(int(e.p)) / int(e.q)
+    elif e.is_Float:
+        v = mpmath.mpf(e)
+    elif e is sp.pi:
+        v = +mpmath.pi
+    elif e is sp.E:
+        v = mpmath.e()
+    elif e.is_Add:
+        v = mpmath.fsum(_mp_value(a, point, memo) for a in e.args)
+    elif e.is_Mul:
+        v = mpmath.fprod(_mp_value(a, point, memo) for a in e.args)
+    elif e.is_Pow:
+        base, ex = _mp_value(e.base, point, memo), e.exp
+        v = base ** int(ex) if ex.is_Integer else mpmath.power(base, _mp_value(ex, point, memo))
+    elif e.func in _MP_FUNCTIONS:
+        v = _MP_FUNCTIONS[e.func](_mp_value(e.args[0], point, memo))
+    elif e.func is sp.atan2:
+        v = mpmath.atan2(_mp_value(e.args[0], point, memo), _mp_value(e.args[1], point, memo))
+    else:
+        raise _Unsupported(e.func)
+    memo[e] = v
+    return v
+
+
 def _size_at(expr: sp.Expr, point: dict, digits: int):
     """(|expr|, sum of |terms|) at ``point``, evaluated with ``digits`` digits (complex
     values allowed: an analytic identity holds off the real domain too). The terms are
-    evaluated by mpmath with 20 guard digits (lambdify: a four-link arm's identities in
-    seconds, where SymPy's evalf took minutes); a term mpmath cannot evaluate (a
-    comparison of complex values) falls back to evalf."""
+    evaluated in mpmath with 20 guard digits by walking the expression once (a four-link
+    arm's identities in seconds, where SymPy's evalf per term took minutes); what that
+    walk does not know (a Piecewise, atan2 of complex values) is left to evalf."""
     terms = sp.Add.make_args(sp.expand(expr, deep=False))
-    symbols = sorted(point, key=str)
     try:
-        with mpmath.workdps(digits + 20), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            f = sp.lambdify(symbols, list(terms), "mpmath")
-            vals = [mpmath.mpmathify(v) for v in f(*(mpmath.mpf(point[s]) for s in symbols))]
-            total = abs(mpmath.fsum(vals))
-            return float(total), float(mpmath.fsum(abs(v) for v in vals))
-    except (TypeError, ValueError, ZeroDivisionError, NameError, AttributeError):
+        with mpmath.workdps(digits + 20):
+            at, memo = {s: mpmath.mpf(v) for s, v in point.items()}, {}
+            vals = [_mp_value(t, at, memo) for t in terms]
+            return float(abs(mpmath.fsum(vals))), float(mpmath.fsum(abs(v) for v in vals))
+    except (_Unsupported, TypeError, ValueError, ZeroDivisionError, RecursionError):
         pass
     vals = [t.evalf(digits, subs=point) for t in terms]  # summed at this precision, not in doubles
     return float(abs(sp.Add(*vals).evalf(digits))), float(sum(abs(complex(v)) for v in vals))
