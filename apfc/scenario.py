@@ -207,8 +207,10 @@ class Scenario:
         return self.origin.get((key, name) if name is not None else key, f"scenario: {key}")
 
     # -- building the run ----------------------------------------------------------------
-    def simulator(self):
-        """The Simulator and the keyword arguments of its ``run``, every value checked."""
+    def simulator(self, max_seconds: float | None = None):
+        """The Simulator and the keyword arguments of its ``run``, every value checked.
+        ``max_seconds``: the wall-time budget of the nominal run that picks default
+        adaptation gains, if one is needed (else ``apfc.simulate.NOMINAL_SECONDS``)."""
         from apfc.controllers import CONTROLLERS, make
         from apfc.model import file_may_name, is_sha256, load
         from apfc.simulate import Simulator
@@ -305,7 +307,7 @@ class Scenario:
         else:
             kw_sensor = None
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
-                   "params": params}
+                   "params": params, **({"max_seconds": max_seconds} if max_seconds else {})}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "stop_outside_range")}
         kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
         try:

@@ -138,7 +138,8 @@ class Simulator:
         if F_d is None:  # the mechanism file's [start], else 2 N (on every component)
             F_d = self.model.start.get("F_d", 2.0 if self.model.n == 1 else [2.0] * self.model.n)
         controller = make(controller) if isinstance(controller, str) else controller
-        self.controller, self.default_gains = _fill_gains(self.model, controller, F_d, nominal or {})
+        nominal = {"max_seconds": self.max_seconds or NOMINAL_SECONDS, **(nominal or {})}  # its own budget
+        self.controller, self.default_gains = _fill_gains(self.model, controller, F_d, nominal)
         sampled = self.controller if isinstance(self.controller, Sampled) else None
         if sampled:
             self.dt = 1.0 / sampled.rate  # the output grid is the sample grid
@@ -378,20 +379,27 @@ def memory_available() -> float | None:
     return None
 
 
+NOMINAL_SECONDS = 30.0  # wall-time budget of default_gains' nominal run (it takes a second or less)
+
+
 def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
-                  qdot0=None, params: dict | None = None) -> dict[str, float]:
+                  qdot0=None, params: dict | None = None,
+                  max_seconds: float | None = NOMINAL_SECONDS) -> dict[str, float]:
     """Gamma per parameter group by ``apfc.gains.rule`` for ``model`` under the adaptive
     law with gain ``K_i`` and desired force ``F_d`` (a number or an expression of t), from
     a nominal non-adaptive run of ``duration`` seconds from (q0, qdot0) at ``params``;
     F_d, q0 and qdot0 default to the Simulator's (the mechanism file's [start], else 2 N,
-    0, 0). A nominal run that stops is a ValueError naming it."""
+    0, 0). A nominal run that stops (a solver failure, its ``max_seconds`` of wall time)
+    is a ValueError naming it."""
     model = load(model)
 
     def run_nominal(law):
         try:
-            return Simulator(model, law, F_d=F_d).run(duration, q0=q0, qdot0=qdot0, params=params)
+            return Simulator(model, law, F_d=F_d, max_seconds=max_seconds).run(duration, q0=q0, qdot0=qdot0,
+                                                                                params=params, progress=False)
         except SimulationError as err:
-            raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}") from None
+            raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}; give "
+                             "--gamma (or [gamma]) for every group to need no nominal run") from None
 
     return gains.rule(model, run_nominal, K_i=K_i, params=params)
 

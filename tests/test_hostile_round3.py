@@ -815,3 +815,18 @@ def test_a_study_over_the_run_limit_is_refused_before_it_is_planned(capsys, tmp_
     assert status == 2 and err == ("apfc sweep: error: 101000 runs: more than the limit of 100000; narrow the axes, "
                                    "or split the study into several (one --out each)\n"), err
     assert not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "sweep"])
+def test_the_nominal_run_of_default_gains_keeps_the_time_budget(tmp_path, capsys, command):
+    """The non-adaptive run that picks default adaptation gains ran with no time budget, so
+    a model whose nominal run grinds hung simulate and sweep past --max-seconds (a sweep
+    before its table existed). It now has the command's budget: cartesian_hertz (no
+    [gamma] table) over 1e4 s, a nominal run of about a second, with --max-seconds 0.05
+    stops in the nominal run, one line naming it, exit 2."""
+    extra = ["--grid", "K_i=400,800"] if command == "sweep" else []
+    status, _, err = run(capsys, command, "--model", "cartesian_hertz", "--controller", "adaptive", "--duration", "1e4",
+                         "--max-seconds", "0.05", *extra, "--out", tmp_path / "t.csv")
+    assert status == 2 and err.count("\n") == 1, err
+    assert "default adaptation gains: the nominal (non-adaptive) run stopped: stopped: the run took longer than " \
+           "max_seconds = 0.05 s of wall time" in err, err

@@ -37,9 +37,9 @@ def simulate(args) -> int:
             outputs += [out.with_name(f"{out.stem}.{k}.png") for k in ("force", "motion", "torque", "parameters")]
         check_writable(*outputs)
         sc = scenario(args)
-        sim, run = sc.simulator()
         if args.max_events < 1 or not (0 <= args.max_seconds < math.inf):
             raise ValueError("--max-events must be >= 1 and --max-seconds finite and >= 0 (0: no limit)")
+        sim, run = sc.simulator(max_seconds=args.max_seconds or None)  # also the default gains' nominal run
         sim.max_events, sim.max_seconds = args.max_events, args.max_seconds or None
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)

@@ -34,14 +34,15 @@ class Study:
         return [a.name for a in self.axes] + list(COLUMNS) + ["key"]
 
 
-def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0) -> Study:
+def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_seconds: float | None = None) -> Study:
     """Resolve the base scenario once (apfc.scenario.Scenario), check the axes against its
-    model and law, and plan the runs."""
+    model and law, and plan the runs. ``max_seconds``: the budget of the nominal run that
+    picks default gains, if one is needed."""
     from apfc.controllers import Adaptive
 
     if not axes:
         raise SweepError("no axis: give at least one --grid or --random")
-    sim, _ = scenario.simulator()
+    sim, _ = scenario.simulator(max_seconds=max_seconds)
     model, ctrl = sim.model, sim.controller
     law = getattr(ctrl, "inner", ctrl)
     base = scenario.resolved(sim)
@@ -212,7 +213,7 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     holds are skipped."""
     if isinstance(workers, bool) or int(workers) != workers or not 1 <= workers <= 256:
         raise SweepError(f"--workers must be an integer in [1, 256], got {workers}")
-    study = prepare(scenario, axes, samples, seed)
+    study = prepare(scenario, axes, samples, seed, max_seconds)
     table = Table(Path(out), study.columns)
     try:
         _check_resumed(table, study, out)
