@@ -830,3 +830,17 @@ def test_the_nominal_run_of_default_gains_keeps_the_time_budget(tmp_path, capsys
     assert status == 2 and err.count("\n") == 1, err
     assert "default adaptation gains: the nominal (non-adaptive) run stopped: stopped: the run took longer than " \
            "max_seconds = 0.05 s of wall time" in err, err
+
+
+@pytest.mark.parametrize("first,second", [("K_i.1=300,400", "K_i=100,200"), ("K_i=100,200", "K_i.1=300,400"),
+                                          ("q0.2=1.4,1.6", "q0=0.1,0.2"), ("F_d.1=8,9", "F_d=10,11")])
+def test_an_axis_over_every_component_and_one_over_a_component_are_refused(tmp_path, capsys, first, second):
+    """--grid K_i.1=300,400 --grid K_i=100,200 ran 4 rows with 2 keys: the later axis set
+    component 1 as well, and 300 vanished (the order decided which). The two set one
+    setting: refused in one line before any run, whichever comes first."""
+    status, _, err = run(capsys, "sweep", "--model", "planar_two_link", "--controller", "nonadaptive", "--duration", "1",
+                         "--grid", first, "--grid", second, "--out", tmp_path / "t.csv")
+    whole, part = sorted([first.split("=")[0], second.split("=")[0]], key=len)
+    assert status == 2 and err == f"apfc sweep: error: axes {whole} and {part} both set component " \
+                                  f"{part[-1]} of {whole}; give one\n", err
+    assert not (tmp_path / "t.csv").exists()

@@ -48,6 +48,7 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
     base = scenario.resolved(sim)
     base.pop("dt" if "rate" in base else "_", None)  # a sampled law's output interval is 1/rate
     groups = {}  # group: the axis that sets it
+    names = {a.name for a in axes}
     for a in axes:
         if a.name.startswith("set.") and a.name[4:] not in model.parameters:
             near = difflib.get_close_matches(a.name[4:], model.parameters, n=1)
@@ -66,6 +67,9 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
                                  "give one axis")
             groups[group] = a.name
         m = COMPONENT.fullmatch(a.name)
+        if m and m.group(1) in names:  # X sets every component: one of them would silently win
+            raise SweepError(f"axes {m.group(1)} and {a.name} both set component {m.group(2)} of {m.group(1)}; "
+                             "give one")
         if m and (model.n == 1 or int(m.group(2)) > model.n):
             raise SweepError(f"axis {a.name}: " + (f"{model.name} has one joint: use {m.group(1)}" if model.n == 1 else
                              f"{model.name} has {model.n} joints: the axes are {m.group(1)}.1 ... {m.group(1)}.{model.n}"))
