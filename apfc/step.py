@@ -21,8 +21,10 @@ from and the work sizes.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import importlib.metadata
+import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -111,11 +113,21 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     f = control_step(model, controller, params)
     ctrl, name = f.controller, f.name()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # under /proc, a file's path: input, not a failure while writing
+        raise ValueError(f"--out {out}: cannot write there: {err.strerror or err}") from None
     check_writable(*(out / f"{name}{end}" for end in (".c", ".h", "_apfc.h", "_main.c")))  # before CasADi writes
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
     cg.add(f)
-    cg.generate(str(out) + "/")
+    with tempfile.TemporaryDirectory(prefix="apfc-codegen-") as tmp:  # CasADi writes in place: not into out/
+        cg.generate(tmp + "/")
+        for end in (".c", ".h"):
+            text = (Path(tmp) / f"{name}{end}").read_text()
+            if not text.endswith("#endif\n"):  # both end so; CasADi does not say when a write failed
+                raise OSError(errno.EIO, f"CasADi's {name}{end} was cut short (a full disk?)")
+            with atomic(out / f"{name}{end}") as fh:  # whole or absent, as every output
+                fh.write(text)
     sizes = {"ARG": f.sz_arg(), "RES": f.sz_res(), "IW": f.sz_iw(), "W": f.sz_w()}
     dims = {nm: f.numel_in(i) for i, nm in enumerate(INPUTS)} | {nm: f.numel_out(i) for i, nm in enumerate(OUTPUTS)}
     p = model.params(params)

@@ -844,3 +844,13 @@ def test_an_axis_over_every_component_and_one_over_a_component_are_refused(tmp_p
     assert status == 2 and err == f"apfc sweep: error: axes {whole} and {part} both set component " \
                                   f"{part[-1]} of {whole}; give one\n", err
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_a_full_disk_during_codegen_leaves_no_cut_file(tmp_path):
+    """CasADi writes the step's .c and .h in place and says nothing when a write fails: a
+    full disk left 1000-byte files in --out, exit 2. They are now written in a private
+    folder, checked whole (both end in '#endif') and renamed into place: nothing is left,
+    one line, exit 1 (a failure, not bad input)."""
+    status, err = _apfc_with_file_limit(1000, "codegen", "--controller", "adaptive", "--out", "cg", cwd=tmp_path)
+    assert status == 1 and err.count("\n") == 1 and "cut short (a full disk?)" in err, err
+    assert not [p for p in (tmp_path / "cg").iterdir()]

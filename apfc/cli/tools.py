@@ -131,9 +131,9 @@ def codegen(args) -> int:
     except (ValueError, KeyError) as err:
         print(f"apfc codegen: error: {flagged(err)}", file=sys.stderr)
         return 2
-    except OSError as err:
+    except OSError as err:  # a full disk: the files written so far are whole, the others absent
         print(f"apfc codegen: error: --out {args.out}: cannot write there: {err.strerror or err}", file=sys.stderr)
-        return 2
+        return 1
     for path in paths:
         print(f"wrote {path}")
     print(f"the law, its gains and the parameters are recorded in {paths[2]}")
