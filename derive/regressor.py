@@ -177,16 +177,17 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
                 continue
             ratio = _ratio(col, mcol)
             if ratio is not None and not ratio.free_symbols & varying:
-                merged[i] = (mcol, sp.factor(mpar + ratio * par))
+                merged[i] = (mcol, mpar + ratio * par)  # factored once, below: each merge factoring was quadratic
                 break
         else:
             merged.append((col, par))
     merged = _merge_dependent(space, merged)
     out = []
     for col, par in merged:
+        par = sp.factor(par)
         if par == 0:
             continue
-        coeff, rest = sp.factor(par).as_coeff_Mul()
+        coeff, rest = par.as_coeff_Mul()
         # Numeric factors move into the column so that theta is a plain parameter product.
         out.append((tuple(sp.cancel(c * coeff) for c in col), rest))
     return out

@@ -854,3 +854,16 @@ def test_a_full_disk_during_codegen_leaves_no_cut_file(tmp_path):
     status, err = _apfc_with_file_limit(1000, "codegen", "--controller", "adaptive", "--out", "cg", cwd=tmp_path)
     assert status == 1 and err.count("\n") == 1 and "cut short (a full disk?)" in err, err
     assert not [p for p in (tmp_path / "cg").iterdir()]
+
+
+def test_many_products_of_one_column_are_grouped_in_seconds(tmp_path):
+    """(k + b)**19 (m + d)**18 in the passive G: 380 products of unknowns (under the limit
+    of 400), all multiplying one column, so all merge into one group. Each merge factored
+    the growing sum (over 300 s); the sum is now factored once. The child's deadline of
+    60 s holds it (6 s here), and the derivation succeeds with the sum as one group."""
+    path = _single_link(tmp_path, **{'G = "k*delta*(x + L_m - L_r)"':
+                                     'G = "k*delta*(x + L_m - L_r) + (k+b)**19*(m+d)**18"'})
+    status, err = _derive_in_child(path)
+    assert status == 0, err
+    # the products merged with the contact offset's group (one column): one group of six
+    assert "'d*(L_m*delta*k - L_r*delta*k + b**19*d**18 + 18*b**19*d**17*m" in (path.parent / "out" / "big.py").read_text()
