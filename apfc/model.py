@@ -278,7 +278,8 @@ def load(model: str | Path | Model = "single_link", sha256: str | None = None) -
         path = Path(text)
         return Model(_module(f"apfc_model_{path.stem}", path, sha256))
     if text not in builtin_models():
-        raise ValueError(f"unknown model {text[:200]!r}; built-in models: {', '.join(builtin_models())}")
+        shown = text if len(text) <= 80 else text[:77] + "..."  # an echoed value is cut to 80 characters
+        raise ValueError(f"unknown model {shown!r}; built-in models: {', '.join(builtin_models())}")
     import generated
 
     return Model(_module(f"generated.{text}", Path(generated.__file__).parent / f"{text}.py", sha256))
