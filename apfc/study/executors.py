@@ -32,21 +32,26 @@ def _worker_init(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-class _sigint_blocked:
-    """SIGINT blocked in this thread (held, not lost: delivered when unblocked), so that
-    the local workers started meanwhile inherit it blocked: a Ctrl-C at the terminal
-    reaches the whole process group, and a worker still importing would print its own
-    KeyboardInterrupt traceback. The study's process handles the signal and ends them."""
+class _sigint_ignored:
+    """SIGINT ignored while the local workers start, so that they inherit it ignored (a
+    signal mask is not inherited: the spawn resets it): a Ctrl-C at the terminal reaches
+    the whole process group, and a worker still importing printed its own KeyboardInterrupt
+    traceback. The study's process handles the signal and ends them; a Ctrl-C inside the
+    few milliseconds of the start is lost (press it again)."""
 
     def __enter__(self):
         import signal
+        import threading
 
-        self._old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def __exit__(self, *exc):
         import signal
 
-        signal.pthread_sigmask(signal.SIG_SETMASK, self._old)
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
 
 
 def _connect(Client, scheduler: str, seconds: float = 15.0):
@@ -119,7 +124,7 @@ def execute(docs, options, workers: int, scheduler: str | None):
     finished = False
     try:
         futures = {}
-        with _sigint_blocked():  # the first submit starts the workers: they inherit SIGINT blocked
+        with _sigint_ignored():  # the first submit starts the workers: they inherit SIGINT ignored
             for i, doc in enumerate(docs[:1]):
                 futures[pool.submit(run_one, doc, options)] = i
         futures.update({pool.submit(run_one, doc, options): i for i, doc in enumerate(docs[1:], 1)})
@@ -127,8 +132,9 @@ def execute(docs, options, workers: int, scheduler: str | None):
             yield futures[fut], fut.result()
         finished = True
     finally:
-        procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown forgets them
+        if not finished:  # interrupted: the runs under way are run again on resume, not waited for.
+            # Killed before the shutdown closes their queues (a worker reading a closed queue
+            # prints a traceback); SIGKILL, as a run catches SIGTERM, stops and takes the next
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
         pool.shutdown(wait=False, cancel_futures=True)
-        if not finished:  # interrupted: the runs under way are run again on resume, not waited for
-            for proc in procs:
-                proc.kill()  # SIGKILL: a run catches SIGTERM, stops and would take the next
