@@ -375,3 +375,65 @@ def print_step_benchmark(results: dict) -> None:
             continue
         ratio = f"  {v / c:8.1f}x the C step" if c else ""
         print(f"  {label:<28}{v:10.1f} ns{ratio}")
+
+
+def sampled_benchmark(duration: float = 40.0, rates=(1000.0, 10000.0), runs: int = 3,
+                      controller: str = "adaptive") -> dict:
+    """Wall time of the paper's run under ``controller`` continuous and sampled at each
+    of ``rates``, ``runs`` interleaved repetitions each in this process (Simulators built
+    once, outside the timing); medians and the sampled/continuous ratios. The target of
+    issue 19: a 40 s run at 10 kHz in at most 5x the continuous run's time."""
+    from apfc.controllers import Sampled, make
+    from apfc.simulate import Simulator
+
+    sims = {"continuous": Simulator("single_link", controller)}
+    sims.update({f"{r:g} Hz": Simulator("single_link", Sampled(make(controller), r)) for r in rates})
+    for sim in sims.values():
+        sim.run(min(duration, 0.1))  # functions built and cached
+    times = {k: [] for k in sims}
+    for _ in range(runs):
+        for name, sim in sims.items():
+            t0 = time.perf_counter()
+            sim.run(duration)
+            times[name].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"controller": controller, "duration": duration, "runs": runs, "median_s": med,
+            "ratio": {k: v / med["continuous"] for k, v in med.items()}}
+
+
+def print_sampled_benchmark(res: dict) -> None:
+    """The table ``apfc bench --sampled`` prints."""
+    print(f"{res['controller']} on single_link, {res['duration']:g} s, median of {res['runs']} interleaved runs:")
+    for name, s in res["median_s"].items():
+        print(f"  {name:<12}{s:9.3f} s  {res['ratio'][name]:8.1f}x the continuous run")
+
+
+def diverging_benchmark(runs: int = 3, duration: float = 40.0) -> dict:
+    """Wall time to its failure of the adaptive run with an undamped sensor (k_s = 1e6
+    N/m, b_s = 0: no integral law is stable) against its damped twin (b_s = 1000 N s/m,
+    a success), ``runs`` interleaved repetitions, each a new Simulator (as a CLI run
+    builds one); medians and their ratio. The target of issue 19: at most 3x."""
+    from apfc.simulate import SimulationError, Simulator
+
+    times = {"undamped (fails)": [], "damped (succeeds)": []}
+    outcome = {}
+    for _ in range(runs):
+        for name, b in (("undamped (fails)", 0.0), ("damped (succeeds)", 1000.0)):
+            t0 = time.perf_counter()
+            try:
+                Simulator("single_link", "adaptive", sensor=(1e6, b)).run(duration, progress=False)
+                outcome[name] = "ok"
+            except SimulationError as err:
+                outcome[name] = str(err).split(";")[0][:100]
+            times[name].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"median_s": med, "outcome": outcome, "runs": runs,
+            "ratio": med["undamped (fails)"] / med["damped (succeeds)"]}
+
+
+def print_diverging_benchmark(res: dict) -> None:
+    """The table ``apfc bench --diverging`` prints."""
+    print(f"adaptive law on single_link with a sensor of 1e6 N/m, median of {res['runs']} interleaved runs:")
+    for name, s in res["median_s"].items():
+        print(f"  {name:<20}{s:9.3f} s  {res['outcome'][name]}")
+    print(f"  ratio failing / succeeding: {res['ratio']:.1f}x")

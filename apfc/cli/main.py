@@ -123,6 +123,12 @@ def _main(argv=None) -> int:
     bench.add_argument("--sensor", action="store_true",
                        help="instead: a compliant sensor against the rigid model, error and time per run against "
                             "k_s = 1e4 ... 1e7 N/m (needs no extra)")
+    bench.add_argument("--sampled", action="store_true",
+                       help="instead: wall time of the paper's run sampled at 1 and 10 kHz against the continuous "
+                            "run (needs no extra)")
+    bench.add_argument("--diverging", action="store_true",
+                       help="instead: time to failure of a diverging run (undamped sensor) against its damped twin "
+                            "(needs no extra)")
     bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
     bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
                        help="with --control-step: the law (default adaptive)")

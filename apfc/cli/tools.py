@@ -71,6 +71,17 @@ def bench(args) -> int:
             return 2
         print_sweep_benchmark(sweep_benchmark(args.sweep_runs, args.duration, out=args.out))
         return 0
+    if args.sampled or args.diverging:
+        from apfc import bench as b
+
+        if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
+            print("apfc bench: error: --runs must be >= 1 and --duration positive and finite", file=sys.stderr)
+            return 2
+        if args.sampled:
+            b.print_sampled_benchmark(b.sampled_benchmark(args.duration, runs=args.runs))
+        else:
+            b.print_diverging_benchmark(b.diverging_benchmark(args.runs, args.duration))
+        return 0
     if args.sensor:
         from apfc.compliance import convergence, print_convergence
 
