@@ -127,6 +127,7 @@ class ModeIntegrator:
     def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
                  max_num_steps: int = 100000, jit: bool = False):
         self.loop = lp = loop
+        self.max_num_steps = int(max_num_steps)
         out = lp.expressions()
         wrong = [_wrong_side(out["guard"][j], lp.S[j]) for j in range(lp.S.numel())]
         regular = [out["singularity"][i] > SINGULAR for i in range(out["singularity"].numel())]
@@ -161,28 +162,32 @@ class ModeIntegrator:
         """Zero the accumulated CVODES statistics."""
         self.totals = {"calls": 0, **{v: 0 for v in _COUNTERS.values()}, "jacobian_evals": 0, "time": 0.0}
 
-    def _integrator(self, n: int) -> Buffered:
-        if n not in self._cache:
+    def _integrator(self, n: int, steps: int | None = None) -> Buffered:
+        """The integrator of ``n`` output times (``steps``: its step budget, if not the
+        default's)."""
+        key = n if steps is None else (n, steps)
+        if key not in self._cache:
             grid = [float(i) for i in range(1, n + 1)]
+            opts = self._opts if steps is None else {**self._opts, "max_num_steps": int(steps)}
             if self._jit:
                 try:
                     with _jit.building():
-                        f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, {**self._opts, **self._jit})
+                        f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, {**opts, **self._jit})
                 except RuntimeError as err:
                     _jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
                     self._jit = None
             if not self._jit:
-                f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, self._opts)
-            self._cache[n] = Buffered(f)
-            self._jac_calls[n] = 0
-        return self._cache[n]
+                f = ca.integrator(f"mode_{n}", "cvodes", self._dae, 0.0, grid, opts)
+            self._cache[key] = Buffered(f)
+            self._jac_calls[key] = 0
+        return self._cache[key]
 
     @staticmethod
     def fit(m: int) -> int:
         """How many of m requested output times one call takes: a power of two <= m."""
         return 1 << (min(m, MAX_POINTS).bit_length() - 1)
 
-    def advance(self, X, P, t: float, times: np.ndarray):
+    def advance(self, X, P, t: float, times: np.ndarray, steps: int | None = None):
         """Integrate from (t, X) with parameters P to ``times`` (increasing, > t, regular
         after the first; ``len(times)`` a value of ``fit``). Returns copies (Xs, w) of
         shapes (m, nx) and (m,): w > 0 where the mode froze that long before. Raises
@@ -191,7 +196,7 @@ class ModeIntegrator:
         m = n = len(times)
         if n != self.fit(n):
             raise ValueError(f"advance takes a power of two of output times, not {n}")
-        B = self._integrator(n)
+        B = self._integrator(n, steps)
         x0, _, p, u = B.args[:4]
         x0[:-1, 0], x0[-1, 0], p[:, 0] = X, 0.0, P
         a, b = u[0], u[1]
@@ -216,7 +221,7 @@ class ModeIntegrator:
         finally:
             if stops is not None:
                 stops.armed = False
-            self._count(n, B, time.perf_counter() - start)
+            self._count(n if steps is None else (n, steps), B, time.perf_counter() - start)
         return out[:-1].T.copy(), out[-1] / self._w_scale
 
     def _count(self, n, B, seconds):

@@ -71,6 +71,9 @@ class HybridIntegrator:
         self.loop, self.switches, self.dt = loop, model.switches, dt
         self.one_interval, self.hint = one_interval, hint
         self.mode = ModeIntegrator(loop, rtol, atol, max_step, max_num_steps, jit=jit)
+        # the step budget of a probe that bisects a failing interval: a tenth of a call's, at
+        # least 10000 steps (a diverging run's failure took 18 s of probes with a call's, now 3 s)
+        self.probe_steps = min(int(max_num_steps), max(int(max_num_steps) // 10, 10_000))
         out = loop.expressions()
         self._scan = Buffered(ca.Function("scan", [loop.t, loop.X, loop.P], [
             out["guard"], out["guard_rate"], out["singularity"], loop.rhs]))
@@ -143,10 +146,11 @@ class HybridIntegrator:
                 return self.advance(X, P, t, times[:1])
             failure = exc
         lo, hi, X_lo = 0.0, times[0] - t, X
+        probe = self.probe_steps
         while hi - lo > 1e-9 * (times[0] - t):
             mid = 0.5 * (lo + hi)
             try:
-                Xs, w = self.mode.advance(X, P, t, np.array([t + mid]))
+                Xs, w = self.mode.advance(X, P, t, np.array([t + mid]), steps=probe)
             except RuntimeError:
                 if self.stops.reason:
                     raise KeyboardInterrupt from None

@@ -614,3 +614,23 @@ def test_the_time_budgets_alarm_is_cleared_after_the_run():
     running."""
     Simulator("single_link", "nonadaptive", max_seconds=30.0).run(0.5)
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
+@pytest.mark.slow
+def test_a_failing_interval_is_bisected_alike_with_the_probe_budget():
+    """The probes that bisect a failing interval have a tenth of a call's step budget (at
+    least 10000): a diverging run (the adaptive law, undamped sensor) fails at the same
+    time, with the same message and the same rows as with probes of a call's budget, in a
+    sixth of the time (3 s against 18 s: apfc bench --diverging). Catches: a probe budget
+    too small to reach the failure point (the bisection then stops short of it)."""
+    def run(probe_steps):
+        sim = Simulator("single_link", "adaptive", sensor=(1e6, 0.0))
+        sim.hybrid.probe_steps = probe_steps or sim.hybrid.mode.max_num_steps
+        with pytest.raises(SimulationError) as info:
+            sim.run(40.0)
+        return str(info.value), info.value.result
+
+    assert Simulator("single_link", "adaptive").hybrid.probe_steps == 10_000
+    (fast, r_fast), (full, r_full) = run(10_000), run(0)
+    assert fast == full and "CVODES failed at t=0.400228736 s (CV_TOO_MUCH_WORK)" in fast
+    assert np.array_equal(r_fast.t, r_full.t) and np.array_equal(r_fast.theta_hat, r_full.theta_hat)
