@@ -123,11 +123,9 @@ def execute(docs, options, workers: int, scheduler: str | None):
                                initializer=_worker_init, initargs=(os.getpid(),))
     finished = False
     try:
-        futures = {}
-        with _sigint_ignored():  # the first submit starts the workers: they inherit SIGINT ignored
-            for i, doc in enumerate(docs[:1]):
-                futures[pool.submit(run_one, doc, options)] = i
-        futures.update({pool.submit(run_one, doc, options): i for i, doc in enumerate(docs[1:], 1)})
+        with _sigint_ignored():  # each of the first submits starts a worker (spawn): they inherit SIGINT ignored
+            futures = {pool.submit(run_one, doc, options): i for i, doc in enumerate(docs[:workers])}
+        futures.update({pool.submit(run_one, doc, options): i for i, doc in enumerate(docs[workers:], workers)})
         for fut in done(futures):
             yield futures[fut], fut.result()
         finished = True
