@@ -146,11 +146,10 @@ class HybridIntegrator:
                 return self.advance(X, P, t, times[:1])
             failure = exc
         lo, hi, X_lo = 0.0, times[0] - t, X
-        probe = self.probe_steps
         while hi - lo > 1e-9 * (times[0] - t):
             mid = 0.5 * (lo + hi)
             try:
-                Xs, w = self.mode.advance(X, P, t, np.array([t + mid]), steps=probe)
+                Xs, w = self.mode.advance(X, P, t, np.array([t + mid]), steps=self.probe_steps)
             except RuntimeError:
                 if self.stops.reason:
                     raise KeyboardInterrupt from None

@@ -162,6 +162,11 @@ class Model:
         """The entries of ``p`` (numeric or CasADi) that the controller knows."""
         return [p[self.parameters.index(n)] for n in self.known]
 
+    def group(self, name: str) -> str:
+        """The model's own name (its THETA entry) of the parameter group ``name`` spells
+        (``theta_index``); KeyError naming the groups otherwise."""
+        return self.theta_names[self.theta_index(name)]
+
     def theta_index(self, name: str) -> int:
         """Index of a regressor parameter group, by name, identifier or any spelling of
         the same expression (``d*k*delta/m`` for ``d*delta*k/m``: compared at random
@@ -184,8 +189,7 @@ class Model:
 
         near = difflib.get_close_matches(name, self.theta_names, n=1)
         hint = f"did you mean {near[0]!r}? " if near else ""
-        shown = repr(name) if len(repr(name)) <= 80 else repr(name)[:77] + "..."
-        raise KeyError(f"{shown} is not a parameter group of {self.name}; {hint}"
+        raise KeyError(f"{short(name)} is not a parameter group of {self.name}; {hint}"
                        f"groups are {', '.join(self.theta_names)}")
 
 
@@ -195,6 +199,12 @@ MAX_MODULE = 16_000_000  # bytes
 REQUIRED = ("NAME", "KNOWN", "UNKNOWN", "PARAMETERS", "DEFAULTS", "SWITCHES", "KNOWN_SWITCHES", "GUARDS",
             "THETA", "THETA_IDS", "THETA_SWITCHED", "GAMMA", "joint_space", "plant", "regressor", "psi",
             "theta", "guards")
+
+
+def short(value, n: int = 80) -> str:
+    """repr(value) cut to ``n`` characters: an error line never echoes a whole input."""
+    text = repr(value)
+    return text if len(text) <= n else text[:n - 3] + "..."
 
 
 def is_sha256(value) -> bool:
@@ -273,13 +283,12 @@ def load(model: str | Path | Model = "single_link", sha256: str | None = None) -
         return model
     text = str(model)
     if sha256 is not None and not is_sha256(sha256):
-        raise ValueError(f"model_sha256: expected 64 hexadecimal digits, got {str(sha256)[:80]!r}")
+        raise ValueError(f"model_sha256: expected 64 hexadecimal digits, got {short(sha256)}")
     if is_path(text):
         path = Path(text)
         return Model(_module(f"apfc_model_{path.stem}", path, sha256))
     if text not in builtin_models():
-        shown = text if len(text) <= 80 else text[:77] + "..."  # an echoed value is cut to 80 characters
-        raise ValueError(f"unknown model {shown!r}; built-in models: {', '.join(builtin_models())}")
+        raise ValueError(f"unknown model {short(text)}; built-in models: {', '.join(builtin_models())}")
     import generated
 
     return Model(_module(f"generated.{text}", Path(generated.__file__).parent / f"{text}.py", sha256))

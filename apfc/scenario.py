@@ -20,6 +20,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from apfc.model import short as _short
+
 __all__ = ["KEYS", "ScenarioError", "Scenario"]
 
 # key: (kind, description with unit and default), in the order a record lists them
@@ -80,12 +82,6 @@ def _versions() -> dict:
 
 def _sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def _short(value, n: int = 80) -> str:
-    """repr(value), cut to ``n`` characters: an error line never echoes a whole file."""
-    text = repr(value)
-    return text if len(text) <= n else text[:n - 3] + "..."
 
 
 def _floats(value, where):
@@ -232,7 +228,7 @@ class Scenario:
         sha = self.record.get("model_sha256")
         if sha is not None and not is_sha256(sha):
             raise ScenarioError(f"{self.where(RECORD)}.model_sha256: expected 64 hexadecimal digits, "
-                                f"got {str(sha)[:80]!r}")
+                                f"got {_short(sha)}")
         try:
             if "model" in self.from_files:
                 file_may_name(self.get("model"), self.where("model"))
@@ -331,7 +327,7 @@ class Scenario:
         out, spelt = {}, {}
         for name, value in self.settings[key].items():
             try:
-                group = model.theta_names[model.theta_index(name)]
+                group = model.group(name)
             except KeyError as err:
                 raise ScenarioError(f"{self.where(key, name)}: {err.args[0]}") from None
             if group in out and self.where(key, spelt[group]) == self.where(key, name):

@@ -106,7 +106,7 @@ class Adaptive(Controller):
             canonical, spelt = {}, {}
             for name, value in given.items():
                 try:
-                    group = model.theta_names[model.theta_index(name)]
+                    group = model.group(name)
                 except KeyError as err:
                     raise ValueError(f"{option}: {err.args[0]}") from None
                 if group in canonical:
@@ -131,9 +131,9 @@ class Adaptive(Controller):
 
     def gains(self, model) -> dict:
         """{group name: gain}: the model's table overridden by this controller's, by name."""
-        out = {model.theta_names[model.theta_index(n)]: float(v) for n, v in model.gamma.items()}
+        out = {model.group(n): float(v) for n, v in model.gamma.items()}
         for name, value in (self.gamma or {}).items():
-            out[model.theta_names[model.theta_index(name)]] = float(value)
+            out[model.group(name)] = float(value)
         return out
 
     def missing_gains(self, model) -> list[str]:

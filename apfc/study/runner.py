@@ -59,7 +59,7 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
             if not isinstance(law, Adaptive):
                 raise SweepError(f"axis {a.name}: applies to the adaptive law only, not {law.name}")
             try:
-                group = model.theta_names[model.theta_index(a.name[6:])]
+                group = model.group(a.name[6:])
             except KeyError as err:
                 raise SweepError(f"axis {a.name}: {err.args[0]}") from None
             if group in groups and groups[group] != a.name:

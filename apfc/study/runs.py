@@ -30,7 +30,7 @@ def apply(base: dict, values: dict, model) -> dict:
         if name.startswith("set."):
             doc["set"][name[4:]] = v
         elif name.startswith("gamma."):
-            doc["gamma"][model.theta_names[model.theta_index(name[6:])]] = v
+            doc["gamma"][model.group(name[6:])] = v
         elif COMPONENT.fullmatch(name):
             base_name, i = name.split(".")
             doc[base_name] = list(doc[base_name])
