@@ -51,7 +51,7 @@ import numpy as np
 
 from apfc import jit as _jit
 
-__all__ = ["Buffered", "CallFailed", "ModeIntegrator", "SINGULAR", "MAX_POINTS"]
+__all__ = ["Buffered", "CallFailed", "ModeIntegrator", "SINGULAR", "MAX_POINTS", "frozen_expression"]
 
 SINGULAR = 1e-9     # |value|/scale at or below which a law is singular
 MAX_POINTS = 4096   # output times per CVODES call (longer runs take several calls)
@@ -102,6 +102,16 @@ def _wrong_side(guard, switch):
     return ca.if_else(switch > 0.5, guard <= 0, guard > 0)
 
 
+def frozen_expression(loop) -> ca.SX:
+    """1 where a guard of ``loop`` is on the other side of its switch or a law is singular
+    (a NaN ratio counts as singular), else 0: an SX expression of (t, X, P)."""
+    out = loop.expressions()
+    wrong = [_wrong_side(out["guard"][j], loop.S[j]) for j in range(loop.S.numel())]
+    regular = [out["singularity"][i] > SINGULAR for i in range(out["singularity"].numel())]
+    singular = 1 - ca.mmin(ca.vertcat(*regular))
+    return ca.mmax(ca.vertcat(*wrong, singular))
+
+
 class ModeIntegrator:
     """CVODES over one contact mode of a closed loop, frozen at the first step past a guard.
 
@@ -128,11 +138,7 @@ class ModeIntegrator:
                  max_num_steps: int = 100000, jit: bool = False):
         self.loop = lp = loop
         self.max_num_steps = int(max_num_steps)
-        out = lp.expressions()
-        wrong = [_wrong_side(out["guard"][j], lp.S[j]) for j in range(lp.S.numel())]
-        regular = [out["singularity"][i] > SINGULAR for i in range(out["singularity"].numel())]
-        singular = 1 - ca.mmin(ca.vertcat(*regular))  # NaN ratios count as singular
-        frozen = ca.mmax(ca.vertcat(*wrong, singular))
+        frozen = frozen_expression(lp)
         s, u = ca.SX.sym("s"), ca.SX.sym("u", 2)
         t = u[0] + u[1] * s
         self._w_scale = W_SCALE * atol

@@ -3,8 +3,24 @@
 At each sample time the law reads q (with its seeded noise), q' and F (noise), runs its
 control step (``apfc.step``: the function its C code runs), saturates the torque and
 holds it; the held torque and the law's states are states of the closed loop with zero
-derivative, reset here. The Simulator calls ``sample`` at each sample time and then
-integrates one sample interval (``apfc.hybrid``); events inside it are located as ever.
+derivative, reset here.
+
+Two paths, one result:
+
+- **Batches** (the fast path): one CasADi call runs many samples (``mapaccum``): each the
+  control step, then the plant over the sample interval by ``substeps`` Dormand-Prince
+  5(4) steps (``apfc.dopri``), no Python between samples. A sample is kept only if it can
+  be vouched for: the freezing test of the CVODES path (every guard on its switch's side,
+  no law singular) held at every stage point, and the local error estimate is within
+  CVODES' tolerances (rtol, atol: the same scale). Too large an error doubles the
+  substeps (up to ``MAX_SUBSTEPS``) and the batch is run again from that sample.
+- **One sample through CVODES** (``sample``, then the hybrid integrator's step) for a
+  sample the batch did not vouch for: the contact or release inside it is located as
+  ever, a singularity or blow-up reported with its message.
+
+So events are located by the CVODES path only, and every guard is checked at every
+internal step of either path. Both draw the noise from one stream in sample order
+(``noise``), so a run's draws do not depend on which path took which sample.
 """
 
 from __future__ import annotations
@@ -12,43 +28,82 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from apfc.cvodes import Buffered
+from apfc import dopri
+from apfc.cvodes import Buffered, frozen_expression
 from apfc.hybrid import SimulationError
 from apfc.step import control_step
 
-__all__ = ["SampledLoop"]
+__all__ = ["SampledLoop", "MAX_SUBSTEPS", "MAX_BATCH"]
+
+MAX_SUBSTEPS = 32   # Dormand-Prince steps per sample interval, at most (then CVODES)
+MAX_BATCH = 4096    # samples per batch call, at most
+MIN_BATCH = 8
+JIT_SAMPLES = 50_000  # a run of this many samples compiles its batches by default (about 0.4 s, once)
+NOISE_BLOCK = 4096  # noise rows drawn at a time (the stream is the same in any blocks)
 
 
 class SampledLoop:
     """The samples of ``controller`` (an ``apfc.controllers.Sampled``) on ``model``'s closed
     loop ``loop``; ``plant_states`` is the number of states before the controller's (the
     held torque, then the law's own); ``hybrid`` (the loop's ``HybridIntegrator``) names
-    states in messages."""
+    states in messages; ``rtol``/``atol`` are the run's tolerances, which the batches'
+    error estimates are held to; ``options`` compile the batch's sample function
+    (``apfc.jit``; None: CasADi's virtual machine, as it is anyway where ``always`` is
+    False and a run has fewer than ``JIT_SAMPLES`` samples: compiled or not, the results
+    are the same to the bit).
 
-    def __init__(self, model, controller, loop, plant_states: int, hybrid):
+    ``fast = False`` takes every sample through CVODES (the tests compare the two paths).
+    """
+
+    def __init__(self, model, controller, loop, plant_states: int, hybrid, rtol: float = 1e-10,
+                 atol: float = 1e-11, options: dict | None = None, always: bool = False):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
-        self.control = Buffered(control_step(model, controller.inner))
+        self.loop, self.rtol, self.atol, self._options, self._always = loop, rtol, atol, options, always
+        self.step_function = control_step(model, controller.inner)
+        self.control = Buffered(self.step_function)
         out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
+        self._nq = self.n if controller.noise_q else 0
+        self._nz = self._nq + (self.n if controller.noise_F else 0)
+        self._i_s = len(model.parameters)  # P = [p, s, F_d]
+        self._bodies: dict[tuple[int, bool], ca.Function] = {}
+        self._batches: dict[tuple[int, bool, int], Buffered] = {}
+        self.fast = True
+        self.record_every = 1  # the batches keep the rows of every record_every-th sample
         self.reset({})
 
-    def reset(self, stats: dict) -> None:
-        """Before a run: the noise from the law's seed; samples counted in ``stats``."""
-        self.stats, self.noise = stats, np.random.default_rng(self.controller.seed)
+    def reset(self, stats: dict, samples: int = 0) -> None:
+        """Before a run of ``samples`` samples: the noise from the law's seed; samples
+        counted in ``stats``."""
+        self.stats, self._rng = stats, np.random.default_rng(self.controller.seed)
+        self._compiled = bool(self._options) and (self._always or samples >= JIT_SAMPLES)
+        self._z, self._z0 = np.zeros((0, self._nz)), 0
+        self.index = 0  # samples taken
+        self.substeps, self.size = 1, 64
+
+    def noise(self, i: int, count: int = 1) -> np.ndarray:
+        """The standard normal draws of samples i .. i+count-1, shape (count, nz): per sample
+        n for q (if noise_q), then n for F (if noise_F), in sample order."""
+        end = i + count
+        if end > self._z0 + len(self._z):
+            more = self._rng.standard_normal((max(NOISE_BLOCK, end - self._z0 - len(self._z)), self._nz))
+            self._z, self._z0 = np.concatenate([self._z[i - self._z0:], more]), i
+        return self._z[i - self._z0:end - self._z0]
 
     def sample(self, t, X, P, mode):
         """A sample at t: measure (with noise), run the control step, hold its torque
         (saturated) and keep the law's next state. Returns the state after the update."""
-        n, ctrl, noise = self.n, self.controller, self.noise
+        n, ctrl = self.n, self.controller
         M = self._measure
         M.args[0][0, 0], M.args[1][:, 0], M.args[2][:, 0] = t, X, P
         M()
         F, F_d = M.res[0][:, 0].copy(), M.res[1][:, 0].copy()
         q, qdot, xc = X[:n].copy(), X[n:2 * n], X[self._np + n:]
+        z = self.noise(self.index)[0]
         if ctrl.noise_q:
-            q = q + noise.normal(0.0, ctrl.noise_q, n)
+            q = q + ctrl.noise_q * z[:n]
         if ctrl.noise_F:
-            F = F + noise.normal(0.0, ctrl.noise_F, n)
+            F = F + ctrl.noise_F * z[self._nq:self._nq + n]
         S = self.control
         for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)):
             arg.reshape(-1, order="F")[:] = value
@@ -60,9 +115,105 @@ class SampledLoop:
                 self.stats["saturated_samples"] = self.stats.get("saturated_samples", 0) + 1
             tau = clipped
         self.stats["samples"] = self.stats.get("samples", 0) + 1
+        self.index += 1
         out = X.copy()
         out[self._np:self._np + n], out[self._np + n:] = tau, xc_next
         if not np.all(np.isfinite(out)):
             raise SimulationError(f"the control step gave a non-finite torque or state at t={t:.6g} s; "
                                   f"state {self._hybrid.state_text(X)}", t, self._hybrid.state(X))
         return out
+
+    # -- the fast path ----------------------------------------------------------------------
+    def _body(self, substeps: int, compiled: bool) -> ca.Function:
+        """One sample as a Function (X, P, t0, t1, z) -> (X at t1, X after the sample, code,
+        saturated): code 0 vouched for, 1 error estimate above the tolerances, 2 a check
+        fired (a guard crossed, a law singular, not finite)."""
+        if (substeps, compiled) in self._bodies:
+            return self._bodies[substeps, compiled]
+        lp, n, ctrl = self.loop, self.n, self.controller
+        X, P = ca.SX.sym("X", lp.nx), ca.SX.sym("P", lp.P.numel())
+        t0, t1, z = ca.SX.sym("t0"), ca.SX.sym("t1"), ca.SX.sym("z", max(self._nz, 1))
+        F, F_d = self._measure.function(t0, X, P)
+        q, qdot, xc = X[:n], X[n:2 * n], X[self._np + n:]
+        if ctrl.noise_q:
+            q = q + ctrl.noise_q * z[:n]
+        if ctrl.noise_F:
+            F = F + ctrl.noise_F * z[self._nq:self._nq + n]
+        mode = P[self._i_s:self._i_s + lp.S.numel()]
+        tau, xc_next = self.step_function(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)
+        saturated = ca.SX(0.0)
+        if ctrl.tau_max is not None:
+            held = ca.fmin(ca.fmax(tau, -ctrl.tau_max), ctrl.tau_max)
+            saturated = ca.mmax(ca.fabs(held - tau) > 0)
+            tau = held
+        Xs = ca.vertcat(X[:self._np], tau, xc_next)
+        ode = ca.Function("ode", [lp.t, lp.X, lp.P], [lp.rhs])
+        frozen = ca.Function("frozen", [lp.t, lp.X, lp.P], [frozen_expression(lp)])
+        Xe, error, bad = dopri.steps(lambda tt, y: ode(tt, y, P), lambda tt, y: frozen(tt, y, P),
+                                     t0, t1, Xs, substeps, self.rtol, self.atol)
+        code = ca.if_else(bad > 0, 2, ca.if_else(error > 1, 1, 0))
+        args, outs = [X, P, t0, t1, z], [Xe, Xs, code, saturated]
+        f = None
+        if compiled:
+            from apfc import jit
+            try:
+                with jit.building():
+                    f = ca.Function(f"apfc_sample_{substeps}", args, outs, self._options)
+            except RuntimeError as err:  # compiled or not, the same function
+                jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
+                self._options = None
+        self._bodies[substeps, compiled] = f or ca.Function(f"sample_{substeps}", args, outs)
+        return self._bodies[substeps, compiled]
+
+    def _batch(self, substeps: int, size: int) -> Buffered:
+        key = (substeps, self._compiled, size)
+        if key not in self._batches:
+            self._batches[key] = Buffered(self._body(substeps, self._compiled).mapaccum(f"batch_{size}", size))
+        return self._batches[key]
+
+    def batch(self, t, X, k, P, mode, grid, rows):
+        """From the sample time t = grid[k-1] (0 for k = 0): as many samples as one batch
+        vouches for, their rows added (at each sample: the state after it, then the state
+        at the next sample time). Returns (t, X, k, samples done); 0 done: the next sample
+        must go through CVODES."""
+        while True:
+            left = len(grid) - k
+            size = 1 << (min(self.size, left, MAX_BATCH).bit_length() - 1)
+            B = self._batch(self.substeps, size)
+            x0, p, t0, t1, z = B.args
+            x0[:, 0], p[:, :] = X, P[:, None]
+            t1[0, :] = grid[k:k + size]
+            t0[0, 0], t0[0, 1:] = t, grid[k:k + size - 1]
+            if self._nz:
+                z[:, :] = self.noise(self.index, size).T
+            B()
+            Xe, Xs, code, sat = B.res
+            bad = np.nonzero(code[0] != 0)[0]
+            done = int(bad[0]) if len(bad) else size
+            if done:
+                times = np.column_stack([t0[0, :done], t1[0, :done]]).ravel()
+                both = np.empty((2 * done, len(X)))
+                both[0::2], both[1::2] = Xs[:, :done].T, Xe[:, :done].T
+                keep = None
+                if self.record_every > 1:  # the rows at every N-th sample time, and the last
+                    i = self.index + np.arange(done)
+                    keep = np.column_stack([i % self.record_every == 0, (i + 1) % self.record_every == 0]).ravel()
+                    keep[-1] |= k + done == len(grid)
+                rows.add(times, both, mode, keep)
+                st = self.stats
+                st["samples"] = st.get("samples", 0) + done
+                st["batch_samples"] = st.get("batch_samples", 0) + done
+                n_sat = int(np.count_nonzero(sat[0, :done]))
+                if n_sat:
+                    st["saturated_samples"] = st.get("saturated_samples", 0) + n_sat
+                self.index += done
+                t, X, k = float(t1[0, done - 1]), Xe[:, done - 1].copy(), k + done
+            self.size = min(2 * size, MAX_BATCH) if done == size else max(MIN_BATCH, size // 2)
+            if done == size or k == len(grid):
+                return t, X, k, done
+            if code[0, done] == 1 and self.substeps < MAX_SUBSTEPS:
+                self.substeps *= 2  # not accurate enough: more steps, from that sample on
+                self.stats["batch_substeps"] = self.substeps
+                if not done:
+                    continue
+            return t, X, k, done

@@ -41,12 +41,17 @@ KEYS = {
     "K_i": ((float, list), "integral force gain, 1/s (default: the law's, 800; PI 10); n joints: "
                            "a number or a list (a diagonal gain)"),
     "K_p": (float, "proportional force gain of PI (default 1)"),
-    "jit": (bool, "compile the model to C first (default false)"),
+    "jit": (bool, "compile to C: true, everything; false, nothing (default: a long sampled run's batches, "
+                  "where a C compiler exists)"),
     "rate": (float, "run the law at this many samples per second, zero-order hold on tau (default: continuous)"),
     "noise_F": (float, "with rate: std. dev. of Gaussian noise on the measured F, N (default 0)"),
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
     "tau_max": (float, "with rate: saturation of every torque component (default none)"),
     "seed": (float, "with rate: seed of the noise (default 0)"),
+    "record_every": (float, "with rate: keep the rows of every N-th sample (and every row of an interval with an "
+                            "event; default 1)"),
+    "batches": (bool, "with rate: many samples per call, each checked (default true); false: every sample "
+                      "through CVODES"),
     "sensor_stiffness": (float, "a compliant force sensor of this stiffness, N/m (default: rigid)"),
     "sensor_damping": (float, "with sensor_stiffness: the sensor's damping, N s/m (default 0)"),
     "stop_outside_range": (bool, "stop a run where q leaves the model's q_range (default false)"),
@@ -58,7 +63,7 @@ KEYS = {
     "bounds": ("bounds", "adaptive law: [lo, hi] per parameter group, the estimate projected onto it"),
 }
 DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10, "atol": 1e-11,
-            "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "jit": False, "stop_outside_range": False}
+            "q0": 0.0, "qdot0": 0.0, "F_d": 2.0, "stop_outside_range": False}
 SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
 CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",), "sigma": ("adaptive",),
                    "dead_zone": ("adaptive",), "bounds": ("adaptive",)}
@@ -274,7 +279,7 @@ class Scenario:
         except ValueError as err:
             key = next((k for k in ("K_i", "K_p", "gamma", "sigma", "dead_zone", "bounds") if k in str(err)), "controller")
             raise ScenarioError(f"{self.where(key)}: {err}") from None
-        sampling = [k for k in SAMPLING if k in self.settings]
+        sampling = [k for k in (*SAMPLING, "batches", "record_every") if k in self.settings]
         if sampling and "rate" not in self.settings:
             raise ScenarioError(f"{self.where(sampling[0])}: applies to a sampled law only; give a rate too")
         if "rate" in self.settings and "dt" in self.settings and not self.record:
@@ -305,6 +310,8 @@ class Scenario:
         nominal = {"duration": self.get("duration"), "q0": self.get("q0"), "qdot0": self.get("qdot0"),
                    "params": params, **({"max_seconds": max_seconds} if max_seconds else {})}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "stop_outside_range")}
+        kw["batches"] = self.settings.get("batches", True)
+        kw["record_every"] = self.settings.get("record_every", 1)
         kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
         try:
             model.params(params)
@@ -313,7 +320,8 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, **kw)
         except ValueError as err:
-            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
+            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p", "record_every")
+                        if str(err).startswith(k)),
                        "controller")
             msg = str(err).removeprefix("F_d: ")
             raise ScenarioError(f"{self.where(key)}: {msg}") from None
@@ -349,8 +357,10 @@ class Scenario:
         out = {"model": self.get("model") if model.module.__name__.startswith("generated.")
                else str(Path(model.module.__file__).resolve()),
                "controller": self.get("controller") if ":" in self.get("controller") else ctrl.name}
-        for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d", "jit"):
+        for k in ("duration", "dt", "rtol", "atol", "q0", "qdot0", "F_d"):
             out[k] = self.get(k)
+        if self.get("jit") is not None:
+            out["jit"] = self.get("jit")
         out["F_d"] = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d  # as in effect
         out["dt"] = sim.dt  # a sampled law: the sample time
         K_i = getattr(getattr(ctrl, "inner", ctrl), "K_i", None)  # a law of your own may have none
@@ -360,6 +370,10 @@ class Scenario:
             out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)
             if ctrl.tau_max is not None:
                 out["tau_max"] = ctrl.tau_max
+            if not sim.batches:
+                out["batches"] = False
+            if sim.record_every != 1:
+                out["record_every"] = sim.record_every
             ctrl = ctrl.inner
         if sim.stop_outside_range:
             out["stop_outside_range"] = True

@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from apfc import gains, jit
+from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.cvodes import Buffered
@@ -86,9 +87,13 @@ class Simulator:
         guard checks (default None: the solver's own steps).
     max_num_steps : int
         CVODES step limit per output interval.
-    jit : bool
-        Compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about a
-        quarter less time inside CVODES, after a first compilation of about a second.
+    jit : bool or None
+        True: compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about
+        a quarter less time inside CVODES, after a first compilation of about a second.
+        None (default): compile only a long sampled run's batches (``apfc.sampling``, at
+        least 50000 samples: twice as fast after a first compilation of about 0.4 s), where
+        a C compiler exists. False: compile nothing. Compiled or not, runs are the same to
+        the bit.
     max_events : int
         A run that reaches this many events stops (``SimulationStopped``, partial result
         kept): a chattering contact cannot run forever.
@@ -108,6 +113,14 @@ class Simulator:
         Sensor``): the mass's position x_m and rate become states, the contact guards act
         on x_m, and each run starts with the sensor relaxed (x_m = x(q0), x_m' = J q0').
         Default None: the paper's rigid attachment.
+    batches : bool
+        A sampled law: run as many samples per CasADi call as can be vouched for
+        (``apfc.sampling``: Dormand-Prince 5(4) with its error held to rtol/atol and every
+        guard checked at every stage; an interval with an event goes through CVODES).
+        Default True; False takes every sample through CVODES (a reference, 10-20x slower).
+    record_every : int
+        A sampled law: keep the rows of every N-th sample (the state before and after it),
+        every row of an interval with an event, and the last (default 1: every sample).
     stop_outside_range : bool
         Stop a run (a SimulationError naming joint, range and state) where q leaves the
         model's operating range (its file's q_range, where derive checked J), instead of
@@ -117,10 +130,10 @@ class Simulator:
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
-                 check_step: float | None = None, max_num_steps: int = 100000, jit: bool = False,
+                 check_step: float | None = None, max_num_steps: int = 100000, jit: bool | None = None,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
-                 stop_outside_range: bool = False):
+                 stop_outside_range: bool = False, batches: bool = True, record_every: int = 1):
         if sensor is not None and not isinstance(sensor, Sensor):
             if not (isinstance(sensor, (tuple, list)) and len(sensor) in (1, 2)):
                 raise ValueError(f"sensor must be a Sensor(stiffness, damping) or a pair (stiffness, damping), "
@@ -149,7 +162,7 @@ class Simulator:
         self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range)
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
-        self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit, self.dt,
+        self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit is True, self.dt,
                                        one_interval=sampled is not None, hint=self._sensor_hint())
         out = lp.expressions()
         self.ns = lp.S.numel()
@@ -159,7 +172,22 @@ class Simulator:
         self.stats: dict = {}
         self._stops = Stops()
         # the samples: the control step (apfc.step, what the C code runs) and the force measured
-        self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid) if sampled else None
+        compiled = _jit.options("apfc_sample") if jit is not False else None  # None: no compiler
+        self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid, self.rtol, self.atol,
+                                   compiled, always=jit is True) if sampled else None
+        self.batches = bool(batches)
+        try:
+            whole = not isinstance(record_every, bool) and float(record_every) == int(record_every) >= 1
+        except (TypeError, ValueError, OverflowError):
+            whole = False
+        if not whole:
+            shown = f"{record_every:g}" if isinstance(record_every, (int, float)) else repr(record_every)
+            raise ValueError(f"record_every must be a positive integer, got {shown}")
+        if record_every != 1 and not sampled:
+            raise ValueError("record_every applies to a sampled law only (a continuous run: a larger dt)")
+        self.record_every = int(record_every)
+        if self.sampler:
+            self.sampler.fast, self.sampler.record_every = self.batches, self.record_every
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -215,7 +243,7 @@ class Simulator:
         SIGTERM or a budget.
         """
         T = _positive("duration", duration)
-        n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)  # a sample: two rows
+        n_rows = T / self.dt * (2 / self.record_every if self.sampler else 1)  # a sample: two rows
         mem, free = self._memory(n_rows) / 1e9, memory_available()
         if n_rows > MAX_ROWS or free is not None and mem > free:
             what = ("duration x rate x 2 (two rows per sample)" if isinstance(self.controller, Sampled)
@@ -246,10 +274,10 @@ class Simulator:
         X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),
                             self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
-        if self.sampler:
-            self.sampler.reset(self.stats)  # the noise from the law's seed
         start = time.perf_counter()
         grid = self._grid(T)
+        if self.sampler:
+            self.sampler.reset(self.stats, len(grid))  # the noise from the law's seed
         if self.desired.tracks:
             self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
@@ -280,6 +308,11 @@ class Simulator:
                         next_report = (math.floor(10 * t / T) + 1) / 10
                         last_print = elapsed
                     if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):
+                        if self.sampler.fast:  # as many samples as a batch vouches for
+                            t, X, k, done = self.sampler.batch(t, X, k, P, mode, grid, rows)
+                            if done:
+                                t_sample = t  # the next sample is due at once
+                                continue
                         X = self.sampler.sample(t, X, P, mode)
                         rows.add([t], [X], mode)
                         t_sample = grid[k] if k < len(grid) else np.inf  # the next output time

@@ -62,9 +62,10 @@ def test_bench_without_its_peers_says_what_to_install(monkeypatch, capsys):
 
 def test_the_sampled_benchmark_times_each_rate_against_the_continuous_run(capsys):
     """`apfc bench --sampled` prints, per rate, the median wall time and its ratio to the
-    continuous run of the same scenario (1.0x for the continuous run itself); a sampled
-    run takes longer than the continuous one (one CVODES call per sample). Catches: a
-    ratio taken the wrong way round, a rate missing from the table."""
+    continuous run of the same scenario (1.0x for the continuous run itself); ten times
+    the samples take longer (10 kHz against 1 kHz; at 1 kHz the batches are about as fast
+    as the continuous run's 100 output intervals a second). Catches: a ratio taken the
+    wrong way round, a rate missing from the table."""
     from apfc.cli.main import main
 
     assert main(["bench", "--sampled", "--duration", "0.3", "--runs", "1"]) == 0
@@ -72,4 +73,4 @@ def test_the_sampled_benchmark_times_each_rate_against_the_continuous_run(capsys
     assert lines[0] == "adaptive on single_link, 0.3 s, median of 1 interleaved runs:"
     ratios = {line.split()[0]: float(line.split()[-4].rstrip("x")) for line in lines[1:]}
     assert list(ratios) == ["continuous", "1000", "10000"] and ratios["continuous"] == 1.0
-    assert 1.0 < ratios["1000"] < ratios["10000"]
+    assert ratios["1000"] < ratios["10000"]

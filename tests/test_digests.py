@@ -31,7 +31,9 @@ RUNS = {  # name: (law, duration)
     "nonadaptive_40s": (lambda: "nonadaptive", 40.0),
     "pi_12s": (lambda: "pi", 12.0),
     "adaptive_1kHz_noise_10s": (lambda: Sampled(Adaptive(), 1000.0, noise_F=0.01, seed=1), 10.0),
+    "adaptive_1kHz_noise_10s_cvodes": (lambda: Sampled(Adaptive(), 1000.0, noise_F=0.01, seed=1), 10.0),
 }
+CVODES_ONLY = {"adaptive_1kHz_noise_10s_cvodes"}  # every sample through CVODES (apfc.sampling)
 
 
 def platform_id() -> dict:
@@ -41,7 +43,10 @@ def platform_id() -> dict:
 
 def digest(name: str, folder: Path) -> str:
     law, duration = RUNS[name]
-    csv, events = Simulator("single_link", law()).run(duration).to_csv(folder / f"{name}.csv")
+    sim = Simulator("single_link", law())
+    if name in CVODES_ONLY:
+        sim.sampler.fast = False
+    csv, events = sim.run(duration).to_csv(folder / f"{name}.csv")
     return hashlib.sha256(csv.read_bytes() + b"\0" + events.read_bytes()).hexdigest()
 
 

@@ -361,7 +361,7 @@ def test_a_study_started_while_another_runs_its_first_run_is_refused(tmp_path, c
 
     out = tmp_path / "t.csv"
     a = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate", "10000",
-                          "--duration", "2", "--grid", "K_i=5", "--out", str(out)],
+                          "--no-batches", "--duration", "2", "--grid", "K_i=5", "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                          env={**os.environ, "MPLBACKEND": "Agg"})
     try:
@@ -610,7 +610,8 @@ def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
 
     out = tmp_path / "t.csv"
     proc = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate",
-                             "10000", "--duration", "2", "--grid", "K_i=1,2,3,4", "--workers", "2", "--out", str(out)],
+                             "10000", "--no-batches", "--duration", "2", "--grid", "K_i=1,2,3,4", "--workers", "2",
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             env={**os.environ, "MPLBACKEND": "Agg"})
     deadline = time.monotonic() + 60
@@ -714,7 +715,8 @@ def _sweep_with_workers(out: Path):
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "apfc.cli", "sweep", "--controller", "nonadaptive", "--rate",
-                             "10000", "--duration", "8", "--grid", "K_i=1,2,3,4", "--workers", "2", "--out", str(out)],
+                             "10000", "--no-batches", "--duration", "8", "--grid", "K_i=1,2,3,4", "--workers", "2",
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             start_new_session=True, env={**os.environ, "MPLBACKEND": "Agg"})
     deadline = time.monotonic() + 60

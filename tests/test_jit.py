@@ -87,3 +87,49 @@ def test_jit_falls_back_when_compilation_fails(tmp_path):
     assert "Traceback" not in res.stderr
     assert res.stdout == _virtual_machine_run()  # its two events and final angle, bit for bit
     assert shutil.which("sh")
+
+
+LONG_SAMPLED = """
+from apfc import Simulator
+from apfc.controllers import Sampled, make
+s = Simulator("single_link", Sampled(make("adaptive"), 10000.0))
+r = s.run(5.0)
+print(s.sampler._compiled, " ".join(repr(e.t) for e in r.events), repr(float(r.q[-1])), repr(float(r.F[-1])))
+"""
+
+
+@needs_cc
+def test_a_long_sampled_run_compiles_its_batches_by_default_with_the_same_bits():
+    """By default (jit None) a sampled run of 50000 samples or more compiles its batches
+    and a shorter one does not; jit=False compiles nothing; compiled or not, the run is
+    the same to the bit (every row's q, F and tau, every event). Catches: the default not
+    compiling, compiling short runs (a 0.4 s compilation a 1 kHz run does not pay back), or
+    compiled batches that compute other values."""
+    from apfc.controllers import Sampled, make
+
+    runs = {}
+    for jit_ in (None, False):
+        s = Simulator("single_link", Sampled(make("adaptive"), 10000.0), jit=jit_)
+        runs[jit_] = s.run(5.0)
+        assert s.sampler._compiled is (jit_ is None)
+        s.run(1.0)
+        assert s.sampler._compiled is False  # 10000 samples
+    a, b = runs[None], runs[False]
+    assert a.stats["batch_samples"] > 49000
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.F, b.F) and np.array_equal(a.tau, b.tau)
+    assert [e.t for e in a.events] == [e.t for e in b.events] and len(a.events) >= 1
+
+
+def test_without_a_compiler_a_long_sampled_run_says_nothing_and_runs_uncompiled(tmp_path):
+    """No C compiler on PATH and no jit asked for: a long sampled run prints nothing about
+    compilation (none was asked for) and gives the uncompiled run's events and final state
+    (the run without a compiler is computed here with jit=False)."""
+    from apfc.controllers import Sampled, make
+
+    env = {**os.environ, "PATH": str(tmp_path), "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("CC", None)
+    res = run_python(LONG_SAMPLED, env)
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    r = Simulator("single_link", Sampled(make("adaptive"), 10000.0), jit=False).run(5.0)
+    expected = " ".join(repr(e.t) for e in r.events) + " " + repr(float(r.q[-1])) + " " + repr(float(r.F[-1]))
+    assert res.stdout == f"False {expected}\n"

@@ -2,6 +2,7 @@
 noise and saturation; the plant integrated by CVODES between samples."""
 
 import ctypes
+import math
 import shutil
 import subprocess
 
@@ -93,9 +94,12 @@ class _CStep:
 def test_a_sampled_run_through_the_compiled_c_step_equals_the_python_one(tmp_path):
     """A whole sampled-data adaptive run (1 kHz, noise on F, 5 s, contacts) driven through
     the compiled C step gives the run driven by the CasADi step: the same events and
-    trajectories to 1e-9 (the C code is what hardware would run)."""
+    trajectories to 1e-9 (the C code is what hardware would run). Both take every sample
+    through CVODES (``fast = False``): the batches inline the step's expression instead."""
     def sim():
-        return Simulator("single_link", Sampled(make("adaptive"), 1000.0, noise_F=0.01, seed=2))
+        s = Simulator("single_link", Sampled(make("adaptive"), 1000.0, noise_F=0.01, seed=2))
+        s.sampler.fast = False
+        return s
 
     python = sim().run(5.0)
     s = sim()
@@ -144,3 +148,85 @@ def test_the_command_line_says_what_a_sampled_run_cannot_vouch_for(tmp_path):
     res = subprocess.run(base + ["--rate", "1000", "--dt", "0.01", "--out", str(tmp_path / "c.csv")],
                          capture_output=True, text=True)
     assert res.returncode == 2 and res.stderr.startswith("apfc simulate: error: --dt: with a rate"), res.stderr
+
+
+def test_the_batches_give_the_cvodes_paths_run_with_the_same_noise_and_closer_to_a_reference():
+    """The README's 1 kHz noisy row (0.01 N, seed 1), first 6 s (two contacts and their
+    releases), through the batches (Dormand-Prince inside one CasADi call) and with every
+    sample through CVODES, against a reference (the CVODES path at rtol 1e-13): the same
+    events, the same noise draws (F at every row within 1e-4 N of the reference's; another
+    draw differs by about 0.01 N), and the batches closer: events to 1e-7 s (measured
+    1.3e-8 s; the CVODES path, restarted at every sample, 1.9e-6 s) and q closer. Most
+    samples are the batches' (all but the intervals with an event). Catches a batch that
+    takes the wrong noise row, time or held torque, or misses a crossing."""
+    def run(fast, rtol=1e-10):
+        s = Simulator("single_link", Sampled(make("adaptive"), 1000.0, noise_F=0.01, seed=1), rtol=rtol,
+                      atol=rtol / 10)
+        s.sampler.fast = fast
+        return s.run(6.0)
+
+    fast, slow, ref = run(True), run(False), run(False, 1e-13)
+    assert [e.kind for e in fast.events] == [e.kind for e in slow.events] == [e.kind for e in ref.events]
+    assert len(fast.events) == 4 and len(fast.t) == len(slow.t) == len(ref.t)
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events)) < 1e-7
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, slow.events)) < 5e-6
+    assert np.max(np.abs(fast.F - ref.F)) < 1e-4 and np.max(np.abs(slow.F - ref.F)) < 1e-2
+    assert np.max(np.abs(fast.q - ref.q)) < np.max(np.abs(slow.q - ref.q))
+    assert fast.stats["samples"] == slow.stats["samples"] == 6000
+    assert fast.stats["batch_samples"] >= 6000 - 2 * len(fast.events)
+
+
+def test_every_interval_with_an_event_goes_through_cvodes():
+    """The batches never decide an event: every sample interval that holds one is
+    integrated by CVODES (which locates it), every other by a batch: the samples not
+    batched are exactly the intervals with events (3 s, non-adaptive, two contacts and a
+    release at 1 kHz). Catches a batch that ignores its checks (it integrates across the
+    contacts in the wrong mode and the run loses them) and one that gives up on samples it
+    could take (every such sample pays a CVODES call). A batch that checks only at the
+    start of each sample finds a crossing one sample late: the test above catches that."""
+    r = _run(1000.0)
+    intervals = {int(math.floor(e.t * 1000.0)) for e in r.events}
+    assert len(r.events) >= 2
+    assert r.stats["samples"] - r.stats["batch_samples"] == len(intervals), (r.stats, intervals)
+
+
+def test_a_batch_too_coarse_for_the_tolerances_takes_more_substeps():
+    """With a stiff compliant sensor (k_s = 1e6 N/m, b_s = 1000 N s/m) one Dormand-Prince
+    step per 1 ms sample is not accurate to rtol 1e-10: the error estimate doubles the
+    substeps (8 here) until it is, and the run is then closer to a tight reference (the
+    CVODES path at rtol 1e-13) than the CVODES path at the same tolerances is: events to
+    1e-7 s (measured 4e-9 s; CVODES path 3.3e-6 s), F closer (1.3e-4 N against 0.044 N).
+    Catches an error estimate that is ignored or in the wrong scale (one substep: events
+    off by 1e-5 s)."""
+    def run(fast, rtol=1e-10):
+        s = Simulator("single_link", Sampled(make("nonadaptive", K_i=10.0), 1000.0), sensor=(1e6, 1000.0),
+                      rtol=rtol, atol=rtol / 10)
+        s.sampler.fast = fast
+        return s.run(3.0)
+
+    fast, slow, ref = run(True), run(False), run(False, 1e-13)
+    assert fast.stats["batch_substeps"] >= 4 and fast.stats["batch_samples"] > 0.9 * fast.stats["samples"]
+    assert [e.kind for e in fast.events] == [e.kind for e in ref.events] == ["contact", "release"]
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events)) < 1e-7
+    assert np.max(np.abs(fast.F - ref.F)) < np.max(np.abs(slow.F - ref.F))
+
+
+def test_record_every_keeps_every_nth_sample_the_event_intervals_and_the_last_row():
+    """record_every = 10 at 1 kHz (3.005 s, a contact and a release): every row kept is a row
+    of the whole run, bit for bit; at every 10th sample time both rows (before and after
+    the sample) are kept; every event's two rows are kept; the last row is at 3.005 s. About
+    a tenth of the rows. Catches rows of the wrong samples (an off-by-one in the mask), a
+    thinned run that differs from the whole one, a lost event or a lost last row."""
+    law = Sampled(make("nonadaptive", K_i=10.0), 1000.0)
+    whole = Simulator("single_link", law).run(3.005)
+    thin = Simulator("single_link", law, record_every=10).run(3.005)
+    rows = set(zip(whole.t, whole.q, whole.tau))
+    assert all(row in rows for row in zip(thin.t, thin.q, thin.tau))
+    k = np.round(thin.t * 1000.0).astype(int)
+    on_grid = np.abs(thin.t * 1000.0 - k) < 1e-6
+    for tk in range(0, 3000, 10):
+        assert np.count_nonzero(on_grid & (k == tk)) == 2, tk  # t = 0: the initial row and the first sample
+    for e in whole.events:
+        assert np.count_nonzero(thin.t == e.t) == 2
+    assert thin.t[-1] == 3.005 and thin.q[-1] == whole.q[-1]
+    assert len(thin.events) == len(whole.events) >= 2 and 0.09 < len(thin.t) / len(whole.t) < 0.12

@@ -147,14 +147,18 @@ def test_a_solver_stop_writes_partial_results_and_a_failed_record(tmp_path):
     ["--controller", "nonadaptive", "--K-i", 50, "--rate", 1000, "--noise-F", 0.01, "--noise-q", 1e-4,
      "--seed", 3, "--tau-max", 500, "--duration", 2],
     ["--model", "planar_two_link", "--controller", "adaptive", "--duration", 1],
-], ids=["sensed", "sampled", "n-joint-start"])
+    ["--controller", "adaptive", "--rate", 1000, "--noise-F", 0.01, "--record-every", 7, "--no-batches", "--no-jit",
+     "--duration", 1],
+], ids=["sensed", "sampled", "n-joint-start", "sampled-thinned-cvodes"])
 def test_the_record_of_every_kind_of_run_reruns_it_byte_for_byte(tmp_path, args):
     """A compliant sensor's run, a sampled run with noise, saturation and a seed, and an
     n-joint run of its mechanism file's [start] (F_d = 10 N, 10 N; q0 = 0, 1.5 rad): each
     run's record holds what made it (the sensor's damping, the noise seed, the F_d in
     effect) and --scenario run.json gives the same CSV and events, byte for byte.
+    A thinned sampled run through CVODES keeps record_every, batches and jit in its record.
     Catches: a record that drops a setting (a sensed run re-run undamped, a noisy run with
-    seed 0, F_d re-run at the default 2 N), or refuses its own rate and dt."""
+    seed 0, F_d re-run at the default 2 N, a thinned run re-run whole), or refuses its own
+    rate and dt."""
     res = apfc("simulate", *args, "--out", tmp_path / "a.csv")
     assert res.returncode == 0, res.stderr
     rec = json.loads((tmp_path / "a.json").read_text())
@@ -164,8 +168,10 @@ def test_the_record_of_every_kind_of_run_reruns_it_byte_for_byte(tmp_path, args)
     assert (tmp_path / "a.events.csv").read_bytes() == (tmp_path / "b.events.csv").read_bytes()
     if "--sensor-damping" in args:
         assert (rec["sensor_stiffness"], rec["sensor_damping"]) == (1e6, 1000.0)
-    if "--rate" in args:
+    if "--tau-max" in args:
         assert (rec["rate"], rec["seed"], rec["noise_F"], rec["tau_max"], rec["dt"]) == (1000.0, 3, 0.01, 500.0, 0.001)
+    if "--record-every" in args:
+        assert (rec["record_every"], rec["batches"], rec["jit"]) == (7, False, False)
     if "planar_two_link" in args:
         assert rec["F_d"] == [10.0, 10.0] and rec["q0"] == [0.0, 1.5]
 

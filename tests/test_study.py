@@ -100,8 +100,9 @@ def test_rows_equal_individual_apfc_simulate_runs(tmp_path):
 
 
 def _sweep_cmd(out, workers=1, extra=(), duration=3):
-    # a sampled law: each run takes about half a second, long enough to be killed mid-study
-    return APFC + ["sweep", "--controller", "nonadaptive", "--K-i", "50", "--rate", "1000", "--duration", str(duration),
+    # a sampled law through CVODES: each run takes about half a second, long enough to be killed mid-study
+    return APFC + ["sweep", "--controller", "nonadaptive", "--K-i", "50", "--rate", "1000", "--no-batches",
+                   "--duration", str(duration),
                    "--grid", "F_d=1:3:5", "--grid", "q0=0,0.2", "--workers", str(workers), "--out", str(out),
                    *extra]
 
@@ -207,7 +208,8 @@ def test_a_scheduler_killed_mid_study_is_one_line_and_the_study_resumes(tmp_path
         with distributed.Client(address, timeout=30) as client:
             client.wait_for_workers(1, timeout=60)
         out = tmp_path / "t.csv"
-        cmd = ["sweep", "--controller", "nonadaptive", "--rate", "2000", "--duration", "1", "--grid", "K_i=1:100:30"]
+        cmd = ["sweep", "--controller", "nonadaptive", "--rate", "2000", "--no-batches", "--duration", "1", "--grid",
+               "K_i=1:100:30"]
         study = subprocess.Popen(APFC + cmd + ["--scheduler", address, "--out", str(out)], cwd=REPO,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         while time.monotonic() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 3):
@@ -502,7 +504,7 @@ def test_a_run_a_signal_cuts_short_is_not_a_row(tmp_path, monkeypatch):
         return real(doc, options)
 
     monkeypatch.setattr(executors, "run_one", run_one)
-    settings = {"controller": "nonadaptive", "K_i": 50.0, "rate": 1000.0, "duration": 20.0}
+    settings = {"controller": "nonadaptive", "K_i": 50.0, "rate": 1000.0, "duration": 20.0, "batches": False}
     with pytest.raises(StudyInterrupted) as exc:
         apfc.sweep(settings, grid=["F_d=1,2"], out=out)
     assert exc.value.signum == signal.SIGTERM and "1 of 2 runs are in" in str(exc.value)

@@ -103,15 +103,19 @@ def scenario(args, seed_flag: str = "--seed"):
              "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": seed_flag,
              "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping",
              "sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound",
-             "stop_outside_range": "--stop-outside-range"}
-    dest = {"seed": "seed" if seed_flag == "--seed" else "noise_seed"}
+             "stop_outside_range": "--stop-outside-range", "batches": "--no-batches",
+             "record_every": "--record-every"}
+    dest = {"seed": "seed" if seed_flag == "--seed" else "noise_seed", "batches": "no_batches"}
     values = {k: getattr(args, dest.get(k, k)) for k in flags if k not in ("set", "gamma", "theta0", "bounds")}
     values["bounds"] = {k: [v if math.isfinite(v) else None for v in pair]
                         for k, pair in bounds("--bound", args.bound).items()} or None
     if values["F_d"] is not None:
         values["F_d"] = force(values["F_d"])
-    values["jit"] = True if args.jit else None
+    if args.jit and args.no_jit:
+        raise ValueError("--jit and --no-jit: give one of them")
+    values["jit"] = True if args.jit else False if args.no_jit else None
     values["stop_outside_range"] = True if args.stop_outside_range else None
+    values["batches"] = False if args.no_batches else None
     for key in ("set", "gamma", "theta0"):
         values[key] = pairs(flags[key], getattr(args, key)) or None
     sc.update(values, lambda key: flags.get(key, "--jit"))
@@ -209,5 +213,14 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                           "law needs enough of it, see the README)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
+    sim.add_argument("--no-jit", dest="no_jit", action="store_true",
+                     help="compile nothing (by default a long sampled run's batches are compiled where a C "
+                          "compiler exists; the results are the same to the bit)")
+    sim.add_argument("--record-every", dest="record_every", type=int, metavar="N",
+                     help="with --rate: keep the rows of every N-th sample in the CSV (and every row of an "
+                          "interval with an event; default 1)")
+    sim.add_argument("--no-batches", dest="no_batches", action="store_true",
+                     help="with --rate: integrate every sample with CVODES (as before the batches; a reference, "
+                          "10-20x slower)")
     sim.add_argument("--stop-outside-range", dest="stop_outside_range", action="store_true",
                      help="stop a run where q leaves the model's operating range (its file's q_range)")
