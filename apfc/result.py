@@ -120,9 +120,19 @@ class Result:
             cols[f"theta_star_{ident}"] = self.theta_star[:, i]
         return cols
 
-    def to_csv(self, path: str | Path) -> tuple[Path, Path]:
-        """Write ``path`` (one row per output time) and ``<stem>.events.csv``
-        (t, kind, switch)."""
+    def every_nth_sample(self, every: int, rate: float) -> np.ndarray:
+        """Which rows a sampled run at ``rate`` keeps writing every ``every``-th sample:
+        both rows at every such sample time, every row off the sample grid (the events'),
+        the first and the last (a mask for ``to_csv``)."""
+        k = self.t * rate
+        near = np.rint(k)
+        keep = (np.abs(k - near) > 1e-6 * np.maximum(1.0, k)) | (near.astype(np.int64) % int(every) == 0)
+        keep[0] = keep[-1] = True
+        return keep
+
+    def to_csv(self, path: str | Path, rows=None) -> tuple[Path, Path]:
+        """Write ``path`` (one row per output time; ``rows``: a mask or indices of the rows
+        to write, default all) and ``<stem>.events.csv`` (t, kind, switch)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         cols = self.columns()
@@ -135,7 +145,9 @@ class Result:
             # the rows csv.writer would write (repr of every float needs no quoting; its
             # line ends are \r\n), joined in blocks: five times faster than row by row
             columns = [np.asarray(c, dtype=float) for c in cols.values()]
-            for a in range(0, len(self.t), CSV_BLOCK):
+            if rows is not None:
+                columns = [c[rows] for c in columns]
+            for a in range(0, len(columns[0]), CSV_BLOCK):
                 text = zip(*(map(repr, c[a:a + CSV_BLOCK].tolist()) for c in columns))
                 fh.write("".join(",".join(row) + "\r\n" for row in text))
             w = csv.writer(fe)

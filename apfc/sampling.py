@@ -69,7 +69,6 @@ class SampledLoop:
         self._bodies: dict[tuple[int, bool], ca.Function] = {}
         self._batches: dict[tuple[int, bool, int], Buffered] = {}
         self.fast = True
-        self.record_every = 1  # the batches keep the rows of every record_every-th sample
         self.reset({})
 
     def reset(self, stats: dict, samples: int = 0) -> None:
@@ -194,12 +193,7 @@ class SampledLoop:
                 times = np.column_stack([t0[0, :done], t1[0, :done]]).ravel()
                 both = np.empty((2 * done, len(X)))
                 both[0::2], both[1::2] = Xs[:, :done].T, Xe[:, :done].T
-                keep = None
-                if self.record_every > 1:  # the rows at every N-th sample time, and the last
-                    i = self.index + np.arange(done)
-                    keep = np.column_stack([i % self.record_every == 0, (i + 1) % self.record_every == 0]).ravel()
-                    keep[-1] |= k + done == len(grid)
-                rows.add(times, both, mode, keep)
+                rows.add(times, both, mode)
                 st = self.stats
                 st["samples"] = st.get("samples", 0) + done
                 st["batch_samples"] = st.get("batch_samples", 0) + done

@@ -48,8 +48,8 @@ KEYS = {
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
     "tau_max": (float, "with rate: saturation of every torque component (default none)"),
     "seed": (float, "with rate: seed of the noise (default 0)"),
-    "record_every": (float, "with rate: keep the rows of every N-th sample (and every row of an interval with an "
-                            "event; default 1)"),
+    "record_every": (float, "with rate: write the rows of every N-th sample to the CSV (and every event's; "
+                            "the run and its summary use every row; default 1)"),
     "batches": (bool, "with rate: many samples per call, each checked (default true); false: every sample "
                       "through CVODES"),
     "sensor_stiffness": (float, "a compliant force sensor of this stiffness, N/m (default: rigid)"),
@@ -67,6 +67,7 @@ DEFAULTS = {"model": "single_link", "duration": 40.0, "dt": 0.01, "rtol": 1e-10,
 SAMPLING = ("noise_F", "noise_q", "tau_max", "seed")
 CONTROLLER_KEYS = {"K_p": ("pi",), "gamma": ("adaptive",), "theta0": ("adaptive",), "sigma": ("adaptive",),
                    "dead_zone": ("adaptive",), "bounds": ("adaptive",)}
+MAX_RECORD_EVERY = 10**9  # samples between two recorded ones, at most
 RECORD = "record"  # the table of a run's record that is not a setting
 MAX_FILE = 1_000_000  # bytes: a scenario or a record is a page of settings
 
@@ -288,6 +289,7 @@ class Scenario:
         if "rate" in self.settings:
             from apfc.controllers import Sampled
 
+            self.record_every()  # checked before any work
             kw = {k: self.settings[k] for k in SAMPLING if k in self.settings}
             try:
                 ctrl = Sampled(ctrl, self.settings["rate"], **kw)
@@ -311,7 +313,6 @@ class Scenario:
                    "params": params, **({"max_seconds": max_seconds} if max_seconds else {})}
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "stop_outside_range")}
         kw["batches"] = self.settings.get("batches", True)
-        kw["record_every"] = self.settings.get("record_every", 1)
         kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
         try:
             model.params(params)
@@ -320,13 +321,20 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, **kw)
         except ValueError as err:
-            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p", "record_every")
-                        if str(err).startswith(k)),
+            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
                        "controller")
             msg = str(err).removeprefix("F_d: ")
             raise ScenarioError(f"{self.where(key)}: {msg}") from None
         run = {"q0": self.get("q0"), "qdot0": self.get("qdot0"), "params": params}
         return sim, run
+
+    def record_every(self) -> int:
+        """N of record_every, checked: a positive integer, at most ``MAX_RECORD_EVERY``."""
+        n = self.settings.get("record_every", 1)
+        if not (math.isfinite(n) and float(n) == int(n) and 1 <= n <= MAX_RECORD_EVERY):
+            raise ScenarioError(f"{self.where('record_every')}: must be a whole number of samples from 1 to "
+                                f"{MAX_RECORD_EVERY:.0e}, got {n:g}")
+        return int(n)
 
     def _groups(self, model, key) -> dict:
         """``key``'s table ({group: value}) by the model's group names. Two spellings of
@@ -372,8 +380,8 @@ class Scenario:
                 out["tau_max"] = ctrl.tau_max
             if not sim.batches:
                 out["batches"] = False
-            if sim.record_every != 1:
-                out["record_every"] = sim.record_every
+            if self.record_every() != 1:
+                out["record_every"] = self.record_every()
             ctrl = ctrl.inner
         if sim.stop_outside_range:
             out["stop_outside_range"] = True

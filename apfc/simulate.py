@@ -42,6 +42,7 @@ class SimulationStopped(SimulationError):
         self.reason, self.exit_code = reason, exit_code
 
 
+GROWTH = 1e6  # a rate, integral of F~ or estimate this many times its scale: the run has diverged
 MAX_ROWS = 20_000_000  # output rows of one run (duration / dt): memory is bounded up front
 RESULT_CHUNK = 65_536  # rows the result function evaluates per call
 RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
@@ -118,9 +119,6 @@ class Simulator:
         (``apfc.sampling``: Dormand-Prince 5(4) with its error held to rtol/atol and every
         guard checked at every stage; an interval with an event goes through CVODES).
         Default True; False takes every sample through CVODES (a reference, 10-20x slower).
-    record_every : int
-        A sampled law: keep the rows of every N-th sample (the state before and after it),
-        every row of an interval with an event, and the last (default 1: every sample).
     stop_outside_range : bool
         Stop a run (a SimulationError naming joint, range and state) where q leaves the
         model's operating range (its file's q_range, where derive checked J), instead of
@@ -133,7 +131,7 @@ class Simulator:
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool | None = None,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
-                 stop_outside_range: bool = False, batches: bool = True, record_every: int = 1):
+                 stop_outside_range: bool = False, batches: bool = True):
         if sensor is not None and not isinstance(sensor, Sensor):
             if not (isinstance(sensor, (tuple, list)) and len(sensor) in (1, 2)):
                 raise ValueError(f"sensor must be a Sensor(stiffness, damping) or a pair (stiffness, damping), "
@@ -176,18 +174,8 @@ class Simulator:
         self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid, self.rtol, self.atol,
                                    compiled, always=jit is True) if sampled else None
         self.batches = bool(batches)
-        try:
-            whole = not isinstance(record_every, bool) and float(record_every) == int(record_every) >= 1
-        except (TypeError, ValueError, OverflowError):
-            whole = False
-        if not whole:
-            shown = f"{record_every:g}" if isinstance(record_every, (int, float)) else repr(record_every)
-            raise ValueError(f"record_every must be a positive integer, got {shown}")
-        if record_every != 1 and not sampled:
-            raise ValueError("record_every applies to a sampled law only (a continuous run: a larger dt)")
-        self.record_every = int(record_every)
         if self.sampler:
-            self.sampler.fast, self.sampler.record_every = self.batches, self.record_every
+            self.sampler.fast = self.batches
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -243,7 +231,7 @@ class Simulator:
         SIGTERM or a budget.
         """
         T = _positive("duration", duration)
-        n_rows = T / self.dt * (2 / self.record_every if self.sampler else 1)  # a sample: two rows
+        n_rows = T / self.dt * (2 if self.sampler else 1)  # a sample: two rows
         mem, free = self._memory(n_rows) / 1e9, memory_available()
         if n_rows > MAX_ROWS or free is not None and mem > free:
             what = ("duration x rate x 2 (two rows per sample)" if isinstance(self.controller, Sampled)
@@ -281,6 +269,7 @@ class Simulator:
         if self.desired.tracks:
             self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
+        watched, scale = self._scales(X, p, F_d, T)
         mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
         rows = Rows(0.0, X, mode)
@@ -311,12 +300,14 @@ class Simulator:
                         if self.sampler.fast:  # as many samples as a batch vouches for
                             t, X, k, done = self.sampler.batch(t, X, k, P, mode, grid, rows)
                             if done:
+                                self._check_growth(t, X, watched, scale)
                                 t_sample = t  # the next sample is due at once
                                 continue
                         X = self.sampler.sample(t, X, P, mode)
                         rows.add([t], [X], mode)
                         t_sample = grid[k] if k < len(grid) else np.inf  # the next output time
                     t, X, k, mode, P = self.hybrid.step(t, X, k, mode, P, p, F_d, grid, rows, events)
+                    self._check_growth(t, X, watched, scale)
                     if len(events) >= self.max_events:
                         self._stops.reason = "event budget"
                         raise KeyboardInterrupt
@@ -332,6 +323,41 @@ class Simulator:
             finally:
                 self.hybrid.release()
         return self._result(rows, p, F_d, events, start)
+
+    def _scales(self, X0, p, F_d, T):
+        """(indices, scales) of the states watched for divergence: the rates (1 rad/s or
+        m/s, or more if they start larger), the integral of F~ (max(1, |F_d|) max(1, T) N s)
+        and the estimates (max(1, |theta*|) of the group, every switch on or off). Positions
+        may wind up (a spinning link) and held torques follow the law: not watched."""
+        names, n = self.loop.state_names, self.model.n
+        rates = set(self.model.state_labels()[1]) | set(names[3 * n:4 * n] if self.sensor else ())
+        integral = set(self.model.component_names("int_F_err"))
+        B = Buffered(self._resultf)
+        theta = []
+        for s in (np.zeros(self.ns), np.ones(self.ns)):
+            B.args[0][0, 0], B.args[1][:, 0], B.args[2][:, 0] = 0.0, X0, np.concatenate([p, s, F_d])
+            B()
+            theta.append(np.abs(B.res[self._result_names.index("theta_star")][:, 0]))
+        theta = dict(zip((f"theta_hat_{i}" for i in self.model.theta_ids), np.fmax(*theta)))
+        watched, scale = [], []
+        for i, name in enumerate(names):
+            if name in rates or name in integral or name in theta:
+                least = (max(1.0, float(np.max(np.abs(F_d)))) * max(1.0, T) if name in integral
+                         else max(1.0, float(np.nan_to_num(theta[name], nan=1.0, posinf=1.0))) if name in theta else 1.0)
+                watched.append(i)
+                scale.append(max(least, abs(float(X0[i]))))
+        return np.array(watched, dtype=int), np.array(scale)
+
+    def _check_growth(self, t, X, watched, scale) -> None:
+        """Stop (SimulationError) a run whose watched state is GROWTH times its scale."""
+        ratio = np.abs(X[watched]) / scale
+        if len(ratio) and np.max(ratio) > GROWTH:
+            j = int(np.argmax(ratio))
+            name = self.loop.state_names[watched[j]]
+            raise SimulationError(
+                f"diverged at t={t:.6g} s: {name} = {X[watched[j]]:.3g}, more than {GROWTH:.0e} times its scale "
+                f"{scale[j]:.3g} (a run stops where a rate, int F~ or an estimate grows a millionfold); state "
+                f"{self.hybrid.state_text(X)}{self._sensor_hint()}", t, self.hybrid.state(X))
 
     def _memory(self, n_rows: float) -> float:
         """Bytes a run of ``n_rows`` output rows holds at its peak: the rows (t, state,

@@ -211,22 +211,73 @@ def test_a_batch_too_coarse_for_the_tolerances_takes_more_substeps():
     assert np.max(np.abs(fast.F - ref.F)) < np.max(np.abs(slow.F - ref.F))
 
 
-def test_record_every_keeps_every_nth_sample_the_event_intervals_and_the_last_row():
-    """record_every = 10 at 1 kHz (3.005 s, a contact and a release): every row kept is a row
-    of the whole run, bit for bit; at every 10th sample time both rows (before and after
-    the sample) are kept; every event's two rows are kept; the last row is at 3.005 s. About
-    a tenth of the rows. Catches rows of the wrong samples (an off-by-one in the mask), a
-    thinned run that differs from the whole one, a lost event or a lost last row."""
-    law = Sampled(make("nonadaptive", K_i=10.0), 1000.0)
-    whole = Simulator("single_link", law).run(3.005)
-    thin = Simulator("single_link", law, record_every=10).run(3.005)
+def test_record_every_thins_the_csv_and_nothing_else(tmp_path):
+    """--record-every 10 at 1 kHz (3.005 s, a contact and a release): the CSV holds both
+    rows at every 10th sample time, every event's two rows, the first and the last (at
+    3.005 s), each bit for bit a row of the whole run's CSV, about a tenth of them; the
+    summary line and the record's summary are the whole run's (settling time, final error,
+    contacts), whichever path takes the samples. Catches rows of the wrong samples, a lost
+    event or last row, and a summary computed from the thinned rows (it moved the
+    settling time and flipped 'not settled')."""
+    import json
+    import sys
+
+    from apfc.result import Result
+
+    base = [sys.executable, "-m", "apfc.cli", "simulate", "--controller", "nonadaptive", "--K-i", "10", "--rate",
+            "1000", "--duration", "3.005"]
+    outs = {}
+    for name, extra in (("whole", []), ("thin", ["--record-every", "10"]), ("thin_cvodes", ["--record-every", "10",
+                                                                                           "--no-batches"])):
+        res = subprocess.run(base + extra + ["--out", str(tmp_path / f"{name}.csv")], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        outs[name] = (Result.from_csv(tmp_path / f"{name}.csv"), res.stdout,
+                      json.loads((tmp_path / f"{name}.json").read_text())["record"]["summary"])
+    whole, thin = outs["whole"][0], outs["thin"][0]
     rows = set(zip(whole.t, whole.q, whole.tau))
     assert all(row in rows for row in zip(thin.t, thin.q, thin.tau))
     k = np.round(thin.t * 1000.0).astype(int)
     on_grid = np.abs(thin.t * 1000.0 - k) < 1e-6
     for tk in range(0, 3000, 10):
         assert np.count_nonzero(on_grid & (k == tk)) == 2, tk  # t = 0: the initial row and the first sample
+    assert not np.any(on_grid & (k % 10 != 0) & (k != 3005))
     for e in whole.events:
         assert np.count_nonzero(thin.t == e.t) == 2
-    assert thin.t[-1] == 3.005 and thin.q[-1] == whole.q[-1]
-    assert len(thin.events) == len(whole.events) >= 2 and 0.09 < len(thin.t) / len(whole.t) < 0.12
+    assert thin.t[-1] == 3.005 and thin.q[-1] == whole.q[-1] and len(whole.events) >= 2
+    assert 0.09 < len(thin.t) / len(whole.t) < 0.12
+    assert outs["thin"][2] == outs["whole"][2] and outs["thin"][1].split(";")[0].split(", ", 1)[1] == \
+        outs["whole"][1].split(";")[0].split(", ", 1)[1]
+    assert outs["thin_cvodes"][2]["contacts"] == outs["whole"][2]["contacts"]
+    assert "in the CSV: every 10th sample" in outs["thin"][1]
+
+
+def test_a_diverging_run_stops_once_a_rate_or_estimate_grows_a_millionfold():
+    """The paper's gains at 100 Hz (h K_i = 8): the run stops with 'diverged' at
+    t < 0.3 s, naming the state that grew past 1e6 times its scale, with its rows kept up
+    to there, and after few events (it spun on to the event budget, 100000 events and
+    over three minutes, before). At 1 Hz likewise (it took four minutes). Catches a
+    divergence check that is missing or never fires (here the event budget of 2000 would
+    stop the run instead)."""
+    from apfc.simulate import SimulationError
+
+    for rate, by in ((100.0, 0.3), (1.0, 3.0)):
+        with pytest.raises(SimulationError) as info:
+            Simulator("single_link", Sampled(make("adaptive"), rate), max_events=2000).run(40.0)
+        err = info.value
+        assert str(err).startswith(f"diverged at t={err.t:.6g} s: ") and "more than 1e+06 times its scale" in str(err)
+        assert err.t < by and err.result.t[-1] == err.t and len(err.result.events) < 2000
+
+
+def test_the_divergence_scales_are_the_rates_integral_and_estimates_at_their_size():
+    """What is watched and at what scale (the paper's adaptive law, F_d = 2 N, 40 s): the
+    rate at 1 rad/s, int F~ at |F_d| T = 80 N s, each estimate at the size of its true
+    group (d k/m: 4000; d/m: 4), the position and nothing else not at all. Catches scales
+    that would call a stiff wall's legitimately large estimates a divergence (an estimate
+    at scale 1 would stop a run of d k/m = 4e9 at once) or watch the spinning angle."""
+    s = Simulator("single_link", "adaptive")
+    X0 = np.zeros(s.loop.nx)
+    watched, scale = s._scales(X0, s.model.params(None), np.array([2.0]), 40.0)
+    got = dict(zip((s.loop.state_names[i] for i in watched), scale))
+    assert "q" not in got and got["qdot"] == 1.0 and got["int_F_err"] == 80.0
+    assert got["theta_hat_d_delta_k_per_m"] == pytest.approx(4000.0) and got["theta_hat_d_per_m"] == pytest.approx(4.0)
+    assert len(got) == s.loop.nx - 1

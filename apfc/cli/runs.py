@@ -67,7 +67,9 @@ def simulate(args) -> int:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
     try:
-        csv, events = result.to_csv(out)
+        every = sc.record_every() if "rate" in sc.settings else 1
+        kept = result.every_nth_sample(every, sim.controller.rate) if every > 1 else None
+        csv, events = result.to_csv(out, rows=kept)
         with atomic(record) as fh:
             fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
         if code:  # one line: what stopped the run, and where its rows are
@@ -94,7 +96,9 @@ def simulate(args) -> int:
     settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
     err = s["final_F_minus_F_d"]
     err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
-    print(f"{sim.controller.name}: {len(result.t)} rows, {s['contacts']} contact(s), final F - F_d = "
+    rows = f"{len(result.t)} rows" + ("" if kept is None else f" ({int(np.count_nonzero(kept))} in the CSV: every "
+                                                            f"{every}th sample and the events')")
+    print(f"{sim.controller.name}: {rows}, {s['contacts']} contact(s), final F - F_d = "
           f"{err} N, {settle}; wrote {csv}, {events} and {record}")
     return 0
 
