@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from apfc.files import atomic
@@ -25,9 +26,10 @@ _SHADES = ("0.88", "#cfe3f5", "#f7dcc6", "#d8efd2", "#eadcf2")
 
 def _contacts(ax, r: Result, legend: bool = False):
     """Shade the intervals where each switch is 1, one colour per switch (labelled for
-    the legend with the switch's name when ``legend``)."""
+    the legend with the switch's name when ``legend``). One collection per switch: the
+    paper's PI run has 5292 contact intervals, which took 19 s as one patch each."""
     for j, name in enumerate(r.switch_names):
-        on, first = r.switches[:, j] > 0.5, True
+        on = r.switches[:, j] > 0.5
         edges = np.flatnonzero(np.diff(on.astype(int)))
         starts = list(r.t[edges[~on[edges]] + 1]) if len(edges) else []
         ends = list(r.t[edges[on[edges]] + 1]) if len(edges) else []
@@ -35,10 +37,18 @@ def _contacts(ax, r: Result, legend: bool = False):
             starts.insert(0, r.t[0])
         if on[-1]:
             ends.append(r.t[-1])
-        for t0, t1 in zip(starts, ends):
-            ax.axvspan(t0, t1, color=_SHADES[j % len(_SHADES)], lw=0, zorder=0,
-                       label=f"{name} = 1" if legend and first else None)
-            first = False
+        if starts:
+            boxes = [((t0, 0.0), (t0, 1.0), (t1, 1.0), (t1, 0.0)) for t0, t1 in zip(starts, ends)]
+            ax.add_collection(PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolor=_SHADES[j % len(
+                _SHADES)], edgecolor="none", lw=0, zorder=0, label=f"{name} = 1" if legend else None), autolim=False)
+
+
+def _legend(ax, **kw):
+    """The legend where it hides the least ("best"), unless the axes hold more than 100
+    shaded intervals: matplotlib then weighs every box (13.8 of the 18 s the paper's PI
+    figures took), and the upper right corner is used instead."""
+    boxes = sum(len(c.get_paths()) for c in ax.collections if isinstance(c, PolyCollection))
+    return ax.legend(loc="upper right" if boxes > 100 else "best", **kw)
 
 
 def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
@@ -68,7 +78,7 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
         ax.set_xlabel("t [s]")
         ax.set_ylabel("force [N]" + (" (symlog)" if scale == "symlog" else ""))
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best")
+    _legend(axes[0])
     axes[0].set_title(title)
     return fig
 
@@ -88,7 +98,7 @@ def _components_figure(r: Result, title: str, series, unit: str, labels=None) ->
         ax.set_ylabel(labels[i] if labels else f"component {i + 1}\n{unit}")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    axes[0].legend(loc="best", fontsize=8)
+    _legend(axes[0], fontsize=8)
     axes[0].set_title(title)
     return fig
 
@@ -104,7 +114,7 @@ def angle_figure(r: Result, title: str, q_ref: float | None = None) -> Figure:
     ax.set_ylabel(f"q [{r.units['q']}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best")
+    _legend(ax)
     return fig
 
 
@@ -123,10 +133,10 @@ def motion_figure(r: Result, title: str) -> Figure:
     if r.x_m is not None:  # a compliant sensor: the mass is where x_m is, not at x(q)
         for i, ax in enumerate(axes[r.n:]):
             ax.plot(r.t, r.component("x_m", i), lw=1.0, ls="--", label="mass x_m (guards act on it)")
-            ax.legend(loc="best", fontsize=8)
+            _legend(ax, fontsize=8)
     axes[-1].set_xlabel("t [s]")
     if r.switch_names:
-        axes[0].legend(loc="best", fontsize=8)
+        _legend(axes[0], fontsize=8)
     axes[0].set_title(title)
     return fig
 
@@ -147,7 +157,7 @@ def torque_figure(r: Result, title: str) -> Figure:
     ax.set_ylabel(f"tau [{r.units['tau']}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _legend(ax, fontsize=8)
     return fig
 
 
@@ -178,7 +188,7 @@ def parameters_figure(r: Result, title: str) -> Figure:
                 name += f"  (true {true}: off scale)"
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+    _legend(axes[0, 0], fontsize=8)
     ax = axes[-1, 0]
     if r.V is not None:
         ax.semilogy(r.t, np.maximum(r.V, 1e-300), lw=1.0)
@@ -264,7 +274,7 @@ def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figur
         axs[0].plot(x[unsettled], np.full(unsettled.sum(), top), "o", color="0.6", ms=5, label="not settled")
         axs[0].plot(x[failed], np.full(failed.sum(), top), "x", color="red", ms=8, mew=2, label="failed")
         axs[0].set_ylabel("settling time [s]")
-        axs[0].legend(fontsize=8, loc="best")
+        _legend(axs[0], fontsize=8)
         good = ~failed & (final > 0)
         axs[1].semilogy(x[good], final[good], "o-", ms=4, lw=1)
         axs[1].set_ylabel("final |F - F_d| [N]")
@@ -302,7 +312,7 @@ def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figur
         ax.set_ylabel("final |F - F_d| [N]")
         ax.grid(alpha=0.3)
         if k == 0:
-            ax.legend(fontsize=7, loc="best")
+            _legend(ax, fontsize=7)
     for k in range(len(inputs), 2 * (n_rows - 1)):
         ax_grid[1 + k // 2, k % 2].set_visible(False)
     fig.suptitle(what + ("\n(failed runs drawn at the top)" if failed.any() else ""), fontsize=10)

@@ -49,6 +49,21 @@ def reproduce(out: Path, duration: float = 40.0, max_seconds: float | None = Non
     """Write fig3..fig6 (and the adaptive parameters) as PNG into ``out``, and the summary
     it prints as ``out/summary.txt``."""
     results = run_paper(duration, max_seconds=max_seconds)
+    for path in draw(results, out):
+        print(f"wrote {path}")
+    lines = summary_lines(results)
+    with atomic(out / "summary.txt") as fh:
+        fh.write("\n".join(lines) + "\n")
+    print(f"wrote {out / 'summary.txt'}\n")
+    for line in lines:
+        print(line)
+    ok = all(r.status == "ok" for r in results.values())
+    return 0 if ok else 1
+
+
+def draw(results: dict, out: Path) -> list[Path]:
+    """Figures 3-6 and the adaptive parameters of ``run_paper``'s results as PNG in
+    ``out``; returns their paths."""
     pi, ad = results["pi"], results["adaptive"]
     from apfc.model import load
 
@@ -60,13 +75,4 @@ def reproduce(out: Path, duration: float = 40.0, max_seconds: float | None = Non
         "fig6_adaptive_angle.png": plot.angle_figure(ad, "Fig. 6 - adaptive control: angular position q", q_ref),
         "adaptive_parameters.png": plot.parameters_figure(ad, "Adaptive control: parameter estimates, V and |F~|"),
     }
-    for name, fig in figs.items():
-        print(f"wrote {plot.save(fig, out / name)}")
-    lines = summary_lines(results)
-    with atomic(out / "summary.txt") as fh:
-        fh.write("\n".join(lines) + "\n")
-    print(f"wrote {out / 'summary.txt'}\n")
-    for line in lines:
-        print(line)
-    ok = all(r.status == "ok" for r in results.values())
-    return 0 if ok else 1
+    return [plot.save(fig, out / name) for name, fig in figs.items()]

@@ -74,3 +74,22 @@ def test_the_sampled_benchmark_times_each_rate_against_the_continuous_run(capsys
     ratios = {line.split()[0]: float(line.split()[-4].rstrip("x")) for line in lines[1:]}
     assert list(ratios) == ["continuous", "1000", "10000"] and ratios["continuous"] == 1.0
     assert ratios["1000"] < ratios["10000"]
+
+
+def test_the_reproduce_benchmark_times_each_part_of_the_main_job(capsys):
+    """`apfc bench --reproduce` prints the main job by part: each paper run's wall time,
+    CVODES steps, Jacobian evaluations and time per step against the adaptive run's (1.00x
+    for itself), the figures' time and the total, the sum of the parts. Catches a part
+    left out of the total, a ratio taken the wrong way round, a run's statistics missing."""
+    from apfc.cli.main import main
+
+    assert main(["bench", "--reproduce", "--duration", "3", "--runs", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "apfc reproduce, by part (3 s runs, median of 1):"
+    rows = {line.split()[0]: line.split()[1:] for line in lines[2:]}
+    assert list(rows) == ["pi", "adaptive", "figures", "total"]
+    assert rows["adaptive"][4] == "1.00x" and int(rows["pi"][1]) > 0 and int(rows["pi"][2]) > 0
+    ratio = float(rows["pi"][3]) / float(rows["adaptive"][3])
+    assert abs(float(rows["pi"][4].rstrip("x")) - ratio) < 0.01 + 0.01 * ratio
+    parts = sum(float(rows[k][0].rstrip("s")) for k in ("pi", "adaptive", "figures"))
+    assert abs(float(rows["total"][0].rstrip("s")) - parts) < 0.03

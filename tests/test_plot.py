@@ -17,14 +17,22 @@ def test_units_follow_the_joint_type():
 
 
 def test_each_contact_interval_is_shaded_and_named_in_the_legend():
-    """One shaded span per interval where the switch is 1 (one per contact: the first 6 s
-    of the paper's adaptive run hold two bounces), labelled once for the legend."""
+    """One shaded box per interval where the switch is 1 (one per contact: the first 6 s
+    of the paper's adaptive run hold two bounces), from its contact to its release, all in
+    one collection labelled once for the legend (one collection: the PI run's 5292 boxes
+    took 19 s as one patch each)."""
+    from matplotlib.collections import PolyCollection
+
     r = Simulator("single_link", "adaptive").run(6.0)
-    contacts = sum(e.kind == "contact" for e in r.events)
+    contacts = [e.t for e in r.events if e.kind == "contact"]
+    releases = [e.t for e in r.events if e.kind == "release"]
     ax = plot.motion_figure(r, "").axes[0]
-    shaded = [p for p in ax.patches]
-    assert len(shaded) == contacts >= 2
-    assert [p.get_label() for p in shaded].count("delta = 1") == 1
+    shaded = [c for c in ax.collections if isinstance(c, PolyCollection) and c.get_label() == "delta = 1"]
+    assert len(shaded) == 1
+    boxes = [p.vertices[:, 0] for p in shaded[0].get_paths()]
+    assert len(boxes) == len(contacts) >= 2
+    for xs, t0, t1 in zip(boxes, contacts, releases):
+        assert xs.min() == t0 and xs.max() == t1
     assert "delta = 1" in [t.get_text() for t in ax.get_legend().get_texts()]
 
 

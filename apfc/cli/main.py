@@ -126,6 +126,9 @@ def _main(argv=None) -> int:
     bench.add_argument("--sampled", action="store_true",
                        help="instead: wall time of the paper's run sampled at 1 and 10 kHz against the continuous "
                             "run (needs no extra)")
+    bench.add_argument("--reproduce", action="store_true",
+                       help="instead: the main job (apfc reproduce) timed by part, with each run's CVODES steps, "
+                            "Jacobian evaluations and time per step (needs no extra)")
     bench.add_argument("--diverging", action="store_true",
                        help="instead: time to failure of a diverging run (undamped sensor) against its damped twin "
                             "(needs no extra)")

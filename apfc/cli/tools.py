@@ -71,6 +71,14 @@ def bench(args) -> int:
             return 2
         print_sweep_benchmark(sweep_benchmark(args.sweep_runs, args.duration, out=args.out))
         return 0
+    if args.reproduce:
+        from apfc import bench as b
+
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
+        b.print_reproduce_benchmark(b.reproduce_benchmark(args.runs, args.duration))
+        return 0
     if args.sampled or args.diverging:
         from apfc import bench as b
 
