@@ -106,7 +106,7 @@ def interpolate(points, target):
 
 
 def _apfc_runner(sc, rtol, stats, jit):
-    sim = Simulator("single_link", "adaptive", rtol=rtol, atol=rtol * 1e-2, dt=sc.dt, jit=jit)
+    sim = Simulator("single_link", "adaptive", rtol=rtol, atol=rtol * 1e-2, dt=sc.dt, jit=True if jit else None)
 
     def run():
         r = sim.run(sc.duration)
@@ -114,7 +114,8 @@ def _apfc_runner(sc, rtol, stats, jit):
         X = np.column_stack([r.q, r.qdot, r.int_F_err, r.theta_hat])
         return r.t, X, [(e.t, e.kind) for e in r.events]
 
-    run()  # first run builds the integrators
+    run()  # the first run builds the integrators,
+    run()  # the second (the default's first run again) compiles them: neither is timed
     stats.clear()
     return run
 
@@ -389,7 +390,8 @@ def sampled_benchmark(duration: float = 40.0, rates=(1000.0, 10000.0), runs: int
     sims = {"continuous": Simulator("single_link", controller)}
     sims.update({f"{r:g} Hz": Simulator("single_link", Sampled(make(controller), r)) for r in rates})
     for sim in sims.values():
-        sim.run(min(duration, 0.1))  # functions built and cached
+        sim.run(min(duration, 0.1))  # functions built and cached,
+        sim.run(min(duration, 0.1))  # and compiled from the second run (the default): neither timed
     times = {k: [] for k in sims}
     for _ in range(runs):
         for name, sim in sims.items():

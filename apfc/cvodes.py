@@ -159,6 +159,18 @@ class ModeIntegrator:
         self.stops = None  # an apfc.stops.Stops while a run lasts
         self.reset_totals()
 
+    def compile(self) -> bool:
+        """Build the integrators compiled from now on (``apfc.jit``), where a C compiler
+        exists; those built so far are dropped. Compiled or not, they compute the same
+        bits. Returns whether they will be compiled."""
+        if not self._jit:
+            self._jit = _jit.options("apfc_mode")
+            if not self._jit:
+                return False
+            self._cache.clear()
+            self._jac_calls.clear()
+        return True
+
     def jit_options(self, name: str) -> dict | None:
         """CasADi options compiling a Function named ``name`` the way these integrators
         are compiled, or None when they are not."""

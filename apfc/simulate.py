@@ -91,10 +91,12 @@ class Simulator:
     jit : bool or None
         True: compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about
         a quarter less time inside CVODES, after a first compilation of about a second.
-        None (default): compile only a long sampled run's batches (``apfc.sampling``, at
-        least 50000 samples: twice as fast after a first compilation of about 0.4 s), where
-        a C compiler exists. False: compile nothing. Compiled or not, runs are the same to
-        the bit.
+        None (default): where a C compiler exists, compile a long sampled run's batches
+        (``apfc.sampling``, at least 50000 samples: twice as fast after a first compilation
+        of about 0.4 s), and the functions CVODES calls from a Simulator's second run on
+        (a Simulator run again, by a study or a script, pays a compilation once; a single
+        run does not). False: compile nothing. Compiled or not, runs are the same to the
+        bit.
     max_events : int
         A run that reaches this many events stops (``SimulationStopped``, partial result
         kept): a chattering contact cannot run forever.
@@ -162,10 +164,9 @@ class Simulator:
         max_step = None if self.check_step is None else self.check_step / self.dt
         self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit is True, self.dt,
                                        one_interval=sampled is not None, hint=self._sensor_hint())
-        out = lp.expressions()
         self.ns = lp.S.numel()
         self._result_names = ["x", "F", "F_d", "tau", "V", "theta_star"]
-        self._resultf = self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
+        self._resultf = self._result_function()
         self._maps: dict = {}
         self.stats: dict = {}
         self._stops = Stops()
@@ -173,9 +174,15 @@ class Simulator:
         compiled = _jit.options("apfc_sample") if jit is not False else None  # None: no compiler
         self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid, self.rtol, self.atol,
                                    compiled, always=jit is True) if sampled else None
+        self.jit, self._runs = jit, 0
         self.batches = bool(batches)
         if self.sampler:
             self.sampler.fast = self.batches
+
+    def _result_function(self) -> ca.Function:
+        """The outputs of a row from (t, X, P), compiled when the integrators are."""
+        out, lp = self.loop.expressions(), self.loop
+        return self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -231,6 +238,9 @@ class Simulator:
         SIGTERM or a budget.
         """
         T = _positive("duration", duration)
+        if self.jit is None and self._runs == 1 and self.hybrid.mode.compile():
+            self._resultf, self._maps = self._result_function(), {}  # run again: compiled from now on
+        self._runs += 1
         n_rows = T / self.dt * (2 if self.sampler else 1)  # a sample: two rows
         mem, free = self._memory(n_rows) / 1e9, memory_available()
         if n_rows > MAX_ROWS or free is not None and mem > free:

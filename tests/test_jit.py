@@ -133,3 +133,23 @@ def test_without_a_compiler_a_long_sampled_run_says_nothing_and_runs_uncompiled(
     r = Simulator("single_link", Sampled(make("adaptive"), 10000.0), jit=False).run(5.0)
     expected = " ".join(repr(e.t) for e in r.events) + " " + repr(float(r.q[-1])) + " " + repr(float(r.F[-1]))
     assert res.stdout == f"False {expected}\n"
+
+
+@needs_cc
+def test_a_simulator_run_again_compiles_and_gives_the_same_bits():
+    """By default a Simulator's first run is uncompiled and its second compiles the
+    functions CVODES calls and the result function (a Simulator run again, as a study or a
+    script does, pays one compilation); both runs are the same to the bit (every row's q,
+    F and V, every event time); jit=False never compiles. Catches a default that never
+    compiles, compiles a single run, or compiled functions that compute other values."""
+    s = Simulator("single_link", "adaptive")
+    first = s.run(6.0)
+    assert not s.hybrid.mode._jit
+    again = s.run(6.0)
+    assert s.hybrid.mode._jit
+    for a in ("q", "F", "V", "tau"):
+        assert np.array_equal(getattr(first, a), getattr(again, a)), a
+    assert [e.t for e in first.events] == [e.t for e in again.events] and len(first.events) == 4
+    off = Simulator("single_link", "adaptive", jit=False)
+    off.run(1.0), off.run(1.0)
+    assert not off.hybrid.mode._jit
