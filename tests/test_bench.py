@@ -93,3 +93,20 @@ def test_the_reproduce_benchmark_times_each_part_of_the_main_job(capsys):
     assert abs(float(rows["pi"][4].rstrip("x")) - ratio) < 0.01 + 0.01 * ratio
     parts = sum(float(rows[k][0].rstrip("s")) for k in ("pi", "adaptive", "figures"))
     assert abs(float(rows["total"][0].rstrip("s")) - parts) < 0.03
+
+
+def test_the_gains_benchmark_sets_a_grid_of_laws_against_one_of_parameters(tmp_path, capsys):
+    """`apfc bench --sweep --gains` (here 2 x 2 grids of 0.5 s runs, one worker): a row per
+    grid and worker count with runs per minute, its runs all done, and the gains grid's
+    throughput as a ratio of the parameter grid's. Catches a grid that runs other runs
+    than it says or a ratio taken against the wrong row."""
+    from apfc import bench
+
+    res = bench.gains_benchmark(0.5, workers=(1,), out=tmp_path, n=2)
+    bench.print_gains_benchmark(res)
+    lines = capsys.readouterr().out.splitlines()
+    g = res["grids"]
+    assert [k for k in g] == [("Gamma x K_i", 1), ("m x d", 1)] and all(r["runs"] == 4 and not r["failed"]
+                                                                       for r in g.values())
+    ratio = g["Gamma x K_i", 1]["runs_per_min"] / g["m x d", 1]["runs_per_min"]
+    assert lines[1].split()[:3] == ["Gamma", "x", "K_i"] and f"{ratio:.2f}x the m x d grid" in lines[1]

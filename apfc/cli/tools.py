@@ -58,6 +58,11 @@ def _groups(path: Path) -> None:
 
 
 def bench(args) -> int:
+    if args.sweep and args.gains:
+        from apfc.bench import gains_benchmark, print_gains_benchmark
+
+        print_gains_benchmark(gains_benchmark(args.duration, out=args.out))
+        return 0
     if args.sweep:
         import importlib.util
 
