@@ -45,7 +45,10 @@ elif command -v shasum >/dev/null 2>&1; then H="shasum -a 256"
 else exec "$CC" "$@"; fi
 key=$( {{ printf '%s|%s\n' "$CC" "$flags"; for f in $files; do cat "$f"; done; }} | $H | cut -c1-40)
 if [ -n "$out" ] && [ -f "$CACHE/$key" ]; then cp "$CACHE/$key" "$out"; exit 0; fi
-"$CC" "$@" || exit $?
+# at most 30 s a call (a hung compiler must not hang a run), its messages in the cache's log
+if command -v timeout >/dev/null 2>&1; then T="timeout 30"; else T=""; fi
+mkdir -p "$CACHE"
+$T "$CC" "$@" 2>>"$CACHE/compiler.log" || exit $?
 if [ -n "$out" ]; then mkdir -p "$CACHE" && cp "$out" "$CACHE/$key.$$" && mv "$CACHE/$key.$$" "$CACHE/$key"; fi
 """
 _state: dict = {}
@@ -106,6 +109,8 @@ def building():
 def warn(reason: str) -> None:
     """One line on stderr, once per process: JIT was asked for but is not used."""
     if not _state.get("warned"):
+        if reason.startswith("compilation failed"):
+            reason = f"compilation failed; the compiler's messages are in {_cache_dir() / 'compiler.log'}"
         print(f"apfc: JIT compilation not used ({reason}); CasADi's virtual machine runs instead",
               file=sys.stderr)
         _state["warned"] = True

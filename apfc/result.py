@@ -122,11 +122,12 @@ class Result:
 
     def every_nth_sample(self, every: int, rate: float) -> np.ndarray:
         """Which rows a sampled run at ``rate`` keeps writing every ``every``-th sample:
-        both rows at every such sample time, every row off the sample grid (the events'),
-        the first and the last (a mask for ``to_csv``)."""
+        both rows at every such sample time, both rows of every event (at its time, on the
+        sample grid or off it), the first and the last (a mask for ``to_csv``)."""
         k = self.t * rate
         near = np.rint(k)
-        keep = (np.abs(k - near) > 1e-6 * np.maximum(1.0, k)) | (near.astype(np.int64) % int(every) == 0)
+        keep = (np.abs(k - near) > 1e-9 * np.maximum(1.0, k)) | (near.astype(np.int64) % int(every) == 0)
+        keep |= np.isin(self.t, [e.t for e in self.events])
         keep[0] = keep[-1] = True
         return keep
 

@@ -48,8 +48,8 @@ KEYS = {
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
     "tau_max": (float, "with rate: saturation of every torque component (default none)"),
     "seed": (float, "with rate: seed of the noise (default 0)"),
-    "record_every": (float, "with rate: write the rows of every N-th sample to the CSV (and every event's; "
-                            "the run and its summary use every row; default 1)"),
+    "record_every": (float, "with rate: write the rows of every N-th sample to the CSV (and both rows of every "
+                            "event; the run and its summary use every row; default 1)"),
     "batches": (bool, "with rate: many samples per call, each checked (default true); false: every sample "
                       "through CVODES"),
     "sensor_stiffness": (float, "a compliant force sensor of this stiffness, N/m (default: rigid)"),

@@ -279,7 +279,7 @@ class Simulator:
         if self.desired.tracks:
             self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d])
-        watched, scale = self._scales(X, p, F_d, T)
+        watched, scale = self._scales(X, p, F_d)
         mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
         rows = Rows(0.0, X, mode)
@@ -334,11 +334,12 @@ class Simulator:
                 self.hybrid.release()
         return self._result(rows, p, F_d, events, start)
 
-    def _scales(self, X0, p, F_d, T):
+    def _scales(self, X0, p, F_d):
         """(indices, scales) of the states watched for divergence: the rates (1 rad/s or
-        m/s, or more if they start larger), the integral of F~ (max(1, |F_d|) max(1, T) N s)
+        m/s, or more if they start larger), the integral of F~ (max(1, |F_d|) N s)
         and the estimates (max(1, |theta*|) of the group, every switch on or off). Positions
-        may wind up (a spinning link) and held torques follow the law: not watched."""
+        may wind up (a spinning link) and held torques follow the law: not watched. None
+        depends on the run's duration: a run is the same as a longer one up to its end."""
         names, n = self.loop.state_names, self.model.n
         rates = set(self.model.state_labels()[1]) | set(names[3 * n:4 * n] if self.sensor else ())
         integral = set(self.model.component_names("int_F_err"))
@@ -352,7 +353,7 @@ class Simulator:
         watched, scale = [], []
         for i, name in enumerate(names):
             if name in rates or name in integral or name in theta:
-                least = (max(1.0, float(np.max(np.abs(F_d)))) * max(1.0, T) if name in integral
+                least = (max(1.0, float(np.max(np.abs(F_d)))) if name in integral
                          else max(1.0, float(np.nan_to_num(theta[name], nan=1.0, posinf=1.0))) if name in theta else 1.0)
                 watched.append(i)
                 scale.append(max(least, abs(float(X0[i]))))

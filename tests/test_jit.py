@@ -75,8 +75,9 @@ def test_jit_falls_back_without_a_compiler(tmp_path):
 
 
 def test_jit_falls_back_when_compilation_fails(tmp_path):
-    """A compiler that fails: one line says so, no traceback, and the run completes with the
-    virtual machine's values (events and final angle, bit for bit)."""
+    """A compiler that fails: one line says so (the compiler's own messages go to the
+    cache's compiler.log: they printed 2-4 lines), no traceback, and the run completes with
+    the virtual machine's values (events and final angle, bit for bit)."""
     cc = tmp_path / "broken-cc"
     cc.write_text("#!/bin/sh\necho 'broken compiler' >&2\nexit 1\n")
     cc.chmod(0o755)
@@ -84,6 +85,8 @@ def test_jit_falls_back_when_compilation_fails(tmp_path):
     res = run_python(RUN, env)
     assert res.returncode == 0, res.stderr
     assert res.stderr.count("JIT compilation not used (compilation failed") == 1
+    assert res.stderr.count("\n") == 1 and "broken compiler" not in res.stderr, res.stderr  # the one line
+    assert "broken compiler" in (tmp_path / "cache" / "apfc" / "jit" / "compiler.log").read_text()
     assert "Traceback" not in res.stderr
     assert res.stdout == _virtual_machine_run()  # its two events and final angle, bit for bit
     assert shutil.which("sh")

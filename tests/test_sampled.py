@@ -269,15 +269,28 @@ def test_a_diverging_run_stops_once_a_rate_or_estimate_grows_a_millionfold():
 
 
 def test_the_divergence_scales_are_the_rates_integral_and_estimates_at_their_size():
-    """What is watched and at what scale (the paper's adaptive law, F_d = 2 N, 40 s): the
-    rate at 1 rad/s, int F~ at |F_d| T = 80 N s, each estimate at the size of its true
+    """What is watched and at what scale (the paper's adaptive law, F_d = 2 N): the rate
+    at 1 rad/s, int F~ at |F_d| = 2 N s (not the duration: a run must be the same as a
+    longer one up to its end), each estimate at the size of its true
     group (d k/m: 4000; d/m: 4), the position and nothing else not at all. Catches scales
     that would call a stiff wall's legitimately large estimates a divergence (an estimate
     at scale 1 would stop a run of d k/m = 4e9 at once) or watch the spinning angle."""
     s = Simulator("single_link", "adaptive")
     X0 = np.zeros(s.loop.nx)
-    watched, scale = s._scales(X0, s.model.params(None), np.array([2.0]), 40.0)
+    watched, scale = s._scales(X0, s.model.params(None), np.array([2.0]))
     got = dict(zip((s.loop.state_names[i] for i in watched), scale))
-    assert "q" not in got and got["qdot"] == 1.0 and got["int_F_err"] == 80.0
+    assert "q" not in got and got["qdot"] == 1.0 and got["int_F_err"] == 2.0
     assert got["theta_hat_d_delta_k_per_m"] == pytest.approx(4000.0) and got["theta_hat_d_per_m"] == pytest.approx(4.0)
     assert len(got) == s.loop.nx - 1
+
+
+def test_record_every_keeps_the_rows_of_an_event_next_to_a_sample_time():
+    """An event a few hundredths of a sample period from a sample time keeps both its rows
+    in a thinned CSV (the 10 kHz paper run, --record-every 100: seven of its 25 events were
+    dropped as 'on the grid' by a tolerance of 1e-6 of the sample count). Catches a mask
+    that decides by time alone."""
+    r = Simulator("single_link", Sampled(make("adaptive"), 10000.0)).run(20.0)
+    keep = r.every_nth_sample(100, 10000.0)
+    for e in r.events:
+        assert np.count_nonzero(keep & (r.t == e.t)) == 2, e
+    assert len(r.events) >= 20 and np.count_nonzero(keep) < 0.05 * len(r.t)

@@ -217,8 +217,8 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                      help="compile nothing (by default a long sampled run's batches are compiled where a C "
                           "compiler exists; the results are the same to the bit)")
     sim.add_argument("--record-every", dest="record_every", type=int, metavar="N",
-                     help="with --rate: keep the rows of every N-th sample in the CSV (and every row of an "
-                          "interval with an event; default 1)")
+                     help="with --rate: write the rows of every N-th sample to the CSV (and both rows of every "
+                          "event; the run and its summary use every row; default 1)")
     sim.add_argument("--no-batches", dest="no_batches", action="store_true",
                      help="with --rate: integrate every sample with CVODES (as before the batches; a reference, "
                           "10-20x slower)")
