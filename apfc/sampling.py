@@ -28,7 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from apfc import dopri
+from apfc import dopri, jit
 from apfc.cvodes import Buffered, frozen_expression
 from apfc.hybrid import SimulationError
 from apfc.step import control_step
@@ -154,7 +154,6 @@ class SampledLoop:
         args, outs = [X, P, t0, t1, z], [Xe, Xs, code, saturated]
         f = None
         if compiled:
-            from apfc import jit
             try:
                 with jit.building():
                     f = ca.Function(f"apfc_sample_{substeps}", args, outs, self._options)

@@ -18,7 +18,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from apfc import gains, jit
+from apfc import gains
 from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
@@ -189,10 +189,10 @@ class Simulator:
         opts = self.hybrid.mode.jit_options(name)
         if opts:
             try:
-                with jit.building():
+                with _jit.building():
                     return ca.Function(name, args, outs, opts)
             except RuntimeError as err:
-                jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
+                _jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
         return ca.Function(name, args, outs)
 
     # -- point evaluations ----------------------------------------------------------------
@@ -343,20 +343,21 @@ class Simulator:
         names, n = self.loop.state_names, self.model.n
         rates = set(self.model.state_labels()[1]) | set(names[3 * n:4 * n] if self.sensor else ())
         integral = set(self.model.component_names("int_F_err"))
-        B = Buffered(self._resultf)
-        theta = []
-        for s in (np.zeros(self.ns), np.ones(self.ns)):
-            B.args[0][0, 0], B.args[1][:, 0], B.args[2][:, 0] = 0.0, X0, np.concatenate([p, s, F_d])
-            B()
-            theta.append(np.abs(B.res[self._result_names.index("theta_star")][:, 0]))
-        theta = dict(zip((f"theta_hat_{i}" for i in self.model.theta_ids), np.fmax(*theta)))
+        theta = np.fmax(*(np.abs(np.array(self.model.theta(p, s)).ravel()) for s in (np.zeros(self.ns),
+                                                                                       np.ones(self.ns))))
+        theta = dict(zip((f"theta_hat_{i}" for i in self.model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0)))
         watched, scale = [], []
         for i, name in enumerate(names):
-            if name in rates or name in integral or name in theta:
-                least = (max(1.0, float(np.max(np.abs(F_d)))) if name in integral
-                         else max(1.0, float(np.nan_to_num(theta[name], nan=1.0, posinf=1.0))) if name in theta else 1.0)
-                watched.append(i)
-                scale.append(max(least, abs(float(X0[i]))))
+            if name in integral:
+                least = max(1.0, float(np.max(np.abs(F_d))))
+            elif name in theta:
+                least = max(1.0, float(theta[name]))
+            elif name in rates:
+                least = 1.0
+            else:
+                continue
+            watched.append(i)
+            scale.append(max(least, abs(float(X0[i]))))
         return np.array(watched, dtype=int), np.array(scale)
 
     def _check_growth(self, t, X, watched, scale) -> None:
