@@ -257,17 +257,28 @@ CSV_BLOCK = 16384  # rows formatted at a time by Result.to_csv
 
 
 class Rows:
-    """Output rows collected during a run: (t, X, switches) side by side in chunks of
-    ``CHUNK`` rows, so that a sampled run's one-row additions cost a row, not an array."""
+    """Output rows collected during a run: (t, X, switches) side by side, in a first block
+    of ``capacity`` rows (the rows a run expects: then ``arrays`` copies nothing) and then in
+    chunks of ``CHUNK`` rows, so that a sampled run's one-row additions cost a row, not an
+    array. The first block is allocated, not written: a run that stops early touches only
+    the rows it made."""
 
     CHUNK = 4096
 
-    def __init__(self, t, X, mode):
+    def __init__(self, t, X, mode, capacity: int = 0):
         X, mode = np.asarray(X, float), np.asarray(mode, float)
         self.nx, self.width = len(X), 1 + len(X) + len(mode)
-        self.chunks: list[np.ndarray] = []
+        self.first = max(int(capacity), 1)
+        self.chunks: list[np.ndarray] = [np.empty((self.first, self.width))]
         self.n = 0  # rows committed: what a run stopped at any instant keeps
         self.add([t], [X], mode)
+
+    def _at(self, row: int) -> tuple[int, int]:
+        """(chunk, offset) of a row."""
+        if row < self.first:
+            return 0, row
+        i, at = divmod(row - self.first, self.CHUNK)
+        return i + 1, at
 
     def add(self, ts, Xs, mode, keep=None):
         ts, Xs = np.asarray(ts, float), np.asarray(Xs, float)
@@ -275,23 +286,48 @@ class Rows:
             ts, Xs = ts[keep], Xs[keep]
         done, n = 0, self.n
         while done < len(ts):
-            i, at = divmod(n + done, self.CHUNK)
+            i, at = self._at(n + done)
             if i == len(self.chunks):
                 self.chunks.append(np.empty((self.CHUNK, self.width)))
-            c = min(len(ts) - done, self.CHUNK - at)
+            c = min(len(ts) - done, len(self.chunks[i]) - at)
             block = self.chunks[i][at:at + c]
             block[:, 0], block[:, 1:1 + self.nx], block[:, 1 + self.nx:] = ts[done:done + c], Xs[done:done + c], mode
             done += c
         self.n = n + done  # the whole block at once: rows stay consistent whatever stops the run
 
-    def arrays(self):
-        """(t, X, switches) of all rows, as views of one array; the chunks are copied into
-        it one by one and let go, so the rows are held once, not twice."""
-        if len(self.chunks) != 1 or self.chunks[0].shape[0] != self.n:
+    def add_pairs(self, t0, X0, t1, X1, mode):
+        """Rows (t0[i], X0[:, i]), (t1[i], X1[:, i]) for each i, in that order (a sample
+        after its update, then at the next sample time): written in place where they fit
+        in the current block, else through ``add``."""
+        count = 2 * len(t0)
+        i, at = self._at(self.n)
+        if i < len(self.chunks) and at + count <= len(self.chunks[i]):
+            block, nx = self.chunks[i][at:at + count], self.nx
+            block[0::2, 0], block[1::2, 0] = t0, t1
+            block[0::2, 1:1 + nx], block[1::2, 1:1 + nx] = X0.T, X1.T
+            block[:, 1 + nx:] = mode
+            self.n += count
+            return
+        both = np.empty((count, self.nx))
+        both[0::2], both[1::2] = X0.T, X1.T
+        self.add(np.column_stack([t0, t1]).ravel(), both, mode)
+
+    def whole(self) -> np.ndarray:
+        """All rows as one C-ordered array (n, 1 + nx + switches): the first block's view
+        where the rows fit in it, else the blocks copied into one, one by one and let go, so
+        the rows are held once, not twice."""
+        if len(self.chunks) > 1:
             whole = np.empty((self.n, self.width))
-            for a in range(0, self.n, self.CHUNK):
-                whole[a:a + self.CHUNK] = self.chunks[0][:min(self.CHUNK, self.n - a)]
+            a = 0
+            while a < self.n:
+                c = min(len(self.chunks[0]), self.n - a)
+                whole[a:a + c] = self.chunks[0][:c]
                 del self.chunks[0]
-            self.chunks = [whole]
-        whole = self.chunks[0]
+                a += c
+            self.chunks, self.first = [whole], self.n
+        return self.chunks[0][:self.n]
+
+    def arrays(self):
+        """(t, X, switches) of all rows, as views of ``whole()``."""
+        whole = self.whole()
         return whole[:, 0], whole[:, 1:1 + self.nx], whole[:, 1 + self.nx:]

@@ -7,8 +7,8 @@ derivative, reset here.
 
 Two paths, one result:
 
-- **Batches** (the fast path): one CasADi call runs many samples (``mapaccum``): each the
-  control step, then the plant over the sample interval by ``substeps`` Dormand-Prince
+- **Batches** (the fast path): one CasADi call runs many samples (``mapaccum``, ``BLOCK``
+  samples per call of its body): each the control step, then the plant over the sample interval by ``substeps`` Dormand-Prince
   5(4) steps (``apfc.dopri``), no Python between samples. A sample is kept only if it can
   be vouched for: the freezing test of the CVODES path (every guard on its switch's side,
   no law singular) held at every stage point, and the local error estimate is within
@@ -38,7 +38,9 @@ __all__ = ["SampledLoop", "MAX_SUBSTEPS", "MAX_BATCH"]
 MAX_SUBSTEPS = 32   # Dormand-Prince steps per sample interval, at most (then CVODES)
 MAX_BATCH = 4096    # samples per batch call, at most
 MIN_BATCH = 8
-JIT_SAMPLES = 50_000  # a run of this many samples compiles its batches by default (about 0.4 s, once)
+BLOCK = 4  # samples a call of the batch's mapped function (a batch of fewer: one)
+JIT_SAMPLES = 50_000  # a run of this many samples compiles its batches by default (about 0.7 s, once)
+CSE = {"cse": True}  # the stages share the guards' and the force's subexpressions: a fifth fewer operations
 NOISE_BLOCK = 4096  # noise rows drawn at a time (the stream is the same in any blocks)
 
 
@@ -66,7 +68,7 @@ class SampledLoop:
         self._nq = self.n if controller.noise_q else 0
         self._nz = self._nq + (self.n if controller.noise_F else 0)
         self._i_s = len(model.parameters)  # P = [p, s, F_d]
-        self._bodies: dict[tuple[int, bool], ca.Function] = {}
+        self._bodies: dict[tuple[int, bool, int], ca.Function] = {}
         self._batches: dict[tuple[int, bool, int], Buffered] = {}
         self.fast = True
         self.reset({})
@@ -123,12 +125,10 @@ class SampledLoop:
         return out
 
     # -- the fast path ----------------------------------------------------------------------
-    def _body(self, substeps: int, compiled: bool) -> ca.Function:
+    def _sample(self, substeps: int) -> ca.Function:
         """One sample as a Function (X, P, t0, t1, z) -> (X at t1, X after the sample, code,
         saturated): code 0 vouched for, 1 error estimate above the tolerances, 2 a check
         fired (a guard crossed, a law singular, not finite)."""
-        if (substeps, compiled) in self._bodies:
-            return self._bodies[substeps, compiled]
         lp, n, ctrl = self.loop, self.n, self.controller
         X, P = ca.SX.sym("X", lp.nx), ca.SX.sym("P", lp.P.numel())
         t0, t1, z = ca.SX.sym("t0"), ca.SX.sym("t1"), ca.SX.sym("z", max(self._nz, 1))
@@ -151,22 +151,42 @@ class SampledLoop:
         Xe, error, bad = dopri.steps(lambda tt, y: ode(tt, y, P), lambda tt, y: frozen(tt, y, P),
                                      t0, t1, Xs, substeps, self.rtol, self.atol)
         code = ca.if_else(bad > 0, 2, ca.if_else(error > 1, 1, 0))
-        args, outs = [X, P, t0, t1, z], [Xe, Xs, code, saturated]
-        f = None
+        return ca.Function("sample", [X, P, t0, t1, z], [Xe, Xs, code, saturated])
+
+    def _body(self, substeps: int, compiled: bool, block: int) -> ca.Function:
+        """``block`` samples in a row as one Function (X, P, t0, t1, z) -> (X after the
+        last, X at each t1, X after each sample, codes, saturated), one column per sample
+        (``_sample``). A call of a mapped function costs about a sixth of a sample: BLOCK
+        samples a call."""
+        key = (substeps, compiled, block)
+        if key in self._bodies:
+            return self._bodies[key]
+        one = self._sample(substeps)
+        X, P = ca.SX.sym("X", one.size1_in(0)), ca.SX.sym("P", one.size1_in(1))
+        t0, t1, z = ca.SX.sym("t0", 1, block), ca.SX.sym("t1", 1, block), ca.SX.sym("z", one.size1_in(4), block)
+        x, cols = X, []
+        for j in range(block):
+            cols.append(one(x, P, t0[j], t1[j], z[:, j]))
+            x = cols[-1][0]
+        args, outs = [X, P, t0, t1, z], [x] + [ca.horzcat(*[c[i] for c in cols]) for i in range(4)]
+        name, f = f"sample_{substeps}_{block}", None
         if compiled:
             try:
                 with jit.building():
-                    f = ca.Function(f"apfc_sample_{substeps}", args, outs, self._options)
+                    f = ca.Function(f"apfc_{name}", args, outs, {**self._options, **CSE})
             except RuntimeError as err:  # compiled or not, the same function
                 jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
                 self._options = None
-        self._bodies[substeps, compiled] = f or ca.Function(f"sample_{substeps}", args, outs)
-        return self._bodies[substeps, compiled]
+        self._bodies[key] = f or ca.Function(name, args, outs, CSE)
+        return self._bodies[key]
 
     def _batch(self, substeps: int, size: int) -> Buffered:
+        """``size`` samples as one call: BLOCK at a time (one at a time for fewer)."""
         key = (substeps, self._compiled, size)
         if key not in self._batches:
-            self._batches[key] = Buffered(self._body(substeps, self._compiled).mapaccum(f"batch_{size}", size))
+            block = BLOCK if size % BLOCK == 0 else 1
+            body = self._body(substeps, self._compiled, block)
+            self._batches[key] = Buffered(body.mapaccum(f"batch_{size}", size // block, [0], [0]))
         return self._batches[key]
 
     def batch(self, t, X, k, P, mode, grid, rows):
@@ -185,14 +205,11 @@ class SampledLoop:
             if self._nz:
                 z[:, :] = self.noise(self.index, size).T
             B()
-            Xe, Xs, code, sat = B.res
+            Xe, Xs, code, sat = B.res[1:]
             bad = np.nonzero(code[0] != 0)[0]
             done = int(bad[0]) if len(bad) else size
             if done:
-                times = np.column_stack([t0[0, :done], t1[0, :done]]).ravel()
-                both = np.empty((2 * done, len(X)))
-                both[0::2], both[1::2] = Xs[:, :done].T, Xe[:, :done].T
-                rows.add(times, both, mode)
+                rows.add_pairs(t0[0, :done], Xs[:, :done], t1[0, :done], Xe[:, :done], mode)
                 st = self.stats
                 st["samples"] = st.get("samples", 0) + done
                 st["batch_samples"] = st.get("batch_samples", 0) + done

@@ -22,7 +22,6 @@ from apfc import gains
 from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
-from apfc.cvodes import Buffered
 from apfc.desired import DesiredForce, finite, resolve
 from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
@@ -44,7 +43,8 @@ class SimulationStopped(SimulationError):
 
 GROWTH = 1e6  # a rate, integral of F~ or estimate this many times its scale: the run has diverged
 MAX_ROWS = 20_000_000  # output rows of one run (duration / dt): memory is bounded up front
-RESULT_CHUNK = 65_536  # rows the result function evaluates per call
+RESULT_CHUNK = 65_536  # rows the result function's map evaluates per call, at most
+RESULT_UNROLL = 16  # rows the result function evaluates at a time
 RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
 
 
@@ -93,7 +93,7 @@ class Simulator:
         a quarter less time inside CVODES, after a first compilation of about a second.
         None (default): where a C compiler exists, compile a long sampled run's batches
         (``apfc.sampling``, at least 50000 samples: twice as fast after a first compilation
-        of about 0.4 s), and the functions CVODES calls from a Simulator's second run on
+        of about 0.7 s), and the functions CVODES calls from a Simulator's second run on
         (a Simulator run again, by a study or a script, pays a compilation once; a single
         run does not). False: compile nothing. Compiled or not, runs are the same to the
         bit.
@@ -180,9 +180,18 @@ class Simulator:
             self.sampler.fast = self.batches
 
     def _result_function(self) -> ca.Function:
-        """The outputs of a row from (t, X, P), compiled when the integrators are."""
-        out, lp = self.loop.expressions(), self.loop
-        return self._function("apfc_result", [lp.t, lp.X, lp.P], [out[k] for k in self._result_names])
+        """The outputs of ``RESULT_UNROLL`` rows from (rows, p, F_d): rows as ``Rows`` holds
+        them, [t, X, switches] side by side (so a block of rows is the input as it lies in
+        memory), each output one column per row; compiled when the integrators are. A call
+        costs about as much as two rows' work: so many rows a call."""
+        lp, K = self.loop, RESULT_UNROLL
+        nx, ns = lp.nx, lp.S.numel()
+        rows, p = ca.SX.sym("rows", 1 + nx + ns, K), ca.SX.sym("p", lp.P.numel() - ns - self.model.n)
+        F_d = ca.SX.sym("F_d", self.model.n)
+        cols = [dict(zip(lp.outputs.name_out(), lp.outputs(r[0], r[1:1 + nx], ca.vertcat(p, r[1 + nx:], F_d))))
+                for r in (rows[:, j] for j in range(K))]
+        outs = [ca.horzcat(*[c[k] for c in cols]) for k in self._result_names]
+        return self._function("apfc_result", [rows, p, F_d], outs)
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -282,7 +291,7 @@ class Simulator:
         watched, scale = self._scales(X, p, F_d)
         mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
         P = np.concatenate([p, mode, F_d])
-        rows = Rows(0.0, X, mode)
+        rows = Rows(0.0, X, mode, capacity=int(n_rows) + 256)  # room for 127 events
         t_sample = 0.0  # the next sample time
         events: list[Event] = []
         t, k = 0.0, 0  # k: output times passed (grid[:k] <= t)
@@ -373,14 +382,13 @@ class Simulator:
 
     def _memory(self, n_rows: float) -> float:
         """Bytes a run of ``n_rows`` output rows holds at its peak: the rows (t, state,
-        switches), the result function's outputs and the result's own copies of the joint
-        columns, and the result function's buffers (``RESULT_CHUNK`` rows at most). Checked
-        against the peak of Python's and numpy's allocations by tests/test_core.py."""
+        switches), the result function's outputs (written in place: no buffers) and the
+        result's own copies of the joint columns. Checked against the peak of Python's and
+        numpy's allocations by tests/test_core.py."""
         f, k = self._resultf, self.model.n
-        size = [sum(f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())),
-                sum(f.size1_out(i) * f.size2_out(i) for i in range(f.n_out()))]
-        per_row = 1 + self.loop.nx + len(self.model.switches) + size[1] + 7 * k + 2
-        return 8.0 * (n_rows * per_row + min(n_rows, RESULT_CHUNK) * sum(size))
+        outputs = sum(f.size1_out(i) for i in range(f.n_out()))  # per row
+        per_row = 1 + self.loop.nx + len(self.model.switches) + outputs + 7 * k + 2
+        return 8.0 * n_rows * per_row
 
     def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
         """x_m = x(q0), x_m' = J q0': a compliant sensor starts relaxed (none: empty)."""
@@ -403,21 +411,39 @@ class Simulator:
         err.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"
         return err
 
+    def _evaluate(self, count: int, args: list, outs: list) -> None:
+        """The result function over ``count`` blocks of rows: C-ordered arrays in and out."""
+        if count not in self._maps:  # a map per block count (repeated runs repeat them)
+            if len(self._maps) > 3:
+                self._maps = {}
+            self._maps[count] = self._resultf.map("result", "serial", count, [1, 2], []).buffer()
+        buf, call = self._maps[count]
+        for i, v in enumerate(args):
+            buf.set_arg(i, memoryview(v.reshape(-1)))
+        for i, v in enumerate(outs):
+            buf.set_res(i, memoryview(v.reshape(-1)))
+        call()
+
     def _result(self, rows, p, F_d, events, start, status="ok", message=""):
+        whole = rows.whole()
         t, X, S = rows.arrays()
-        n, m = len(t), min(len(t), RESULT_CHUNK)
-        if m not in self._maps:  # one size at a time (repeated runs repeat sizes)
-            self._maps = {m: Buffered(self._resultf.map(m))}
-        B = self._maps[m]
-        o = {name: np.empty((r.shape[0], n), order="F") for name, r in zip(self._result_names, B.res)}
-        i_s, i_F = len(p), len(p) + S.shape[1]
-        B.args[2][:i_s], B.args[2][i_F:] = p[:, None], F_d[:, None]
-        for a in range(0, n, m):  # in chunks: no copy of the whole run's inputs and outputs at once
-            c = min(m, n - a)  # a last, shorter chunk leaves the previous chunk's rows in the rest
-            B.args[0][0, :c], B.args[1][:, :c], B.args[2][i_s:i_F, :c] = t[a:a + c], X[a:a + c].T, S[a:a + c].T
-            B()
-            for name, r in zip(self._result_names, B.res):
-                o[name][:, a:a + c] = r[:, :c]
+        n, K, f = len(t), RESULT_UNROLL, self._resultf
+        # C-ordered (n, size): a block of rows of it is the column-major (size, rows) CasADi writes
+        o = {name: np.empty((n, f.size1_out(i))) for i, name in enumerate(self._result_names)}
+        args = [np.ascontiguousarray(v, dtype=float) for v in (p, F_d)]
+        full = n // K * K
+        m = max(K, min(full, RESULT_CHUNK) // K * K)  # rows a call of the map: its work space is bounded
+        for a in range(0, full, m):  # views in and out, no copies
+            c = min(m, full - a)
+            self._evaluate(c // K, [whole[a:a + c]] + args, [o[k][a:a + c] for k in self._result_names])
+        if full < n:  # the last n % K rows, through a block of K padded with the last row
+            block = np.empty((K, whole.shape[1]))
+            block[:n - full], block[n - full:] = whole[full:], whole[-1]
+            outs = [np.empty((K, o[k].shape[1])) for k in self._result_names]
+            self._evaluate(1, [block] + args, outs)
+            for k, out in zip(self._result_names, outs):
+                o[k][full:] = out[:n - full]
+        o = {k: v.T for k, v in o.items()}
         V = o["V"].ravel()
         stats = dict(self.stats)
         stats.update({f"cvodes_{k}": v for k, v in self.hybrid.mode.totals.items()})

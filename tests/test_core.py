@@ -18,7 +18,7 @@ import pytest
 
 from apfc import Adaptive, NonAdaptive, Simulator, load
 from apfc.closed_loop import Sensor, build
-from apfc.controllers import PI, Sampled
+from apfc.controllers import PI, Sampled, make
 from apfc.cvodes import CallFailed
 from apfc.result import Rows
 from apfc.simulate import MAX_ROWS, SimulationError, SimulationStopped
@@ -311,32 +311,41 @@ def test_a_run_larger_than_the_memory_available_is_refused_up_front(monkeypatch)
     model would start on a machine with less memory than it needs, and be killed)."""
     simulate = importlib.import_module("apfc.simulate")  # the module (apfc.simulate is also a function)
 
-    monkeypatch.setattr(simulate, "memory_available", lambda: 0.001)  # 1 MB
+    monkeypatch.setattr(simulate, "memory_available", lambda: 0.0005)  # 0.5 MB
     sim = Simulator("single_link", "adaptive")
-    with pytest.raises(ValueError, match=r"= 4e\+03 output rows \(about 0\.00[0-9]+ GB; 0\.001 GB of memory available\)"):
+    with pytest.raises(ValueError, match=r"= 4e\+03 output rows \(about 0\.00[0-9]+ GB; 0\.0005 GB of memory available\)"):
         sim.run(40.0)
     monkeypatch.setattr(simulate, "memory_available", lambda: None)  # unknown: the row limit alone
     assert sim.run(1.0).status == "ok"
 
 
-def test_result_columns_do_not_depend_on_how_rows_are_chunked(monkeypatch):
-    """The rows collected in chunks of 7 and evaluated by the result function 6 rows at a
-    time (a last, shorter chunk holding the previous chunk's rows past its end) give the
-    same result, bit for bit, as one chunk each. Catches: a chunk's offset off by one, the
-    stale rows of a short last chunk written out, a row lost between two chunks."""
+@pytest.mark.parametrize("law", ["adaptive", "sampled"])
+def test_result_columns_do_not_depend_on_how_rows_are_chunked(monkeypatch, law):
+    """The rows collected in a first block of 5 and chunks of 7 (a sampled run's pairs of
+    rows then straddle chunks) and evaluated by the result function 4 rows at a time, 12 a
+    call (a last call of 4 or 8, then the last rows padded to 4), give the same result, bit for
+    bit, as one block and calls of 16. Catches: a chunk's offset off by one, a pair of rows
+    split wrongly, the padding's rows written out, the rows past the last whole call left
+    unevaluated (they were, in a first version: 3 rows of garbage at the end of a long run)."""
     simulate = importlib.import_module("apfc.simulate")  # the module (apfc.simulate is also a function)
 
     def run():
-        r = Simulator("single_link", "adaptive").run(3.0)
-        return {k: getattr(r, k).copy() for k in ("t", "q", "qdot", "F", "tau", "V", "switches", "theta_hat",
-                                                    "theta_star")}
+        if law == "adaptive":
+            r = Simulator("single_link", "adaptive").run(3.0)
+        else:
+            r = Simulator("single_link", Sampled(make("adaptive"), 1000.0)).run(2.503)
+        return {k: getattr(r, k) for k in ("t", "q", "qdot", "F", "tau", "V", "switches", "theta_hat",
+                                             "theta_star")}
     whole = run()
-    monkeypatch.setattr(simulate, "RESULT_CHUNK", 6)
+    monkeypatch.setattr(simulate, "RESULT_CHUNK", 12)
+    monkeypatch.setattr(simulate, "RESULT_UNROLL", 4)
+    monkeypatch.setattr(simulate, "Rows", lambda t, X, mode, capacity=0: Rows(t, X, mode, capacity=5))
     monkeypatch.setattr(Rows, "CHUNK", 7)
     parts = run()
-    assert len(whole["t"]) % 6 and len(whole["t"]) % 7  # both last chunks are short
+    n = len(whole["t"])
+    assert n % 4 and (n // 4 * 4) % 12, n  # a last call of fewer rows and a padded one
     for k in whole:
-        assert np.array_equal(whole[k], parts[k]), k
+        assert (whole[k] is None and parts[k] is None) or np.array_equal(whole[k], parts[k], equal_nan=True), k
 
 
 def test_saturation_is_symmetric():
