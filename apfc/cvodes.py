@@ -129,21 +129,31 @@ class ModeIntegrator:
         CVODES step limit per output interval.
     jit : bool
         Compile the functions CVODES calls to C (``apfc.jit``; falls back with a note).
+    watch : bool
+        Freeze also where a state's magnitude passes its limit, given after P (nx more
+        parameters; inf: not watched). The freezing test then depends on every state, so the
+        Jacobian's sparsity, the Newton matrix and its round-off are not the plain
+        integrator's: the simulator uses such an integrator only to tell a blow-up from a
+        hard interval after a failure, never for the rows of a run.
 
     ``advance`` returns the states and the frozen time w at the requested times;
     ``totals`` accumulates CVODES' counters and the wall time spent inside CVODES.
     """
 
     def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
-                 max_num_steps: int = 100000, jit: bool = False):
+                 max_num_steps: int = 100000, jit: bool = False, watch: bool = False):
         self.loop = lp = loop
-        self.max_num_steps = int(max_num_steps)
+        self.rtol, self.atol, self.max_step, self.max_num_steps = rtol, atol, max_step, int(max_num_steps)
         frozen = frozen_expression(lp)
+        P = lp.P
+        if watch:  # also frozen where a state is past its limit, nx more parameters after P
+            limit = ca.SX.sym("limit", lp.nx)
+            frozen, P = ca.fmax(frozen, ca.mmax(ca.fabs(lp.X) > limit)), ca.vertcat(P, limit)
         s, u = ca.SX.sym("s"), ca.SX.sym("u", 2)
         t = u[0] + u[1] * s
         self._w_scale = W_SCALE * atol
         ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen * self._w_scale)
-        self._dae = {"x": ca.vertcat(lp.X, ca.SX.sym("w")), "p": lp.P, "u": u, "t": s,
+        self._dae = {"x": ca.vertcat(lp.X, ca.SX.sym("w")), "p": P, "u": u, "t": s,
                      "ode": u[1] * ca.substitute(ode, lp.t, t)}
         self._opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
                       "disable_internal_warnings": True, "show_eval_warnings": False}

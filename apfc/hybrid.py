@@ -40,6 +40,8 @@ from apfc.result import Event
 
 __all__ = ["HybridIntegrator", "SimulationError"]
 
+FIRST_STEPS = 20_000  # CVODES steps an output interval in a call's first attempt (then the full budget)
+
 
 class SimulationError(RuntimeError):
     """The simulation stopped early. ``result`` holds what was computed up to ``t``."""
@@ -74,16 +76,25 @@ class HybridIntegrator:
         # the step budget of a probe that bisects a failing interval: a tenth of a call's, at
         # least 10000 steps (a diverging run's failure took 18 s of probes with a call's, now 3 s)
         self.probe_steps = min(int(max_num_steps), max(int(max_num_steps) // 10, 10_000))
+        # the step budget of a call's first attempt: a blow-up inside a call runs into it in a
+        # fifth of the time the whole budget took (1.75 s of a 3.5 s failure, before)
+        self.first_steps = min(int(max_num_steps), FIRST_STEPS)
+        self.watcher = None  # the watching integrator (``watch``), built on the first failure
         out = loop.expressions()
         self._scan = Buffered(ca.Function("scan", [loop.t, loop.X, loop.P], [
             out["guard"], out["guard_rate"], out["singularity"], loop.rhs]))
         self.stops = None
         self.reset({})
 
-    def reset(self, stats: dict, stops=None) -> None:
+    def reset(self, stats: dict, stops=None, limits=None, growth=None) -> None:
         """Before a run: count solver failures in ``stats``; ``stops`` (``apfc.stops.Stops``)
-        is the run's, read between and during calls."""
+        is the run's, read between and during calls; ``limits`` (one per state, inf where
+        not watched) and ``growth(t, X)`` (raises the run's divergence error) tell a blow-up
+        inside a call (``watch``; None: not told)."""
         self.stats, self.stops = stats, stops
+        self.limits, self.growth = limits, growth
+        if self.watcher is not None:
+            self.watcher.stops = stops
         stats.setdefault("solver_failures", 0)
         self.retried = None  # the time of the last unconfirmed freeze integrated again
         self.retry_at = None  # the last output time a failed call completed
@@ -93,6 +104,8 @@ class HybridIntegrator:
     def release(self) -> None:
         """After a run: its stops no longer apply."""
         self.stops = self.mode.stops = None
+        if self.watcher is not None:
+            self.watcher.stops = None
 
     def point(self, t, X, P):
         """(guard, guard rate, singularity ratios, rhs) at one point, as copies."""
@@ -123,28 +136,72 @@ class HybridIntegrator:
                 f"ill-posed at t={t:.6g} s: {self.loop.singularity_names[i]} vanishes "
                 f"(|value|/scale = {ratio[i]:.3g}); state {self.state_text(X)}", t, self.state(X))
 
+    def _call(self, X, P, t, times, steps):
+        """``mode.advance``, a failure counted (and a pending stop raised as one)."""
+        try:
+            return self.mode.advance(X, P, t, times, steps=steps)
+        except CallFailed:
+            if self.stops.reason:  # a signal or the time budget, not a solver failure
+                raise KeyboardInterrupt from None
+            self.stats["solver_failures"] += 1
+            raise
+
+    def watch(self, X, P, t, t_end) -> None:
+        """After a failure: integrate (t, X) to t_end once more, frozen also where a state
+        passes its limit (``limits``); if it froze there, that is a blow-up: ``growth``
+        raises its error at the frozen time and state. Anything else (it froze at a guard,
+        completed, or failed) says nothing, and the caller goes on as without."""
+        if self.growth is None:
+            return
+        if self.watcher is None:  # built on the first failure only (never compiled: rarely run)
+            m = self.mode
+            self.watcher = ModeIntegrator(self.loop, m.rtol, m.atol, m.max_step, m.max_num_steps, watch=True)
+            self.watcher.stops = self.stops
+        try:
+            Xs, w = self.watcher.advance(X, np.concatenate([P, self.limits]), t, np.array([t_end]))
+        except CallFailed:
+            if self.stops.reason:
+                raise KeyboardInterrupt from None
+            return
+        finally:  # its work is the run's
+            for key, value in self.watcher.totals.items():
+                self.mode.totals[key] += value
+            self.watcher.reset_totals()
+        if w[0] > 0:  # frozen: at a limit (growth raises) or at a guard (it does not)
+            self.growth(t_end - w[0], Xs[0])
+
     def advance(self, X, P, t, times):
         """(times, Xs, w) from one CVODES call. A failing call keeps the output times it
         completed and returns them: if the mode froze before the failure, for the event to
         be handled (a call is never integrated again for a freeze), else the next call, from
-        the last of them, covers the failing interval alone. A failing single interval
-        is bisected: if the mode froze before the failure, that point is returned likewise,
-        else the failure is raised as a SimulationError naming time, state and nearest
-        singularity."""
-        try:
-            return (times, *self.mode.advance(X, P, t, times))
-        except CallFailed as exc:
-            if self.stops.reason:  # a signal or the time budget, not a solver failure
-                raise KeyboardInterrupt from None
-            self.stats["solver_failures"] += 1
-            done = len(exc.Xs)
-            if done:
-                if exc.w[-1] == 0:
-                    self.retry_at = times[done - 1]  # the next call: the failing interval alone
-                return times[:done], exc.Xs, exc.w
-            if len(times) > 1:
-                return self.advance(X, P, t, times[:1])
-            failure = exc
+        the last of them, covers the failing interval alone. A call first gets
+        ``first_steps`` steps an output interval; a single interval that fails there is
+        integrated once more by the watching integrator (``watch``), which tells a blow-up
+        (a ``growth`` error) from a hard interval, then, if hard, with the full budget, and
+        if that fails too, bisected: if the mode froze before the failure, that point is
+        returned likewise, else the failure is raised as a SimulationError naming time,
+        state and nearest singularity."""
+        failure = None
+        if len(times) > 1 or t != self.retry_at:  # (else this interval just failed in a longer call)
+            try:
+                first = self.first_steps if self.first_steps < self.mode.max_num_steps else None
+                return (times, *self._call(X, P, t, times, first))
+            except CallFailed as exc:
+                done = len(exc.Xs)
+                if done:
+                    if exc.w[-1] == 0:
+                        self.retry_at = times[done - 1]  # the next call: the failing interval alone
+                    return times[:done], exc.Xs, exc.w
+                if len(times) > 1:
+                    self.retry_at = t  # it failed in the first interval: that alone, once more
+                    return self.advance(X, P, t, times[:1])
+                failure = exc
+        if self.first_steps < self.mode.max_num_steps or failure is None:
+            self.watch(X, P, t, times[0])
+            try:
+                return (times, *self._call(X, P, t, times, None))
+            except CallFailed as exc:
+                failure = exc
         lo, hi, X_lo = 0.0, times[0] - t, X
         while hi - lo > 1e-9 * (times[0] - t):
             mid = 0.5 * (lo + hi)

@@ -299,7 +299,9 @@ class Simulator:
         if progress is None:  # on a terminal, for runs longer than a few seconds
             progress = sys.stderr.isatty() and "auto"
         with Stops(self.max_seconds) as self._stops:
-            self.hybrid.reset(self.stats, self._stops)
+            limits = np.full(len(X), np.inf)
+            limits[watched] = GROWTH * scale
+            self.hybrid.reset(self.stats, self._stops, limits, lambda t_, X_: self._check_growth(t_, X_, watched, scale))
             try:
                 self.hybrid.check(0.0, X, P)
                 while k < len(grid):

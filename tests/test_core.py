@@ -208,12 +208,12 @@ def test_a_call_cut_short_by_a_stop_is_not_retried_as_a_solver_failure():
     sim = Simulator("single_link", "adaptive")
     real, calls = sim.hybrid.mode.advance, []
 
-    def advance(X, P, t, times):
+    def advance(X, P, t, times, steps=None):
         calls.append(t)
         if len(calls) == 2:
             sim._stops.reason = "time budget"
             raise CallFailed("rhs failed: KeyboardInterrupt", np.zeros((0, len(X))), np.zeros(0))
-        return real(X, P, t, times)
+        return real(X, P, t, times, steps)
 
     sim.hybrid.mode.advance = advance
     with pytest.raises(SimulationStopped) as err:
@@ -255,7 +255,7 @@ def test_a_signal_before_a_failure_is_handed_back_too():
     try:
         sim = Simulator("single_link", "adaptive")
 
-        def advance(X, P, t, times):
+        def advance(X, P, t, times, steps=None):
             os.kill(os.getpid(), signal.SIGTERM)  # outside a call: only recorded
             raise SimulationError("a failure of another cause", t, {})
 
@@ -626,12 +626,15 @@ def test_the_time_budgets_alarm_is_cleared_after_the_run():
 
 
 @pytest.mark.slow
-def test_a_failing_interval_is_bisected_alike_with_the_probe_budget():
+def test_a_failing_interval_is_bisected_alike_with_the_probe_budget(monkeypatch):
     """The probes that bisect a failing interval have a tenth of a call's step budget (at
-    least 10000): a diverging run (the adaptive law, undamped sensor) fails at the same
-    time, with the same message and the same rows as with probes of a call's budget, in a
-    sixth of the time (3 s against 18 s: apfc bench --diverging). Catches: a probe budget
-    too small to reach the failure point (the bisection then stops short of it)."""
+    least 10000): a diverging run (the adaptive law, undamped sensor; its divergence watch
+    off, so that the failure is bisected) fails at the same time, with the same message and
+    the same rows as with probes of a call's budget, in a sixth of the time (3 s against
+    18 s). Catches: a probe budget too small to reach the failure point (the bisection then
+    stops short of it)."""
+    monkeypatch.setattr(importlib.import_module("apfc.simulate"), "GROWTH", np.inf)
+
     def run(probe_steps):
         sim = Simulator("single_link", "adaptive", sensor=(1e6, 0.0))
         sim.hybrid.probe_steps = probe_steps or sim.hybrid.mode.max_num_steps

@@ -212,9 +212,9 @@ def _failing_once(sim, at, frozen):
     real = sim.hybrid.mode.advance
     calls, state = [], {"failed": False}
 
-    def advance(X, P, t, times):
+    def advance(X, P, t, times, steps=None):
         calls.append((t, len(times)))
-        Xs, w = real(X, P, t, times)
+        Xs, w = real(X, P, t, times, steps)
         if not state["failed"] and times[-1] > at:
             state["failed"] = True
             k = int(np.searchsorted(times, at))

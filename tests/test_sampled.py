@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
+from apfc.hybrid import SimulationError
 from apfc.controllers import Sampled, make
 from apfc.step import generate
 
@@ -125,8 +126,6 @@ def test_the_papers_adaptive_run_at_1_khz_is_pinned_to_the_readme():
 def test_at_100_hz_the_papers_gains_diverge_at_once():
     """The README's 100 Hz row: h K_i = 8 > 2, forward Euler on int F~ is unstable and the
     run diverges within 0.3 s (here stopped by a small event budget once the link spins)."""
-    from apfc.simulate import SimulationError
-
     sim = Simulator("single_link", Sampled(make("adaptive"), 100.0), max_events=200)
     with pytest.raises(SimulationError) as info:
         sim.run(40.0)
@@ -258,14 +257,44 @@ def test_a_diverging_run_stops_once_a_rate_or_estimate_grows_a_millionfold():
     over three minutes, before). At 1 Hz likewise (it took four minutes). Catches a
     divergence check that is missing or never fires (here the event budget of 2000 would
     stop the run instead)."""
-    from apfc.simulate import SimulationError
-
     for rate, by in ((100.0, 0.3), (1.0, 3.0)):
         with pytest.raises(SimulationError) as info:
             Simulator("single_link", Sampled(make("adaptive"), rate), max_events=2000).run(40.0)
         err = info.value
         assert str(err).startswith(f"diverged at t={err.t:.6g} s: ") and "more than 1e+06 times its scale" in str(err)
         assert err.t < by and err.result.t[-1] == err.t and len(err.result.events) < 2000
+
+
+def test_a_blow_up_inside_one_solver_call_stops_as_diverged_without_grinding():
+    """The adaptive law with an undamped sensor (k_s = 1e6 N/m, b_s = 0: no integral law is
+    stable) blows up inside one CVODES call (qdot from 2e2 to 7e7 rad/s within 0.23 ms): the
+    call runs into its first step budget, and one integration of the failing interval,
+    frozen where a watched state passes its limit, says 'diverged' at t = 0.4002 s naming
+    qdot, the rows to 0.4 s kept. Catches the watch missing (the run then spent the full
+    step budget twice and 16 bisection probes, 3.5 s, and said 'CVODES failed'), and the
+    full budget tried before the watch (over 180000 steps)."""
+    with pytest.raises(SimulationError) as info:
+        Simulator("single_link", "adaptive", sensor=(1e6, 0.0)).run(40.0)
+    err = info.value
+    assert str(err).startswith("diverged at t=0.4002") and ": qdot = " in str(err), str(err)
+    assert err.result.t[-1] == pytest.approx(0.4) and err.result.status == "failed"
+    assert err.result.stats["cvodes_steps"] < 120_000 and err.result.stats["solver_failures"] == 1
+
+
+def test_an_interval_past_the_first_step_budget_is_finished_with_the_full_one():
+    """With a first budget of 30 steps an interval, the paper's adaptive run (5 s) fails
+    its first attempt 50 times; the watching integrator does not call any of those a
+    blow-up, and the full budget finishes each: the run succeeds with the reference's rows,
+    events to 1e-9 s (measured 2.7e-10 s) and q to 1e-7 (2.8e-9). Catches a watch that
+    fires on a hard interval, and a retry that loses or repeats the interval."""
+    ref = Simulator("single_link", "adaptive").run(5.0)
+    sim = Simulator("single_link", "adaptive")
+    sim.hybrid.first_steps = 30
+    r = sim.run(5.0)
+    assert r.status == "ok" and r.stats["solver_failures"] >= 10 and len(r.t) == len(ref.t)
+    assert [e.kind for e in r.events] == [e.kind for e in ref.events] and len(r.events) == 2
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-9
+    assert np.max(np.abs(r.q - ref.q)) < 1e-7
 
 
 def test_the_divergence_scales_are_the_rates_integral_and_estimates_at_their_size():
