@@ -291,17 +291,16 @@ def sweep_benchmark(n_runs: int = 200, duration: float = 40.0, workers=(1, 2), s
     return result
 
 
-GAINS_AXES = ("gamma.d/m=5:20:{n}", "K_i=400:1200:{n}")  # n x n laws: a Simulator each
+GAINS_AXES = ("gamma.d/m=5:20:{n}", "K_i=400:1200:{n}")  # n x n laws: gains of each run (tunable)
 MASS_AXES = ("set.m=4:6:{n}", "set.d=18:22:{n}")  # n x n runs of one law: one Simulator
 
 
 def gains_benchmark(duration: float = 40.0, workers=(1, 2), out: str | Path = "bench", n: int = 10) -> dict:
-    """Runs per minute of a Gamma x K_i grid (``GAINS_AXES``: n x n adaptive laws, each
-    run building its own Simulator and nominal run, since gains are constants of the
-    compiled functions) against a grid of the same size over model parameters
-    (``MASS_AXES``: one Simulator for all), ``duration`` s each, with each number of local
-    workers (wall time of the whole study). The baseline of issue 19, item 5: gains as
-    parameters would bring the first to the second."""
+    """Runs per minute of a Gamma x K_i grid (``GAINS_AXES``: n x n adaptive laws, one
+    Simulator whose gains are parameters, ``tunable``) against a grid of the same size
+    over model parameters (``MASS_AXES``: one Simulator for all), ``duration`` s each, with
+    each number of local workers (wall time of the whole study). Issue 19, item 5: the
+    first was 0.71x-0.75x the second with a Simulator per law."""
     from apfc import study
     from apfc.scenario import Scenario
 

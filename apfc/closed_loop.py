@@ -69,6 +69,7 @@ class ClosedLoop:
     outputs: ca.Function
 
     sensor: Sensor | None = None
+    gains: dict = field(default_factory=dict)  # {name: size}: the law's gains made parameters, last in P
     _expressions: dict | None = field(default=None, repr=False, compare=False)
 
     def expressions(self) -> dict:
@@ -108,7 +109,7 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
 
 
 def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None,
-          stop_outside_range: bool = False) -> ClosedLoop:
+          stop_outside_range: bool = False, tunable: bool = False) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
@@ -116,17 +117,20 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     an n-joint model q, qdot, F and F_d are n-vectors; X = [q, qdot, controller states].
     ``sensor``: a compliant :class:`Sensor` (default None: rigid). ``stop_outside_range``:
     a run stops where q leaves the model's operating range (``range_margins``).
+    ``tunable``: the law's gains (``Controller.tunable``) are parameters, after F_d in P
+    (the same bits as constants: a test holds them to it).
     """
     if sensor is not None:
-        return _compliant(model, controller, desired, sensor, stop_outside_range)
+        return _compliant(model, controller, desired, sensor, stop_outside_range, tunable)
     n = model.n
     names = sum(model.state_labels(), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
+    gains = _gains(model, controller, tunable)
     F = ca.SX.sym("F", n)
     q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
     def signals(force):
-        return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s)
+        return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
     tau_free, _ = controller.law(model, signals(F))
     tau_F = ca.jacobian(tau_free, F)
@@ -138,7 +142,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     sig = signals(force)
     tau, xc_dot = controller.law(model, sig)
     rhs = ca.vertcat(qdot, qddot, xc_dot)
-    P = ca.vertcat(p, s, F_d_par)
+    P = ca.vertcat(p, s, F_d_par, *gains.values())
 
     x_pos = model.joint_space(q, qdot, p, s)[0]
     guard, guard_rate = model.guards(q, qdot, p)
@@ -157,7 +161,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _, _ in sing],
-                      t, X, P, s, rhs, ode, outputs)
+                      t, X, P, s, rhs, ode, outputs, gains={k: v.numel() for k, v in gains.items()})
 
 
 def _symbols(model: Model, names, desired):
@@ -169,15 +173,22 @@ def _symbols(model: Model, names, desired):
     return t, X, ca.SX.sym("p", len(model.parameters)), ca.SX.sym("s", len(model.switches)), F_d_par, F_d
 
 
-def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool) -> ClosedLoop:
+def _gains(model: Model, controller: Controller, tunable: bool) -> dict:
+    """{name: SX parameter} of the law's tunable gains, or none."""
+    return {k: ca.SX.sym(k, len(v)) for k, v in controller.tunable(model).items()} if tunable else {}
+
+
+def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool,
+               tunable: bool = False) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
     names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
+    gains = _gains(model, controller, tunable)
     q, qdot, x_m, xdot_m, xc = X[:n], X[n:2 * n], X[2 * n:3 * n], X[3 * n:4 * n], X[4 * n:]
     x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
     force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
-    sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s)
+    sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
     tau, xc_dot = controller.law(model, sig)
     Hp, Cp, Gp, guard, guard_rate = model.passive(x_m, xdot_m, p, s)
     robot = tau - C - G - ca.mtimes(J.T, force)
@@ -185,7 +196,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     qddot = robot / H if n == 1 else ca.solve(H, robot)
     xddot_m = mass / Hp if n == 1 else ca.solve(Hp, mass)
     rhs = ca.vertcat(qdot, qddot, xdot_m, xddot_m, xc_dot)
-    P = ca.vertcat(p, s, F_d_par)
+    P = ca.vertcat(p, s, F_d_par, *gains.values())
     V = None  # (3.13) is the rigid loop's: with a sensor V' is not -K_i s's
 
     def det_ratio(M):
@@ -207,4 +218,4 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _ in sing],
-                      t, X, P, s, rhs, ode, outputs, sensor)
+                      t, X, P, s, rhs, ode, outputs, sensor, gains={k: v.numel() for k, v in gains.items()})

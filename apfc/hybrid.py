@@ -86,12 +86,14 @@ class HybridIntegrator:
         self.stops = None
         self.reset({})
 
-    def reset(self, stats: dict, stops=None, limits=None, growth=None) -> None:
+    def reset(self, stats: dict, stops=None, limits=None, growth=None, gains=None) -> None:
         """Before a run: count solver failures in ``stats``; ``stops`` (``apfc.stops.Stops``)
         is the run's, read between and during calls; ``limits`` (one per state, inf where
         not watched) and ``growth(t, X)`` (raises the run's divergence error) tell a blow-up
-        inside a call (``watch``; None: not told)."""
+        inside a call (``watch``; None: not told); ``gains``: the run's values of the law's
+        gains that the closed loop made parameters (P's last entries)."""
         self.stats, self.stops = stats, stops
+        self.gains = np.zeros(0) if gains is None else np.asarray(gains, dtype=float)
         self.limits, self.growth = limits, growth
         if self.watcher is not None:
             self.watcher.stops = stops
@@ -253,7 +255,7 @@ class HybridIntegrator:
         """A call froze past a guard (or at a singularity): locate the crossing, record it,
         flip the switch. Returns (t_e, X_e, mode, P, output times passed)."""
         F_d = np.atleast_1d(F_d)
-        P = np.concatenate([p, mode, F_d])
+        P = np.concatenate([p, mode, F_d, self.gains])
         X_f, t_f = Xs[-1], times[-1] - w_end
         g, rate, ratio, f = self.point(t_f, X_f, P)
         fired = (g > 0) != (mode > 0.5)
@@ -313,6 +315,6 @@ class HybridIntegrator:
         for i in np.nonzero(new != mode)[0]:
             events.append(Event(float(t_e), "contact" if new[i] else "release", self.switches[i]))
         rows.add([t_e], [X_e], new)
-        P = np.concatenate([p, new, F_d])
+        P = np.concatenate([p, new, F_d, self.gains])
         self.check(t_e, X_e, P)
         return t_e, X_e, new, P, int(np.count_nonzero(keep))

@@ -209,10 +209,11 @@ class Scenario:
         return self.origin.get((key, name) if name is not None else key, f"scenario: {key}")
 
     # -- building the run ----------------------------------------------------------------
-    def simulator(self, max_seconds: float | None = None):
+    def simulator(self, max_seconds: float | None = None, tunable: bool = False):
         """The Simulator and the keyword arguments of its ``run``, every value checked.
         ``max_seconds``: the wall-time budget of the nominal run that picks default
-        adaptation gains, if one is needed (else ``apfc.simulate.NOMINAL_SECONDS``)."""
+        adaptation gains, if one is needed (else ``apfc.simulate.NOMINAL_SECONDS``);
+        ``tunable``: the Simulator's ``tunable`` (its law's gains parameters of a run)."""
         from apfc.controllers import CONTROLLERS, make
         from apfc.model import file_may_name, is_sha256, load
         from apfc.simulate import Simulator
@@ -319,7 +320,7 @@ class Scenario:
         except ValueError as err:
             raise ScenarioError(f"{self.where('set')}: {err}") from None
         try:
-            sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, **kw)
+            sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, tunable=tunable, **kw)
         except ValueError as err:
             key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
                        "controller")

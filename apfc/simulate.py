@@ -126,6 +126,12 @@ class Simulator:
         model's operating range (its file's q_range, where derive checked J), instead of
         integrating a model no one vouched for there. Default False: the paper's PI run
         turns the link over, and reproducing it needs that.
+    tunable : bool
+        Make the law's gains (``Controller.tunable``: K_i, K_p, Gamma; not the robust
+        options, nor a sampled law's, which are its control step's constants) parameters
+        of the compiled functions, so that ``run(gains=...)`` changes them with no
+        rebuild (a study over gains). A run is the same to the bit either way (a test).
+        Default False.
     """
 
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
@@ -133,7 +139,7 @@ class Simulator:
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool | None = None,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
-                 stop_outside_range: bool = False, batches: bool = True):
+                 stop_outside_range: bool = False, batches: bool = True, tunable: bool = False):
         if sensor is not None and not isinstance(sensor, Sensor):
             if not (isinstance(sensor, (tuple, list)) and len(sensor) in (1, 2)):
                 raise ValueError(f"sensor must be a Sensor(stiffness, damping) or a pair (stiffness, damping), "
@@ -159,7 +165,8 @@ class Simulator:
         self.desired = DesiredForce(self.model, F_d)
         self.F_d, desired = self.desired.kept, self.desired.expression
         self.stop_outside_range = bool(stop_outside_range)
-        self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range)
+        self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range, tunable)
+        self.gains = {k: v.copy() for k, v in self.controller.tunable(self.model).items() if k in lp.gains}
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
         self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit is True, self.dt,
@@ -180,18 +187,18 @@ class Simulator:
             self.sampler.fast = self.batches
 
     def _result_function(self) -> ca.Function:
-        """The outputs of ``RESULT_UNROLL`` rows from (rows, p, F_d): rows as ``Rows`` holds
+        """The outputs of ``RESULT_UNROLL`` rows from (rows, p, [F_d, gains]): rows as ``Rows`` holds
         them, [t, X, switches] side by side (so a block of rows is the input as it lies in
         memory), each output one column per row; compiled when the integrators are. A call
         costs about as much as two rows' work: so many rows a call."""
         lp, K = self.loop, RESULT_UNROLL
-        nx, ns = lp.nx, lp.S.numel()
-        rows, p = ca.SX.sym("rows", 1 + nx + ns, K), ca.SX.sym("p", lp.P.numel() - ns - self.model.n)
-        F_d = ca.SX.sym("F_d", self.model.n)
-        cols = [dict(zip(lp.outputs.name_out(), lp.outputs(r[0], r[1:1 + nx], ca.vertcat(p, r[1 + nx:], F_d))))
+        nx, ns, n_p = lp.nx, lp.S.numel(), len(self.model.parameters)
+        rows, p = ca.SX.sym("rows", 1 + nx + ns, K), ca.SX.sym("p", n_p)
+        tail = ca.SX.sym("F_d_gains", lp.P.numel() - n_p - ns)  # P after the switches: F_d, the gains
+        cols = [dict(zip(lp.outputs.name_out(), lp.outputs(r[0], r[1:1 + nx], ca.vertcat(p, r[1 + nx:], tail))))
                 for r in (rows[:, j] for j in range(K))]
         outs = [ca.horzcat(*[c[k] for c in cols]) for k in self._result_names]
-        return self._function("apfc_result", [rows, p, F_d], outs)
+        return self._function("apfc_result", [rows, p, tail], outs)
 
     def _function(self, name, args, outs) -> ca.Function:
         """A CasADi Function, compiled when the integrators are (``jit``)."""
@@ -237,10 +244,13 @@ class Simulator:
     # -- the run ------------------------------------------------------------------------
     def run(self, duration: float = 40.0, *, q0=None, qdot0=None,
             int_F_err0: float = 0.0, params: dict | None = None, F_d: float | None = None,
-            progress: bool | None = None) -> Result:
+            progress: bool | None = None, gains: dict | None = None) -> Result:
         """Simulate from t = 0 to ``duration`` seconds. ``F_d`` (N) is a step applied at
         t = 0 (default: the Simulator's); a Simulator built with F_d(t) tracks that.
         ``progress``: print progress to stderr (default: on a terminal, after 2 s).
+        ``gains`` (a Simulator built with ``tunable=True``): this run's ``K_i``, ``K_p``
+        (a number, or n) and ``gamma`` ({group: gain}, any spelling; groups not given keep
+        the Simulator's); the others are the Simulator's.
 
         Raises ``SimulationError`` (with the partial ``result``) when the solver fails or
         the closed loop becomes ill-posed, and ``SimulationStopped`` (likewise) on Ctrl-C,
@@ -278,6 +288,7 @@ class Simulator:
                 raise ValueError(f"{label} = {value:g} is outside the operating range of {self.model.name}, "
                                  f"{field} = [{rng[0]:g}, {rng[1]:g}] (its file's kinematics.{field})")
         p = self.model.params(params)
+        G = self._gain_vector(gains)
         X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),
                             self.controller.initial_state(self.model, int_F_err0)])
         self.stats = {"solver_failures": 0}
@@ -287,10 +298,11 @@ class Simulator:
             self.sampler.reset(self.stats, len(grid))  # the noise from the law's seed
         if self.desired.tracks:
             self.desired.check(np.concatenate([[0.0], grid]))
-        P = np.concatenate([p, np.zeros(self.ns), F_d])
+        P = np.concatenate([p, np.zeros(self.ns), F_d, G])
         watched, scale = self._scales(X, p, F_d)
         mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
-        P = np.concatenate([p, mode, F_d])
+        P = np.concatenate([p, mode, F_d, G])
+        tail = np.concatenate([F_d, G])  # the result function's parameters after the switches
         rows = Rows(0.0, X, mode, capacity=int(n_rows) + 256)  # room for 127 events
         t_sample = 0.0  # the next sample time
         events: list[Event] = []
@@ -301,7 +313,8 @@ class Simulator:
         with Stops(self.max_seconds) as self._stops:
             limits = np.full(len(X), np.inf)
             limits[watched] = GROWTH * scale
-            self.hybrid.reset(self.stats, self._stops, limits, lambda t_, X_: self._check_growth(t_, X_, watched, scale))
+            self.hybrid.reset(self.stats, self._stops, limits, lambda t_, X_: self._check_growth(t_, X_, watched, scale),
+                              gains=G)
             try:
                 self.hybrid.check(0.0, X, P)
                 while k < len(grid):
@@ -336,14 +349,43 @@ class Simulator:
                 if not self._stops.reason:
                     raise
                 err = self._stopped(t, X, len(events))
-                err.result = self._result(rows, p, F_d, events, start, status=err.status, message=str(err))
+                err.result = self._result(rows, p, tail, events, start, status=err.status, message=str(err))
                 raise err from None
             except SimulationError as err:
-                err.result = self._result(rows, p, F_d, events, start, status="failed", message=str(err))
+                err.result = self._result(rows, p, tail, events, start, status="failed", message=str(err))
                 raise
             finally:
                 self.hybrid.release()
-        return self._result(rows, p, F_d, events, start)
+        return self._result(rows, p, tail, events, start)
+
+    def _gain_vector(self, gains: dict | None) -> np.ndarray:
+        """The gains of a run as the closed loop's last parameters: the Simulator's, with
+        ``gains`` ({name: value}, names of ``self.gains``) in their place."""
+        if gains and not self.gains:
+            raise ValueError("gains: this Simulator's law has no gains that a run may change (build it with "
+                             "tunable=True, for a continuous built-in law); build a Simulator for each")
+        out = {k: v.copy() for k, v in self.gains.items()}
+        for name, value in (gains or {}).items():
+            if name not in out:
+                raise ValueError(f"gains: {name!r} is not a gain a run of this law may change "
+                                 f"({', '.join(out)})")
+            if name == "gamma":
+                if not isinstance(value, dict):
+                    raise ValueError(f"gains: gamma must be {{group: gain}}, got {value!r}")
+                for group, v in value.items():
+                    try:
+                        i = self.model.theta_index(group)
+                    except KeyError as err:
+                        raise ValueError(f"gains: gamma: {err.args[0]}") from None
+                    out[name][i] = _positive(f"gamma[{group}]", v)
+                continue
+            vals = np.atleast_1d(np.array(value, dtype=object)).ravel()
+            size = len(out[name])
+            if len(vals) not in (1, size):
+                raise ValueError(f"gains: {name} must be {'a number' if size == 1 else f'a number or {size} numbers'}, "
+                                 f"got {value!r}")
+            out[name][:] = [_positive(name, v) for v in vals] if len(vals) == size else _positive(name, vals[0])
+        return np.concatenate([out[k] for k in self.loop.gains]) if out else np.zeros(0)
 
     def _scales(self, X0, p, F_d):
         """(indices, scales) of the states watched for divergence: the rates (1 rad/s or
@@ -426,13 +468,13 @@ class Simulator:
             buf.set_res(i, memoryview(v.reshape(-1)))
         call()
 
-    def _result(self, rows, p, F_d, events, start, status="ok", message=""):
+    def _result(self, rows, p, tail, events, start, status="ok", message=""):
         whole = rows.whole()
         t, X, S = rows.arrays()
         n, K, f = len(t), RESULT_UNROLL, self._resultf
         # C-ordered (n, size): a block of rows of it is the column-major (size, rows) CasADi writes
         o = {name: np.empty((n, f.size1_out(i))) for i, name in enumerate(self._result_names)}
-        args = [np.ascontiguousarray(v, dtype=float) for v in (p, F_d)]
+        args = [np.ascontiguousarray(v, dtype=float) for v in (p, tail)]
         full = n // K * K
         m = max(K, min(full, RESULT_CHUNK) // K * K)  # rows a call of the map: its work space is bounded
         for a in range(0, full, m):  # views in and out, no copies

@@ -11,6 +11,7 @@ formulas (PI's J^T, the non-adaptive V) are checked against values worked out by
 import importlib
 import math
 import os
+import re
 import signal
 
 import numpy as np
@@ -646,3 +647,57 @@ def test_a_failing_interval_is_bisected_alike_with_the_probe_budget(monkeypatch)
     (fast, r_fast), (full, r_full) = run(10_000), run(0)
     assert fast == full and "CVODES failed at t=0.400228736 s (CV_TOO_MUCH_WORK)" in fast
     assert np.array_equal(r_fast.t, r_full.t) and np.array_equal(r_fast.theta_hat, r_full.theta_hat)
+
+
+# -- gains as parameters (tunable) ------------------------------------------------------
+
+def _columns(r):
+    return [getattr(r, k) for k in ("t", "q", "qdot", "F", "tau", "theta_hat", "int_F_err", "V") if getattr(r, k) is not None]
+
+
+@pytest.mark.parametrize("model,law,gains,fresh,sensor,T", [
+    ("single_link", "adaptive", {"K_i": 500.0, "gamma": {"d/m": 3.0}}, lambda: Adaptive(K_i=500.0, gamma={"d/m": 3.0}),
+     None, 8.0),
+    ("single_link", "pi", {"K_i": 20.0, "K_p": 2.0}, lambda: PI(K_p=2.0, K_i=20.0), None, 4.0),
+    ("single_link", "nonadaptive", {"K_i": 300.0}, lambda: NonAdaptive(K_i=300.0), (1e6, 3e4), 3.0),
+    ("planar_two_link", "adaptive", {"K_i": (300.0, 200.0)}, None, None, 2.0),
+], ids=["adaptive", "pi", "nonadaptive-sensor", "two-link-diagonal"])
+def test_a_tunable_simulator_runs_given_gains_to_the_bit_of_a_simulator_built_with_them(model, law, gains, fresh,
+                                                                                           sensor, T):
+    """One Simulator with its gains as parameters (tunable=True), run with other gains,
+    twice (the second run compiled), gives bit for bit the run of a Simulator built with
+    those gains as constants (two joints: K_i as a diagonal where the Simulator had a
+    number). Catches a gain parameter that is not read (the Simulator's own gains run), a
+    gain put in the wrong slot of P, and parameters that change the arithmetic."""
+    tun = Simulator(model, law, tunable=True, sensor=sensor)
+    if fresh is None:  # the same Gamma as the tunable Simulator's defaults, K_i as given
+        gamma = dict(zip(tun.model.theta_names, tun.gains["gamma"]))
+        fresh = lambda: Adaptive(K_i=gains["K_i"], gamma=gamma)  # noqa: E731
+    ref = Simulator(model, fresh(), sensor=sensor)
+    first, second, want = tun.run(T, gains=gains), tun.run(T, gains=gains), ref.run(T)
+    assert len(want.events) >= 1
+    for a, b, c in zip(_columns(first), _columns(second), _columns(want)):
+        assert np.array_equal(a, c, equal_nan=True) and np.array_equal(b, c, equal_nan=True)
+    default = tun.run(T)  # no gains: the Simulator's own
+    assert not np.array_equal(default.F, want.F)
+
+
+@pytest.mark.parametrize("sim,gains,message", [
+    (lambda: Simulator("single_link", "adaptive"), {"K_i": 5.0}, "this Simulator's law has no gains that a run may"),
+    (lambda: Simulator("single_link", Sampled(Adaptive(), 1000.0), tunable=True), {"K_i": 5.0},
+     "this Simulator's law has no gains"),
+    (lambda: Simulator("single_link", "adaptive", tunable=True), {"K_p": 5.0}, "'K_p' is not a gain a run of this"),
+    (lambda: Simulator("single_link", "adaptive", tunable=True), {"K_i": -1.0}, "K_i must be positive"),
+    (lambda: Simulator("single_link", "adaptive", tunable=True), {"K_i": [1.0, 2.0]}, "K_i must be a number, got"),
+    (lambda: Simulator("single_link", "adaptive", tunable=True), {"gamma": {"nope": 1.0}}, "gains: gamma: "),
+    (lambda: Simulator("single_link", "adaptive", tunable=True), {"gamma": 3.0}, "gamma must be {group: gain}"),
+    (lambda: Simulator("single_link", "pi", tunable=True), {"K_p": float("nan")}, "K_p must be positive"),
+])
+def test_bad_gains_for_a_run_are_one_line(sim, gains, message):
+    """Gains a run cannot take are a one-line ValueError before anything runs: a Simulator
+    that is not tunable, a sampled law (its gains are its control step's constants), a
+    gain the law has not, a non-positive or non-finite value, the wrong number of
+    components, an unknown group. Catches a gain silently ignored or a NaN gain run."""
+    with pytest.raises(ValueError, match=re.escape(message)) as info:
+        sim().run(1.0, gains=gains)
+    assert "\n" not in str(info.value)

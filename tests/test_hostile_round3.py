@@ -784,9 +784,11 @@ def test_a_full_disk_during_simulate_is_one_line_saying_what_was_lost(tmp_path):
 def test_a_full_disk_during_a_sweep_is_one_line_and_the_study_resumes(tmp_path, capsys):
     """The table stops growing after some rows (a full disk): it was two chained OSError
     tracebacks. Now one line, exit 1, saying how many runs are in the
-    table; the same command afterwards resumes from exactly that many and completes."""
+    table; the same command afterwards resumes from exactly that many and completes. (With
+    --no-jit: the K_i axis reuses one Simulator, which compiles from its second run, and
+    the file limit stops the compiler too, which says so in a line of its own.)"""
     args = ["sweep", "--controller", "nonadaptive", "--grid", "K_i=1:2000:40", "--duration", "1",
-            "--workers", "1", "--out", "t.csv"]
+            "--workers", "1", "--no-jit", "--out", "t.csv"]
     status, err = _apfc_with_file_limit(2000, *args, cwd=tmp_path)
     assert status == 1 and err.strip().count("\n") == 0 and "Traceback" not in err, err
     done = int(re.search(r"\(File too large\): (\d+) of 40 runs are in it", err).group(1))

@@ -563,3 +563,36 @@ def test_a_failed_run_keeps_the_contacts_it_made(tmp_path):
     contacts = sum(e.kind == "contact" for e in exc.value.result.events)
     assert row["status"] == "failed" and "event budget" in row["message"]
     assert row["contacts"] == contacts == 2
+
+
+def test_gain_axes_reuse_one_simulator_and_give_its_bits(tmp_path, monkeypatch):
+    """A Gamma x K_i study of the adaptive law (2 x 2, 3 s) builds one Simulator (its gains
+    are parameters, ``tunable``), where a grid point per Simulator was built before, and
+    each row is bit for bit the row of a study with a Simulator per point. Catches a reused
+    Simulator that runs the first point's gains for every point, and a study that builds a
+    Simulator per gain value again."""
+    from apfc.study import runs
+
+    built = []
+    real = runs._simulator
+
+    def counting(doc):
+        before = len(runs._SIMULATORS)
+        out = real(doc)
+        built.extend([doc] * (len(runs._SIMULATORS) - before))
+        return out
+
+    runs._SIMULATORS.clear()
+    monkeypatch.setattr(runs, "_simulator", counting)
+    tables = {}
+    for name, per_run in (("reused", runs._per_run), ("rebuilt", lambda doc: {})):
+        monkeypatch.setattr(runs, "_per_run", per_run)
+        runs._SIMULATORS.clear()
+        built.clear()
+        rows = apfc.sweep({"controller": "adaptive", "duration": 3.0}, grid=["gamma.d/m=5,20", "K_i=400,1200"],
+                          out=tmp_path / f"{name}.csv")
+        tables[name] = [{k: r[k] for k in ("final_F_err", "settling_time", "contacts", "max_F_err_after_contact")}
+                        for r in rows]
+        assert len(built) == (1 if name == "reused" else 4), name
+    assert len(tables["reused"]) == 4 and tables["reused"] == tables["rebuilt"]
+    assert len({r["final_F_err"] for r in tables["reused"]}) == 4  # the gains differ run to run

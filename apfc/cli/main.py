@@ -119,7 +119,7 @@ def _main(argv=None) -> int:
                        help="instead: runs per minute of a 200-run paper study with 1 and 2 workers, and of a "
                             "plain scipy solve_ivp loop (needs scipy)")
     bench.add_argument("--gains", action="store_true",
-                       help="with --sweep: instead, a Gamma x K_i grid (a Simulator per law) against an m x d grid "
+                       help="with --sweep: instead, a Gamma x K_i grid (gains as parameters) against an m x d grid "
                             "of the same size (one Simulator), 1 and 2 workers (needs no extra)")
     bench.add_argument("--sweep-runs", dest="sweep_runs", type=int, default=200,
                        help="with --sweep: the study's size (default 200)")

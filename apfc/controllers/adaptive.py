@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
-from apfc.controllers.pi import _gain, _nonnegative, _positive, gain_of, shown
+from apfc.controllers.pi import _gain, _nonnegative, _positive, _values, shown
 
 
 
@@ -180,9 +180,9 @@ class Adaptive(Controller):
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         Psi = model.Psi(sig.q, sig.qdot, sig.F, known, sig.s)
         z, theta_hat = integral(model, sig), sig.xc[model.n:]
-        K_i = gain_of(model, "K_i", self.K_i)
+        K_i = self.gain(model, sig, "K_i", self.K_i)
         tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
-        gamma = ca.DM(self.gamma_vector(model))
+        gamma = self._gamma(model, sig)
         # (Gamma Psi^T) s: for one joint the paper's (Gamma Psi) int F~, in its order
         rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)
         if self.robust:
@@ -191,7 +191,7 @@ class Adaptive(Controller):
 
     def _robust(self, model, sig, theta_hat, rate):
         """The update with the dead zone, sigma-modification and projection, in that order."""
-        K_i = gain_of(model, "K_i", self.K_i)
+        K_i = self.gain(model, sig, "K_i", self.K_i)
         if self.dead_zone:
             err = ca.norm_2(K_i * integral(model, sig))
             rate = rate * ca.fmin(ca.fmax(err / self.dead_zone - 1.0, 0.0), 1.0)
@@ -217,8 +217,19 @@ class Adaptive(Controller):
             return None
         z = integral(model, sig)
         theta_err = sig.xc[model.n:] - model.theta(sig.p, sig.s)
-        gamma = ca.DM(self.gamma_vector(model))
+        gamma = self._gamma(model, sig)
         return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)
+
+    def _gamma(self, model, sig: Signals):
+        """Gamma's diagonal as the law reads it: the closed loop's parameter, else the gains."""
+        if sig.gains and "gamma" in sig.gains:
+            return sig.gains["gamma"]
+        return ca.DM(self.gamma_vector(model))
+
+    def tunable(self, model):
+        """K_i and Gamma's diagonal (in THETA order); the robust options are not: each
+        changes the Jacobian's structure, so the law is rebuilt for them."""
+        return {"K_i": _values(model, "K_i", self.K_i), "gamma": self.gamma_vector(model)}
 
     def singularities(self, model, sig: Signals):
         return jacobian_singularity(model, sig)

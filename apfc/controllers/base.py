@@ -25,6 +25,7 @@ class Signals:
     xc: ca.SX       # controller states; xc[:n] is z = int F~
     p: ca.SX        # true plant parameters (only the non-adaptive law may read them)
     s: ca.SX        # contact switches (only the non-adaptive law may read them)
+    gains: dict | None = None  # {name: SX}: the gains the closed loop made parameters (``Controller.tunable``)
 
 
 class Controller:
@@ -66,6 +67,29 @@ class Controller:
     def describe(self) -> str:
         """One line naming the law and its gains."""
         return self.name
+
+    def tunable(self, model) -> dict[str, np.ndarray]:
+        """The gains a Simulator built with ``tunable=True`` makes parameters of its
+        compiled functions, so that ``Simulator.run(gains=...)`` changes them without a
+        rebuild: {name: values now} (a law of your own: none, unless it says so here and
+        reads each through ``gain``)."""
+        return {}
+
+    def gain(self, model, sig: Signals, name: str, value):
+        """The gain ``name`` as the law reads it: the closed loop's parameter where it made
+        one (``sig.gains``), else ``value`` (a number, or a diagonal as n numbers)."""
+        if sig.gains and name in sig.gains:
+            return sig.gains[name]
+        return gain_of(model, name, value)
+
+
+def gain_of(model, name: str, value):
+    """``value`` for the closed loop: the number, or the diagonal as a column of n."""
+    if not isinstance(value, tuple):
+        return value
+    if len(value) != model.n:
+        raise ValueError(f"{name} has {len(value)} entries for the {model.n} force components of {model.name}")
+    return ca.DM(value)
 
 
 def integral(model, sig: Signals):

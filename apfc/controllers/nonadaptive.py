@@ -9,7 +9,7 @@ from __future__ import annotations
 import casadi as ca
 
 from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
-from apfc.controllers.pi import _gain, gain_of, shown
+from apfc.controllers.pi import _gain, _values, shown
 
 
 class NonAdaptive(Controller):
@@ -25,13 +25,16 @@ class NonAdaptive(Controller):
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         theta = model.theta(sig.p, sig.s)
         z = integral(model, sig)
-        K_i = gain_of(model, "K_i", self.K_i)
+        K_i = self.gain(model, sig, "K_i", self.K_i)
         tau = ca.mtimes(Phi, theta) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
         return tau, sig.F_d - sig.F
 
     def lyapunov(self, model, sig: Signals):
         z = integral(model, sig)
         return 0.5 * ca.dot(z, z)
+
+    def tunable(self, model):
+        return {"K_i": _values(model, "K_i", self.K_i)}
 
     def singularities(self, model, sig: Signals):
         return jacobian_singularity(model, sig)

@@ -6,8 +6,9 @@ from __future__ import annotations
 import math
 
 import casadi as ca
+import numpy as np
 
-from apfc.controllers.base import Controller, Signals, integral, jacobian_transpose
+from apfc.controllers.base import Controller, Signals, gain_of, integral, jacobian_transpose
 
 
 class PI(Controller):
@@ -21,7 +22,7 @@ class PI(Controller):
     def law(self, model, sig: Signals):
         F_err = sig.F_d - sig.F
         z = integral(model, sig)
-        K_p, K_i = gain_of(model, "K_p", self.K_p), gain_of(model, "K_i", self.K_i)
+        K_p, K_i = self.gain(model, sig, "K_p", self.K_p), self.gain(model, sig, "K_i", self.K_i)
         if model.n == 1:  # the paper's (4.1): the force error is the torque's
             return K_p * F_err + K_i * z, F_err
         # n joints: a force error in the passive coordinates is mapped to joint torques by
@@ -31,6 +32,9 @@ class PI(Controller):
     def describe(self) -> str:
         """One line naming the law and its gains."""
         return f"PI (4.1), K_p = {shown(self.K_p)}, K_i = {shown(self.K_i)}"
+
+    def tunable(self, model) -> dict[str, np.ndarray]:
+        return {"K_p": _values(model, "K_p", self.K_p), "K_i": _values(model, "K_i", self.K_i)}
 
 
 def _positive(**kw) -> float:
@@ -61,13 +65,11 @@ def _gain(**kw):
     return _positive(**kw)
 
 
-def gain_of(model, name: str, value):
-    """``value`` for the closed loop: the number, or the diagonal as a column of n."""
-    if not isinstance(value, tuple):
-        return value
-    if len(value) != model.n:
-        raise ValueError(f"{name} has {len(value)} entries for the {model.n} force components of {model.name}")
-    return ca.DM(value)
+def _values(model, name, value) -> np.ndarray:
+    """A gain as the closed loop's parameter holds it: n numbers (the diagonal; a number on
+    each), so that a run may give either."""
+    values = np.atleast_1d(np.array(gain_of(model, name, value), dtype=float)).ravel()
+    return np.repeat(values, model.n) if len(values) == 1 else values
 
 
 def shown(value) -> str:

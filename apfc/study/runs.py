@@ -52,23 +52,40 @@ _SIMULATORS: OrderedDict = OrderedDict()  # per process: Simulators by their bui
 
 
 _CACHE_SIZE = 8
+TUNABLE = ("K_i", "K_p", "gamma")  # a continuous built-in law's gains: a run's, not a Simulator's (``tunable``)
+
+
+def _per_run(doc: dict) -> dict:
+    """What a run of ``doc`` gives its Simulator's ``run`` beyond RUN_KEYS: a continuous
+    built-in law's gains (K_i, K_p, the complete gamma of a resolved scenario) and a
+    constant F_d, so that a study over them reuses one Simulator (same bits: a test)."""
+    if "rate" in doc or doc.get("controller") not in ("pi", "nonadaptive", "adaptive"):
+        return {}
+    out = {"gains": {k: doc[k] for k in TUNABLE if k in doc}}
+    F_d = doc.get("F_d")
+    if F_d is not None and all(isinstance(v, (int, float)) for v in (F_d if isinstance(F_d, list) else [F_d])):
+        out["F_d"] = F_d
+    return out
 
 
 def _simulator(doc: dict):
     from apfc.scenario import Scenario
 
+    per_run = _per_run(doc)
     build = {k: v for k, v in doc.items() if k not in RUN_KEYS}
-    key = json.dumps(build, sort_keys=True)
+    # the key leaves out what each run gives; the first doc of a key builds the Simulator
+    key = json.dumps({k: v for k, v in build.items() if k not in (*per_run.get("gains", ()), *(
+        ("F_d",) if "F_d" in per_run else ()))}, sort_keys=True)
     if key in _SIMULATORS:
         _SIMULATORS.move_to_end(key)
-        return _SIMULATORS[key]
+        return _SIMULATORS[key], per_run
     sc = Scenario()
     sc.update(build, lambda k: f"sweep: {k}")
-    sim = sc.simulator()[0]
+    sim = sc.simulator(tunable=bool(per_run))[0]
     _SIMULATORS[key] = sim
     if len(_SIMULATORS) > _CACHE_SIZE:
         _SIMULATORS.popitem(last=False)
-    return sim
+    return sim, per_run
 
 
 def _metrics(r) -> dict:
@@ -92,10 +109,10 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
     row = {"status": "ok", "message": "", "final_F_err": "", "settling_time": "", "contacts": "",
            "max_F_err_after_contact": ""}
     try:
-        sim = _simulator(doc)
+        sim, per_run = _simulator(doc)
         sim.max_events = int(options.get("max_events", 100_000))
         sim.max_seconds = options.get("max_seconds")
-        r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False)
+        r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False, **per_run)
         row.update(_metrics(r))
     except SimulationError as err:  # a solver stop, a budget or a signal (SimulationStopped)
         signalled = isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM")
