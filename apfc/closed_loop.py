@@ -70,6 +70,7 @@ class ClosedLoop:
 
     sensor: Sensor | None = None
     gains: dict = field(default_factory=dict)  # {name: size}: the law's gains made parameters, last in P
+    switch_names: list = field(default_factory=list)  # S's: the model's, then the saturation's (tau_max)
     _expressions: dict | None = field(default=None, repr=False, compare=False)
 
     def expressions(self) -> dict:
@@ -109,7 +110,7 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
 
 
 def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None,
-          stop_outside_range: bool = False, tunable: bool = False) -> ClosedLoop:
+          stop_outside_range: bool = False, tunable: bool = False, tau_max: float | None = None) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
@@ -118,21 +119,23 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     ``sensor``: a compliant :class:`Sensor` (default None: rigid). ``stop_outside_range``:
     a run stops where q leaves the model's operating range (``range_margins``).
     ``tunable``: the law's gains (``Controller.tunable``) are parameters, after F_d in P
-    (the same bits as constants: a test holds them to it).
+    (the same bits as constants: a test holds them to it). ``tau_max``: every torque
+    component saturates at +-tau_max, as switches of their own (``saturation``).
     """
     if sensor is not None:
-        return _compliant(model, controller, desired, sensor, stop_outside_range, tunable)
+        return _compliant(model, controller, desired, sensor, stop_outside_range, tunable, tau_max)
     n = model.n
     names = sum(model.state_labels(), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
+    sat = Saturation(model, tau_max)
     F = ca.SX.sym("F", n)
     q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
     def signals(force):
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
-    tau_free, _ = controller.law(model, signals(F))
+    tau_free = sat.applied(controller.law(model, signals(F))[0])
     tau_F = ca.jacobian(tau_free, F)
     if ca.depends_on(tau_F, F):
         raise ValueError(f"controller {controller.name!r}: the torque is not affine in the "
@@ -140,12 +143,14 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     tau0 = ca.substitute(tau_free, F, ca.SX.zeros(n))
     qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau0, tau_F)
     sig = signals(force)
-    tau, xc_dot = controller.law(model, sig)
+    tau_law, xc_dot = controller.law(model, sig)
+    tau = sat.applied(tau_law)
     rhs = ca.vertcat(qdot, qddot, xc_dot)
-    P = ca.vertcat(p, s, F_d_par, *gains.values())
+    S = ca.vertcat(s, sat.s)
+    P = ca.vertcat(p, S, F_d_par, *gains.values())
 
     x_pos = model.joint_space(q, qdot, p, s)[0]
-    guard, guard_rate = model.guards(q, qdot, p)
+    guard, guard_rate = sat.guards(model.guards(q, qdot, p), tau_law, t, X, rhs)
     V = controller.lyapunov(model, sig)
     loop = "H + (J - dtau/dF) Hp" if n == 1 else "det(H + (J^T - dtau/dF) Hp)"
     sing = [(f"the force loop determinant {loop}", den, den_scale)]
@@ -161,7 +166,8 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _, _ in sing],
-                      t, X, P, s, rhs, ode, outputs, gains={k: v.numel() for k, v in gains.items()})
+                      t, X, P, S, rhs, ode, outputs, gains={k: v.numel() for k, v in gains.items()},
+                      switch_names=list(model.switches) + sat.names)
 
 
 def _symbols(model: Model, names, desired):
@@ -173,30 +179,65 @@ def _symbols(model: Model, names, desired):
     return t, X, ca.SX.sym("p", len(model.parameters)), ca.SX.sym("s", len(model.switches)), F_d_par, F_d
 
 
+class Saturation:
+    """Torque saturation at +-tau_max as switches located like contacts: two per torque
+    component, 'tau_high' (tau_high1, ...) on where the law's torque is above tau_max and
+    'tau_low' where it is below -tau_max, the applied torque then exactly +-tau_max (and
+    independent of F: the force loop is solved with it). Their guards are the law's own
+    torque against the bound, evaluated with the force the applied torque makes, so both
+    sides agree on the boundary. No bound (None): no switches, the law's torque as it is."""
+
+    def __init__(self, model: Model, tau_max: float | None):
+        self.tau_max, n = tau_max, model.n
+        num = [""] if n == 1 else [str(i + 1) for i in range(n)]
+        self.names = [] if tau_max is None else [f"tau_{side}{i}" for i in num for side in ("high", "low")]
+        self.s = ca.SX.sym("s_tau", len(self.names))
+
+    def applied(self, tau):
+        if self.tau_max is None:
+            return tau
+        parts = [ca.if_else(self.s[2 * i] > 0.5, self.tau_max,
+                            ca.if_else(self.s[2 * i + 1] > 0.5, -self.tau_max, tau[i])) for i in range(tau.numel())]
+        return ca.vertcat(*parts)
+
+    def guards(self, model_guards, tau_law, t, X, rhs):
+        """The model's (guard, guard rate) with the saturation's after them."""
+        guard, rate = model_guards
+        if self.tau_max is None:
+            return guard, rate
+        g = ca.vertcat(*[ca.vertcat(tau_law[i] - self.tau_max, -self.tau_max - tau_law[i])
+                         for i in range(tau_law.numel())])
+        return ca.vertcat(guard, g), ca.vertcat(rate, ca.jtimes(g, X, rhs) + ca.jacobian(g, t))
+
+
 def _gains(model: Model, controller: Controller, tunable: bool) -> dict:
     """{name: SX parameter} of the law's tunable gains, or none."""
     return {k: ca.SX.sym(k, len(v)) for k, v in controller.tunable(model).items()} if tunable else {}
 
 
 def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool,
-               tunable: bool = False) -> ClosedLoop:
+               tunable: bool = False, tau_max: float | None = None) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
     names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
+    sat = Saturation(model, tau_max)
     q, qdot, x_m, xdot_m, xc = X[:n], X[n:2 * n], X[2 * n:3 * n], X[3 * n:4 * n], X[4 * n:]
     x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
     force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
     sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
-    tau, xc_dot = controller.law(model, sig)
+    tau_law, xc_dot = controller.law(model, sig)
+    tau = sat.applied(tau_law)
     Hp, Cp, Gp, guard, guard_rate = model.passive(x_m, xdot_m, p, s)
     robot = tau - C - G - ca.mtimes(J.T, force)
     mass = force - Cp - Gp
     qddot = robot / H if n == 1 else ca.solve(H, robot)
     xddot_m = mass / Hp if n == 1 else ca.solve(Hp, mass)
     rhs = ca.vertcat(qdot, qddot, xdot_m, xddot_m, xc_dot)
-    P = ca.vertcat(p, s, F_d_par, *gains.values())
+    S = ca.vertcat(s, sat.s)
+    P = ca.vertcat(p, S, F_d_par, *gains.values())
+    guard, guard_rate = sat.guards((guard, guard_rate), tau_law, t, X, rhs)
     V = None  # (3.13) is the rigid loop's: with a sensor V' is not -K_i s's
 
     def det_ratio(M):
@@ -218,4 +259,5 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     ode = ca.Function("ode", [t, X, P], [rhs], ["t", "X", "P"], ["rhs"])
     outputs = ca.Function("outputs", [t, X, P], list(outs.values()), ["t", "X", "P"], list(outs))
     return ClosedLoop(model, controller, names, list(outs), [d for d, _ in sing],
-                      t, X, P, s, rhs, ode, outputs, sensor, gains={k: v.numel() for k, v in gains.items()})
+                      t, X, P, S, rhs, ode, outputs, sensor, gains={k: v.numel() for k, v in gains.items()},
+                      switch_names=list(model.switches) + sat.names)

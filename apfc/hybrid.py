@@ -70,7 +70,8 @@ class HybridIntegrator:
     """
 
     def __init__(self, loop, model, rtol, atol, max_step, max_num_steps, jit, dt, one_interval=False, hint=""):
-        self.loop, self.switches, self.dt = loop, model.switches, dt
+        self.loop, self.switches, self.dt = loop, loop.switch_names, dt
+        self._contacts = len(model.switches)  # then the saturation's switches (tau_max): other kinds of event
         self.one_interval, self.hint = one_interval, hint
         self.mode = ModeIntegrator(loop, rtol, atol, max_step, max_num_steps, jit=jit)
         # the step budget of a probe that bisects a failing interval: a tenth of a call's, at
@@ -231,6 +232,25 @@ class HybridIntegrator:
             f"nearest singularit{'ies' if len(near) > 1 else 'y'}: {what}{self.hint}", t + lo,
             self.state(X_lo))
 
+    def settle(self, t, X, p, F_d, mode) -> np.ndarray:
+        """``mode`` with every saturation switch on the side its guard says in that mode:
+        a switch's flip moves the force (F depends on the applied torque), hence the law's
+        torque, so the saturation is decided again until it agrees (at most 4 times; a
+        model without saturation: ``mode`` as it is)."""
+        if self._contacts == len(self.switches):
+            return mode
+        F_d = np.atleast_1d(F_d)
+        for _ in range(4):
+            g = self.point(t, X, np.concatenate([p, mode, F_d, self.gains]))[0]
+            new = mode.copy()
+            new[self._contacts:] = (g[self._contacts:] > 0).astype(float)
+            if np.array_equal(new, mode):
+                return mode
+            mode = new
+        raise SimulationError(
+            f"unresolved switch at t={t:.9g} s: the torque saturation flips with the force it makes (on in one "
+            f"mode, off in the other); state {self.state_text(X)}", t, self.state(X))
+
     def step(self, t, X, k, mode, P, p, F_d, grid, rows, events):
         """One CVODES call from (t, X) towards the output times ``grid[k:]``: its rows (added
         to ``rows``), and the event it froze at, if any (added to ``events``). Returns
@@ -310,10 +330,11 @@ class HybridIntegrator:
                     f"state {self.state_text(X_f)}", t_f, self.state(X_f))
         keep = times < t_e
         rows.add(times[keep], Xs[keep], mode)
-        new = (g_e > 0).astype(float)
+        new = self.settle(t_e, X_e, p, F_d, (g_e > 0).astype(float))
         rows.add([t_e], [X_e], mode)
         for i in np.nonzero(new != mode)[0]:
-            events.append(Event(float(t_e), "contact" if new[i] else "release", self.switches[i]))
+            on, off = ("contact", "release") if i < self._contacts else ("saturate", "desaturate")
+            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))
         rows.add([t_e], [X_e], new)
         P = np.concatenate([p, new, F_d, self.gains])
         self.check(t_e, X_e, P)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -197,6 +198,8 @@ class Result:
             return a[:, 0].copy() if n == 1 and a.shape[1] == 1 else a
 
         theta = lambda kind: [f"{kind}_{i}" for i in m.theta_ids]  # noqa: E731
+        # the model's switches, then a continuous run's saturation (tau_max), where it has one
+        switches = list(m.switches) + [c for c in rows[0] if re.fullmatch(r"tau_(high|low)[0-9]*", c)]
         events = []
         events_path = path.with_name(path.stem + ".events.csv")
         if events_path.is_file():
@@ -209,8 +212,8 @@ class Result:
             x=get(list(m.endpoint)), F=get([f"F{i}" for i in num]), F_d=get([f"F_d{i}" for i in num]),
             int_F_err=get([f"int_F_err{i}" for i in num]), tau=get([f"tau{i}" for i in num]),
             V=col["V"].copy() if "V" in col else None,
-            switches=np.column_stack([col[s] for s in m.switches]) if m.switches else np.zeros((len(data), 0)),
-            switch_names=m.switches,
+            switches=np.column_stack([col[s] for s in switches]) if switches else np.zeros((len(data), 0)),
+            switch_names=tuple(switches),
             theta_hat=np.column_stack([col[c] for c in theta("theta_hat")]) if "theta_hat_" + m.theta_ids[0] in col
             else None,
             theta_star=np.column_stack([col[c] for c in theta("theta_star")]), theta_names=m.theta_names,

@@ -46,7 +46,8 @@ KEYS = {
     "rate": (float, "run the law at this many samples per second, zero-order hold on tau (default: continuous)"),
     "noise_F": (float, "with rate: std. dev. of Gaussian noise on the measured F, N (default 0)"),
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),
-    "tau_max": (float, "with rate: saturation of every torque component (default none)"),
+    "tau_max": (float, "saturation of every torque component at +-tau_max: at each sample with rate, else as "
+                       "switches located like contacts (default none)"),
     "seed": (float, "with rate: seed of the noise (default 0)"),
     "record_every": (float, "with rate: write the rows of every N-th sample to the CSV (and both rows of every "
                             "event; the run and its summary use every row; default 1)"),
@@ -281,7 +282,7 @@ class Scenario:
         except ValueError as err:
             key = next((k for k in ("K_i", "K_p", "gamma", "sigma", "dead_zone", "bounds") if k in str(err)), "controller")
             raise ScenarioError(f"{self.where(key)}: {err}") from None
-        sampling = [k for k in (*SAMPLING, "batches", "record_every") if k in self.settings]
+        sampling = [k for k in (*SAMPLING, "batches", "record_every") if k in self.settings and k != "tau_max"]
         if sampling and "rate" not in self.settings:
             raise ScenarioError(f"{self.where(sampling[0])}: applies to a sampled law only; give a rate too")
         if "rate" in self.settings and "dt" in self.settings and not self.record:
@@ -315,6 +316,8 @@ class Scenario:
         kw = {k: self.get(k) for k in ("rtol", "atol", "dt", "jit", "stop_outside_range")}
         kw["batches"] = self.settings.get("batches", True)
         kw["F_d"] = self.settings.get("F_d")  # None: the model's [start], else 2 N per component
+        if "tau_max" in self.settings and "rate" not in self.settings:
+            kw["tau_max"] = self.settings["tau_max"]  # continuous: the saturation's switches
         try:
             model.params(params)
         except ValueError as err:
@@ -322,7 +325,8 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, tunable=tunable, **kw)
         except ValueError as err:
-            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p") if str(err).startswith(k)),
+            key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p", "tau_max")
+                        if str(err).startswith(k)),
                        "controller")
             msg = str(err).removeprefix("F_d: ")
             raise ScenarioError(f"{self.where(key)}: {msg}") from None
@@ -386,6 +390,8 @@ class Scenario:
             ctrl = ctrl.inner
         if sim.stop_outside_range:
             out["stop_outside_range"] = True
+        if sim.tau_max is not None:
+            out["tau_max"] = sim.tau_max
         if sim.sensor is not None:
             out.update(sensor_stiffness=sim.sensor.stiffness, sensor_damping=sim.sensor.damping)
         if ctrl.name == "pi":

@@ -126,6 +126,12 @@ class Simulator:
         model's operating range (its file's q_range, where derive checked J), instead of
         integrating a model no one vouched for there. Default False: the paper's PI run
         turns the link over, and reproducing it needs that.
+    tau_max : float or None
+        Saturate every torque component of a continuous law at +-tau_max (N m or N): two
+        switches per component (``tau_high``, ``tau_low``; events 'saturate' and
+        'desaturate'), located like contacts, the applied torque exactly the bound while
+        one is on. Default None. (A sampled law saturates at its samples: its own
+        ``tau_max``.)
     tunable : bool
         Make the law's gains (``Controller.tunable``: K_i, K_p, Gamma; not the robust
         options, nor a sampled law's, which are its control step's constants) parameters
@@ -139,7 +145,8 @@ class Simulator:
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool | None = None,
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
-                 stop_outside_range: bool = False, batches: bool = True, tunable: bool = False):
+                 stop_outside_range: bool = False, batches: bool = True, tunable: bool = False,
+                 tau_max: float | None = None):
         if sensor is not None and not isinstance(sensor, Sensor):
             if not (isinstance(sensor, (tuple, list)) and len(sensor) in (1, 2)):
                 raise ValueError(f"sensor must be a Sensor(stiffness, damping) or a pair (stiffness, damping), "
@@ -165,7 +172,14 @@ class Simulator:
         self.desired = DesiredForce(self.model, F_d)
         self.F_d, desired = self.desired.kept, self.desired.expression
         self.stop_outside_range = bool(stop_outside_range)
-        self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range, tunable)
+        if tau_max is not None:
+            if sampled:
+                raise ValueError("tau_max: a sampled law saturates at its samples; give it to the law "
+                                 "(Sampled(..., tau_max=...), --tau-max with --rate)")
+            tau_max = _positive("tau_max", tau_max)
+        self.tau_max = tau_max
+        self.loop = lp = build(self.model, self.controller, desired, sensor, self.stop_outside_range, tunable,
+                               tau_max)
         self.gains = {k: v.copy() for k, v in self.controller.tunable(self.model).items() if k in lp.gains}
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
@@ -300,7 +314,8 @@ class Simulator:
             self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d, G])
         watched, scale = self._scales(X, p, F_d)
-        mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)
+        self.hybrid.gains = G
+        mode = self.hybrid.settle(0.0, X, p, F_d, (self.hybrid.point(0.0, X, P)[0] > 0).astype(float))
         P = np.concatenate([p, mode, F_d, G])
         tail = np.concatenate([F_d, G])  # the result function's parameters after the switches
         rows = Rows(0.0, X, mode, capacity=int(n_rows) + 256)  # room for 127 events
@@ -396,8 +411,8 @@ class Simulator:
         names, n = self.loop.state_names, self.model.n
         rates = set(self.model.state_labels()[1]) | set(names[3 * n:4 * n] if self.sensor else ())
         integral = set(self.model.component_names("int_F_err"))
-        theta = np.fmax(*(np.abs(np.array(self.model.theta(p, s)).ravel()) for s in (np.zeros(self.ns),
-                                                                                       np.ones(self.ns))))
+        k = len(self.model.switches)  # the contact switches (not a saturation's)
+        theta = np.fmax(*(np.abs(np.array(self.model.theta(p, s)).ravel()) for s in (np.zeros(k), np.ones(k))))
         theta = dict(zip((f"theta_hat_{i}" for i in self.model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0)))
         watched, scale = [], []
         for i, name in enumerate(names):
@@ -431,7 +446,7 @@ class Simulator:
         numpy's allocations by tests/test_core.py."""
         f, k = self._resultf, self.model.n
         outputs = sum(f.size1_out(i) for i in range(f.n_out()))  # per row
-        per_row = 1 + self.loop.nx + len(self.model.switches) + outputs + 7 * k + 2
+        per_row = 1 + self.loop.nx + self.loop.S.numel() + outputs + 7 * k + 2
         return 8.0 * n_rows * per_row
 
     def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
@@ -499,7 +514,7 @@ class Simulator:
             model=m.name, controller=self.controller.name, t=t, q=vec(X[:, :k].T), qdot=vec(X[:, k:2 * k].T),
             x=vec(o["x"]), F=vec(o["F"]), F_d=vec(o["F_d"]), int_F_err=vec(ctrl[:, :k].T),
             tau=vec(o["tau"]), V=None if np.all(np.isnan(V)) else V, switches=S,
-            switch_names=m.switches,
+            switch_names=tuple(self.loop.switch_names),
             theta_hat=ctrl[:, k:] if ctrl.shape[1] > k else None, theta_star=o["theta_star"].T,
             theta_names=m.theta_names, theta_ids=m.theta_ids,
             events=events, stats=stats, status=status, message=message, joint=m.joint,

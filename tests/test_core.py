@@ -21,7 +21,7 @@ from apfc import Adaptive, NonAdaptive, Simulator, load
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import PI, Sampled, make
 from apfc.cvodes import CallFailed
-from apfc.result import Rows
+from apfc.result import Result, Rows
 from apfc.simulate import MAX_ROWS, SimulationError, SimulationStopped
 from apfc.stops import Stops
 
@@ -701,3 +701,58 @@ def test_bad_gains_for_a_run_are_one_line(sim, gains, message):
     with pytest.raises(ValueError, match=re.escape(message)) as info:
         sim().run(1.0, gains=gains)
     assert "\n" not in str(info.value)
+
+
+# -- torque saturation of a continuous law (tau_max) -------------------------------------
+
+def test_a_continuous_saturation_holds_its_bound_with_located_switches():
+    """The paper's PI law with |tau| <= 100 N m, 12 s (unsaturated it reaches -1046 N m):
+    the applied torque never leaves [-100, 100] but on an event's left-limit row, located
+    just past the guard (by under 1e-9 relative); it saturates at both bounds, each switch a
+    located event ('saturate', 'desaturate' of tau_high or tau_low) at which the law's own
+    torque (the row before a 'saturate' that no contact's jump of F made) is at the bound
+    to 1e-6 N m; a tight reference (rtol 1e-13) has the same events to 1e-6 s. Catches a
+    clip inside the right-hand side
+    (no events), a switch not located, and a contact's jump of the force that carries the
+    law's torque past the bound with the saturation not decided again (the torque reached
+    123 N m)."""
+    def run(rtol):
+        return Simulator("single_link", "pi", tau_max=100.0, rtol=rtol, atol=rtol / 10).run(12.0)
+
+    r, ref = run(1e-10), run(1e-13)
+    at_event = np.isin(r.t, [e.t for e in r.events])
+    assert np.max(np.abs(r.tau[~at_event])) <= 100.0 and np.max(np.abs(r.tau)) <= 100.0 * (1 + 1e-9)
+    assert r.switch_names == ("delta", "tau_high", "tau_low")
+    sat = [e for e in r.events if e.kind in ("saturate", "desaturate")]
+    assert {e.switch for e in sat if e.kind == "saturate"} == {"tau_high", "tau_low"} and len(sat) >= 10
+    jumps = {e.t for e in r.events if e.kind in ("contact", "release")}  # F jumps: the saturation may too
+    crossed = [e for e in sat if e.kind == "saturate" and e.t not in jumps]
+    assert len(crossed) >= 3 and len(crossed) < len(sat)
+    for e in crossed:
+        k = int(np.flatnonzero(r.t == e.t)[0])  # the first of the event's two rows
+        assert abs(abs(r.tau[k]) - 100.0) < 1e-6 and abs(r.tau[k + 1]) == 100.0, (e, r.tau[k])
+    assert [(e.kind, e.switch) for e in r.events] == [(e.kind, e.switch) for e in ref.events]
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-6
+
+
+def test_tau_max_of_a_continuous_run_from_the_command_line_and_its_bad_values(tmp_path):
+    """--tau-max without --rate saturates the continuous law (recorded in the run's JSON,
+    its switches columns of the CSV, read back with them); a bad value and a sampled law
+    given the continuous saturation are one line each."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "sat.csv"
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "pi", "--tau-max", "100",
+                          "--duration", "8", "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(out.with_suffix(".json").read_text())["tau_max"] == 100.0
+    back = Result.from_csv(out)
+    assert back.switch_names == ("delta", "tau_high", "tau_low") and np.max(np.abs(back.tau)) <= 100.0 * (1 + 1e-9)
+    assert back.switches.shape == (len(back.t), 3) and np.any(back.switches[:, 1]) and np.any(back.switches[:, 2])
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "pi", "--tau-max", "0",
+                          "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "tau_max must be positive" in res.stderr
+    with pytest.raises(ValueError, match="a sampled law saturates at its samples"):
+        Simulator("single_link", Sampled(PI(), 1000.0), tau_max=5.0)

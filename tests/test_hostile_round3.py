@@ -502,10 +502,12 @@ def test_a_resumed_table_with_a_cell_that_is_not_a_number_runs_that_row_again(tm
 def test_the_time_budget_says_it_is_wall_time_and_where_the_simulation_was(tmp_path, capsys, monkeypatch):
     """A budget stop says the wall time spent and the simulated time reached (it read 'at
     t=0 s' after 30 s of work, as if nothing had run); simulate and reproduce have a
-    budget by default (600 s) that --max-seconds 0 lifts."""
+    budget by default (600 s) that --max-seconds 0 lifts. (The slow run: every sample of
+    10 kHz through CVODES, about a minute; the undamped sensor's blow-up it used to be now
+    stops as diverged within the budget.)"""
     from apfc.cli import runs
 
-    status, _, err = run(capsys, "simulate", "--controller", "adaptive", "--sensor-stiffness", "1e6",
+    status, _, err = run(capsys, "simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches",
                          "--duration", "40", "--max-seconds", "0.5", "--out", tmp_path / "a.csv")
     assert status == 1
     assert "longer than max_seconds = 0.5 s of wall time, at simulated t=" in err, err

@@ -202,7 +202,9 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                      help="with --rate: Gaussian noise on the measured F, N (default 0)")
     sim.add_argument("--noise-q", dest="noise_q", type=float, metavar="SIGMA",
                      help="with --rate: Gaussian noise on the measured q, rad or m (default 0)")
-    sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU", help="with --rate: torque saturation")
+    sim.add_argument("--tau-max", dest="tau_max", type=float, metavar="TAU",
+                     help="saturate every torque component at +-TAU (N m or N): with --rate at each sample, "
+                          "else as switches located like contacts (events saturate, desaturate)")
     sim.add_argument(seed_flag, dest="seed" if seed_flag == "--seed" else "noise_seed", type=int,
                      help="with --rate: seed of the noise, an integer >= 0 (default 0)")
     sim.add_argument("--sensor-stiffness", dest="sensor_stiffness", type=float, metavar="K_S",
