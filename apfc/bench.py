@@ -492,7 +492,6 @@ def reproduce_benchmark(runs: int = 1, duration: float = 40.0) -> dict:
     import tempfile
 
     from apfc import reproduce
-    from apfc.simulate import Simulator
 
     parts = {"pi": [], "adaptive": [], "figures": []}
     stats = {}
@@ -500,7 +499,7 @@ def reproduce_benchmark(runs: int = 1, duration: float = 40.0) -> dict:
         results = {}
         for name in ("pi", "adaptive"):
             t0 = time.perf_counter()
-            sim = Simulator("single_link", name)
+            sim = reproduce.paper_simulator(name)
             t1 = time.perf_counter()
             results[name] = r = sim.run(duration, progress=False)
             parts[name].append(time.perf_counter() - t0)

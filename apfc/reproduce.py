@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from apfc import jit as _jit
 from apfc import plot
 from apfc.files import atomic
 from apfc.simulate import SimulationError, Simulator
@@ -20,6 +21,14 @@ def _steady_angle(model_defaults: dict, F_d: float) -> float:
     return math.asin((p["L_r"] - p["L_m"] + F_d / p["k"]) / p["r"])
 
 
+def paper_simulator(name: str, max_seconds: float | None = None) -> Simulator:
+    """The Simulator of the paper's run under ``name``. The PI run's spinning link is
+    3.7 million CVODES steps: compiled where a C compiler exists (a fifth less time, after
+    a first compilation of about a second that the on-disk cache keeps; the same bits)."""
+    jit = True if name == "pi" and _jit.compiler() else None
+    return Simulator("single_link", name, max_seconds=max_seconds, jit=jit)
+
+
 def run_paper(duration: float = 40.0, progress: bool = True, max_seconds: float | None = None) -> dict:
     """Simulate the paper's PI and adaptive runs (each stopped, its rows kept, after
     ``max_seconds`` of wall time); return {controller: Result}."""
@@ -27,7 +36,7 @@ def run_paper(duration: float = 40.0, progress: bool = True, max_seconds: float 
     for name in ("pi", "adaptive"):
         if progress:
             print(f"simulating {name} control for {duration:g} s ...", flush=True)
-        sim = Simulator("single_link", name, max_seconds=max_seconds)
+        sim = paper_simulator(name, max_seconds)
         try:
             results[name] = sim.run(duration, progress=progress)
         except SimulationError as err:

@@ -156,3 +156,20 @@ def test_a_simulator_run_again_compiles_and_gives_the_same_bits():
     off = Simulator("single_link", "adaptive", jit=False)
     off.run(1.0), off.run(1.0)
     assert not off.hybrid.mode._jit
+
+
+@needs_cc
+def test_the_main_jobs_pi_run_is_compiled_with_the_same_bits():
+    """``apfc reproduce`` compiles its PI run (3.7 million steps: a fifth less time) where a
+    C compiler exists, and the compiled run is the uncompiled one bit for bit (6 s, its
+    first contacts and releases). Catches the main job's PI run left on the virtual
+    machine, and a compiled path that changes a bit."""
+    from apfc import reproduce
+
+    sim = reproduce.paper_simulator("pi")
+    assert sim.hybrid.mode.jit_options("x") is not None
+    a, b = sim.run(6.0), Simulator("single_link", "pi", jit=False).run(6.0)
+    assert len(a.events) == len(b.events) >= 8
+    for k in ("t", "q", "qdot", "F", "tau", "int_F_err"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert reproduce.paper_simulator("adaptive").hybrid.mode.jit_options("x") is None  # 0.2 s: not worth it
