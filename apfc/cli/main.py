@@ -70,6 +70,16 @@ def _main(argv=None) -> int:
                      help="stop (keeping the rows so far) after this much wall time, s (default 600; 0: no limit)")
     sim.add_argument("--plot", action="store_true",
                      help="also draw <stem>.force.png, .motion.png, .torque.png (and .parameters.png)")
+    an = sub.add_parser(
+        "analyze", help="linearise the closed loop at the steady contact it would settle at: eigenvalues, "
+                        "verdict, margins (no simulation)",
+        description="The closed loop of the scenario (the flags of apfc simulate) at rest with F = F_d, "
+                    "linearised with CasADi's exact Jacobian: its eigenvalues, a stable/unstable/marginal "
+                    "verdict and the largest K_i that keeps it stable. --theta0 freezes an adaptive law's "
+                    "estimates there. The sampled loop (--rate) is not analysed yet.")
+    scenario_flags(an)
+    an.add_argument("--json", metavar="FILE", help="also write the analysis as JSON (operating_point, modes, margins)")
+    an.add_argument("--no-margins", dest="no_margins", action="store_true", help="skip the K_i bisection")
     sw = sub.add_parser(
         "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -158,4 +168,4 @@ def _main(argv=None) -> int:
     pl.add_argument("--model", help="the run's model, where there is no .json record to name it")
     args = ap.parse_args(argv)
     return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
-            "sweep": sweep.sweep, "plot": runs.plot}[args.command](args)
+            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze}[args.command](args)

@@ -103,6 +103,31 @@ def simulate(args) -> int:
     return 0
 
 
+def analyze(args) -> int:
+    """apfc analyze: the scenario's closed loop linearised at its steady contact."""
+    from apfc.analyze import analyze_simulator
+    from apfc.files import check_writable
+
+    try:
+        if args.json is not None:
+            check_writable(Path(args.json))
+        sc = scenario(args)
+        sim, run = sc.simulator(tunable=True)
+        res = analyze_simulator(sim, params=run["params"], q0=run["q0"], margins=not args.no_margins)
+    except ValueError as err:
+        print(f"apfc analyze: error: {err}", file=sys.stderr)
+        return 2
+    print(res.table())
+    if args.json is not None:
+        try:
+            res.write_json(Path(args.json))
+        except OSError as err:
+            print(f"apfc analyze: error: --json {args.json}: cannot write ({err.strerror or err})", file=sys.stderr)
+            return 1
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _sampling(ctrl, sensor=None) -> str:
     """', 1000 Hz, noise F 0.01 N, |tau| <= 5, sensor 1e+06 N/m, sigma 0.1' (figure titles)."""
     law = getattr(ctrl, "inner", ctrl)

@@ -1,0 +1,371 @@
+"""Stability before simulation: the closed loop linearised at the steady contact it would settle at.
+
+``analyze(...)`` builds the closed loop as ``apfc simulate`` would (a ``Simulator``, whose
+law, default gains, F_d and sensor it shares) and
+
+1. **finds the operating point**: the robot and the mass at rest (q' = 0, the sensed
+   mass's x_m' = 0) with the force at F_d, in a contact mode whose guards agree with it.
+   The unknowns are the positions (q, and x_m with a sensor) and int F~; the equations
+   are q'' = 0, x_m'' = 0 and F = F_d (int F~' = 0): Newton's method on CasADi's exact
+   Jacobian from starts spread over the joint range, in every contact mode, the
+   solution nearest the run's start q0 kept. The adaptive law's estimates are not
+   unknowns: they are held at theta* of the mode (the law is then the non-adaptive one,
+   an equilibrium for every K_i; any estimate with the same torque is one too, and those
+   directions come out marginal), or, with ``theta0``, frozen at that estimate (the loop
+   of the other states at a point the adaptation passes through; the estimates are then
+   constants of the linear model, not states of it).
+2. **linearises** the continuous closed loop there (CasADi's exact Jacobian of the
+   right-hand side in that mode) and reports the eigenvalues, the slowest and the least
+   damped mode and a verdict: stable (every real part below -tol), unstable (one above
+   tol) or marginal (eigenvalues on the imaginary axis, tol = 1e-8 of the largest
+   |eigenvalue|; their directions are named: the adaptive law's parameter directions).
+3. **margins** by bisection on the linear model: the largest K_i that keeps it stable
+   (the operating point found again at each K_i; a law without K_i: none).
+
+Not yet: the sampled-data loop (``--rate``), the sample-period and sensor-damping margins,
+the python-control export (issue 20).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
+
+TOL = 1e-8          # |Re| below TOL x max|eigenvalue|: on the imaginary axis
+K_I_LIMIT = 1e9     # K_i_max searched up to this
+
+
+class AnalysisError(ValueError):
+    """No operating point, or a scenario the analysis does not cover: one line."""
+
+
+@dataclass
+class Analysis:
+    """What ``analyze`` found: ``operating_point`` (states, F, tau, mode), ``modes`` (one
+    entry per contact mode the point lies in: eigenvalues, verdict, slowest and least
+    damped mode, marginal directions) and ``margins``; ``A`` the linear model's matrix over
+    ``states``."""
+
+    model: str
+    controller: str
+    operating_point: dict
+    modes: list
+    margins: dict
+    A: np.ndarray = field(repr=False)
+    states: list = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        """The JSON document: a margin no value up to the search's limit reaches is null."""
+        margins = {k: (v if math.isfinite(v) else None) for k, v in self.margins.items()}
+        return {"model": self.model, "controller": self.controller, "operating_point": self.operating_point,
+                "modes": self.modes, "margins": margins,
+                "margin_limit": {"K_i_max": K_I_LIMIT} if "K_i_max" in margins else {}}
+
+    def write_json(self, path) -> None:
+        from apfc.files import atomic
+
+        with atomic(path) as fh:
+            json.dump(self.to_json(), fh, indent=1, allow_nan=False, default=_finite)
+
+    def table(self) -> str:
+        """The readable report ``apfc analyze`` prints."""
+        op = self.operating_point
+        lines = [f"{self.model}, {self.controller}",
+                 f"operating point ({op['how']}):",
+                 "  " + ", ".join(f"{k} = {v:.6g}" for k, v in op["state"].items()),
+                 "  " + ", ".join(f"{k} = {v:.6g}" for k, v in {**op["F"], **op["tau"]}.items())
+                 + f"; mode {', '.join(f'{k} = {v:g}' for k, v in op['mode'].items()) or '(no switches)'}"]
+        for m in self.modes:
+            lines.append(f"linearised in that mode: {m['verdict']} (max Re = {m['max_real']:.6g} 1/s)")
+            for re_, im in m["eigenvalues"]:
+                lines.append(f"  {re_:14.6g} {'+' if im >= 0 else '-'} {abs(im):.6g}j")
+            if m.get("slowest"):
+                s = m["slowest"]
+                lines.append(f"  slowest: {s['eigenvalue'][0]:.6g} (time constant {s['time_constant']:.6g} s)")
+            if m.get("least_damped"):
+                s = m["least_damped"]
+                lines.append(f"  least damped: {s['eigenvalue'][0]:.6g} +- {abs(s['eigenvalue'][1]):.6g}j "
+                             f"(damping ratio {s['damping_ratio']:.3g})")
+            for d in m.get("marginal_directions", []):
+                lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
+        for k, v in self.margins.items():
+            lines.append(f"margin: {k} = {v:.6g}" if math.isfinite(v) else
+                         f"margin: {k}: stable for every value tried up to {K_I_LIMIT:g}")
+        return "\n".join(lines)
+
+    def eigenvalues(self) -> np.ndarray:
+        """The first mode's eigenvalues as complex numbers."""
+        return np.array([complex(a, b) for a, b in self.modes[0]["eigenvalues"]])
+
+
+def _finite(value):
+    raise TypeError(f"not JSON: {value!r}")
+
+
+def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
+            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None) -> Analysis:
+    """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
+    ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
+    module's text). ``theta0``: an adaptive law's estimate to freeze ({group: value};
+    groups not given at theta*; default the law's own theta0, if it has one). ``q0``: the
+    start the operating point is nearest to (default the model's). Raises AnalysisError
+    (one line) where there is none."""
+    from apfc.simulate import Simulator
+
+    sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
+    return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0)
+
+
+def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
+                      q0=None) -> Analysis:
+    """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
+    from the scenario flags)."""
+    from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
+
+    law = sim.controller
+    if isinstance(law, Sampled):
+        raise AnalysisError("--rate: the sampled-data loop's analysis is not built yet; analyse the continuous "
+                            "law, or simulate the sampled one")
+    if not isinstance(law, (PI, NonAdaptive, Adaptive)):
+        raise AnalysisError(f"controller {law.name!r}: the analysis knows the built-in laws' states only "
+                            "(pi, nonadaptive, adaptive)")
+    if sim.desired.tracks:
+        raise AnalysisError(f"F_d = {sim.F_d}: a steady contact needs a constant desired force")
+    if theta0 and not isinstance(law, Adaptive):
+        raise AnalysisError("theta0: only the adaptive law has estimates")
+    if theta0 is None and isinstance(law, Adaptive) and law.theta0:
+        theta0 = law.theta0
+    lin = _Linear(sim, params, theta0)
+    start = np.array(sim.model.start.get("q0", 0.0) if q0 is None else q0, dtype=float).reshape(-1)
+    point = lin.operating_point(np.repeat(start, sim.model.n) if start.size == 1 else start)
+    modes = [lin.spectrum(point)]
+    out = {}
+    if margins and "K_i" in sim.gains:
+        out["K_i_max"] = lin.K_i_max(point)
+    return Analysis(sim.model.name, law.describe(), lin.describe(point), modes, out, lin.matrix(point),
+                    lin.kept_names)
+
+
+class _Linear:
+    """The closed loop's equations at rest and its Jacobian, as numeric functions."""
+
+    def __init__(self, sim, params, theta0):
+        self.sim, lp, m = sim, sim.loop, sim.model
+        n, self.n = m.n, m.n
+        self.p = m.params(params)
+        self.F_d = np.atleast_1d(np.array(sim.F_d, dtype=float)).reshape(-1)
+        if len(self.F_d) == 1 and n > 1:
+            self.F_d = np.repeat(self.F_d, n)
+        names = lp.state_names
+        rates = set(m.state_labels()[1])
+        pos = list(range(n))
+        if lp.sensor is not None:
+            pos += list(range(2 * n, 3 * n))
+            rates |= set(names[3 * n:4 * n])
+        self.z = [names.index(c) for c in m.component_names("int_F_err")]
+        self.theta = [i for i, c in enumerate(names) if c.startswith("theta_hat_")]
+        self.unknown = pos + self.z
+        self.rate_idx = [i for i, c in enumerate(names) if c in rates]
+        # the equations: the rates' derivatives and int F~' (= F_d - F)
+        self.eqs = self.rate_idx + self.z
+        self.names = names
+        self.frozen = bool(theta0)
+        self.theta0 = theta0 or {}
+        self.kept = [i for i in range(lp.nx) if not (self.frozen and i in self.theta)]
+        self.kept_names = [names[i] for i in self.kept]
+        out = lp.expressions()
+        self._f = ca.Function("f", [lp.X, lp.P], [lp.rhs, ca.jacobian(lp.rhs, lp.X), out["F"], out["tau"],
+                                                  out["guard"]])
+        self.gain_names = list(lp.gains)
+        self.gains = {k: v.copy() for k, v in sim.gains.items()}
+
+    # -- numbers ---------------------------------------------------------------------
+    def P(self, mode, gains=None):
+        g = {**self.gains, **(gains or {})}
+        G = np.concatenate([g[k] for k in self.gain_names]) if self.gain_names else np.zeros(0)
+        return np.concatenate([self.p, mode, self.F_d, G])
+
+    def estimate(self, mode):
+        """The estimates the point holds: theta* of the mode, or theta0 where given."""
+        m = self.sim.model
+        k = len(m.switches)
+        theta = np.array(m.theta(self.p, mode[:k])).ravel()
+        for name, value in self.theta0.items():
+            try:
+                theta[m.theta_index(name)] = float(value)
+            except KeyError as err:
+                raise AnalysisError(f"theta0: {err.args[0]}") from None
+        return theta
+
+    def evaluate(self, X, P):
+        rhs, J, F, tau, g = self._f(X, P)
+        return (np.array(rhs).ravel(), np.array(J), np.array(F).ravel(), np.array(tau).ravel(),
+                np.array(g).ravel())
+
+    def state(self, u, mode):
+        X = np.zeros(self.sim.loop.nx)
+        X[self.unknown] = u
+        if self.theta:
+            X[self.theta] = self.estimate(mode)
+        return X
+
+    def newton(self, u, mode, gains=None, iters=60):
+        """Newton on the rest equations from u; the solution or None."""
+        P = self.P(mode, gains)
+        for _ in range(iters):
+            X = self.state(u, mode)
+            rhs, J, *_ = self.evaluate(X, P)
+            r = rhs[self.eqs]
+            if not np.all(np.isfinite(r)):
+                return None
+            Ju = J[np.ix_(self.eqs, self.unknown)]
+            try:
+                step = np.linalg.solve(Ju, -r)
+            except np.linalg.LinAlgError:
+                return None
+            u = u + step
+            if np.max(np.abs(step)) <= 1e-13 * max(1.0, np.max(np.abs(u))):
+                return u if np.all(np.isfinite(u)) else None
+        return None
+
+    def operating_point(self, q_start, gains=None, guess=None):
+        """(X, mode) nearest q_start; AnalysisError where none."""
+        m, n = self.sim.model, self.n
+        k = len(self.sim.loop.switch_names)
+        found = []
+        if guess is not None:  # continuation from a point found before
+            starts, modes, q_start = [guess[1][self.unknown]], [guess[0]], guess[1][:n]
+        else:
+            rng = [(r if r is not None else (-math.pi, math.pi)) for r in (m.q_ranges or [None] * n)]
+            grid = [np.linspace(lo, hi, 13) for lo, hi in rng] if n == 1 else [q_start + d for d in
+                                                                               np.linspace(-0.5, 0.5, 5)]
+            starts = []
+            for q in (grid[0] if n == 1 else grid):
+                u = np.zeros(len(self.unknown))
+                u[:n] = q
+                if self.sim.loop.sensor is not None:
+                    u[n:2 * n] = np.array(m.joint_space(np.atleast_1d(q), np.zeros(n), self.p,
+                                                        np.ones(len(m.switches)))[0]).ravel()
+                starts.append(u)
+            modes = [np.array(c, dtype=float) for c in itertools.product((0.0, 1.0), repeat=k)]
+        for mode in modes:
+            for u0 in starts:
+                u = self.newton(u0, mode, gains)
+                if u is None:
+                    continue
+                X = self.state(u, mode)
+                rhs, _, F, _, g = self.evaluate(X, self.P(mode, gains))
+                if not np.allclose(F, self.F_d, rtol=1e-9, atol=1e-9) or not np.all((g > 0) == (mode > 0.5)):
+                    continue
+                if m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])):
+                    continue
+                found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X))
+        if not found:
+            raise AnalysisError(f"no steady contact with F = F_d = {self.F_d.tolist()} N: the rest equations "
+                                "(q'' = 0, F = F_d) have no solution whose contact mode agrees with its guards")
+        found.sort(key=lambda f: f[0])
+        return found[0][1], found[0][2]
+
+    def matrix(self, point, gains=None):
+        mode, X = point
+        J = self.evaluate(X, self.P(mode, gains))[1]
+        return J[np.ix_(self.kept, self.kept)]
+
+    def max_real(self, point, gains=None):
+        """The largest real part off the imaginary axis's marginal ones (the adaptive law's
+        equilibrium directions stay at 0 whatever K_i)."""
+        lam = np.linalg.eigvals(self.matrix(point, gains))
+        tol = TOL * max(1.0, np.max(np.abs(lam)))
+        off = lam[np.abs(lam.real) > tol]
+        return float(np.max(off.real)) if len(off) else 0.0
+
+    def spectrum(self, point) -> dict:
+        A = self.matrix(point)
+        lam, vec = np.linalg.eig(A)
+        order = np.lexsort((lam.imag, lam.real))
+        lam, vec = lam[order], vec[:, order]
+        tol = TOL * max(1.0, float(np.max(np.abs(lam))))
+        marginal = np.abs(lam.real) <= tol
+        verdict = "unstable" if np.any(lam.real > tol) else "marginal" if np.any(marginal) else "stable"
+        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, point[0]))),
+               "eigenvalues": [[float(v.real), float(v.imag)] for v in lam], "stable": verdict == "stable",
+               "verdict": verdict, "max_real": float(np.max(lam.real))}
+        rest = lam[~marginal]
+        if len(rest) and np.all(rest.real < 0):
+            s = rest[np.argmax(rest.real)]
+            out["slowest"] = {"eigenvalue": [float(s.real), float(s.imag)], "time_constant": float(-1.0 / s.real)}
+        osc = rest[np.abs(rest.imag) > tol]
+        if len(osc):
+            zeta = -osc.real / np.abs(osc)
+            s = osc[np.argmin(zeta)]
+            out["least_damped"] = {"eigenvalue": [float(s.real), float(s.imag)], "damping_ratio": float(np.min(zeta))}
+        if np.any(marginal):
+            # the null space of A: the directions that neither grow nor decay
+            _, sv, vt = np.linalg.svd(A)
+            null = vt[sv <= tol * max(1.0, sv[0])] if len(sv) else vt
+            out["marginal_directions"] = [
+                {self.kept_names[i]: float(v[i] / np.max(np.abs(v))) for i in np.flatnonzero(np.abs(v) > 1e-6 * np.max(
+                    np.abs(v)))} for v in null]
+        return out
+
+    def K_i_max(self, point) -> float:
+        """The largest K_i (the same on every component) with the linear model stable, by
+        bisection on a log scale; inf where stable up to K_I_LIMIT; 0 where unstable at
+        every K_i tried down to 1e-6 of the law's."""
+        K0 = float(np.max(self.gains["K_i"]))
+        n = len(self.gains["K_i"])
+
+        def stable(K):
+            g = {"K_i": np.full(n, K)}
+            try:
+                pt = self.operating_point(None, g, guess=point)
+            except AnalysisError:
+                return False
+            return self.max_real(pt, g) < 0
+
+        lo, hi = (K0, None) if stable(K0) else (None, K0)
+        if lo is not None:
+            K = K0
+            while K < K_I_LIMIT:
+                K = min(K * 4.0, K_I_LIMIT)
+                if not stable(K):
+                    hi = K
+                    break
+                lo = K
+            if hi is None:
+                return math.inf
+        else:
+            K = K0
+            while K > K0 * 1e-6:
+                K /= 4.0
+                if stable(K):
+                    lo = K
+                    break
+                hi = K
+            if lo is None:
+                return 0.0
+        while hi / lo > 1 + 1e-6:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        return float(lo)
+
+    def describe(self, point) -> dict:
+        mode, X = point
+        P = self.P(mode)
+        _, _, F, tau, _ = self.evaluate(X, P)
+        m = self.sim.model
+        how = ("at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0; estimates "
+               + ("frozen at theta0 (their other groups at theta*)" if self.frozen else "at theta* of the mode")
+               if self.theta else "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0")
+        return {"state": {self.names[i]: float(X[i]) for i in range(len(X))},
+                "F": dict(zip(m.component_names("F"), map(float, F))),
+                "tau": dict(zip(m.component_names("tau"), map(float, tau))),
+                "mode": dict(zip(self.sim.loop.switch_names, map(float, mode))), "how": how,
+                "frozen": [self.names[i] for i in self.theta] if self.frozen else []}

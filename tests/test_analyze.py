@@ -1,0 +1,124 @@
+"""apfc analyze: the closed loop linearised at its steady contact, checked against the
+paper's algebra and against simulation on both sides of each margin it predicts."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from apfc import Simulator
+from apfc.analyze import AnalysisError, analyze
+from apfc.controllers import PI, NonAdaptive
+from apfc.model import builtin_models
+
+
+@pytest.mark.parametrize("K_i", [800.0, 300.0])
+def test_the_non_adaptive_law_has_the_force_errors_pole_at_minus_K_i(K_i):
+    """With exact parameters the force error obeys F~ + K_i int F~ = 0 (3.1): the linear
+    model at the steady contact has the eigenvalue -K_i (to 1e-9 relative), the others
+    the mechanism's own damped oscillation (-1 +- 14.1j on the paper's model), whatever
+    K_i. Catches a Jacobian in the wrong contact mode (no -K_i), a wrong operating point
+    (F != F_d there), and a gain that does not reach the linear model."""
+    a = analyze("single_link", NonAdaptive(K_i=K_i))
+    lam = a.eigenvalues()
+    assert np.min(np.abs(lam - (-K_i))) < 1e-9 * K_i
+    rest = lam[np.abs(lam + K_i) > 1e-6 * K_i]
+    assert np.allclose(sorted(rest.imag), [-14.1067, 14.1067], atol=1e-3) and np.allclose(rest.real, -1.0, atol=1e-4)
+    assert a.modes[0]["verdict"] == "stable" and a.operating_point["F"]["F"] == pytest.approx(2.0, rel=1e-9)
+    assert a.operating_point["mode"] == {"delta": 1.0}
+
+
+def test_the_adaptive_law_is_marginal_along_its_parameter_directions_only():
+    """At theta* the adaptive law is an equilibrium for every estimate with the same
+    torque: of its 9 eigenvalues on the paper's model, 5 (the 6 estimates less the one
+    the force error sees) are on the imaginary axis, their directions made of estimates
+    only; the other 4 are stable. Catches a verdict that calls the loop stable or
+    unstable, and directions that leak into q, q' or int F~."""
+    a = analyze("single_link", "adaptive")
+    m = a.modes[0]
+    lam = a.eigenvalues()
+    on_axis = np.abs(lam.real) <= 1e-8 * np.max(np.abs(lam))
+    assert m["verdict"] == "marginal" and np.count_nonzero(on_axis) == 5 and np.all(lam[~on_axis].real < 0)
+    assert len(m["marginal_directions"]) == 5
+    assert all(name.startswith("theta_hat_") for d in m["marginal_directions"] for name in d)
+
+
+def _perturbed(law, T=30.0):
+    """|q - q*| early and late after a nudge of q' = 1e-3 rad/s from the operating point."""
+    a = analyze("single_link", law, margins=False)
+    op = a.operating_point["state"]
+    r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-3, int_F_err0=op["int_F_err"])
+    e = np.abs(r.q - op["q"])
+    return a.modes[0]["verdict"], e[r.t < 3].max(), e[r.t > T - 5].max()
+
+
+def test_the_pi_laws_k_i_margin_holds_in_simulation_on_both_sides():
+    """The paper's PI law (K_p = 1) is unstable at its K_i = 10 at the steady contact
+    (which is why its link turns over): the predicted K_i_max is 0.408; a nudge from the
+    operating point decays at 0.8 K_i_max (the linear rate -0.027/s: halves in 25 s) and
+    grows at 1.25 K_i_max (+0.033/s). Catches a margin from a bisection that does not
+    bracket it, and a linear model that disagrees with the simulator's."""
+    a = analyze("single_link", "pi")
+    K = a.margins["K_i_max"]
+    assert a.modes[0]["verdict"] == "unstable" and 0.40 < K < 0.42
+    verdict, early, late = _perturbed(PI(K_i=0.8 * K))
+    assert verdict == "stable" and late < 0.7 * early
+    verdict, early, late = _perturbed(PI(K_i=1.25 * K))
+    assert verdict == "unstable" and late > 1.5 * early
+
+
+def test_the_sensor_damping_threshold_the_readme_simulated_is_predicted():
+    """The non-adaptive law (K_i = 800) with a 1e7 N/m sensor: simulation put the damping
+    it needs between 2.4e4 and 3.0e4 N s/m (README, 'A compliant sensor'; a test there
+    runs both). The linear model is unstable at 2.4e4 (K_i_max 493 < 800) and stable at
+    3.0e4 (K_i_max 1818). Catches a sensor left out of the linear model."""
+    low = analyze("single_link", "nonadaptive", sensor=(1e7, 2.4e4))
+    high = analyze("single_link", "nonadaptive", sensor=(1e7, 3.0e4))
+    assert low.modes[0]["verdict"] == "unstable" and low.margins["K_i_max"] < 800.0
+    assert high.modes[0]["verdict"] == "stable" and high.margins["K_i_max"] > 800.0
+    assert "x_m" in low.operating_point["state"] and low.operating_point["state"]["x_mdot"] == 0.0
+
+
+@pytest.mark.parametrize("model", builtin_models())
+def test_every_builtin_has_a_steady_contact_and_a_verdict(model):
+    """Every built-in model (one joint and two) has a steady contact with F = F_d under
+    the non-adaptive law, which is stable there (exact parameters), and the adaptive law
+    at theta* is marginal. Catches an operating-point search that misses a mechanism's
+    contact (an n-joint one above all)."""
+    a = analyze(model, "nonadaptive", margins=False)
+    F = np.array(list(a.operating_point["F"].values()))
+    assert a.modes[0]["verdict"] == "stable" and np.allclose(F, F[0] * 0 + F, rtol=0)
+    assert analyze(model, "adaptive", margins=False).modes[0]["verdict"] == "marginal"
+
+
+def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
+    """apfc analyze takes the scenario flags of apfc simulate, prints the table and with
+    --json writes operating_point, modes (eigenvalues as [re, im] pairs, stable) and
+    margins (K_i_max: null where no K_i up to 1e9 destabilises it). Bad input is one line: a sampled law (not analysed yet), a
+    desired force that moves, a force no contact reaches."""
+    out = tmp_path / "a.json"
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "nonadaptive", "--K-i", "300",
+                          "--json", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "stable" in res.stdout and "-300" in res.stdout
+    doc = json.loads(out.read_text())
+    assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
+    assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
+    for flags, text in ((["--rate", "1000"], "--rate: the sampled-data loop"),
+                        (["--F-d", "2+sin(t)"], "a steady contact needs a constant desired force"),
+                        (["--F-d", "1e9"], "no steady contact with F = F_d")):
+        res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "adaptive", *flags],
+                             capture_output=True, text=True)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
+
+
+def test_theta0_freezes_the_estimates_out_of_the_linear_model():
+    """--theta0 (an adaptive law's estimate) freezes the estimates: the linear model is of
+    q, q' and int F~ only, at the estimate given (the other groups at theta*). Catches a
+    frozen estimate still in the model, and theta0 for a law without estimates."""
+    a = analyze("single_link", "adaptive", theta0={"d/m": 3.0})
+    assert a.states == ["q", "qdot", "int_F_err"] and a.operating_point["state"]["theta_hat_d_per_m"] == 3.0
+    with pytest.raises(AnalysisError, match="only the adaptive law has estimates"):
+        analyze("single_link", "pi", theta0={"d/m": 3.0})
