@@ -9,21 +9,26 @@ law, default gains, F_d and sensor it shares) and
    are q'' = 0, x_m'' = 0 and F = F_d (int F~' = 0): Newton's method on CasADi's exact
    Jacobian from starts spread over the joint range, in every contact mode, the
    solution nearest the run's start q0 kept. The adaptive law's estimates are not
-   unknowns: they are held at theta* of the mode (the law is then the non-adaptive one,
-   an equilibrium for every K_i; any estimate with the same torque is one too, and those
-   directions come out marginal), or, with ``theta0``, frozen at that estimate (the loop
-   of the other states at a point the adaptation passes through; the estimates are then
-   constants of the linear model, not states of it).
+   unknowns: they stop wherever the torque is right, which depends on the way there, so
+   they are held where the continuous run of the scenario ends (its duration from q0;
+   theta* where that run fails) and come out as marginal directions; with ``theta0``
+   they are frozen at that estimate instead (the loop of the other states at a point the
+   adaptation passes through; the estimates are then constants of the linear model).
 2. **linearises** the continuous closed loop there (CasADi's exact Jacobian of the
    right-hand side in that mode) and reports the eigenvalues, the slowest and the least
    damped mode and a verdict: stable (every real part below -tol), unstable (one above
    tol) or marginal (eigenvalues on the imaginary axis, tol = 1e-8 of the largest
    |eigenvalue|; their directions are named: the adaptive law's parameter directions).
-3. **margins** by bisection on the linear model: the largest K_i that keeps it stable
-   (the operating point found again at each K_i; a law without K_i: none).
+   A sampled law: the one-sample map exactly as ``apfc simulate --rate`` runs it (the
+   control step at the sample, then the plant over h with the torque held: the flow's
+   sensitivity from CVODES), its eigenvalues, spectral radius and verdict against the
+   unit circle; its noise is left out.
+3. **margins** by bisection on the linear model: the largest K_i (continuous; the
+   operating point found again at each K_i) or the longest sample period h (sampled)
+   that keeps it stable, the others held.
 
-Not yet: the sampled-data loop (``--rate``), the sample-period and sensor-damping margins,
-the python-control export (issue 20).
+Not yet: K_i_max of a sampled law, the smallest sensor damping, the python-control
+export and the figures (issue 20).
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
 
 TOL = 1e-8          # |Re| below TOL x max|eigenvalue|: on the imaginary axis
 K_I_LIMIT = 1e9     # K_i_max searched up to this
+H_LIMIT = 1.0       # h_max searched up to this, s
+LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT}
 
 
 class AnalysisError(ValueError):
@@ -65,8 +72,7 @@ class Analysis:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
         margins = {k: (v if math.isfinite(v) else None) for k, v in self.margins.items()}
         return {"model": self.model, "controller": self.controller, "operating_point": self.operating_point,
-                "modes": self.modes, "margins": margins,
-                "margin_limit": {"K_i_max": K_I_LIMIT} if "K_i_max" in margins else {}}
+                "modes": self.modes, "margins": margins, "margin_limit": {k: LIMITS[k] for k in margins}}
 
     def write_json(self, path) -> None:
         from apfc.files import atomic
@@ -83,9 +89,16 @@ class Analysis:
                  "  " + ", ".join(f"{k} = {v:.6g}" for k, v in {**op["F"], **op["tau"]}.items())
                  + f"; mode {', '.join(f'{k} = {v:g}' for k, v in op['mode'].items()) or '(no switches)'}"]
         for m in self.modes:
-            lines.append(f"linearised in that mode: {m['verdict']} (max Re = {m['max_real']:.6g} 1/s)")
+            if "spectral_radius" in m:
+                off = (f"; {m['radius_off_circle']:.9g} off the marginal ones" if m["verdict"] == "marginal" else "")
+                lines.append(f"the one-sample map (h = {m['sample_time']:.6g} s) in that mode: {m['verdict']} "
+                             f"(spectral radius {m['spectral_radius']:.9g}{off})")
+            else:
+                off = (f"; {m['max_real_off_axis']:.6g} off the axis" if m["verdict"] == "marginal" else "")
+                lines.append(f"linearised in that mode: {m['verdict']} (max Re = {m['max_real']:.6g} 1/s{off})")
             for re_, im in m["eigenvalues"]:
-                lines.append(f"  {re_:14.6g} {'+' if im >= 0 else '-'} {abs(im):.6g}j")
+                mag = f"   |{abs(complex(re_, im)):.9g}|" if "spectral_radius" in m else ""
+                lines.append(f"  {re_:14.6g} {'+' if im >= 0 else '-'} {abs(im):.6g}j{mag}")
             if m.get("slowest"):
                 s = m["slowest"]
                 lines.append(f"  slowest: {s['eigenvalue'][0]:.6g} (time constant {s['time_constant']:.6g} s)")
@@ -96,8 +109,9 @@ class Analysis:
             for d in m.get("marginal_directions", []):
                 lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
         for k, v in self.margins.items():
-            lines.append(f"margin: {k} = {v:.6g}" if math.isfinite(v) else
-                         f"margin: {k}: stable for every value tried up to {K_I_LIMIT:g}")
+            unit = " s" if k == "h_max" else ""
+            lines.append(f"margin: {k} = {v:.6g}{unit}" + (f" ({1 / v:.6g} Hz)" if k == "h_max" and v > 0 else "")
+                         if math.isfinite(v) else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
         return "\n".join(lines)
 
     def eigenvalues(self) -> np.ndarray:
@@ -110,41 +124,44 @@ def _finite(value):
 
 
 def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
-            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None) -> Analysis:
+            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None,
+            duration: float = 40.0) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
     module's text). ``theta0``: an adaptive law's estimate to freeze ({group: value};
     groups not given at theta*; default the law's own theta0, if it has one). ``q0``: the
-    start the operating point is nearest to (default the model's). Raises AnalysisError
+    start the operating point is nearest to (default the model's); ``duration`` that of
+    the continuous run whose end gives an adaptive law's estimates. Raises AnalysisError
     (one line) where there is none."""
     from apfc.simulate import Simulator
 
     sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
-    return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0)
+    return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, duration=duration)
 
 
 def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None) -> Analysis:
+                      q0=None, duration: float = 40.0) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags)."""
     from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 
     law = sim.controller
-    if isinstance(law, Sampled):
-        raise AnalysisError("--rate: the sampled-data loop's analysis is not built yet; analyse the continuous "
-                            "law, or simulate the sampled one")
-    if not isinstance(law, (PI, NonAdaptive, Adaptive)):
+    inner = law.inner if isinstance(law, Sampled) else law
+    if not isinstance(inner, (PI, NonAdaptive, Adaptive)):
         raise AnalysisError(f"controller {law.name!r}: the analysis knows the built-in laws' states only "
                             "(pi, nonadaptive, adaptive)")
     if sim.desired.tracks:
         raise AnalysisError(f"F_d = {sim.F_d}: a steady contact needs a constant desired force")
-    if theta0 and not isinstance(law, Adaptive):
+    if theta0 and not isinstance(inner, Adaptive):
         raise AnalysisError("theta0: only the adaptive law has estimates")
-    if theta0 is None and isinstance(law, Adaptive) and law.theta0:
-        theta0 = law.theta0
-    lin = _Linear(sim, params, theta0)
+    if theta0 is None and isinstance(inner, Adaptive) and inner.theta0:
+        theta0 = inner.theta0
     start = np.array(sim.model.start.get("q0", 0.0) if q0 is None else q0, dtype=float).reshape(-1)
-    point = lin.operating_point(np.repeat(start, sim.model.n) if start.size == 1 else start)
+    start = np.repeat(start, sim.model.n) if start.size == 1 else start
+    if isinstance(law, Sampled):
+        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration))
+    lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration))
+    point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
     out = {}
     if margins and "K_i" in sim.gains:
@@ -153,10 +170,48 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
                     lin.kept_names)
 
 
+def _held(sim, inner, params, theta0, start, duration):
+    """(estimates, how found) the adaptive law's run would hold: where the continuous run
+    of the scenario ends (the estimates stop wherever the torque is right, which depends on
+    the way there: no formula gives it); None (theta*) where the law has no estimates,
+    theta0 freezes them, or that run fails."""
+    from apfc.controllers import Adaptive
+    from apfc.simulate import SimulationError, Simulator
+
+    if not isinstance(inner, Adaptive) or theta0:
+        return None
+    F_d = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d
+    try:
+        r = Simulator(sim.model, inner, F_d=F_d, sensor=sim.sensor).run(duration, q0=start, params=params,
+                                                                         progress=False)
+    except SimulationError:
+        return None  # theta* (the describe text says so)
+    how = (f"held where the continuous run of the scenario ({duration:g} s from q0) ends "
+           f"(|F - F_d| = {float(np.max(np.abs(r.F_err[-1]))):.3g} N there)")
+    return r.theta_hat[-1].copy(), how, np.atleast_1d(r.q[-1]).astype(float)  # its end: a first start too
+
+
+def _sampled(sim, params, theta0, start, margins, hold) -> Analysis:
+    """``analyze_simulator`` of a sampled law: the one-sample map (``_Sampled``)."""
+    law = sim.controller
+    smp = _Sampled(sim, params, theta0, start, hold)
+    tau = smp.X[smp.np:smp.np + sim.model.n]
+    if law.tau_max is not None and np.any(np.abs(tau) > law.tau_max):
+        raise AnalysisError(f"tau_max = {law.tau_max:g}: the steady contact needs |tau| = {np.max(np.abs(tau)):.6g}, "
+                            "past the saturation: no steady contact")
+    point = smp.cont.describe((smp.mode, np.delete(smp.X, range(smp.np, smp.np + sim.model.n))))
+    point["state"] = dict(zip(sim.loop.state_names, map(float, smp.X)))
+    point["how"] += (f"; sampled at {law.rate:g} Hz: the one-sample map (the control step, then the plant over "
+                     "h = 1/rate with the torque held) at that point, its noise left out")
+    mode = smp.spectrum()
+    out = {"h_max": smp.h_max()} if margins else {}
+    return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names)
+
+
 class _Linear:
     """The closed loop's equations at rest and its Jacobian, as numeric functions."""
 
-    def __init__(self, sim, params, theta0):
+    def __init__(self, sim, params, theta0, hold=None):
         self.sim, lp, m = sim, sim.loop, sim.model
         n, self.n = m.n, m.n
         self.p = m.params(params)
@@ -178,6 +233,7 @@ class _Linear:
         self.names = names
         self.frozen = bool(theta0)
         self.theta0 = theta0 or {}
+        self.hold = hold  # (estimates, how they were found): held as states, not frozen
         self.kept = [i for i in range(lp.nx) if not (self.frozen and i in self.theta)]
         self.kept_names = [names[i] for i in self.kept]
         out = lp.expressions()
@@ -193,10 +249,11 @@ class _Linear:
         return np.concatenate([self.p, mode, self.F_d, G])
 
     def estimate(self, mode):
-        """The estimates the point holds: theta* of the mode, or theta0 where given."""
+        """The estimates the point holds: theta0 where given (frozen), else those ``hold``
+        gives, else theta* of the mode."""
         m = self.sim.model
         k = len(m.switches)
-        theta = np.array(m.theta(self.p, mode[:k])).ravel()
+        theta = np.array(m.theta(self.p, mode[:k])).ravel() if self.hold is None else self.hold[0].copy()
         for name, value in self.theta0.items():
             try:
                 theta[m.theta_index(name)] = float(value)
@@ -247,7 +304,8 @@ class _Linear:
             grid = [np.linspace(lo, hi, 13) for lo, hi in rng] if n == 1 else [q_start + d for d in
                                                                                np.linspace(-0.5, 0.5, 5)]
             starts = []
-            for q in (grid[0] if n == 1 else grid):
+            ends = [self.hold[2]] if self.hold is not None else []  # where the run ended, first
+            for q in [*ends, *(grid[0] if n == 1 else grid)]:
                 u = np.zeros(len(self.unknown))
                 u[:n] = q
                 if self.sim.loop.sensor is not None:
@@ -298,6 +356,7 @@ class _Linear:
                "eigenvalues": [[float(v.real), float(v.imag)] for v in lam], "stable": verdict == "stable",
                "verdict": verdict, "max_real": float(np.max(lam.real))}
         rest = lam[~marginal]
+        out["max_real_off_axis"] = float(np.max(rest.real)) if len(rest) else 0.0
         if len(rest) and np.all(rest.real < 0):
             s = rest[np.argmax(rest.real)]
             out["slowest"] = {"eigenvalue": [float(s.real), float(s.imag)], "time_constant": float(-1.0 / s.real)}
@@ -361,11 +420,125 @@ class _Linear:
         P = self.P(mode)
         _, _, F, tau, _ = self.evaluate(X, P)
         m = self.sim.model
-        how = ("at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0; estimates "
-               + ("frozen at theta0 (their other groups at theta*)" if self.frozen else "at theta* of the mode")
-               if self.theta else "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0")
+        how = "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0"
+        if self.theta:
+            how += "; estimates " + ("frozen at theta0 (the other groups at theta*)" if self.frozen
+                                     else self.hold[1] if self.hold else "at theta* of the mode")
         return {"state": {self.names[i]: float(X[i]) for i in range(len(X))},
                 "F": dict(zip(m.component_names("F"), map(float, F))),
                 "tau": dict(zip(m.component_names("tau"), map(float, tau))),
                 "mode": dict(zip(self.sim.loop.switch_names, map(float, mode))), "how": how,
                 "frozen": [self.names[i] for i in self.theta] if self.frozen else []}
+
+
+class _Sampled:
+    """The one-sample map of a sampled law, as ``apfc simulate --rate`` runs it: at a
+    sample the law measures (q, q', F with the torque still held), its control step gives
+    the torque to hold and its next state, then the plant moves over h with that torque.
+    Linearised at the fixed point the continuous analysis of the inner law finds (the
+    plant at rest, the held torque the one that keeps it there): the map's Jacobian is
+    the flow's sensitivity over h (CVODES' forward sensitivities) times the sample's."""
+
+    def __init__(self, sim, params, theta0, start, hold=None):
+        from apfc.simulate import Simulator
+
+        self.sim, lp, m, n = sim, sim.loop, sim.model, sim.model.n
+        law = sim.controller
+        inner = Simulator(m, law.inner, F_d=sim.F_d if not isinstance(sim.F_d, tuple) else list(sim.F_d),
+                          sensor=sim.sensor, tunable=True)
+        self.cont = _Linear(inner, params, theta0, hold)
+        self.mode, Xc = self.cont.operating_point(start)
+        self.np = sim._np  # plant states, then the held torque, then the law's
+        tau = self.cont.describe((self.mode, Xc))["tau"]
+        self.X = np.concatenate([Xc[:self.np], list(tau.values()), Xc[self.np:]])
+        self.p, self.F_d, self.h0 = self.cont.p, self.cont.F_d, 1.0 / law.rate
+        self.P = np.concatenate([self.p, self.mode, self.F_d])
+        X, P, h = lp.X, lp.P, ca.SX.sym("h")
+        s = ca.SX.sym("s")
+        ode = h * ca.substitute(lp.rhs, lp.t, s * h)
+        flow = ca.integrator("flow", "cvodes", {"x": X, "p": ca.vertcat(P, h), "t": s, "ode": ode}, 0.0, 1.0,
+                             {"abstol": 1e-14, "reltol": 1e-12, "show_eval_warnings": False})
+        x0, pp = ca.MX.sym("x0", lp.nx), ca.MX.sym("p", P.numel() + 1)
+        xf = flow(x0=x0, p=pp)["xf"]
+        self._flow = ca.Function("flow_jac", [x0, pp], [xf, ca.jacobian(xf, x0)])
+        out = lp.expressions()
+        q, qdot, xc = X[:n], X[n:2 * n], X[self.np + n:]
+        tau_new, xc_next = sim.sampler.step_function(q, qdot, out["F"], out["F_d"], xc, h, lp.S)
+        Xs = ca.vertcat(X[:self.np], tau_new, xc_next)
+        self._update = ca.Function("update", [X, P, h], [Xs, ca.jacobian(Xs, X)])
+        names = lp.state_names
+        theta = [i for i, c in enumerate(names) if c.startswith("theta_hat_")]
+        self.kept = [i for i in range(lp.nx) if not (self.cont.frozen and i in theta)]
+        self.kept_names = [names[i] for i in self.kept]
+
+    def map(self, h):
+        """(the map's matrix over the kept states, the fixed point's residual)."""
+        Xs, U = (np.array(v) for v in self._update(self.X, self.P, h))
+        xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
+        M = Phi @ U
+        return M[np.ix_(self.kept, self.kept)], float(np.max(np.abs(xf.ravel() - self.X)))
+
+    def radius(self, h):
+        """The spectral radius off the marginal eigenvalues at 1 (the estimates' directions)."""
+        mu = np.linalg.eigvals(self.map(h)[0])
+        off = mu[np.abs(mu - 1.0) > 1e-8]
+        return float(np.max(np.abs(off))) if len(off) else 1.0
+
+    def spectrum(self) -> dict:
+        M, residual = self.map(self.h0)
+        mu, _ = np.linalg.eig(M)
+        mu = mu[np.argsort(-np.abs(mu))]
+        on_circle = np.abs(np.abs(mu) - 1.0) <= 1e-8
+        rho = float(np.max(np.abs(mu)))
+        verdict = "unstable" if np.any(np.abs(mu) > 1.0 + 1e-8) else "marginal" if np.any(on_circle) else "stable"
+        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
+               "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
+               "verdict": verdict, "spectral_radius": rho, "max_real": float(np.max(np.log(np.abs(mu))) / self.h0),
+               "fixed_point_residual": residual, "sample_time": self.h0}
+        off = mu[~on_circle]
+        out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0
+        if np.any(on_circle):
+            _, sv, vt = np.linalg.svd(M - np.eye(len(M)))
+            null = vt[sv <= 1e-8 * max(1.0, sv[0])]
+            out["marginal_directions"] = [
+                {self.kept_names[i]: float(v[i] / np.max(np.abs(v))) for i in np.flatnonzero(np.abs(v) > 1e-6 * np.max(
+                    np.abs(v)))} for v in null]
+        return out
+
+    def h_max(self) -> float:
+        """The longest sample period keeping the map's spectral radius below 1 (bisection on
+        a log scale from 1/rate); inf where stable up to 1 s, 0 below 1e-7 s."""
+        h0 = self.h0
+
+        def stable(h):
+            try:
+                return self.radius(h) < 1.0
+            except RuntimeError:  # CVODES failed over h: a period that long is not analysed
+                return False
+
+        if stable(h0):
+            lo, hi = h0, None
+            h = h0
+            while h < H_LIMIT:
+                h = min(4.0 * h, H_LIMIT)
+                if not stable(h):
+                    hi = h
+                    break
+                lo = h
+            if hi is None:
+                return math.inf
+        else:
+            hi, lo = h0, None
+            h = h0
+            while h > 1e-7:
+                h /= 4.0
+                if stable(h):
+                    lo = h
+                    break
+                hi = h
+            if lo is None:
+                return 0.0
+        while hi / lo > 1 + 1e-6:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        return float(lo)

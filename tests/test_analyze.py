@@ -10,7 +10,7 @@ import pytest
 
 from apfc import Simulator
 from apfc.analyze import AnalysisError, analyze
-from apfc.controllers import PI, NonAdaptive
+from apfc.controllers import PI, Adaptive, NonAdaptive
 from apfc.model import builtin_models
 
 
@@ -31,18 +31,19 @@ def test_the_non_adaptive_law_has_the_force_errors_pole_at_minus_K_i(K_i):
 
 
 def test_the_adaptive_law_is_marginal_along_its_parameter_directions_only():
-    """At theta* the adaptive law is an equilibrium for every estimate with the same
-    torque: of its 9 eigenvalues on the paper's model, 5 (the 6 estimates less the one
-    the force error sees) are on the imaginary axis, their directions made of estimates
-    only; the other 4 are stable. Catches a verdict that calls the loop stable or
-    unstable, and directions that leak into q, q' or int F~."""
+    """At the estimates its run ends with, the adaptive law is an equilibrium for every
+    estimate with the same torque: of its 9 eigenvalues on the paper's model, 5 (the 6
+    estimates less the one the force error sees) are on the imaginary axis, their
+    directions made of estimates only; the other 4 are stable. Catches a verdict that
+    calls the loop stable or unstable, and directions that leak into q, q' or int F~."""
     a = analyze("single_link", "adaptive")
     m = a.modes[0]
     lam = a.eigenvalues()
     on_axis = np.abs(lam.real) <= 1e-8 * np.max(np.abs(lam))
     assert m["verdict"] == "marginal" and np.count_nonzero(on_axis) == 5 and np.all(lam[~on_axis].real < 0)
-    assert len(m["marginal_directions"]) == 5
+    assert len(m["marginal_directions"]) == 5 and m["max_real_off_axis"] < 0
     assert all(name.startswith("theta_hat_") for d in m["marginal_directions"] for name in d)
+    assert "held where the continuous run of the scenario (40 s from q0) ends" in a.operating_point["how"]
 
 
 def _perturbed(law, T=30.0):
@@ -96,8 +97,8 @@ def test_every_builtin_has_a_steady_contact_and_a_verdict(model):
 def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     """apfc analyze takes the scenario flags of apfc simulate, prints the table and with
     --json writes operating_point, modes (eigenvalues as [re, im] pairs, stable) and
-    margins (K_i_max: null where no K_i up to 1e9 destabilises it). Bad input is one line: a sampled law (not analysed yet), a
-    desired force that moves, a force no contact reaches."""
+    margins (K_i_max: null where no K_i up to 1e9 destabilises it). Bad input is one
+    line: a desired force that moves, a force no contact reaches."""
     out = tmp_path / "a.json"
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "nonadaptive", "--K-i", "300",
                           "--json", str(out)], capture_output=True, text=True)
@@ -106,8 +107,7 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
     assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
-    for flags, text in ((["--rate", "1000"], "--rate: the sampled-data loop"),
-                        (["--F-d", "2+sin(t)"], "a steady contact needs a constant desired force"),
+    for flags, text in ((["--F-d", "2+sin(t)"], "a steady contact needs a constant desired force"),
                         (["--F-d", "1e9"], "no steady contact with F = F_d")):
         res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "adaptive", *flags],
                              capture_output=True, text=True)
@@ -122,3 +122,51 @@ def test_theta0_freezes_the_estimates_out_of_the_linear_model():
     assert a.states == ["q", "qdot", "int_F_err"] and a.operating_point["state"]["theta_hat_d_per_m"] == 3.0
     with pytest.raises(AnalysisError, match="only the adaptive law has estimates"):
         analyze("single_link", "pi", theta0={"d/m": 3.0})
+
+
+def _nudged_sampled(law, op, T):
+    """max |F - F_d| early and late of a sampled run started at the operating point with a
+    nudge of q' = 1e-4 rad/s (None where it diverged)."""
+    from apfc.simulate import SimulationError
+
+    try:
+        r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-4, int_F_err0=op["int_F_err"])
+    except SimulationError:
+        return None
+    e = np.abs(r.F - 2.0)
+    return e[(r.t > 0.05) & (r.t < 0.5)].max(), e[r.t > T - 1].max()
+
+
+def test_the_sampled_non_adaptive_laws_period_margin_holds_in_simulation_on_both_sides():
+    """The one-sample map of the non-adaptive law (K_i = 800) at 1 kHz is stable, and its
+    longest stable period is 1.18 ms (846 Hz: the force loop through the measured F, before
+    forward Euler's h K_i = 2 at 400 Hz); a nudge from the operating point decays at 900 Hz
+    and grows at 800 Hz. Catches a map without the measured force's loop (it would put the
+    limit at 400 Hz) and a flow's sensitivity taken over the wrong interval."""
+    from apfc.controllers import Sampled
+
+    a = analyze("single_link", Sampled(NonAdaptive(), 1000.0))
+    h = a.margins["h_max"]
+    assert a.modes[0]["verdict"] == "stable" and a.modes[0]["spectral_radius"] < 1 and 1.15e-3 < h < 1.21e-3
+    assert a.modes[0]["fixed_point_residual"] < 1e-9
+    op = a.operating_point["state"]
+    early, late = _nudged_sampled(Sampled(NonAdaptive(), 1.06 / h), op, 5.0)
+    assert late < 0.1 * early
+    out = _nudged_sampled(Sampled(NonAdaptive(), 0.94 / h), op, 5.0)
+    assert out is None or out[1] > 10 * out[0]
+
+
+def test_the_sampled_adaptive_law_is_unstable_at_100_hz_and_stable_at_1_khz():
+    """The paper's adaptive law at the estimates its run ends with: the one-sample map's
+    spectral radius off the estimates' directions is above 1 at 100 Hz and below 1 at
+    1 kHz (h_max 5.6 ms, 179 Hz, the same from either rate), as the simulations of the
+    README's rate table find (100 Hz diverges by 0.23 s, 1 kHz settles). Catches a map
+    linearised at theta* (which puts 1 kHz unstable: its radius is 1.03 there) and a
+    period margin that depends on the rate it starts from."""
+    from apfc.controllers import Sampled
+
+    slow, fast = (analyze("single_link", Sampled(Adaptive(), rate)) for rate in (100.0, 1000.0))
+    assert slow.modes[0]["verdict"] == "unstable" and slow.modes[0]["radius_off_circle"] > 1.1
+    assert fast.modes[0]["verdict"] == "marginal" and fast.modes[0]["radius_off_circle"] < 1
+    assert 5.4e-3 < fast.margins["h_max"] < 5.8e-3 and slow.margins["h_max"] == pytest.approx(fast.margins["h_max"],
+                                                                                              rel=1e-6)

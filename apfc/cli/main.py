@@ -75,11 +75,12 @@ def _main(argv=None) -> int:
                         "verdict, margins (no simulation)",
         description="The closed loop of the scenario (the flags of apfc simulate) at rest with F = F_d, "
                     "linearised with CasADi's exact Jacobian: its eigenvalues, a stable/unstable/marginal "
-                    "verdict and the largest K_i that keeps it stable. --theta0 freezes an adaptive law's "
-                    "estimates there. The sampled loop (--rate) is not analysed yet.")
+                    "verdict and the largest K_i that keeps it stable; with --rate the one-sample map of the "
+                    "sampled loop (spectral radius) and the longest stable sample period. An adaptive law's "
+                    "estimates are held where the continuous run of the scenario ends; --theta0 freezes them.")
     scenario_flags(an)
     an.add_argument("--json", metavar="FILE", help="also write the analysis as JSON (operating_point, modes, margins)")
-    an.add_argument("--no-margins", dest="no_margins", action="store_true", help="skip the K_i bisection")
+    an.add_argument("--no-margins", dest="no_margins", action="store_true", help="skip the margins' bisection")
     sw = sub.add_parser(
         "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
