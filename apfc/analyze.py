@@ -27,8 +27,9 @@ law, default gains, F_d and sensor it shares) and
    operating point found again at each K_i) or the longest sample period h (sampled)
    that keeps it stable, the others held.
 
-Not yet: K_i_max of a sampled law, the smallest sensor damping, the python-control
-export and the figures (issue 20).
+With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
+adaptive law's held estimates held). Not yet: K_i_max of a sampled law, the
+python-control export and the figures (issue 20).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
 TOL = 1e-8          # |Re| below TOL x max|eigenvalue|: on the imaginary axis
 K_I_LIMIT = 1e9     # K_i_max searched up to this
 H_LIMIT = 1.0       # h_max searched up to this, s
-LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT}
+LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
 
 
 class AnalysisError(ValueError):
@@ -109,9 +110,10 @@ class Analysis:
             for d in m.get("marginal_directions", []):
                 lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
         for k, v in self.margins.items():
-            unit = " s" if k == "h_max" else ""
+            unit = {"h_max": " s", "b_s_min": " N s/m"}.get(k, "")
             lines.append(f"margin: {k} = {v:.6g}{unit}" + (f" ({1 / v:.6g} Hz)" if k == "h_max" and v > 0 else "")
-                         if math.isfinite(v) else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
+                         if math.isfinite(v) else f"margin: {k}: stable for no value up to {LIMITS[k]:g}" if k == "b_s_min"
+                         else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
         return "\n".join(lines)
 
     def eigenvalues(self) -> np.ndarray:
@@ -166,8 +168,62 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     out = {}
     if margins and "K_i" in sim.gains:
         out["K_i_max"] = lin.K_i_max(point)
+    if margins and sim.sensor is not None:
+        hold = lin.hold
+
+        def stable(other):
+            o = _Linear(other, params, theta0, hold)
+            return o.max_real(o.operating_point(start)) < 0
+
+        out["b_s_min"] = _b_s_min(sim, stable)
     return Analysis(sim.model.name, law.describe(), lin.describe(point), modes, out, lin.matrix(point),
                     lin.kept_names)
+
+
+def _b_s_min(sim, stable) -> float:
+    """The smallest sensor damping with ``stable(Simulator)`` (the law, gains, F_d and
+    stiffness held), by bisection on a log scale from the scenario's: 0 where the loop is
+    stable undamped, inf where not even at the largest damping a sensor may have."""
+    from apfc.closed_loop import SENSOR_MAX, Sensor
+    from apfc.simulate import Simulator
+
+    k_s = sim.sensor.stiffness
+    F_d = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d
+
+    def ok(b):
+        try:
+            return stable(Simulator(sim.model, sim.controller, F_d=F_d, sensor=Sensor(k_s, b), tunable=True))
+        except AnalysisError:
+            return False
+
+    if ok(0.0):
+        return 0.0
+    b = max(sim.sensor.damping, 1.0)
+    lo, hi = None, None
+    if ok(b):
+        hi = b
+        while b > 1e-9:
+            b /= 4.0
+            if not ok(b):
+                lo = b
+                break
+            hi = b
+        if lo is None:
+            return 0.0
+    else:
+        lo = b
+        while b < SENSOR_MAX:
+            b = min(4.0 * b, SENSOR_MAX)
+            if ok(b):
+                hi = b
+                break
+            lo = b
+        if hi is None:
+            return math.inf
+    while hi / lo > 1 + 1e-4:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return float(hi)
 
 
 def _held(sim, inner, params, theta0, start, duration):
@@ -205,6 +261,8 @@ def _sampled(sim, params, theta0, start, margins, hold) -> Analysis:
                      "h = 1/rate with the torque held) at that point, its noise left out")
     mode = smp.spectrum()
     out = {"h_max": smp.h_max()} if margins else {}
+    if margins and sim.sensor is not None:
+        out["b_s_min"] = _b_s_min(sim, lambda other: _Sampled(other, params, theta0, start, hold).radius(smp.h0) < 1)
     return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names)
 
 
@@ -493,7 +551,7 @@ class _Sampled:
         verdict = "unstable" if np.any(np.abs(mu) > 1.0 + 1e-8) else "marginal" if np.any(on_circle) else "stable"
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
-               "verdict": verdict, "spectral_radius": rho, "max_real": float(np.max(np.log(np.abs(mu))) / self.h0),
+               "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
                "fixed_point_residual": residual, "sample_time": self.h0}
         off = mu[~on_circle]
         out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0

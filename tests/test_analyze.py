@@ -170,3 +170,20 @@ def test_the_sampled_adaptive_law_is_unstable_at_100_hz_and_stable_at_1_khz():
     assert fast.modes[0]["verdict"] == "marginal" and fast.modes[0]["radius_off_circle"] < 1
     assert 5.4e-3 < fast.margins["h_max"] < 5.8e-3 and slow.margins["h_max"] == pytest.approx(fast.margins["h_max"],
                                                                                               rel=1e-6)
+
+
+def test_the_smallest_sensor_damping_is_the_readmes_boundary_and_holds_in_simulation():
+    """The non-adaptive law (K_i = 800) through a 1e7 N/m sensor: b_s_min by bisection on
+    the linear model is the boundary the README derives by hand, (J^2/H) b_s k_s + K_i
+    (J^2/H) b_s^2 = K_i k_s at the contact angle, 2.70e4 N s/m (to 1 %); 3 s runs at 0.9 and
+    1.1 times it oscillate with a growing force (over 20 N off) and settle (within 0.5 N).
+    Catches a damping margin that does not rebuild the sensor, or bisects the wrong way."""
+    from apfc.closed_loop import Sensor
+
+    b = analyze("single_link", "nonadaptive", sensor=(1e7, 3.0e4)).margins["b_s_min"]
+    assert b == pytest.approx(2.70e4, rel=0.01)
+    for factor, stable in ((0.9, False), (1.1, True)):
+        r = Simulator("single_link", "nonadaptive", sensor=Sensor(1e7, factor * b)).run(3.0)
+        late = (r.t > 1.0) & (np.abs(r.t / 0.01 - np.round(r.t / 0.01)) < 1e-6)
+        F_err = np.max(np.abs(r.F[late] - 2.0))
+        assert (F_err < 0.5) if stable else (F_err > 20.0), (factor, F_err)
