@@ -28,8 +28,9 @@ law, default gains, F_d and sensor it shares) and
    that keeps it stable, the others held.
 
 With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
-adaptive law's held estimates held). Not yet: K_i_max of a sampled law, the
-python-control export and the figures (issue 20).
+adaptive law's held estimates held). ``Analysis.statespace()``: the continuous linear
+model for python-control. Not yet: K_i_max of a sampled law, the sampled loop's export
+and the figures (issue 20).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class Analysis:
     margins: dict
     A: np.ndarray = field(repr=False)
     states: list = field(default_factory=list)
+    io: tuple | None = field(default=None, repr=False)  # (B, C, D, input names, output names, dt)
 
     def to_json(self) -> dict:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
@@ -115,6 +117,21 @@ class Analysis:
                          if math.isfinite(v) else f"margin: {k}: stable for no value up to {LIMITS[k]:g}" if k == "b_s_min"
                          else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
         return "\n".join(lines)
+
+    def statespace(self):
+        """The linear model as a ``control.StateSpace`` (python-control, the ``analysis``
+        extra): states as ``states``, inputs a disturbance torque at the joints (``d_tau``)
+        and the desired force (``F_d``), outputs the force (``F``) and the joint
+        coordinates (``q``); continuous. Its poles are ``eigenvalues()``."""
+        try:
+            import control
+        except ImportError:
+            raise ImportError("statespace needs python-control: pip install 'apfc[analysis]'") from None
+        if self.io is None:
+            raise AnalysisError("statespace: the sampled loop's export is not built yet (the continuous law's is)")
+        B, C, D, inputs, outputs = self.io
+        return control.ss(self.A, B, C, D, inputs=inputs, outputs=outputs, states=list(self.states),
+                          name=f"{self.model}_{self.controller.split(' ')[0]}")
 
     def eigenvalues(self) -> np.ndarray:
         """The first mode's eigenvalues as complex numbers."""
@@ -176,8 +193,11 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
             return o.max_real(o.operating_point(start)) < 0
 
         out["b_s_min"] = _b_s_min(sim, stable)
-    return Analysis(sim.model.name, law.describe(), lin.describe(point), modes, out, lin.matrix(point),
-                    lin.kept_names)
+    A, B, C, D = lin.io(point)
+    m = sim.model
+    names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
+             m.component_names("F") + list(m.coordinates))
+    return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names))
 
 
 def _b_s_min(sim, stable) -> float:
@@ -270,7 +290,14 @@ class _Linear:
     """The closed loop's equations at rest and its Jacobian, as numeric functions."""
 
     def __init__(self, sim, params, theta0, hold=None):
-        self.sim, lp, m = sim, sim.loop, sim.model
+        from apfc.closed_loop import build
+
+        m = sim.model
+        # the Simulator's closed loop with a disturbance torque d_tau last in P (the linear
+        # model's first input): the same rows and states otherwise
+        lp = build(m, sim.controller, None, sim.sensor, sim.stop_outside_range, tunable=True, tau_max=sim.tau_max,
+                   torque_input=True)
+        self.sim, self.loop = sim, lp
         n, self.n = m.n, m.n
         self.p = m.params(params)
         self.F_d = np.atleast_1d(np.array(sim.F_d, dtype=float)).reshape(-1)
@@ -297,6 +324,14 @@ class _Linear:
         out = lp.expressions()
         self._f = ca.Function("f", [lp.X, lp.P], [lp.rhs, ca.jacobian(lp.rhs, lp.X), out["F"], out["tau"],
                                                   out["guard"]])
+        # the linear model's inputs (d_tau, F_d: the last n of P, and F_d after the switches)
+        # and outputs (F, q)
+        k = len(self.sim.loop.switch_names)
+        i_Fd = len(self.sim.model.parameters) + k
+        self._io = ca.Function("io", [lp.X, lp.P], [
+            ca.jacobian(lp.rhs, lp.P[lp.P.numel() - n:]), ca.jacobian(lp.rhs, lp.P[i_Fd:i_Fd + n]),
+            ca.jacobian(out["F"], lp.X), ca.jacobian(out["F"], lp.P[lp.P.numel() - n:]),
+            ca.jacobian(out["F"], lp.P[i_Fd:i_Fd + n])])
         self.gain_names = list(lp.gains)
         self.gains = {k: v.copy() for k, v in sim.gains.items()}
 
@@ -304,7 +339,20 @@ class _Linear:
     def P(self, mode, gains=None):
         g = {**self.gains, **(gains or {})}
         G = np.concatenate([g[k] for k in self.gain_names]) if self.gain_names else np.zeros(0)
-        return np.concatenate([self.p, mode, self.F_d, G])
+        return np.concatenate([self.p, mode, self.F_d, G, np.zeros(self.n)])
+
+    def io(self, point):
+        """(A, B, C, D) of the linear model over the kept states: inputs d_tau then F_d,
+        outputs F then q."""
+        mode, X = point
+        A = self.matrix(point)
+        B_tau, B_Fd, C_F, D_tau, D_Fd = (np.array(v) for v in self._io(X, self.P(mode)))
+        n, kept = self.n, self.kept
+        C_q = np.eye(len(X))[:n]
+        B = np.hstack([B_tau, B_Fd])[kept]
+        C = np.vstack([C_F, C_q])[:, kept]
+        D = np.vstack([np.hstack([D_tau, D_Fd]), np.zeros((n, 2 * n))])
+        return A, B, C, D
 
     def estimate(self, mode):
         """The estimates the point holds: theta0 where given (frozen), else those ``hold``

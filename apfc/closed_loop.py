@@ -110,7 +110,8 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
 
 
 def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None,
-          stop_outside_range: bool = False, tunable: bool = False, tau_max: float | None = None) -> ClosedLoop:
+          stop_outside_range: bool = False, tunable: bool = False, tau_max: float | None = None,
+          torque_input: bool = False) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
 
     ``desired(t)`` gives the desired force as a CasADi expression of time; by default it
@@ -121,21 +122,24 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     ``tunable``: the law's gains (``Controller.tunable``) are parameters, after F_d in P
     (the same bits as constants: a test holds them to it). ``tau_max``: every torque
     component saturates at +-tau_max, as switches of their own (``saturation``).
+    ``torque_input``: a disturbance torque d_tau added at the joints, last in P (for the
+    linear models of ``apfc.analyze``).
     """
     if sensor is not None:
-        return _compliant(model, controller, desired, sensor, stop_outside_range, tunable, tau_max)
+        return _compliant(model, controller, desired, sensor, stop_outside_range, tunable, tau_max, torque_input)
     n = model.n
     names = sum(model.state_labels(), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
     sat = Saturation(model, tau_max)
+    d_tau = ca.SX.sym("d_tau", n if torque_input else 0)
     F = ca.SX.sym("F", n)
     q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
     def signals(force):
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
-    tau_free = sat.applied(controller.law(model, signals(F))[0])
+    tau_free = _disturbed(sat.applied(controller.law(model, signals(F))[0]), d_tau)
     tau_F = ca.jacobian(tau_free, F)
     if ca.depends_on(tau_F, F):
         raise ValueError(f"controller {controller.name!r}: the torque is not affine in the "
@@ -144,10 +148,10 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau0, tau_F)
     sig = signals(force)
     tau_law, xc_dot = controller.law(model, sig)
-    tau = sat.applied(tau_law)
+    tau = _disturbed(sat.applied(tau_law), d_tau)
     rhs = ca.vertcat(qdot, qddot, xc_dot)
     S = ca.vertcat(s, sat.s)
-    P = ca.vertcat(p, S, F_d_par, *gains.values())
+    P = ca.vertcat(p, S, F_d_par, *gains.values(), d_tau)
 
     x_pos = model.joint_space(q, qdot, p, s)[0]
     guard, guard_rate = sat.guards(model.guards(q, qdot, p), tau_law, t, X, rhs)
@@ -210,25 +214,31 @@ class Saturation:
         return ca.vertcat(guard, g), ca.vertcat(rate, ca.jtimes(g, X, rhs) + ca.jacobian(g, t))
 
 
+def _disturbed(tau, d_tau):
+    """``tau`` plus a disturbance torque where there is one (none: ``tau`` itself)."""
+    return tau + d_tau if d_tau.numel() else tau
+
+
 def _gains(model: Model, controller: Controller, tunable: bool) -> dict:
     """{name: SX parameter} of the law's tunable gains, or none."""
     return {k: ca.SX.sym(k, len(v)) for k, v in controller.tunable(model).items()} if tunable else {}
 
 
 def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool,
-               tunable: bool = False, tau_max: float | None = None) -> ClosedLoop:
+               tunable: bool = False, tau_max: float | None = None, torque_input: bool = False) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
     names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
     sat = Saturation(model, tau_max)
+    d_tau = ca.SX.sym("d_tau", n if torque_input else 0)
     q, qdot, x_m, xdot_m, xc = X[:n], X[n:2 * n], X[2 * n:3 * n], X[3 * n:4 * n], X[4 * n:]
     x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
     force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
     sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
     tau_law, xc_dot = controller.law(model, sig)
-    tau = sat.applied(tau_law)
+    tau = _disturbed(sat.applied(tau_law), d_tau)
     Hp, Cp, Gp, guard, guard_rate = model.passive(x_m, xdot_m, p, s)
     robot = tau - C - G - ca.mtimes(J.T, force)
     mass = force - Cp - Gp
@@ -236,7 +246,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     xddot_m = mass / Hp if n == 1 else ca.solve(Hp, mass)
     rhs = ca.vertcat(qdot, qddot, xdot_m, xddot_m, xc_dot)
     S = ca.vertcat(s, sat.s)
-    P = ca.vertcat(p, S, F_d_par, *gains.values())
+    P = ca.vertcat(p, S, F_d_par, *gains.values(), d_tau)
     guard, guard_rate = sat.guards((guard, guard_rate), tau_law, t, X, rhs)
     V = None  # (3.13) is the rigid loop's: with a sensor V' is not -K_i s's
 

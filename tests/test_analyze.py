@@ -187,3 +187,34 @@ def test_the_smallest_sensor_damping_is_the_readmes_boundary_and_holds_in_simula
         late = (r.t > 1.0) & (np.abs(r.t / 0.01 - np.round(r.t / 0.01)) < 1e-6)
         F_err = np.max(np.abs(r.F[late] - 2.0))
         assert (F_err < 0.5) if stable else (F_err > 20.0), (factor, F_err)
+
+
+def test_the_python_control_export_has_the_eigenvalues_as_poles_and_integral_action():
+    """Analysis.statespace() is a control.StateSpace with inputs d_tau (a disturbance
+    torque at the joint) and F_d, outputs F and q, whose poles are the analysis's
+    eigenvalues (three laws); the non-adaptive law's DC gain from F_d to F is 1 and from
+    d_tau to F is 0 (its integral of F~ rejects a constant disturbance). Catches input or
+    output columns swapped or missing, and a state-space model of other states."""
+    control = pytest.importorskip("control")
+    for law in ("nonadaptive", "adaptive", "pi"):
+        a = analyze("single_link", law, margins=False)
+        ss = a.statespace()
+        assert ss.input_labels == ["d_tau", "F_d"] and ss.output_labels == ["F", "q"] and ss.state_labels == a.states
+        scale = np.max(np.abs(a.eigenvalues()))
+        assert np.allclose(np.sort_complex(control.poles(ss)), np.sort_complex(a.eigenvalues()), atol=1e-8 * scale)
+        if law == "nonadaptive":
+            dc = control.dcgain(ss)
+            assert dc[0, 1] == pytest.approx(1.0, abs=1e-9) and abs(dc[0, 0]) < 1e-9
+
+
+def test_the_export_without_python_control_or_of_a_sampled_loop_is_one_line(monkeypatch):
+    """Without python-control, statespace() says how to get it in one line; a sampled
+    loop's export (not built yet) is one line too."""
+    from apfc.controllers import Sampled
+
+    monkeypatch.setitem(sys.modules, "control", None)
+    with pytest.raises(ImportError, match=r"pip install 'apfc\[analysis\]'"):
+        analyze("single_link", "nonadaptive", margins=False).statespace()
+    monkeypatch.undo()
+    with pytest.raises(AnalysisError, match="the sampled loop's export is not built yet"):
+        analyze("single_link", Sampled(NonAdaptive(), 1000.0), margins=False).statespace()
