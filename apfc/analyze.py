@@ -23,14 +23,13 @@ law, default gains, F_d and sensor it shares) and
    control step at the sample, then the plant over h with the torque held: the flow's
    sensitivity from CVODES), its eigenvalues, spectral radius and verdict against the
    unit circle; its noise is left out.
-3. **margins** by bisection on the linear model: the largest K_i (continuous; the
-   operating point found again at each K_i) or the longest sample period h (sampled)
-   that keeps it stable, the others held.
+3. **margins** by bisection on the linear model: the largest K_i (the operating point
+   found again at each K_i; sampled: the control step with its gains as inputs) and,
+   sampled, the longest sample period h that keeps it stable, the others held.
 
 With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
 adaptive law's held estimates held). ``Analysis.statespace()``: the continuous linear
-model for python-control. Not yet: K_i_max of a sampled law, the sampled loop's export
-and the figures (issue 20).
+model for python-control. Not yet: the sampled loop's export and the figures (issue 20).
 """
 
 from __future__ import annotations
@@ -42,6 +41,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
 
@@ -200,6 +201,37 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names))
 
 
+def _largest(stable, x0: float, floor: float, limit: float, rel: float = 1e-6) -> float:
+    """The largest x in (floor, limit] with ``stable(x)``, stable below it and not above:
+    from x0 by factors of 4 to a bracket, then bisection on a log scale to ``rel``; inf
+    where stable up to ``limit``, 0 where unstable down to ``floor``."""
+    lo = hi = None
+    if stable(x0):
+        lo = x = x0
+        while x < limit:
+            x = min(4.0 * x, limit)
+            if not stable(x):
+                hi = x
+                break
+            lo = x
+        if hi is None:
+            return math.inf
+    else:
+        hi = x = x0
+        while x > floor:
+            x /= 4.0
+            if stable(x):
+                lo = x
+                break
+            hi = x
+        if lo is None:
+            return 0.0
+    while hi / lo > 1 + rel:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return float(lo)
+
+
 def _b_s_min(sim, stable) -> float:
     """The smallest sensor damping with ``stable(Simulator)`` (the law, gains, F_d and
     stiffness held), by bisection on a log scale from the scenario's: 0 where the loop is
@@ -218,32 +250,8 @@ def _b_s_min(sim, stable) -> float:
 
     if ok(0.0):
         return 0.0
-    b = max(sim.sensor.damping, 1.0)
-    lo, hi = None, None
-    if ok(b):
-        hi = b
-        while b > 1e-9:
-            b /= 4.0
-            if not ok(b):
-                lo = b
-                break
-            hi = b
-        if lo is None:
-            return 0.0
-    else:
-        lo = b
-        while b < SENSOR_MAX:
-            b = min(4.0 * b, SENSOR_MAX)
-            if ok(b):
-                hi = b
-                break
-            lo = b
-        if hi is None:
-            return math.inf
-    while hi / lo > 1 + 1e-4:
-        mid = math.sqrt(lo * hi)
-        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
-    return float(hi)
+    inv = _largest(lambda u: ok(1.0 / u), 1.0 / max(sim.sensor.damping, 1.0), 1.0 / SENSOR_MAX, 1e9, rel=1e-4)
+    return 0.0 if math.isinf(inv) else math.inf if inv == 0.0 else 1.0 / inv
 
 
 def _held(sim, inner, params, theta0, start, duration):
@@ -280,7 +288,7 @@ def _sampled(sim, params, theta0, start, margins, hold) -> Analysis:
     point["how"] += (f"; sampled at {law.rate:g} Hz: the one-sample map (the control step, then the plant over "
                      "h = 1/rate with the torque held) at that point, its noise left out")
     mode = smp.spectrum()
-    out = {"h_max": smp.h_max()} if margins else {}
+    out = {"h_max": smp.h_max(), **({"K_i_max": smp.K_i_max()} if "K_i" in smp.cont.gains else {})} if margins else {}
     if margins and sim.sensor is not None:
         out["b_s_min"] = _b_s_min(sim, lambda other: _Sampled(other, params, theta0, start, hold).radius(smp.h0) < 1)
     return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names)
@@ -495,31 +503,7 @@ class _Linear:
                 return False
             return self.max_real(pt, g) < 0
 
-        lo, hi = (K0, None) if stable(K0) else (None, K0)
-        if lo is not None:
-            K = K0
-            while K < K_I_LIMIT:
-                K = min(K * 4.0, K_I_LIMIT)
-                if not stable(K):
-                    hi = K
-                    break
-                lo = K
-            if hi is None:
-                return math.inf
-        else:
-            K = K0
-            while K > K0 * 1e-6:
-                K /= 4.0
-                if stable(K):
-                    lo = K
-                    break
-                hi = K
-            if lo is None:
-                return 0.0
-        while hi / lo > 1 + 1e-6:
-            mid = math.sqrt(lo * hi)
-            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-        return float(lo)
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
 
     def describe(self, point) -> dict:
         mode, X = point
@@ -553,10 +537,9 @@ class _Sampled:
         inner = Simulator(m, law.inner, F_d=sim.F_d if not isinstance(sim.F_d, tuple) else list(sim.F_d),
                           sensor=sim.sensor, tunable=True)
         self.cont = _Linear(inner, params, theta0, hold)
-        self.mode, Xc = self.cont.operating_point(start)
         self.np = sim._np  # plant states, then the held torque, then the law's
-        tau = self.cont.describe((self.mode, Xc))["tau"]
-        self.X = np.concatenate([Xc[:self.np], list(tau.values()), Xc[self.np:]])
+        self.point = self.cont.operating_point(start)
+        self.mode, self.X = self.fixed(self.point)
         self.p, self.F_d, self.h0 = self.cont.p, self.cont.F_d, 1.0 / law.rate
         self.P = np.concatenate([self.p, self.mode, self.F_d])
         X, P, h = lp.X, lp.P, ca.SX.sym("h")
@@ -569,24 +552,40 @@ class _Sampled:
         self._flow = ca.Function("flow_jac", [x0, pp], [xf, ca.jacobian(xf, x0)])
         out = lp.expressions()
         q, qdot, xc = X[:n], X[n:2 * n], X[self.np + n:]
-        tau_new, xc_next = sim.sampler.step_function(q, qdot, out["F"], out["F_d"], xc, h, lp.S)
+        # the control step as the sampler's (apfc.step.control_step: the model's default
+        # parameters), with the law's tunable gains as inputs
+        gains = {k: ca.SX.sym(k, len(v)) for k, v in self.cont.gains.items()}
+        sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=out["F"], F_d=out["F_d"], xc=xc, p=ca.DM(m.params(None)),
+                      s=lp.S[:len(m.switches)], gains=gains)
+        tau_new, xc_dot = law.inner.law(m, sig)
+        xc_next = law.inner.advance(m, xc, xc_dot, h)
         Xs = ca.vertcat(X[:self.np], tau_new, xc_next)
-        self._update = ca.Function("update", [X, P, h], [Xs, ca.jacobian(Xs, X)])
+        G = ca.vertcat(*[gains[k] for k in self.cont.gain_names])
+        self._update = ca.Function("update", [X, P, h, G], [Xs, ca.jacobian(Xs, X)])
         names = lp.state_names
         theta = [i for i, c in enumerate(names) if c.startswith("theta_hat_")]
         self.kept = [i for i in range(lp.nx) if not (self.cont.frozen and i in theta)]
         self.kept_names = [names[i] for i in self.kept]
 
-    def map(self, h):
+    def fixed(self, point, gains=None):
+        """(mode, X) of the map's fixed point: the continuous point with its torque held."""
+        mode, Xc = point
+        tau = self.cont.evaluate(Xc, self.cont.P(mode, gains))[3]
+        return mode, np.concatenate([Xc[:self.np], tau, Xc[self.np:]])
+
+    def map(self, h, gains=None, X=None):
         """(the map's matrix over the kept states, the fixed point's residual)."""
-        Xs, U = (np.array(v) for v in self._update(self.X, self.P, h))
+        X = self.X if X is None else X
+        g = {**self.cont.gains, **(gains or {})}
+        G = np.concatenate([g[k] for k in self.cont.gain_names]) if self.cont.gain_names else np.zeros(0)
+        Xs, U = (np.array(v) for v in self._update(X, self.P, h, G))
         xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
         M = Phi @ U
-        return M[np.ix_(self.kept, self.kept)], float(np.max(np.abs(xf.ravel() - self.X)))
+        return M[np.ix_(self.kept, self.kept)], float(np.max(np.abs(xf.ravel() - X)))
 
-    def radius(self, h):
+    def radius(self, h, gains=None, X=None):
         """The spectral radius off the marginal eigenvalues at 1 (the estimates' directions)."""
-        mu = np.linalg.eigvals(self.map(h)[0])
+        mu = np.linalg.eigvals(self.map(h, gains, X)[0])
         off = mu[np.abs(mu - 1.0) > 1e-8]
         return float(np.max(np.abs(off))) if len(off) else 1.0
 
@@ -611,6 +610,22 @@ class _Sampled:
                     np.abs(v)))} for v in null]
         return out
 
+    def K_i_max(self) -> float:
+        """The largest K_i (the same on every component) with the map's spectral radius
+        below 1 at its rate, the fixed point found again at each K_i."""
+        K0 = float(np.max(self.cont.gains["K_i"]))
+        n = len(self.cont.gains["K_i"])
+
+        def stable(K):
+            g = {"K_i": np.full(n, K)}
+            try:
+                X = self.fixed(self.cont.operating_point(None, g, guess=self.point), g)[1]
+                return self.radius(self.h0, g, X) < 1.0
+            except (AnalysisError, RuntimeError):
+                return False
+
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
+
     def h_max(self) -> float:
         """The longest sample period keeping the map's spectral radius below 1 (bisection on
         a log scale from 1/rate); inf where stable up to 1 s, 0 below 1e-7 s."""
@@ -622,29 +637,4 @@ class _Sampled:
             except RuntimeError:  # CVODES failed over h: a period that long is not analysed
                 return False
 
-        if stable(h0):
-            lo, hi = h0, None
-            h = h0
-            while h < H_LIMIT:
-                h = min(4.0 * h, H_LIMIT)
-                if not stable(h):
-                    hi = h
-                    break
-                lo = h
-            if hi is None:
-                return math.inf
-        else:
-            hi, lo = h0, None
-            h = h0
-            while h > 1e-7:
-                h /= 4.0
-                if stable(h):
-                    lo = h
-                    break
-                hi = h
-            if lo is None:
-                return 0.0
-        while hi / lo > 1 + 1e-6:
-            mid = math.sqrt(lo * hi)
-            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-        return float(lo)
+        return _largest(stable, h0, 1e-7, H_LIMIT)

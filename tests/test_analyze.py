@@ -218,3 +218,21 @@ def test_the_export_without_python_control_or_of_a_sampled_loop_is_one_line(monk
     monkeypatch.undo()
     with pytest.raises(AnalysisError, match="the sampled loop's export is not built yet"):
         analyze("single_link", Sampled(NonAdaptive(), 1000.0), margins=False).statespace()
+
+
+def test_the_sampled_non_adaptive_laws_gain_margin_holds_in_simulation_on_both_sides():
+    """At 1 kHz the non-adaptive law's largest stable K_i on the one-sample map is 955
+    (the control step with its gains as inputs, the fixed point found again at each K_i);
+    a nudge from the operating point decays at 0.94 of it and grows at 1.06. Catches a
+    sampled margin computed on the continuous loop (which has none: stable for every K_i)
+    and a gain that does not reach the control step."""
+    from apfc.controllers import Sampled
+
+    a = analyze("single_link", Sampled(NonAdaptive(), 1000.0))
+    K = a.margins["K_i_max"]
+    assert 900 < K < 1000
+    op = a.operating_point["state"]
+    early, late = _nudged_sampled(Sampled(NonAdaptive(K_i=0.94 * K), 1000.0), op, 5.0)
+    assert late < 0.1 * early
+    out = _nudged_sampled(Sampled(NonAdaptive(K_i=1.06 * K), 1000.0), op, 5.0)
+    assert out is None or out[1] > 10 * out[0]
