@@ -46,7 +46,10 @@ from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
 
-TOL = 1e-8          # |Re| below TOL x max|eigenvalue|: on the imaginary axis
+ZERO = 1e-10        # |eigenvalue| below ZERO x max|eigenvalue|: zero (round-off of the largest)
+AXIS = 1e-9         # |Re| below AXIS x |eigenvalue|: on the imaginary axis
+CIRCLE = 1e-11      # ||mu| - 1| below this: on the unit circle (a sampled map)
+MAX_EIGENVALUE = 1e13  # 1/s: beyond, round-off of the largest swamps the mechanism's modes
 K_I_LIMIT = 1e9     # K_i_max searched up to this
 H_LIMIT = 1.0       # h_max searched up to this, s
 LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
@@ -114,6 +117,9 @@ class Analysis:
                 lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
         for k, v in self.margins.items():
             unit = {"h_max": " s", "b_s_min": " N s/m"}.get(k, "")
+            if v == 0 and k != "b_s_min":
+                lines.append(f"margin: {k}: unstable for every value tried (down to 1e-6 of this one)")
+                continue
             lines.append(f"margin: {k} = {v:.6g}{unit}" + (f" ({1 / v:.6g} Hz)" if k == "h_max" and v > 0 else "")
                          if math.isfinite(v) else f"margin: {k}: stable for no value up to {LIMITS[k]:g}" if k == "b_s_min"
                          else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
@@ -144,7 +150,7 @@ def _finite(value):
 
 
 def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
-            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None,
+            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None, qdot0=None,
             duration: float = 40.0) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
@@ -156,11 +162,12 @@ def analyze(model="single_link", controller="adaptive", *, params: dict | None =
     from apfc.simulate import Simulator
 
     sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
-    return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, duration=duration)
+    return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, qdot0=qdot0,
+                             duration=duration)
 
 
 def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None, duration: float = 40.0) -> Analysis:
+                      q0=None, duration: float = 40.0, qdot0=None) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags)."""
     from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
@@ -169,18 +176,24 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     inner = law.inner if isinstance(law, Sampled) else law
     if not isinstance(inner, (PI, NonAdaptive, Adaptive)):
         raise AnalysisError(f"controller {law.name!r}: the analysis knows the built-in laws' states only "
-                            "(pi, nonadaptive, adaptive)")
+                            "(pi, nonadaptive, adaptive); a law of your own is simulated, not analysed, yet")
     if sim.desired.tracks:
         raise AnalysisError(f"F_d = {sim.F_d}: a steady contact needs a constant desired force")
+    if not np.any(np.atleast_1d(np.array(sim.F_d, dtype=float))):
+        raise AnalysisError("F_d = 0: there is no contact force to hold (a steady contact needs F_d != 0)")
     if theta0 and not isinstance(inner, Adaptive):
         raise AnalysisError("theta0: only the adaptive law has estimates")
     if theta0 is None and isinstance(inner, Adaptive) and inner.theta0:
         theta0 = inner.theta0
     start = np.array(sim.model.start.get("q0", 0.0) if q0 is None else q0, dtype=float).reshape(-1)
     start = np.repeat(start, sim.model.n) if start.size == 1 else start
+    for i, (value, rng) in enumerate(zip(start, sim.model.q_ranges or [None] * sim.model.n)):
+        if not np.isfinite(value) or (rng is not None and not rng[0] <= value <= rng[1]):
+            raise AnalysisError(f"q0 = {value:g} is outside the operating range of {sim.model.name}"
+                                + (f" [{rng[0]:g}, {rng[1]:g}]" if rng else ""))
     if isinstance(law, Sampled):
-        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration))
-    lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration))
+        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration, qdot0))
+    lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration, qdot0))
     point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
     out = {}
@@ -199,6 +212,14 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
              m.component_names("F") + list(m.coordinates))
     return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names))
+
+
+def _on_axis(lam) -> np.ndarray:
+    """Which eigenvalues are on the imaginary axis: zero to the round-off of the largest,
+    or with a real part tiny against their own size (a stiff mode of 1e9 1/s must not put
+    the mechanism's -1 +- 14j there)."""
+    big = max(1.0, float(np.max(np.abs(lam)))) if len(lam) else 1.0
+    return (np.abs(lam) <= ZERO * big) | (np.abs(lam.real) <= AXIS * np.abs(lam))
 
 
 def _largest(stable, x0: float, floor: float, limit: float, rel: float = 1e-6) -> float:
@@ -254,7 +275,7 @@ def _b_s_min(sim, stable) -> float:
     return 0.0 if math.isinf(inv) else math.inf if inv == 0.0 else 1.0 / inv
 
 
-def _held(sim, inner, params, theta0, start, duration):
+def _held(sim, inner, params, theta0, start, duration, qdot0=None):
     """(estimates, how found) the adaptive law's run would hold: where the continuous run
     of the scenario ends (the estimates stop wherever the torque is right, which depends on
     the way there: no formula gives it); None (theta*) where the law has no estimates,
@@ -266,8 +287,8 @@ def _held(sim, inner, params, theta0, start, duration):
         return None
     F_d = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d
     try:
-        r = Simulator(sim.model, inner, F_d=F_d, sensor=sim.sensor).run(duration, q0=start, params=params,
-                                                                         progress=False)
+        r = Simulator(sim.model, inner, F_d=F_d, sensor=sim.sensor).run(duration, q0=start, qdot0=qdot0,
+                                                                         params=params, progress=False)
     except SimulationError:
         return None  # theta* (the describe text says so)
     how = (f"held where the continuous run of the scenario ({duration:g} s from q0) ends "
@@ -434,37 +455,47 @@ class _Linear:
                     continue
                 X = self.state(u, mode)
                 rhs, _, F, _, g = self.evaluate(X, self.P(mode, gains))
-                if not np.allclose(F, self.F_d, rtol=1e-9, atol=1e-9) or not np.all((g > 0) == (mode > 0.5)):
+                # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s), in contact
+                contact = mode[:len(m.switches)]
+                if (not np.allclose(F, self.F_d, rtol=1e-6, atol=1e-9) or not np.all((g > 0) == (mode > 0.5))
+                        or (len(contact) and not np.any(contact > 0.5))):
                     continue
                 if m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])):
                     continue
                 found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X))
         if not found:
+            why = (f"; or the torque it needs is past tau_max = {self.sim.tau_max:g}" if self.sim.tau_max else "")
             raise AnalysisError(f"no steady contact with F = F_d = {self.F_d.tolist()} N: the rest equations "
-                                "(q'' = 0, F = F_d) have no solution whose contact mode agrees with its guards")
+                                "(q'' = 0, F = F_d) have no solution in contact whose mode agrees with its guards"
+                                + why)
         found.sort(key=lambda f: f[0])
         return found[0][1], found[0][2]
 
     def matrix(self, point, gains=None):
         mode, X = point
         J = self.evaluate(X, self.P(mode, gains))[1]
+        if not np.all(np.isfinite(J)):
+            raise AnalysisError("the linear model is not finite at the operating point (a gain or estimate too "
+                                "large for double precision?)")
         return J[np.ix_(self.kept, self.kept)]
 
     def max_real(self, point, gains=None):
         """The largest real part off the imaginary axis's marginal ones (the adaptive law's
         equilibrium directions stay at 0 whatever K_i)."""
         lam = np.linalg.eigvals(self.matrix(point, gains))
-        tol = TOL * max(1.0, np.max(np.abs(lam)))
-        off = lam[np.abs(lam.real) > tol]
+        off = lam[~_on_axis(lam)]
         return float(np.max(off.real)) if len(off) else 0.0
 
     def spectrum(self, point) -> dict:
         A = self.matrix(point)
         lam, vec = np.linalg.eig(A)
+        if np.max(np.abs(lam)) > MAX_EIGENVALUE:
+            raise AnalysisError(f"the linear model has an eigenvalue of {np.max(np.abs(lam)):.3g} 1/s: beside it "
+                                "double precision cannot resolve the mechanism's modes (a gain too large?)")
         order = np.lexsort((lam.imag, lam.real))
         lam, vec = lam[order], vec[:, order]
-        tol = TOL * max(1.0, float(np.max(np.abs(lam))))
-        marginal = np.abs(lam.real) <= tol
+        marginal = _on_axis(lam)
+        tol = ZERO * max(1.0, float(np.max(np.abs(lam))))
         verdict = "unstable" if np.any(lam.real > tol) else "marginal" if np.any(marginal) else "stable"
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, point[0]))),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in lam], "stable": verdict == "stable",
@@ -541,12 +572,16 @@ class _Sampled:
         self.point = self.cont.operating_point(start)
         self.mode, self.X = self.fixed(self.point)
         self.p, self.F_d, self.h0 = self.cont.p, self.cont.F_d, 1.0 / law.rate
+        if self.h0 < 1e-9:
+            raise AnalysisError(f"--rate {law.rate:g}: above 1e9 Hz the one-sample map is round-off "
+                                "(analyse the continuous law)")
         self.P = np.concatenate([self.p, self.mode, self.F_d])
         X, P, h = lp.X, lp.P, ca.SX.sym("h")
         s = ca.SX.sym("s")
         ode = h * ca.substitute(lp.rhs, lp.t, s * h)
         flow = ca.integrator("flow", "cvodes", {"x": X, "p": ca.vertcat(P, h), "t": s, "ode": ode}, 0.0, 1.0,
-                             {"abstol": 1e-14, "reltol": 1e-12, "show_eval_warnings": False})
+                             {"abstol": 1e-14, "reltol": 1e-12, "show_eval_warnings": False,
+                              "disable_internal_warnings": True})
         x0, pp = ca.MX.sym("x0", lp.nx), ca.MX.sym("p", P.numel() + 1)
         xf = flow(x0=x0, p=pp)["xf"]
         self._flow = ca.Function("flow_jac", [x0, pp], [xf, ca.jacobian(xf, x0)])
@@ -579,21 +614,25 @@ class _Sampled:
         g = {**self.cont.gains, **(gains or {})}
         G = np.concatenate([g[k] for k in self.cont.gain_names]) if self.cont.gain_names else np.zeros(0)
         Xs, U = (np.array(v) for v in self._update(X, self.P, h, G))
-        xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
+        try:
+            xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
+        except RuntimeError:
+            raise AnalysisError(f"the plant's flow over h = {h:g} s failed in CVODES (a period that long or "
+                                "short is not analysed)") from None
         M = Phi @ U
         return M[np.ix_(self.kept, self.kept)], float(np.max(np.abs(xf.ravel() - X)))
 
     def radius(self, h, gains=None, X=None):
         """The spectral radius off the marginal eigenvalues at 1 (the estimates' directions)."""
         mu = np.linalg.eigvals(self.map(h, gains, X)[0])
-        off = mu[np.abs(mu - 1.0) > 1e-8]
+        off = mu[np.abs(np.abs(mu) - 1.0) > CIRCLE]
         return float(np.max(np.abs(off))) if len(off) else 1.0
 
     def spectrum(self) -> dict:
         M, residual = self.map(self.h0)
         mu, _ = np.linalg.eig(M)
         mu = mu[np.argsort(-np.abs(mu))]
-        on_circle = np.abs(np.abs(mu) - 1.0) <= 1e-8
+        on_circle = np.abs(np.abs(mu) - 1.0) <= CIRCLE
         rho = float(np.max(np.abs(mu)))
         verdict = "unstable" if np.any(np.abs(mu) > 1.0 + 1e-8) else "marginal" if np.any(on_circle) else "stable"
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
@@ -604,7 +643,7 @@ class _Sampled:
         out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0
         if np.any(on_circle):
             _, sv, vt = np.linalg.svd(M - np.eye(len(M)))
-            null = vt[sv <= 1e-8 * max(1.0, sv[0])]
+            null = vt[sv <= CIRCLE * max(1.0, sv[0])]
             out["marginal_directions"] = [
                 {self.kept_names[i]: float(v[i] / np.max(np.abs(v))) for i in np.flatnonzero(np.abs(v) > 1e-6 * np.max(
                     np.abs(v)))} for v in null]
@@ -634,7 +673,7 @@ class _Sampled:
         def stable(h):
             try:
                 return self.radius(h) < 1.0
-            except RuntimeError:  # CVODES failed over h: a period that long is not analysed
+            except AnalysisError:  # CVODES failed over h: a period that long is not analysed
                 return False
 
         return _largest(stable, h0, 1e-7, H_LIMIT)

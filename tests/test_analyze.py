@@ -4,6 +4,7 @@ paper's algebra and against simulation on both sides of each margin it predicts.
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -236,3 +237,43 @@ def test_the_sampled_non_adaptive_laws_gain_margin_holds_in_simulation_on_both_s
     assert late < 0.1 * early
     out = _nudged_sampled(Sampled(NonAdaptive(K_i=1.06 * K), 1000.0), op, 5.0)
     assert out is None or out[1] > 10 * out[0]
+
+
+def test_a_stiff_gain_keeps_the_mechanisms_modes_off_the_axis():
+    """K_i = 1e9 puts an eigenvalue at -1e9 1/s beside the mechanism's -1 +- 14.1j: the
+    verdict is stable with no marginal direction and the slowest mode is -1 (a tolerance
+    scaled by the largest eigenvalue called the loop marginal along q and q', and the
+    fastest mode the slowest); K_i = 1e300 is refused in one line. Found by a new user."""
+    a = analyze("single_link", NonAdaptive(K_i=1e9), margins=False)
+    m = a.modes[0]
+    assert m["verdict"] == "stable" and "marginal_directions" not in m and m["slowest"]["eigenvalue"][0] == \
+        pytest.approx(-1.0, rel=1e-6)
+    with pytest.raises(AnalysisError, match="eigenvalue of 1e\\+300 1/s"):
+        analyze("single_link", NonAdaptive(K_i=1e300), margins=False)
+
+
+@pytest.mark.parametrize("flags, text", [
+    (["--controller", "nonadaptive", "--rate", "1e300"], "above 1e9 Hz the one-sample map is round-off"),
+    (["--controller", "adaptive", "--qdot0", "nan"], "qdot0 must be finite"),
+    (["--controller", "nonadaptive", "--F-d", "0"], "F_d = 0: there is no contact force to hold"),
+    (["--controller", "nonadaptive", "--tau-max", "50"], "or the torque it needs is past tau_max = 50"),
+    (["--controller", "examples.own_law:ExplicitForce"], "a law of your own is simulated, not analysed, yet"),
+], ids=["rate", "qdot0", "F_d-0", "tau_max", "own-law"])
+def test_what_a_new_user_tried_is_one_line(flags, text):
+    """The hostile inputs a new user tried: a rate of 1e300 Hz (it hung, CVODES printing
+    145 lines), a NaN q'0 (silently ignored), F_d = 0 (analysed a rest point out of
+    contact), a torque bound below the rest torque (no hint why), a law of one's own: each
+    one line, exit 2."""
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", *flags], capture_output=True, text=True,
+                         timeout=120, cwd=Path(__file__).resolve().parent.parent)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
+
+
+def test_a_stiff_sensors_steady_contact_is_found_and_a_start_out_of_range_refused():
+    """A 1e9 N/m sensor (its force is x_m's round-off times k_s: F = F_d only to ~1e-7) has
+    its steady contact found (it was 'no steady contact' where apfc simulate settles); a
+    q0 outside the model's range is refused from Python as from the command line."""
+    a = analyze("single_link", "nonadaptive", sensor=(1e9, 1e6), margins=False)
+    assert a.modes[0]["verdict"] == "stable" and a.operating_point["F"]["F"] == pytest.approx(2.0, rel=1e-6)
+    with pytest.raises(AnalysisError, match="q0 = 99 is outside the operating range"):
+        analyze("single_link", "nonadaptive", q0=99.0)

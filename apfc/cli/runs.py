@@ -113,8 +113,8 @@ def analyze(args) -> int:
             check_writable(Path(args.json))
         sc = scenario(args)
         sim, run = sc.simulator(tunable=True)
-        res = analyze_simulator(sim, params=run["params"], q0=run["q0"], margins=not args.no_margins,
-                                duration=sc.get("duration"))
+        res = analyze_simulator(sim, params=run["params"], q0=run["q0"], qdot0=run["qdot0"],
+                                margins=not args.no_margins, duration=sc.get("duration"))
     except ValueError as err:
         print(f"apfc analyze: error: {err}", file=sys.stderr)
         return 2
