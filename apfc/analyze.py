@@ -29,7 +29,8 @@ law, default gains, F_d and sensor it shares) and
 
 With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
 adaptive law's held estimates held). ``Analysis.statespace()``: the continuous linear
-model for python-control. Not yet: the sampled loop's export and the figures (issue 20).
+model for python-control; ``apfc.plot.analysis_figure`` the eigenvalues and the margin's
+sweep (``sweep=True``). Not yet: the sampled loop's export (issue 20).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ class Analysis:
     A: np.ndarray = field(repr=False)
     states: list = field(default_factory=list)
     io: tuple | None = field(default=None, repr=False)  # (B, C, D, input names, output names, dt)
+    sweep: dict | None = field(default=None, repr=False)  # the margin's sweep, for the figure (``sweep=True``)
 
     def to_json(self) -> dict:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
@@ -151,7 +153,7 @@ def _finite(value):
 
 def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
             sensor=None, theta0: dict | None = None, margins: bool = True, q0=None, qdot0=None,
-            duration: float = 40.0) -> Analysis:
+            duration: float = 40.0, sweep: bool = False) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
     module's text). ``theta0``: an adaptive law's estimate to freeze ({group: value};
@@ -163,13 +165,14 @@ def analyze(model="single_link", controller="adaptive", *, params: dict | None =
 
     sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
     return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, qdot0=qdot0,
-                             duration=duration)
+                             duration=duration, sweep=sweep)
 
 
 def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None, duration: float = 40.0, qdot0=None) -> Analysis:
+                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
-    from the scenario flags)."""
+    from the scenario flags). ``sweep``: also the stability measure over the margin's
+    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``."""
     from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 
     law = sim.controller
@@ -192,7 +195,8 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
             raise AnalysisError(f"q0 = {value:g} is outside the operating range of {sim.model.name}"
                                 + (f" [{rng[0]:g}, {rng[1]:g}]" if rng else ""))
     if isinstance(law, Sampled):
-        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration, qdot0))
+        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration, qdot0),
+                        sweep)
     lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration, qdot0))
     point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
@@ -211,7 +215,24 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     m = sim.model
     names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
              m.component_names("F") + list(m.coordinates))
-    return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names))
+    swept = None
+    if sweep and "K_i" in sim.gains:
+        K0, n = float(np.max(sim.gains["K_i"])), len(sim.gains["K_i"])
+        lo, hi = K0 / 100.0, K0 * 100.0
+        if math.isfinite(out.get("K_i_max", math.inf)) and out.get("K_i_max", 0) > 0:
+            lo, hi = min(lo, out["K_i_max"] / 10.0), max(hi, out["K_i_max"] * 10.0)
+        values, metric = [], []
+        for K in np.geomspace(lo, hi, 41):
+            g = {"K_i": np.full(n, K)}
+            try:
+                metric.append(lin.max_real(lin.operating_point(None, g, guess=point), g))
+                values.append(float(K))
+            except AnalysisError:
+                continue
+        swept = {"name": "K_i", "unit": "1/s", "values": values, "metric": metric, "at": K0,
+                 "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max")}
+    return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names),
+                    swept)
 
 
 def _on_axis(lam) -> np.ndarray:
@@ -296,7 +317,7 @@ def _held(sim, inner, params, theta0, start, duration, qdot0=None):
     return r.theta_hat[-1].copy(), how, np.atleast_1d(r.q[-1]).astype(float)  # its end: a first start too
 
 
-def _sampled(sim, params, theta0, start, margins, hold) -> Analysis:
+def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis:
     """``analyze_simulator`` of a sampled law: the one-sample map (``_Sampled``)."""
     law = sim.controller
     smp = _Sampled(sim, params, theta0, start, hold)
@@ -312,7 +333,22 @@ def _sampled(sim, params, theta0, start, margins, hold) -> Analysis:
     out = {"h_max": smp.h_max(), **({"K_i_max": smp.K_i_max()} if "K_i" in smp.cont.gains else {})} if margins else {}
     if margins and sim.sensor is not None:
         out["b_s_min"] = _b_s_min(sim, lambda other: _Sampled(other, params, theta0, start, hold).radius(smp.h0) < 1)
-    return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names)
+    swept = None
+    if sweep:
+        lo, hi = smp.h0 / 10.0, smp.h0 * 10.0
+        if math.isfinite(out.get("h_max", math.inf)) and out.get("h_max", 0) > 0:
+            lo, hi = min(lo, out["h_max"] / 10.0), max(hi, out["h_max"] * 3.0)
+        values, metric = [], []
+        for h in np.geomspace(lo, min(hi, H_LIMIT), 41):
+            try:
+                metric.append(smp.radius(float(h)))
+                values.append(float(h))
+            except AnalysisError:
+                continue
+        swept = {"name": "h", "unit": "s", "values": values, "metric": metric, "at": smp.h0,
+                 "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max")}
+    return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names,
+                    sweep=swept)
 
 
 class _Linear:

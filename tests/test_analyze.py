@@ -277,3 +277,24 @@ def test_a_stiff_sensors_steady_contact_is_found_and_a_start_out_of_range_refuse
     assert a.modes[0]["verdict"] == "stable" and a.operating_point["F"]["F"] == pytest.approx(2.0, rel=1e-6)
     with pytest.raises(AnalysisError, match="q0 = 99 is outside the operating range"):
         analyze("single_link", "nonadaptive", q0=99.0)
+
+
+def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin(tmp_path):
+    """--plot draws the eigenvalues and the margin's sweep; the sweep's largest real part
+    (PI) changes sign between the K_i values around K_i_max and the sampled law's spectral
+    radius crosses 1 between the periods around h_max, so the figure and the bisection
+    agree. Catches a sweep of another quantity than the margin's, or over other gains."""
+    from apfc import plot
+    from apfc.controllers import Sampled
+
+    for law, key in (("pi", "K_i_max"), (Sampled(NonAdaptive(), 1000.0), "h_max")):
+        a = analyze("single_link", law, sweep=True)
+        sw, margin = a.sweep, a.margins[key]
+        v, metric = np.array(sw["values"]), np.array(sw["metric"]) - sw["bound"]
+        below, above = metric[v < 0.9 * margin], metric[(v > 1.1 * margin) & (v < 3 * margin)]
+        assert len(below) and len(above) and below[-1] < 0 < above[0], (key, below[-3:], above[:3])
+        fig = plot.analysis_figure(a)
+        assert len(fig.axes) == 2 and plot.save(fig, tmp_path / f"{key}.png").stat().st_size > 10_000
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "pi", "--plot",
+                          str(tmp_path / "cli.png")], capture_output=True, text=True)
+    assert res.returncode == 0 and (tmp_path / "cli.png").stat().st_size > 10_000, res.stderr

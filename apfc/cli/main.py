@@ -81,6 +81,8 @@ def _main(argv=None) -> int:
     scenario_flags(an)
     an.add_argument("--json", metavar="FILE", help="also write the analysis as JSON (operating_point, modes, margins)")
     an.add_argument("--no-margins", dest="no_margins", action="store_true", help="skip the margins' bisection")
+    an.add_argument("--plot", metavar="PNG", help="also draw the eigenvalues (s-plane or unit circle) and the margin's "
+                                                  "sweep (largest real part or spectral radius against K_i or h)")
     sw = sub.add_parser(
         "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -109,12 +109,13 @@ def analyze(args) -> int:
     from apfc.files import check_writable
 
     try:
-        if args.json is not None:
-            check_writable(Path(args.json))
+        for path in (args.json, args.plot):
+            if path is not None:
+                check_writable(Path(path))
         sc = scenario(args)
         sim, run = sc.simulator(tunable=True)
         res = analyze_simulator(sim, params=run["params"], q0=run["q0"], qdot0=run["qdot0"],
-                                margins=not args.no_margins, duration=sc.get("duration"))
+                                margins=not args.no_margins, duration=sc.get("duration"), sweep=bool(args.plot))
     except ValueError as err:
         print(f"apfc analyze: error: {err}", file=sys.stderr)
         return 2
@@ -126,6 +127,15 @@ def analyze(args) -> int:
             print(f"apfc analyze: error: --json {args.json}: cannot write ({err.strerror or err})", file=sys.stderr)
             return 1
         print(f"wrote {args.json}")
+    if args.plot is not None:
+        from apfc import plot as _plot
+
+        try:
+            _plot.save(_plot.analysis_figure(res), args.plot)
+        except OSError as err:
+            print(f"apfc analyze: error: --plot {args.plot}: cannot write ({err.strerror or err})", file=sys.stderr)
+            return 1
+        print(f"wrote {args.plot}")
     return 0
 
 
