@@ -235,6 +235,17 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
                     swept)
 
 
+def _directions(A, tol, names) -> list[dict]:
+    """The null space of A (singular values below tol of the largest) as directions over
+    ``names``, each scaled to a largest entry of 1, entries below 1e-6 of it left out."""
+    _, sv, vt = np.linalg.svd(A)
+    out = []
+    for v in vt[sv <= tol * max(1.0, sv[0])]:
+        big = np.max(np.abs(v))
+        out.append({names[i]: float(v[i] / big) for i in np.flatnonzero(np.abs(v) > 1e-6 * big)})
+    return out
+
+
 def _on_axis(lam) -> np.ndarray:
     """Which eigenvalues are on the imaginary axis: zero to the round-off of the largest,
     or with a real part tiny against their own size (a stiff mode of 1e9 1/s must not put
@@ -546,13 +557,9 @@ class _Linear:
             zeta = -osc.real / np.abs(osc)
             s = osc[np.argmin(zeta)]
             out["least_damped"] = {"eigenvalue": [float(s.real), float(s.imag)], "damping_ratio": float(np.min(zeta))}
-        if np.any(marginal):
-            # the null space of A: the directions that neither grow nor decay
-            _, sv, vt = np.linalg.svd(A)
-            null = vt[sv <= tol * max(1.0, sv[0])] if len(sv) else vt
-            out["marginal_directions"] = [
-                {self.kept_names[i]: float(v[i] / np.max(np.abs(v))) for i in np.flatnonzero(np.abs(v) > 1e-6 * np.max(
-                    np.abs(v)))} for v in null]
+        out["marginal"] = [bool(v) for v in marginal]
+        if np.any(marginal):  # the null space of A: the directions that neither grow nor decay
+            out["marginal_directions"] = _directions(A, tol, self.kept_names)
         return out
 
     def K_i_max(self, point) -> float:
@@ -677,12 +684,9 @@ class _Sampled:
                "fixed_point_residual": residual, "sample_time": self.h0}
         off = mu[~on_circle]
         out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0
-        if np.any(on_circle):
-            _, sv, vt = np.linalg.svd(M - np.eye(len(M)))
-            null = vt[sv <= CIRCLE * max(1.0, sv[0])]
-            out["marginal_directions"] = [
-                {self.kept_names[i]: float(v[i] / np.max(np.abs(v))) for i in np.flatnonzero(np.abs(v) > 1e-6 * np.max(
-                    np.abs(v)))} for v in null]
+        out["marginal"] = [bool(v) for v in on_circle]
+        if np.any(on_circle):  # the null space of M - I: the directions the map keeps
+            out["marginal_directions"] = _directions(M - np.eye(len(M)), CIRCLE, self.kept_names)
         return out
 
     def K_i_max(self) -> float:

@@ -329,17 +329,15 @@ def analysis_figure(a) -> Figure:
     sampled = "spectral_radius" in m
     fig, (ax, bx) = _figure(2, 3.4)
     lam = np.array([complex(re_, im) for re_, im in m["eigenvalues"]])
+    on = np.array(m["marginal"], dtype=bool)  # as the analysis decided it
     if sampled:
         th = np.linspace(0, 2 * np.pi, 400)
         ax.plot(np.cos(th), np.sin(th), color="0.6", lw=0.8, label="unit circle")
-        on = np.abs(np.abs(lam) - 1.0) <= 1e-11
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("Re mu")
         ax.set_ylabel("Im mu")
     else:
         ax.axvline(0.0, color="0.6", lw=0.8, label="imaginary axis")
-        big = max(1.0, float(np.max(np.abs(lam))))
-        on = (np.abs(lam) <= 1e-10 * big) | (np.abs(lam.real) <= 1e-9 * np.abs(lam))
         if np.max(np.abs(lam.real)) > 100 * np.median(np.abs(lam.real)) + 1:
             ax.set_xscale("symlog", linthresh=1.0)
         ax.set_xlabel("Re lambda [1/s]")

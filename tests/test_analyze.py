@@ -91,7 +91,8 @@ def test_every_builtin_has_a_steady_contact_and_a_verdict(model):
     contact (an n-joint one above all)."""
     a = analyze(model, "nonadaptive", margins=False)
     F = np.array(list(a.operating_point["F"].values()))
-    assert a.modes[0]["verdict"] == "stable" and np.allclose(F, F[0] * 0 + F, rtol=0)
+    F_d = np.atleast_1d(np.array(Simulator(model, "nonadaptive").F_d, dtype=float))
+    assert a.modes[0]["verdict"] == "stable" and np.allclose(F, F_d, rtol=1e-6)
     assert analyze(model, "adaptive", margins=False).modes[0]["verdict"] == "marginal"
 
 
