@@ -28,9 +28,10 @@ law, default gains, F_d and sensor it shares) and
    sampled, the longest sample period h that keeps it stable, the others held.
 
 With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
-adaptive law's held estimates held). ``Analysis.statespace()``: the continuous linear
-model for python-control; ``apfc.plot.analysis_figure`` the eigenvalues and the margin's
-sweep (``sweep=True``). Not yet: the sampled loop's export (issue 20).
+adaptive law's held estimates held). ``Analysis.statespace()``: the linear model for
+python-control (a sampled law's: the one-sample map's, discrete); an estimate frozen
+outside the law's bounds is projected onto them. ``apfc.plot.analysis_figure``: the
+eigenvalues and the margin's sweep (``sweep=True``).
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ class Analysis:
     margins: dict
     A: np.ndarray = field(repr=False)
     states: list = field(default_factory=list)
-    io: tuple | None = field(default=None, repr=False)  # (B, C, D, input names, output names, dt)
+    io: tuple = field(default=(), repr=False)  # (B, C, D, input names, output names, dt: 0 continuous)
     sweep: dict | None = field(default=None, repr=False)  # the margin's sweep, for the figure (``sweep=True``)
 
     def to_json(self) -> dict:
@@ -131,15 +132,15 @@ class Analysis:
         """The linear model as a ``control.StateSpace`` (python-control, the ``analysis``
         extra): states as ``states``, inputs a disturbance torque at the joints (``d_tau``)
         and the desired force (``F_d``), outputs the force (``F``) and the joint
-        coordinates (``q``); continuous. Its poles are ``eigenvalues()``."""
+        coordinates (``q``). Continuous; a sampled law's is discrete with dt = 1/rate (the
+        one-sample map, d_tau held over the sample, F and q at the sample before its control
+        step). Its poles are ``eigenvalues()``."""
         try:
             import control
         except ImportError:
             raise ImportError("statespace needs python-control: pip install 'apfc[analysis]'") from None
-        if self.io is None:
-            raise AnalysisError("statespace: the sampled loop's export is not built yet (the continuous law's is)")
-        B, C, D, inputs, outputs = self.io
-        return control.ss(self.A, B, C, D, inputs=inputs, outputs=outputs, states=list(self.states),
+        B, C, D, inputs, outputs, dt = self.io
+        return control.ss(self.A, B, C, D, dt, inputs=inputs, outputs=outputs, states=list(self.states),
                           name=f"{self.model}_{self.controller.split(' ')[0]}")
 
     def eigenvalues(self) -> np.ndarray:
@@ -231,8 +232,8 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
                 continue
         swept = {"name": "K_i", "unit": "1/s", "values": values, "metric": metric, "at": K0,
                  "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max")}
-    return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names, (B, C, D, *names),
-                    swept)
+    return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names,
+                    (B, C, D, *names, 0), swept)
 
 
 def _directions(A, tol, names) -> list[dict]:
@@ -358,7 +359,11 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
                 continue
         swept = {"name": "h", "unit": "s", "values": values, "metric": metric, "at": smp.h0,
                  "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max")}
-    return Analysis(sim.model.name, law.describe(), point, [mode], out, smp.map(smp.h0)[0], smp.kept_names,
+    A, B, C, D = smp.io()
+    m = sim.model
+    names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
+             m.component_names("F") + list(m.coordinates))
+    return Analysis(m.name, law.describe(), point, [mode], out, A, smp.kept_names, (B, C, D, *names, smp.h0),
                     sweep=swept)
 
 
@@ -394,6 +399,7 @@ class _Linear:
         self.names = names
         self.frozen = bool(theta0)
         self.theta0 = theta0 or {}
+        self.projected = []  # frozen groups outside the law's bounds, projected onto them
         self.hold = hold  # (estimates, how they were found): held as states, not frozen
         self.kept = [i for i in range(lp.nx) if not (self.frozen and i in self.theta)]
         self.kept_names = [names[i] for i in self.kept]
@@ -441,6 +447,12 @@ class _Linear:
                 theta[m.theta_index(name)] = float(value)
             except KeyError as err:
                 raise AnalysisError(f"theta0: {err.args[0]}") from None
+        law = self.sim.controller
+        if self.frozen and getattr(law, "bounds", None):  # a bounded law never holds an estimate outside
+            lo, hi = law.bound_vectors(m)
+            clipped = np.clip(theta, lo, hi)
+            self.projected = [m.theta_names[i] for i in np.flatnonzero(clipped != theta)]
+            theta = clipped
         return theta
 
     def evaluate(self, X, P):
@@ -588,6 +600,9 @@ class _Linear:
         if self.theta:
             how += "; estimates " + ("frozen at theta0 (the other groups at theta*)" if self.frozen
                                      else self.hold[1] if self.hold else "at theta* of the mode")
+            if self.projected:
+                how += (f"; theta0 of {', '.join(self.projected)} projected onto the law's bounds "
+                        "(the bounded law never holds an estimate outside them)")
         return {"state": {self.names[i]: float(X[i]) for i in range(len(X))},
                 "F": dict(zip(m.component_names("F"), map(float, F))),
                 "tau": dict(zip(m.component_names("tau"), map(float, tau))),
@@ -606,8 +621,13 @@ class _Sampled:
     def __init__(self, sim, params, theta0, start, hold=None):
         from apfc.simulate import Simulator
 
-        self.sim, lp, m, n = sim, sim.loop, sim.model, sim.model.n
-        law = sim.controller
+        from apfc.closed_loop import build
+
+        m, n, law = sim.model, sim.model.n, sim.controller
+        # the Simulator's sampled loop with a disturbance torque d_tau last in P, added to
+        # the held torque (the discrete model's first input; zero otherwise)
+        self.sim = sim
+        self.loop = lp = build(m, law, None, sim.sensor, sim.stop_outside_range, torque_input=True)
         inner = Simulator(m, law.inner, F_d=sim.F_d if not isinstance(sim.F_d, tuple) else list(sim.F_d),
                           sensor=sim.sensor, tunable=True)
         self.cont = _Linear(inner, params, theta0, hold)
@@ -618,7 +638,8 @@ class _Sampled:
         if self.h0 < 1e-9:
             raise AnalysisError(f"--rate {law.rate:g}: above 1e9 Hz the one-sample map is round-off "
                                 "(analyse the continuous law)")
-        self.P = np.concatenate([self.p, self.mode, self.F_d])
+        self.n = n
+        self.P = np.concatenate([self.p, self.mode, self.F_d, np.zeros(n)])
         X, P, h = lp.X, lp.P, ca.SX.sym("h")
         s = ca.SX.sym("s")
         ode = h * ca.substitute(lp.rhs, lp.t, s * h)
@@ -640,6 +661,19 @@ class _Sampled:
         Xs = ca.vertcat(X[:self.np], tau_new, xc_next)
         G = ca.vertcat(*[gains[k] for k in self.cont.gain_names])
         self._update = ca.Function("update", [X, P, h, G], [Xs, ca.jacobian(Xs, X)])
+        # the discrete model: X+ = map(X, d_tau, F_d) over one sample (d_tau held over it, in
+        # the force measured at its start too), outputs F and q at the sample
+        i_Fd, nP = len(m.parameters) + len(lp.switch_names), P.numel()
+        Fd, dt = ca.MX.sym("F_d", n), ca.MX.sym("d_tau", n)
+        rest = ca.MX.sym("rest", nP - 2 * n)  # P less F_d and d_tau
+        Pm = ca.vertcat(rest[:i_Fd], Fd, rest[i_Fd:], dt)
+        Gm, hm = ca.MX.sym("G", G.numel()), ca.MX.sym("h")
+        xn = flow(x0=self._update(x0, Pm, hm, Gm)[0], p=ca.vertcat(Pm, hm))["xf"]
+        self._io = ca.Function("io", [x0, rest, Fd, dt, hm, Gm],
+                               [ca.jacobian(xn, dt), ca.jacobian(xn, Fd)])
+        self._split = (i_Fd, nP)
+        self._out = ca.Function("out", [X, P], [ca.jacobian(out["F"], X), ca.jacobian(out["F"], P[nP - n:]),
+                                                ca.jacobian(out["F"], P[i_Fd:i_Fd + n])])
         names = lp.state_names
         theta = [i for i, c in enumerate(names) if c.startswith("theta_hat_")]
         self.kept = [i for i in range(lp.nx) if not (self.cont.frozen and i in theta)]
@@ -664,6 +698,21 @@ class _Sampled:
                                 "short is not analysed)") from None
         M = Phi @ U
         return M[np.ix_(self.kept, self.kept)], float(np.max(np.abs(xf.ravel() - X)))
+
+    def io(self):
+        """(A, B, C, D) of the discrete linear model at the fixed point, over the kept states:
+        inputs d_tau then F_d, outputs F then q (at the sample, before its control step)."""
+        n, kept, (i_Fd, nP) = self.n, self.kept, self._split
+        A = self.map(self.h0)[0]
+        G = np.concatenate([self.cont.gains[k] for k in self.cont.gain_names]) if self.cont.gain_names \
+            else np.zeros(0)
+        rest = np.concatenate([self.P[:i_Fd], self.P[i_Fd + n:nP - n]])
+        B_tau, B_Fd = (np.array(v) for v in self._io(self.X, rest, self.F_d, np.zeros(n), self.h0, G))
+        C_F, D_tau, D_Fd = (np.array(v) for v in self._out(self.X, self.P))
+        B = np.hstack([B_tau, B_Fd])[kept]
+        C = np.vstack([C_F, np.eye(len(self.X))[:n]])[:, kept]
+        D = np.vstack([np.hstack([D_tau, D_Fd]), np.zeros((n, 2 * n))])
+        return A, B, C, D
 
     def radius(self, h, gains=None, X=None):
         """The spectral radius off the marginal eigenvalues at 1 (the estimates' directions)."""

@@ -2,6 +2,7 @@
 paper's algebra and against simulation on both sides of each margin it predicts."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -209,17 +210,97 @@ def test_the_python_control_export_has_the_eigenvalues_as_poles_and_integral_act
             assert dc[0, 1] == pytest.approx(1.0, abs=1e-9) and abs(dc[0, 0]) < 1e-9
 
 
-def test_the_export_without_python_control_or_of_a_sampled_loop_is_one_line(monkeypatch):
-    """Without python-control, statespace() says how to get it in one line; a sampled
-    loop's export (not built yet) is one line too."""
-    from apfc.controllers import Sampled
-
+def test_the_export_without_python_control_is_one_line(monkeypatch):
+    """Without python-control, statespace() says how to get it in one line."""
     monkeypatch.setitem(sys.modules, "control", None)
     with pytest.raises(ImportError, match=r"pip install 'apfc\[analysis\]'"):
         analyze("single_link", "nonadaptive", margins=False).statespace()
-    monkeypatch.undo()
-    with pytest.raises(AnalysisError, match="the sampled loop's export is not built yet"):
-        analyze("single_link", Sampled(NonAdaptive(), 1000.0), margins=False).statespace()
+
+
+@pytest.mark.parametrize("model", ["single_link", "planar_two_link"])
+def test_the_sampled_export_is_discrete_with_the_maps_eigenvalues_as_poles(model):
+    """A sampled law's statespace() is discrete with dt = 1/rate, its poles the one-sample
+    map's eigenvalues; the non-adaptive law's DC gain from F_d to F is the identity and from
+    d_tau to F zero (the held torque's integral action; D alone is not zero: a B without
+    the disturbance's column breaks it). Catches a continuous model for a sampled law, and
+    inputs that do not reach the map."""
+    control = pytest.importorskip("control")
+    from apfc.controllers import Sampled
+
+    a = analyze(model, Sampled(NonAdaptive(), 1000.0), margins=False)
+    ss = a.statespace()
+    n = len(ss.output_labels) // 2
+    assert ss.dt == pytest.approx(1e-3, rel=1e-15) and ss.state_labels == a.states
+    assert np.allclose(np.sort_complex(control.poles(ss)), np.sort_complex(a.eigenvalues()), atol=1e-12)
+    dc = control.dcgain(ss)
+    assert np.allclose(dc[:n, n:], np.eye(n), atol=1e-9) and np.allclose(dc[:n, :n], 0.0, atol=1e-9)
+    assert np.max(np.abs(a.io[2][:n, :n])) > 1e-2  # D from d_tau to F: the step measures F under the torque
+
+
+def test_the_sampled_exports_step_response_is_the_simulated_one():
+    """A step of 1 mN in F_d, seen first by the sample at 20 s of a 1 kHz run settled at the
+    steady contact: F at each of the next 300 samples is the discrete model's step response
+    (y = C x + D u, x+ = A x + B u from 0) to 1e-3 of its size (the rest: the step's
+    nonlinearity). Catches a wrong F_d column of B (1 % off fails), and outputs a sample
+    early or late (9 % of the response off)."""
+    from apfc.controllers import Sampled
+
+    law = Sampled(NonAdaptive(), 1000.0)
+    a = analyze("single_link", law, margins=False)
+    A, B, C, D = a.A, *a.io[:3]
+    dF, T0 = 1e-3, 20.0
+    r = Simulator("single_link", law, F_d=f"2 + {dF}*(1 + tanh(1e4*(t - {T0 - 5e-4})))/2").run(
+        T0 + 0.3, q0=a.operating_point["state"]["q"])
+    x, u, y = np.zeros(len(A)), np.array([0.0, dF]), []
+    for _ in range(300):
+        y.append(C @ x + D @ u)
+        x = A @ x + B @ u
+    y = np.array(y)
+    rows = [np.flatnonzero(np.abs(r.t - (T0 + k * 1e-3)) < 1e-9)[0] for k in range(300)]  # before each step
+    assert np.max(np.abs((r.F[rows] - 2.0) - y[:, 0])) < 1e-3 * np.max(np.abs(y[:, 0]))
+    assert np.max(np.abs((r.q[rows] - a.operating_point["state"]["q"]) - y[:, 1])) < 1e-3 * np.max(np.abs(y[:, 1]))
+
+
+def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
+    """(analysis, max |F - F_d| late, or None where the run diverged) of the adaptive law
+    sampled at ``rate`` with d/m frozen at ``d_m`` (the other groups at theta*): analysed
+    with theta0, simulated from the operating point nudged by q' = 1e-4 rad/s with every
+    Gamma 1e-12 (the estimates do not move in 1 s)."""
+    from apfc.controllers import Sampled
+    from apfc.simulate import SimulationError
+
+    a = analyze("single_link", Sampled(Adaptive(**law_kw), rate), theta0={"d/m": d_m}, margins=False)
+    op = a.operating_point["state"]
+    m = Simulator("single_link", "adaptive").model
+    theta = {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
+    law = Sampled(Adaptive(theta0=theta, gamma={g: 1e-12 for g in m.theta_names}, **law_kw), rate)
+    try:
+        r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-4, int_F_err0=op["int_F_err"])
+    except SimulationError:
+        return a, None
+    return a, float(np.max(np.abs(r.F[r.t > T - 0.1] - 2.0)))
+
+
+def test_the_10_khz_loop_is_unstable_at_the_estimate_near_first_contact_and_stable_under_the_bound():
+    """The paper's law at 10 kHz drives its estimate of d/m to -4.56 near its first contact
+    (2.18 s; README, 'Sampled-data control'): at that estimate the one-sample map's spectral
+    radius is 1.089 (the sampled force loop's eigenvalue below -1), and with --bound
+    "d/m=-3.5:3.5" the estimate is projected to -3.5, where the radius is below 1 (that
+    eigenvalue -0.834). Simulations with the estimates frozen there confirm both: from the
+    operating point the first diverges (at 0.018 s), the second settles (within 1e-4 N).
+    Catches a theta0 outside a bound analysed as given, and a map without the measured
+    force's loop (no eigenvalue near -1)."""
+    bound = {"bounds": {"d/m": (-3.5, 3.5)}}
+    a, late = _frozen_run({}, -4.5643)
+    m = a.modes[0]
+    assert m["verdict"] == "unstable" and 1.08 < m["spectral_radius"] < 1.10 and late is None
+    assert min(re for re, im in m["eigenvalues"]) < -1.08
+    a, late = _frozen_run(bound, -4.5643)
+    m = a.modes[0]
+    assert a.operating_point["state"]["theta_hat_d_per_m"] == -3.5 and "projected onto the law's bounds" in \
+        a.operating_point["how"]
+    assert m["verdict"] == "stable" and m["spectral_radius"] < 1 and late is not None and late < 1e-4
+    assert min(re for re, im in m["eigenvalues"]) == pytest.approx(-0.834, abs=2e-3)
 
 
 def test_the_sampled_non_adaptive_laws_gain_margin_holds_in_simulation_on_both_sides():
@@ -299,3 +380,126 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "pi", "--plot",
                           str(tmp_path / "cli.png")], capture_output=True, text=True)
     assert res.returncode == 0 and (tmp_path / "cli.png").stat().st_size > 10_000, res.stderr
+
+
+# -- margins against simulation ---------------------------------------------------------
+# A run from the operating point (its torque held from the start where sampled), nudged:
+# its growth rate is the slope of the log of |error| (the largest in each of eight
+# windows after the first tenth of the run, fitted by a line); inf where it diverged or
+# left the operating point's contact mode.
+
+def _growth(r, error, T):
+    edges = np.linspace(T / 10, T, 9)
+    peaks = [np.max(error[(r.t >= a) & (r.t < b)]) for a, b in zip(edges[:-1], edges[1:])]
+    return float(np.polyfit(0.5 * (edges[:-1] + edges[1:]), np.log(peaks), 1)[0])
+
+
+def _simulated_growth(model, law, T, monkeypatch, sensor=None, nudge=1e-4):
+    """The growth rate of |F - F_d| (every component) in a run of ``law`` from its
+    operating point with q'_1 nudged. A sampled law holds the operating point's torque from
+    the start (monkeypatched: a run starts with none held, so its first sample measures F
+    under zero torque, a kick that moves the adaptive law's estimates); an adaptive law
+    starts at the estimates held there."""
+    from apfc.controllers import Sampled
+    from apfc.simulate import SimulationError
+
+    a = analyze(model, law, sensor=sensor, margins=False)
+    op = a.operating_point["state"]
+    sim = Simulator(model, law, sensor=sensor)
+    m, n = sim.model, sim.model.n
+    comp = lambda base: [op[c] for c in m.component_names(base)]  # noqa: E731
+    inner = law.inner if isinstance(law, Sampled) else law
+    if isinstance(inner, Adaptive):
+        theta = {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
+        inner = Adaptive(theta0=theta, gamma=inner.gamma, bounds=inner.bounds)
+        law = Sampled(inner, law.rate) if isinstance(law, Sampled) else inner
+        sim = Simulator(model, law, sensor=sensor)
+    if isinstance(law, Sampled):
+        held, initial = np.array(comp("tau_held")), Sampled.initial_state
+        monkeypatch.setattr(Sampled, "initial_state",
+                            lambda self, mdl, i0=0.0: np.concatenate([held, initial(self, mdl, i0)[n:]]))
+    q = [op[c] for c in m.coordinates]
+    qdot = [nudge] + [0.0] * (n - 1)
+    try:
+        r = sim.run(T, q0=q if n > 1 else q[0], qdot0=qdot if n > 1 else nudge,
+                    int_F_err0=comp("int_F_err") if n > 1 else op["int_F_err"])
+    except SimulationError:
+        return math.inf
+    finally:
+        monkeypatch.undo()
+    if r.events:  # it left the operating point's contact (a bouncing limit cycle, at low damping)
+        return math.inf
+    F_d = np.atleast_1d(np.array(sim.F_d, dtype=float))
+    error = np.max(np.abs(np.atleast_2d(r.F.T).T.reshape(len(r.t), -1) - F_d), axis=1)
+    return _growth(r, error, T)
+
+
+def _sampled(inner, rate):
+    from apfc.controllers import Sampled
+
+    return Sampled(inner, rate)
+
+
+# name: (model, scenario of the analysis giving the margin, its key, the scenario at a
+# value x: (law, sensor), the run's duration at x, stable below the margin)
+SENSOR = (1e7, 3.0e4)
+MARGINS = {
+    "pi-K_i": ("single_link", ("pi", None), "K_i_max", lambda x: (PI(K_i=x), None), lambda x: 40.0, True),
+    "sensor-b_s": ("single_link", ("nonadaptive", SENSOR), "b_s_min",
+                   lambda x: (NonAdaptive(), (1e7, x)), lambda x: 3.0, False),
+    "sensor-K_i": ("single_link", ("nonadaptive", SENSOR), "K_i_max",
+                   lambda x: (NonAdaptive(K_i=x), SENSOR), lambda x: 3.0, True),
+    "sampled-h": ("single_link", (_sampled(NonAdaptive(), 1000.0), None), "h_max",
+                  lambda x: (_sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "sampled-K_i": ("single_link", (_sampled(NonAdaptive(), 1000.0), None), "K_i_max",
+                    lambda x: (_sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
+    "sampled-adaptive-h": ("single_link", (_sampled(Adaptive(), 1000.0), None), "h_max",
+                           lambda x: (_sampled(Adaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "two-link-sampled-h": ("planar_two_link", (_sampled(NonAdaptive(), 1000.0), None), "h_max",
+                           lambda x: (_sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "two-link-sampled-K_i": ("planar_two_link", (_sampled(NonAdaptive(), 1000.0), None), "K_i_max",
+                             lambda x: (_sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
+}
+
+
+def _stable_in_simulation(name, x, monkeypatch):
+    model, _, _, scenario, duration, _ = MARGINS[name]
+    law, sensor = scenario(x)
+    return _simulated_growth(model, law, duration(x), monkeypatch, sensor=sensor) < 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(MARGINS))
+def test_every_readme_margin_is_the_threshold_simulation_bisects_to(name, monkeypatch):
+    """Each margin the README quotes, bisected by simulation: from 1.5x either side of the
+    prediction (checked to be stable on one side and unstable on the other), runs from
+    the operating point, nudged, halve the bracket on a log scale until it is 2 % wide;
+    the prediction is within 3 % of its middle (the issue asks 10 %; bisected to 0.5 %,
+    each agrees to 0.3 %). A run is stable where the log of its error's envelope falls. Catches any margin
+    the linear model gets wrong by more than that (a bisection to the wrong crossing, a
+    model of another loop)."""
+    model, (law, sensor), key, _, _, below = MARGINS[name]
+    predicted = analyze(model, law, sensor=sensor).margins[key]
+    lo, hi = predicted / 1.5, predicted * 1.5
+    stable_lo, stable_hi = (_stable_in_simulation(name, v, monkeypatch) for v in (lo, hi))
+    assert (stable_lo, stable_hi) == ((True, False) if below else (False, True)), (name, predicted)
+    while hi / lo > 1.02:
+        mid = math.sqrt(lo * hi)
+        if _stable_in_simulation(name, mid, monkeypatch) == below:
+            lo = mid
+        else:
+            hi = mid
+    threshold = math.sqrt(lo * hi)
+    assert abs(predicted / threshold - 1) < 0.03, (name, predicted, threshold)
+
+
+def test_the_two_link_sampled_margin_holds_in_simulation_on_both_sides(monkeypatch):
+    """The n-joint case: the planar two-link arm under the non-adaptive law at 1 kHz has a
+    stable one-sample map and a longest stable period of 1.196 ms (836 Hz); runs from its
+    operating point, nudged, decay at 0.9 h_max and grow at 1.1 h_max (a slow test bisects
+    it). Catches an n-joint map with the joints' coupling left out."""
+    a = analyze("planar_two_link", _sampled(NonAdaptive(), 1000.0))
+    h = a.margins["h_max"]
+    assert a.modes[0]["verdict"] == "stable" and 1.18e-3 < h < 1.21e-3
+    assert _stable_in_simulation("two-link-sampled-h", 0.9 * h, monkeypatch)
+    assert not _stable_in_simulation("two-link-sampled-h", 1.1 * h, monkeypatch)
