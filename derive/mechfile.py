@@ -1,43 +1,11 @@
 """Read a mechanism from a TOML file, safely, with one-line errors naming the field.
 
-Format (every expression is a string parsed by :mod:`derive.safe_expr`)::
-
-    [mechanism]
-    name = "single_link"                 # Python identifier: generated/<name>.py
-    description = "..."
-
-    [parameters]
-    known = ["r", "g"]                   # known to the controller
-    unknown = ["d", "m_r", ...]          # unknown to it
-    positive = ["r", "g", ...]           # optional: symbols assumed > 0 (default: all)
-
-    [robot]                              # either H, C, G in (q, qdot) ...
-    H = "d"
-    C = "0"
-    G = "-m_r*g*r*sin(q)/2"
-    # ... or energies: kinetic = "...", potential = "...", dissipation = "..." (Rayleigh)
-
-    [kinematics]
-    x = "r*sin(q)"
-    q_range = [-1.4, 1.4]                # optional: operating range of q
-    joint = "revolute"                   # optional: or "prismatic" (units of q and tau)
-
-    [passive]                            # H, C, G in (x, xdot), or energies likewise
-    H = "m"
-    C = "b*delta*xdot"
-    G = "k*delta*(x + L_m - L_r)"
-
-    [[switch]]                           # zero or more contact switches
-    name = "delta"
-    guard = "x > L_r - L_m"              # delta = 1 where the guard holds, else 0
-    known = false                        # true: the controller measures it (enters Phi)
-    description = "..."
-
-    [defaults]                           # a number for every parameter
-    r = 1.0
-
-    [gamma]                              # optional: adaptation gain per parameter group
-    "d/m" = 10.0
+The format is ``TABLES`` and ``SCHEMA`` below: the tables and keys a file may have, each
+with what it means. The reader refuses any other, naming the nearest, and the docs'
+mechanism-file reference (docs/reference/mechanism-file.md) is generated from them, so
+the two cannot disagree; ``derive/mechanisms/*.toml`` are worked examples. Every
+expression is a string parsed by :mod:`derive.safe_expr` (nothing in a file is run); a
+file with a ``[coordinates]`` table is read by :mod:`derive.multifile` (n joints).
 """
 
 from __future__ import annotations
@@ -63,18 +31,78 @@ from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 MAX_NAME = 64          # characters in a name (a mechanism's names a file)
 MAX_PARAMETERS = 1000
-# The tables and keys a file may have ([defaults] and [gamma] hold names of its own).
+# The tables a file may have and what each holds, and the keys of each with what each
+# means: the one source of truth for the reader (an unknown table or key is refused,
+# naming the nearest) and for the reference page of the docs, which is generated from it.
+# [defaults] and [gamma] hold names of the file's own (None). A description's "n joints:"
+# says how the [coordinates] form (derive.multifile) gives the field.
+TABLES = {
+    "mechanism": "the mechanism's name (required)",
+    "coordinates": "n joints only: the joint and passive coordinates' names; with this table every field of "
+                   "[robot], [kinematics] and [passive] is a list (a vector) or a list of rows (a matrix)",
+    "parameters": "the symbols of the expressions, known to the controller or not (required)",
+    "robot": "the robot, H q'' + C(q, q') + G(q) + J(q)^T F = tau: H, C, G, or energies (required)",
+    "kinematics": "where the robot holds the passive mechanism, x(q) (required)",
+    "passive": "the passive mechanism, H_p x'' + C_p(x, x') + G_p(x) = F: H, C, G, or energies (required)",
+    "switch": "zero or more contact switches, each an array entry [[switch]]: 1 where its guard holds, else 0",
+    "defaults": "a finite number for every parameter: NAME = VALUE (required)",
+    "gamma": "optional: the adaptive law's gain of a parameter group, by the group's name: \"d/m\" = 10.0 "
+             "(any spelling of the product; groups without one get apfc.gains' rule)",
+    "start": "n joints only: the default scenario of apfc simulate",
+}
 SCHEMA = {
-    "mechanism": {"name", "description"},
-    "coordinates": {"q", "x"},
-    "parameters": {"known", "unknown", "positive"},
-    "robot": {"H", "C", "G", "kinetic", "potential", "dissipation"},
-    "kinematics": {"x", "q_range", "joint"},
-    "passive": {"H", "C", "G", "kinetic", "potential", "dissipation"},
-    "switch": {"name", "guard", "known", "description"},
+    "mechanism": {
+        "name": "a Python identifier of at most 64 characters: the generated module is <name>.py",
+        "description": "optional: one printable line (at most 1000 characters), in the generated module's header",
+    },
+    "coordinates": {
+        "q": "the joint coordinates' names, 1 to 4 identifiers; their rates are named <name>dot",
+        "x": "the passive coordinates' names, as many as q (J = dx/dq is square)",
+    },
+    "parameters": {
+        "known": "names of the parameters the controller knows (they may appear in x(q) and in Phi)",
+        "unknown": "names of the parameters it does not know (they make up theta*)",
+        "positive": "optional: names the derivation may assume > 0 (default: every parameter); their "
+                    "defaults must be > 0",
+    },
+    "robot": {
+        "H": "the inertia H(q), an expression in q and the parameters (n joints: a list of rows, symmetric)",
+        "C": "the velocity forces C(q, q'), in q and qdot (not a matrix: the whole term; n joints: a list)",
+        "G": "the position forces G(q), gravity (n joints: a list)",
+        "kinetic": "instead of H, C, G: the kinetic energy (1/2) q'^T H(q) q' (Lagrange's equations build H, C, G)",
+        "potential": "with kinetic: the potential energy U(q) (default 0), G = dU/dq",
+        "dissipation": "with kinetic: the Rayleigh dissipation function D(q, q') (default 0), adding dD/dq' to C",
+    },
+    "kinematics": {
+        "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x)",
+        "q_range": "optional: the operating range [low, high] of q (n joints: one pair per joint); x(q) must be "
+                   "defined and J invertible on it, and a q0 outside it is refused",
+        "joint": "optional: \"revolute\" (q in rad, tau in N m; the default) or \"prismatic\" (m, N) "
+                 "(n joints: one for all, or a list)",
+    },
+    "passive": {
+        "H": "the passive inertia H_p(x), in x and the parameters (n joints: a list of rows); positive",
+        "C": "the passive velocity forces C_p(x, x'), in x and xdot (n joints: a list)",
+        "G": "the passive position forces G_p(x), springs (n joints: a list)",
+        "kinetic": "instead of H, C, G: the passive kinetic energy (1/2) x'^T H_p(x) x'",
+        "potential": "with kinetic: the passive potential energy (default 0)",
+        "dissipation": "with kinetic: the passive Rayleigh dissipation function (default 0)",
+    },
+    "switch": {
+        "name": "the switch's symbol, usable in [robot] and [passive] (delta in the paper)",
+        "guard": "a comparison of the passive coordinates with a threshold, \"x > L_r - L_m\": the switch is 1 where "
+                 "it holds",
+        "known": "optional: true if the controller measures the switch (it moves from theta* into Phi; "
+                 "default false)",
+        "description": "optional: one printable line",
+    },
     "defaults": None,
     "gamma": None,
-    "start": {"q0", "qdot0", "F_d"},
+    "start": {
+        "q0": "the initial joint coordinates, n finite numbers (inside q_range)",
+        "qdot0": "the initial joint rates, n finite numbers",
+        "F_d": "the desired force, n finite numbers",
+    },
 }
 # Names a parameter or switch may not take: Python's keywords and the names expressions call.
 FORBIDDEN = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(FUNCTIONS) | {"ifelse", "pi"}
@@ -292,6 +320,9 @@ class _Reader:
             from derive.multifile import read
 
             return read(self)
+        if "start" in self.doc:  # it was accepted and silently ignored
+            self.fail("start", "a table of the [coordinates] form (n joints) only; a one-joint file's run takes "
+                               "q0 and F_d from apfc simulate or a scenario file")
         name, known, unknown, positive, sym, switches_raw, sw_syms = self.declarations()
         declared = known + unknown
         robot_syms = {**sym, **sw_syms, "q": q, "qdot": qdot}

@@ -1,30 +1,13 @@
 """Mechanism files with n joints: the ``[coordinates]`` form of :mod:`derive.mechfile`.
 
-A file with a ``[coordinates]`` table names its joint coordinates and the passive
-mechanism's; every other field then holds a list (a vector, one entry per coordinate) or a
-list of rows (a matrix)::
-
-    [coordinates]
-    q = ["q1", "q2"]                     # joint coordinates; rates are q1dot, q2dot
-    x = ["x1", "x2"]                     # passive coordinates; rates x1dot, x2dot
-
-    [robot]                              # H (rows), C, G in q and qdot ...
-    H = [["a + 2*c*cos(q2)", "b + c*cos(q2)"], ["b + c*cos(q2)", "b"]]
-    C = ["...", "..."]
-    G = ["...", "..."]
-    # ... or energies, scalars: kinetic = "...", potential = "...", dissipation = "..."
-
-    [kinematics]
-    x = ["l1*cos(q1) + l2*cos(q1 + q2)", "l1*sin(q1) + l2*sin(q1 + q2)"]
-    q_range = [[-1.0, 1.0], [0.3, 2.8]]  # optional: an interval per joint
-    joint = "revolute"                   # optional: one kind for all, or a list
-
-    [passive]                            # H (rows), C, G in x and xdot, or energies
-    H = [["m", "0"], ["0", "m"]]
-    ...
-
-Entries are named by 1-based indices in messages: ``robot.H[1,2]``, ``passive.G[2]``.
-Everything else (parameters, switches, defaults, gamma) is read as for one joint.
+A file with a ``[coordinates]`` table names its joint coordinates (``q = ["q1", "q2"]``,
+rates ``q1dot``, ...) and the passive ones (``x = ["x1", "x2"]``); every field of
+``[robot]``, ``[kinematics]`` and ``[passive]`` then holds a list (a vector, one entry per
+coordinate) or a list of rows (a matrix), energies stay scalars, and ``[start]`` gives the
+default scenario. The fields are those of ``derive.mechfile.SCHEMA`` (with their n-joint
+forms); ``derive/mechanisms/planar_two_link.toml`` is a worked example. Entries are named
+by 1-based indices in messages: ``robot.H[1,2]``, ``passive.G[2]``. Everything else
+(parameters, switches, defaults, gamma) is read as for one joint.
 """
 
 from __future__ import annotations

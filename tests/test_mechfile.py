@@ -212,3 +212,25 @@ def test_derive_cli_bad_file_is_one_line(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2
     assert res.stderr.count("\n") == 1 and "passive.C" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_start_table_in_a_one_joint_file_is_refused_not_ignored(tmp_path):
+    """[start] is the n-joint form's default scenario; a one-joint file that gave one had
+    it accepted and silently ignored (its q0 never used). Found writing the generated
+    mechanism-file reference: now one line saying where q0 and F_d go instead."""
+    path = tmp_path / "m.toml"
+    path.write_text(PAPER + "\n[start]\nq0 = 0.5\n")
+    one_line_error(path, "start: a table of the [coordinates] form (n joints) only")
+
+
+def test_every_table_and_key_the_reader_accepts_has_its_reference_text():
+    """The mechanism-file reference in the docs is generated from derive.mechfile's
+    TABLES and SCHEMA, which the reader also checks keys against: every table has a
+    description and every key of a keyed table one (a key added to the reader without its
+    text fails here, so the reference cannot fall behind the format)."""
+    from derive.mechfile import SCHEMA, TABLES
+
+    assert set(TABLES) == set(SCHEMA) and all(TABLES.values())
+    for table, keys in SCHEMA.items():
+        assert keys is None or (isinstance(keys, dict) and keys and all(
+            isinstance(v, str) and len(v) > 10 for v in keys.values())), table
