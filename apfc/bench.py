@@ -1,6 +1,6 @@
 """Work-precision benchmark: apfc against the strongest peers, at equal accuracy.
 
-The 40 s paper scenario (adaptive law, READING.md item 8) is run by apfc and by each peer
+The 40 s paper scenario (adaptive law, paper note 8, docs/explanation/paper.md) is run by apfc and by each peer
 of ``peers.py`` over a ladder of tolerances (atol = rtol * 1e-2). For each run:
 
 - time: the median over ``runs`` repetitions, interleaved (every method and tolerance once

@@ -10,7 +10,7 @@ the table; ``tests/test_sensor.py`` holds the code to its ~1/k_s convergence.
 The default scenario is the paper's mechanism under the non-adaptive law (3.1) with
 K_i = 5 and b_s = 1000 N s/m for 5 s (one contact, one release). It is chosen so that
 the sensed loop is stable at every stiffness: in the stiff limit an integral force law
-needs b_s > K_i H / J^2 (README, "A compliant sensor"); the paper's K_i = 800 would need
+needs b_s > K_i H / J^2 (docs/tutorials/hardware.md, "A compliant sensor"); the paper's K_i = 800 would need
 b_s > 8e4 N s/m at the contact angle.
 """
 

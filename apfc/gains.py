@@ -11,7 +11,7 @@
 
 With these, theta_hat_i' = Gamma_i Psi_i int F~ moves every estimate by about its own size
 in a common time, whatever the units of its group. T_a = 200 s was chosen by measurement
-(README, "Gains without guesswork"): the adaptive law converges with it on every built-in
+(docs/tutorials/own-mechanism.md, "Gains without guesswork"): the adaptive law converges with it on every built-in
 mechanism and on two new ones; on the paper's run it gives the two contact groups 1927 and
 1550 (the paper: 1000 each) and the small groups 0.9-113 (the paper: 10). T_a = 800 s
 fails on the paper's run (F - F_d = 0.5 N at 40 s); 100-400 s converge everywhere.

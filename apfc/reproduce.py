@@ -2,7 +2,7 @@
 
 Fig. 3/4: PI control (4.1), applied vs desired force and the angle q.
 Fig. 5/6: adaptive control (4.2)-(4.3), the same. Initial conditions and horizon are
-those of READING.md item 8: q(0) = q'(0) = 0, int F~(0) = 0, theta_hat(0) = 0, 40 s.
+those of paper note 8, docs/explanation/paper.md: q(0) = q'(0) = 0, int F~(0) = 0, theta_hat(0) = 0, 40 s.
 """
 
 from __future__ import annotations

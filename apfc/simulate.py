@@ -80,7 +80,7 @@ class Simulator:
         ``"pi"``, ``"nonadaptive"``, ``"adaptive"`` (paper gains) or an instance.
     rtol, atol : float
         CVODES relative and absolute tolerances (default 1e-10, 1e-11: event times to
-        about 1e-6 s over tens of contacts; see the README on what rtol buys).
+        about 1e-6 s over tens of contacts; see docs/benchmarks.md, 'What rtol buys').
     dt : float
         Output interval in seconds.
     check_step : float or None
@@ -228,11 +228,11 @@ class Simulator:
     # -- point evaluations ----------------------------------------------------------------
     # -- integration ------------------------------------------------------------------------
     def _sensor_hint(self) -> str:
-        """With a compliant sensor, the likeliest cause of a blow-up (README, "A compliant sensor")."""
+        """With a compliant sensor, the likeliest cause of a blow-up (docs/tutorials/hardware.md, "A compliant sensor")."""
         if self.sensor is None:
             return ""
         return (f"; with a compliant sensor (k_s = {self.sensor.stiffness:g}, b_s = {self.sensor.damping:g}) an "
-                "integral force law needs enough sensor damping for its K_i (README, 'A compliant sensor': "
+                "integral force law needs enough sensor damping for its K_i (docs/tutorials/hardware.md, 'A compliant sensor': "
                 "for one joint, b_s > K_i H (m J/den)^2 in the stiff limit, K_i H/J^2 for the non-adaptive "
                 "law); if it is short of that, give more --sensor-damping or a lower --K-i")
 

@@ -42,17 +42,7 @@ def main(argv=None) -> int:
 
 def run(argv=None) -> tuple[int, list[Path]]:
     """``apfc derive``: (exit status, the modules written for the files given)."""
-    ap = _Parser(
-        prog="apfc derive",
-        description="Derive regressors and write one generated module per mechanism. Without "
-                    "files: the built-in mechanisms into generated/. With files: those "
-                    "mechanisms into --out (default: the current folder); a bad file is "
-                    "reported and the others are still derived.")
-    ap.add_argument("files", nargs="*", type=Path, help="mechanism TOML files")
-    ap.add_argument("--check", action="store_true",
-                    help="regenerate into a temporary folder and fail if the output folder is stale")
-    ap.add_argument("--out", type=Path, default=None, help="output folder")
-    args = ap.parse_args(argv)
+    args = parser().parse_args(argv)
     start = time.perf_counter()
     failed = 0
     if not args.check:
@@ -117,3 +107,18 @@ def run(argv=None) -> tuple[int, list[Path]]:
             print(f"apfc derive: {failed} of {len(jobs)} files failed", file=sys.stderr)
         return 2, user
     return 0, user
+
+
+def parser() -> argparse.ArgumentParser:
+    """``apfc derive``'s parser (the docs' command-line reference is generated from it)."""
+    ap = _Parser(
+        prog="apfc derive",
+        description="Derive regressors and write one generated module per mechanism. Without "
+                    "files: the built-in mechanisms into generated/. With files: those "
+                    "mechanisms into --out (default: the current folder); a bad file is "
+                    "reported and the others are still derived.")
+    ap.add_argument("files", nargs="*", type=Path, help="mechanism TOML files")
+    ap.add_argument("--check", action="store_true",
+                    help="regenerate into a temporary folder and fail if the output folder is stale")
+    ap.add_argument("--out", type=Path, default=None, help="output folder")
+    return ap

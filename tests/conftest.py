@@ -24,7 +24,7 @@ def derivation():
 
 @pytest.fixture(scope="session")
 def adaptive_run():
-    """The paper's adaptive run (READING.md item 8), 40 s at the default tolerances."""
+    """The paper's adaptive run (paper note 8, docs/explanation/paper.md), 40 s at the default tolerances."""
     return Simulator("single_link", "adaptive").run(40.0)
 
 

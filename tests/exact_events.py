@@ -1,6 +1,6 @@
 """The exact event sequence of a mass bouncing on a spring-damper under a constant force.
 
-Under the non-adaptive law F = F_d exactly (READING.md item 10), so the passive mass obeys
+Under the non-adaptive law F = F_d exactly (paper note 10, docs/explanation/paper.md), so the passive mass obeys
 
     m x'' = F_d                                  for x <= L  (free flight),
     m x'' + b x' + k (x - L) = F_d               for x >  L  (contact),

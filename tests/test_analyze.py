@@ -74,7 +74,7 @@ def test_the_pi_laws_k_i_margin_holds_in_simulation_on_both_sides():
 
 def test_the_sensor_damping_threshold_the_readme_simulated_is_predicted():
     """The non-adaptive law (K_i = 800) with a 1e7 N/m sensor: simulation put the damping
-    it needs between 2.4e4 and 3.0e4 N s/m (README, 'A compliant sensor'; a test there
+    it needs between 2.4e4 and 3.0e4 N s/m (docs/tutorials/hardware.md, 'A compliant sensor'; a test there
     runs both). The linear model is unstable at 2.4e4 (K_i_max 493 < 800) and stable at
     3.0e4 (K_i_max 1818). Catches a sensor left out of the linear model."""
     low = analyze("single_link", "nonadaptive", sensor=(1e7, 2.4e4))
@@ -163,7 +163,7 @@ def test_the_sampled_adaptive_law_is_unstable_at_100_hz_and_stable_at_1_khz():
     """The paper's adaptive law at the estimates its run ends with: the one-sample map's
     spectral radius off the estimates' directions is above 1 at 100 Hz and below 1 at
     1 kHz (h_max 5.6 ms, 179 Hz, the same from either rate), as the simulations of the
-    README's rate table find (100 Hz diverges by 0.23 s, 1 kHz settles). Catches a map
+    rate table of docs/tutorials/hardware.md find (100 Hz diverges by 0.23 s, 1 kHz settles). Catches a map
     linearised at theta* (which puts 1 kHz unstable: its radius is 1.03 there) and a
     period margin that depends on the rate it starts from."""
     from apfc.controllers import Sampled
@@ -177,7 +177,7 @@ def test_the_sampled_adaptive_law_is_unstable_at_100_hz_and_stable_at_1_khz():
 
 def test_the_smallest_sensor_damping_is_the_readmes_boundary_and_holds_in_simulation():
     """The non-adaptive law (K_i = 800) through a 1e7 N/m sensor: b_s_min by bisection on
-    the linear model is the boundary the README derives by hand, (J^2/H) b_s k_s + K_i
+    the linear model is the boundary docs/tutorials/hardware.md derives by hand, (J^2/H) b_s k_s + K_i
     (J^2/H) b_s^2 = K_i k_s at the contact angle, 2.70e4 N s/m (to 1 %); 3 s runs at 0.9 and
     1.1 times it oscillate with a growing force (over 20 N off) and settle (within 0.5 N).
     Catches a damping margin that does not rebuild the sensor, or bisects the wrong way."""
@@ -283,7 +283,7 @@ def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
 
 def test_the_10_khz_loop_is_unstable_at_the_estimate_near_first_contact_and_stable_under_the_bound():
     """The paper's law at 10 kHz drives its estimate of d/m to -4.56 near its first contact
-    (2.18 s; README, 'Sampled-data control'): at that estimate the one-sample map's spectral
+    (2.18 s; docs/tutorials/hardware.md, 'Sampled-data runs'): at that estimate the one-sample map's spectral
     radius is 1.089 (the sampled force loop's eigenvalue below -1), and with --bound
     "d/m=-3.5:3.5" the estimate is projected to -3.5, where the radius is below 1 (that
     eigenvalue -0.834). Simulations with the estimates frozen there confirm both: from the
@@ -471,7 +471,7 @@ def _stable_in_simulation(name, x, monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(MARGINS))
 def test_every_readme_margin_is_the_threshold_simulation_bisects_to(name, monkeypatch):
-    """Each margin the README quotes, bisected by simulation: from 1.5x either side of the
+    """Each margin docs/tutorials/stability.md quotes, bisected by simulation: from 1.5x either side of the
     prediction (checked to be stable on one side and unstable on the other), runs from
     the operating point, nudged, halve the bracket on a log scale until it is 2 % wide;
     the prediction is within 3 % of its middle (the issue asks 10 %; bisected to 0.5 %,

@@ -152,7 +152,7 @@ def test_example_paper_studies_quick(tmp_path):
 def test_example_own_law(tmp_path):
     """examples/own_law.py, a law the project does not ship (explicit force control with
     force feed-forward): it runs on the paper's mechanism and settles in one contact
-    (README and docs/own_law.md: 1.5e-10 N, 16.66 s), draws its figures, runs sampled at
+    (docs/tutorials/own-law.md: 1.5e-10 N, 16.66 s), draws its figures, runs sampled at
     1 kHz with noise, and writes its C step."""
     res = run("examples/own_law.py", str(tmp_path))
     assert res.returncode == 0, res.stderr

@@ -64,7 +64,7 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
 
 
 def _hand_phi(q, qdot, F, p):
-    """The paper's regressor (READING.md item 2) by hand, numerically, keyed by group name."""
+    """The paper's regressor (paper note 2, docs/explanation/paper.md) by hand, numerically, keyed by group name."""
     x, J = p["r"] * np.sin(q), p["r"] * np.cos(q)
     return {"d/m": F / J, "b*d*delta/m": -qdot, "d*delta*k/m": -x / J, "d": np.tan(q) * qdot**2,
             "m_r": -0.5 * p["g"] * p["r"] * np.sin(q), "d*delta*k*(L_m - L_r)/m": -1 / J}

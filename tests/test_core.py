@@ -441,7 +441,7 @@ k = 1000.0
 
 def test_a_sensor_may_be_undamped():
     """b_s = 0 is a sensor (an undamped spring; the integral laws then need damping
-    elsewhere, README): accepted, negative refused. Catches: zero damping refused."""
+    elsewhere, docs): accepted, negative refused. Catches: zero damping refused."""
     assert Sensor(1e6, 0.0).damping == 0.0
     with pytest.raises(ValueError, match="sensor damping"):
         Sensor(1e6, -1e-9)

@@ -44,7 +44,7 @@ def test_bad_parameters_and_gains(model):
 
 
 def test_gamma_is_mapped_by_name_not_position(model):
-    """READING.md item 3: the two large gains go to the two contact-stiffness groups,
+    """paper note 3, docs/explanation/paper.md: the two large gains go to the two contact-stiffness groups,
     whatever order the model lists its groups in."""
     g = Adaptive().gamma_vector(model)
     big = {model.theta_names[i] for i in np.nonzero(g == 1000.0)[0]}

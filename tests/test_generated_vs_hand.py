@@ -29,7 +29,7 @@ H_h, C_h, G_h = S.d, sp.Integer(0), -sp.Rational(1, 2) * S.m_r * S.g * S.r * sp.
 Hp_h = S.m * J_h                                             # (2.7)
 Cp_h = S.b * S.delta * J_h * qdot + S.m * dJdq_h * qdot**2    # (2.8) as corrected
 Gp_h = S.k * S.delta * (x_h + S.L_m - S.L_r)                  # (2.9)
-# The regressor of READING.md item 2, keyed by name, with the signs (3.7) gives.
+# The regressor of paper note 2, docs/explanation/paper.md, keyed by name, with the signs (3.7) gives.
 PHI_H = {
     "d/m": F / J_h,
     "b*d*delta/m": -qdot,

@@ -20,7 +20,7 @@ def mode_intervals(r):
 
 
 def test_error_model_311_along_adaptive_trajectory(model, adaptive_run):
-    """(3.11) with READING.md item 6: J (F~ + K_i int F~) + Phi theta~ = 0 at every output
+    """(3.11) with paper note 6, docs/explanation/paper.md: J (F~ + K_i int F~) + Phi theta~ = 0 at every output
     row, with theta* of the current mode. Residual relative to |J F~| + |Phi||theta~|."""
     r = adaptive_run
     p = model.params()
@@ -56,7 +56,7 @@ def test_lyapunov_derivative_is_minus_ki_z_squared(model):
 
 def test_lyapunov_nonincreasing_between_switches(adaptive_run):
     """Along the 40 s adaptive run, V never increases on an interval of constant delta
-    (3.14); it does jump at switches, where theta* jumps (READING.md item 7)."""
+    (3.14); it does jump at switches, where theta* jumps (paper note 7, docs/explanation/paper.md)."""
     r = adaptive_run
     intervals = mode_intervals(r)
     assert len(intervals) == len(r.events) + 1
@@ -139,7 +139,7 @@ def test_pi_fails(pi_run):
 
 @pytest.mark.slow
 def test_the_pi_run_over_40_s_is_the_readmes():
-    """README, "What the simulation shows": the 40 s PI run at the defaults spins the link
+    """docs/getting-started.md, "What the simulation shows": the 40 s PI run at the defaults spins the link
     to |q| of about 3e4 rad with about 5300 contacts, and ends with |F - F_d| between 1e6
     and 1e7 N (measured 33244 rad, 5292 contacts, 2.8e6 N)."""
     r = Simulator("single_link", "pi").run(40.0)
@@ -149,7 +149,7 @@ def test_the_pi_run_over_40_s_is_the_readmes():
 
 
 def test_the_pi_runs_agree_across_tolerances_until_the_link_spins():
-    """README: between rtol 1e-8 and 1e-11 the PI runs agree on q to 1.3e-5 rad up to 4 s
+    """docs/getting-started.md: between rtol 1e-8 and 1e-11 the PI runs agree on q to 1.3e-5 rad up to 4 s
     and find the same 212 contacts and releases in the first 10 s."""
     a = Simulator("single_link", "pi", rtol=1e-8, atol=1e-9).run(10.0)
     b = Simulator("single_link", "pi", rtol=1e-11, atol=1e-12).run(10.0)
@@ -172,7 +172,7 @@ def test_simulator_is_reusable_and_repeatable(adaptive_run):
 
 
 def test_adaptive_run_is_pinned_to_its_measured_numbers(adaptive_run):
-    """The paper's adaptive run at the default settings, held to what the README quotes:
+    """The paper's adaptive run at the default settings, held to what the docs quote:
     13 contacts and 12 releases, the last contact at 19.180 s, settled at 20.66 s and
     |F - F_d| < 1e-9 N at 40 s (measured 3.3e-12). A change of gains breaks it: swapping
     the gains of b*d*delta/m and d*delta*k/m gives 9 contacts and no settling."""

@@ -61,7 +61,7 @@ def test_outputs_are_ignored(name):
 
 
 def test_figures_in_docs_are_not_ignored():
-    """The README's figures under docs/ stay addable (the *.png rule has its exception)."""
+    """The docs' figures under docs/ stay addable (the *.png rule has its exception)."""
     out = _git("check-ignore", "-q", "--no-index", "docs/new_figure.png")
     assert out.returncode == 1, "docs/*.png must not be ignored"
 
@@ -97,3 +97,25 @@ def test_the_license_pyproject_names_is_in_the_repository():
     assert "LICENSE" in tracked()
     text = (ROOT / "LICENSE").read_text()
     assert license == "MIT" and text.startswith("MIT License") and "Permission is hereby granted" in text
+
+
+def test_the_readme_is_short_and_its_links_resolve():
+    """The README is a front page (under 150 lines: the rest is in docs/) and every
+    relative link in it names a file of the repository (mkdocs --strict checks the docs'
+    own links; nothing else checks the README's, and a page renamed under docs/ would
+    leave one dangling). Catches a moved page and a README grown back into a manual."""
+    text = (ROOT / "README.md").read_text()
+    assert text.count("\n") < 150
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    local = [link for link in links if "://" not in link]
+    assert local and all((ROOT / link).exists() for link in local), [x for x in local if not (ROOT / x).exists()]
+
+
+def test_every_docs_page_is_in_the_sites_navigation():
+    """Every Markdown page under docs/ is reachable from mkdocs.yml's nav (mkdocs only
+    reports an omitted page, which --strict makes an error only with its validation
+    setting: this holds the setting and the nav together)."""
+    nav = (ROOT / "mkdocs.yml").read_text()
+    pages = sorted(str(p.relative_to(ROOT / "docs")) for p in (ROOT / "docs").rglob("*.md"))
+    assert pages and all(p in nav for p in pages), [p for p in pages if p not in nav]
+    assert "omitted_files: warn" in nav and "strict: true" in nav

@@ -159,7 +159,7 @@ def test_the_noisy_10_khz_failure_is_the_sampled_force_loop_and_a_bound_on_d_m_c
     the sampled force loop's gain g = theta_hat_1 m/(d + m J^2) stays below -1 for 24 ms:
     484 samples whose |g| multiply to 3e15, which turns 0.01 N of noise into a divergence
     (measured at 2.19 s). Projecting d/m onto [-3.5, 3.5] keeps |g| < 1 at every sample and
-    the run goes on (40 s: settles at 20.80 s, README)."""
+    the run goes on (40 s: settles at 20.80 s, docs)."""
     def run(**robust):
         sim = Simulator("single_link", Sampled(Adaptive(**robust), 10000.0, noise_F=0.01, seed=1), max_events=2000)
         try:

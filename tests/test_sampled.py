@@ -115,7 +115,7 @@ def test_a_sampled_run_through_the_compiled_c_step_equals_the_python_one(tmp_pat
 
 
 def test_the_papers_adaptive_run_at_1_khz_is_pinned_to_the_readme():
-    """The README's 1 kHz row: the paper's adaptive run sampled at 1 kHz without noise
+    """The docs' 1 kHz row: the paper's adaptive run sampled at 1 kHz without noise
     converges (|F - F_d| < 1e-9 N at 40 s; measured 2.1e-12), settles at 19.22 s after
     12 contacts."""
     r = Simulator("single_link", Sampled(make("adaptive"), 1000.0)).run(40.0)
@@ -124,7 +124,7 @@ def test_the_papers_adaptive_run_at_1_khz_is_pinned_to_the_readme():
 
 
 def test_at_100_hz_the_papers_gains_diverge_at_once():
-    """The README's 100 Hz row: h K_i = 8 > 2, forward Euler on int F~ is unstable and the
+    """The docs' 100 Hz row: h K_i = 8 > 2, forward Euler on int F~ is unstable and the
     run diverges within 0.3 s (here stopped by a small event budget once the link spins)."""
     sim = Simulator("single_link", Sampled(make("adaptive"), 100.0), max_events=200)
     with pytest.raises(SimulationError) as info:
@@ -150,7 +150,7 @@ def test_the_command_line_says_what_a_sampled_run_cannot_vouch_for(tmp_path):
 
 
 def test_the_batches_give_the_cvodes_paths_run_with_the_same_noise_and_closer_to_a_reference():
-    """The README's 1 kHz noisy row (0.01 N, seed 1), first 6 s (two contacts and their
+    """The docs' 1 kHz noisy row (0.01 N, seed 1), first 6 s (two contacts and their
     releases), through the batches (Dormand-Prince inside one CasADi call) and with every
     sample through CVODES, against a reference (the CVODES path at rtol 1e-13): the same
     events, the same noise draws (F at every row within 1e-4 N of the reference's; another

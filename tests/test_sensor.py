@@ -26,7 +26,7 @@ def test_compliant_runs_converge_to_the_rigid_one_about_like_one_over_k_s():
         ratios = [a / b for a, b in zip(e, e[1:])]
         assert all(r > 3.5 for r in ratios) and all(7.0 < r < 14.0 for r in ratios[1:]), (key, e)
     assert rows[-1]["q_err"] < 1e-3 and rows[-1]["event_err"] < 3e-5 and rows[-1]["F_err"] < 2e-2
-    # the README's table
+    # the docs' table
     assert [r["q_err"] for r in rows] == pytest.approx([0.244, 0.0583, 0.00633, 0.000638], rel=0.05)
     assert [r["event_err"] for r in rows] == pytest.approx([6.59e-3, 1.48e-3, 1.24e-4, 1.22e-5], rel=0.05)
 
@@ -47,7 +47,7 @@ def test_contact_guards_act_on_the_mass_not_the_end_effector():
 @pytest.mark.parametrize("damping, stable", [(2.4e4, False), (3.0e4, True)])
 def test_an_integral_force_law_needs_sensor_damping(damping, stable):
     """The paper's non-adaptive law (K_i = 800) through a k_s = 1e7 N/m sensor: the sensed
-    mode is stable only if (J^2/H) b_s k_s + K_i (J^2/H) b_s^2 > K_i k_s (README), which at
+    mode is stable only if (J^2/H) b_s k_s + K_i (J^2/H) b_s^2 > K_i k_s (docs/tutorials/hardware.md), which at
     the contact angle (J = 0.436, H = 20) puts the boundary at b_s = 2.7e4 N s/m. Below it
     the contact force oscillates with a growing amplitude (about 80 N within 0.2 s);
     above it the force stays within 0.2 N of the rigid run's after the start."""

@@ -332,7 +332,7 @@ def _paper_monte_carlo(samples, out):
 
 
 def test_the_readme_studies_hold_their_numbers(tmp_path):
-    """Three cells of the README's Gamma x K_i map: settles at 20.66 s at the paper's
+    """Three cells of the docs' Gamma x K_i map: settles at 20.66 s at the paper's
     gains, not at gamma 100 with K_i 800, at 37.8 s at gamma 100 with K_i 1600."""
     rows = apfc.sweep({"controller": "adaptive", "duration": 40.0, "stop_outside_range": True},
                       grid=["gamma.d*delta*k/m=100,1000", "K_i=800,1600"], out=tmp_path / "map.csv")

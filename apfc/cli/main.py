@@ -37,6 +37,14 @@ def _main(argv=None) -> int:
     argv = joined(list(sys.argv[1:] if argv is None else argv))
     if argv and argv[0] == "derive":
         return tools.derive(argv[1:])
+    args = parser().parse_args(argv)
+    return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
+            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze}[args.command](args)
+
+
+def parser() -> Parser:
+    """The ``apfc`` command's parser (``apfc derive`` has its own: ``derive.cli.parser``);
+    the docs' command-line reference is generated from it."""
     from apfc.scenario import KEYS
 
     ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
@@ -169,6 +177,4 @@ def _main(argv=None) -> int:
     pl.add_argument("csv", help="the run's CSV (with <stem>.events.csv and <stem>.json beside it)")
     pl.add_argument("--out", help="folder for the figures (default: the CSV's)")
     pl.add_argument("--model", help="the run's model, where there is no .json record to name it")
-    args = ap.parse_args(argv)
-    return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
-            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze}[args.command](args)
+    return ap

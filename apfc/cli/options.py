@@ -212,7 +212,7 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                           "the mass's position becomes a state and the contact guards act on it")
     sim.add_argument("--sensor-damping", dest="sensor_damping", type=float, metavar="B_S",
                      help="with --sensor-stiffness: the sensor's damping, N s/m (default 0; an integral force "
-                          "law needs enough of it, see the README)")
+                          "law needs enough of it: docs/tutorials/hardware.md)")
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--no-jit", dest="no_jit", action="store_true",

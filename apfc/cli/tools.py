@@ -53,7 +53,7 @@ def _groups(path: Path) -> None:
         print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
         table.append(f'"{name}" = {g:.4g}')
     if rule:
-        print("gains not in the file come from apfc.gains (see README); to fix them, paste into its [gamma]:")
+        print("gains not in the file come from apfc.gains (docs/tutorials/own-mechanism.md); to fix them, paste into its [gamma]:")
         print("[gamma]\n" + "\n".join(table))
 
 

@@ -8,7 +8,7 @@ and for n joints (F, F_d, s = int F~ in R^n, Phi n x m, Psi = J^-T Phi):
     tau = Phi theta_hat + J^T [F_d + K_i s],   d theta_hat/dt = Gamma Psi^T s
 
 Only the known parameters (those the model lists in KNOWN) enter the law. Gamma is
-given per parameter group *by name* (READING.md item 3), never by position.
+given per parameter group *by name* (paper note 3, docs/explanation/paper.md), never by position.
 
 Robust adaptation (each off by default; the paper's law is the default):
 

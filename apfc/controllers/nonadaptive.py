@@ -1,7 +1,7 @@
 """The non-adaptive law (3.1): tau = Phi theta* + J^T [F_d + K_i int F~] (J for one joint).
 
 It reads the *true* parameters and the current contact mode (theta* of the current
-delta, READING.md item 10). With it the force error obeys F~ + K_i int F~ = 0 exactly.
+delta, paper note 10, docs/explanation/paper.md). With it the force error obeys F~ + K_i int F~ = 0 exactly.
 """
 
 from __future__ import annotations
