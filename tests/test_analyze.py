@@ -503,3 +503,16 @@ def test_the_two_link_sampled_margin_holds_in_simulation_on_both_sides(monkeypat
     assert a.modes[0]["verdict"] == "stable" and 1.18e-3 < h < 1.21e-3
     assert _stable_in_simulation("two-link-sampled-h", 0.9 * h, monkeypatch)
     assert not _stable_in_simulation("two-link-sampled-h", 1.1 * h, monkeypatch)
+
+
+@pytest.mark.parametrize("name", ["sensor-K_i", "sampled-adaptive-h"])
+def test_the_other_margins_hold_in_simulation_on_both_sides(name, monkeypatch):
+    """The margins the tests above do not spot-check next to their value: the sensor's
+    K_i_max (1818 at b_s = 3e4 N s/m) and the sampled adaptive law's h_max (5.6 ms): runs
+    from the operating point, nudged, decay at 0.9 of the margin and grow at 1.1 (the slow
+    test bisects each). Catches a margin of the sensor's loop computed without the sensor,
+    and an adaptive map whose estimates are not the ones the run holds."""
+    model, (law, sensor), key, _, _, below = MARGINS[name]
+    margin = analyze(model, law, sensor=sensor).margins[key]
+    assert _stable_in_simulation(name, 0.9 * margin, monkeypatch) == below
+    assert _stable_in_simulation(name, 1.1 * margin, monkeypatch) != below
