@@ -267,8 +267,9 @@ def test_a_run_stops_at_its_time_budget(tmp_path):
     (["--F-d", "log(t)"], "F_d: F_d = log(t) is not finite at t = 0 s"),
     (["--F-d", "1/(t - 0.5)"], "F_d: F_d = 1/(t - 0.5) is not finite at t = 0.5 s"),
     (["--duration", "abc"], "argument --duration: invalid float value: 'abc' (see apfc simulate --help)"),
-    (["--q0", "0.2,,1"], "argument --q0: expected a number or numbers separated by commas"),
-    (["--model", "planar_two_link", "--F-d", "8,-5"], "got '8,-5'; separate them with ';' (F1;F2), not ','"),
+    (["--q0", "0.2,,1"], "argument --q0: expected a number or numbers separated by ',' or ';'"),
+    (["--model", "planar_two_link", "--F-d", "8,2+sin(t)"],
+     "got '8,2+sin(t)'; separate them with ';' (F1;F2): ',' separates numbers only"),
 ])
 def test_settings_that_make_no_sense_are_refused_up_front(tmp_path, args, message):
     """Tolerances outside what CVODES can honour, runs whose rows would not fit in memory,
@@ -464,3 +465,17 @@ def test_outputs_follow_the_umask(tmp_path):
         os.umask(old)
     for path in (tmp_path / "r.csv", tmp_path / "r.json", tmp_path / "gen" / "single_link.py"):
         assert path.stat().st_mode & 0o777 == 0o644, path
+
+
+def test_vector_flags_take_either_separator():
+    """One rule for every vector flag (a new user's --F-d 8,-5 was refused while --q0 took
+    commas): numbers are separated by ',' or ';'; --F-d's expressions by ';' only, since
+    an expression has commas of its own (min(t, 1)). Catches an expression split at its
+    own comma and a vector flag that refuses ';'."""
+    from apfc.cli.options import force, numbers
+
+    assert force("8,-5") == [8.0, -5.0] and force("8;-5") == [8.0, -5.0]
+    assert force("min(t, 1)") == "min(t, 1)" and force("8;min(t, 1)") == [8.0, "min(t, 1)"]
+    assert force("2") == 2.0 and force("2 + sin(t)") == "2 + sin(t)"
+    q0 = numbers("--q0")
+    assert q0("0.1;1.4") == [0.1, 1.4] == q0("0.1,1.4") and q0("0.3") == 0.3

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
 __all__ = ["Parser", "Terminated", "VALUE_FLAGS", "bounds", "flagged", "force", "joined", "numbers", "pairs",
            "robust_flags", "robust_options", "scenario", "scenario_flags", "terminated"]
@@ -69,25 +70,34 @@ def robust_flags(parser) -> None:
 
 
 def numbers(flag):
-    """argparse type: a number, or comma-separated numbers (one per joint)."""
+    """argparse type: a number, or numbers (one per joint) separated by ',' or ';' (the
+    vector flags take either, as --F-d does)."""
     def parse(text):
         try:
-            values = [float(v) for v in text.split(",")]
+            values = [float(v) for v in re.split("[,;]", text)]
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number or numbers separated by commas, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected a number or numbers separated by ',' or ';', "
+                                             f"got {text!r}") from None
         return values[0] if len(values) == 1 else values
     parse.__name__ = flag
     return parse
 
 
 def force(text: str):
-    """--F-d: a number or an expression of t, or n of them separated by ';' (n joints)."""
+    """--F-d: a number or an expression of t, or n of them separated by ';' (n joints);
+    numbers alone may be separated by ',' too, as the other vector flags' are (an
+    expression's own commas, min(t, 1), are not separators: ';' separates expressions)."""
     def one(part):
         try:
             return float(part)
         except ValueError:
             return part.strip()  # an expression of t
     parts = text.split(";")
+    if len(parts) == 1 and "," in text:
+        try:
+            return [float(v) for v in text.split(",")]
+        except ValueError:
+            pass  # one expression, its commas its own
     return one(parts[0]) if len(parts) == 1 else [one(v) for v in parts]
 
 
@@ -177,14 +187,14 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
     sim.add_argument("--model", help="built-in name or path of a generated .py (default single_link)")
     sim.add_argument("--duration", type=float, help="seconds (default 40)")
     sim.add_argument("--q0", type=numbers("--q0"),
-                     help="initial joint position, rad or m (default 0); n joints: Q1,Q2,...")
+                     help="initial joint position, rad or m (default 0); n joints: Q1,Q2,... (or Q1;Q2;...)")
     sim.add_argument("--qdot0", type=numbers("--qdot0"),
-                     help="initial joint rate, rad/s or m/s (default 0); n joints: V1,V2,...")
+                     help="initial joint rate, rad/s or m/s (default 0); n joints: V1,V2,... (or V1;V2;...)")
     sim.add_argument("--F-d", dest="F_d", metavar="F_D",
                      help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default: "
-                          "the model's [start], else 2); n joints: F1;F2;... (each a number or an expression)")
+                          "the model's [start], else 2); n joints: F1;F2;... (each a number or an expression; numbers alone also F1,F2,...)")
     sim.add_argument("--K-i", dest="K_i", type=numbers("--K-i"), metavar="K_I",
-                     help="integral force gain, 1/s (default: 800; PI 10); n joints: one, or K1,K2,... (diagonal)")
+                     help="integral force gain, 1/s (default: 800; PI 10); n joints: one, or K1,K2,... or K1;K2;... (diagonal)")
     sim.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain (default 1)")
     sim.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
     sim.add_argument("--gamma", action="append", metavar="GROUP=VALUE",
