@@ -97,13 +97,19 @@ EXACT_CONTACT = math.sqrt(2 * PAPER["m"] * (PAPER["L_r"] - PAPER["L_m"]) / 2.0)
 
 
 @pytest.mark.parametrize("dt", [0.5, 0.01, 0.001])
-def test_contact_located_to_1e8(dt):
+@pytest.mark.parametrize("tolerances, bound", [((1e-12, 1e-12), 2e-9), (None, 2.5e-8)], ids=["tight", "defaults"])
+def test_contact_located_to_its_documented_accuracy(dt, tolerances, bound):
     """Under the non-adaptive law F = F_d, so from rest the mass reaches the spring at
-    sqrt(2 m (L_r - L_m)/F_d) = 2.1213203436 s; located to 1e-8 on coarse and fine grids."""
+    sqrt(2 m (L_r - L_m)/F_d) = 2.1213203436 s; located on coarse and fine grids to the
+    accuracy docs/explanation/events.md quotes with its tolerances: 1.1e-9 s at rtol =
+    atol = 1e-12, 1.5e-8 s at the defaults (rtol 1e-10, atol 1e-11; the claim once said
+    1e-8 s without saying at which). Catches an event located to the output grid or to
+    the step, and a looser default tolerance."""
     assert abs(EXACT_CONTACT - 2.1213203436) < 1e-10
-    r = Simulator("single_link", "nonadaptive", rtol=1e-12, atol=1e-12, dt=dt).run(2.2)
+    kw = {} if tolerances is None else {"rtol": tolerances[0], "atol": tolerances[1]}
+    r = Simulator("single_link", "nonadaptive", dt=dt, **kw).run(2.2)
     assert [e.kind for e in r.events] == ["contact"]
-    assert abs(r.events[0].t - EXACT_CONTACT) < 1e-8
+    assert abs(r.events[0].t - EXACT_CONTACT) < bound
 
 
 def test_adaptive_converges(adaptive_run):
