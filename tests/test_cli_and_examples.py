@@ -226,3 +226,17 @@ def test_a_law_of_your_own_from_the_command_line(tmp_path):
                           ("canary:", "expected pi, nonadaptive, adaptive or MODULE:CLASS")):
         res = run("-m", "apfc.cli", "simulate", "--controller", spec, "--out", "d.csv", cwd=tmp_path)
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, (spec, res.stderr)
+
+
+def test_a_run_still_bouncing_at_its_end_says_what_is_likely(tmp_path):
+    """An adaptive run on a lightly damped spring (b = 0.2 N s/m: nine contacts in 40 s,
+    the last at 38.2 s, 0.009 N off, not settled) gave a summary and no hint; now a note
+    names the likely cause and what may settle it. The paper's run (settled at 20.66 s
+    after 13 contacts) gets none. Catches the note missing, and a note on a settled run."""
+    bouncy = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--set", "b=0.2",
+                 "--out", str(tmp_path / "b.csv"))
+    assert bouncy.returncode == 0, bouncy.stderr
+    assert "not settled after 9 contacts, the last in the run's final 10 %" in bouncy.stderr
+    assert "lightly damped contact" in bouncy.stderr and "--theta0" in bouncy.stderr
+    paper = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--out", str(tmp_path / "p.csv"))
+    assert paper.returncode == 0 and "note:" not in paper.stderr, paper.stderr

@@ -93,6 +93,12 @@ def simulate(args) -> int:
         hint = sim._sensor_hint().removeprefix("; ") if sim.sensor is not None else ""
         print(f"apfc simulate: note: the run ends far from F_d (|F - F_d| larger than |F_d| and 1 N): the closed "
               f"loop may be unstable{'; ' + hint if hint else ''}", file=sys.stderr)
+    elif bouncing(result, s):
+        print(f"apfc simulate: note: not settled after {s['contacts']} contacts, the last in the run's final 10 %: "
+              "the mass is likely still bouncing on a lightly damped contact, which even the exact non-adaptive "
+              "law need not bring to rest; more damping in the contact, a longer run, or for the adaptive law "
+              "--theta0 nearer the contact's theta* (its estimates move at every bounce) may settle it",
+              file=sys.stderr)
     settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
     err = s["final_F_minus_F_d"]
     err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
@@ -101,6 +107,16 @@ def simulate(args) -> int:
     print(f"{sim.controller.name}: {rows}, {s['contacts']} contact(s), final F - F_d = "
           f"{err} N, {settle}; wrote {csv}, {events} and {record}")
     return 0
+
+
+def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
+    """Whether a completed run that did not settle is still making contact at its end:
+    ``contacts`` contacts or more and one in the final ``final`` fraction of the run."""
+    if summary["settling_time"] is not None or summary["contacts"] < contacts:
+        return False
+    t0, t1 = float(result.t[0]), float(result.t[-1])
+    last = max(e.t for e in result.events if e.kind == "contact")
+    return last >= t1 - final * (t1 - t0)
 
 
 def analyze(args) -> int:
