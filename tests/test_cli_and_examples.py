@@ -240,3 +240,30 @@ def test_a_run_still_bouncing_at_its_end_says_what_is_likely(tmp_path):
     assert "lightly damped contact" in bouncy.stderr and "--theta0" in bouncy.stderr
     paper = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--out", str(tmp_path / "p.csv"))
     assert paper.returncode == 0 and "note:" not in paper.stderr, paper.stderr
+
+
+def test_apfc_gains_prints_the_gains_of_the_scenario_at_hand(tmp_path):
+    """The rule's gains depend on the scenario (its nominal run): `apfc derive` printed a
+    [gamma] table for the model's default scenario only, and pasting it fixed gains for a
+    scenario the user never ran. `apfc gains` prints them for the flags given, its header
+    and table comment naming the scenario; a doubled F_d gives other rule gains, a
+    --gamma is marked given, and the table is valid TOML to paste. Catches a table of the
+    default scenario printed whatever the flags, and a given gain replaced by the rule's."""
+    import tomllib
+
+    default = run("-m", "apfc.cli", "gains", "--model", "cartesian_hertz")
+    other = run("-m", "apfc.cli", "gains", "--model", "cartesian_hertz", "--F-d", "4;-40", "--gamma", "b2=7")
+    assert default.returncode == 0 and other.returncode == 0, (default.stderr, other.stderr)
+    assert "F_d = 2, -20 N" in default.stdout.splitlines()[0] and "F_d = 4, -40 N" in other.stdout.splitlines()[0]
+
+    def table(out):
+        return tomllib.loads(out[out.index("[gamma]"):])["gamma"]
+
+    a, b = table(default.stdout), table(other.stdout)
+    from apfc import load
+
+    assert set(a) == set(b) == set(load("cartesian_hertz").theta_names)
+    assert b["b2"] == 7.0 and "b2" in other.stdout and "(given)" in other.stdout
+    assert all(a[k] != b[k] for k in a if k != "b2")  # the rule ran over the other scenario
+    res = run("-m", "apfc.cli", "gains", "--controller", "pi")
+    assert res.returncode == 2 and "only the adaptive law has adaptation gains" in res.stderr

@@ -39,7 +39,7 @@ def _main(argv=None) -> int:
         return tools.derive(argv[1:])
     args = parser().parse_args(argv)
     return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
-            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze}[args.command](args)
+            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze, "gains": tools.gains}[args.command](args)
 
 
 def parser() -> Parser:
@@ -124,6 +124,14 @@ def parser() -> Parser:
                     help="a run that reaches this many events fails (default 100000)")
     sw.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
                     help="a run that takes longer fails, s of wall time (default 600)")
+    gn = sub.add_parser(
+        "gains", help="the adaptive law's gain of every parameter group for a scenario, and the [gamma] table",
+        description="The adaptation gain of every parameter group for the scenario the flags (or --scenario) "
+                    "describe: the mechanism file's [gamma], --gamma, or apfc.gains' rule, which runs the "
+                    "non-adaptive law over this scenario (its K_i, F_d, duration, q0 and parameters), so "
+                    "another scenario gets other rule gains. Prints a [gamma] table that fixes them. "
+                    "--controller defaults to adaptive.")
+    scenario_flags(gn)
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from apfc.cli.options import flagged, pairs, robust_options
 
-__all__ = ["bench", "codegen", "derive"]
+__all__ = ["bench", "codegen", "derive", "gains"]
 
 
 def derive(argv) -> int:
@@ -53,8 +53,63 @@ def _groups(path: Path) -> None:
         print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
         table.append(f'"{name}" = {g:.4g}')
     if rule:
-        print("gains not in the file come from apfc.gains (docs/tutorials/own-mechanism.md); to fix them, paste into its [gamma]:")
-        print("[gamma]\n" + "\n".join(table))
+        where = _default_scenario(model)
+        print(f"gains not in the file come from apfc.gains' rule (docs/tutorials/own-mechanism.md), which depends on "
+              f"the scenario: these are for the model's default scenario ({where}); a run of another scenario "
+              f"gets its own, and `apfc gains --model {path} [its flags]` prints them. To fix these for every "
+              "scenario, paste into the file:")
+        print(f"[gamma]  # rule gains for {where}\n" + "\n".join(table))
+
+
+def _default_scenario(model) -> str:
+    """The scenario apfc.gains' rule is run over by default, in words."""
+    from apfc.simulate import Simulator
+
+    F_d = Simulator(model, "nonadaptive").F_d
+    q0, qdot0 = model.start.get("q0", 0.0), model.start.get("qdot0", 0.0)
+    return f"K_i = 800, F_d = {_words(F_d)} N, 40 s from q0 = {_words(q0)}, qdot0 = {_words(qdot0)}, default parameters"
+
+
+def _words(v) -> str:
+    return ", ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in v) if isinstance(v, (list, tuple)) \
+        else (f"{v:g}" if isinstance(v, (int, float)) else str(v))
+
+
+def gains(args) -> int:
+    """``apfc gains``: the adaptive law's gain of every parameter group for the scenario at
+    hand (the file's, the flags', or apfc.gains' rule over this scenario), and the [gamma]
+    table that fixes them."""
+    from apfc.cli.options import scenario
+    from apfc.controllers import Adaptive, Sampled
+
+    if args.controller is None and args.scenario is None:
+        args.controller = "adaptive"
+    try:
+        sc = scenario(args)
+        sim, run = sc.simulator()
+    except ValueError as err:
+        print(f"apfc gains: error: {err}", file=sys.stderr)
+        return 2
+    law = sim.controller.inner if isinstance(sim.controller, Sampled) else sim.controller
+    if not isinstance(law, Adaptive):
+        print(f"apfc gains: error: --controller {sc.get('controller')}: only the adaptive law has adaptation gains",
+              file=sys.stderr)
+        return 2
+    model, all_gains = sim.model, law.gains(sim.model)
+    where = (f"K_i = {_words(law.K_i)}, F_d = {_words(sim.F_d)} N, {sc.get('duration') or 40:g} s from "
+             f"q0 = {_words(run['q0'] if run['q0'] is not None else model.start.get('q0', 0.0))}, "
+             + ("parameters " + ", ".join(f"{k} = {v:g}" for k, v in run["params"].items()) if run["params"]
+                else "default parameters"))
+    print(f"{model.name}: adaptation gains for {where}")
+    width = max(len(n) for n in model.theta_names) + 2
+    table = []
+    for name in model.theta_names:
+        src = ("apfc.gains' rule" if name in sim.default_gains else "the model's [gamma]" if name in model.gamma
+               and model.gamma[name] == all_gains[name] else "given")
+        print(f"  {name:<{width}}{all_gains[name]:.6g}  ({src})")
+        table.append(f'"{name}" = {all_gains[name]:.6g}')
+    print(f"[gamma]  # for {where}\n" + "\n".join(table))
+    return 0
 
 
 def bench(args) -> int:
