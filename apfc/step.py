@@ -194,34 +194,48 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
 
 _MAIN = r"""/* NAME_main.c: an example fixed-rate loop around the control step (apfc codegen).
  * A real loop reads q, qdot, F (and the switches) from the robot at each sample and
- * writes tau to it; here the inputs stay at a fixed point, and the loop times the step.
+ * writes tau to it. Here q and qdot stay put and the measured force oscillates about F_d
+ * (F = F_d + 0.1 cos(2 pi t) N at mid-sample, t = (k + 1/2) h, so that the step's forward
+ * Euler sum of F~ has no mean): int F~, the estimates and tau stay bounded, as around a
+ * steady contact (fixed inputs would integrate F~ for ever and wind tau up). The loop
+ * times the step in CPU time (a busy machine's wall clock counts the other processes
+ * too) and prints the largest |tau|.
  * Build: cc -O2 NAME_main.c NAME.c -lm -o NAME_loop;  run: ./NAME_loop [steps] [rate_hz]
  */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
 #include "NAME_apfc.h"
 
+static double seconds(clockid_t clock) {
+    struct timespec t;
+    clock_gettime(clock, &t);
+    return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
 int main(int argc, char** argv) {
     long steps = argc > 1 ? atol(argv[1]) : 1000000;
-    double rate = argc > 2 ? atof(argv[2]) : 1000.0, h = 1.0 / rate;
+    double rate = argc > 2 ? atof(argv[2]) : 1000.0, h = 1.0 / rate, tau_max = 0.0;
     if (steps < 1 || !(rate > 0)) { fprintf(stderr, "usage: %s [steps >= 1] [rate_hz > 0]\n", argv[0]); return 2; }
     static double q[UP_N_Q], qdot[UP_N_QDOT], F[UP_N_F], F_d[UP_N_F_D], s[UP_N_S + 1];
     static double xc[UP_N_XC + 1], xc_next[UP_N_XC + 1], tau[UP_N_TAU];
     for (int i = 0; i < UP_N_Q; i++) { q[i] = 0.1 * (i + 1); qdot[i] = 0.0; }
-    for (int i = 0; i < UP_N_F; i++) { F[i] = 1.0; F_d[i] = 2.0; }
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int i = 0; i < UP_N_F_D; i++) F_d[i] = 2.0;
+    double cpu0 = seconds(CLOCK_PROCESS_CPUTIME_ID), wall0 = seconds(CLOCK_MONOTONIC);
     for (long k = 0; k < steps; k++) {
         /* a hardware loop: read q, qdot, F here; wait for the next sample */
+        for (int i = 0; i < UP_N_F; i++) F[i] = F_d[i] + 0.1 * cos(6.283185307179586 * (k + 0.5) * h);
         if (NAME_apfc(q, qdot, F, F_d, xc, h, s, tau, xc_next)) { fprintf(stderr, "step failed\n"); return 1; }
         for (int i = 0; i < UP_N_XC; i++) xc[i] = xc_next[i];
+        for (int i = 0; i < UP_N_TAU; i++) if (fabs(tau[i]) > tau_max) tau_max = fabs(tau[i]);
         /* ... and write tau here */
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / (double) steps;
-    printf("%ld steps, %.1f ns per step; tau[0] = %.17g\n", steps, ns, tau[0]);
+    double cpu = (seconds(CLOCK_PROCESS_CPUTIME_ID) - cpu0) * 1e9 / steps;
+    double wall = (seconds(CLOCK_MONOTONIC) - wall0) * 1e9 / steps;
+    printf("%ld steps, %.1f ns CPU per step (%.1f ns wall, loop included); max |tau| = %.6g, tau[0] = %.17g\n",
+           steps, cpu, wall, tau_max, tau[0]);
     return 0;
 }
 """

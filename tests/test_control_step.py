@@ -3,6 +3,7 @@ compiled with the system compiler against the Python-side step."""
 
 import ctypes
 import hashlib
+import math
 import re
 import shutil
 import subprocess
@@ -151,7 +152,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
 def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
     """The generated C calls no allocator; its header records the model's SHA-256, the
     law and its gains, and the work sizes as macros; the example fixed-rate loop compiles
-    and runs, printing the time per step."""
+    and runs with a bounded torque, printing the CPU time per step."""
     paths = generate("planar_two_link", with_default_gains("planar_two_link", "adaptive"), tmp_path)
     source = paths[0].read_text()
     assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", source)
@@ -163,8 +164,17 @@ def test_generated_c_allocates_nothing_and_names_its_model(tmp_path):
     assert "#define PLANAR_TWO_LINK_ADAPTIVE_STEP_SZ_W" in header
     exe = tmp_path / "loop"
     subprocess.run([CC, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True, capture_output=True)
-    out = subprocess.run([str(exe), "1000", "1000"], capture_output=True, text=True, check=True).stdout
-    assert re.match(r"1000 steps, [0-9.]+ ns per step; tau\[0\] = ", out), out
+    peaks = []
+    for steps in ("10000", "100000"):  # 10 s and 100 s of samples at 1 kHz
+        out = subprocess.run([str(exe), steps, "1000"], capture_output=True, text=True, check=True).stdout
+        m = re.match(steps + r" steps, [0-9.]+ ns CPU per step \([0-9.]+ ns wall, loop included\); "
+                     r"max \|tau\| = (\S+), ", out)
+        assert m, out
+        peaks.append(float(m.group(1)))
+    # a force oscillating about F_d keeps int F~, the estimates and tau bounded: the largest
+    # |tau| of 100 s is that of the first 10 s (the old loop's fixed F = 1 N wound tau up to
+    # 3e12 N m; F sampled at the sample instants, with a mean in its Euler sum, drifts too)
+    assert math.isfinite(peaks[0]) and peaks[1] == pytest.approx(peaks[0], rel=1e-9), peaks
 
 
 def test_a_step_without_every_gain_is_refused_and_with_default_gains_fills_them():
