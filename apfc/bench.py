@@ -387,7 +387,7 @@ def step_benchmark(model: str = "single_link", controller: str = "adaptive", cal
             runs = []
             for _ in range(repeats):
                 text = subprocess.run([str(exe), str(calls)], capture_output=True, text=True, check=True).stdout
-                runs.append(float(re.search(r"([0-9.]+) ns per step", text).group(1)))
+                runs.append(float(re.search(r"([0-9.]+) ns CPU per step", text).group(1)))
             out["c_ns"] = statistics.median(runs)
     B = Buffered(f)
     for a, v in zip(B.args, inputs):

@@ -196,10 +196,10 @@ _MAIN = r"""/* NAME_main.c: an example fixed-rate loop around the control step (
  * A real loop reads q, qdot, F (and the switches) from the robot at each sample and
  * writes tau to it. Here q and qdot stay put and the measured force oscillates about F_d
  * (F = F_d + 0.1 cos(2 pi t) N at mid-sample, t = (k + 1/2) h, so that the step's forward
- * Euler sum of F~ has no mean): int F~, the estimates and tau stay bounded, as around a
- * steady contact (fixed inputs would integrate F~ for ever and wind tau up). The loop
- * times the step in CPU time (a busy machine's wall clock counts the other processes
- * too) and prints the largest |tau|.
+ * Euler sum of F~ has no mean; one period tabulated before the clock starts): int F~,
+ * the estimates and tau stay bounded, as around a steady contact (fixed inputs would
+ * integrate F~ for ever and wind tau up). The loop times the step in CPU time (a busy
+ * machine's wall clock counts the other processes too) and prints the largest |tau|.
  * Build: cc -O2 NAME_main.c NAME.c -lm -o NAME_loop;  run: ./NAME_loop [steps] [rate_hz]
  */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
@@ -223,10 +223,14 @@ int main(int argc, char** argv) {
     static double xc[UP_N_XC + 1], xc_next[UP_N_XC + 1], tau[UP_N_TAU];
     for (int i = 0; i < UP_N_Q; i++) { q[i] = 0.1 * (i + 1); qdot[i] = 0.0; }
     for (int i = 0; i < UP_N_F_D; i++) F_d[i] = 2.0;
+    long period = rate < 2.0 ? 2 : (rate > 1e6 ? 1000000 : (long) (rate + 0.5));  /* samples in about 1 s */
+    double* wave = malloc(period * sizeof(double));
+    if (!wave) { fprintf(stderr, "out of memory\n"); return 1; }
+    for (long j = 0; j < period; j++) wave[j] = 0.1 * cos(6.283185307179586 * (j + 0.5) / period);
     double cpu0 = seconds(CLOCK_PROCESS_CPUTIME_ID), wall0 = seconds(CLOCK_MONOTONIC);
     for (long k = 0; k < steps; k++) {
         /* a hardware loop: read q, qdot, F here; wait for the next sample */
-        for (int i = 0; i < UP_N_F; i++) F[i] = F_d[i] + 0.1 * cos(6.283185307179586 * (k + 0.5) * h);
+        for (int i = 0; i < UP_N_F; i++) F[i] = F_d[i] + wave[k % period];
         if (NAME_apfc(q, qdot, F, F_d, xc, h, s, tau, xc_next)) { fprintf(stderr, "step failed\n"); return 1; }
         for (int i = 0; i < UP_N_XC; i++) xc[i] = xc_next[i];
         for (int i = 0; i < UP_N_TAU; i++) if (fabs(tau[i]) > tau_max) tau_max = fabs(tau[i]);
@@ -236,6 +240,7 @@ int main(int argc, char** argv) {
     double wall = (seconds(CLOCK_MONOTONIC) - wall0) * 1e9 / steps;
     printf("%ld steps, %.1f ns CPU per step (%.1f ns wall, loop included); max |tau| = %.6g, tau[0] = %.17g\n",
            steps, cpu, wall, tau_max, tau[0]);
+    free(wave);
     return 0;
 }
 """
