@@ -74,6 +74,9 @@ class Model:
             self.joint = getattr(module, "JOINT", "revolute")
             self.q_range = None if q_range is None else (float(q_range[0]), float(q_range[1]))
         self.start = dict(getattr(module, "START", {}))  # the file's default q0, qdot0, F_d
+        # units the file declares (modules generated before units existed have none)
+        self.x_units = tuple(getattr(module, "X_UNITS", ("",) * self.n))
+        self.parameter_units = dict(getattr(module, "PARAMETER_UNITS", {}))
         self.source = getattr(module, "__file__", self.name)
 
     def __repr__(self) -> str:

@@ -23,12 +23,16 @@ def _figure(rows=1, height=3.2):
 
 
 _SHADES = ("0.88", "#cfe3f5", "#f7dcc6", "#d8efd2", "#eadcf2")
+_HATCHES = (None, "//", "\\\\", "..", "xx")
 
 
 def _contacts(ax, r: Result, legend: bool = False):
     """Shade the intervals where each switch is 1, one colour per switch (labelled for
     the legend with the switch's name when ``legend``). One collection per switch: the
-    paper's PI run has 5292 contact intervals, which took 19 s as one patch each."""
+    paper's PI run has 5292 contact intervals, which took 19 s as one patch each. With
+    several switches each is translucent and hatched its own way, so where two are 1 at
+    once both show (an opaque second shade hid the first)."""
+    several = len(r.switch_names) > 1
     for j, name in enumerate(r.switch_names):
         on = r.switches[:, j] > 0.5
         edges = np.flatnonzero(np.diff(on.astype(int)))
@@ -40,14 +44,19 @@ def _contacts(ax, r: Result, legend: bool = False):
             ends.append(r.t[-1])
         if starts:
             boxes = [((t0, 0.0), (t0, 1.0), (t1, 1.0), (t1, 0.0)) for t0, t1 in zip(starts, ends)]
-            ax.add_collection(PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolor=_SHADES[j % len(
-                _SHADES)], edgecolor="none", lw=0, zorder=0, label=f"{name} = 1" if legend else None), autolim=False)
+            ax.add_collection(PolyCollection(
+                boxes, transform=ax.get_xaxis_transform(), facecolor=_SHADES[j % len(_SHADES)],
+                alpha=0.6 if several else 1.0, hatch=_HATCHES[j % len(_HATCHES)] if several else None,
+                edgecolor="0.6" if several else "none", lw=0, zorder=0, label=f"{name} = 1" if legend else None),
+                autolim=False)
 
 
 def _legend(ax, **kw):
     """The legend where it hides the least ("best"), unless the axes hold more than 100
     shaded intervals: matplotlib then weighs every box (13.8 of the 18 s the paper's PI
     figures took), and the upper right corner is used instead."""
+    if not ax.get_legend_handles_labels()[0]:  # nothing labelled (a switch never on): no empty legend
+        return None
     boxes = sum(len(c.get_paths()) for c in ax.collections if isinstance(c, PolyCollection))
     return ax.legend(loc="upper right" if boxes > 100 else "best", **kw)
 
@@ -104,18 +113,27 @@ def _components_figure(r: Result, title: str, series, unit: str, labels=None) ->
     return fig
 
 
-def angle_figure(r: Result, title: str, q_ref: float | None = None) -> Figure:
-    """Joint position q against time, with the steady contact position when given."""
-    fig, (ax,) = _figure()
-    _contacts(ax, r, legend=True)
-    ax.plot(r.t, r.q, lw=1.0, label="q")
-    if q_ref is not None:
-        ax.axhline(q_ref, ls="--", color="k", lw=0.8, label=f"steady contact, q = {q_ref:.4f}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"q [{r.units['q']}]")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    _legend(ax)
+def angle_figure(r: Result, title: str, q_ref: float | None = None, zoom: float | None = None) -> Figure:
+    """Joint position q against time, with the steady contact position when given. When
+    the link turns over (|q| beyond 2 pi: the paper's PI run spins to 3e4 rad) a first
+    panel shows t <= ``zoom``, where the contacts are, and a second the whole run."""
+    turns = zoom is not None and np.nanmax(np.abs(r.q)) > 2 * np.pi
+    fig, axes = _figure(2 if turns else 1)
+    for k, ax in enumerate(axes):
+        tmax = zoom if turns and k == 0 else None
+        sel = r.t <= tmax if tmax else slice(None)
+        _contacts(ax, r, legend=k == 0)
+        ax.plot(r.t[sel], r.q[sel], lw=1.0, label="q")
+        if q_ref is not None:
+            ax.axhline(q_ref, ls="--", color="k", lw=0.8, label=f"steady contact, q = {q_ref:.4f}")
+        if tmax:
+            ax.set_xlim(r.t[0], tmax)
+            ax.set_title(f"first {tmax:g} s", fontsize=9, loc="right")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"q [{r.units['q']}]")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    _legend(axes[0])
     return fig
 
 
@@ -123,12 +141,15 @@ def motion_figure(r: Result, title: str) -> Figure:
     """The joint q and the passive mechanism's coordinate x against time, with the
     intervals where each switch is 1 shaded."""
     panels = [(r.component("q", i), f"{c} [{r.joint_units(i)['q']}]") for i, c in enumerate(r.coordinates)]
-    panels += [(r.component("x", i), f"{c} (passive)" if r.n > 1 else "x (passive mechanism)")
-               for i, c in enumerate(r.endpoint)]
+    def passive(i, c):  # the unit the mechanism file declares, if any
+        unit = r.joint_units(i)["x"]
+        return (f"{c} [{unit}]" if unit else c) + (" (passive)" if r.n > 1 else " (passive mechanism)")
+
+    panels += [(r.component("x", i), passive(i, c)) for i, c in enumerate(r.endpoint)]
     fig, axes = _figure(len(panels), height=2.6 if r.n == 1 else 2.0)
     for ax, (y, label) in zip(axes, panels):
         _contacts(ax, r, legend=ax is axes[0])
-        ax.plot(r.t, y, lw=1.0, label="end-effector x(q)" if r.x_m is not None and "passive" in label else None)
+        ax.plot(r.t, y, lw=1.0, label="end-effector x(q)" if r.x_m is not None and "(passive" in label else None)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     if r.x_m is not None:  # a compliant sensor: the mass is where x_m is, not at x(q)
@@ -183,10 +204,12 @@ def parameters_figure(r: Result, title: str) -> Figure:
             inside = star[(star >= lo) & (star <= hi)]
             lo, hi = min([lo, *inside[:1]]), max([hi, *inside[:1]])
             ax.set_ylim(lo, hi)
-            if np.any((star < lo) | (star > hi)):
-                lo_s, hi_s = np.min(star), np.max(star)
-                true = f"{lo_s:.3g}" if lo_s == hi_s else f"{lo_s:.3g} or {hi_s:.3g}"
-                name += f"  (true {true}: off scale)"
+            out = [v for v in np.unique(star) if v < lo or v > hi]
+            if out:  # say where the true value is: the axis is the estimate's
+                where = ", ".join(f"{v:.3g} {'above' if v > hi else 'below'}" for v in out[:2])
+                ax.annotate("", xy=(0.985, 1.0 if out[-1] > hi else 0.0), xytext=(0.985, 0.75 if out[-1] > hi else 0.25),
+                            xycoords="axes fraction", arrowprops={"arrowstyle": "->", "color": "C0", "lw": 1.0})
+                name += f"  (true {where} this axis)"
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
     _legend(axes[0, 0], fontsize=8)
@@ -221,8 +244,11 @@ def save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
 _AXIS_UNITS = {"K_i": "1/s", "F_d": "N", "duration": "s", "q0": "rad or m", "qdot0": "rad/s or m/s"}
 
 
-def _axis_label(name: str) -> str:
-    unit = _AXIS_UNITS.get(name)
+def _axis_label(name: str, units: dict | None = None) -> str:
+    """An axis's name with its unit: the study's own (K_i, F_d, ...) or, for set.PARAM,
+    the one the mechanism file declares for PARAM (``units``: {PARAM: unit})."""
+    base = name.split(".")[0] if not name.startswith("set.") else name
+    unit = _AXIS_UNITS.get(base) or (units or {}).get(name.removeprefix("set.") if name.startswith("set.") else "")
     return f"{name} [{unit}]" if unit else name
 
 
@@ -231,7 +257,7 @@ def _geometric(values) -> bool:
     return len(v) > 2 and np.all(v > 0) and np.allclose(v[1:] / v[:-1], v[1] / v[0], rtol=1e-6) and v[1] / v[0] > 1.5
 
 
-def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figure:
+def study_figure(rows: list[dict], axes, controller: str | None = None, units: dict | None = None) -> Figure:
     """A study's outcomes: for one grid axis, settling time and final |F - F_d| against
     it; for two, a heat map of the settling time; with random axes, histograms and the
     final |F - F_d| against each random input. Failed runs are marked (red x), runs that did
@@ -262,8 +288,8 @@ def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figur
                 ax.text(j, i, f"{M[i, j]:.3g}", ha="center", va="center", fontsize=7, color="white")
         ax.set_xticks(range(len(a.values)), [f"{v:.3g}" for v in a.values])
         ax.set_yticks(range(len(b.values)), [f"{v:.3g}" for v in b.values])
-        ax.set_xlabel(_axis_label(a.name))
-        ax.set_ylabel(_axis_label(b.name))
+        ax.set_xlabel(_axis_label(a.name, units))
+        ax.set_ylabel(_axis_label(b.name, units))
         ax.set_title(f"{what}\n(x: failed, n.s.: not settled)", fontsize=10)
         return fig
     if not rand and len(grid) == 1:
@@ -283,7 +309,7 @@ def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figur
             ax.grid(alpha=0.3)
             if _geometric(a.values):
                 ax.set_xscale("log")
-        axs[-1].set_xlabel(_axis_label(a.name))
+        axs[-1].set_xlabel(_axis_label(a.name, units))
         axs[0].set_title(what, fontsize=10)
         return fig
     inputs = rand or grid
@@ -309,7 +335,7 @@ def study_figure(rows: list[dict], axes, controller: str | None = None) -> Figur
         ax.semilogy(x[good & ok], final[good & ok], "o", ms=3, alpha=0.7, label="settled")
         ax.semilogy(x[good & ~ok], final[good & ~ok], "o", color="0.6", ms=3, label="not settled")
         ax.semilogy(x[failed], np.full(failed.sum(), ceiling), "x", color="red", ms=6, label="failed")
-        ax.set_xlabel(_axis_label(a.name))
+        ax.set_xlabel(_axis_label(a.name, units))
         ax.set_ylabel("final |F - F_d| [N]")
         ax.grid(alpha=0.3)
         if k == 0:

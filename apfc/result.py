@@ -60,6 +60,7 @@ class Result:
     coordinates: tuple[str, ...] = ("q",)  # the joint coordinates' names
     endpoint: tuple[str, ...] = ("x",)     # the passive coordinates' names
     x_m: np.ndarray | None = None  # the sensed mass's position (a compliant sensor's), else None
+    x_units: tuple[str, ...] = ()  # the passive coordinates' units ("" or absent: none declared)
 
     @property
     def n(self) -> int:
@@ -73,11 +74,30 @@ class Result:
         return a if a.ndim == 1 else a[:, i]
 
     def joint_units(self, i: int = 0) -> dict:
-        """Units of q, qdot and tau of joint i."""
+        """Units of q, qdot and tau of joint i, and of the passive coordinate x of component
+        i ("" where the mechanism file declares none)."""
         kind = self.joint if isinstance(self.joint, str) else self.joint[i]
+        x = self.x_units[i] if i < len(self.x_units) else ""
         if kind == "prismatic":
-            return {"q": "m", "qdot": "m/s", "tau": "N"}
-        return {"q": "rad", "qdot": "rad/s", "tau": "N m"}
+            return {"q": "m", "qdot": "m/s", "tau": "N", "x": x}
+        return {"q": "rad", "qdot": "rad/s", "tau": "N m", "x": x}
+
+    def column_units(self) -> dict:
+        """The unit of every column of ``columns()`` ("" where none: a switch, an estimate,
+        an undeclared passive coordinate)."""
+        out = {"t": "s"}
+        for i, c in enumerate(self.coordinates):
+            u = self.joint_units(i)
+            out[c], out[c + "dot"] = u["q"], u["qdot"]
+        num = (lambda base: [base]) if self.n == 1 else (lambda base: [f"{base}{i + 1}" for i in range(self.n)])  # noqa: E731
+        for i, e in enumerate(self.endpoint):
+            out[e] = self.joint_units(i)["x"]
+            if self.x_m is not None:
+                out[f"{e}_m"] = out[e]
+        for base, unit in (("F", "N"), ("F_d", "N"), ("int_F_err", "N s")):
+            out.update({c: unit for c in num(base)})
+        out.update({c: self.joint_units(i)["tau"] for i, c in enumerate(num("tau"))})
+        return {c: out.get(c, "") for c in self.columns()}
 
     @property
     def units(self) -> dict:
@@ -218,7 +238,7 @@ class Result:
             else None,
             theta_star=np.column_stack([col[c] for c in theta("theta_star")]), theta_names=m.theta_names,
             theta_ids=m.theta_ids, events=events, status=info.get("status", "ok"), message=info.get("message", ""),
-            joint=m.joint, coordinates=m.coordinates, endpoint=m.endpoint,
+            joint=m.joint, x_units=m.x_units, coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=get([f"{c}_m" for c in m.endpoint]) if f"{m.endpoint[0]}_m" in col else None)
 
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:

@@ -414,5 +414,6 @@ class Scenario:
         doc = self.resolved(sim)
         doc[RECORD] = {"model_sha256": self.model_sha256(sim.model), "versions": _versions(),
                        "status": result.status, "message": result.message, "summary": result.summary(),
-                       "default_gains": sim.default_gains}
+                       "default_gains": sim.default_gains, "units": result.column_units(),
+                       "parameter_units": dict(sim.model.parameter_units)}
         return doc

@@ -517,7 +517,7 @@ class Simulator:
             switch_names=tuple(self.loop.switch_names),
             theta_hat=ctrl[:, k:] if ctrl.shape[1] > k else None, theta_star=o["theta_star"].T,
             theta_names=m.theta_names, theta_ids=m.theta_ids,
-            events=events, stats=stats, status=status, message=message, joint=m.joint,
+            events=events, stats=stats, status=status, message=message, joint=m.joint, x_units=m.x_units,
             coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
 

@@ -183,6 +183,8 @@ def render(d, command: str = "apfc derive") -> str:
     else:
         w(f"Q_RANGE = {mech.q_range!r}  # operating range of q given by the file (None: none given)")
         w(f"JOINT = {mech.joint!r}  # q in rad and tau in N m (revolute), or m and N (prismatic)")
+    w(f"X_UNITS = {tuple(mech.x_units)!r}  # the passive coordinates' units (\"\": none declared)")
+    w(f"PARAMETER_UNITS = {dict(mech.parameter_units)!r}  # the units the file declares for parameters")
     w(f"SWITCHES = {tuple(switches)!r}")
     w(f"KNOWN_SWITCHES = {tuple(str(sw.symbol) for sw in mech.switches if sw.known)!r}")
     w("# Each switch is 1 where its guard is > 0, else 0.")

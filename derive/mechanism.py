@@ -147,6 +147,8 @@ class Mechanism(_Declared):
     source: str = ""
     source_sha256: str = ""
     fields: dict[str, str] = field(default_factory=lambda: dict(FIELDS))
+    x_units: tuple[str, ...] = ()  # the passive coordinate's unit ("": none declared)
+    parameter_units: dict[str, str] = field(default_factory=dict)  # declared units of parameters
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field when the description is inconsistent."""
@@ -259,6 +261,8 @@ class MultiMechanism(_Declared):
     source_sha256: str = ""
     fields: dict[str, str] = field(default_factory=lambda: dict(FIELDS))
     start: dict = field(default_factory=dict)  # default scenario: q0, qdot0, F_d (lists of n)
+    x_units: tuple[str, ...] = ()  # the passive coordinates' units ("": none declared)
+    parameter_units: dict[str, str] = field(default_factory=dict)  # declared units of parameters
 
     @property
     def n(self) -> int:

@@ -15,6 +15,7 @@ import difflib
 import hashlib
 import keyword
 import os
+import re
 import stat
 import tomllib
 import unicodedata
@@ -31,6 +32,8 @@ from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
 MAX_NAME = 64          # characters in a name (a mechanism's names a file)
 MAX_PARAMETERS = 1000
+MAX_UNIT = 32          # characters in a unit
+UNIT = re.compile(r"[A-Za-z0-9 /*^.()%+-]+")
 # The tables a file may have and what each holds, and the keys of each with what each
 # means: the one source of truth for the reader (an unknown table or key is refused,
 # naming the nearest) and for the reference page of the docs, which is generated from it.
@@ -64,6 +67,8 @@ SCHEMA = {
         "unknown": "names of the parameters it does not know (they make up theta*)",
         "positive": "optional: names the derivation may assume > 0 (default: every parameter); their "
                     "defaults must be > 0",
+        "units": "optional: a table NAME = \"UNIT\" of parameters' units, { m = \"kg\", k = \"N/m\" }, shown on "
+                 "figures (a sweep's axes) and in run records",
     },
     "robot": {
         "H": "the inertia H(q), an expression in q and the parameters (n joints: a list of rows, symmetric)",
@@ -79,6 +84,8 @@ SCHEMA = {
                    "defined and J invertible on it, and a q0 outside it is refused",
         "joint": "optional: \"revolute\" (q in rad, tau in N m; the default) or \"prismatic\" (m, N) "
                  "(n joints: one for all, or a list)",
+        "x_unit": "optional: the unit of the passive coordinate x, \"m\" (n joints: one for all, or a list); "
+                  "default q's unit where x = +-q + const (J = +-1, or +-I), else none",
     },
     "passive": {
         "H": "the passive inertia H_p(x), in x and the parameters (n joints: a list of rows); positive",
@@ -319,7 +326,53 @@ class _Reader:
         if "coordinates" in self.doc:
             from derive.multifile import read
 
-            return read(self)
+            mech = read(self)
+        else:
+            mech = self.one_joint()
+        return dataclasses.replace(mech, **self.units(mech))
+
+    def unit(self, field: str, value) -> str:
+        """A unit: short printable text of letters, digits and / * ^ . ( ) - + % and spaces
+        (it goes into figure labels: no '$', which would start mathematics there)."""
+        if not isinstance(value, str):
+            self.fail(field, f"expected a unit as text, \"m\", got {type(value).__name__}")
+        if not (1 <= len(value) <= MAX_UNIT) or not UNIT.fullmatch(value):
+            self.fail(field, f"{_short(repr(value), 40)} is not a unit apfc writes: 1 to {MAX_UNIT} letters, digits, "
+                             "spaces and / * ^ . ( ) - + %")
+        return value
+
+    def units(self, mech) -> dict:
+        """x_units (declared in [kinematics].x_unit, else q's unit where x = +-q + const,
+        else none) and parameter_units ([parameters].units)."""
+        n = mech.n if isinstance(mech, MultiMechanism) else 1
+        joints = list(mech.joint) if isinstance(mech, MultiMechanism) else [mech.joint]
+        kin = self.doc.get("kinematics")
+        declared = kin.get("x_unit") if isinstance(kin, dict) else None
+        if declared is None:
+            if isinstance(mech, MultiMechanism):
+                J = mech.x_of_q.jacobian(sp.Matrix(mech.q))
+            else:
+                J = sp.Matrix([[sp.diff(mech.x_of_q, q)]])
+            own = ["m" if j == "prismatic" else "rad" for j in joints]
+            x_units = tuple(own[i] if all((J[i, k] in (1, -1)) if k == i else J[i, k] == 0 for k in range(n)) else ""
+                            for i in range(n))
+        elif isinstance(declared, list):
+            if len(declared) != n:
+                self.fail("kinematics.x_unit", f"{len(declared)} units for {n} passive coordinates")
+            x_units = tuple(self.unit(f"kinematics.x_unit[{i + 1}]", u) for i, u in enumerate(declared))
+        else:
+            x_units = (self.unit("kinematics.x_unit", declared),) * n
+        table = self.get("parameters", "units", dict, default={})
+        names = {str(p) for p in mech.parameters}
+        parameter_units = {}
+        for name, u in table.items():
+            if name not in names:
+                self.fail(f"parameters.units.{_short(name, 40)}", f"not a declared parameter{_nearest(name, names)}")
+            parameter_units[name] = self.unit(f"parameters.units.{name}", u)
+        return {"x_units": x_units, "parameter_units": dict(sorted(parameter_units.items()))}
+
+    def one_joint(self) -> Mechanism:
+        """The one-joint form (no [coordinates] table)."""
         if "start" in self.doc:  # it was accepted and silently ignored
             self.fail("start", "a table of the [coordinates] form (n joints) only; a one-joint file's run takes "
                                "q0 and F_d from apfc simulate or a scenario file")

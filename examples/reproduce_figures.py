@@ -19,7 +19,7 @@ pi = Simulator("single_link", "pi").run(duration)
 adaptive = Simulator("single_link", "adaptive").run(duration)
 
 plot.save(plot.force_figure(pi, "Fig. 3 - PI control: applied and desired force", zoom=3.5), out / "fig3.png")
-plot.save(plot.angle_figure(pi, "Fig. 4 - PI control: angular position q"), out / "fig4.png")
+plot.save(plot.angle_figure(pi, "Fig. 4 - PI control: angular position q", zoom=3.5), out / "fig4.png")
 plot.save(plot.force_figure(adaptive, "Fig. 5 - adaptive control: applied and desired force"), out / "fig5.png")
 plot.save(plot.angle_figure(adaptive, "Fig. 6 - adaptive control: angular position q"), out / "fig6.png")
 for name, r in (("PI", pi), ("adaptive", adaptive)):

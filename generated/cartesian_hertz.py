@@ -2,7 +2,7 @@
 # source sha256: f07e0c3e8b02bc5a1cf608e8815df96d258ed1a4697567a843a795bf8bdd9b9d
 # versions: sympy 1.14.0, casadi 3.8.2
 # Regenerate with: apfc derive
-# body sha256: d2d6c606f2f33e7215e1cd34cbe4e2f197e5dffd5890fb2358c69a3b4f35d15e
+# body sha256: 896404a80b1dc6a8ec72e8888172d1121bc9a0b433e56faaf0b5123460a582a7
 """Generated model cartesian_hertz (its description: DESCRIPTION).
 
 Builders of CasADi functions for this 2-joint mechanism. Inputs: q, qdot (joint
@@ -39,6 +39,8 @@ ENDPOINT = ('x1', 'x2')  # the passive mechanism's coordinates
 Q_RANGE = ((-0.5, 0.5), (-0.3, 0.5))  # operating interval per joint given by the file (None: none given)
 JOINT = ('prismatic', 'prismatic')  # per joint: rad and N m (revolute), or m and N (prismatic)
 START = {'q0': [0.0, 0.1], 'F_d': [2.0, -20.0]}  # the file's default scenario ([start]: q0, qdot0, F_d)
+X_UNITS = ('m', 'm')  # the passive coordinates' units ("": none declared)
+PARAMETER_UNITS = {}  # the units the file declares for parameters
 SWITCHES = ('delta',)
 KNOWN_SWITCHES = ()
 # Each switch is 1 where its guard is > 0, else 0.

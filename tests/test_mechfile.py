@@ -234,3 +234,22 @@ def test_every_table_and_key_the_reader_accepts_has_its_reference_text():
     for table, keys in SCHEMA.items():
         assert keys is None or (isinstance(keys, dict) and keys and all(
             isinstance(v, str) and len(v) > 10 for v in keys.values())), table
+
+
+def test_units_are_declared_defaulted_and_checked(tmp_path):
+    """[kinematics].x_unit and [parameters].units reach the model (and from it every figure
+    and run record); without x_unit, x has q's unit where x = +-q + const and none
+    otherwise; a unit that could break a figure label ('$' starts mathematics there) or a
+    units entry for an undeclared parameter is one line. Catches a declared unit lost on
+    the way, and a unit guessed where J says nothing."""
+    assert load(FOLDER / "single_link.toml").x_units == ("m",)
+    assert load(FOLDER / "single_link.toml").parameter_units["k"] == "N/m"
+    assert load(variant(tmp_path, 'x_unit = "m"\n', "")).x_units == ("",)  # r sin q: J says nothing
+    same = variant(tmp_path, 'x = "r*sin(q)"\nq_range = [-1.5, 1.5]\nx_unit = "m"\n',
+                   'x = "L_x - q"\nq_range = [-1.5, 1.5]\n', "same.toml")
+    same.write_text(same.read_text().replace('known = ["r", "g"]', 'known = ["r", "g", "L_x"]')
+                    .replace("[defaults]\n", "[defaults]\nL_x = 1.0\n"))
+    assert load(same).x_units == ("rad",)  # x = L_x - q: q's unit
+    one_line_error(variant(tmp_path, 'x_unit = "m"', 'x_unit = "$m$"'), "kinematics.x_unit", "is not a unit")
+    one_line_error(variant(tmp_path, 'L_r = "m" }', 'L_rr = "m" }'), "parameters.units.L_rr",
+                   "not a declared parameter; did you mean 'L_r'?")

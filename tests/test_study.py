@@ -596,3 +596,19 @@ def test_gain_axes_reuse_one_simulator_and_give_its_bits(tmp_path, monkeypatch):
         assert len(built) == (1 if name == "reused" else 4), name
     assert len(tables["reused"]) == 4 and tables["reused"] == tables["rebuilt"]
     assert len({r["final_F_err"] for r in tables["reused"]}) == 4  # the gains differ run to run
+
+
+def test_a_parameter_axis_shows_the_unit_its_mechanism_file_declares(tmp_path):
+    """A sweep over set.m of the paper's model labels its axis 'set.m [kg]' (the file's
+    [parameters].units; a new user saw a bare 'set.m'); an axis of a parameter without a
+    declared unit stays bare, and the study's own axes keep theirs (K_i [1/s])."""
+    from apfc import load
+    from apfc.plot import study_figure
+
+    rows = apfc.sweep({"controller": "nonadaptive", "duration": 0.5}, grid=["set.m=4,6", "K_i=400,800"],
+                      out=tmp_path / "m.csv")
+    units = load("single_link").parameter_units
+    fig = study_figure(rows, [parse_grid("set.m=4,6"), parse_grid("K_i=400,800")], "nonadaptive", units)
+    assert fig.axes[0].get_xlabel() == "set.m [kg]" and fig.axes[0].get_ylabel() == "K_i [1/s]"
+    fig = study_figure(rows, [parse_grid("set.m=4,6"), parse_grid("K_i=400,800")], "nonadaptive", {})
+    assert fig.axes[0].get_xlabel() == "set.m"

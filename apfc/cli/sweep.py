@@ -48,5 +48,9 @@ def sweep(args) -> int:
     if args.plot:
         from apfc.plot import save, study_figure
 
-        print(f"wrote {save(study_figure([study.typed(r) for r in rows], axes, sc.get('controller')), out.with_suffix('.png'))}")
+        from apfc.model import load
+
+        units = load(sc.get("model") or "single_link").parameter_units  # the axes' units, where the file declares them
+        fig = study_figure([study.typed(r) for r in rows], axes, sc.get("controller"), units)
+        print(f"wrote {save(fig, out.with_suffix('.png'))}")
     return 0
