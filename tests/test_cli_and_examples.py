@@ -145,7 +145,7 @@ def test_example_paper_studies_quick(tmp_path):
     for name in ("map", "monte_carlo"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
         header, rows = read_csv(tmp_path / f"{name}.csv")
-        assert len(rows) == 4 and header[-1] == "key"
+        assert len(rows) == 4 and header[-1] == "settings_digest"
     assert res.stdout.count(" runs in ") == 2
 
 

@@ -19,7 +19,7 @@ from apfc.study import SweepError, parse_grid, parse_random, plan
 
 REPO = Path(__file__).resolve().parent.parent
 APFC = [sys.executable, "-m", "apfc.cli"]
-OUTCOME = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact", "key")
+OUTCOME = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact", "settings_digest")
 
 
 def _table(path):
@@ -125,9 +125,9 @@ def test_a_killed_study_resumes_without_losing_or_repeating_a_run(tmp_path):
     res = subprocess.run(_sweep_cmd(out), cwd=REPO, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     after = _table(out)
-    keys = [r["key"] for r in after]
+    keys = [r["settings_digest"] for r in after]
     assert len(keys) == len(set(keys)) == 10
-    assert {r["key"]: r["wall_s"] for r in before}.items() <= {r["key"]: r["wall_s"] for r in after}.items()
+    assert {r["settings_digest"]: r["wall_s"] for r in before}.items() <= {r["settings_digest"]: r["wall_s"] for r in after}.items()
     clean = tmp_path / "clean.csv"
     assert subprocess.run(_sweep_cmd(clean), cwd=REPO, capture_output=True).returncode == 0
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
@@ -150,7 +150,7 @@ def test_an_interrupted_study_says_so_and_resumes(tmp_path, signum, code):
     rows = _table(out)
     assert all(r["status"] == "ok" for r in rows) and len(rows) < 10
     assert subprocess.run(_sweep_cmd(out), cwd=REPO, capture_output=True).returncode == 0
-    assert len({r["key"] for r in _table(out)}) == 10
+    assert len({r["settings_digest"] for r in _table(out)}) == 10
 
 
 def test_local_processes_and_a_dask_cluster_give_the_same_table(tmp_path):
@@ -318,7 +318,7 @@ def test_the_table_is_also_written_as_parquet_when_pyarrow_is_installed(tmp_path
     rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["K_i=100,200"], out=tmp_path / "t.csv")
     table = pq.read_table(tmp_path / "t.parquet").to_pylist()
     csv_rows = _table(tmp_path / "t.csv")
-    assert [r["key"] for r in table] == [r["key"] for r in csv_rows] == [r["key"] for r in rows]
+    assert [r["settings_digest"] for r in table] == [r["settings_digest"] for r in csv_rows] == [r["settings_digest"] for r in rows]
     assert list(table[0]) == list(csv_rows[0])
 
 
@@ -612,3 +612,22 @@ def test_a_parameter_axis_shows_the_unit_its_mechanism_file_declares(tmp_path):
     assert fig.axes[0].get_xlabel() == "set.m [kg]" and fig.axes[0].get_ylabel() == "K_i [1/s]"
     fig = study_figure(rows, [parse_grid("set.m=4,6"), parse_grid("K_i=400,800")], "nonadaptive", {})
     assert fig.axes[0].get_xlabel() == "set.m"
+
+
+def test_the_run_key_column_says_what_it_is_and_old_tables_still_resume(tmp_path, capsys):
+    """The table's last column is `settings_digest`, the first 20 hex digits of the SHA-256
+    of the run's settings and model file (it was `key`, which the docs called a SHA-256
+    though it holds 20 digits). A table an earlier version wrote, its last column `key`,
+    resumes as the same study (nothing run again) and is rewritten with the new name.
+    Catches the rename refusing old tables, and a digest of another length."""
+    out = tmp_path / "s.csv"
+    apfc.sweep({"controller": "nonadaptive", "duration": 0.3}, grid=["K_i=400,800"], out=out)
+    header = out.read_text().splitlines()[0].split(",")
+    rows = _table(out)
+    assert header[-1] == "settings_digest" and all(len(r["settings_digest"]) == 20 for r in rows)
+    out.write_text(out.read_text().replace(",settings_digest\n", ",key\n", 1))  # as an earlier version wrote it
+    capsys.readouterr()
+    again = apfc.sweep({"controller": "nonadaptive", "duration": 0.3}, grid=["K_i=400,800"], out=out)
+    assert "resuming: 2 of 2 runs are already in" in capsys.readouterr().err
+    assert [r["wall_s"] for r in again] == [float(r["wall_s"]) for r in rows]  # read back, not run again
+    assert out.read_text().splitlines()[0].split(",")[-1] == "settings_digest"

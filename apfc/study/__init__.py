@@ -13,7 +13,8 @@ The base scenario is resolved once, before any run: its parameters, its adaptati
 that a study of the plant never retunes the law) and every other setting in effect.
 A run is that scenario with its axis values: the row of a run is what ``apfc simulate``
 gives for the same settings. Each run is keyed by the SHA-256 of its full settings and of
-the model file; a table that already holds a key is not run again (resume).
+the model file (the table's ``settings_digest``: its first 20 hex digits); a table that
+already holds a run's digest does not run it again (resume).
 
 Runs go to local processes (``workers``; each keeps its Simulators and reuses them for
 runs that differ only in what a run takes: duration, initial state, parameters) or to a

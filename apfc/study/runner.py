@@ -12,7 +12,7 @@ from pathlib import Path
 
 from apfc.study.axes import COMPONENT, Axis, SweepError, parse_grid, parse_random, plan
 from apfc.study.executors import SchedulerLost, execute
-from apfc.study.runs import COLUMNS, apply, key_of
+from apfc.study.runs import COLUMNS, KEY, apply, key_of
 from apfc.study.table import Table, parquet, typed
 
 __all__ = ["Study", "StudyInterrupted", "StudyFailed", "prepare", "run", "sweep"]
@@ -31,7 +31,7 @@ class Study:
 
     @property
     def columns(self) -> list[str]:
-        return [a.name for a in self.axes] + list(COLUMNS) + ["key"]
+        return [a.name for a in self.axes] + list(COLUMNS) + [KEY]
 
 
 def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_seconds: float | None = None) -> Study:
@@ -242,7 +242,8 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
                     caught.signum = signal.SIGTERM if "SIGTERM" in row["message"] else signal.SIGINT
                 break
             i = todo[j]
-            row.update({a.name: study.runs[i][a.name] for a in study.axes}, key=study.keys[i])
+            row.update({a.name: study.runs[i][a.name] for a in study.axes})
+            row[KEY] = study.keys[i]
             try:
                 table.add(row)
             except OSError as err:  # a full disk: stop, keep what is written

@@ -42,8 +42,13 @@ def apply(base: dict, values: dict, model) -> dict:
     return doc
 
 
+KEY = "settings_digest"  # the table's last column: the run's identity for a resume
+LEGACY_KEY = "key"        # its name in tables written before (read as the same column)
+
+
 def key_of(doc: dict, model_sha256: str) -> str:
-    """The run's key: SHA-256 of its settings and of the model file."""
+    """The run's key, the table's ``settings_digest``: the first 20 hex digits (80 bits)
+    of the SHA-256 of its settings and of the model file's SHA-256."""
     text = json.dumps({"settings": doc, "model_sha256": model_sha256}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 

@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 from apfc.study.axes import SweepError
+from apfc.study.runs import KEY, LEGACY_KEY
 
 __all__ = ["Table", "parquet", "typed"]
 
@@ -101,6 +102,8 @@ class Table:
             header = next(reader, None)
             if header is None:
                 return
+            if header[-1:] == [LEGACY_KEY] and self.columns[-1:] == [KEY] and header[:-1] == self.columns[:-1]:
+                header = list(self.columns)  # a table of an earlier version: its key, renamed on rewrite
             if header != self.columns:
                 shown = ", ".join(header)
                 raise SweepError(f"--out: {self.path} holds another study (its columns are "
@@ -142,7 +145,7 @@ class Table:
         self._writer.writerow([cells[c] for c in self.columns])
         self._fh.flush()
         os.fsync(self._fh.fileno())
-        self.rows[cells["key"]] = cells
+        self.rows[cells[self.columns[-1]]] = cells
 
     def close(self, order: list[str]) -> None:
         """Rewrite the table in ``order`` (atomically) and let another study have it. An
@@ -172,7 +175,7 @@ def typed(row: dict) -> dict:
     """A table row with numbers as numbers and empty cells as None."""
     out = {}
     for k, v in row.items():
-        if k in ("status", "message", "key"):
+        if k in ("status", "message", KEY, LEGACY_KEY):
             out[k] = v
         elif v == "" or v is None:
             out[k] = None
