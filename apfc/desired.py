@@ -37,7 +37,7 @@ def resolve(model, F_d):
     if not isinstance(F_d, (list, tuple)) or len(F_d) != n:
         hint = ("; separate them with ';' (F1;F2): ',' separates numbers only"
                 if isinstance(F_d, str) and "," in F_d else "")
-        raise ValueError(f"F_d must give {n} components for the {n}-joint model {model.name} "
+        raise ValueError(f"F_d must give {n} component{'s' if n > 1 else ''} for the {n}-joint model {model.name} "
                          f"({', '.join(model.component_names('F_d'))}), got {F_d!r}{hint}")
     names = model.component_names("F_d")
     values = []

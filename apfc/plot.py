@@ -209,7 +209,8 @@ def parameters_figure(r: Result, title: str) -> Figure:
                 where = ", ".join(f"{v:.3g} {'above' if v > hi else 'below'}" for v in out[:2])
                 ax.annotate("", xy=(0.985, 1.0 if out[-1] > hi else 0.0), xytext=(0.985, 0.75 if out[-1] > hi else 0.25),
                             xycoords="axes fraction", arrowprops={"arrowstyle": "->", "color": "C0", "lw": 1.0})
-                name += f"  (true {where} this axis)"
+                note = f"(true {where} this axis)"
+                name += f"\n{note}" if len(name) + len(note) > 48 else f"  {note}"  # a long group: two lines
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
     _legend(axes[0, 0], fontsize=8)

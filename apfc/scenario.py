@@ -325,6 +325,9 @@ class Scenario:
         try:
             sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, tunable=tunable, **kw)
         except ValueError as err:
+            if str(err).startswith("default adaptation gains"):  # the scenario's nominal run, not one flag
+                raise ScenarioError(f"{err} (the rule runs the non-adaptive law over this scenario: its F_d, "
+                                    "duration, q0 and parameters)") from None
             key = next((k for k in ("rtol", "atol", "dt", "F_d", "q0", "qdot0", "K_i", "K_p", "tau_max")
                         if str(err).startswith(k)),
                        "controller")

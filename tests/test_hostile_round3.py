@@ -836,6 +836,8 @@ def test_the_nominal_run_of_default_gains_keeps_the_time_budget(tmp_path, capsys
     assert status == 2 and err.count("\n") == 1, err
     assert "default adaptation gains: the nominal (non-adaptive) run stopped: stopped: the run took longer than " \
            "max_seconds = 0.05 s of wall time" in err, err
+    # the scenario's nominal run, not the flag --controller the user may not even have given
+    assert "--controller:" not in err and "runs the non-adaptive law over this scenario" in err, err
 
 
 @pytest.mark.parametrize("first,second", [("K_i.1=300,400", "K_i=100,200"), ("K_i=100,200", "K_i.1=300,400"),

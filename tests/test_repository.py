@@ -119,3 +119,25 @@ def test_every_docs_page_is_in_the_sites_navigation():
     pages = sorted(str(p.relative_to(ROOT / "docs")) for p in (ROOT / "docs").rglob("*.md"))
     assert pages and all(p in nav for p in pages), [p for p in pages if p not in nav]
     assert "omitted_files: warn" in nav and "strict: true" in nav
+
+
+def test_the_tutorials_mechanism_file_derives_and_runs(tmp_path):
+    """The whole mechanism file docs/tutorials/own-mechanism.md shows (the one a newcomer
+    copies) is read by the reader, derived and simulated, with the units it declares on
+    the result: an example in the docs cannot rot unnoticed."""
+    import subprocess
+    import sys
+
+    text = (ROOT / "docs" / "tutorials" / "own-mechanism.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 1
+    (tmp_path / "pressing_link.toml").write_text(blocks[0])
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(tmp_path / "pressing_link.toml"), "--out",
+                          str(tmp_path)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    from apfc import Simulator, load
+
+    model = load(str(tmp_path / "pressing_link.py"))
+    assert model.x_units == ("m",) and model.parameter_units["k"] == "N/m"
+    r = Simulator(model, "nonadaptive").run(3.0)
+    assert r.status == "ok" and r.column_units()["x"] == "m"

@@ -132,6 +132,9 @@ def parser() -> Parser:
                     "another scenario gets other rule gains. Prints a [gamma] table that fixes them. "
                     "--controller defaults to adaptive.")
     scenario_flags(gn)
+    for action in gn._actions:  # here the law defaults to the adaptive one (the only one with gains)
+        if action.dest == "controller":
+            action.help = "adaptive (the default), or a scenario's law if it is adaptive"
     rep = sub.add_parser("reproduce", help="redraw the paper's figures 3-6 and print a summary")
     rep.add_argument("--out", default="out", help="folder for the PNG figures (default out/)")
     rep.add_argument("--duration", type=float, default=40.0, help="seconds (default 40)")

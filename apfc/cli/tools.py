@@ -48,7 +48,7 @@ def _groups(path: Path) -> None:
     for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched)):
         v = values[-1][i]
         off = values[0][i]
-        value = f"{v:.6g}" + (f" ({off:.6g} off)" if switched and off != v else "")
+        value = f"{v:.6g}" + (f" ({off + 0.0:.6g} off)" if switched and off != v else "")  # + 0.0: no "-0"
         g, src = (model.gamma[name], "file") if name in model.gamma else (rule[name], "default rule")
         print(f"  {name:<{width}}{'yes' if switched else 'no':<10}{value:>20}  {g:.4g} ({src})")
         table.append(f'"{name}" = {g:.4g}')
