@@ -73,8 +73,8 @@ def test_the_two_rows_at_an_event_are_the_left_then_the_right_limit():
         assert (r.delta[k - 1], r.delta[k]) == (old, new) and r.t[k] == e.t
         assert np.array_equal(r.q[k - 1], r.q[k]) and np.array_equal(r.qdot[k - 1], r.qdot[k])
         assert np.array_equal(r.theta_hat[k - 1], r.theta_hat[k])
-        assert np.array_equal(r.theta_star[k - 1], np.ravel(model.theta(p, [old])))
-        assert np.array_equal(r.theta_star[k], np.ravel(model.theta(p, [new])))
+        assert np.array_equal(r.theta_star[k - 1], np.array(model.theta(p, [old])).ravel())
+        assert np.array_equal(r.theta_star[k], np.array(model.theta(p, [new])).ravel())
         assert abs(r.F[k] - r.F[k - 1]) > 1e-3
 
 
@@ -462,7 +462,7 @@ def test_the_sigma_leak_pulls_towards_theta_hat_0_also_inside_the_dead_zone():
     loop = build(model, ctrl, None, None, False)
     X = np.zeros(loop.nx)
     X[3:] = start + offset  # q, q', int F~ (= 0), then theta_hat, no contact
-    rhs = np.ravel(loop.ode(0.0, X, np.concatenate([model.params(), [0.0], [2.0]])))
+    rhs = np.array(loop.ode(0.0, X, np.concatenate([model.params(), [0.0], [2.0]]))).ravel()
     assert np.allclose(rhs[3:], -0.1 * offset, rtol=1e-12, atol=0)
 
 
@@ -511,11 +511,12 @@ def test_the_gain_rule_scales_by_the_rms_of_F_d():
     r = Simulator(model, NonAdaptive(K_i=800.0), F_d=F_d).run(10.0)
     p = model.params()
     known = np.array(model.known_values(p))
-    Psi = np.array([np.ravel(model.psi(r.q[i], r.qdot[i], r.F[i], known, r.switches[i])) for i in range(len(r.t))])
+    Psi = np.array([np.array(model.psi(r.q[i], r.qdot[i], r.F[i], known, r.switches[i])).ravel()
+                    for i in range(len(r.t))])
     rms_psi = np.sqrt(np.mean(Psi**2, axis=0))
     rms_F = np.sqrt(np.mean(r.F_d**2))
     assert abs(rms_F - np.mean(np.abs(r.F_d))) > 0.2
-    theta = np.max([np.abs(np.ravel(model.theta(p, [s]))) for s in (0.0, 1.0)], axis=0)
+    theta = np.max([np.abs(np.array(model.theta(p, [s])).ravel()) for s in (0.0, 1.0)], axis=0)
     for name, th, ps in zip(model.theta_names, theta, rms_psi):
         assert gains[name] == pytest.approx(800.0 * th / (T_A * ps * rms_F), rel=1e-9), name
 
