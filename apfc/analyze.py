@@ -651,10 +651,10 @@ class _Sampled:
         self._flow = ca.Function("flow_jac", [x0, pp], [xf, ca.jacobian(xf, x0)])
         out = lp.expressions()
         q, qdot, xc = X[:n], X[n:2 * n], X[self.np + n:]
-        # the control step as the sampler's (apfc.step.control_step: the model's default
+        # the control step as the sampler's (apfc.step.control_step at the run's
         # parameters), with the law's tunable gains as inputs
         gains = {k: ca.SX.sym(k, len(v)) for k, v in self.cont.gains.items()}
-        sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=out["F"], F_d=out["F_d"], xc=xc, p=ca.DM(m.params(None)),
+        sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=out["F"], F_d=out["F_d"], xc=xc, p=ca.DM(m.params(params)),
                       s=lp.S[:len(m.switches)], gains=gains)
         tau_new, xc_dot = law.inner.law(m, sig)
         xc_next = law.inner.advance(m, xc, xc_dot, h)

@@ -61,21 +61,33 @@ class SampledLoop:
                  atol: float = 1e-11, options: dict | None = None, always: bool = False):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
         self.loop, self.rtol, self.atol, self._options, self._always = loop, rtol, atol, options, always
-        self.step_function = control_step(model, controller.inner)
-        self.control = Buffered(self.step_function)
+        self.model = model
+        self._step_for(None)
         out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
         self._nq = self.n if controller.noise_q else 0
         self._nz = self._nq + (self.n if controller.noise_F else 0)
         self._i_s = len(model.parameters)  # P = [p, s, F_d]
-        self._bodies: dict[tuple[int, bool, int], ca.Function] = {}
-        self._batches: dict[tuple[int, bool, int], Buffered] = {}
         self.fast = True
         self.reset({})
 
-    def reset(self, stats: dict, samples: int = 0) -> None:
-        """Before a run of ``samples`` samples: the noise from the law's seed; samples
-        counted in ``stats``."""
+    def _step_for(self, params: dict | None) -> None:
+        """The control step with the run's parameters as its constants (what the law
+        knows, and for the non-adaptive law theta*): built again, and the batches with it,
+        when a run's parameters differ from the last run's (a step built once with the
+        model's defaults ran a --set run's law with the defaults: it diverged at k = 2000)."""
+        key = tuple(self.model.params(params))
+        if key == getattr(self, "_params", None):
+            return
+        self._params = key
+        self.step_function = control_step(self.model, self.controller.inner, params)
+        self.control = Buffered(self.step_function)
+        self._bodies, self._batches = {}, {}
+
+    def reset(self, stats: dict, samples: int = 0, params: dict | None = None) -> None:
+        """Before a run of ``samples`` samples at parameters ``params``: the control step
+        for them, the noise from the law's seed; samples counted in ``stats``."""
+        self._step_for(params)
         self.stats, self._rng = stats, np.random.default_rng(self.controller.seed)
         self._compiled = bool(self._options) and (self._always or samples >= JIT_SAMPLES)
         self._z, self._z0 = np.zeros((0, self._nz)), 0

@@ -309,7 +309,7 @@ class Simulator:
         start = time.perf_counter()
         grid = self._grid(T)
         if self.sampler:
-            self.sampler.reset(self.stats, len(grid))  # the noise from the law's seed
+            self.sampler.reset(self.stats, len(grid), params)  # the run's step; the noise from the law's seed
         if self.desired.tracks:
             self.desired.check(np.concatenate([[0.0], grid]))
         P = np.concatenate([p, np.zeros(self.ns), F_d, G])

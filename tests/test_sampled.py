@@ -323,3 +323,21 @@ def test_record_every_keeps_the_rows_of_an_event_next_to_a_sample_time():
     for e in r.events:
         assert np.count_nonzero(keep & (r.t == e.t)) == 2, e
     assert len(r.events) >= 20 and np.count_nonzero(keep) < 0.05 * len(r.t)
+
+
+def test_a_sampled_run_steps_with_its_own_parameters():
+    """The sampled law's control step was built once with the model's default parameters,
+    so a run with others (--set k=2000 with --rate) ran the non-adaptive law with the
+    default theta* against the stiffer spring, and diverged by 3.6 s. The step now takes
+    the run's parameters: that run settles like the continuous one (35 against 37 events
+    in 30 s, |F - F_d| 4e-5 N at the end), and the same Simulator's default run afterwards
+    is bit for bit a fresh Simulator's. Catches the step left at the defaults, and a
+    rebuilt step that is not put back."""
+    from apfc.controllers import NonAdaptive, Sampled
+
+    sim = Simulator("single_link", Sampled(NonAdaptive(), 1000.0))
+    stiff = sim.run(30.0, params={"k": 2000.0})
+    assert stiff.status == "ok" and abs(stiff.F[-1] - 2.0) < 1e-3 and len(stiff.events) > 20
+    again = sim.run(5.0)
+    fresh = Simulator("single_link", Sampled(NonAdaptive(), 1000.0)).run(5.0)
+    assert np.array_equal(again.F, fresh.F) and np.array_equal(again.q, fresh.q)
