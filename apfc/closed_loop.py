@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-from apfc.controllers.base import Controller, Signals
+from apfc.controllers.base import Controller, Signals, call_law
 from apfc.model import Model
 
 __all__ = ["ClosedLoop", "Sensor", "build"]
@@ -139,7 +139,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     def signals(force):
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
-    tau_free = _disturbed(sat.applied(controller.law(model, signals(F))[0]), d_tau)
+    tau_free = _disturbed(sat.applied(call_law(controller, model, signals(F))[0]), d_tau)
     tau_F = ca.jacobian(tau_free, F)
     if ca.depends_on(tau_F, F):
         raise ValueError(f"controller {controller.name!r}: the torque is not affine in the "
@@ -147,7 +147,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     tau0 = ca.substitute(tau_free, F, ca.SX.zeros(n))
     qddot, force, den, den_scale = model.plant(q, qdot, p, s, tau0, tau_F)
     sig = signals(force)
-    tau_law, xc_dot = controller.law(model, sig)
+    tau_law, xc_dot = call_law(controller, model, sig)
     tau = _disturbed(sat.applied(tau_law), d_tau)
     rhs = ca.vertcat(qdot, qddot, xc_dot)
     S = ca.vertcat(s, sat.s)
@@ -237,7 +237,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
     force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
     sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
-    tau_law, xc_dot = controller.law(model, sig)
+    tau_law, xc_dot = call_law(controller, model, sig)
     tau = _disturbed(sat.applied(tau_law), d_tau)
     Hp, Cp, Gp, guard, guard_rate = model.passive(x_m, xdot_m, p, s)
     robot = tau - C - G - ca.mtimes(J.T, force)

@@ -30,7 +30,7 @@ from pathlib import Path
 import casadi as ca
 
 from apfc.controllers import Adaptive, Controller, make
-from apfc.controllers.base import Signals
+from apfc.controllers.base import Signals, call_law
 from apfc.files import atomic, check_writable
 from apfc.model import Model, load
 
@@ -68,7 +68,7 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
     s = ca.SX.sym("s", len(model.switches))
     p = ca.DM(model.params(params))
     sig = Signals(t=ca.SX(0), q=q, qdot=qdot, F=F, F_d=F_d, xc=xc, p=p, s=s)
-    tau, xc_dot = ctrl.law(model, sig)
+    tau, xc_dot = call_law(ctrl, model, sig)
     name = name or f"{model.name}_{ctrl.name}_step"
     if not (isinstance(name, str) and name.isascii() and name.isidentifier()):
         raise ValueError(f"the control step's name must be a C identifier (letters, digits, _), got {name!r}")

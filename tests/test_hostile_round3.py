@@ -7,6 +7,7 @@ failed there."""
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -875,3 +876,47 @@ def test_many_products_of_one_column_are_grouped_in_seconds(tmp_path):
     assert status == 0, err
     # the products merged with the contact offset's group (one column): one group of six
     assert "'d*(L_m*delta*k - L_r*delta*k + b**19*d**18 + 18*b**19*d**17*m" in (path.parent / "out" / "big.py").read_text()
+
+
+BAD_LAWS = '''
+from apfc import Controller
+
+
+class Raises(Controller):
+    name = "raises"
+
+    def law(self, model, sig):
+        return sig.F_d - sig.F + undefined_name, sig.F_d - sig.F  # noqa: F821
+
+
+class NotAPair(Controller):
+    name = "not_a_pair"
+
+    def law(self, model, sig):
+        return 1.0
+
+
+class WrongSize(Controller):
+    name = "wrong_size"
+
+    def law(self, model, sig):
+        return [sig.F, sig.F], sig.F_d - sig.F
+'''
+
+
+@pytest.mark.parametrize("law, text", [
+    ("Raises", "controller 'raises': its law(model, sig) raised NameError: name 'undefined_name' is not defined"),
+    ("NotAPair", "controller 'not_a_pair': law(model, sig) must return (tau, rates of its states), got float"),
+    ("WrongSize", "returned a torque of 2 and rates of 1 entries; single_link needs 1"),
+])
+def test_a_law_of_ones_own_that_fails_is_one_line(tmp_path, monkeypatch, capsys, law, text):
+    """A law of one's own whose law() raises, returns no pair, or returns the wrong sizes
+    printed a Python traceback from inside the closed loop's construction; now one line
+    naming the law and what it did, exit 2 (simulate and codegen both call it). Catches
+    the law called unchecked anywhere."""
+    (tmp_path / "badlaws.py").write_text(BAD_LAWS)
+    monkeypatch.chdir(tmp_path)
+    for command in (["simulate", "--duration", "0.1", "--out", tmp_path / "r.csv"], ["codegen", "--out", tmp_path / "c"]):
+        status, _, err = run(capsys, command[0], "--controller", f"badlaws:{law}", *command[1:])
+        assert status == 2 and err.count("\n") == 1 and text in err, err
+    sys.modules.pop("badlaws", None)

@@ -152,3 +152,33 @@ def import_law(spec: str) -> type:
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise ValueError(f"controller {spec!r}: {module}.{name} is not a subclass of apfc.Controller")
     return cls
+
+
+def call_law(controller: Controller, model, sig: Signals):
+    """``controller.law(model, sig)`` as the closed loop and the control step call it:
+    (tau, the rates of the law's states), checked to be a pair of the right sizes. A law
+    of one's own that raises, or returns something else, is a ValueError of one line
+    naming the law (the traceback is the law's to see, by calling it in Python)."""
+    name = getattr(controller, "name", type(controller).__name__)
+    try:
+        out = controller.law(model, sig)
+    except Exception as err:  # noqa: BLE001 - the law's own failure, in one line
+        text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ValueError(f"controller {name!r}: its law(model, sig) raised {type(err).__name__}"
+                         + (f": {text[:200]}" if text else "")) from None
+    if not (isinstance(out, (tuple, list)) and len(out) == 2):
+        raise ValueError(f"controller {name!r}: law(model, sig) must return (tau, rates of its states), "
+                         f"got {type(out).__name__}")
+    tau, rates = out
+    n, k = model.n, len(controller.state_names(model))
+    try:
+        tau, rates = (ca.vertcat(*v) if isinstance(v, (list, tuple)) else v for v in (tau, rates))
+        tau, rates = ca.SX(tau), ca.SX(rates) if k else ca.SX(0, 1)
+    except (NotImplementedError, TypeError, RuntimeError):
+        raise ValueError(f"controller {name!r}: law(model, sig) must return CasADi expressions (or numbers) "
+                         "of the signals") from None
+    if tau.numel() != n or rates.numel() != k:
+        raise ValueError(f"controller {name!r}: law(model, sig) returned a torque of {tau.numel()} and rates of "
+                         f"{rates.numel()} entries; {model.name} needs {n} and the law's states "
+                         f"({', '.join(controller.state_names(model))}) {k}")
+    return tau, rates
