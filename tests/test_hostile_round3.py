@@ -920,3 +920,14 @@ def test_a_law_of_ones_own_that_fails_is_one_line(tmp_path, monkeypatch, capsys,
         status, _, err = run(capsys, command[0], "--controller", f"badlaws:{law}", *command[1:])
         assert status == 2 and err.count("\n") == 1 and text in err, err
     sys.modules.pop("badlaws", None)
+
+
+def test_apfc_plot_out_named_like_a_figure_is_refused(tmp_path, capsys):
+    """apfc plot run.csv --out x.png made a folder named x.png holding the four figures;
+    --out is the folder for them, so a figure-like name is one line, exit 2, and nothing
+    is made. Catches the folder created anyway."""
+    status, _, err = run(capsys, "simulate", "--controller", "pi", "--duration", "0.2", "--out", tmp_path / "run.csv")
+    assert status == 0, err
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "x.png")
+    assert status == 2 and err.count("\n") == 1 and "a folder for the figures" in err, err
+    assert not (tmp_path / "x.png").exists()

@@ -194,6 +194,9 @@ def plot(args) -> int:
     path = Path(args.csv)
     out = Path(args.out) if args.out else path.parent
     try:
+        if args.out and out.suffix.lower() in (".png", ".pdf", ".svg", ".jpg") and not out.is_dir():
+            raise ValueError(f"--out {args.out}: a folder for the figures ({path.stem}.force.png, .motion.png, "
+                             "...), not a figure's file name (it would be made a folder of that name)")
         if not path.is_file():
             raise ValueError(f"{path}: no such file")
         result = Result.from_csv(path, model=args.model)
