@@ -158,10 +158,14 @@ def call_law(controller: Controller, model, sig: Signals):
     """``controller.law(model, sig)`` as the closed loop and the control step call it:
     (tau, the rates of the law's states), checked to be a pair of the right sizes. A law
     of one's own that raises, or returns something else, is a ValueError of one line
-    naming the law (the traceback is the law's to see, by calling it in Python)."""
+    naming the law (the traceback is the law's to see, by calling it in Python); a
+    ValueError a law raises itself (its settings refused: K_i of the wrong size) passes
+    as it is."""
     name = getattr(controller, "name", type(controller).__name__)
     try:
         out = controller.law(model, sig)
+    except ValueError:  # a law's own refusal of its settings (K_i of the wrong size): its message as it is
+        raise
     except Exception as err:  # noqa: BLE001 - the law's own failure, in one line
         text = str(err).strip().splitlines()[0] if str(err).strip() else ""
         raise ValueError(f"controller {name!r}: its law(model, sig) raised {type(err).__name__}"
