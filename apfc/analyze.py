@@ -214,8 +214,7 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
         out["b_s_min"] = _b_s_min(sim, stable)
     A, B, C, D = lin.io(point)
     m = sim.model
-    names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
-             m.component_names("F") + list(m.coordinates))
+    names = _io_names(m)
     swept = None
     if sweep and "K_i" in sim.gains:
         K0, n = float(np.max(sim.gains["K_i"])), len(sim.gains["K_i"])
@@ -234,6 +233,17 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
                  "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max")}
     return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names,
                     (B, C, D, *names, 0), swept)
+
+
+def _io_names(m) -> tuple[list, list]:
+    """The linear model's input names (d_tau, F_d) and output names (F, q)."""
+    return ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
+            m.component_names("F") + list(m.coordinates))
+
+
+def _gain_vector(names, gains) -> np.ndarray:
+    """The tunable gains ``names`` of ``gains`` as P holds them, one after the other."""
+    return np.concatenate([gains[k] for k in names]) if names else np.zeros(0)
 
 
 def _directions(A, tol, names) -> list[dict]:
@@ -361,8 +371,7 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
                  "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max")}
     A, B, C, D = smp.io()
     m = sim.model
-    names = ([f"d_{c}" for c in m.component_names("tau")] + m.component_names("F_d"),
-             m.component_names("F") + list(m.coordinates))
+    names = _io_names(m)
     return Analysis(m.name, law.describe(), point, [mode], out, A, smp.kept_names, (B, C, D, *names, smp.h0),
                     sweep=swept)
 
@@ -420,7 +429,7 @@ class _Linear:
     # -- numbers ---------------------------------------------------------------------
     def P(self, mode, gains=None):
         g = {**self.gains, **(gains or {})}
-        G = np.concatenate([g[k] for k in self.gain_names]) if self.gain_names else np.zeros(0)
+        G = _gain_vector(self.gain_names, g)
         return np.concatenate([self.p, mode, self.F_d, G, np.zeros(self.n)])
 
     def io(self, point):
@@ -689,7 +698,7 @@ class _Sampled:
         """(the map's matrix over the kept states, the fixed point's residual)."""
         X = self.X if X is None else X
         g = {**self.cont.gains, **(gains or {})}
-        G = np.concatenate([g[k] for k in self.cont.gain_names]) if self.cont.gain_names else np.zeros(0)
+        G = _gain_vector(self.cont.gain_names, g)
         Xs, U = (np.array(v) for v in self._update(X, self.P, h, G))
         try:
             xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
@@ -704,8 +713,7 @@ class _Sampled:
         inputs d_tau then F_d, outputs F then q (at the sample, before its control step)."""
         n, kept, (i_Fd, nP) = self.n, self.kept, self._split
         A = self.map(self.h0)[0]
-        G = np.concatenate([self.cont.gains[k] for k in self.cont.gain_names]) if self.cont.gain_names \
-            else np.zeros(0)
+        G = _gain_vector(self.cont.gain_names, self.cont.gains)
         rest = np.concatenate([self.P[:i_Fd], self.P[i_Fd + n:nP - n]])
         B_tau, B_Fd = (np.array(v) for v in self._io(self.X, rest, self.F_d, np.zeros(n), self.h0, G))
         C_F, D_tau, D_Fd = (np.array(v) for v in self._out(self.X, self.P))

@@ -28,6 +28,12 @@ def finite(name, value) -> float:
     return value
 
 
+def default_F_d(model):
+    """The desired force a scenario that gives none has: the mechanism file's [start]
+    F_d, else 2 N (on every component)."""
+    return model.start.get("F_d", 2.0 if model.n == 1 else [2.0] * model.n)
+
+
 def resolve(model, F_d):
     """(F_d as kept, desired(t) or None): a number or an expression of t for one joint;
     n of them (a list) for n joints. Expressions are refused now, by name."""

@@ -248,8 +248,10 @@ _AXIS_UNITS = {"K_i": "1/s", "F_d": "N", "duration": "s", "q0": "rad or m", "qdo
 def _axis_label(name: str, units: dict | None = None) -> str:
     """An axis's name with its unit: the study's own (K_i, F_d, ...) or, for set.PARAM,
     the one the mechanism file declares for PARAM (``units``: {PARAM: unit})."""
-    base = name.split(".")[0] if not name.startswith("set.") else name
-    unit = _AXIS_UNITS.get(base) or (units or {}).get(name.removeprefix("set.") if name.startswith("set.") else "")
+    if name.startswith("set."):
+        unit = (units or {}).get(name.removeprefix("set."))
+    else:
+        unit = _AXIS_UNITS.get(name.split(".")[0])  # K_i.1: a component of K_i
     return f"{name} [{unit}]" if unit else name
 
 

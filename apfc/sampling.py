@@ -61,7 +61,7 @@ class SampledLoop:
                  atol: float = 1e-11, options: dict | None = None, always: bool = False):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
         self.loop, self.rtol, self.atol, self._options, self._always = loop, rtol, atol, options, always
-        self.model = model
+        self.model, self._params = model, None
         self._step_for(None)
         out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
@@ -77,7 +77,7 @@ class SampledLoop:
         when a run's parameters differ from the last run's (a step built once with the
         model's defaults ran a --set run's law with the defaults: it diverged at k = 2000)."""
         key = tuple(self.model.params(params))
-        if key == getattr(self, "_params", None):
+        if key == self._params:
             return
         self._params = key
         self.step_function = control_step(self.model, self.controller.inner, params)

@@ -22,7 +22,7 @@ from apfc import gains
 from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
-from apfc.desired import DesiredForce, finite, resolve
+from apfc.desired import DesiredForce, default_F_d, finite, resolve
 from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
@@ -162,7 +162,7 @@ class Simulator:
         self.check_step = None if check_step is None else _positive("check_step", check_step)
         self.model = load(model)
         if F_d is None:  # the mechanism file's [start], else 2 N (on every component)
-            F_d = self.model.start.get("F_d", 2.0 if self.model.n == 1 else [2.0] * self.model.n)
+            F_d = default_F_d(self.model)
         controller = make(controller) if isinstance(controller, str) else controller
         nominal = {"max_seconds": self.max_seconds or NOMINAL_SECONDS, **(nominal or {})}  # its own budget
         self.controller, self.default_gains = _fill_gains(self.model, controller, F_d, nominal)

@@ -12,7 +12,7 @@ import pytest
 
 from apfc import Simulator
 from apfc.analyze import AnalysisError, analyze
-from apfc.controllers import PI, Adaptive, NonAdaptive
+from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 from apfc.model import builtin_models
 
 
@@ -127,7 +127,7 @@ def test_theta0_freezes_the_estimates_out_of_the_linear_model():
         analyze("single_link", "pi", theta0={"d/m": 3.0})
 
 
-def _nudged_sampled(law, op, T):
+def _nudgedSampled(law, op, T):
     """max |F - F_d| early and late of a sampled run started at the operating point with a
     nudge of q' = 1e-4 rad/s (None where it diverged)."""
     from apfc.simulate import SimulationError
@@ -146,16 +146,14 @@ def test_the_sampled_non_adaptive_laws_period_margin_holds_in_simulation_on_both
     forward Euler's h K_i = 2 at 400 Hz); a nudge from the operating point decays at 900 Hz
     and grows at 800 Hz. Catches a map without the measured force's loop (it would put the
     limit at 400 Hz) and a flow's sensitivity taken over the wrong interval."""
-    from apfc.controllers import Sampled
-
     a = analyze("single_link", Sampled(NonAdaptive(), 1000.0))
     h = a.margins["h_max"]
     assert a.modes[0]["verdict"] == "stable" and a.modes[0]["spectral_radius"] < 1 and 1.15e-3 < h < 1.21e-3
     assert a.modes[0]["fixed_point_residual"] < 1e-9
     op = a.operating_point["state"]
-    early, late = _nudged_sampled(Sampled(NonAdaptive(), 1.06 / h), op, 5.0)
+    early, late = _nudgedSampled(Sampled(NonAdaptive(), 1.06 / h), op, 5.0)
     assert late < 0.1 * early
-    out = _nudged_sampled(Sampled(NonAdaptive(), 0.94 / h), op, 5.0)
+    out = _nudgedSampled(Sampled(NonAdaptive(), 0.94 / h), op, 5.0)
     assert out is None or out[1] > 10 * out[0]
 
 
@@ -166,8 +164,6 @@ def test_the_sampled_adaptive_law_is_unstable_at_100_hz_and_stable_at_1_khz():
     rate table of docs/tutorials/hardware.md find (100 Hz diverges by 0.23 s, 1 kHz settles). Catches a map
     linearised at theta* (which puts 1 kHz unstable: its radius is 1.03 there) and a
     period margin that depends on the rate it starts from."""
-    from apfc.controllers import Sampled
-
     slow, fast = (analyze("single_link", Sampled(Adaptive(), rate)) for rate in (100.0, 1000.0))
     assert slow.modes[0]["verdict"] == "unstable" and slow.modes[0]["radius_off_circle"] > 1.1
     assert fast.modes[0]["verdict"] == "marginal" and fast.modes[0]["radius_off_circle"] < 1
@@ -225,8 +221,6 @@ def test_the_sampled_export_is_discrete_with_the_maps_eigenvalues_as_poles(model
     the disturbance's column breaks it). Catches a continuous model for a sampled law, and
     inputs that do not reach the map."""
     control = pytest.importorskip("control")
-    from apfc.controllers import Sampled
-
     a = analyze(model, Sampled(NonAdaptive(), 1000.0), margins=False)
     ss = a.statespace()
     n = len(ss.output_labels) // 2
@@ -243,8 +237,6 @@ def test_the_sampled_exports_step_response_is_the_simulated_one():
     (y = C x + D u, x+ = A x + B u from 0) to 1e-3 of its size (the rest: the step's
     nonlinearity). Catches a wrong F_d column of B (1 % off fails), and outputs a sample
     early or late (9 % of the response off)."""
-    from apfc.controllers import Sampled
-
     law = Sampled(NonAdaptive(), 1000.0)
     a = analyze("single_link", law, margins=False)
     A, B, C, D = a.A, *a.io[:3]
@@ -261,19 +253,22 @@ def test_the_sampled_exports_step_response_is_the_simulated_one():
     assert np.max(np.abs((r.q[rows] - a.operating_point["state"]["q"]) - y[:, 1])) < 1e-3 * np.max(np.abs(y[:, 1]))
 
 
+def _held_estimates(m, op) -> dict:
+    """{group: estimate} an analysis's operating point holds (its theta_hat_<id> states)."""
+    return {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
+
+
 def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
     """(analysis, max |F - F_d| late, or None where the run diverged) of the adaptive law
     sampled at ``rate`` with d/m frozen at ``d_m`` (the other groups at theta*): analysed
     with theta0, simulated from the operating point nudged by q' = 1e-4 rad/s with every
     Gamma 1e-12 (the estimates do not move in 1 s)."""
-    from apfc.controllers import Sampled
     from apfc.simulate import SimulationError
 
     a = analyze("single_link", Sampled(Adaptive(**law_kw), rate), theta0={"d/m": d_m}, margins=False)
     op = a.operating_point["state"]
     m = Simulator("single_link", "adaptive").model
-    theta = {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
-    law = Sampled(Adaptive(theta0=theta, gamma={g: 1e-12 for g in m.theta_names}, **law_kw), rate)
+    law = Sampled(Adaptive(theta0=_held_estimates(m, op), gamma={g: 1e-12 for g in m.theta_names}, **law_kw), rate)
     try:
         r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-4, int_F_err0=op["int_F_err"])
     except SimulationError:
@@ -309,15 +304,13 @@ def test_the_sampled_non_adaptive_laws_gain_margin_holds_in_simulation_on_both_s
     a nudge from the operating point decays at 0.94 of it and grows at 1.06. Catches a
     sampled margin computed on the continuous loop (which has none: stable for every K_i)
     and a gain that does not reach the control step."""
-    from apfc.controllers import Sampled
-
     a = analyze("single_link", Sampled(NonAdaptive(), 1000.0))
     K = a.margins["K_i_max"]
     assert 900 < K < 1000
     op = a.operating_point["state"]
-    early, late = _nudged_sampled(Sampled(NonAdaptive(K_i=0.94 * K), 1000.0), op, 5.0)
+    early, late = _nudgedSampled(Sampled(NonAdaptive(K_i=0.94 * K), 1000.0), op, 5.0)
     assert late < 0.1 * early
-    out = _nudged_sampled(Sampled(NonAdaptive(K_i=1.06 * K), 1000.0), op, 5.0)
+    out = _nudgedSampled(Sampled(NonAdaptive(K_i=1.06 * K), 1000.0), op, 5.0)
     assert out is None or out[1] > 10 * out[0]
 
 
@@ -367,8 +360,6 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
     radius crosses 1 between the periods around h_max, so the figure and the bisection
     agree. Catches a sweep of another quantity than the margin's, or over other gains."""
     from apfc import plot
-    from apfc.controllers import Sampled
-
     for law, key in (("pi", "K_i_max"), (Sampled(NonAdaptive(), 1000.0), "h_max")):
         a = analyze("single_link", law, sweep=True)
         sw, margin = a.sweep, a.margins[key]
@@ -400,7 +391,6 @@ def _simulated_growth(model, law, T, monkeypatch, sensor=None, nudge=1e-4):
     the start (monkeypatched: a run starts with none held, so its first sample measures F
     under zero torque, a kick that moves the adaptive law's estimates); an adaptive law
     starts at the estimates held there."""
-    from apfc.controllers import Sampled
     from apfc.simulate import SimulationError
 
     a = analyze(model, law, sensor=sensor, margins=False)
@@ -410,8 +400,7 @@ def _simulated_growth(model, law, T, monkeypatch, sensor=None, nudge=1e-4):
     comp = lambda base: [op[c] for c in m.component_names(base)]  # noqa: E731
     inner = law.inner if isinstance(law, Sampled) else law
     if isinstance(inner, Adaptive):
-        theta = {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
-        inner = Adaptive(theta0=theta, gamma=inner.gamma, bounds=inner.bounds)
+        inner = Adaptive(theta0=_held_estimates(m, op), gamma=inner.gamma, bounds=inner.bounds)
         law = Sampled(inner, law.rate) if isinstance(law, Sampled) else inner
         sim = Simulator(model, law, sensor=sensor)
     if isinstance(law, Sampled):
@@ -434,12 +423,6 @@ def _simulated_growth(model, law, T, monkeypatch, sensor=None, nudge=1e-4):
     return _growth(r, error, T)
 
 
-def _sampled(inner, rate):
-    from apfc.controllers import Sampled
-
-    return Sampled(inner, rate)
-
-
 # name: (model, scenario of the analysis giving the margin, its key, the scenario at a
 # value x: (law, sensor), the run's duration at x, stable below the margin)
 SENSOR = (1e7, 3.0e4)
@@ -449,16 +432,16 @@ MARGINS = {
                    lambda x: (NonAdaptive(), (1e7, x)), lambda x: 3.0, False),
     "sensor-K_i": ("single_link", ("nonadaptive", SENSOR), "K_i_max",
                    lambda x: (NonAdaptive(K_i=x), SENSOR), lambda x: 3.0, True),
-    "sampled-h": ("single_link", (_sampled(NonAdaptive(), 1000.0), None), "h_max",
-                  lambda x: (_sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
-    "sampled-K_i": ("single_link", (_sampled(NonAdaptive(), 1000.0), None), "K_i_max",
-                    lambda x: (_sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
-    "sampled-adaptive-h": ("single_link", (_sampled(Adaptive(), 1000.0), None), "h_max",
-                           lambda x: (_sampled(Adaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
-    "two-link-sampled-h": ("planar_two_link", (_sampled(NonAdaptive(), 1000.0), None), "h_max",
-                           lambda x: (_sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
-    "two-link-sampled-K_i": ("planar_two_link", (_sampled(NonAdaptive(), 1000.0), None), "K_i_max",
-                             lambda x: (_sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
+    "sampled-h": ("single_link", (Sampled(NonAdaptive(), 1000.0), None), "h_max",
+                  lambda x: (Sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "sampled-K_i": ("single_link", (Sampled(NonAdaptive(), 1000.0), None), "K_i_max",
+                    lambda x: (Sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
+    "sampled-adaptive-h": ("single_link", (Sampled(Adaptive(), 1000.0), None), "h_max",
+                           lambda x: (Sampled(Adaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "two-link-sampled-h": ("planar_two_link", (Sampled(NonAdaptive(), 1000.0), None), "h_max",
+                           lambda x: (Sampled(NonAdaptive(), 1.0 / x), None), lambda x: 2000 * x, True),
+    "two-link-sampled-K_i": ("planar_two_link", (Sampled(NonAdaptive(), 1000.0), None), "K_i_max",
+                             lambda x: (Sampled(NonAdaptive(K_i=x), 1000.0), None), lambda x: 2.0, True),
 }
 
 
@@ -498,7 +481,7 @@ def test_the_two_link_sampled_margin_holds_in_simulation_on_both_sides(monkeypat
     stable one-sample map and a longest stable period of 1.196 ms (836 Hz); runs from its
     operating point, nudged, decay at 0.9 h_max and grow at 1.1 h_max (a slow test bisects
     it). Catches an n-joint map with the joints' coupling left out."""
-    a = analyze("planar_two_link", _sampled(NonAdaptive(), 1000.0))
+    a = analyze("planar_two_link", Sampled(NonAdaptive(), 1000.0))
     h = a.margins["h_max"]
     assert a.modes[0]["verdict"] == "stable" and 1.18e-3 < h < 1.21e-3
     assert _stable_in_simulation("two-link-sampled-h", 0.9 * h, monkeypatch)

@@ -63,9 +63,9 @@ def _groups(path: Path) -> None:
 
 def _default_scenario(model) -> str:
     """The scenario apfc.gains' rule is run over by default, in words."""
-    from apfc.simulate import Simulator
+    from apfc.desired import default_F_d
 
-    F_d = Simulator(model, "nonadaptive").F_d
+    F_d = default_F_d(model)
     q0, qdot0 = model.start.get("q0", 0.0), model.start.get("qdot0", 0.0)
     return f"K_i = 800, F_d = {_words(F_d)} N, 40 s from q0 = {_words(q0)}, qdot0 = {_words(qdot0)}, default parameters"
 
