@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 
 from apfc.controllers.base import Controller, Signals, call_law
+from apfc.controllers.checked import switches_on
 from apfc.model import Model
 
 __all__ = ["ClosedLoop", "Sensor", "build"]
@@ -140,6 +141,13 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
     tau_free = _disturbed(sat.applied(call_law(controller, model, signals(F))[0]), d_tau)
+    switching = switches_on(tau_free, F)
+    if switching:  # piecewise in F: its Jacobian in F is zero (or constant) between the switches
+        raise ValueError(f"controller {controller.name!r}: the torque switches on the measured force F "
+                         f"({', '.join(switching)} of an expression of F), so it is not affine in F over its whole "
+                         "range and the force/torque loop cannot be solved exactly (the plant would be driven by the "
+                         "torque of one branch while another is reported); switch on the states, t or F_d instead, "
+                         "or run with a compliant sensor (--sensor-stiffness), where F is a state")
     tau_F = ca.jacobian(tau_free, F)
     if ca.depends_on(tau_F, F):
         raise ValueError(f"controller {controller.name!r}: the torque is not affine in the "

@@ -12,14 +12,60 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic", "check_writable"]
+__all__ = ["atomic", "check_writable", "reap"]
+
+STALE = 3600.0  # s: a temporary file of an older apfc (no process id in its name) this old is left over
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # another user's process: not ours to judge
+    return True
+
+
+def reap(folder: str | Path, prefix: str, suffix: str = "") -> int:
+    """Remove what a killed apfc process left in ``folder``: the files or folders named
+    ``PREFIX<pid>-...SUFFIX`` whose process is gone (SIGKILL runs no clean-up), and those of an
+    older apfc (no process id) untouched for ``STALE`` seconds. Returns how many."""
+    import shutil
+    import time
+
+    removed = 0
+    try:
+        entries = list(Path(folder).glob(f"{prefix}*{suffix}"))
+    except OSError:
+        return 0
+    for entry in entries:
+        rest = entry.name[len(prefix):]
+        head, dash, _ = rest.partition("-")
+        try:
+            if dash and head.isdigit():
+                if _alive(int(head)):
+                    continue
+            elif time.time() - entry.lstat().st_mtime < STALE:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink()
+            removed += 1
+        except OSError:
+            continue
+    return removed
 
 
 @contextlib.contextmanager
 def atomic(path: str | Path, mode: str = "w", **open_args):
-    """Open a temporary file beside ``path``; on success rename it to ``path``."""
+    """Open a temporary file beside ``path`` (``.NAME.<pid>-XXXX.tmp``: hidden, and named
+    after this process, so that the next write of ``path`` removes one a killed process
+    left); on success rename it to ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    reap(path.parent, f".{path.name}.", ".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp")
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # as open() would create it, not mkstemp's 0600
         with os.fdopen(fd, mode, **open_args) as fh:

@@ -71,8 +71,11 @@ def _cache_dir() -> Path:
 def _workdir() -> Path:
     """This process's build folder (removed at exit), with the compiler wrapper in it."""
     if "dir" not in _state:
+        from apfc.files import reap
+
         cc = compiler()
-        work = Path(tempfile.mkdtemp(prefix="apfc-jit-"))
+        reap(tempfile.gettempdir(), "apfc-jit-")  # the build folders of killed processes
+        work = Path(tempfile.mkdtemp(prefix=f"apfc-jit-{os.getpid()}-"))
         atexit.register(shutil.rmtree, work, True)
         text = _WRAPPER.format(cc=cc.replace("'", ""), cache=str(_cache_dir()).replace("'", ""))
         wrapper = work / f"cc-{hashlib.sha256(text.encode()).hexdigest()[:12]}.sh"

@@ -210,6 +210,13 @@ def short(value, n: int = 80) -> str:
     return text if len(text) <= n else text[:n - 3] + "..."
 
 
+def shown(path, n: int = 160) -> str:
+    """A path as an error line shows it: printable (repr otherwise), and at most ``n``
+    characters, its middle elided (the end names the file)."""
+    text = str(path) if str(path).isprintable() else repr(str(path))
+    return text if len(text) <= n else text[:n // 2 - 2] + "..." + text[-(n // 2 - 1):]
+
+
 def is_sha256(value) -> bool:
     """Whether ``value`` is a SHA-256 as hexdigest() writes it."""
     return isinstance(value, str) and re.fullmatch(r"[0-9a-f]{64}", value) is not None
@@ -227,11 +234,18 @@ def verified_source(path: Path, sha256: str | None = None) -> str:
     (a hand edit or a truncated file fails) and, if ``sha256`` is given (a run's record),
     whose bytes have that SHA-256. The header's hash detects edits; it is not a
     signature: a generated module is Python code, load only those you generated."""
-    where = path if str(path).isprintable() else repr(str(path))
+    where = shown(path)
     if path.suffix != ".py":
         hint = f"; derive it first: apfc derive {where} --out DIR" if path.suffix == ".toml" else ""
         raise ValueError(f"{where}: not a generated model (a .py file written by apfc derive){hint}")
-    if not path.is_file():
+    try:
+        regular, exists = path.is_file(), path.exists()
+    except OSError as err:  # a name too long for the system, a loop of links
+        raise ValueError(f"{where}: cannot read: {err.strerror}") from None
+    if not regular:
+        if exists:  # a folder, a FIFO, a device: reading it could block or take a folder for a file
+            kind = "a folder" if path.is_dir() else "not a regular file"
+            raise ValueError(f"{where}: is {kind}, not a generated model (a .py file written by apfc derive)")
         raise ValueError(f"{where}: no such file (a generated model; derive one with apfc derive FILE.toml --out DIR)")
     try:
         with open(path, "rb") as fh:
@@ -271,10 +285,11 @@ def _module(name: str, path: Path, sha256: str | None = None) -> ModuleType:
     try:
         exec(compile(text, str(path), "exec"), module.__dict__)  # noqa: S102 - verified above
     except Exception as err:  # a generated module that does not run: one line
-        raise ValueError(f"{path}: a generated model that does not load ({type(err).__name__}: {err})") from None
+        raise ValueError(f"{shown(path)}: a generated model that does not load ({type(err).__name__}: "
+                         f"{str(err)[:200]})") from None
     missing = [a for a in REQUIRED if not hasattr(module, a)]
     if missing:
-        raise ValueError(f"{path}: not a complete generated model (missing {', '.join(missing)})")
+        raise ValueError(f"{shown(path)}: not a complete generated model (missing {', '.join(missing)})")
     return module
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 from apfc import jit as _jit
 from apfc import plot
 from apfc.files import atomic
-from apfc.simulate import SimulationError, Simulator
+from apfc.simulate import SimulationError, SimulationStopped, Simulator
+from apfc.stops import Interrupted
 
 
 def _steady_angle(model_defaults: dict, F_d: float) -> float:
@@ -31,7 +32,8 @@ def paper_simulator(name: str, max_seconds: float | None = None) -> Simulator:
 
 def run_paper(duration: float = 40.0, progress: bool = True, max_seconds: float | None = None) -> dict:
     """Simulate the paper's PI and adaptive runs (each stopped, its rows kept, after
-    ``max_seconds`` of wall time); return {controller: Result}."""
+    ``max_seconds`` of wall time); return {controller: Result}. SIGINT or SIGTERM ends it
+    (``apfc.stops.Interrupted``): no figure is drawn from a run a signal cut short."""
     results = {}
     for name in ("pi", "adaptive"):
         if progress:
@@ -40,6 +42,8 @@ def run_paper(duration: float = 40.0, progress: bool = True, max_seconds: float 
         try:
             results[name] = sim.run(duration, progress=progress)
         except SimulationError as err:
+            if isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM"):
+                raise Interrupted(err.reason, f"{err} (the {name} run; no figure drawn)") from None
             print(f"  {name}: stopped early: {err}")
             results[name] = err.result
     return results

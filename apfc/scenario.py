@@ -222,6 +222,9 @@ class Scenario:
         controller = self.get("controller")
         if controller is None:
             raise ScenarioError("--controller: required (pi, nonadaptive or adaptive), or set it in --scenario")
+        duration = self.get("duration")
+        if not (math.isfinite(duration) and duration > 0):  # before any work: a nominal run, a study's rows
+            raise ScenarioError(f"{self.where('duration')} must be positive and finite, got {duration:g}")
         own = ":" in controller
         if own and "controller" in self.from_files:  # a file's text never runs code
             raise ScenarioError(f"{self.where('controller')}: {_short(controller)} names a module to import (run); only "

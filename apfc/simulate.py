@@ -27,7 +27,7 @@ from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows
 from apfc.sampling import SampledLoop
-from apfc.stops import Stops
+from apfc.stops import Interrupted, Stops, budget
 
 __all__ = ["Simulator", "SimulationError", "SimulationStopped", "default_gains", "simulate", "with_default_gains"]
 
@@ -101,7 +101,9 @@ class Simulator:
         A run that reaches this many events stops (``SimulationStopped``, partial result
         kept): a chattering contact cannot run forever.
     max_seconds : float or None
-        A run that takes longer (wall time) stops likewise.
+        A run that takes longer (wall time) stops likewise. None (default): the budget
+        of the command that runs it (``apfc.stops.budget``; every ``apfc`` command sets
+        one), else none.
     F_d : float or str, or a list of them
         The desired force in N: a number (the default for ``run``; each run may give
         another) or an expression of time t such as ``"2 + 0.5*sin(2*t)"`` (parsed safely,
@@ -325,7 +327,8 @@ class Simulator:
         next_report, last_print = 0.1, 0.0
         if progress is None:  # on a terminal, for runs longer than a few seconds
             progress = sys.stderr.isatty() and "auto"
-        with Stops(self.max_seconds) as self._stops:
+        limit = self.max_seconds if self.max_seconds is not None else budget.default()  # a command's, if none
+        with Stops(limit) as self._stops:
             limits = np.full(len(X), np.inf)
             limits[watched] = GROWTH * scale
             self.hybrid.reset(self.stats, self._stops, limits, lambda t_, X_: self._check_growth(t_, X_, watched, scale),
@@ -336,7 +339,7 @@ class Simulator:
                     if self._stops.reason:
                         raise KeyboardInterrupt
                     elapsed = time.perf_counter() - start
-                    if self.max_seconds and elapsed > self.max_seconds:
+                    if limit and elapsed > limit:
                         self._stops.reason = self._stops.reason or "time budget"
                         raise KeyboardInterrupt
                     due = t >= next_report * T or elapsed > last_print + 10.0  # also when stuck
@@ -363,7 +366,7 @@ class Simulator:
             except KeyboardInterrupt:
                 if not self._stops.reason:
                     raise
-                err = self._stopped(t, X, len(events))
+                err = self._stopped(t, X, len(events), limit)
                 err.result = self._result(rows, p, tail, events, start, status=err.status, message=str(err))
                 raise err from None
             except SimulationError as err:
@@ -376,6 +379,9 @@ class Simulator:
     def _gain_vector(self, gains: dict | None) -> np.ndarray:
         """The gains of a run as the closed loop's last parameters: the Simulator's, with
         ``gains`` ({name: value}, names of ``self.gains``) in their place."""
+        if gains is not None and not isinstance(gains, dict):
+            raise ValueError(f"gains: expected {{name: value}} (K_i, K_p, gamma), got {type(gains).__name__} "
+                             f"{str(gains)[:60]}")
         if gains and not self.gains:
             raise ValueError("gains: this Simulator's law has no gains that a run may change (build it with "
                              "tunable=True, for a continuous built-in law); build a Simulator for each")
@@ -387,11 +393,16 @@ class Simulator:
             if name == "gamma":
                 if not isinstance(value, dict):
                     raise ValueError(f"gains: gamma must be {{group: gain}}, got {value!r}")
+                spelled: dict = {}  # group index -> the spelling that set it
                 for group, v in value.items():
                     try:
                         i = self.model.theta_index(group)
                     except KeyError as err:
                         raise ValueError(f"gains: gamma: {err.args[0]}") from None
+                    if i in spelled:
+                        raise ValueError(f"gains: gamma: {spelled[i]!r} and {group!r} name the same parameter group "
+                                         f"{self.model.theta_names[i]!r}; give it once")
+                    spelled[i] = group
                     out[name][i] = _positive(f"gamma[{group}]", v)
                 continue
             vals = np.atleast_1d(np.array(value, dtype=object)).ravel()
@@ -456,12 +467,12 @@ class Simulator:
         out = self.model.joint_space(q0, qdot0, p, np.zeros(len(self.model.switches)))
         return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])
 
-    def _stopped(self, t, X, n_events) -> SimulationStopped:
+    def _stopped(self, t, X, n_events, limit) -> SimulationStopped:
         """The exception of a stopped run, with its one-line message."""
         reason = self._stops.reason
         why = {"SIGINT": "interrupted (SIGINT)", "SIGTERM": "terminated (SIGTERM)",
-               "time budget": f"stopped: the run took longer than max_seconds = {self.max_seconds:g} s of wall time,"
-                              if self.max_seconds else "stopped: time budget,",
+               "time budget": f"stopped: the run took longer than max_seconds = {limit:g} s of wall time,"
+                              if limit else "stopped: time budget,",
                "event budget": f"stopped: {n_events} events, the event budget (max_events; a chattering "
                                "contact?)"}[reason]
         at = "at simulated t" if reason == "time budget" else "at t"
@@ -554,6 +565,8 @@ def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: fl
             return Simulator(model, law, F_d=F_d, max_seconds=max_seconds).run(duration, q0=q0, qdot0=qdot0,
                                                                                 params=params, progress=False)
         except SimulationError as err:
+            if isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM"):
+                raise Interrupted(err.reason, f"{err} (the nominal run behind the default gains)") from None
             raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}; give "
                              "--gamma (or [gamma]) for every group to need no nominal run") from None
 

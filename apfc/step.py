@@ -24,6 +24,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import importlib.metadata
+import os
 import tempfile
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import casadi as ca
 
 from apfc.controllers import Adaptive, Controller, make
 from apfc.controllers.base import Signals, call_law
-from apfc.files import atomic, check_writable
+from apfc.files import atomic, check_writable, reap
 from apfc.model import Model, load
 
 __all__ = ["control_step", "generate", "INPUTS", "OUTPUTS"]
@@ -120,7 +121,8 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     check_writable(*(out / f"{name}{end}" for end in (".c", ".h", "_apfc.h", "_main.c")))  # before CasADi writes
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
     cg.add(f)
-    with tempfile.TemporaryDirectory(prefix="apfc-codegen-") as tmp:  # CasADi writes in place: not into out/
+    reap(tempfile.gettempdir(), "apfc-codegen-")  # what a killed process left
+    with tempfile.TemporaryDirectory(prefix=f"apfc-codegen-{os.getpid()}-") as tmp:  # CasADi writes in place: not out/
         cg.generate(tmp + "/")
         for end in (".c", ".h"):
             text = (Path(tmp) / f"{name}{end}").read_text()

@@ -14,10 +14,105 @@ import signal
 import sys
 import threading
 
-__all__ = ["Stops"]
+__all__ = ["Interrupted", "Stops", "budget", "check", "deferred", "pending", "record", "recording"]
 
 NAMES = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}
 EXIT = {"SIGINT": 130, "SIGTERM": 143}  # 128 + the signal number, as shells report it
+WORDS = {"SIGINT": "interrupted (SIGINT)", "SIGTERM": "terminated (SIGTERM)"}
+
+# The command's record of SIGINT and SIGTERM: while a command runs (``recording``, opened by
+# the door of ``apfc.cli``), every apfc handler (the door's, a run's Stops, a study's
+# deferral) writes the first signal here, so that code which catches an exception to fall
+# back on something (a solver failure read as "unstable", a row marked failed) can ask
+# whether a signal caused it, and the door can refuse to report as done a command that a
+# signal cut short. Outside a command (the library in a notebook) nothing is recorded: an
+# old Ctrl-C must not stop the next run.
+_received: list[str] = []
+_recording: list[bool] = [False]
+_budget: list[float | None] = [None]
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM (``reason``): the command stops with ``exit_code`` (130 or 143)."""
+
+    def __init__(self, reason: str = "SIGINT", message: str = ""):
+        super().__init__(message or WORDS.get(reason, reason))
+        self.reason = reason
+        self.signum = signal.SIGTERM if reason == "SIGTERM" else signal.SIGINT
+        self.exit_code = EXIT.get(reason, 130)
+
+
+def record(signum) -> str:
+    """Write ``signum`` into the command's record (the first one stays); its name."""
+    name = NAMES.get(signum, "SIGINT")
+    if _recording[0] and not _received:
+        _received.append(name)
+    return name
+
+
+class recording:
+    """The lifetime of a command: signals are recorded (``pending``), from none."""
+
+    def __enter__(self):
+        _received.clear()
+        self._old, _recording[0] = _recording[0], True
+        return self
+
+    def __exit__(self, *exc):
+        _recording[0] = self._old
+
+
+def pending() -> str | None:
+    """'SIGINT' or 'SIGTERM' if this process received one through apfc's handlers."""
+    return _received[0] if _received else None
+
+
+def check() -> None:
+    """Raise ``Interrupted`` if a signal was received: call it before falling back on
+    anything after a failure a signal may have caused (CasADi and NumPy turn a signal that
+    lands inside them into a RuntimeError or a SystemError)."""
+    if _received:
+        raise Interrupted(_received[0])
+
+
+class deferred:
+    """SIGINT and SIGTERM recorded, not raised, inside this context (main thread only): for
+    work that checks ``pending`` at safe points (a study between its runs), since a signal
+    raised inside CasADi can be swallowed there. A run's own Stops take over during the run
+    and record a signal here too."""
+
+    def __enter__(self):
+        self._saved = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, lambda signum, frame: record(signum))
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._saved.items():
+            signal.signal(sig, old)
+        self._saved.clear()
+
+
+class budget:
+    """The wall-time budget, s, of every run that gives none itself (``Simulator.max_seconds``
+    None) while this context lasts; ``budget.default()`` reads it (None: no limit). Every
+    command sets one (``apfc.cli.door``), so that no simulation a command starts can run
+    for ever; the library alone sets none."""
+
+    def __init__(self, seconds: float | None):
+        self.seconds = seconds
+
+    @staticmethod
+    def default() -> float | None:
+        return _budget[0]
+
+    def __enter__(self):
+        self._old, _budget[0] = _budget[0], self.seconds
+        return self
+
+    def __exit__(self, *exc):
+        _budget[0] = self._old
 
 
 class _Filtered:
@@ -56,12 +151,12 @@ class Stops:
     def _handler(self, signum, frame):
         if self.reason:  # the first stop wins; later signals must not break its clean-up
             return
-        self.reason = NAMES.get(signum, "time budget")
+        self.reason = record(signum) if signum in NAMES else "time budget"
         if self.armed:  # abort the CVODES call; elsewhere the simulator sees the reason
             raise KeyboardInterrupt  # between two of its steps, with its state consistent
 
     def __enter__(self) -> Stops:
-        self.reason = None
+        self.reason = pending()  # a command a signal already cut short starts no run
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._saved[sig] = signal.signal(sig, self._handler)

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from derive.codegen import GENERATED, check, write
-from derive.mechanisms import builtin
+from derive.mechanisms import FOLDER, builtin
 from derive.mechfile import MechanismFileError, load
 from derive.regressor import NotLinearInParameters
 from derive.safe_expr import ExpressionError
@@ -49,6 +49,13 @@ def run(argv=None) -> tuple[int, list[Path]]:
         problem = _writable_folder(args.out or (Path(".") if args.files else GENERATED))
         if problem:
             print(f"apfc derive: error: {problem}", file=sys.stderr)
+            return 2, []
+    else:  # the folder to check must be one: a missing one is not "stale", a file under it not either
+        folder = args.out or (Path(".") if args.files else GENERATED)
+        if not folder.is_dir():
+            what = "is not a folder" if folder.exists() else "does not exist"
+            print(f"apfc derive: error: --out {folder}: {what}; --check compares the modules in a folder with "
+                  "what apfc derive writes", file=sys.stderr)
             return 2, []
     if args.files:
         out = args.out or Path(".")
@@ -93,6 +100,11 @@ def run(argv=None) -> tuple[int, list[Path]]:
                   "beyond float range; write the mechanism's constants in a smaller form", file=sys.stderr)
             failed += 1
     elapsed = time.perf_counter() - start
+    if not done and not failed:  # a check that checked nothing, or a derivation of nothing, is no success
+        where = "the files given" if args.files else f"{FOLDER} (the built-in mechanism files)"
+        print(f"apfc derive: error: no mechanism found in {where}; nothing was "
+              f"{'checked' if args.check else 'derived'}", file=sys.stderr)
+        return 2, []
     if args.check:
         for cmd in stale:
             print(f"\n{out} is stale. Update it with: {cmd}", file=sys.stderr)

@@ -66,7 +66,7 @@ def test_the_sampled_benchmark_times_each_rate_against_the_continuous_run(capsys
     the samples take longer (10 kHz against 1 kHz; at 1 kHz the batches are about as fast
     as the continuous run's 100 output intervals a second). Catches: a ratio taken the
     wrong way round, a rate missing from the table."""
-    from apfc.cli.main import main
+    from apfc.cli import main
 
     assert main(["bench", "--sampled", "--duration", "0.3", "--runs", "1"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -81,7 +81,7 @@ def test_the_reproduce_benchmark_times_each_part_of_the_main_job(capsys):
     CVODES steps, Jacobian evaluations and time per step against the adaptive run's (1.00x
     for itself), the figures' time and the total, the sum of the parts. Catches a part
     left out of the total, a ratio taken the wrong way round, a run's statistics missing."""
-    from apfc.cli.main import main
+    from apfc.cli import main
 
     assert main(["bench", "--reproduce", "--duration", "3", "--runs", "1"]) == 0
     lines = capsys.readouterr().out.splitlines()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from apfc.cli.main import main as apfc
+from apfc.cli import main as apfc
 
 ROOT = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
@@ -605,7 +605,7 @@ def test_a_four_link_kinetic_energy_written_the_usual_way_is_read_in_seconds(tmp
 
 def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
     """SIGTERM to a sweep running on 2 local workers ends it as SIGTERM (exit 143, one
-    'interrupted' line), not as Ctrl-C (it exited 130)."""
+    'terminated (SIGTERM)' line), not as Ctrl-C (it exited 130)."""
     import os
     import signal
     import sys
@@ -624,7 +624,7 @@ def test_sigterm_to_a_sweep_with_workers_exits_143(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143, err
-    assert "apfc sweep: interrupted" in err and "Traceback" not in err, err
+    assert "apfc sweep: terminated (SIGTERM)" in err and "Traceback" not in err, err
 
 
 # -- 6. derive work that grows combinatorially is measured before it is done ---------------------
@@ -905,8 +905,8 @@ class WrongSize(Controller):
 
 
 @pytest.mark.parametrize("law, text", [
-    ("Raises", "controller 'raises': its law(model, sig) raised NameError: name 'undefined_name' is not defined"),
-    ("NotAPair", "controller 'not_a_pair': law(model, sig) must return (tau, rates of its states), got float"),
+    ("Raises", "controller badlaws:Raises: its law(...) raised NameError: name 'undefined_name' is not defined"),
+    ("NotAPair", "controller badlaws:NotAPair: its law(...) must return (tau, rates of its states), got float"),
     ("WrongSize", "returned a torque of 2 and rates of 1 entries; single_link needs 1"),
 ])
 def test_a_law_of_ones_own_that_fails_is_one_line(tmp_path, monkeypatch, capsys, law, text):

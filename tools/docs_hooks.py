@@ -1,7 +1,7 @@
 """MkDocs hooks: the reference pages generated from the code they describe.
 
 A page holding ``<!-- generated: cli -->`` gets the help of every command, rendered from
-the parsers themselves (``apfc.cli.main.parser``, ``derive.cli.parser``); one holding
+the parsers themselves (``apfc.cli.commands.parser``, ``derive.cli.parser``); one holding
 ``<!-- generated: mechanism-file -->`` gets the mechanism-file reference from
 ``derive.mechfile.TABLES`` and ``SCHEMA`` (which the reader checks files against) and the
 built-in files as examples. Nothing is copied by hand, so nothing drifts.
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli() -> str:
-    from apfc.cli.main import parser as apfc_parser
+    from apfc.cli.commands import parser as apfc_parser
     from derive.cli import parser as derive_parser
 
     os.environ["COLUMNS"] = "100"  # argparse wraps to it: the page is the same on every machine

@@ -1,5 +1,5 @@
 """``python -m apfc.cli``: the ``apfc`` command."""
 
-from apfc.cli.main import main
+from apfc.cli.door import main
 
 raise SystemExit(main())

@@ -1,6 +1,6 @@
 """What the commands share: flag parsing with one-line errors, the scenario flags of
 ``apfc simulate`` and ``apfc sweep`` and the scenario they set, the robust-adaptation
-flags, and SIGTERM outside a run."""
+flags."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import argparse
 import math
 import re
 
-__all__ = ["Parser", "Terminated", "VALUE_FLAGS", "bounds", "flagged", "force", "joined", "numbers", "pairs",
-           "robust_flags", "robust_options", "scenario", "scenario_flags", "terminated"]
+__all__ = ["Parser", "VALUE_FLAGS", "bounds", "flagged", "force", "joined", "numbers", "pairs",
+           "robust_flags", "robust_options", "scenario", "scenario_flags"]
 
 
 def pairs(flag, items):
@@ -140,16 +140,6 @@ def flagged(err) -> str:
         if text.startswith(key) and not text.startswith("--"):
             return f"{flag}: {text.removeprefix(key + ': ')}"
     return text
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM outside a run: stop like Ctrl-C, with exit status 143."""
-
-    signum = 15  # SIGTERM: what a study that catches it hands on
-
-
-def terminated(signum, frame):
-    raise Terminated
 
 
 class Parser(argparse.ArgumentParser):

@@ -20,6 +20,7 @@ def simulate(args) -> int:
 
     from apfc.files import atomic, check_writable
     from apfc.simulate import SimulationError, SimulationStopped
+    from apfc.stops import Interrupted
 
     if not args.out.strip():
         print("apfc simulate: error: --out: empty path", file=sys.stderr)
@@ -48,18 +49,22 @@ def simulate(args) -> int:
         print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
               + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
     rate = getattr(sim.controller, "rate", None)
-    if rate:  # forward Euler on int F~ is unstable beyond h K_i = 2
-        k_i = max(np.atleast_1d(sim.controller.K_i))
+    if rate and getattr(sim.controller.inner, "K_i", None) is not None:  # forward Euler on int F~: h K_i < 2
+        k_i = max(np.atleast_1d(sim.controller.inner.K_i))
         if k_i / rate > 2:
             print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2: the sampled integral of F~ is unstable at "
                   f"{rate:g} Hz (K_i = {k_i:g}); raise --rate above {k_i / 2:g} Hz or lower --K-i", file=sys.stderr)
+    signal = None  # SIGINT or SIGTERM, where one stopped the run
     try:
         result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
         code = 0
     except SimulationError as err:
         stopped = isinstance(err, SimulationStopped)
+        signal = err.reason if stopped and err.reason in ("SIGINT", "SIGTERM") else None
         message = f"apfc simulate: {'' if stopped else 'error: '}{err}"
         if err.result is None:
+            if signal:
+                raise Interrupted(signal, str(err)) from None
             print(message, file=sys.stderr)
             return err.exit_code if stopped else 1
         result, code = err.result, err.exit_code if stopped else 1
@@ -73,8 +78,10 @@ def simulate(args) -> int:
         with atomic(record) as fh:
             fh.write(json.dumps(sc.record_of(sim, result), indent=2) + "\n")
         if code:  # one line: what stopped the run, and where its rows are
-            print(f"{message}; wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}",
-                  file=sys.stderr)
+            saved = f"wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}"
+            if signal:  # the door says it (after a signal, its line is the only one)
+                raise Interrupted(signal, f"{err}; {saved}")
+            print(f"{message}; {saved}", file=sys.stderr)
             return code
         if args.plot:
             _plots(result, out, _sampling(sim.controller, sim.sensor))

@@ -7,7 +7,8 @@ import os
 import sys
 from pathlib import Path
 
-from apfc.cli.options import Terminated, scenario
+from apfc.cli.options import scenario
+from apfc.stops import Interrupted
 
 __all__ = ["sweep"]
 
@@ -31,12 +32,10 @@ def sweep(args) -> int:
         rows = study.run(sc, axes, out, samples=args.samples, seed=args.seed, workers=workers,
                          scheduler=args.scheduler, progress=True if args.progress else None,
                          max_events=args.max_events, max_seconds=args.max_seconds)
-    except KeyboardInterrupt as stop:
+    except study.StudyInterrupted as stop:  # the door says it, with where the rows are
         import signal
 
-        print(f"apfc sweep: interrupted: {stop.args[0] if stop.args else ''}", file=sys.stderr)
-        term = isinstance(stop, Terminated) or getattr(stop, "signum", None) == signal.SIGTERM
-        return 143 if term else 130
+        raise Interrupted("SIGTERM" if stop.signum == signal.SIGTERM else "SIGINT", str(stop)) from None
     except ValueError as err:
         print(f"apfc sweep: error: {err}", file=sys.stderr)
         return 2

@@ -13,11 +13,7 @@ def make(name: str, **options) -> Controller:
     """A controller by name ('pi', 'nonadaptive', 'adaptive') with its paper defaults, or
     a law of your own named 'MODULE:CLASS' (``import_law``: imports, that is runs, MODULE)."""
     if ":" in name:
-        cls = import_law(name)
-        try:
-            return cls(**options)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"controller {name!r}: {err}") from None
+        return import_law(name)(**options)  # its failures are one line naming it (``checked``)
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)} or MODULE:CLASS")
     return CONTROLLERS[name](**options)

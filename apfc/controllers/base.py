@@ -123,7 +123,9 @@ def import_law(spec: str) -> type:
     """The Controller subclass named ``MODULE:CLASS`` (``mylaws:Impedance``): MODULE is
     imported, which runs its code, from the working folder or the Python path. For the
     command line's ``--controller``; unlike a mechanism file, this is code you chose to run.
-    Every failure is a ValueError of one line naming the spec."""
+    Every failure is a ValueError of one line naming the spec; the class returned is the
+    law ``checked`` (``apfc.controllers.checked``): every failure of its methods, its
+    constructor included, is one line naming it and the method."""
     import importlib
     import os
     import sys
@@ -151,7 +153,9 @@ def import_law(spec: str) -> type:
         raise ValueError(f"controller {spec!r}: {module} has no {name!r}")
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise ValueError(f"controller {spec!r}: {module}.{name} is not a subclass of apfc.Controller")
-    return cls
+    from apfc.controllers.checked import checked
+
+    return checked(cls)
 
 
 def call_law(controller: Controller, model, sig: Signals):
@@ -185,4 +189,11 @@ def call_law(controller: Controller, model, sig: Signals):
         raise ValueError(f"controller {name!r}: law(model, sig) returned a torque of {tau.numel()} and rates of "
                          f"{rates.numel()} entries; {model.name} needs {n} and the law's states "
                          f"({', '.join(controller.state_names(model))}) {k}")
+    from apfc.controllers.checked import free_symbols
+
+    foreign = free_symbols(ca.vertcat(tau, rates), sig)
+    if foreign:
+        raise ValueError(f"controller {name!r}: law(model, sig) returned an expression of the symbol {foreign[0]!r}, "
+                         "which is none of the signals (t, q, qdot, F, F_d, xc, p, s, gains): a constant is a number, "
+                         "not a symbol")
     return tau, rates

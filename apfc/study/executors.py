@@ -9,6 +9,7 @@ import os
 import sys
 import time
 
+from apfc import stops
 from apfc.study.axes import SweepError
 from apfc.study.runs import one_line, run_one
 
@@ -114,6 +115,8 @@ def execute(docs, options, workers: int, scheduler: str | None):
         return
     if workers <= 1:
         for i, doc in enumerate(docs):
+            if stops.pending():  # a signal the set-up received: no run starts after it
+                return
             yield i, run_one(doc, options)
         return
     import multiprocessing

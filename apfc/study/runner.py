@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from apfc import stops
 from apfc.study.axes import COMPONENT, Axis, SweepError, parse_grid, parse_random, plan
 from apfc.study.executors import SchedulerLost, execute
 from apfc.study.runs import COLUMNS, KEY, apply, key_of
@@ -78,10 +79,30 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
         if a.name == "K_p" and law.name != "pi":
             raise SweepError(f"axis K_p: applies to the PI law only, not {law.name}")
     runs = plan(axes, samples, seed)
+    _check_values(axes, runs, scenario.get("controller"))
     sha = scenario.model_sha256(model)
     docs = [apply(base, values, model) for values in runs]
     keys = [key_of(d, sha) for d in docs]
     return Study(base, axes, model, runs, docs, keys)
+
+
+def _check_values(axes: list[Axis], runs: list[dict], controller: str) -> None:
+    """Refuse, before any run, axis values no run could take: a duration that is not
+    positive, or a gain a law of one's own does not take (its constructor refuses it)."""
+    for a in axes:
+        if a.name == "duration":
+            bad = [r[a.name] for r in runs if not (math.isfinite(r[a.name]) and r[a.name] > 0)]
+            if bad:
+                raise SweepError(f"axis duration: a duration must be positive and finite, got {bad[0]:g}")
+        gain = a.name.split(".")[0]
+        if gain in ("K_i", "K_p") and ":" in controller:
+            from apfc.controllers import make
+
+            try:
+                make(controller, **{gain: runs[0][a.name]})
+            except ValueError as err:
+                raise SweepError(f"axis {a.name}: the law {controller} does not take {gain}={runs[0][a.name]:g} "
+                                 f"({err})") from None
 
 
 def _check_resumed(table: Table, study: Study, out) -> None:
@@ -139,6 +160,15 @@ class _Signals:
 
     def _record(self, signum, frame):
         self.signum = self.signum or signum
+        stops.record(signum)
+
+    def received(self):
+        """The signal that stops the study: this study's, or one the command received
+        before (during its set-up, where CasADi may have swallowed it)."""
+        import signal
+
+        pending = stops.pending()
+        return self.signum or (None if pending is None else signal.SIGTERM if pending == "SIGTERM" else signal.SIGINT)
 
     def restore(self):
         import signal
@@ -234,7 +264,7 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
     caught = _Signals(active=scheduler is None and int(workers) <= 1)  # elsewhere Ctrl-C raises as usual
     try:
         for j, row in execute([study.docs[i] for i in todo], options, int(workers), scheduler):
-            if row["status"] == "interrupted" or caught.signum:  # stop, keep the rows so far
+            if row["status"] == "interrupted" or caught.received():  # stop, keep the rows so far
                 interrupted = True
                 if row["status"] == "interrupted" and not caught.signum:
                     import signal
@@ -272,7 +302,8 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
         raise StudyFailed(f"--out: cannot write {out} ({failure.strerror or failure}): {len(table.rows)} of "
                           f"{len(study.keys)} runs are in it (a row the failure cut is run again); free space "
                           "and run the same command again to resume")
-    if interrupted or caught.signum:
+    if interrupted or caught.received():
+        caught.signum = caught.received()
         raise StudyInterrupted(f"{len(table.rows)} of {len(study.keys)} runs are in {out}; "
                                "run the same command again to resume", caught.signum)
     rows = [table.rows[k] for k in study.keys]

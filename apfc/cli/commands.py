@@ -1,45 +1,37 @@
-"""The ``apfc`` command: its parser, one sub-command per job (``runs``, ``sweep``,
-``tools``), and one line with exit status 130 or 143 for Ctrl-C or SIGTERM outside a run."""
+"""The ``apfc`` command's parser and its sub-commands, one per job (``runs``, ``sweep``,
+``tools``), in ``COMMANDS``. Every command goes through the one door, ``apfc.cli.door.main``
+(``apfc.cli.door``: signals, budgets, a full disk, warnings, what escapes), which calls
+``dispatch`` here."""
 
 from __future__ import annotations
 
 import argparse
-import sys
+import math
 
 from apfc.cli import runs, sweep, tools
-from apfc.cli.options import Parser, Terminated, joined, numbers, robust_flags, scenario_flags, terminated
+from apfc.cli.options import Parser, joined, numbers, robust_flags, scenario_flags
 
-__all__ = ["main"]
+__all__ = ["COMMANDS", "dispatch", "parser"]
 
-
-def main(argv=None) -> int:
-    """The ``apfc`` command. Ctrl-C or SIGTERM outside a simulation (a run handles them
-    itself, keeping its rows) ends it with one line and exit status 130 or 143."""
-    import signal
-
-    previous = signal.signal(signal.SIGTERM, terminated) if argv is None else None
-    try:
-        return _main(argv)
-    except KeyboardInterrupt as err:
-        print("apfc: terminated (SIGTERM)" if isinstance(err, Terminated) else "apfc: interrupted (SIGINT)",
-              file=sys.stderr)
-        return 143 if isinstance(err, Terminated) else 130
-    except OSError as err:  # the commands say what they lost; this is the net for the rest (a full disk)
-        where = f" {err.filename}" if err.filename else ""
-        print(f"apfc: error: cannot write or read{where}: {err.strerror or err}", file=sys.stderr)
-        return 1
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+# sub-command: the module whose function of the same name runs it (``apfc derive`` parses
+# its own arguments); the fault-matrix test enumerates the commands from the parser
+COMMANDS = {"derive": tools, "simulate": runs, "reproduce": runs, "bench": tools, "codegen": tools, "sweep": sweep,
+            "plot": runs, "analyze": runs, "gains": tools}
 
 
-def _main(argv=None) -> int:
-    argv = joined(list(sys.argv[1:] if argv is None else argv))
+def dispatch(argv: list[str]) -> int:
+    """Parse ``argv`` and run its sub-command (inside the door: ``main``)."""
+    argv = joined(list(argv))
     if argv and argv[0] == "derive":
         return tools.derive(argv[1:])
     args = parser().parse_args(argv)
-    return {"simulate": runs.simulate, "reproduce": runs.reproduce, "bench": tools.bench, "codegen": tools.codegen,
-            "sweep": sweep.sweep, "plot": runs.plot, "analyze": runs.analyze, "gains": tools.gains}[args.command](args)
+    seconds = getattr(args, "max_seconds", None)
+    if seconds is None:
+        return getattr(COMMANDS[args.command], args.command)(args)
+    from apfc.stops import budget
+
+    with budget(seconds if math.isfinite(seconds) and seconds > 0 else None):  # its runs' budget (0: none)
+        return getattr(COMMANDS[args.command], args.command)(args)
 
 
 def parser() -> Parser:
@@ -47,7 +39,10 @@ def parser() -> Parser:
     the docs' command-line reference is generated from it."""
     from apfc.scenario import KEYS
 
+    from apfc import __version__
+
     ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
+    ap.add_argument("--version", action="version", version=f"apfc {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("derive", help="derive regressors and write generated/ (see apfc derive -h)")
     sim = sub.add_parser(
