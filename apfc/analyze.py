@@ -10,8 +10,9 @@ law, default gains, F_d and sensor it shares) and
    Jacobian from starts spread over the joint range, in every contact mode, the
    solution nearest the run's start q0 kept. The adaptive law's estimates are not
    unknowns: they stop wherever the torque is right, which depends on the way there, so
-   they are held where the continuous run of the scenario ends (its duration from q0;
-   theta* where that run fails) and come out as marginal directions; with ``theta0``
+   they are held where the continuous run of the scenario ends (its duration from q0,
+   as ``apfc simulate`` runs it: ``apfc.analysis_checks``; a run that does not reach
+   its end is said, not analysed) and come out as marginal directions; with ``theta0``
    they are frozen at that estimate instead (the loop of the other states at a point the
    adaptation passes through; the estimates are then constants of the linear model).
 2. **linearises** the continuous closed loop there (CasADi's exact Jacobian of the
@@ -44,6 +45,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from apfc.analysis_checks import HELD_SECONDS, AnalysisError, continuous_simulator, held_run
 from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
@@ -55,10 +57,6 @@ MAX_EIGENVALUE = 1e13  # 1/s: beyond, round-off of the largest swamps the mechan
 K_I_LIMIT = 1e9     # K_i_max searched up to this
 H_LIMIT = 1.0       # h_max searched up to this, s
 LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
-
-
-class AnalysisError(ValueError):
-    """No operating point, or a scenario the analysis does not cover: one line."""
 
 
 @dataclass
@@ -154,26 +152,32 @@ def _finite(value):
 
 def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
             sensor=None, theta0: dict | None = None, margins: bool = True, q0=None, qdot0=None,
-            duration: float = 40.0, sweep: bool = False) -> Analysis:
+            duration: float = 40.0, sweep: bool = False, max_seconds: float | None = None) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
     module's text). ``theta0``: an adaptive law's estimate to freeze ({group: value};
     groups not given at theta*; default the law's own theta0, if it has one). ``q0``: the
     start the operating point is nearest to (default the model's); ``duration`` that of
-    the continuous run whose end gives an adaptive law's estimates. Raises AnalysisError
-    (one line) where there is none."""
+    the continuous run whose end gives an adaptive law's estimates, ``max_seconds`` its
+    wall-time budget (default ``apfc.analysis_checks.HELD_SECONDS``). Raises
+    AnalysisError (one line) where there is none, ``HeldRunError`` where that run does
+    not reach its end."""
     from apfc.simulate import Simulator
 
-    sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
+    sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True, max_seconds=max_seconds)
     return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, qdot0=qdot0,
                              duration=duration, sweep=sweep)
 
 
 def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False) -> Analysis:
+                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False, held=None,
+                      held_seconds: float | None = HELD_SECONDS) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags). ``sweep``: also the stability measure over the margin's
-    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``."""
+    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``.
+    ``held``: the Simulator of an adaptive law's held run (or a function giving it;
+    default ``apfc.analysis_checks.continuous_simulator(sim)``: ``sim`` itself where
+    continuous), its budget its ``max_seconds``, else ``held_seconds`` (None: none)."""
     from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 
     law = sim.controller
@@ -195,10 +199,12 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
         if not np.isfinite(value) or (rng is not None and not rng[0] <= value <= rng[1]):
             raise AnalysisError(f"q0 = {value:g} is outside the operating range of {sim.model.name}"
                                 + (f" [{rng[0]:g}, {rng[1]:g}]" if rng else ""))
+    if isinstance(inner, Adaptive) and not theta0:  # the held run: the scenario's continuous run
+        held = held() if callable(held) else held if held is not None else continuous_simulator(sim)
+    hold = held_run(held, inner, params, theta0, start, duration, qdot0, held_seconds)
     if isinstance(law, Sampled):
-        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration, qdot0),
-                        sweep)
-    lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration, qdot0))
+        return _sampled(sim, params, theta0, start, margins, hold, sweep)
+    lin = _Linear(sim, params, theta0, hold)
     point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
     out = {}
@@ -316,27 +322,6 @@ def _b_s_min(sim, stable) -> float:
         return 0.0
     inv = _largest(lambda u: ok(1.0 / u), 1.0 / max(sim.sensor.damping, 1.0), 1.0 / SENSOR_MAX, 1e9, rel=1e-4)
     return 0.0 if math.isinf(inv) else math.inf if inv == 0.0 else 1.0 / inv
-
-
-def _held(sim, inner, params, theta0, start, duration, qdot0=None):
-    """(estimates, how found) the adaptive law's run would hold: where the continuous run
-    of the scenario ends (the estimates stop wherever the torque is right, which depends on
-    the way there: no formula gives it); None (theta*) where the law has no estimates,
-    theta0 freezes them, or that run fails."""
-    from apfc.controllers import Adaptive
-    from apfc.simulate import SimulationError, Simulator
-
-    if not isinstance(inner, Adaptive) or theta0:
-        return None
-    F_d = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d
-    try:
-        r = Simulator(sim.model, inner, F_d=F_d, sensor=sim.sensor).run(duration, q0=start, qdot0=qdot0,
-                                                                         params=params, progress=False)
-    except SimulationError:
-        return None  # theta* (the describe text says so)
-    how = (f"held where the continuous run of the scenario ({duration:g} s from q0) ends "
-           f"(|F - F_d| = {float(np.max(np.abs(r.F_err[-1]))):.3g} N there)")
-    return r.theta_hat[-1].copy(), how, np.atleast_1d(r.q[-1]).astype(float)  # its end: a first start too
 
 
 def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis:
@@ -638,7 +623,7 @@ class _Sampled:
         self.sim = sim
         self.loop = lp = build(m, law, None, sim.sensor, sim.stop_outside_range, torque_input=True)
         inner = Simulator(m, law.inner, F_d=sim.F_d if not isinstance(sim.F_d, tuple) else list(sim.F_d),
-                          sensor=sim.sensor, tunable=True)
+                          sensor=sim.sensor, stop_outside_range=sim.stop_outside_range, tunable=True)
         self.cont = _Linear(inner, params, theta0, hold)
         self.np = sim._np  # plant states, then the held torque, then the law's
         self.point = self.cont.operating_point(start)

@@ -101,7 +101,8 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     """apfc analyze takes the scenario flags of apfc simulate, prints the table and with
     --json writes operating_point, modes (eigenvalues as [re, im] pairs, stable) and
     margins (K_i_max: null where no K_i up to 1e9 destabilises it). Bad input is one
-    line: a desired force that moves, a force no contact reaches."""
+    line: a desired force that moves, a force no contact reaches (exit 2; the adaptive
+    law's held run fails on it first, which is said, exit 1)."""
     out = tmp_path / "a.json"
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "nonadaptive", "--K-i", "300",
                           "--json", str(out)], capture_output=True, text=True)
@@ -110,11 +111,12 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
     assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
-    for flags, text in ((["--F-d", "2+sin(t)"], "a steady contact needs a constant desired force"),
-                        (["--F-d", "1e9"], "no steady contact with F = F_d")):
-        res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "adaptive", *flags],
+    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2, "a steady contact needs a constant desired force"),
+                                   ("nonadaptive", ["--F-d", "1e9"], 2, "no steady contact with F = F_d"),
+                                   ("adaptive", ["--F-d", "1e9"], 1, "the held run")):
+        res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", law, *flags],
                              capture_output=True, text=True)
-        assert res.returncode == 2 and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
+        assert res.returncode == code and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
 
 
 def test_theta0_freezes_the_estimates_out_of_the_linear_model():
@@ -499,3 +501,58 @@ def test_the_other_margins_hold_in_simulation_on_both_sides(name, monkeypatch):
     margin = analyze(model, law, sensor=sensor).margins[key]
     assert _stable_in_simulation(name, 0.9 * margin, monkeypatch) == below
     assert _stable_in_simulation(name, 1.1 * margin, monkeypatch) != below
+
+
+# -- the held run, the sampled verdict, Newton, the margins' story, the outputs (issue 32, 3c) ----
+
+def _analyze_cli(*flags, timeout=300):
+    return subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", *flags], capture_output=True, text=True,
+                          timeout=timeout, cwd=Path(__file__).resolve().parent.parent)
+
+
+def test_the_held_run_is_the_scenarios_run_and_a_run_that_diverges_is_said():
+    """The adaptive law's estimates are held where the scenario's continuous run ends: that
+    run is the scenario as apfc simulate runs it. With --tau-max 300 simulate diverges at
+    4.05 s (the saturated transient), and analyze said "marginal" of a converged run that
+    dropped the bound; now it says the held run diverged, in one line, exit 1, with no
+    table of a point the run never reaches. Catches a held run built without the
+    scenario's torque bound."""
+    res = _analyze_cli("--controller", "adaptive", "--tau-max", "300")
+    assert res.returncode == 1 and res.stderr.count("\n") == 1 and res.stdout == "", (res.stdout, res.stderr)
+    assert "held run" in res.stderr and "diverged at t=4.05" in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("rate", [None, "1000"])
+def test_the_held_run_has_every_setting_of_the_scenario_and_a_budget(rate, monkeypatch, capsys):
+    """The held run's Simulator carries every setting simulate's would: rtol, atol, the
+    torque bound (a sampled law's as the continuous run's switches), the range stop, the
+    sensor, and a wall-time budget (--max-seconds, 600 s by default; it had none, so a
+    stalling held run never ended). Catches a setting re-listed by hand and forgotten."""
+    from apfc.cli.main import main
+    from apfc.simulate import Simulator as Sim
+
+    seen, run = [], Sim.run
+
+    def spy(self, *args, **kw):
+        seen.append({"sampled": isinstance(self.controller, Sampled), "rtol": self.rtol, "atol": self.atol,
+                     "tau_max": self.tau_max, "range": self.stop_outside_range, "budget": self.max_seconds,
+                     "sensor": None if self.sensor is None else (self.sensor.stiffness, self.sensor.damping)})
+        return run(self, *args, **kw)
+
+    monkeypatch.setattr(Sim, "run", spy)
+    flags = ["analyze", "--controller", "adaptive", "--tau-max", "2000", "--rtol", "1e-9", "--atol", "1e-10",
+             "--stop-outside-range", "--sensor-stiffness", "1e7", "--sensor-damping", "1e5", "--no-margins",
+             "--duration", "5"] + (["--rate", rate] if rate else [])
+    assert main(flags) == 0, capsys.readouterr().err
+    assert seen == [{"sampled": False, "rtol": 1e-9, "atol": 1e-10, "tau_max": 2000.0, "range": True,
+                     "budget": 600.0, "sensor": (1e7, 1e5)}]
+    seen.clear()
+    assert main(flags + ["--max-seconds", "7"]) == 0 and seen[0]["budget"] == 7.0
+
+
+def test_a_held_run_over_its_budget_is_one_line():
+    """A held run longer than --max-seconds stops with one line naming the budget, exit 1,
+    as apfc simulate's run does. Catches a held run with no budget."""
+    res = _analyze_cli("--controller", "adaptive", "--duration", "400", "--max-seconds", "0.05")
+    assert res.returncode == 1 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+    assert "held run" in res.stderr and "max_seconds = 0.05 s" in res.stderr, res.stderr

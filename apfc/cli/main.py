@@ -89,6 +89,9 @@ def parser() -> Parser:
     scenario_flags(an)
     an.add_argument("--json", metavar="FILE", help="also write the analysis as JSON (operating_point, modes, margins)")
     an.add_argument("--no-margins", dest="no_margins", action="store_true", help="skip the margins' bisection")
+    an.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
+                    help="wall-time budget of the held run (an adaptive law's continuous run of the scenario) "
+                         "and of a nominal run for default gains, s (default 600; 0: no limit)")
     an.add_argument("--plot", metavar="PNG", help="also draw the eigenvalues (s-plane or unit circle) and the margin's "
                                                   "sweep (largest real part or spectral radius against K_i or h)")
     sw = sub.add_parser(

@@ -121,6 +121,7 @@ def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
 
 def analyze(args) -> int:
     """apfc analyze: the scenario's closed loop linearised at its steady contact."""
+    from apfc.analysis_checks import HeldRunError, scenario_held
     from apfc.analyze import analyze_simulator
     from apfc.files import check_writable
 
@@ -128,10 +129,18 @@ def analyze(args) -> int:
         for path in (args.json, args.plot):
             if path is not None:
                 check_writable(Path(path))
+        if not (0 <= args.max_seconds < math.inf):
+            raise ValueError(f"--max-seconds must be finite and >= 0 (0: no limit), got {args.max_seconds:g}")
         sc = scenario(args)
-        sim, run = sc.simulator(tunable=True)
+        budget = args.max_seconds or None
+        sim, run = sc.simulator(max_seconds=budget, tunable=True)
+        sim.max_seconds = budget
         res = analyze_simulator(sim, params=run["params"], q0=run["q0"], qdot0=run["qdot0"],
-                                margins=not args.no_margins, duration=sc.get("duration"), sweep=bool(args.plot))
+                                margins=not args.no_margins, duration=sc.get("duration"), sweep=bool(args.plot),
+                                held=lambda: scenario_held(sc, sim), held_seconds=budget)
+    except HeldRunError as err:  # the held run diverged, failed or was stopped: as simulate says it
+        print(f"apfc analyze: {'' if err.stopped else 'error: '}{err}", file=sys.stderr)
+        return err.exit_code
     except ValueError as err:
         print(f"apfc analyze: error: {err}", file=sys.stderr)
         return 2
