@@ -7,15 +7,21 @@ point, a verdict or a margin it cannot vouch for.
   torque bound then the continuous run's switches), with a wall-time budget. A held run
   that diverges, fails or is stopped is one line (``HeldRunError``), not an analysis of a
   point the run never reaches.
+- **The sampled verdict.** A spectral radius above 1 (off the circle's round-off) is
+  unstable, however little above. A rate so high that the one-sample map moves a mode of
+  the continuous loop by less than ``RESOLVE`` a sample (|Re lambda| h) cannot tell that
+  mode from the circle: it is refused with the continuous loop's verdict, never called
+  stable or marginal.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["AnalysisError", "HELD_SECONDS", "HeldRunError", "continuous_simulator", "held_run",
-           "scenario_held"]
+__all__ = ["AnalysisError", "HELD_SECONDS", "HeldRunError", "continuous_simulator", "held_run", "map_verdict",
+           "resolved", "scenario_held"]
 
+RESOLVE = 1e-10  # |Re lambda| h below this: a mode the map cannot tell from the circle (10x its tolerance)
 HELD_SECONDS = 600.0  # wall-time budget of the held run where its Simulator has none (apfc analyze's default)
 SAMPLING_KEYS = ("rate", "noise_F", "noise_q", "seed", "batches", "record_every", "dt")  # a sampled scenario's own
 
@@ -100,6 +106,32 @@ def held_run(held, inner, params, theta0, start, duration, qdot0=None, budget: f
            f"(|F - F_d| = {F_err:.3g} N there" + ("" if settled else "; not settled: its estimates still move, a "
                                                    "longer --duration may end elsewhere") + ")")
     return r.theta_hat[-1].copy(), how, np.atleast_1d(r.q[-1]).astype(float)  # its end: a first start too
+
+
+def map_verdict(mu, circle: float) -> str:
+    """A one-sample map's verdict from its eigenvalues ``mu``: unstable where one is off
+    the unit circle (by more than ``circle``, its round-off) outside it, else marginal
+    where one is on it, else stable."""
+    size = np.abs(mu)
+    return "unstable" if np.any(size > 1.0 + circle) else "marginal" if np.any(size >= 1.0 - circle) else "stable"
+
+
+def resolved(lam, h: float, rate: float, continuous: dict) -> None:
+    """Refuse (AnalysisError, one line) a sample period ``h`` at which a mode of the
+    continuous loop off the imaginary axis (``lam``) moves |mu| by less than ``RESOLVE``
+    a sample: the map's verdict would be its round-off. ``continuous``: that loop's
+    spectrum (verdict, max_real), said instead."""
+    if not len(lam):
+        return
+    slow = lam[np.argmin(np.abs(lam.real))]
+    if abs(slow.real) * h >= RESOLVE:
+        return
+    mode = f"{slow.real:.3g}" + (f" +- {abs(slow.imag):.3g}j" if slow.imag else "")
+    raise AnalysisError(f"--rate {rate:g}: at h = {h:.3g} s the one-sample map cannot resolve the loop's slowest mode "
+                        f"({mode} 1/s moves |mu| by {abs(slow.real) * h:.2g} a sample, below {RESOLVE:g}: round-off "
+                        f"beside the unit circle); at this rate the sampled loop is the continuous loop, analyse it "
+                        f"without --rate (the continuous loop: {continuous['verdict']}, max Re = "
+                        f"{continuous['max_real']:.3g} 1/s)")
 
 
 def _F_d(sim):

@@ -45,7 +45,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from apfc.analysis_checks import HELD_SECONDS, AnalysisError, continuous_simulator, held_run
+from apfc.analysis_checks import (HELD_SECONDS, AnalysisError, continuous_simulator, held_run, map_verdict,
+                                  resolved)
 from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
@@ -714,12 +715,14 @@ class _Sampled:
         return float(np.max(np.abs(off))) if len(off) else 1.0
 
     def spectrum(self) -> dict:
+        lam = np.linalg.eigvals(self.cont.matrix(self.point))  # a rate too high to resolve them: refused
+        resolved(lam[~_on_axis(lam)], self.h0, self.sim.controller.rate, self.cont.spectrum(self.point))
         M, residual = self.map(self.h0)
         mu, _ = np.linalg.eig(M)
         mu = mu[np.argsort(-np.abs(mu))]
         on_circle = np.abs(np.abs(mu) - 1.0) <= CIRCLE
         rho = float(np.max(np.abs(mu)))
-        verdict = "unstable" if np.any(np.abs(mu) > 1.0 + 1e-8) else "marginal" if np.any(on_circle) else "stable"
+        verdict = map_verdict(mu, CIRCLE)
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
                "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,

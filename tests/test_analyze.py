@@ -556,3 +556,31 @@ def test_a_held_run_over_its_budget_is_one_line():
     res = _analyze_cli("--controller", "adaptive", "--duration", "400", "--max-seconds", "0.05")
     assert res.returncode == 1 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
     assert "held run" in res.stderr and "max_seconds = 0.05 s" in res.stderr, res.stderr
+
+
+def test_a_spectral_radius_above_one_is_never_stable():
+    """PI at 3e8 Hz: the one-sample map's radius is 1 + 5.5e-9 (= exp(1.65 h), the
+    continuous loop's +1.65 1/s, which the map resolves to 1e-6 of it); the verdict was
+    "stable" (unstable needed 1e-8 above the circle). Now any radius off the circle above
+    1 is unstable, and the table says so. Catches a verdict tolerance wider than the
+    circle's."""
+    a = analyze("single_link", Sampled(PI(), 3e8), margins=False)
+    m = a.modes[0]
+    assert m["spectral_radius"] > 1 and m["verdict"] == "unstable" and m["stable"] is False
+    res = _analyze_cli("--controller", "pi", "--rate", "3e8", "--no-margins")
+    assert res.returncode == 0 and "unstable (spectral radius 1.00000001)" in res.stdout, (res.stdout, res.stderr)
+
+
+def test_a_rate_too_high_to_resolve_the_loop_is_said_with_the_continuous_verdict():
+    """PI with K_i = 0.4 (just under its margin: the slowest mode -0.00255 +- 4.99j 1/s) at
+    1e9 Hz moves |mu| by 2.6e-12 a sample, inside the circle's round-off tolerance: the map
+    called it "marginal". Now a mode the map cannot tell from the circle (|Re lambda| h
+    below 1e-10) is refused in one line that names the rate and gives the continuous
+    loop's verdict; at 1e6 Hz (2.6e-9) it is resolved, and stable. Catches a verdict
+    from round-off."""
+    with pytest.raises(AnalysisError, match=r"--rate 1e\+09: .*cannot resolve.*continuous loop.*: stable"):
+        analyze("single_link", Sampled(PI(K_i=0.4), 1e9), margins=False)
+    m = analyze("single_link", Sampled(PI(K_i=0.4), 1e6), margins=False).modes[0]
+    assert m["verdict"] == "stable" and m["spectral_radius"] < 1
+    res = _analyze_cli("--controller", "pi", "--K-i", "0.4", "--rate", "1e9")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot resolve" in res.stderr, res.stderr
