@@ -45,8 +45,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from apfc.analysis_checks import (HELD_SECONDS, AnalysisError, continuous_simulator, held_run, map_verdict,
-                                  resolved)
+from apfc.analysis_checks import (FLOOR_FACTOR, HELD_SECONDS, AnalysisError, continuous_simulator, failed_text,
+                                  held_run, map_verdict, newton, resolved)
 from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
@@ -411,6 +411,7 @@ class _Linear:
             ca.jacobian(out["F"], lp.P[i_Fd:i_Fd + n])])
         self.gain_names = list(lp.gains)
         self.gains = {k: v.copy() for k, v in sim.gains.items()}
+        self.floor = self.closest = self.point_floor = None  # Newton's last round-off floor, its closest miss
 
     # -- numbers ---------------------------------------------------------------------
     def P(self, mode, gains=None):
@@ -463,29 +464,27 @@ class _Linear:
         return X
 
     def newton(self, u, mode, gains=None, iters=60):
-        """Newton on the rest equations from u; the solution or None."""
+        """Newton on the rest equations from u (``apfc.analysis_checks.newton``): the
+        solution or None; ``floor`` the round-off floor it was accepted at (None: its
+        step converged); ``closest`` (least residual, start, mode) of the failed ones."""
         P = self.P(mode, gains)
-        for _ in range(iters):
-            X = self.state(u, mode)
-            rhs, J, *_ = self.evaluate(X, P)
+
+        def f(u):
+            rhs, J, *_ = self.evaluate(self.state(u, mode), P)
             r = rhs[self.eqs]
-            if not np.all(np.isfinite(r)):
-                return None
-            Ju = J[np.ix_(self.eqs, self.unknown)]
-            try:
-                step = np.linalg.solve(Ju, -r)
-            except np.linalg.LinAlgError:
-                return None
-            u = u + step
-            if np.max(np.abs(step)) <= 1e-13 * max(1.0, np.max(np.abs(u))):
-                return u if np.all(np.isfinite(u)) else None
-        return None
+            return (r, J[np.ix_(self.eqs, self.unknown)]) if np.all(np.isfinite(r)) else None
+
+        u0 = u
+        u, self.floor, r = newton(f, u, iters)
+        if u is None and r is not None and (self.closest is None or np.max(np.abs(r)) < self.closest[0]):
+            self.closest = (float(np.max(np.abs(r))), u0[:self.n].copy(), mode)
+        return u
 
     def operating_point(self, q_start, gains=None, guess=None):
         """(X, mode) nearest q_start; AnalysisError where none."""
         m, n = self.sim.model, self.n
         k = len(self.sim.loop.switch_names)
-        found = []
+        found, rejected, self.closest = [], 0, None
         if guess is not None:  # continuation from a point found before
             starts, modes, q_start = [guess[1][self.unknown]], [guess[0]], guess[1][:n]
         else:
@@ -507,22 +506,25 @@ class _Linear:
                 u = self.newton(u0, mode, gains)
                 if u is None:
                     continue
+                floor = self.floor
                 X = self.state(u, mode)
                 rhs, _, F, _, g = self.evaluate(X, self.P(mode, gains))
-                # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s), in contact
+                # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s) or to the
+                # round-off Newton stalled at (F_d - F is the last n equations), in contact
                 contact = mode[:len(m.switches)]
-                if (not np.allclose(F, self.F_d, rtol=1e-6, atol=1e-9) or not np.all((g > 0) == (mode > 0.5))
-                        or (len(contact) and not np.any(contact > 0.5))):
+                atol = 1e-9 if floor is None else max(1e-9, FLOOR_FACTOR * float(np.max(floor[-n:])))
+                if (not np.allclose(F, self.F_d, rtol=1e-6, atol=atol) or not np.all((g > 0) == (mode > 0.5))
+                        or (len(contact) and not np.any(contact > 0.5))
+                        or m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n]))):
+                    rejected += 1
                     continue
-                if m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])):
-                    continue
-                found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X))
+                found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X, floor))
         if not found:
-            why = (f"; or the torque it needs is past tau_max = {self.sim.tau_max:g}" if self.sim.tau_max else "")
-            raise AnalysisError(f"no steady contact with F = F_d = {self.F_d.tolist()} N: the rest equations "
-                                "(q'' = 0, F = F_d) have no solution in contact whose mode agrees with its guards"
-                                + why)
+            raise AnalysisError(failed_text(self.F_d, len(starts), len(modes), self.closest, rejected,
+                                            self.sim.loop.switch_names, self.sim.tau_max))
         found.sort(key=lambda f: f[0])
+        if guess is None:
+            self.point_floor = found[0][3]  # the describe text says where Newton stalled at round-off
         return found[0][1], found[0][2]
 
     def matrix(self, point, gains=None):
@@ -592,6 +594,9 @@ class _Linear:
         _, _, F, tau, _ = self.evaluate(X, P)
         m = self.sim.model
         how = "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0"
+        if self.point_floor is not None:
+            how += (f" (its steps stalled at the rest equations' round-off: residual within {FLOOR_FACTOR:g}x its floor, "
+                    f"F = F_d to {FLOOR_FACTOR * float(np.max(self.point_floor[-self.n:])):.2g} N)")
         if self.theta:
             how += "; estimates " + ("frozen at theta0 (the other groups at theta*)" if self.frozen
                                      else self.hold[1] if self.hold else "at theta* of the mode")

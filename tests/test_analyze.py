@@ -584,3 +584,38 @@ def test_a_rate_too_high_to_resolve_the_loop_is_said_with_the_continuous_verdict
     assert m["verdict"] == "stable" and m["spectral_radius"] < 1
     res = _analyze_cli("--controller", "pi", "--K-i", "0.4", "--rate", "1e9")
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot resolve" in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("law, params", [(NonAdaptive(), {"m_r": 1e9}), (NonAdaptive(K_i=1e-9), None)],
+                         ids=["m_r=1e9", "K_i=1e-9"])
+def test_a_steady_contact_simulate_settles_on_is_found_where_newton_stalls_at_round_off(law, params):
+    """A robot of 1e9 kg (its forces cancel to 1e-6 N of round-off) and K_i = 1e-9 (the
+    integral's state moves F by 1e-9 of itself: Newton's steps in it are round-off over
+    K_i, 5e-3 each) stall Newton above its step tolerance at the very point simulate
+    settles on: analyze said no steady contact exists. Now an iterate whose residual is
+    within its round-off floor (the residual's spread under perturbations of a few ulps)
+    is the point: q is the simulated run's end to 1e-6 (at 1e9 kg a 40 s run takes 20 s:
+    it is the contact angle of the default robot, which F = F_d alone fixes, the 40 s run
+    ending within 1e-6 of it), the eigenvalues the non-adaptive
+    law's with exact parameters (-K_i to 1e-6 of it, the mechanism's -1 +- 14.1j; at
+    K_i = 1e-9 the verdict is marginal, -1e-9 1/s being below the axis tolerance of 1e-10
+    of the largest), and the text says the residual was at round-off. Catches a step
+    tolerance tighter than the equations' round-off."""
+    a = analyze("single_link", law, params=params, margins=False)
+    q = analyze("single_link", law, margins=False).operating_point["state"]["q"] if params else \
+        float(Simulator("single_link", law).run(40.0).q[-1])
+    assert a.operating_point["state"]["q"] == pytest.approx(q, abs=1e-6)
+    assert "round-off" in a.operating_point["how"] and abs(a.operating_point["F"]["F"] - 2.0) < 1e-5
+    lam = a.eigenvalues()
+    assert np.min(np.abs(lam + law.K_i)) < 1e-6 * law.K_i and np.all(lam.real < 0)
+    assert a.modes[0]["verdict"] == ("stable" if law.K_i > 1 else "marginal")
+
+
+def test_newton_failing_is_said_as_such_not_as_no_contact_existing():
+    """Where Newton finds no steady contact, the line says Newton's method failed (from how
+    many starts, the closest residual), not that no solution exists (a grid of starts
+    cannot prove that). Catches the old claim."""
+    with pytest.raises(AnalysisError) as info:
+        analyze("single_link", "nonadaptive", F_d=1e9, margins=False)
+    text = str(info.value)
+    assert "Newton's method" in text and "failed" in text and "residual" in text and "have no solution" not in text
