@@ -18,14 +18,22 @@ point, a verdict or a margin it cannot vouch for.
   iterate of least residual is the solution where every component of its residual is
   within ``FLOOR_FACTOR`` of its round-off floor (``newton``). Where none is found the
   line says Newton failed, with its closest residual: a grid of starts proves nothing.
+- **The margins' story.** K_i's margin is the interval around the law's K_i: where the
+  loop is stable there, from ``K_i_min`` to ``K_i_max`` (the adaptive law at its held
+  estimates is unstable below 45); where it is not, stable below ``K_i_max`` and again
+  from ``K_i_min`` (PI: 0.408 and 933). ``margin_lines`` says each, what the margins are
+  (local: the linear model at this operating point, the others held), and h_max beside
+  ``apfc simulate``'s rough note (h K_i > 2: forward Euler on int F~ alone).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["AnalysisError", "HELD_SECONDS", "HeldRunError", "continuous_simulator", "held_run", "failed_text",
-           "map_verdict", "newton", "resolved", "scenario_held"]
+           "lower_edge", "map_verdict", "margin_lines", "newton", "resolved", "scenario_held"]
 
 RESOLVE = 1e-10  # |Re lambda| h below this: a mode the map cannot tell from the circle (10x its tolerance)
 FLOOR_FACTOR = 8.0  # a residual within this many times its round-off floor is zero
@@ -192,6 +200,79 @@ def failed_text(F_d, starts: int, modes: int, closest, rejected: int, switch_nam
     if tau_max:
         text += f"; or the torque it needs is past tau_max = {tau_max:g}"
     return text
+
+
+def lower_edge(stable, x0: float, floor: float, limit: float, rel: float = 1e-6) -> float:
+    """The other edge of a gain's margin from ``x0`` (``apfc.analyze._largest`` finds the
+    upper one): where ``stable(x0)``, the smallest x in (floor, x0] with the loop stable
+    from x to x0 (0 where stable down to ``floor``); else the smallest x above x0 where it
+    is stable again (inf where not up to ``limit``). From x0 by factors of 4 to a bracket,
+    then bisection on a log scale to ``rel``."""
+    if stable(x0):
+        hi = x = x0
+        while True:
+            x /= 4.0
+            if x < floor:
+                return 0.0
+            if not stable(x):
+                lo = x
+                break
+            hi = x
+    else:
+        lo = x = x0
+        while True:
+            x = min(4.0 * x, limit)
+            if stable(x):
+                hi = x
+                break
+            if x >= limit:
+                return math.inf
+            lo = x
+    while hi / lo > 1 + rel:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if stable(mid) else (mid, hi)
+    return float(hi)
+
+
+def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
+    """The table's lines of ``margins`` (``limits``: each search's limit; ``at``: the
+    law's ``K_i``, whether the loop is ``stable`` there off its marginal modes, a sampled
+    law's ``h``), and one saying what they are."""
+    lines, K0, h0 = [], at.get("K_i"), at.get("h")
+    if "K_i_max" in margins:
+        hi, lo, top, bottom = margins["K_i_max"], margins.get("K_i_min"), limits["K_i_max"], K0 * 1e-6
+        if at.get("stable"):
+            a = f"every value tried down to {bottom:g}" if lo == 0 else f"K_i_min = {lo:.6g} (unstable just below)"
+            b = f"every value tried up to {top:g}" if math.isinf(hi) else f"K_i_max = {hi:.6g} (unstable just above)"
+            lines.append(f"margin: K_i stable from {a} to {b}, the law's {K0:g} between")
+        else:
+            a = (f"stable below K_i_max = {hi:.6g}" if hi > 0 else f"unstable at every value tried down to {bottom:g}")
+            b = (f"stable again from K_i_min = {lo:.6g}" if lo is not None and math.isfinite(lo)
+                 else f"unstable at every value tried up to {top:g}")
+            lines.append(f"margin: K_i unstable at the law's {K0:g}: {a}; {b}")
+    if "h_max" in margins:
+        h = margins["h_max"]
+        if h == 0:
+            lines.append(f"margin: h_max: unstable at every sample period tried, from the law's {h0:.6g} s "
+                         f"down to 1e-07 s" if h0 > 1e-7 else f"margin: h_max: unstable at the law's {h0:.6g} s "
+                         "(periods below 1e-07 s are not searched)")
+        elif math.isinf(h):
+            lines.append(f"margin: h_max: stable at every sample period tried up to {limits['h_max']:g} s")
+        else:
+            lines.append(f"margin: h_max = {h:.6g} s ({1 / h:.6g} Hz): the longest sample period with the "
+                         "one-sample map stable here")
+        if K0:
+            lines.append(f"  (h K_i = {h0 * K0:.3g} at the law's rate; apfc simulate's note fires beyond h K_i = 2, "
+                         f"{K0 / 2:g} Hz here: forward Euler on int F~ alone, a rough test, not this margin)")
+    if "b_s_min" in margins:
+        b = margins["b_s_min"]
+        lines.append(f"margin: b_s_min = {b:.6g} N s/m" if math.isfinite(b) else
+                     f"margin: b_s_min: stable for no value up to {limits['b_s_min']:g}")
+    if lines:
+        lines.append("  margins are local: the linear model at this operating point, each with the others held "
+                     "(an adaptive law's estimates where its run ends); a run from q0 passes through other states, "
+                     "which can need more (a faster rate, a smaller K_i)")
+    return lines
 
 
 def _floor(f, u, r):

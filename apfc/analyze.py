@@ -46,7 +46,7 @@ import casadi as ca
 import numpy as np
 
 from apfc.analysis_checks import (FLOOR_FACTOR, HELD_SECONDS, AnalysisError, continuous_simulator, failed_text,
-                                  held_run, map_verdict, newton, resolved)
+                                  held_run, lower_edge, map_verdict, margin_lines, newton, resolved)
 from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
@@ -57,7 +57,7 @@ CIRCLE = 1e-11      # ||mu| - 1| below this: on the unit circle (a sampled map)
 MAX_EIGENVALUE = 1e13  # 1/s: beyond, round-off of the largest swamps the mechanism's modes
 K_I_LIMIT = 1e9     # K_i_max searched up to this
 H_LIMIT = 1.0       # h_max searched up to this, s
-LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
+LIMITS = {"K_i_max": K_I_LIMIT, "K_i_min": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
 
 
 @dataclass
@@ -76,6 +76,7 @@ class Analysis:
     states: list = field(default_factory=list)
     io: tuple = field(default=(), repr=False)  # (B, C, D, input names, output names, dt: 0 continuous)
     sweep: dict | None = field(default=None, repr=False)  # the margin's sweep, for the figure (``sweep=True``)
+    at: dict = field(default_factory=dict, repr=False)  # the law's K_i, stable there, h: what the margins are from
 
     def to_json(self) -> dict:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
@@ -117,14 +118,7 @@ class Analysis:
                              f"(damping ratio {s['damping_ratio']:.3g})")
             for d in m.get("marginal_directions", []):
                 lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
-        for k, v in self.margins.items():
-            unit = {"h_max": " s", "b_s_min": " N s/m"}.get(k, "")
-            if v == 0 and k != "b_s_min":
-                lines.append(f"margin: {k}: unstable for every value tried (down to 1e-6 of this one)")
-                continue
-            lines.append(f"margin: {k} = {v:.6g}{unit}" + (f" ({1 / v:.6g} Hz)" if k == "h_max" and v > 0 else "")
-                         if math.isfinite(v) else f"margin: {k}: stable for no value up to {LIMITS[k]:g}" if k == "b_s_min"
-                         else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
+        lines += margin_lines(self.margins, LIMITS, self.at)
         return "\n".join(lines)
 
     def statespace(self):
@@ -210,7 +204,7 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     modes = [lin.spectrum(point)]
     out = {}
     if margins and "K_i" in sim.gains:
-        out["K_i_max"] = lin.K_i_max(point)
+        out["K_i_max"], out["K_i_min"] = lin.K_i_margins(point)
     if margins and sim.sensor is not None:
         hold = lin.hold
 
@@ -226,8 +220,9 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     if sweep and "K_i" in sim.gains:
         K0, n = float(np.max(sim.gains["K_i"])), len(sim.gains["K_i"])
         lo, hi = K0 / 100.0, K0 * 100.0
-        if math.isfinite(out.get("K_i_max", math.inf)) and out.get("K_i_max", 0) > 0:
-            lo, hi = min(lo, out["K_i_max"] / 10.0), max(hi, out["K_i_max"] * 10.0)
+        edges = [(k, out[k]) for k in ("K_i_min", "K_i_max") if k in out and 0 < out[k] < math.inf]
+        for _, v in edges:
+            lo, hi = min(lo, v / 10.0), max(hi, v * 10.0)
         values, metric = [], []
         for K in np.geomspace(lo, hi, 41):
             g = {"K_i": np.full(n, K)}
@@ -237,9 +232,12 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
             except AnalysisError:
                 continue
         swept = {"name": "K_i", "unit": "1/s", "values": values, "metric": metric, "at": K0,
-                 "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max")}
+                 "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max"),
+                 "edges": edges}
+    at = {"K_i": float(np.max(sim.gains["K_i"])), "stable": modes[0]["max_real_off_axis"] < 0} if "K_i" in sim.gains \
+        else {}
     return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names,
-                    (B, C, D, *names, 0), swept)
+                    (B, C, D, *names, 0), swept, at)
 
 
 def _io_names(m) -> tuple[list, list]:
@@ -338,7 +336,9 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
     point["how"] += (f"; sampled at {law.rate:g} Hz: the one-sample map (the control step, then the plant over "
                      "h = 1/rate with the torque held) at that point, its noise left out")
     mode = smp.spectrum()
-    out = {"h_max": smp.h_max(), **({"K_i_max": smp.K_i_max()} if "K_i" in smp.cont.gains else {})} if margins else {}
+    out = {"h_max": smp.h_max()} if margins else {}
+    if margins and "K_i" in smp.cont.gains:
+        out["K_i_max"], out["K_i_min"] = smp.K_i_margins()
     if margins and sim.sensor is not None:
         out["b_s_min"] = _b_s_min(sim, lambda other: _Sampled(other, params, theta0, start, hold).radius(smp.h0) < 1)
     swept = None
@@ -354,12 +354,16 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
             except AnalysisError:
                 continue
         swept = {"name": "h", "unit": "s", "values": values, "metric": metric, "at": smp.h0,
-                 "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max")}
+                 "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max"),
+                 "edges": [("h_max", out["h_max"])] if 0 < out.get("h_max", 0) < math.inf else []}
     A, B, C, D = smp.io()
     m = sim.model
     names = _io_names(m)
+    at = {"h": smp.h0, "stable": mode["radius_off_circle"] < 1.0}
+    if "K_i" in smp.cont.gains:
+        at["K_i"] = float(np.max(smp.cont.gains["K_i"]))
     return Analysis(m.name, law.describe(), point, [mode], out, A, smp.kept_names, (B, C, D, *names, smp.h0),
-                    sweep=swept)
+                    sweep=swept, at=at)
 
 
 class _Linear:
@@ -571,10 +575,11 @@ class _Linear:
             out["marginal_directions"] = _directions(A, tol, self.kept_names)
         return out
 
-    def K_i_max(self, point) -> float:
-        """The largest K_i (the same on every component) with the linear model stable, by
-        bisection on a log scale; inf where stable up to K_I_LIMIT; 0 where unstable at
-        every K_i tried down to 1e-6 of the law's."""
+    def K_i_margins(self, point) -> tuple[float, float]:
+        """(K_i_max, K_i_min): the largest K_i (the same on every component) with the linear
+        model stable, by bisection on a log scale (inf where stable up to K_I_LIMIT; 0 where
+        unstable at every K_i tried down to 1e-6 of the law's), and the other edge
+        (``apfc.analysis_checks.lower_edge``)."""
         K0 = float(np.max(self.gains["K_i"]))
         n = len(self.gains["K_i"])
 
@@ -586,7 +591,7 @@ class _Linear:
                 return False
             return self.max_real(pt, g) < 0
 
-        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT), lower_edge(stable, K0, K0 * 1e-6, K_I_LIMIT)
 
     def describe(self, point) -> dict:
         mode, X = point
@@ -739,8 +744,8 @@ class _Sampled:
             out["marginal_directions"] = _directions(M - np.eye(len(M)), CIRCLE, self.kept_names)
         return out
 
-    def K_i_max(self) -> float:
-        """The largest K_i (the same on every component) with the map's spectral radius
+    def K_i_margins(self) -> tuple[float, float]:
+        """(K_i_max, K_i_min) as ``_Linear.K_i_margins``, with the map's spectral radius
         below 1 at its rate, the fixed point found again at each K_i."""
         K0 = float(np.max(self.cont.gains["K_i"]))
         n = len(self.cont.gains["K_i"])
@@ -753,7 +758,7 @@ class _Sampled:
             except (AnalysisError, RuntimeError):
                 return False
 
-        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT), lower_edge(stable, K0, K0 * 1e-6, K_I_LIMIT)
 
     def h_max(self) -> float:
         """The longest sample period keeping the map's spectral radius below 1 (bisection on

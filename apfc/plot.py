@@ -353,7 +353,8 @@ def analysis_figure(a) -> Figure:
     """An ``apfc.analyze`` result: its eigenvalues (continuous: the s-plane with the
     imaginary axis; sampled: the unit circle), marginal ones hollow, and, where it has a
     sweep (``analyze(..., sweep=True)``), the stability measure against the margin's
-    quantity with the bound, the margin and the law's own value marked."""
+    quantity with the bound, the margin's edges (K_i_min and K_i_max, or h_max, as the
+    table gives them: local, the others held) and the law's own value marked."""
     m = a.modes[0]
     sampled = "spectral_radius" in m
     fig, (ax, bx) = _figure(2, 3.4)
@@ -383,10 +384,11 @@ def analysis_figure(a) -> Figure:
         bx.plot(sw["values"], sw["metric"], color="C0", lw=1.2, label=sw["metric_name"])
         bx.axhline(sw["bound"], color="0.4", lw=0.8, ls="--", label=f"stability bound ({sw['bound']:g})")
         bx.axvline(sw["at"], color="C2", lw=1.0, label=f"{sw['name']} of the law ({sw['at']:g} {sw['unit']})")
-        if sw["margin"] and np.isfinite(sw["margin"]):
-            bx.axvline(sw["margin"], color="C3", lw=1.0, ls=":", label=f"margin {sw['margin']:.4g} {sw['unit']}")
+        edges = sw.get("edges", [("margin", sw["margin"])] if sw["margin"] and np.isfinite(sw["margin"]) else [])
+        for (name, value), style in zip(edges, (":", "-.")):  # the margin's edges, as the table gives them
+            bx.axvline(value, color="C3", lw=1.0, ls=style, label=f"{name} {value:.4g} {sw['unit']}")
         bx.set_xscale("log")
-        bx.set_xlabel(f"{sw['name']} [{sw['unit']}] (the others held)")
+        bx.set_xlabel(f"{sw['name']} [{sw['unit']}] (at this operating point, the others held)")
         bx.set_ylabel(sw["metric_name"].split(" [")[0])
         bx.grid(alpha=0.3)
         _legend(bx, fontsize=8)

@@ -619,3 +619,45 @@ def test_newton_failing_is_said_as_such_not_as_no_contact_existing():
         analyze("single_link", "nonadaptive", F_d=1e9, margins=False)
     text = str(info.value)
     assert "Newton's method" in text and "failed" in text and "residual" in text and "have no solution" not in text
+
+
+def test_the_gain_margin_is_the_stable_interval_around_the_laws_gain_as_the_figure_draws_it():
+    """The adaptive law at the estimates its run ends with is stable from K_i = 45 to
+    every K_i searched (1e9), unstable below 45: the table said "stable for every value up
+    to 1e9" beside a sweep unstable below 45. Now K_i_min is that lower edge (bisected: the
+    sweep's measure changes sign there), the table names both edges and what the margins
+    mean (local: at this operating point, the others held). The PI law (unstable at its
+    K_i = 10) is stable below K_i_max = 0.408 and again from K_i_min = 933, where the
+    sweep also crosses. Catches a margin bisected on one side of the law's gain only."""
+    for law, lo, hi in (("adaptive", 40.0, 50.5), ("pi", 900.0, 1000.0)):
+        a = analyze("single_link", law, sweep=True)
+        K = a.margins["K_i_min"]
+        assert lo < K < hi, (law, K)
+        v, metric = np.array(a.sweep["values"]), np.array(a.sweep["metric"])
+        assert np.all(metric[(v < K / 1.05) & (v > K / 4)] > 0) and np.all(metric[(v > K * 1.05) & (v < K * 4)] < 0)
+        edges = dict(a.sweep["edges"])  # the finite ones, which the figure marks
+        assert edges["K_i_min"] == K and edges.get("K_i_max", math.inf) == a.margins["K_i_max"]
+        text = a.table()
+        assert f"K_i_min = {K:.6g}" in text and "local" in text and "the others held" in text, text
+    assert a.margins["K_i_max"] == pytest.approx(0.408, abs=0.002) and "stable again" in text
+    doc = analyze("single_link", "adaptive", margins=True).to_json()
+    assert doc["margins"]["K_i_max"] is None and 40 < doc["margins"]["K_i_min"] < 50.5
+
+
+def test_the_period_margin_and_simulates_rate_note_tell_one_story(tmp_path):
+    """The sampled adaptive law at 300 Hz: h K_i = 2.67 > 2, and simulate's note said "the
+    sampled integral of F~ is unstable at 300 Hz; raise --rate above 400 Hz", while the
+    one-sample map at the steady contact is stable up to h_max = 5.6 ms (179 Hz; a nudged
+    run from there decays at -1.3 1/s at 300 Hz), and the non-adaptive law diverges at
+    450 Hz (h K_i = 1.78, no note; h_max 1.18 ms, 846 Hz). The note now says it is forward
+    Euler on int F~ alone, a rough test, and points to apfc analyze; analyze's h_max line
+    says what it is (local, at the operating point) beside that rough test's rate."""
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "adaptive", "--rate", "300",
+                          "--duration", "0.1", "--out", str(tmp_path / "a.csv")], capture_output=True, text=True)
+    note = [line for line in res.stderr.splitlines() if "h K_i" in line]
+    assert len(note) == 1 and "h K_i = 2.67 > 2" in note[0] and "apfc analyze" in note[0], res.stderr
+    assert "is unstable at 300 Hz" not in note[0] and "above 400 Hz" not in note[0], note
+    a = analyze("single_link", Sampled(Adaptive(), 300.0))
+    assert a.modes[0]["radius_off_circle"] < 1 and 5.4e-3 < a.margins["h_max"] < 5.8e-3
+    text = a.table()
+    assert "h K_i = 2.67" in text and "forward Euler on int F~ alone" in text and "400 Hz" in text, text

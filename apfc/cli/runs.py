@@ -48,11 +48,13 @@ def simulate(args) -> int:
         print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
               + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
     rate = getattr(sim.controller, "rate", None)
-    if rate:  # forward Euler on int F~ is unstable beyond h K_i = 2
+    if rate:  # forward Euler on int F~ alone is unstable beyond h K_i = 2: a rough test, not the loop's margin
         k_i = max(np.atleast_1d(sim.controller.K_i))
         if k_i / rate > 2:
-            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2: the sampled integral of F~ is unstable at "
-                  f"{rate:g} Hz (K_i = {k_i:g}); raise --rate above {k_i / 2:g} Hz or lower --K-i", file=sys.stderr)
+            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2 at {rate:g} Hz (K_i = {k_i:g}): forward Euler on "
+                  "int F~ alone would be unstable, a rough test of the integral, not the sampled loop's margin (which "
+                  "can need a faster rate, or less); apfc analyze with these flags gives the one-sample map's "
+                  "longest stable period at the steady contact", file=sys.stderr)
     try:
         result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
         code = 0
