@@ -24,6 +24,9 @@ point, a verdict or a margin it cannot vouch for.
   from ``K_i_min`` (PI: 0.408 and 933). ``margin_lines`` says each, what the margins are
   (local: the linear model at this operating point, the others held), and h_max beside
   ``apfc simulate``'s rough note (h K_i > 2: forward Euler on int F~ alone).
+- **The outputs.** ``--json`` and ``--plot`` naming one file, and a figure's suffix no
+  format of matplotlib's, are refused before any work (``check_outputs``); the figure is
+  written in the format its suffix names.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AnalysisError", "HELD_SECONDS", "HeldRunError", "continuous_simulator", "held_run", "failed_text",
+__all__ = ["AnalysisError", "HELD_SECONDS", "HeldRunError", "check_outputs", "continuous_simulator", "held_run", "failed_text",
            "lower_edge", "map_verdict", "margin_lines", "newton", "resolved", "scenario_held"]
 
 RESOLVE = 1e-10  # |Re lambda| h below this: a mode the map cannot tell from the circle (10x its tolerance)
@@ -273,6 +276,30 @@ def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
                      "(an adaptive law's estimates where its run ends); a run from q0 passes through other states, "
                      "which can need more (a faster rate, a smaller K_i)")
     return lines
+
+
+def check_outputs(json_path, plot_path) -> str | None:
+    """The figure format of ``plot_path`` (its suffix: png, pdf, svg, ...; None without a
+    figure), both outputs checked before any work: ValueError (one line naming the flags)
+    where they are one file, or the suffix names no format matplotlib writes here."""
+    import os
+    from pathlib import Path
+
+    if json_path is not None and plot_path is not None:
+        a, b = Path(json_path), Path(plot_path)
+        if a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b)):
+            raise ValueError(f"--json {json_path} and --plot {plot_path}: one file for both (the figure would replace "
+                             "the JSON); give each its own")
+    if plot_path is None:
+        return None
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = sorted(k for k in FigureCanvasBase.get_supported_filetypes() if k != "pgf")  # pgf needs LaTeX
+    suffix = Path(plot_path).suffix.lower().removeprefix(".")
+    if suffix not in kinds:
+        what = f"'.{suffix}' is not a figure format" if suffix else "no suffix to name the figure's format"
+        raise ValueError(f"--plot {plot_path}: {what} (give one of .{', .'.join(kinds)})")
+    return suffix
 
 
 def _floor(f, u, r):

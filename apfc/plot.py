@@ -233,12 +233,12 @@ def parameters_figure(r: Result, title: str) -> Figure:
     return fig
 
 
-def save(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write ``fig`` as PNG to ``path`` (whole or not at all)."""
+def save(fig: Figure, path: str | Path, dpi: int = 120, format: str = "png") -> Path:
+    """Write ``fig`` to ``path`` (whole or not at all) as ``format`` (png, pdf, svg, ...)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic(path, "wb") as fh:
-        fig.savefig(fh, dpi=dpi, format="png")
+        fig.savefig(fh, dpi=dpi, format=format)
     return path
 
 

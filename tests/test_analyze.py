@@ -661,3 +661,29 @@ def test_the_period_margin_and_simulates_rate_note_tell_one_story(tmp_path):
     assert a.modes[0]["radius_off_circle"] < 1 and 5.4e-3 < a.margins["h_max"] < 5.8e-3
     text = a.table()
     assert "h K_i = 2.67" in text and "forward Euler on int F~ alone" in text and "400 Hz" in text, text
+
+
+def test_one_path_for_json_and_plot_is_refused_before_any_work(tmp_path):
+    """--json X --plot X wrote the JSON and then the figure over it: one output lost, exit
+    0. Now the same file (under any spelling) for both is one line naming the flags, exit
+    2, before any analysis, and nothing is written. Catches outputs checked one by one."""
+    out = tmp_path / "a.png"
+    for other in (str(out), str(tmp_path / "." / "a.png")):
+        res = _analyze_cli("--controller", "nonadaptive", "--json", str(out), "--plot", other)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+        assert "--json" in res.stderr and "--plot" in res.stderr and not out.exists(), res.stderr
+
+
+def test_the_figure_is_written_in_the_format_its_suffix_names(tmp_path):
+    """--plot a.pdf wrote PNG bytes under a .pdf name; now .pdf is a PDF, .svg an SVG, .png
+    a PNG, and a suffix matplotlib cannot write (or none) is one line naming --plot, exit
+    2, before any analysis. Catches a format fixed to PNG."""
+    magic = {"pdf": b"%PDF", "svg": b"<?xml", "png": b"\x89PNG"}
+    for suffix, head in magic.items():
+        path = tmp_path / f"a.{suffix}"
+        res = _analyze_cli("--controller", "nonadaptive", "--no-margins", "--plot", str(path))
+        assert res.returncode == 0 and path.read_bytes()[:len(head)] == head, (suffix, res.stderr)
+    for name in ("a.xyz", "noformat"):
+        res = _analyze_cli("--controller", "nonadaptive", "--plot", str(tmp_path / name))
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+        assert res.stderr.startswith("apfc analyze: error: --plot") and not (tmp_path / name).exists(), res.stderr

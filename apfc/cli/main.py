@@ -92,8 +92,9 @@ def parser() -> Parser:
     an.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
                     help="wall-time budget of the held run (an adaptive law's continuous run of the scenario) "
                          "and of a nominal run for default gains, s (default 600; 0: no limit)")
-    an.add_argument("--plot", metavar="PNG", help="also draw the eigenvalues (s-plane or unit circle) and the margin's "
-                                                  "sweep (largest real part or spectral radius against K_i or h)")
+    an.add_argument("--plot", metavar="FILE", help="also draw the eigenvalues (s-plane or unit circle) and the margin's "
+                                                   "sweep (largest real part or spectral radius against K_i or h), in "
+                                                   "the format its suffix names (.png, .pdf, .svg, ...)")
     sw = sub.add_parser(
         "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -123,11 +123,12 @@ def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
 
 def analyze(args) -> int:
     """apfc analyze: the scenario's closed loop linearised at its steady contact."""
-    from apfc.analysis_checks import HeldRunError, scenario_held
+    from apfc.analysis_checks import HeldRunError, check_outputs, scenario_held
     from apfc.analyze import analyze_simulator
     from apfc.files import check_writable
 
     try:
+        kind = check_outputs(args.json, args.plot)  # one file for both, a figure format matplotlib has not
         for path in (args.json, args.plot):
             if path is not None:
                 check_writable(Path(path))
@@ -158,9 +159,12 @@ def analyze(args) -> int:
         from apfc import plot as _plot
 
         try:
-            _plot.save(_plot.analysis_figure(res), args.plot)
+            _plot.save(_plot.analysis_figure(res), args.plot, format=kind)
         except OSError as err:
             print(f"apfc analyze: error: --plot {args.plot}: cannot write ({err.strerror or err})", file=sys.stderr)
+            return 1
+        except (ValueError, RuntimeError, KeyError) as err:  # a format this matplotlib or Pillow cannot write after all
+            print(f"apfc analyze: error: --plot {args.plot}: cannot write it as {kind} ({err})", file=sys.stderr)
             return 1
         print(f"wrote {args.plot}")
     return 0
