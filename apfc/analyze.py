@@ -10,8 +10,9 @@ law, default gains, F_d and sensor it shares) and
    Jacobian from starts spread over the joint range, in every contact mode, the
    solution nearest the run's start q0 kept. The adaptive law's estimates are not
    unknowns: they stop wherever the torque is right, which depends on the way there, so
-   they are held where the continuous run of the scenario ends (its duration from q0;
-   theta* where that run fails) and come out as marginal directions; with ``theta0``
+   they are held where the continuous run of the scenario ends (its duration from q0,
+   as ``apfc simulate`` runs it: ``apfc.analysis_checks``; a run that does not reach
+   its end is said, not analysed) and come out as marginal directions; with ``theta0``
    they are frozen at that estimate instead (the loop of the other states at a point the
    adaptation passes through; the estimates are then constants of the linear model).
 2. **linearises** the continuous closed loop there (CasADi's exact Jacobian of the
@@ -44,6 +45,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from apfc.analysis_checks import (FLOOR_FACTOR, HELD_SECONDS, AnalysisError, continuous_simulator, failed_text,
+                                  held_run, lower_edge, map_verdict, margin_lines, newton, resolved)
+from apfc import stops
 from apfc.controllers.base import Signals
 
 __all__ = ["Analysis", "AnalysisError", "analyze", "analyze_simulator"]
@@ -54,11 +58,7 @@ CIRCLE = 1e-11      # ||mu| - 1| below this: on the unit circle (a sampled map)
 MAX_EIGENVALUE = 1e13  # 1/s: beyond, round-off of the largest swamps the mechanism's modes
 K_I_LIMIT = 1e9     # K_i_max searched up to this
 H_LIMIT = 1.0       # h_max searched up to this, s
-LIMITS = {"K_i_max": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
-
-
-class AnalysisError(ValueError):
-    """No operating point, or a scenario the analysis does not cover: one line."""
+LIMITS = {"K_i_max": K_I_LIMIT, "K_i_min": K_I_LIMIT, "h_max": H_LIMIT, "b_s_min": 1e12}
 
 
 @dataclass
@@ -77,6 +77,7 @@ class Analysis:
     states: list = field(default_factory=list)
     io: tuple = field(default=(), repr=False)  # (B, C, D, input names, output names, dt: 0 continuous)
     sweep: dict | None = field(default=None, repr=False)  # the margin's sweep, for the figure (``sweep=True``)
+    at: dict = field(default_factory=dict, repr=False)  # the law's K_i, stable there, h: what the margins are from
 
     def to_json(self) -> dict:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
@@ -118,14 +119,7 @@ class Analysis:
                              f"(damping ratio {s['damping_ratio']:.3g})")
             for d in m.get("marginal_directions", []):
                 lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
-        for k, v in self.margins.items():
-            unit = {"h_max": " s", "b_s_min": " N s/m"}.get(k, "")
-            if v == 0 and k != "b_s_min":
-                lines.append(f"margin: {k}: unstable for every value tried (down to 1e-6 of this one)")
-                continue
-            lines.append(f"margin: {k} = {v:.6g}{unit}" + (f" ({1 / v:.6g} Hz)" if k == "h_max" and v > 0 else "")
-                         if math.isfinite(v) else f"margin: {k}: stable for no value up to {LIMITS[k]:g}" if k == "b_s_min"
-                         else f"margin: {k}: stable for every value tried up to {LIMITS[k]:g}")
+        lines += margin_lines(self.margins, LIMITS, self.at)
         return "\n".join(lines)
 
     def statespace(self):
@@ -154,26 +148,32 @@ def _finite(value):
 
 def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
             sensor=None, theta0: dict | None = None, margins: bool = True, q0=None, qdot0=None,
-            duration: float = 40.0, sweep: bool = False) -> Analysis:
+            duration: float = 40.0, sweep: bool = False, max_seconds: float | None = None) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
     module's text). ``theta0``: an adaptive law's estimate to freeze ({group: value};
     groups not given at theta*; default the law's own theta0, if it has one). ``q0``: the
     start the operating point is nearest to (default the model's); ``duration`` that of
-    the continuous run whose end gives an adaptive law's estimates. Raises AnalysisError
-    (one line) where there is none."""
+    the continuous run whose end gives an adaptive law's estimates, ``max_seconds`` its
+    wall-time budget (default ``apfc.analysis_checks.HELD_SECONDS``). Raises
+    AnalysisError (one line) where there is none, ``HeldRunError`` where that run does
+    not reach its end."""
     from apfc.simulate import Simulator
 
-    sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True)
+    sim = Simulator(model, controller, F_d=F_d, sensor=sensor, tunable=True, max_seconds=max_seconds)
     return analyze_simulator(sim, params=params, theta0=theta0, margins=margins, q0=q0, qdot0=qdot0,
                              duration=duration, sweep=sweep)
 
 
 def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False) -> Analysis:
+                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False, held=None,
+                      held_seconds: float | None = HELD_SECONDS) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags). ``sweep``: also the stability measure over the margin's
-    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``."""
+    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``.
+    ``held``: the Simulator of an adaptive law's held run (or a function giving it;
+    default ``apfc.analysis_checks.continuous_simulator(sim)``: ``sim`` itself where
+    continuous), its budget its ``max_seconds``, else ``held_seconds`` (None: none)."""
     from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 
     law = sim.controller
@@ -195,15 +195,17 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
         if not np.isfinite(value) or (rng is not None and not rng[0] <= value <= rng[1]):
             raise AnalysisError(f"q0 = {value:g} is outside the operating range of {sim.model.name}"
                                 + (f" [{rng[0]:g}, {rng[1]:g}]" if rng else ""))
+    if isinstance(inner, Adaptive) and not theta0:  # the held run: the scenario's continuous run
+        held = held() if callable(held) else held if held is not None else continuous_simulator(sim)
+    hold = held_run(held, inner, params, theta0, start, duration, qdot0, held_seconds)
     if isinstance(law, Sampled):
-        return _sampled(sim, params, theta0, start, margins, _held(sim, inner, params, theta0, start, duration, qdot0),
-                        sweep)
-    lin = _Linear(sim, params, theta0, _held(sim, inner, params, theta0, start, duration, qdot0))
+        return _sampled(sim, params, theta0, start, margins, hold, sweep)
+    lin = _Linear(sim, params, theta0, hold)
     point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
     out = {}
     if margins and "K_i" in sim.gains:
-        out["K_i_max"] = lin.K_i_max(point)
+        out["K_i_max"], out["K_i_min"] = lin.K_i_margins(point)
     if margins and sim.sensor is not None:
         hold = lin.hold
 
@@ -219,8 +221,9 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     if sweep and "K_i" in sim.gains:
         K0, n = float(np.max(sim.gains["K_i"])), len(sim.gains["K_i"])
         lo, hi = K0 / 100.0, K0 * 100.0
-        if math.isfinite(out.get("K_i_max", math.inf)) and out.get("K_i_max", 0) > 0:
-            lo, hi = min(lo, out["K_i_max"] / 10.0), max(hi, out["K_i_max"] * 10.0)
+        edges = [(k, out[k]) for k in ("K_i_min", "K_i_max") if k in out and 0 < out[k] < math.inf]
+        for _, v in edges:
+            lo, hi = min(lo, v / 10.0), max(hi, v * 10.0)
         values, metric = [], []
         for K in np.geomspace(lo, hi, 41):
             g = {"K_i": np.full(n, K)}
@@ -230,9 +233,12 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
             except AnalysisError:
                 continue
         swept = {"name": "K_i", "unit": "1/s", "values": values, "metric": metric, "at": K0,
-                 "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max")}
+                 "metric_name": "largest real part off the axis [1/s]", "bound": 0.0, "margin": out.get("K_i_max"),
+                 "edges": edges}
+    at = {"K_i": float(np.max(sim.gains["K_i"])), "stable": modes[0]["max_real_off_axis"] < 0} if "K_i" in sim.gains \
+        else {}
     return Analysis(m.name, law.describe(), lin.describe(point), modes, out, A, lin.kept_names,
-                    (B, C, D, *names, 0), swept)
+                    (B, C, D, *names, 0), swept, at)
 
 
 def _io_names(m) -> tuple[list, list]:
@@ -318,27 +324,6 @@ def _b_s_min(sim, stable) -> float:
     return 0.0 if math.isinf(inv) else math.inf if inv == 0.0 else 1.0 / inv
 
 
-def _held(sim, inner, params, theta0, start, duration, qdot0=None):
-    """(estimates, how found) the adaptive law's run would hold: where the continuous run
-    of the scenario ends (the estimates stop wherever the torque is right, which depends on
-    the way there: no formula gives it); None (theta*) where the law has no estimates,
-    theta0 freezes them, or that run fails."""
-    from apfc.controllers import Adaptive
-    from apfc.simulate import SimulationError, Simulator
-
-    if not isinstance(inner, Adaptive) or theta0:
-        return None
-    F_d = list(sim.F_d) if isinstance(sim.F_d, tuple) else sim.F_d
-    try:
-        r = Simulator(sim.model, inner, F_d=F_d, sensor=sim.sensor).run(duration, q0=start, qdot0=qdot0,
-                                                                         params=params, progress=False)
-    except SimulationError:
-        return None  # theta* (the describe text says so)
-    how = (f"held where the continuous run of the scenario ({duration:g} s from q0) ends "
-           f"(|F - F_d| = {float(np.max(np.abs(r.F_err[-1]))):.3g} N there)")
-    return r.theta_hat[-1].copy(), how, np.atleast_1d(r.q[-1]).astype(float)  # its end: a first start too
-
-
 def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis:
     """``analyze_simulator`` of a sampled law: the one-sample map (``_Sampled``)."""
     law = sim.controller
@@ -352,7 +337,9 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
     point["how"] += (f"; sampled at {law.rate:g} Hz: the one-sample map (the control step, then the plant over "
                      "h = 1/rate with the torque held) at that point, its noise left out")
     mode = smp.spectrum()
-    out = {"h_max": smp.h_max(), **({"K_i_max": smp.K_i_max()} if "K_i" in smp.cont.gains else {})} if margins else {}
+    out = {"h_max": smp.h_max()} if margins else {}
+    if margins and "K_i" in smp.cont.gains:
+        out["K_i_max"], out["K_i_min"] = smp.K_i_margins()
     if margins and sim.sensor is not None:
         out["b_s_min"] = _b_s_min(sim, lambda other: _Sampled(other, params, theta0, start, hold).radius(smp.h0) < 1)
     swept = None
@@ -368,12 +355,16 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep=False) -> Analysis
             except AnalysisError:
                 continue
         swept = {"name": "h", "unit": "s", "values": values, "metric": metric, "at": smp.h0,
-                 "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max")}
+                 "metric_name": "spectral radius off the unit circle", "bound": 1.0, "margin": out.get("h_max"),
+                 "edges": [("h_max", out["h_max"])] if 0 < out.get("h_max", 0) < math.inf else []}
     A, B, C, D = smp.io()
     m = sim.model
     names = _io_names(m)
+    at = {"h": smp.h0, "stable": mode["radius_off_circle"] < 1.0}
+    if "K_i" in smp.cont.gains:
+        at["K_i"] = float(np.max(smp.cont.gains["K_i"]))
     return Analysis(m.name, law.describe(), point, [mode], out, A, smp.kept_names, (B, C, D, *names, smp.h0),
-                    sweep=swept)
+                    sweep=swept, at=at)
 
 
 class _Linear:
@@ -425,6 +416,7 @@ class _Linear:
             ca.jacobian(out["F"], lp.P[i_Fd:i_Fd + n])])
         self.gain_names = list(lp.gains)
         self.gains = {k: v.copy() for k, v in sim.gains.items()}
+        self.floor = self.closest = self.point_floor = None  # Newton's last round-off floor, its closest miss
 
     # -- numbers ---------------------------------------------------------------------
     def P(self, mode, gains=None):
@@ -477,29 +469,27 @@ class _Linear:
         return X
 
     def newton(self, u, mode, gains=None, iters=60):
-        """Newton on the rest equations from u; the solution or None."""
+        """Newton on the rest equations from u (``apfc.analysis_checks.newton``): the
+        solution or None; ``floor`` the round-off floor it was accepted at (None: its
+        step converged); ``closest`` (least residual, start, mode) of the failed ones."""
         P = self.P(mode, gains)
-        for _ in range(iters):
-            X = self.state(u, mode)
-            rhs, J, *_ = self.evaluate(X, P)
+
+        def f(u):
+            rhs, J, *_ = self.evaluate(self.state(u, mode), P)
             r = rhs[self.eqs]
-            if not np.all(np.isfinite(r)):
-                return None
-            Ju = J[np.ix_(self.eqs, self.unknown)]
-            try:
-                step = np.linalg.solve(Ju, -r)
-            except np.linalg.LinAlgError:
-                return None
-            u = u + step
-            if np.max(np.abs(step)) <= 1e-13 * max(1.0, np.max(np.abs(u))):
-                return u if np.all(np.isfinite(u)) else None
-        return None
+            return (r, J[np.ix_(self.eqs, self.unknown)]) if np.all(np.isfinite(r)) else None
+
+        u0 = u
+        u, self.floor, r = newton(f, u, iters)
+        if u is None and r is not None and (self.closest is None or np.max(np.abs(r)) < self.closest[0]):
+            self.closest = (float(np.max(np.abs(r))), u0[:self.n].copy(), mode)
+        return u
 
     def operating_point(self, q_start, gains=None, guess=None):
         """(X, mode) nearest q_start; AnalysisError where none."""
         m, n = self.sim.model, self.n
         k = len(self.sim.loop.switch_names)
-        found = []
+        found, rejected, self.closest = [], 0, None
         if guess is not None:  # continuation from a point found before
             starts, modes, q_start = [guess[1][self.unknown]], [guess[0]], guess[1][:n]
         else:
@@ -521,22 +511,25 @@ class _Linear:
                 u = self.newton(u0, mode, gains)
                 if u is None:
                     continue
+                floor = self.floor
                 X = self.state(u, mode)
                 rhs, _, F, _, g = self.evaluate(X, self.P(mode, gains))
-                # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s), in contact
+                # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s) or to the
+                # round-off Newton stalled at (F_d - F is the last n equations), in contact
                 contact = mode[:len(m.switches)]
-                if (not np.allclose(F, self.F_d, rtol=1e-6, atol=1e-9) or not np.all((g > 0) == (mode > 0.5))
-                        or (len(contact) and not np.any(contact > 0.5))):
+                atol = 1e-9 if floor is None else max(1e-9, FLOOR_FACTOR * float(np.max(floor[-n:])))
+                if (not np.allclose(F, self.F_d, rtol=1e-6, atol=atol) or not np.all((g > 0) == (mode > 0.5))
+                        or (len(contact) and not np.any(contact > 0.5))
+                        or m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n]))):
+                    rejected += 1
                     continue
-                if m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])):
-                    continue
-                found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X))
+                found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X, floor))
         if not found:
-            why = (f"; or the torque it needs is past tau_max = {self.sim.tau_max:g}" if self.sim.tau_max else "")
-            raise AnalysisError(f"no steady contact with F = F_d = {self.F_d.tolist()} N: the rest equations "
-                                "(q'' = 0, F = F_d) have no solution in contact whose mode agrees with its guards"
-                                + why)
+            raise AnalysisError(failed_text(self.F_d, len(starts), len(modes), self.closest, rejected,
+                                            self.sim.loop.switch_names, self.sim.tau_max))
         found.sort(key=lambda f: f[0])
+        if guess is None:
+            self.point_floor = found[0][3]  # the describe text says where Newton stalled at round-off
         return found[0][1], found[0][2]
 
     def matrix(self, point, gains=None):
@@ -583,10 +576,11 @@ class _Linear:
             out["marginal_directions"] = _directions(A, tol, self.kept_names)
         return out
 
-    def K_i_max(self, point) -> float:
-        """The largest K_i (the same on every component) with the linear model stable, by
-        bisection on a log scale; inf where stable up to K_I_LIMIT; 0 where unstable at
-        every K_i tried down to 1e-6 of the law's."""
+    def K_i_margins(self, point) -> tuple[float, float]:
+        """(K_i_max, K_i_min): the largest K_i (the same on every component) with the linear
+        model stable, by bisection on a log scale (inf where stable up to K_I_LIMIT; 0 where
+        unstable at every K_i tried down to 1e-6 of the law's), and the other edge
+        (``apfc.analysis_checks.lower_edge``)."""
         K0 = float(np.max(self.gains["K_i"]))
         n = len(self.gains["K_i"])
 
@@ -598,7 +592,7 @@ class _Linear:
                 return False
             return self.max_real(pt, g) < 0
 
-        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT), lower_edge(stable, K0, K0 * 1e-6, K_I_LIMIT)
 
     def describe(self, point) -> dict:
         mode, X = point
@@ -606,6 +600,9 @@ class _Linear:
         _, _, F, tau, _ = self.evaluate(X, P)
         m = self.sim.model
         how = "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0"
+        if self.point_floor is not None:
+            how += (f" (its steps stalled at the rest equations' round-off: residual within {FLOOR_FACTOR:g}x its floor, "
+                    f"F = F_d to {FLOOR_FACTOR * float(np.max(self.point_floor[-self.n:])):.2g} N)")
         if self.theta:
             how += "; estimates " + ("frozen at theta0 (the other groups at theta*)" if self.frozen
                                      else self.hold[1] if self.hold else "at theta* of the mode")
@@ -638,7 +635,7 @@ class _Sampled:
         self.sim = sim
         self.loop = lp = build(m, law, None, sim.sensor, sim.stop_outside_range, torque_input=True)
         inner = Simulator(m, law.inner, F_d=sim.F_d if not isinstance(sim.F_d, tuple) else list(sim.F_d),
-                          sensor=sim.sensor, tunable=True)
+                          sensor=sim.sensor, stop_outside_range=sim.stop_outside_range, tunable=True)
         self.cont = _Linear(inner, params, theta0, hold)
         self.np = sim._np  # plant states, then the held torque, then the law's
         self.point = self.cont.operating_point(start)
@@ -703,6 +700,7 @@ class _Sampled:
         try:
             xf, Phi = (np.array(v) for v in self._flow(Xs.ravel(), np.concatenate([self.P, [h]])))
         except RuntimeError:
+            stops.check()  # a signal inside CVODES is the command's end, not a period too long
             raise AnalysisError(f"the plant's flow over h = {h:g} s failed in CVODES (a period that long or "
                                 "short is not analysed)") from None
         M = Phi @ U
@@ -729,12 +727,14 @@ class _Sampled:
         return float(np.max(np.abs(off))) if len(off) else 1.0
 
     def spectrum(self) -> dict:
+        lam = np.linalg.eigvals(self.cont.matrix(self.point))  # a rate too high to resolve them: refused
+        resolved(lam[~_on_axis(lam)], self.h0, self.sim.controller.rate, self.cont.spectrum(self.point))
         M, residual = self.map(self.h0)
         mu, _ = np.linalg.eig(M)
         mu = mu[np.argsort(-np.abs(mu))]
         on_circle = np.abs(np.abs(mu) - 1.0) <= CIRCLE
         rho = float(np.max(np.abs(mu)))
-        verdict = "unstable" if np.any(np.abs(mu) > 1.0 + 1e-8) else "marginal" if np.any(on_circle) else "stable"
+        verdict = map_verdict(mu, CIRCLE)
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
                "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
@@ -746,8 +746,8 @@ class _Sampled:
             out["marginal_directions"] = _directions(M - np.eye(len(M)), CIRCLE, self.kept_names)
         return out
 
-    def K_i_max(self) -> float:
-        """The largest K_i (the same on every component) with the map's spectral radius
+    def K_i_margins(self) -> tuple[float, float]:
+        """(K_i_max, K_i_min) as ``_Linear.K_i_margins``, with the map's spectral radius
         below 1 at its rate, the fixed point found again at each K_i."""
         K0 = float(np.max(self.cont.gains["K_i"]))
         n = len(self.cont.gains["K_i"])
@@ -758,9 +758,10 @@ class _Sampled:
                 X = self.fixed(self.cont.operating_point(None, g, guess=self.point), g)[1]
                 return self.radius(self.h0, g, X) < 1.0
             except (AnalysisError, RuntimeError):
+                stops.check()  # never read a signal as "unstable"
                 return False
 
-        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT)
+        return _largest(stable, K0, K0 * 1e-6, K_I_LIMIT), lower_edge(stable, K0, K0 * 1e-6, K_I_LIMIT)
 
     def h_max(self) -> float:
         """The longest sample period keeping the map's spectral radius below 1 (bisection on

@@ -101,7 +101,8 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     """apfc analyze takes the scenario flags of apfc simulate, prints the table and with
     --json writes operating_point, modes (eigenvalues as [re, im] pairs, stable) and
     margins (K_i_max: null where no K_i up to 1e9 destabilises it). Bad input is one
-    line: a desired force that moves, a force no contact reaches."""
+    line: a desired force that moves, a force no contact reaches (exit 2; the adaptive
+    law's held run fails on it first, which is said, exit 1)."""
     out = tmp_path / "a.json"
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "nonadaptive", "--K-i", "300",
                           "--json", str(out)], capture_output=True, text=True)
@@ -110,11 +111,12 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
     assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
-    for flags, text in ((["--F-d", "2+sin(t)"], "a steady contact needs a constant desired force"),
-                        (["--F-d", "1e9"], "no steady contact with F = F_d")):
-        res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "adaptive", *flags],
+    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2, "a steady contact needs a constant desired force"),
+                                   ("nonadaptive", ["--F-d", "1e9"], 2, "no steady contact with F = F_d"),
+                                   ("adaptive", ["--F-d", "1e9"], 1, "the held run")):
+        res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", law, *flags],
                              capture_output=True, text=True)
-        assert res.returncode == 2 and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
+        assert res.returncode == code and res.stderr.count("\n") == 1 and text in res.stderr, res.stderr
 
 
 def test_theta0_freezes_the_estimates_out_of_the_linear_model():
@@ -499,3 +501,189 @@ def test_the_other_margins_hold_in_simulation_on_both_sides(name, monkeypatch):
     margin = analyze(model, law, sensor=sensor).margins[key]
     assert _stable_in_simulation(name, 0.9 * margin, monkeypatch) == below
     assert _stable_in_simulation(name, 1.1 * margin, monkeypatch) != below
+
+
+# -- the held run, the sampled verdict, Newton, the margins' story, the outputs (issue 32, 3c) ----
+
+def _analyze_cli(*flags, timeout=300):
+    return subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", *flags], capture_output=True, text=True,
+                          timeout=timeout, cwd=Path(__file__).resolve().parent.parent)
+
+
+def test_the_held_run_is_the_scenarios_run_and_a_run_that_diverges_is_said():
+    """The adaptive law's estimates are held where the scenario's continuous run ends: that
+    run is the scenario as apfc simulate runs it. With --tau-max 300 simulate diverges at
+    4.05 s (the saturated transient), and analyze said "marginal" of a converged run that
+    dropped the bound; now it says the held run diverged, in one line, exit 1, with no
+    table of a point the run never reaches. Catches a held run built without the
+    scenario's torque bound."""
+    res = _analyze_cli("--controller", "adaptive", "--tau-max", "300")
+    assert res.returncode == 1 and res.stderr.count("\n") == 1 and res.stdout == "", (res.stdout, res.stderr)
+    assert "held run" in res.stderr and "diverged at t=4.05" in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("rate", [None, "1000"])
+def test_the_held_run_has_every_setting_of_the_scenario_and_a_budget(rate, monkeypatch, capsys):
+    """The held run's Simulator carries every setting simulate's would: rtol, atol, the
+    torque bound (a sampled law's as the continuous run's switches), the range stop, the
+    sensor, and a wall-time budget (--max-seconds, 600 s by default; it had none, so a
+    stalling held run never ended). Catches a setting re-listed by hand and forgotten."""
+    from apfc.cli import main
+    from apfc.simulate import Simulator as Sim
+
+    seen, run = [], Sim.run
+
+    def spy(self, *args, **kw):
+        seen.append({"sampled": isinstance(self.controller, Sampled), "rtol": self.rtol, "atol": self.atol,
+                     "tau_max": self.tau_max, "range": self.stop_outside_range, "budget": self.max_seconds,
+                     "sensor": None if self.sensor is None else (self.sensor.stiffness, self.sensor.damping)})
+        return run(self, *args, **kw)
+
+    monkeypatch.setattr(Sim, "run", spy)
+    flags = ["analyze", "--controller", "adaptive", "--tau-max", "2000", "--rtol", "1e-9", "--atol", "1e-10",
+             "--stop-outside-range", "--sensor-stiffness", "1e7", "--sensor-damping", "1e5", "--no-margins",
+             "--duration", "5"] + (["--rate", rate] if rate else [])
+    assert main(flags) == 0, capsys.readouterr().err
+    assert seen == [{"sampled": False, "rtol": 1e-9, "atol": 1e-10, "tau_max": 2000.0, "range": True,
+                     "budget": 600.0, "sensor": (1e7, 1e5)}]
+    seen.clear()
+    assert main(flags + ["--max-seconds", "7"]) == 0 and seen[0]["budget"] == 7.0
+
+
+def test_a_held_run_over_its_budget_is_one_line():
+    """A held run longer than --max-seconds stops with one line naming the budget, exit 1,
+    as apfc simulate's run does. Catches a held run with no budget."""
+    res = _analyze_cli("--controller", "adaptive", "--duration", "400", "--max-seconds", "0.05")
+    assert res.returncode == 1 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+    assert "held run" in res.stderr and "max_seconds = 0.05 s" in res.stderr, res.stderr
+
+
+def test_a_spectral_radius_above_one_is_never_stable():
+    """PI at 3e8 Hz: the one-sample map's radius is 1 + 5.5e-9 (= exp(1.65 h), the
+    continuous loop's +1.65 1/s, which the map resolves to 1e-6 of it); the verdict was
+    "stable" (unstable needed 1e-8 above the circle). Now any radius off the circle above
+    1 is unstable, and the table says so. Catches a verdict tolerance wider than the
+    circle's."""
+    a = analyze("single_link", Sampled(PI(), 3e8), margins=False)
+    m = a.modes[0]
+    assert m["spectral_radius"] > 1 and m["verdict"] == "unstable" and m["stable"] is False
+    res = _analyze_cli("--controller", "pi", "--rate", "3e8", "--no-margins")
+    assert res.returncode == 0 and "unstable (spectral radius 1.00000001)" in res.stdout, (res.stdout, res.stderr)
+
+
+def test_a_rate_too_high_to_resolve_the_loop_is_said_with_the_continuous_verdict():
+    """PI with K_i = 0.4 (just under its margin: the slowest mode -0.00255 +- 4.99j 1/s) at
+    1e9 Hz moves |mu| by 2.6e-12 a sample, inside the circle's round-off tolerance: the map
+    called it "marginal". Now a mode the map cannot tell from the circle (|Re lambda| h
+    below 1e-10) is refused in one line that names the rate and gives the continuous
+    loop's verdict; at 1e6 Hz (2.6e-9) it is resolved, and stable. Catches a verdict
+    from round-off."""
+    with pytest.raises(AnalysisError, match=r"--rate 1e\+09: .*cannot resolve.*continuous loop.*: stable"):
+        analyze("single_link", Sampled(PI(K_i=0.4), 1e9), margins=False)
+    m = analyze("single_link", Sampled(PI(K_i=0.4), 1e6), margins=False).modes[0]
+    assert m["verdict"] == "stable" and m["spectral_radius"] < 1
+    res = _analyze_cli("--controller", "pi", "--K-i", "0.4", "--rate", "1e9")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "cannot resolve" in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("law, params", [(NonAdaptive(), {"m_r": 1e9}), (NonAdaptive(K_i=1e-9), None)],
+                         ids=["m_r=1e9", "K_i=1e-9"])
+def test_a_steady_contact_simulate_settles_on_is_found_where_newton_stalls_at_round_off(law, params):
+    """A robot of 1e9 kg (its forces cancel to 1e-6 N of round-off) and K_i = 1e-9 (the
+    integral's state moves F by 1e-9 of itself: Newton's steps in it are round-off over
+    K_i, 5e-3 each) stall Newton above its step tolerance at the very point simulate
+    settles on: analyze said no steady contact exists. Now an iterate whose residual is
+    within its round-off floor (the residual's spread under perturbations of a few ulps)
+    is the point: q is the simulated run's end to 1e-6 (at 1e9 kg a 40 s run takes 20 s:
+    it is the contact angle of the default robot, which F = F_d alone fixes, the 40 s run
+    ending within 1e-6 of it), the eigenvalues the non-adaptive
+    law's with exact parameters (-K_i to 1e-6 of it, the mechanism's -1 +- 14.1j; at
+    K_i = 1e-9 the verdict is marginal, -1e-9 1/s being below the axis tolerance of 1e-10
+    of the largest), and the text says the residual was at round-off. Catches a step
+    tolerance tighter than the equations' round-off."""
+    a = analyze("single_link", law, params=params, margins=False)
+    q = analyze("single_link", law, margins=False).operating_point["state"]["q"] if params else \
+        float(Simulator("single_link", law).run(40.0).q[-1])
+    assert a.operating_point["state"]["q"] == pytest.approx(q, abs=1e-6)
+    assert "round-off" in a.operating_point["how"] and abs(a.operating_point["F"]["F"] - 2.0) < 1e-5
+    lam = a.eigenvalues()
+    assert np.min(np.abs(lam + law.K_i)) < 1e-6 * law.K_i and np.all(lam.real < 0)
+    assert a.modes[0]["verdict"] == ("stable" if law.K_i > 1 else "marginal")
+
+
+def test_newton_failing_is_said_as_such_not_as_no_contact_existing():
+    """Where Newton finds no steady contact, the line says Newton's method failed (from how
+    many starts, the closest residual), not that no solution exists (a grid of starts
+    cannot prove that). Catches the old claim."""
+    with pytest.raises(AnalysisError) as info:
+        analyze("single_link", "nonadaptive", F_d=1e9, margins=False)
+    text = str(info.value)
+    assert "Newton's method" in text and "failed" in text and "residual" in text and "have no solution" not in text
+
+
+def test_the_gain_margin_is_the_stable_interval_around_the_laws_gain_as_the_figure_draws_it():
+    """The adaptive law at the estimates its run ends with is stable from K_i = 45 to
+    every K_i searched (1e9), unstable below 45: the table said "stable for every value up
+    to 1e9" beside a sweep unstable below 45. Now K_i_min is that lower edge (bisected: the
+    sweep's measure changes sign there), the table names both edges and what the margins
+    mean (local: at this operating point, the others held). The PI law (unstable at its
+    K_i = 10) is stable below K_i_max = 0.408 and again from K_i_min = 933, where the
+    sweep also crosses. Catches a margin bisected on one side of the law's gain only."""
+    for law, lo, hi in (("adaptive", 40.0, 50.5), ("pi", 900.0, 1000.0)):
+        a = analyze("single_link", law, sweep=True)
+        K = a.margins["K_i_min"]
+        assert lo < K < hi, (law, K)
+        v, metric = np.array(a.sweep["values"]), np.array(a.sweep["metric"])
+        assert np.all(metric[(v < K / 1.05) & (v > K / 4)] > 0) and np.all(metric[(v > K * 1.05) & (v < K * 4)] < 0)
+        edges = dict(a.sweep["edges"])  # the finite ones, which the figure marks
+        assert edges["K_i_min"] == K and edges.get("K_i_max", math.inf) == a.margins["K_i_max"]
+        text = a.table()
+        assert f"K_i_min = {K:.6g}" in text and "local" in text and "the others held" in text, text
+    assert a.margins["K_i_max"] == pytest.approx(0.408, abs=0.002) and "stable again" in text
+    doc = analyze("single_link", "adaptive", margins=True).to_json()
+    assert doc["margins"]["K_i_max"] is None and 40 < doc["margins"]["K_i_min"] < 50.5
+
+
+def test_the_period_margin_and_simulates_rate_note_tell_one_story(tmp_path):
+    """The sampled adaptive law at 300 Hz: h K_i = 2.67 > 2, and simulate's note said "the
+    sampled integral of F~ is unstable at 300 Hz; raise --rate above 400 Hz", while the
+    one-sample map at the steady contact is stable up to h_max = 5.6 ms (179 Hz; a nudged
+    run from there decays at -1.3 1/s at 300 Hz), and the non-adaptive law diverges at
+    450 Hz (h K_i = 1.78, no note; h_max 1.18 ms, 846 Hz). The note now says it is forward
+    Euler on int F~ alone, a rough test, and points to apfc analyze; analyze's h_max line
+    says what it is (local, at the operating point) beside that rough test's rate."""
+    res = subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "adaptive", "--rate", "300",
+                          "--duration", "0.1", "--out", str(tmp_path / "a.csv")], capture_output=True, text=True)
+    note = [line for line in res.stderr.splitlines() if "h K_i" in line]
+    assert len(note) == 1 and "h K_i = 2.67 > 2" in note[0] and "apfc analyze" in note[0], res.stderr
+    assert "is unstable at 300 Hz" not in note[0] and "above 400 Hz" not in note[0], note
+    a = analyze("single_link", Sampled(Adaptive(), 300.0))
+    assert a.modes[0]["radius_off_circle"] < 1 and 5.4e-3 < a.margins["h_max"] < 5.8e-3
+    text = a.table()
+    assert "h K_i = 2.67" in text and "forward Euler on int F~ alone" in text and "400 Hz" in text, text
+
+
+def test_one_path_for_json_and_plot_is_refused_before_any_work(tmp_path):
+    """--json X --plot X wrote the JSON and then the figure over it: one output lost, exit
+    0. Now the same file (under any spelling) for both is one line naming the flags, exit
+    2, before any analysis, and nothing is written. Catches outputs checked one by one."""
+    out = tmp_path / "a.png"
+    for other in (str(out), str(tmp_path / "." / "a.png")):
+        res = _analyze_cli("--controller", "nonadaptive", "--json", str(out), "--plot", other)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+        assert "--json" in res.stderr and "--plot" in res.stderr and not out.exists(), res.stderr
+
+
+def test_the_figure_is_written_in_the_format_its_suffix_names(tmp_path):
+    """--plot a.pdf wrote PNG bytes under a .pdf name; now .pdf is a PDF, .svg an SVG, .png
+    a PNG, and a suffix matplotlib cannot write (or none) is one line naming --plot, exit
+    2, before any analysis. Catches a format fixed to PNG."""
+    magic = {"pdf": b"%PDF", "svg": b"<?xml", "png": b"\x89PNG"}
+    for suffix, head in magic.items():
+        path = tmp_path / f"a.{suffix}"
+        res = _analyze_cli("--controller", "nonadaptive", "--no-margins", "--plot", str(path))
+        assert res.returncode == 0 and path.read_bytes()[:len(head)] == head, (suffix, res.stderr)
+    for name in ("a.xyz", "noformat"):
+        res = _analyze_cli("--controller", "nonadaptive", "--plot", str(tmp_path / name))
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
+        assert res.stderr.startswith("apfc analyze: error: --plot") and not (tmp_path / name).exists(), res.stderr

@@ -49,11 +49,14 @@ def simulate(args) -> int:
         print("default adaptation gains (apfc.gains; give --gamma or [gamma] to override): "
               + ", ".join(f"{n} = {v:.4g}" for n, v in sim.default_gains.items()))
     rate = getattr(sim.controller, "rate", None)
-    if rate and getattr(sim.controller.inner, "K_i", None) is not None:  # forward Euler on int F~: h K_i < 2
+    if rate and getattr(sim.controller.inner, "K_i", None) is not None:  # a law of one's own may have no K_i
+        # forward Euler on int F~ alone is unstable beyond h K_i = 2: a rough test, not the loop's margin
         k_i = max(np.atleast_1d(sim.controller.inner.K_i))
         if k_i / rate > 2:
-            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2: the sampled integral of F~ is unstable at "
-                  f"{rate:g} Hz (K_i = {k_i:g}); raise --rate above {k_i / 2:g} Hz or lower --K-i", file=sys.stderr)
+            print(f"apfc simulate: note: h K_i = {k_i / rate:.3g} > 2 at {rate:g} Hz (K_i = {k_i:g}): forward Euler on "
+                  "int F~ alone would be unstable, a rough test of the integral, not the sampled loop's margin (which "
+                  "can need a faster rate, or less); apfc analyze with these flags gives the one-sample map's "
+                  "longest stable period at the steady contact", file=sys.stderr)
     signal = None  # SIGINT or SIGTERM, where one stopped the run
     try:
         result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
@@ -128,17 +131,27 @@ def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
 
 def analyze(args) -> int:
     """apfc analyze: the scenario's closed loop linearised at its steady contact."""
+    from apfc.analysis_checks import HeldRunError, check_outputs, scenario_held
     from apfc.analyze import analyze_simulator
     from apfc.files import check_writable
 
     try:
+        kind = check_outputs(args.json, args.plot)  # one file for both, a figure format matplotlib has not
         for path in (args.json, args.plot):
             if path is not None:
                 check_writable(Path(path))
+        if not (0 <= args.max_seconds < math.inf):
+            raise ValueError(f"--max-seconds must be finite and >= 0 (0: no limit), got {args.max_seconds:g}")
         sc = scenario(args)
-        sim, run = sc.simulator(tunable=True)
+        budget = args.max_seconds or None
+        sim, run = sc.simulator(max_seconds=budget, tunable=True)
+        sim.max_seconds = budget
         res = analyze_simulator(sim, params=run["params"], q0=run["q0"], qdot0=run["qdot0"],
-                                margins=not args.no_margins, duration=sc.get("duration"), sweep=bool(args.plot))
+                                margins=not args.no_margins, duration=sc.get("duration"), sweep=bool(args.plot),
+                                held=lambda: scenario_held(sc, sim), held_seconds=budget)
+    except HeldRunError as err:  # the held run diverged, failed or was stopped: as simulate says it
+        print(f"apfc analyze: {'' if err.stopped else 'error: '}{err}", file=sys.stderr)
+        return err.exit_code
     except ValueError as err:
         print(f"apfc analyze: error: {err}", file=sys.stderr)
         return 2
@@ -154,9 +167,12 @@ def analyze(args) -> int:
         from apfc import plot as _plot
 
         try:
-            _plot.save(_plot.analysis_figure(res), args.plot)
+            _plot.save(_plot.analysis_figure(res), args.plot, format=kind)
         except OSError as err:
             print(f"apfc analyze: error: --plot {args.plot}: cannot write ({err.strerror or err})", file=sys.stderr)
+            return 1
+        except (ValueError, RuntimeError, KeyError) as err:  # a format this matplotlib or Pillow cannot write after all
+            print(f"apfc analyze: error: --plot {args.plot}: cannot write it as {kind} ({err})", file=sys.stderr)
             return 1
         print(f"wrote {args.plot}")
     return 0
