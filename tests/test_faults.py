@@ -162,7 +162,9 @@ def _left_behind(*folders: Path) -> list[str]:
 
 
 def _one_line(err: str) -> bool:
-    lines = [line for line in err.splitlines() if line.strip()]
+    """Exactly one line on stderr besides a long run's progress lines ('  t = ...', written
+    before the fault), and no traceback."""
+    lines = [line for line in err.splitlines() if line.strip() and not line.startswith("  t = ")]
     return len(lines) == 1 and "Traceback" not in err
 
 
@@ -178,15 +180,23 @@ def _signal_cells():
             yield name, "SIGTERM", "work"
 
 
-MOMENTS = {"import": 0.0, "set-up": 0.4, "work": 3.0}  # s after the door's handler is in place
+MOMENTS = {"import": 0.0, "set-up": 0.0, "work": 3.0}  # s after the moment's mark (below)
+
+
+def _casadi_loaded(pid: int) -> bool:
+    """Whether the process has loaded CasADi's library: its imports are done, its set-up begins."""
+    try:
+        return "libcasadi" in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads a process's handlers from /proc")
 @pytest.mark.parametrize("command,sig,moment", list(_signal_cells()))
 def test_a_signal_at_any_moment_is_one_line_and_its_exit_status(tmp_path, run_csv, command, sig, moment):
     """SIGINT or SIGTERM at import time (the moment the door's handler is in place, while
-    NumPy, CasADi and the command's modules are still loading), during the set-up, and in
-    the work of a long invocation: exit 130 or 143, exactly one line on stderr saying so,
+    NumPy, CasADi and the command's modules are still loading), during the set-up (the
+    moment CasADi's library is loaded, or 1 s on), and 3 s into the work of a long invocation: exit 130 or 143, exactly one line on stderr saying so,
     no traceback, no hidden or temporary file left, no build folder in the temp folder.
     Catches: a KeyboardInterrupt traceback from an import (16 of 40 moments), a SystemError
     from a signal inside CasADi, a command that goes on after a signal CasADi swallowed."""
@@ -201,6 +211,9 @@ def test_a_signal_at_any_moment_is_one_line_and_its_exit_status(tmp_path, run_cs
         while not _handler_installed(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.002)
         assert proc.poll() is None, "the command ended before its handler was seen"
+        mark = time.monotonic() + 1.0  # derive loads no CasADi: its imports are done within a second
+        while moment != "import" and not _casadi_loaded(proc.pid) and proc.poll() is None and time.monotonic() < mark:
+            time.sleep(0.002)  # set-up and work: from the end of the imports
         time.sleep(MOMENTS[moment])
         assert proc.poll() is None, f"the command ended before the {moment} moment; give it longer work"
         proc.send_signal(number)

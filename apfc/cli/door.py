@@ -44,25 +44,37 @@ def main(argv: list[str] | None = None) -> int:
 
     args = list(sys.argv[1:] if argv is None else argv)
     name = _command(args)
-    with stops.recording(), _Handlers(), _OneLine(name) as out, stops.budget(DEFAULT_SECONDS):
+    with stops.recording(), _OneLine(name) as out, stops.budget(DEFAULT_SECONDS):
+        handlers = _Handlers()
         try:
-            from apfc.cli.commands import dispatch
+            try:  # the handlers go in inside it: a signal from their first moment on lands in here
+                handlers.install()
+                from apfc.cli.commands import dispatch
 
-            code = dispatch(args)
-            if stops.pending() and code not in (130, 143):  # a signal the command swallowed
-                stops.check()
-            sys.stdout.flush()  # a full disk under stdout is the command's failure, not Python's at exit
-            return code
-        except SystemExit as err:  # argparse: --help, or its one-line usage error (printed)
-            if stops.pending():
-                return out.interrupted(None)
-            return err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
-        except KeyboardInterrupt as err:
+                code = dispatch(args)
+                if stops.pending() and code not in (130, 143):  # a signal the command swallowed
+                    stops.check()
+                sys.stdout.flush()  # a full disk under stdout is the command's failure, not Python's at exit
+                return code
+            except SystemExit as err:  # argparse: --help, or its one-line usage error (printed)
+                if stops.pending():
+                    return out.interrupted(None)
+                return err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
+            except KeyboardInterrupt as err:
+                return out.interrupted(err)
+            except BaseException as err:  # noqa: BLE001 - the one net under every command
+                if stops.pending():  # a signal that landed inside CasADi or NumPy
+                    return out.interrupted(None)
+                return out.failed(err)
+        except KeyboardInterrupt as err:  # a signal while the door was saying another outcome
             return out.interrupted(err)
-        except BaseException as err:  # noqa: BLE001 - the one net under every command
-            if stops.pending():  # a signal that landed inside CasADi or NumPy
-                return out.interrupted(None)
-            return out.failed(err)
+        finally:
+            if argv is None and hasattr(signal, "pthread_sigmask"):
+                # the command is done (its outputs whole, its status decided): a signal from now
+                # on stays pending, as Python shuts down (which resets the handlers) it would kill
+                # the process with no line
+                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            handlers.restore()
 
 
 def _command(args: list[str]) -> str:
@@ -77,12 +89,13 @@ class _Handlers:
     """SIGINT and SIGTERM raise ``Interrupted`` (the first one; later ones only wait for its
     clean-up), recorded for the command (main thread only: elsewhere Python cannot)."""
 
-    def __enter__(self):
-        self._saved = {}
+    def __init__(self):
+        self._saved: dict = {}
+
+    def install(self) -> None:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._saved[sig] = signal.signal(sig, self._raise)
-        return self
 
     @staticmethod
     def _raise(signum, frame):
@@ -93,9 +106,10 @@ class _Handlers:
         if first:
             raise stops.Interrupted(reason)
 
-    def __exit__(self, *exc):
+    def restore(self) -> None:
         for sig, old in self._saved.items():
             signal.signal(sig, old)
+        self._saved.clear()
 
 
 class _Guard:
@@ -127,10 +141,10 @@ class _OneLine:
     def __enter__(self):
         import warnings
 
-        self._stderr, sys.stderr = sys.stderr, _Guard(sys.stderr)
         self._warnings = warnings.catch_warnings()
         self._warnings.__enter__()
         warnings.showwarning = self._warning  # what Python's filters show, as one line each
+        self._stderr, sys.stderr = sys.stderr, _Guard(sys.stderr)
         return self
 
     def __exit__(self, *exc):
