@@ -184,12 +184,20 @@ def torque_figure(r: Result, title: str) -> Figure:
 
 
 def parameters_figure(r: Result, title: str) -> Figure:
-    """Estimated parameter groups against the true ones of the current mode, and V."""
-    n = len(r.theta_names)
+    """Estimated parameter groups against the true ones of the current mode (the true ones
+    alone for a law without estimates, unless it has states of its own), a law's own
+    states (``Result.states``, one panel each), V and |F - F_d|."""
+    groups = list(r.theta_names) if r.theta_hat is not None or not r.states else []
+    n = len(groups) + len(r.states)
     fig = Figure(figsize=(9.0, 1.8 * ((n + 1) // 2) + 2.2), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots((n + 1) // 2 + 1, 2, squeeze=False)
-    for i, name in enumerate(r.theta_names):
+    for j, (name, y) in enumerate(r.states.items(), start=len(groups)):
+        ax = axes[j // 2, j % 2]
+        ax.plot(r.t, y, lw=1.0, label="the law's own state")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.3)
+    for i, name in enumerate(groups):
         ax = axes[i // 2, i % 2]
         star = r.theta_star[:, i]
         ax.plot(r.t, star, "--", lw=0.8, label="true (current mode)")
@@ -218,7 +226,7 @@ def parameters_figure(r: Result, title: str) -> Figure:
     if r.V is not None:
         ax.semilogy(r.t, np.maximum(r.V, 1e-300), lw=1.0)
     ax.set_title("Lyapunov function V (3.13)" if r.V is not None else
-                 "Lyapunov function V: none (a sampled law)", fontsize=9)
+                 "Lyapunov function V: none (a sampled law, or one without V)", fontsize=9)
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
     ax = axes[-1, 1]

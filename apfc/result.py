@@ -11,7 +11,7 @@ import numpy as np
 
 from apfc.files import atomic
 
-__all__ = ["Event", "Result", "Rows"]
+__all__ = ["Event", "Result", "Rows", "law_states"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,7 @@ class Result:
     endpoint: tuple[str, ...] = ("x",)     # the passive coordinates' names
     x_m: np.ndarray | None = None  # the sensed mass's position (a compliant sensor's), else None
     x_units: tuple[str, ...] = ()  # the passive coordinates' units ("" or absent: none declared)
+    states: dict = field(default_factory=dict)  # a law's own states beyond int F~ and theta_hat: {name: (N,)}
 
     @property
     def n(self) -> int:
@@ -139,6 +140,7 @@ class Result:
                 cols[f"theta_hat_{ident}"] = self.theta_hat[:, i]
         for i, ident in enumerate(self.theta_ids):
             cols[f"theta_star_{ident}"] = self.theta_star[:, i]
+        cols.update({f"xc_{name}": a for name, a in self.states.items()})
         return cols
 
     def every_nth_sample(self, every: int, rate: float) -> np.ndarray:
@@ -239,7 +241,8 @@ class Result:
             theta_star=np.column_stack([col[c] for c in theta("theta_star")]), theta_names=m.theta_names,
             theta_ids=m.theta_ids, events=events, status=info.get("status", "ok"), message=info.get("message", ""),
             joint=m.joint, x_units=m.x_units, coordinates=m.coordinates, endpoint=m.endpoint,
-            x_m=get([f"{c}_m" for c in m.endpoint]) if f"{m.endpoint[0]}_m" in col else None)
+            x_m=get([f"{c}_m" for c in m.endpoint]) if f"{m.endpoint[0]}_m" in col else None,
+            states={c[3:]: col[c].copy() for c in rows[0] if c.startswith("xc_")})
 
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
         """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it
@@ -277,6 +280,27 @@ class Result:
 
 
 CSV_BLOCK = 16384  # rows formatted at a time by Result.to_csv
+
+
+def law_states(model, names, X) -> tuple[np.ndarray | None, dict]:
+    """(theta_hat, states) of a law's states ``X`` (rows, named ``names``) after its n
+    int F~: the estimates where the next are named theta_hat_<id> for each of the model's
+    groups (an adaptive law), the rest the law's own, by name (a name that is not an
+    identifier, or repeats one, by its position: state_<j>)."""
+    k = model.n
+    names, X = list(names)[k:], X[:, k:]
+    ids = [f"theta_hat_{i}" for i in model.theta_ids]
+    theta = None
+    if ids and names[:len(ids)] == ids:
+        theta, names, X = X[:, :len(ids)], names[len(ids):], X[:, len(ids):]
+    states = {}
+    for j, name in enumerate(names):
+        if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}", name)) or name in states:
+            name = f"state_{k + j + 1}"
+            while name in states:
+                name += "_"
+        states[name] = X[:, j]
+    return theta, states
 
 
 class Rows:

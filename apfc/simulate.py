@@ -25,7 +25,7 @@ from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.desired import DesiredForce, default_F_d, finite, resolve
 from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
-from apfc.result import Event, Result, Rows
+from apfc.result import Event, Result, Rows, law_states
 from apfc.sampling import SampledLoop
 from apfc.stops import Stops
 
@@ -510,14 +510,14 @@ class Simulator:
         m, k = self.model, self.model.n
         vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731
         ctrl = X[:, self._np + self.controller.held_states(m):]
+        theta_hat, own = law_states(m, self.loop.state_names[X.shape[1] - ctrl.shape[1]:], ctrl)
         return Result(
             model=m.name, controller=self.controller.name, t=t, q=vec(X[:, :k].T), qdot=vec(X[:, k:2 * k].T),
             x=vec(o["x"]), F=vec(o["F"]), F_d=vec(o["F_d"]), int_F_err=vec(ctrl[:, :k].T),
             tau=vec(o["tau"]), V=None if np.all(np.isnan(V)) else V, switches=S,
             switch_names=tuple(self.loop.switch_names),
-            theta_hat=ctrl[:, k:] if ctrl.shape[1] > k else None, theta_star=o["theta_star"].T,
-            theta_names=m.theta_names, theta_ids=m.theta_ids,
-            events=events, stats=stats, status=status, message=message, joint=m.joint, x_units=m.x_units,
+            theta_hat=theta_hat, theta_star=o["theta_star"].T, theta_names=m.theta_names, theta_ids=m.theta_ids,
+            events=events, stats=stats, status=status, message=message, joint=m.joint, x_units=m.x_units, states=own,
             coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
 

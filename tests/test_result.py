@@ -117,3 +117,75 @@ def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
     for args in (["plot", str(tmp_path / "bad.csv"), "--model", "single_link"], ["plot", str(tmp_path / "none.csv")]):
         bad = subprocess.run(cmd + args, capture_output=True, text=True)
         assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+
+
+OWN_STATES = '''
+import casadi as ca
+from apfc import Controller
+from apfc.controllers.base import integral, jacobian_transpose
+
+
+class Filtered(Controller):
+    """Explicit force control with one state of its own beyond int F~: a filtered force."""
+
+    name = "filtered"
+
+    def __init__(self, K_i=2.0):
+        self.K_p, self.K_i, self.K_v = 3.0, float(K_i), 150.0
+
+    def state_names(self, model):
+        return super().state_names(model) + ["F_filt"]
+
+    def law(self, model, sig):
+        G = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[6]
+        push = sig.F + self.K_p * (sig.F_d - sig.F) + self.K_i * integral(model, sig)
+        tau = G + ca.mtimes(jacobian_transpose(model, sig), push) - self.K_v * sig.qdot
+        return tau, ca.vertcat(sig.F_d - sig.F, 10.0 * (sig.F - sig.xc[1]))
+
+
+class Many(Filtered):
+    """Ten states of its own: more than the model has parameter groups."""
+
+    name = "many"
+
+    def state_names(self, model):
+        return model.component_names("int_F_err") + [f"s{i}" for i in range(10)]
+
+    def law(self, model, sig):
+        tau, _ = super().law(model, sig)
+        return tau, ca.vertcat(sig.F_d - sig.F, -sig.xc[1:] + 1.0)
+'''
+
+
+def own_laws():
+    """The classes of OWN_STATES, as a module of one's own would give them."""
+    space = {}
+    exec(compile(OWN_STATES, "own_states", "exec"), space)
+    return space["Filtered"], space["Many"]
+
+
+@pytest.mark.parametrize("law", ["Filtered", "Many"])
+def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
+    """A law of one's own with states beyond int F~ (one, or ten: more than the model's
+    nine parameter groups) is not an adaptive law: its states are columns xc_<name>, not
+    theta_hat_<group>, and come back bit for bit; it has no estimates. Catches the states
+    taken for estimates: one state crashed the CSV writer (IndexError), ten were written
+    as nine theta_hat columns (a silently wrong file); its parameters figure crashed too."""
+    from apfc import Simulator
+
+    ctrl = dict(zip(("Filtered", "Many"), own_laws()))[law]()
+    r = Simulator("single_link", ctrl).run(1.0)
+    names = ["F_filt"] if law == "Filtered" else [f"s{i}" for i in range(10)]
+    assert r.theta_hat is None and list(r.states) == names
+    csv, _ = r.to_csv(tmp_path / "run.csv")
+    header = csv.read_text().splitlines()[0].split(",")
+    assert not any(c.startswith("theta_hat_") for c in header)
+    assert header[-len(names):] == [f"xc_{nm}" for nm in names]
+    back = Result.from_csv(csv, model="single_link")
+    assert back.theta_hat is None and list(back.states) == names
+    assert all(np.array_equal(back.states[nm], r.states[nm]) for nm in names)
+    from apfc import plot  # its figure: a panel for each state of its own (it crashed: IndexError)
+
+    titles = [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
+    assert all(nm in titles for nm in names)
+

@@ -180,8 +180,9 @@ def _plots(result, csv: Path, sampling: str = "") -> None:
     figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
             "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
             "torque": plot.torque_figure(result, f"{name}: control input")}
-    if result.theta_hat is not None:
-        figs["parameters"] = plot.parameters_figure(result, f"{name}: parameter estimates")
+    if result.theta_hat is not None or result.states:
+        what = "parameter estimates" if result.theta_hat is not None else "the law's own states"
+        figs["parameters"] = plot.parameters_figure(result, f"{name}: {what}")
     for kind, fig in figs.items():
         print(f"wrote {plot.save(fig, csv.with_name(f'{csv.stem}.{kind}.png'))}")
 
