@@ -12,7 +12,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic", "check_writable"]
+__all__ = ["atomic", "check_writable", "memory_available"]
 
 
 @contextlib.contextmanager
@@ -58,3 +58,16 @@ def check_writable(*paths: str | Path) -> None:
                 pass
         except OSError as err:
             raise ValueError(f"{path}: cannot write in {parent}: {err.strerror}") from None
+
+
+def memory_available() -> float | None:
+    """GB of memory the system can give a process now (Linux's MemAvailable), or None
+    where that is not known."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024 / 1e9
+    except (OSError, ValueError, IndexError):
+        pass
+    return None

@@ -184,65 +184,25 @@ class Result:
     def from_csv(cls, path: str | Path, model=None) -> Result:
         """A run read back from the files it wrote: ``path`` (the CSV of ``to_csv``),
         ``<stem>.events.csv`` and, where there is one, ``<stem>.json`` (the record `apfc
-        simulate` writes: model, law, status). ``model`` (a name, path or Model) is needed
-        only without a record. The arrays are those written, bit for bit (every float is
-        written with repr); ``stats`` are not in the files and come back empty."""
-        import json
+        simulate` writes: model, law, status, units). Nothing is imported or run: the
+        columns' layout comes from the CSV's header, the rest from the record's data.
+        ``model`` (a name, path or Model, loaded) is needed only without a record, and the
+        header is checked against it. The arrays are those written, bit for bit (every
+        float is written with repr); ``stats`` are not in the files and come back empty.
+        Without a record the status and the law are "unknown" (they are in neither the CSV
+        nor its events). A file that is not a run's is a ValueError naming it and its
+        line, column or field (``apfc.readback``)."""
+        return cls.read_back(path, model)[0]
 
-        from apfc.model import file_may_name, load
+    @classmethod
+    def read_back(cls, path: str | Path, model=None) -> tuple[Result, dict]:
+        """``from_csv``'s Result and the record it read ({} without one)."""
+        from apfc.model import load
+        from apfc.readback import read
 
-        path = Path(path)
-        record_path = path.with_name(path.stem + ".json")
-        record = json.loads(record_path.read_text()) if record_path.is_file() else {}
-        if model is None and "model" not in record:
-            raise ValueError(f"{path}: no record {record_path.name} beside it to name its model; give the model "
-                             "(model=, or --model)")
-        if model is None:
-            file_may_name(record["model"], f"{record_path}: model")  # a record's text runs no code
-        m = load(model if model is not None else record["model"])
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-        if not rows or "t" not in rows[0]:
-            raise ValueError(f"{path}: not a run's CSV (no column t)")
-        try:
-            data = np.array(rows[1:], dtype=float).reshape(len(rows) - 1, len(rows[0]))
-        except ValueError:
-            raise ValueError(f"{path}: not a run's CSV (a row that is not {len(rows[0])} numbers)") from None
-        col = dict(zip(rows[0], data.T))
-        n = m.n
-        num = [""] if n == 1 else [str(i + 1) for i in range(n)]
-
-        def get(names):
-            missing = [nm for nm in names if nm not in col]
-            if missing:
-                raise ValueError(f"{path}: not a run of {m.name}: no column {missing[0]!r}")
-            a = np.column_stack([col[nm] for nm in names])
-            return a[:, 0].copy() if n == 1 and a.shape[1] == 1 else a
-
-        theta = lambda kind: [f"{kind}_{i}" for i in m.theta_ids]  # noqa: E731
-        # the model's switches, then a continuous run's saturation (tau_max), where it has one
-        switches = list(m.switches) + [c for c in rows[0] if re.fullmatch(r"tau_(high|low)[0-9]*", c)]
-        events = []
-        events_path = path.with_name(path.stem + ".events.csv")
-        if events_path.is_file():
-            with open(events_path, newline="") as fh:
-                events = [Event(float(t), kind, sw) for t, kind, sw in list(csv.reader(fh))[1:]]
-        info = record.get("record", {})
-        return cls(
-            model=m.name, controller=record.get("controller") or info.get("summary", {}).get("controller", ""),
-            t=col["t"].copy(), q=get(list(m.coordinates)), qdot=get([c + "dot" for c in m.coordinates]),
-            x=get(list(m.endpoint)), F=get([f"F{i}" for i in num]), F_d=get([f"F_d{i}" for i in num]),
-            int_F_err=get([f"int_F_err{i}" for i in num]), tau=get([f"tau{i}" for i in num]),
-            V=col["V"].copy() if "V" in col else None,
-            switches=np.column_stack([col[s] for s in switches]) if switches else np.zeros((len(data), 0)),
-            switch_names=tuple(switches),
-            theta_hat=np.column_stack([col[c] for c in theta("theta_hat")]) if "theta_hat_" + m.theta_ids[0] in col
-            else None,
-            theta_star=np.column_stack([col[c] for c in theta("theta_star")]), theta_names=m.theta_names,
-            theta_ids=m.theta_ids, events=events, status=info.get("status", "ok"), message=info.get("message", ""),
-            joint=m.joint, x_units=m.x_units, coordinates=m.coordinates, endpoint=m.endpoint,
-            x_m=get([f"{c}_m" for c in m.endpoint]) if f"{m.endpoint[0]}_m" in col else None,
-            states={c[3:]: col[c].copy() for c in rows[0] if c.startswith("xc_")})
+        fields, record = read(path, None if model is None else load(model))
+        fields["events"] = [Event(*e) for e in fields["events"]]
+        return cls(**fields), record
 
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
         """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it

@@ -418,5 +418,6 @@ class Scenario:
         doc[RECORD] = {"model_sha256": self.model_sha256(sim.model), "versions": _versions(),
                        "status": result.status, "message": result.message, "summary": result.summary(),
                        "default_gains": sim.default_gains, "units": result.column_units(),
-                       "parameter_units": dict(sim.model.parameter_units)}
+                       "parameter_units": dict(sim.model.parameter_units), "model_name": sim.model.name,
+                       "theta_names": list(sim.model.theta_names)}
         return doc

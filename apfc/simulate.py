@@ -23,6 +23,7 @@ from apfc import jit as _jit  # the module, where the argument ``jit`` hides its
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
 from apfc.desired import DesiredForce, default_F_d, finite, resolve
+from apfc.files import memory_available
 from apfc.hybrid import HybridIntegrator, SimulationError
 from apfc.model import Model, load
 from apfc.result import Event, Result, Rows, law_states
@@ -520,19 +521,6 @@ class Simulator:
             events=events, stats=stats, status=status, message=message, joint=m.joint, x_units=m.x_units, states=own,
             coordinates=m.coordinates, endpoint=m.endpoint,
             x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor else None)
-
-
-def memory_available() -> float | None:
-    """GB of memory the system can give a process now (Linux's MemAvailable), or None
-    where that is not known."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024 / 1e9
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 NOMINAL_SECONDS = 30.0  # wall-time budget of default_gains' nominal run (it takes a second or less)

@@ -188,7 +188,8 @@ def test_a_run_record_naming_a_module_runs_nothing_and_its_hash_comes_first(tmp_
     with --model, a record whose model_sha256 does not match the module's bytes is refused
     before the module runs (it once ran it, then refused); a hash that is not a string is
     one line; a record of the user's own module reruns with --model; `apfc plot` and
-    Result.from_csv of its CSV do not load what the record names."""
+    Result.from_csv of its CSV do not load what the record names (they read the files
+    alone, and draw them)."""
     import json
 
     from apfc import Result
@@ -211,6 +212,7 @@ def test_a_run_record_naming_a_module_runs_nothing_and_its_hash_comes_first(tmp_
     forged = dict(record, model=str(evil))
     (tmp_path / "f.json").write_text(json.dumps(forged))
     shutil.copy(tmp_path / "a.csv", tmp_path / "f.csv")
+    shutil.copy(tmp_path / "a.events.csv", tmp_path / "f.events.csv")
     status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "f.json", "--out", tmp_path / "c.csv")
     assert status == 2 and "a file may name only a built-in model" in err and not canary.exists(), err
     status, _, err = run(capsys, "simulate", "--scenario", tmp_path / "f.json", "--model", evil,
@@ -218,10 +220,8 @@ def test_a_run_record_naming_a_module_runs_nothing_and_its_hash_comes_first(tmp_
     assert status == 2 and "the model changed since this run was recorded" in err, err
     assert not canary.exists()
     status, _, err = run(capsys, "plot", tmp_path / "f.csv", "--out", tmp_path / "figs")
-    assert status == 2 and "a file may name only a built-in model" in err and not canary.exists(), err
-    with pytest.raises(ValueError, match="a file may name only a built-in model"):
-        Result.from_csv(tmp_path / "f.csv")
-    assert not canary.exists()
+    assert status == 0 and not canary.exists(), err
+    assert Result.from_csv(tmp_path / "f.csv").model == "single_link" and not canary.exists()
 
     for sha in (5, None, "0" * 63, "g" * 64):
         (tmp_path / "h.json").write_text(json.dumps(dict(record, record=dict(record["record"], model_sha256=sha))))

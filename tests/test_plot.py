@@ -1,9 +1,19 @@
 """Figures show what happened: units by joint type, shading per switch with a legend,
-estimates on their own scale."""
+estimates on their own scale; `apfc plot` draws them from a run's files alone, refuses a
+bad file in one line, and reads and draws a long run in memory of its size."""
+
+import json
+import shutil
+import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from apfc import Simulator, plot
+from apfc.cli.main import main as apfc
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_units_follow_the_joint_type():
@@ -90,3 +100,205 @@ def test_a_link_that_turns_over_gets_an_early_time_panel():
     assert len(fig.axes) == 2 and fig.axes[0].get_xlim()[1] == 3.5 and fig.axes[1].get_xlim()[1] >= 6.0
     calm = Simulator("single_link", "adaptive").run(3.0)
     assert len(plot.angle_figure(calm, "", zoom=3.5).axes) == 1
+
+
+# -- apfc plot: the figures from the files alone ------------------------------------------------
+
+
+def run(capsys, *args):
+    """``apfc ARGS`` in this process: (exit status, stdout, stderr)."""
+    status = apfc([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def figures(folder, stem="run"):
+    return sorted(p.name for p in Path(folder).glob(f"{stem}.*.png"))
+
+
+def forbid_building(monkeypatch):
+    """From here on no Simulator may be built and no law or model module loaded: what
+    `apfc plot` draws comes from the files."""
+    import importlib
+
+    def refuse(*a, **k):
+        raise AssertionError("apfc plot built a Simulator or loaded a module")
+
+    monkeypatch.setattr(importlib.import_module("apfc.simulate").Simulator, "__init__", refuse)
+    monkeypatch.setattr(importlib.import_module("apfc.model"), "_module", refuse)
+    monkeypatch.setattr(importlib.import_module("apfc.model"), "load", refuse)
+    monkeypatch.setattr(importlib.import_module("apfc.controllers"), "make", refuse)
+
+
+def test_apfc_plot_draws_an_own_laws_run_from_its_files(tmp_path, capsys, monkeypatch):
+    """A run of a law of one's own with a state of its own (MODULE:CLASS): the record names
+    the module, and plot draws the four figures from the files alone, its own state in the
+    parameters figure, with the module gone and nothing built or imported. Catches: plot
+    refused the record ('names a module to import'), and the law's own state crashed the
+    CSV writer and the parameters figure (IndexError)."""
+    from test_result import OWN_STATES
+
+    from apfc import Result
+
+    (tmp_path / "ownstates.py").write_text(OWN_STATES)
+    monkeypatch.chdir(tmp_path)
+    status, _, err = run(capsys, "simulate", "--controller", "ownstates:Filtered", "--duration", "2",
+                         "--out", tmp_path / "run.csv")
+    sys.modules.pop("ownstates", None)
+    assert status == 0, err
+    (tmp_path / "ownstates.py").unlink()
+    forbid_building(monkeypatch)
+    status, out, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    assert status == 0, err
+    assert figures(tmp_path / "figs") == [f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
+    assert "ownstates" not in sys.modules
+    back = Result.from_csv(tmp_path / "run.csv")
+    assert back.controller == "ownstates:Filtered" and back.status == "ok"
+    assert "F_filt" in [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
+
+
+def test_apfc_plot_of_a_users_mechanism_needs_no_model_flag(tmp_path, capsys, monkeypatch):
+    """A run of a mechanism of one's own (a generated module named by --model): with its
+    record beside the CSV, plot needs no --model, and loads no module (the record's text
+    runs no code; here the module is gone): the units come from the record (a prismatic
+    joint's q in m). Catches plot refusing the record ('a file may name only a built-in
+    model') and the joint's units taken from a default instead of the run."""
+    from apfc import Result
+
+    own = tmp_path / "mine.py"
+    shutil.copy(ROOT / "generated" / "prismatic_hunt_crossley.py", own)
+    status, _, err = run(capsys, "simulate", "--model", own, "--controller", "adaptive", "--duration", "1",
+                         "--out", tmp_path / "run.csv")
+    assert status == 0, err
+    own.unlink()
+    forbid_building(monkeypatch)
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    assert status == 0, err
+    assert figures(tmp_path / "figs") == [f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
+    back = Result.from_csv(tmp_path / "run.csv")
+    assert back.model == "prismatic_hunt_crossley" and back.joint == "prismatic"
+    assert plot.motion_figure(back, "").axes[0].get_ylabel() == "q [m]"
+    assert back.theta_names[0] == json.loads((tmp_path / "run.json").read_text())["record"]["theta_names"][0]
+
+
+def test_apfc_plot_titles_are_simulates_from_the_record(tmp_path, capsys, monkeypatch):
+    """The figures' titles name the sampling, noise, bound and sensor as `apfc simulate
+    --plot` titled them, taken from the record's data: no Simulator is built (it was,
+    just for the titles: an own law's module imported, a nominal run for default gains).
+    Catches a title fact lost or plot building a Simulator."""
+    import apfc.plot
+
+    titles = []
+    save = apfc.plot.save
+
+    def keep(fig, path, dpi=120):
+        titles.append((Path(path).name, fig.axes[0].get_title(), fig._suptitle and fig._suptitle.get_text()))
+        return save(fig, path, dpi)
+
+    monkeypatch.setattr(apfc.plot, "save", keep)
+    status, _, err = run(capsys, "simulate", "--controller", "adaptive", "--rate", "1000", "--noise-F", "0.01",
+                         "--tau-max", "50", "--sensor-stiffness", "1e6", "--sensor-damping", "1000",
+                         "--sigma", "0.1", "--duration", "0.5", "--out", tmp_path / "run.csv", "--plot")
+    assert status == 0, err
+    drawn, titles[:] = list(titles), []
+    forbid_building(monkeypatch)
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    assert status == 0, err
+    assert titles == drawn and len(drawn) == 4
+    assert "1000 Hz" in drawn[0][1] and "noise F 0.01 N" in drawn[0][1] and "sensor 1e+06 N/m" in drawn[0][1]
+
+
+@pytest.fixture(scope="module")
+def a_run(tmp_path_factory):
+    """The files of a short adaptive run: run.csv, run.events.csv and run.json."""
+    folder = tmp_path_factory.mktemp("a_run")
+    assert apfc(["simulate", "--controller", "adaptive", "--duration", "3", "--out", str(folder / "run.csv")]) == 0
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+def _cells(text, edit):
+    """The CSV text with ``edit(rows)`` applied to its rows (lists of cells)."""
+    rows = [line.split(",") for line in text.splitlines()]
+    edit(rows)
+    return "\r\n".join(",".join(r) for r in rows) + "\r\n"
+
+
+def _set(rows, line, column, value):
+    rows[line - 1][rows[0].index(column)] = value
+
+
+def _cell(line, column, value):
+    """An edit of the CSV text: the cell of ``column`` on file line ``line`` made ``value``."""
+    return lambda text: _cells(text, lambda rows: _set(rows, line, column, value))
+
+
+def _drop(rows, column):
+    j = rows[0].index(column)
+    for r in rows:
+        del r[j]
+
+
+THETA = "theta_hat_d_per_m"
+BAD = {  # case: (file, its new text (a function of the old), words the one line must hold)
+    "model": ("run.csv", None, ["run.csv", "not a run of planar_two_link"]),
+    "missing column": ("run.csv", lambda s: _cells(s, lambda r: _drop(r, "tau")), ["run.csv", "'tau'"]),
+    "header only": ("run.csv", lambda s: s.splitlines()[0] + "\r\n", ["run.csv", "no rows"]),
+    "empty": ("run.csv", lambda s: "", ["run.csv", "empty"]),
+    "NaN estimate": ("run.csv", _cell(40, THETA, "nan"), ["run.csv", "line 40", THETA, "nan"]),
+    "inf force": ("run.csv", _cell(7, "F", "-inf"), ["run.csv", "line 7", "'F'"]),
+    "200k cell": ("run.csv", _cell(3, "q", "1" * 200_000), ["run.csv", "line 3", "'q'"]),
+    "200k line": ("run.csv", lambda s: s + "1" * 200_000, ["run.csv", "line"]),
+    "200k name": ("run.csv", _cell(1, "V", "V" * 200_000), ["run.csv", "column 10"]),
+    "not a number": ("run.csv", _cell(5, "tau", "x1"), ["run.csv", "line 5", "'tau'"]),
+    "short row": ("run.csv", lambda s: _cells(s, lambda r: r[8].pop()), ["run.csv", "line 9", "cells"]),
+    "blank line": ("run.csv", lambda s: s.replace("\r\n", "\r\n\r\n", 3), ["run.csv", "line 2"]),
+    "time backwards": ("run.csv", _cell(20, "t", "0.05"), ["run.csv", "line 20", "'t'"]),
+    "not UTF-8": ("run.csv", lambda s: "t,q\r\n\xff\xfe\r\n", ["run.csv"]),
+    "record 5": ("run.json", lambda s: "5", ["run.json", "int"]),
+    "record null": ("run.json", lambda s: "null", ["run.json", "None"]),
+    "record list": ("run.json", lambda s: "[1, 2]", ["run.json", "list"]),
+    "record nested": ("run.json", lambda s: "[" * 100_000 + "]" * 100_000, ["run.json", "deep"]),
+    "record nested table": ("run.json", lambda s: '{"a": ' * 100_000 + "1" + "}" * 100_000, ["run.json", "deep"]),
+    "record not JSON": ("run.json", lambda s: s[:-20], ["run.json", "JSON"]),
+    "record table 5": ("run.json", lambda s: json.dumps({**json.loads(s), "record": 5}), ["run.json", "record"]),
+    "record status": ("run.json", lambda s: json.dumps({**json.loads(s), "record": {"status": 5}}),
+                      ["run.json", "record.status"]),
+    "record units": ("run.json", lambda s: json.dumps({**json.loads(s), "record": {"units": [1]}}),
+                     ["run.json", "record.units"]),
+    "record names": ("run.json", lambda s: json.dumps({**json.loads(s), "record": {"theta_names": ["a"]}}),
+                     ["run.json", "record.theta_names"]),
+    "record rate": ("run.json", lambda s: json.dumps({**json.loads(s), "rate": "fast"}), ["run.json", "rate"]),
+    "record noise": ("run.json", lambda s: s.replace('"K_i": 800.0', '"K_i": 800.0, "rate": 1e3, "noise_F": NaN'),
+                     ["run.json", "noise_F"]),
+    "record controller": ("run.json", lambda s: json.dumps({**json.loads(s), "controller": [5]}),
+                          ["run.json", "controller"]),
+    "events kind": ("run.events.csv", lambda s: s.replace("contact", "boom", 1), ["run.events.csv", "line 2", "boom"]),
+    "events time": ("run.events.csv", lambda s: s.replace(s.splitlines()[1].split(",")[0], "soon", 1),
+                    ["run.events.csv", "line 2", "soon"]),
+    "events switch": ("run.events.csv", lambda s: s.replace(",delta", ",gamma", 1), ["run.events.csv", "gamma"]),
+    "events header": ("run.events.csv", lambda s: "when,what\r\n", ["run.events.csv", "t,kind,switch"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_apfc_plot_of_a_bad_file_is_one_line_naming_it(case, a_run, tmp_path, capsys):
+    """Every file plot reads, broken one way at a time (a mismatched --model, a missing
+    column, a header only, a NaN estimate, a 200k-character cell, a record that is 5, null,
+    a list or nested 1e5 deep, a field of the wrong type, a broken events file): one line
+    naming the file and the column, line or field, exit 2, no figure written. Catches the
+    tracebacks each of these gave (csv's field limit, RecursionError, ValueError of NaN
+    axis limits, AttributeError of a record that is not a table)."""
+    for name, data in a_run.items():
+        (tmp_path / name).write_bytes(data)
+    name, edit, words = BAD[case]
+    if edit is not None:
+        old = (tmp_path / name).read_bytes().decode("utf-8")
+        new = edit(old)
+        (tmp_path / name).write_bytes(new.encode("utf-8", "surrogateescape") if "\xff" not in new
+                                      else new.encode("latin-1"))
+    extra = ["--model", "planar_two_link"] if case == "model" else []
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs", *extra)
+    assert status == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert len(err) < 600 and all(w in err for w in words), err
+    assert not figures(tmp_path / "figs")
+

@@ -66,12 +66,14 @@ def _same(a, b):
     ("planar_two_link", "adaptive", {}),
     ("single_link", "nonadaptive5", {"sensor": (1e6, 1000.0)}),
     ("single_link", "sampled", {}),
-], ids=["paper", "two_joints", "sensor", "sampled"])
+    ("planar_two_link", "adaptive", {"tau_max": 40.0}),
+], ids=["paper", "two_joints", "sensor", "sampled", "two_joints_saturated"])
 def test_a_run_read_back_from_its_csv_is_the_run(model, law, options, tmp_path):
     """Result.from_csv gives back every array of a run bit for bit (floats are written
     with repr), its events, and its names (n joints, a sensed mass's position, no theta_hat
-    for a law without one). Catches: a column read into the wrong field, a lossy format, a
-    component order swapped for n joints."""
+    for a law without one, an n-joint saturation's switches tau_high1, ...). Catches: a
+    column read into the wrong field, a lossy format, a component order swapped for n
+    joints, a switch column dropped."""
     from apfc import NonAdaptive, Simulator
     from apfc.controllers import Adaptive, Sampled
 
@@ -82,7 +84,9 @@ def test_a_run_read_back_from_its_csv_is_the_run(model, law, options, tmp_path):
     for name in FIELDS:
         assert _same(getattr(r, name), getattr(back, name)), name
     assert back.events == r.events and back.theta_names == r.theta_names and back.coordinates == r.coordinates
-    assert back.summary() == {**r.summary(), "controller": ""}  # no record: the law is not in the CSV
+    assert back.switch_names == r.switch_names and back.joint == r.joint and back.x_units == r.x_units
+    # no record: neither the law nor how the run ended is in the CSV
+    assert back.summary() == {**r.summary(), "controller": "unknown", "status": "unknown"}
 
 
 def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
@@ -189,3 +193,29 @@ def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
     titles = [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
     assert all(nm in titles for nm in names)
 
+
+def test_without_a_record_the_status_and_the_law_are_unknown(tmp_path):
+    """The CSV and its events do not say how a run ended or which law ran (they are the
+    paper's stored bytes: nothing can be added to them): read without the record beside
+    them, a run that stopped is not reported 'ok' with an empty law, but 'unknown', with a
+    message saying why. With the record, its status and law. Catches a stopped run read
+    back as a healthy one."""
+    import json
+
+    from apfc import Simulator
+    from apfc.simulate import SimulationError
+
+    sim = Simulator("single_link", "adaptive")
+    sim.max_events = 3
+    with pytest.raises(SimulationError) as stop:
+        sim.run(10.0)
+    r = stop.value.result
+    assert r.status == "stopped"
+    csv, _ = r.to_csv(tmp_path / "run.csv")
+    back = Result.from_csv(csv, model="single_link")
+    assert back.status == "unknown" and back.controller == "unknown"
+    assert "no record" in back.message and back.summary()["status"] == "unknown"
+    (tmp_path / "run.json").write_text(json.dumps({"model": "single_link", "controller": "adaptive", "record": {
+        "status": r.status, "message": r.message, "units": r.column_units()}}))
+    back = Result.from_csv(csv)
+    assert back.status == "stopped" and back.controller == "adaptive" and back.message == r.message

@@ -184,7 +184,8 @@ def parser() -> Parser:
     pl = sub.add_parser("plot", help="redraw a run's figures from the files it wrote (no simulation)",
                         description="Read a run's CSV, its events and (if there) its .json record back and "
                                     "draw the figures `apfc simulate --plot` draws: <stem>.force.png, "
-                                    ".motion.png, .torque.png and (adaptive) .parameters.png.")
+                                    ".motion.png, .torque.png and (adaptive, or a law with states of its "
+                                    "own) .parameters.png. Nothing the record names is imported or run.")
     pl.add_argument("csv", help="the run's CSV (with <stem>.events.csv and <stem>.json beside it)")
     pl.add_argument("--out", help="folder for the figures (default: the CSV's)")
     pl.add_argument("--model", help="the run's model, where there is no .json record to name it")

@@ -156,18 +156,31 @@ def analyze(args) -> int:
 
 
 def _sampling(ctrl, sensor=None) -> str:
-    """', 1000 Hz, noise F 0.01 N, |tau| <= 5, sensor 1e+06 N/m, sigma 0.1' (figure titles)."""
+    """', 1000 Hz, noise F 0.01 N, |tau| <= 5, sensor 1e+06 N/m, sigma 0.1' (figure titles)
+    of a law and a sensor: ``_facts`` of the settings a run's record gives them."""
     law = getattr(ctrl, "inner", ctrl)
-    parts = [f"sensor {sensor.stiffness:g} N/m, {sensor.damping:g} N s/m"] if sensor is not None else []
-    parts += [f"sigma {law.sigma:g}"] if getattr(law, "sigma", 0) else []
-    parts += [f"bounds on {len(law.bounds)} group(s)"] if getattr(law, "bounds", None) else []
-    parts += [f"dead zone {law.dead_zone:g} N"] if getattr(law, "dead_zone", 0) else []
-    if not hasattr(ctrl, "rate"):
+    facts = {"sensor_stiffness": sensor.stiffness, "sensor_damping": sensor.damping} if sensor is not None else {}
+    facts.update(sigma=getattr(law, "sigma", 0), bounds=getattr(law, "bounds", None),
+                 dead_zone=getattr(law, "dead_zone", 0))
+    if hasattr(ctrl, "rate"):
+        facts.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, tau_max=ctrl.tau_max)
+    return _facts(facts)
+
+
+def _facts(s: dict) -> str:
+    """The titles' facts of a run from its settings (a record's, or ``_sampling``'s): the
+    sensor, the robust options and a sampled law's rate, noise and bound."""
+    parts = [f"sensor {s['sensor_stiffness']:g} N/m, {s.get('sensor_damping') or 0:g} N s/m"] \
+        if s.get("sensor_stiffness") is not None else []
+    parts += [f"sigma {s['sigma']:g}"] if s.get("sigma") else []
+    parts += [f"bounds on {len(s['bounds'])} group(s)"] if s.get("bounds") else []
+    parts += [f"dead zone {s['dead_zone']:g} N"] if s.get("dead_zone") else []
+    if not s.get("rate"):
         return ", " + ", ".join(parts) if parts else ""
-    parts = [f"{ctrl.rate:g} Hz"] + parts
-    parts += [f"noise F {ctrl.noise_F:g} N"] if ctrl.noise_F else []
-    parts += [f"noise q {ctrl.noise_q:g}"] if ctrl.noise_q else []
-    parts += [f"|tau| <= {ctrl.tau_max:g}"] if ctrl.tau_max else []
+    parts = [f"{s['rate']:g} Hz"] + parts
+    parts += [f"noise F {s['noise_F']:g} N"] if s.get("noise_F") else []
+    parts += [f"noise q {s['noise_q']:g}"] if s.get("noise_q") else []
+    parts += [f"|tau| <= {s['tau_max']:g}"] if s.get("tau_max") else []
     return ", " + ", ".join(parts)
 
 
@@ -176,7 +189,9 @@ def _plots(result, csv: Path, sampling: str = "") -> None:
 
     import textwrap
 
-    name = textwrap.fill(f"{result.model}, {result.controller} control{sampling}", 70)
+    ended = "" if result.status == "ok" else (" (how the run ended is not recorded)" if result.status == "unknown"
+                                              else f" (the run {result.status})")
+    name = textwrap.fill(f"{result.model}, {result.controller} control{sampling}{ended}", 70)
     figs = {"force": plot.force_figure(result, f"{name}: applied and desired force", zoom=5.0),
             "motion": plot.motion_figure(result, f"{name}: joint q and passive coordinate x"),
             "torque": plot.torque_figure(result, f"{name}: control input")}
@@ -188,9 +203,10 @@ def _plots(result, csv: Path, sampling: str = "") -> None:
 
 
 def plot(args) -> int:
+    """apfc plot: the figures of a run from its files alone (nothing imported, nothing run;
+    a model is loaded only where --model names it)."""
     from apfc.files import check_writable
     from apfc.result import Result
-    from apfc.scenario import Scenario
 
     path = Path(args.csv)
     out = Path(args.out) if args.out else path.parent
@@ -199,23 +215,18 @@ def plot(args) -> int:
             raise ValueError(f"--out {args.out}: a folder for the figures ({path.stem}.force.png, .motion.png, "
                              "...), not a figure's file name (it would be made a folder of that name)")
         if not path.is_file():
-            raise ValueError(f"{path}: no such file")
-        result = Result.from_csv(path, model=args.model)
-        record = path.with_name(path.stem + ".json")
-        sampling = ""
-        if record.is_file():  # the titles name the sampling, sensor and robust options, as simulate's do
-            sc = Scenario.from_file(record)
-            if args.model:
-                sc.update({"model": args.model}, lambda key: "--model")
-            sim, _ = sc.simulator()
-            sampling = _sampling(sim.controller, sim.sensor)
+            raise ValueError(f"{path}: " + ("no such file" if not path.exists() else "not a regular file"))
+        result, record = Result.read_back(path, model=args.model)
         out.mkdir(parents=True, exist_ok=True)
         check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))
-    except (ValueError, OSError, UnicodeDecodeError) as err:
+    except (ValueError, OSError) as err:
         print(f"apfc plot: error: {getattr(err, 'strerror', None) and f'{path}: {err.strerror}' or err}",
               file=sys.stderr)
         return 2
-    _plots(result, out / path.name, sampling)
+    except MemoryError:
+        print(f"apfc plot: error: {path}: out of memory reading it; free memory or raise the limit", file=sys.stderr)
+        return 1
+    _plots(result, out / path.name, _facts(record))
     return 0
 
 
