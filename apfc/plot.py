@@ -22,6 +22,29 @@ def _figure(rows=1, height=3.2):
     return fig, fig.subplots(rows, 1, squeeze=False)[:, 0]
 
 
+BINS = 2000  # a long line is drawn by its min and max in each of this many runs of rows (840 pixels wide)
+
+
+def _thin(t, y, bins: int = BINS):
+    """(t, y) as a figure can show them: a line of more than 4 ``bins`` rows by the rows
+    of the min and the max of each of ``bins`` runs of consecutive rows, in time order
+    (a one-row spike stays), and its first and last rows: at most 2 ``bins`` + 4 points
+    (a 1e6-row run drawn whole took minutes and gigabytes). A shorter line as it is."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(t)
+    if n <= 4 * bins:
+        return t, y
+    k = -(-n // bins)
+    m = n // k * k
+    blocks = y[:m].reshape(-1, k)
+    base = np.arange(0, m, k)
+    keep = [base + np.argmin(blocks, axis=1), base + np.argmax(blocks, axis=1), [0, n - 1]]
+    if m < n:
+        keep.append(m + np.array([np.argmin(y[m:]), np.argmax(y[m:])]))
+    rows = np.unique(np.concatenate(keep))
+    return t[rows], y[rows]
+
+
 _SHADES = ("0.88", "#cfe3f5", "#f7dcc6", "#d8efd2", "#eadcf2")
 _HATCHES = (None, "//", "\\\\", "..", "xx")
 
@@ -79,8 +102,8 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
     for k, (ax, tmax, scale) in enumerate(spans):
         sel = r.t <= tmax if tmax else slice(None)
         _contacts(ax, r, legend=k == 0)
-        ax.plot(r.t[sel], r.F[sel], lw=1.0, label="applied force F")
-        ax.plot(r.t[sel], r.F_d[sel], "--", lw=1.2, label="desired force $F_d$")
+        ax.plot(*_thin(r.t[sel], r.F[sel]), lw=1.0, label="applied force F")
+        ax.plot(*_thin(r.t[sel], r.F_d[sel]), "--", lw=1.2, label="desired force $F_d$")
         ax.set_yscale(scale)
         if tmax:
             ax.set_xlim(r.t[0], tmax)
@@ -101,7 +124,7 @@ def _components_figure(r: Result, title: str, series, unit: str, labels=None) ->
         _contacts(ax, r, legend=i == 0)
         for name, label, style in series:
             y = r.component(name, i)
-            ax.plot(r.t, y, style, lw=1.0, label=label)
+            ax.plot(*_thin(r.t, y), style, lw=1.0, label=label)
             finite = np.abs(y[np.isfinite(y)])
             if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
                 ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
@@ -123,7 +146,7 @@ def angle_figure(r: Result, title: str, q_ref: float | None = None, zoom: float 
         tmax = zoom if turns and k == 0 else None
         sel = r.t <= tmax if tmax else slice(None)
         _contacts(ax, r, legend=k == 0)
-        ax.plot(r.t[sel], r.q[sel], lw=1.0, label="q")
+        ax.plot(*_thin(r.t[sel], r.q[sel]), lw=1.0, label="q")
         if q_ref is not None:
             ax.axhline(q_ref, ls="--", color="k", lw=0.8, label=f"steady contact, q = {q_ref:.4f}")
         if tmax:
@@ -149,12 +172,12 @@ def motion_figure(r: Result, title: str) -> Figure:
     fig, axes = _figure(len(panels), height=2.6 if r.n == 1 else 2.0)
     for ax, (y, label) in zip(axes, panels):
         _contacts(ax, r, legend=ax is axes[0])
-        ax.plot(r.t, y, lw=1.0, label="end-effector x(q)" if r.x_m is not None and "(passive" in label else None)
+        ax.plot(*_thin(r.t, y), lw=1.0, label="end-effector x(q)" if r.x_m is not None and "(passive" in label else None)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     if r.x_m is not None:  # a compliant sensor: the mass is where x_m is, not at x(q)
         for i, ax in enumerate(axes[r.n:]):
-            ax.plot(r.t, r.component("x_m", i), lw=1.0, ls="--", label="mass x_m (guards act on it)")
+            ax.plot(*_thin(r.t, r.component("x_m", i)), lw=1.0, ls="--", label="mass x_m (guards act on it)")
             _legend(ax, fontsize=8)
     axes[-1].set_xlabel("t [s]")
     if r.switch_names:
@@ -171,7 +194,7 @@ def torque_figure(r: Result, title: str) -> Figure:
         return _components_figure(r, title, [("tau", "tau", "-")], "", labels)
     fig, (ax,) = _figure()
     _contacts(ax, r, legend=True)
-    ax.plot(r.t, r.tau, lw=1.0, label="tau")
+    ax.plot(*_thin(r.t, r.tau), lw=1.0, label="tau")
     finite = np.abs(r.tau[np.isfinite(r.tau)])
     if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
         ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
@@ -194,16 +217,16 @@ def parameters_figure(r: Result, title: str) -> Figure:
     axes = fig.subplots((n + 1) // 2 + 1, 2, squeeze=False)
     for j, (name, y) in enumerate(r.states.items(), start=len(groups)):
         ax = axes[j // 2, j % 2]
-        ax.plot(r.t, y, lw=1.0, label="the law's own state")
+        ax.plot(*_thin(r.t, y), lw=1.0, label="the law's own state")
         ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
     for i, name in enumerate(groups):
         ax = axes[i // 2, i % 2]
         star = r.theta_star[:, i]
-        ax.plot(r.t, star, "--", lw=0.8, label="true (current mode)")
+        ax.plot(*_thin(r.t, star), "--", lw=0.8, label="true (current mode)")
         if r.theta_hat is not None:
             est = r.theta_hat[:, i]
-            ax.plot(r.t, est, lw=1.0, label="estimate")
+            ax.plot(*_thin(r.t, est), lw=1.0, label="estimate")
             # scale to the estimate: a jumping theta* (0 to 4000 at each contact) must
             # not flatten it; what is off the axis is said in the title
             lo, hi = float(np.min(est)), float(np.max(est))
@@ -224,14 +247,14 @@ def parameters_figure(r: Result, title: str) -> Figure:
     _legend(axes[0, 0], fontsize=8)
     ax = axes[-1, 0]
     if r.V is not None:
-        ax.semilogy(r.t, np.maximum(r.V, 1e-300), lw=1.0)
+        ax.semilogy(*_thin(r.t, np.maximum(r.V, 1e-300)), lw=1.0)
     ax.set_title("Lyapunov function V (3.13)" if r.V is not None else
                  "Lyapunov function V: none (a sampled law, or one without V)", fontsize=9)
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
     ax = axes[-1, 1]
     err = np.abs(r.F_err) if r.n == 1 else np.linalg.norm(r.F_err, axis=1)
-    ax.semilogy(r.t, np.maximum(err, 1e-16), lw=1.0)
+    ax.semilogy(*_thin(r.t, np.maximum(err, 1e-16)), lw=1.0)
     ax.set_title("|F - F_d|", fontsize=9)
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)

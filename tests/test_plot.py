@@ -302,3 +302,60 @@ def test_apfc_plot_of_a_bad_file_is_one_line_naming_it(case, a_run, tmp_path, ca
     assert len(err) < 600 and all(w in err for w in words), err
     assert not figures(tmp_path / "figs")
 
+
+@pytest.fixture(scope="module")
+def long_csv(tmp_path_factory):
+    """The CSV of a 2000 s adaptive run: 200051 rows of 22 columns (35 MB as floats)."""
+    from apfc import Simulator
+
+    path = tmp_path_factory.mktemp("long") / "long.csv"
+    Simulator("single_link", "adaptive").run(2000.0).to_csv(path)
+    return path
+
+
+def test_a_long_run_is_read_and_drawn_in_memory_of_its_size(long_csv):
+    """Reading a long run's CSV and drawing its four figures holds the floats once and
+    little else: the peak of traced allocations (numpy's arrays are traced) is above the
+    data's own size (so the measure sees them) and below 1.5 times it plus 25 MB. The old
+    reader held every cell as a Python string first (8x the data: a 1e6-row CSV took 2.2
+    GB and died under a 1.5 GB limit). It can fail where a figure keeps a copy of a whole
+    column, or the reader a list of rows; where numpy stops tracing its allocations the
+    first bound fails, not silently the second."""
+    import tracemalloc
+
+    from apfc import Result
+
+    rows, cols = 200051, 22
+    data = rows * cols * 8
+    tracemalloc.start()
+    try:
+        back = Result.from_csv(long_csv, model="single_link")
+        assert back.t.shape == (rows,)
+        for draw in (plot.force_figure, plot.motion_figure, plot.torque_figure, plot.parameters_figure):
+            fig = draw(back, "x")
+            fig.canvas.draw()
+            del fig
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert data < peak < 1.5 * data + 25e6, f"peak {peak / 1e6:.0f} MB for {data / 1e6:.0f} MB of floats"
+
+
+def test_a_figure_draws_at_most_what_it_can_show_and_keeps_spikes(long_csv):
+    """A 200051-row run is drawn with at most 4002 points a line (two per bin of 2000
+    bins: each bin's min and max, in time order), and a one-row spike of F anywhere stays
+    in the line drawn, as do the first and last rows. Catches a line of every row (1e6
+    rows: minutes of drawing) and a decimation by striding that drops a spike."""
+    from apfc import Result
+
+    r = Result.from_csv(long_csv, model="single_link")
+    spike = 123456
+    r.F = r.F.copy()
+    r.F[spike] = 50.0
+    for draw in (plot.force_figure, plot.motion_figure, plot.torque_figure, plot.parameters_figure):
+        lines = [line for ax in draw(r, "x").axes for line in ax.get_lines() if len(line.get_xdata()) > 2]
+        assert lines and all(len(line.get_xdata()) <= 4002 for line in lines), draw.__name__
+    (F, *_) = plot.force_figure(r, "x").axes[0].get_lines()
+    x, y = F.get_xdata(), F.get_ydata()
+    assert y.max() == 50.0 and x[np.argmax(y)] == r.t[spike]
+    assert x[0] == r.t[0] and x[-1] == r.t[-1] and np.all(np.diff(x) >= 0)
