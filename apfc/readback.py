@@ -341,7 +341,8 @@ def read(path: str | Path, model=None) -> tuple[dict, dict]:
         name = table.get("model_name") or (Path(given).stem if is_path(given) else given) or path.stem
     if doc:
         status, message = table.get("status", "unknown"), table.get("message", "")
-        controller = doc.get("controller") or table.get("summary", {}).get("controller") or "unknown"
+        # the run's Result.controller (the law's name, as simulate titled it), else the setting
+        controller = table.get("summary", {}).get("controller") or doc.get("controller") or "unknown"
     else:
         status, controller = "unknown", "unknown"
         message = (f"no record {record_path.name} beside {path.name}: how the run ended and which law ran are not "

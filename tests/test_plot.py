@@ -153,7 +153,7 @@ def test_apfc_plot_draws_an_own_laws_run_from_its_files(tmp_path, capsys, monkey
     assert figures(tmp_path / "figs") == [f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
     assert "ownstates" not in sys.modules
     back = Result.from_csv(tmp_path / "run.csv")
-    assert back.controller == "ownstates:Filtered" and back.status == "ok"
+    assert back.controller == "filtered" and back.status == "ok"  # the run's Result.controller, the law's name
     assert "F_filt" in [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
 
 
