@@ -359,3 +359,19 @@ def test_a_figure_draws_at_most_what_it_can_show_and_keeps_spikes(long_csv):
     x, y = F.get_xdata(), F.get_ydata()
     assert y.max() == 50.0 and x[np.argmax(y)] == r.t[spike]
     assert x[0] == r.t[0] and x[-1] == r.t[-1] and np.all(np.diff(x) >= 0)
+
+
+def test_a_csv_larger_than_the_memory_available_is_refused_before_it_is_read(a_run, tmp_path, capsys,
+                                                                              monkeypatch):
+    """The rows are counted and their floats' size compared with the memory available
+    before the array is allocated: more than 80 % of it is one line, exit 2, saying how
+    much is needed (an allocation that fails would be a MemoryError). Catches the check
+    skipped or made after the reading."""
+    import apfc.readback
+
+    for name, data in a_run.items():
+        (tmp_path / name).write_bytes(data)
+    monkeypatch.setattr(apfc.readback, "memory_available", lambda: 1e-5)  # 10 kB
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    assert status == 2 and err.count("\n") == 1 and "rows of 22 numbers" in err, err
+    assert "GB of memory available" in err and not figures(tmp_path / "figs")
