@@ -275,11 +275,7 @@ def test_a_signal_inside_a_run_behind_the_command_ends_the_command(tmp_path, cap
 
 # -- a full disk ------------------------------------------------------------------------------------
 
-PENDING = "apfc plot reads a run back and writes its figures through code being rewritten (issue 32, part 4)"
-
-
-@pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=PENDING))
-                                     if c == "plot" else c for c in commands()])
+@pytest.mark.parametrize("command", commands())
 def test_a_full_disk_is_one_line_and_leaves_no_partial_file(tmp_path, run_csv, mpl_config, command):
     """Every file the command writes, stdout included, cannot grow past 400 bytes
     (RLIMIT_FSIZE, SIGXFSZ ignored: a write fails as on a full disk): exit 1, one line on
@@ -337,9 +333,7 @@ def _input_cells():
                 yield name, flag, kind, fault
 
 
-@pytest.mark.parametrize("command,flag,kind,fault", [
-    pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=PENDING)) if c[0] == "plot" and c[3] == "foreign"
-    else c for c in _input_cells()])
+@pytest.mark.parametrize("command,flag,kind,fault", list(_input_cells()))
 def test_a_bad_input_file_is_one_line(tmp_path, capsys, run_csv, command, flag, kind, fault):
     """Each input file a command reads, missing, truncated or foreign: exit 2, one line on
     stderr naming the file, no traceback, nothing written. Catches a UnicodeDecodeError,
@@ -448,9 +442,6 @@ def _run_law(tmp_path, capsys, monkeypatch, template, method, behaviour):
     return status, err, module
 
 
-OWN_STATES = "a law with states of its own crashed writing its CSV (IndexError), being fixed with apfc plot's reader"
-
-
 @pytest.mark.parametrize("behaviour", sorted(BEHAVIOURS))
 @pytest.mark.parametrize("method", METHODS)
 def test_every_method_of_a_law_failing_is_one_line_naming_it(tmp_path, capsys, monkeypatch, method, behaviour):
@@ -477,9 +468,7 @@ def _law_cells():
                 yield name, method
 
 
-@pytest.mark.parametrize("command,method", [
-    pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=OWN_STATES))
-    if c[0] == "simulate" and c[1] in ("advance", "describe") else c for c in _law_cells()])
+@pytest.mark.parametrize("command,method", list(_law_cells()))
 def test_every_command_taking_a_law_reports_its_failure_in_one_line(tmp_path, capsys, monkeypatch, command, method):
     """Every command that takes --controller MODULE:CLASS, with a law whose method raises:
     the command's own outcome (exit 0), or exit 2 and one line: the failure, naming the

@@ -66,12 +66,14 @@ def _same(a, b):
     ("planar_two_link", "adaptive", {}),
     ("single_link", "nonadaptive5", {"sensor": (1e6, 1000.0)}),
     ("single_link", "sampled", {}),
-], ids=["paper", "two_joints", "sensor", "sampled"])
+    ("planar_two_link", "adaptive", {"tau_max": 40.0}),
+], ids=["paper", "two_joints", "sensor", "sampled", "two_joints_saturated"])
 def test_a_run_read_back_from_its_csv_is_the_run(model, law, options, tmp_path):
     """Result.from_csv gives back every array of a run bit for bit (floats are written
     with repr), its events, and its names (n joints, a sensed mass's position, no theta_hat
-    for a law without one). Catches: a column read into the wrong field, a lossy format, a
-    component order swapped for n joints."""
+    for a law without one, an n-joint saturation's switches tau_high1, ...). Catches: a
+    column read into the wrong field, a lossy format, a component order swapped for n
+    joints, a switch column dropped."""
     from apfc import NonAdaptive, Simulator
     from apfc.controllers import Adaptive, Sampled
 
@@ -82,7 +84,9 @@ def test_a_run_read_back_from_its_csv_is_the_run(model, law, options, tmp_path):
     for name in FIELDS:
         assert _same(getattr(r, name), getattr(back, name)), name
     assert back.events == r.events and back.theta_names == r.theta_names and back.coordinates == r.coordinates
-    assert back.summary() == {**r.summary(), "controller": ""}  # no record: the law is not in the CSV
+    assert back.switch_names == r.switch_names and back.joint == r.joint and back.x_units == r.x_units
+    # no record: neither the law nor how the run ended is in the CSV
+    assert back.summary() == {**r.summary(), "controller": "unknown", "status": "unknown"}
 
 
 def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
@@ -117,3 +121,101 @@ def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
     for args in (["plot", str(tmp_path / "bad.csv"), "--model", "single_link"], ["plot", str(tmp_path / "none.csv")]):
         bad = subprocess.run(cmd + args, capture_output=True, text=True)
         assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+
+
+OWN_STATES = '''
+import casadi as ca
+from apfc import Controller
+from apfc.controllers.base import integral, jacobian_transpose
+
+
+class Filtered(Controller):
+    """Explicit force control with one state of its own beyond int F~: a filtered force."""
+
+    name = "filtered"
+
+    def __init__(self, K_i=2.0):
+        self.K_p, self.K_i, self.K_v = 3.0, float(K_i), 150.0
+
+    def state_names(self, model):
+        return super().state_names(model) + ["F_filt"]
+
+    def law(self, model, sig):
+        G = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[6]
+        push = sig.F + self.K_p * (sig.F_d - sig.F) + self.K_i * integral(model, sig)
+        tau = G + ca.mtimes(jacobian_transpose(model, sig), push) - self.K_v * sig.qdot
+        return tau, ca.vertcat(sig.F_d - sig.F, 10.0 * (sig.F - sig.xc[1]))
+
+
+class Many(Filtered):
+    """Ten states of its own: more than the model has parameter groups."""
+
+    name = "many"
+
+    def state_names(self, model):
+        return model.component_names("int_F_err") + [f"s{i}" for i in range(10)]
+
+    def law(self, model, sig):
+        tau, _ = super().law(model, sig)
+        return tau, ca.vertcat(sig.F_d - sig.F, -sig.xc[1:] + 1.0)
+'''
+
+
+def own_laws():
+    """The classes of OWN_STATES, as a module of one's own would give them."""
+    space = {}
+    exec(compile(OWN_STATES, "own_states", "exec"), space)
+    return space["Filtered"], space["Many"]
+
+
+@pytest.mark.parametrize("law", ["Filtered", "Many"])
+def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
+    """A law of one's own with states beyond int F~ (one, or ten: more than the model's
+    nine parameter groups) is not an adaptive law: its states are columns xc_<name>, not
+    theta_hat_<group>, and come back bit for bit; it has no estimates. Catches the states
+    taken for estimates: one state crashed the CSV writer (IndexError), ten were written
+    as nine theta_hat columns (a silently wrong file); its parameters figure crashed too."""
+    from apfc import Simulator
+
+    ctrl = dict(zip(("Filtered", "Many"), own_laws()))[law]()
+    r = Simulator("single_link", ctrl).run(1.0)
+    names = ["F_filt"] if law == "Filtered" else [f"s{i}" for i in range(10)]
+    assert r.theta_hat is None and list(r.states) == names
+    csv, _ = r.to_csv(tmp_path / "run.csv")
+    header = csv.read_text().splitlines()[0].split(",")
+    assert not any(c.startswith("theta_hat_") for c in header)
+    assert header[-len(names):] == [f"xc_{nm}" for nm in names]
+    back = Result.from_csv(csv, model="single_link")
+    assert back.theta_hat is None and list(back.states) == names
+    assert all(np.array_equal(back.states[nm], r.states[nm]) for nm in names)
+    from apfc import plot  # its figure: a panel for each state of its own (it crashed: IndexError)
+
+    titles = [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
+    assert all(nm in titles for nm in names)
+
+
+def test_without_a_record_the_status_and_the_law_are_unknown(tmp_path):
+    """The CSV and its events do not say how a run ended or which law ran (they are the
+    paper's stored bytes: nothing can be added to them): read without the record beside
+    them, a run that stopped is not reported 'ok' with an empty law, but 'unknown', with a
+    message saying why. With the record, its status and law. Catches a stopped run read
+    back as a healthy one."""
+    import json
+
+    from apfc import Simulator
+    from apfc.simulate import SimulationError
+
+    sim = Simulator("single_link", "adaptive")
+    sim.max_events = 3
+    with pytest.raises(SimulationError) as stop:
+        sim.run(10.0)
+    r = stop.value.result
+    assert r.status == "stopped"
+    csv, _ = r.to_csv(tmp_path / "run.csv")
+    back = Result.from_csv(csv, model="single_link")
+    assert back.status == "unknown" and back.controller == "unknown"
+    assert "no record" in back.message and back.summary()["status"] == "unknown"
+    (tmp_path / "run.json").write_text(json.dumps({"model": "single_link", "controller": "adaptive", "record": {
+        "status": r.status, "message": r.message, "units": r.column_units()}}))
+    back = Result.from_csv(csv)
+    assert back.status == "stopped" and back.controller == "adaptive" and back.message == r.message
