@@ -59,6 +59,7 @@ nav:
       - The paper, read closely: explanation/paper.md
       - The mathematics, as decided: explanation/mathematics.md
       - How contact events are located: explanation/events.md
+      - One door for every command: explanation/door.md
       - Tests: explanation/tests.md
   - Benchmarks: benchmarks.md
   - Open work: open-work.md

@@ -542,3 +542,23 @@ def test_every_simulation_a_command_starts_has_a_budget(tmp_path, capsys, monkey
                  "--out", str(tmp_path / "r.csv")]) == 0
     assert seen == [None]
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("raised", [SystemError("<built-in function x> returned a result with an exception set"),
+                                    RuntimeError("Error in Function::call for 'ode' [SXFunction]: KeyboardInterrupt")])
+def test_what_a_signal_inside_casadi_or_numpy_turns_into_is_the_signal(tmp_path, capsys, monkeypatch, raised):
+    """A signal that lands inside a CasADi or NumPy call comes out of it as a SystemError
+    ('returned a result with an exception set') or a RuntimeError; round 4 saw the first as
+    a traceback. Once a signal is recorded, whatever the command raises is that signal: exit
+    130, one line, never 'internal error'. Catches the door reporting the exception instead."""
+    from apfc import stops
+    from apfc.cli import runs
+
+    def landed(args):
+        stops.record(signal.SIGINT)  # what the door's handler records as the signal arrives
+        raise raised
+
+    monkeypatch.setattr(runs, "reproduce", landed)
+    status = cli(["reproduce", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert status == 130 and err == "apfc reproduce: interrupted (SIGINT)\n", err
