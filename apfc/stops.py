@@ -60,6 +60,8 @@ class recording:
 
     def __exit__(self, *exc):
         _recording[0] = self._old
+        if not self._old:  # the command is over: its signals with it
+            _received.clear()
 
 
 def pending() -> str | None:

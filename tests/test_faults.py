@@ -108,6 +108,164 @@ def test_every_command_is_in_the_matrix():
         assert set(table) == names, set(table) ^ names
 
 
+# -- the door's own nets (in this process: fast, first) ----------------------------------------------
+
+def test_a_bug_escaping_a_command_is_one_line_and_the_traceback_on_request(tmp_path, capsys, monkeypatch):
+    """An exception no command expects (a bug of apfc) is one line naming it, exit 1;
+    APFC_TRACEBACK=1 prints the traceback too. Catches the door letting a traceback out."""
+    from apfc.cli import runs
+
+    monkeypatch.setattr(runs, "reproduce", lambda args: {}["missing"])
+    status = cli(["reproduce", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert status == 1 and _one_line(err) and "internal error: KeyError" in err, err
+    monkeypatch.setenv("APFC_TRACEBACK", "1")
+    assert cli(["reproduce", "--out", str(tmp_path)]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_a_python_warning_is_one_line_without_source(tmp_path, capsys, monkeypatch):
+    """A Python warning raised under a command prints as 'apfc CMD: warning: ...', once,
+    with no file name or source line. Catches warnings printed as Python prints them."""
+    import warnings
+
+    from apfc.cli import runs
+
+    def warn(args):
+        for _ in range(3):
+            warnings.warn("something odd\nsecond line", RuntimeWarning)
+        return 0
+
+    monkeypatch.setattr(runs, "reproduce", warn)
+    assert cli(["reproduce", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert err == "apfc reproduce: warning: something odd\n", err
+
+
+def test_every_simulation_a_command_starts_has_a_budget(tmp_path, capsys, monkeypatch):
+    """Every Simulator a command runs with no max_seconds of its own runs under the door's
+    budget (600 s); a command's --max-seconds replaces it, 0 lifting it. Catches a run
+    (analyze's held run, a nominal run) with no budget at all."""
+    from apfc import stops
+    from apfc.cli.door import DEFAULT_SECONDS
+    from apfc.simulate import Simulator
+
+    seen = []
+    original = Simulator.run
+
+    def run(self, *args, **kw):
+        seen.append(self.max_seconds if self.max_seconds is not None else stops.budget.default())
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(Simulator, "run", run)
+    assert cli(["analyze", "--controller", "adaptive", "--no-margins"]) == 0
+    assert cli(["gains", "--controller", "adaptive"]) == 0
+    assert seen and all(s == DEFAULT_SECONDS for s in seen), seen
+    seen.clear()
+    assert cli(["simulate", "--controller", "pi", "--duration", "0.5", "--max-seconds", "0",
+                 "--out", str(tmp_path / "r.csv")]) == 0
+    assert seen == [None]
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("raised", [SystemError("<built-in function x> returned a result with an exception set"),
+                                    RuntimeError("Error in Function::call for 'ode' [SXFunction]: KeyboardInterrupt")])
+def test_what_a_signal_inside_casadi_or_numpy_turns_into_is_the_signal(tmp_path, capsys, monkeypatch, raised):
+    """A signal that lands inside a CasADi or NumPy call comes out of it as a SystemError
+    ('returned a result with an exception set') or a RuntimeError; round 4 saw the first as
+    a traceback. Once a signal is recorded, whatever the command raises is that signal: exit
+    130, one line, never 'internal error'. Catches the door reporting the exception instead."""
+    from apfc import stops
+    from apfc.cli import runs
+
+    def landed(args):
+        stops.record(signal.SIGINT)  # what the door's handler records as the signal arrives
+        raise raised
+
+    monkeypatch.setattr(runs, "reproduce", landed)
+    status = cli(["reproduce", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert status == 130 and err == "apfc reproduce: interrupted (SIGINT)\n", err
+
+
+def test_a_signal_a_command_swallowed_is_still_its_end_and_its_line_the_only_one(tmp_path, capsys, monkeypatch):
+    """A command that caught the exception a signal raised (a fallback) and went on to
+    print a line of its own and return 0: the door reads the command's record of signals,
+    says the signal and exits 130; the command's own line after the signal is dropped.
+    Catches a result computed from a fallback after a signal reported as a success."""
+    from apfc import stops
+    from apfc.cli import runs
+
+    def swallowed(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass  # a fallback that swallowed it
+        print("apfc reproduce: error: something the fallback thought", file=sys.stderr)
+        return 0
+
+    monkeypatch.setattr(runs, "reproduce", swallowed)
+    status = cli(["reproduce", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert status == 130 and err == "apfc reproduce: interrupted (SIGINT)\n", err
+    assert stops.pending() is None  # the record is the command's: none outside it
+
+
+def test_a_run_started_after_a_signal_stops_at_once_and_none_is_recorded_outside_a_command():
+    """Inside a command, a run that starts after a signal was received (and swallowed
+    during the set-up) stops at t = 0 instead of running; outside a command (the library in
+    a notebook) nothing is recorded, so an old Ctrl-C never stops the next run. Catches
+    the record not consulted by a new run, or kept outside a command."""
+    from apfc import stops
+    from apfc.simulate import SimulationStopped, Simulator
+
+    sim = Simulator("single_link", "pi")
+    stops.record(signal.SIGINT)
+    assert stops.pending() is None
+    sim.run(0.5)  # outside a command: runs
+    with stops.recording():
+        stops.record(signal.SIGINT)
+        with pytest.raises(SimulationStopped) as err:
+            sim.run(0.5)
+    assert err.value.reason == "SIGINT" and err.value.t == 0.0
+
+
+def test_a_run_with_no_budget_of_its_own_takes_the_commands():
+    """A Simulator with max_seconds None runs under the budget its command sets
+    (apfc.stops.budget): a 0.2 s budget stops a long sampled run. Catches the Simulator
+    ignoring the command's budget (a held run or a nominal run running for ever)."""
+    from apfc import stops
+    from apfc.controllers import NonAdaptive, Sampled
+    from apfc.simulate import SimulationStopped, Simulator
+
+    sim = Simulator("single_link", Sampled(NonAdaptive(), 10000.0), batches=False)
+    with stops.budget(0.2), pytest.raises(SimulationStopped) as err:
+        sim.run(40.0)
+    assert err.value.reason == "time budget" and "max_seconds = 0.2 s" in str(err.value)
+
+
+def test_a_study_starts_no_run_after_a_signal_its_set_up_swallowed(tmp_path, capsys, monkeypatch):
+    """SIGINT while a 1-worker sweep prepared (inside CasADi, which swallowed it): the sweep
+    ran all its rows and exited 0 (10 of 28 tries in round 4). Now no run starts after the
+    signal: exit 130, one line, an empty table."""
+    from apfc import stops
+    from apfc.study import runner
+
+    original = runner.prepare
+
+    def prepare(*args, **kw):
+        study = original(*args, **kw)
+        stops.record(signal.SIGINT)  # the signal, swallowed where it landed
+        return study
+
+    monkeypatch.setattr(runner, "prepare", prepare)
+    status = cli(["sweep", "--controller", "pi", "--duration", "0.5", "--grid", "K_i=1,2,3", "--workers", "1",
+                  "--out", str(tmp_path / "s.csv")])
+    err = capsys.readouterr().err
+    assert status == 130 and _one_line(err) and "0 of 3 runs are in" in err, err
+
+
 # -- helpers ---------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -482,83 +640,3 @@ def test_every_command_taking_a_law_reports_its_failure_in_one_line(tmp_path, ca
     if "boom" in err:
         named = "its __init__" if method == "__init__" else f"its {method}(...)"
         assert f"{module}:Law: {named} raised RuntimeError: boom" in err, err
-
-
-# -- the door's own nets ----------------------------------------------------------------------------
-
-def test_a_bug_escaping_a_command_is_one_line_and_the_traceback_on_request(tmp_path, capsys, monkeypatch):
-    """An exception no command expects (a bug of apfc) is one line naming it, exit 1;
-    APFC_TRACEBACK=1 prints the traceback too. Catches the door letting a traceback out."""
-    from apfc.cli import runs
-
-    monkeypatch.setattr(runs, "reproduce", lambda args: {}["missing"])
-    status = cli(["reproduce", "--out", str(tmp_path)])
-    err = capsys.readouterr().err
-    assert status == 1 and _one_line(err) and "internal error: KeyError" in err, err
-    monkeypatch.setenv("APFC_TRACEBACK", "1")
-    assert cli(["reproduce", "--out", str(tmp_path)]) == 1
-    assert "Traceback" in capsys.readouterr().err
-
-
-def test_a_python_warning_is_one_line_without_source(tmp_path, capsys, monkeypatch):
-    """A Python warning raised under a command prints as 'apfc CMD: warning: ...', once,
-    with no file name or source line. Catches warnings printed as Python prints them."""
-    import warnings
-
-    from apfc.cli import runs
-
-    def warn(args):
-        for _ in range(3):
-            warnings.warn("something odd\nsecond line", RuntimeWarning)
-        return 0
-
-    monkeypatch.setattr(runs, "reproduce", warn)
-    assert cli(["reproduce", "--out", str(tmp_path)]) == 0
-    err = capsys.readouterr().err
-    assert err == "apfc reproduce: warning: something odd\n", err
-
-
-def test_every_simulation_a_command_starts_has_a_budget(tmp_path, capsys, monkeypatch):
-    """Every Simulator a command runs with no max_seconds of its own runs under the door's
-    budget (600 s); a command's --max-seconds replaces it, 0 lifting it. Catches a run
-    (analyze's held run, a nominal run) with no budget at all."""
-    from apfc import stops
-    from apfc.cli.door import DEFAULT_SECONDS
-    from apfc.simulate import Simulator
-
-    seen = []
-    original = Simulator.run
-
-    def run(self, *args, **kw):
-        seen.append(self.max_seconds if self.max_seconds is not None else stops.budget.default())
-        return original(self, *args, **kw)
-
-    monkeypatch.setattr(Simulator, "run", run)
-    assert cli(["analyze", "--controller", "adaptive", "--no-margins"]) == 0
-    assert cli(["gains", "--controller", "adaptive"]) == 0
-    assert seen and all(s == DEFAULT_SECONDS for s in seen), seen
-    seen.clear()
-    assert cli(["simulate", "--controller", "pi", "--duration", "0.5", "--max-seconds", "0",
-                 "--out", str(tmp_path / "r.csv")]) == 0
-    assert seen == [None]
-    capsys.readouterr()
-
-
-@pytest.mark.parametrize("raised", [SystemError("<built-in function x> returned a result with an exception set"),
-                                    RuntimeError("Error in Function::call for 'ode' [SXFunction]: KeyboardInterrupt")])
-def test_what_a_signal_inside_casadi_or_numpy_turns_into_is_the_signal(tmp_path, capsys, monkeypatch, raised):
-    """A signal that lands inside a CasADi or NumPy call comes out of it as a SystemError
-    ('returned a result with an exception set') or a RuntimeError; round 4 saw the first as
-    a traceback. Once a signal is recorded, whatever the command raises is that signal: exit
-    130, one line, never 'internal error'. Catches the door reporting the exception instead."""
-    from apfc import stops
-    from apfc.cli import runs
-
-    def landed(args):
-        stops.record(signal.SIGINT)  # what the door's handler records as the signal arrives
-        raise raised
-
-    monkeypatch.setattr(runs, "reproduce", landed)
-    status = cli(["reproduce", "--out", str(tmp_path)])
-    err = capsys.readouterr().err
-    assert status == 130 and err == "apfc reproduce: interrupted (SIGINT)\n", err

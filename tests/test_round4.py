@@ -60,6 +60,7 @@ def test_a_torque_switching_on_states_or_F_d_is_accepted_and_on_F_with_a_sensor(
     Catches a check that refuses every if_else."""
     model = load("single_link")
     build(model, _Law(lambda s: ca.if_else(s.q[0] > 0.5, 2.0, 1.0) * s.F + ca.if_else(s.t > 1, s.F_d, 0)))
+    build(model, _Law(lambda s: ca.if_else(s.q[0] > 0.5, s.F, 2.0 * s.F)))  # branches affine in F, switched on q
     from apfc.closed_loop import Sensor
 
     build(model, _Law(PIECEWISE["if_else"]), sensor=Sensor(1e5, 100.0))
@@ -258,3 +259,17 @@ def test_apfc_version(capsys):
     from apfc import __version__
 
     assert cli(["--version"]) == 0 and capsys.readouterr().out == f"apfc {__version__}\n"
+
+
+def test_a_law_of_an_expression_of_a_free_symbol_is_one_line(tmp_path, capsys, monkeypatch):
+    """A law whose torque holds a symbol that is none of the signals (ca.SX.sym('k') where a
+    number was meant) failed deep in CasADi ('... free variables ...'); now one line naming
+    the law and the symbol."""
+    (tmp_path / "freelaw.py").write_text(
+        "import casadi as ca\nfrom apfc import Controller\n\nclass Law(Controller):\n    name = 'free'\n\n"
+        "    def law(self, model, sig):\n        return ca.SX.sym('k') * (sig.F_d - sig.F), sig.F_d - sig.F\n")
+    monkeypatch.chdir(tmp_path)
+    status = cli(["simulate", "--controller", "freelaw:Law", "--duration", "0.2", "--out", str(tmp_path / "r.csv")])
+    sys.modules.pop("freelaw", None)
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and "an expression of the symbol 'k'" in err, err

@@ -104,6 +104,8 @@ SCN, EXP, SEX, FIL = "apfc/scenario.py", "apfc/expr.py", "derive/safe_expr.py", 
 STA, STR, STT, STE, STN = ("apfc/study/axes.py", "apfc/study/runs.py", "apfc/study/table.py", "apfc/study/executors.py",
                            "apfc/study/runner.py")
 STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
+FA, R4 = "tests/test_faults.py", "tests/test_round4.py"
+DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -112,7 +114,7 @@ MUTANTS = [
     # is back under error control: a call settling onto a guard fails, as before the fix.)
     M("C1", CV, "self._w_scale = W_SCALE * atol", "self._w_scale = 1.0",
       "w integrated unscaled: back under CVODES' error control (W_SCALE lost)", PF, EV),
-    M("C2", CV, "frozen = ca.mmax(ca.vertcat(*wrong, singular))", "frozen = ca.mmax(ca.vertcat(*wrong))",
+    M("C2", CV, "return ca.mmax(ca.vertcat(*wrong, singular))", "return ca.mmax(ca.vertcat(*wrong))",
       "a singular law no longer freezes the mode (only guards do)", ER, EV),
     M("C3", CV, "return ca.if_else(switch > 0.5, guard <= 0, guard > 0)",
       "return ca.if_else(switch > 0.5, guard < 0, guard >= 0)",
@@ -145,10 +147,12 @@ MUTANTS = [
     M("E1", HYB, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
       "the located event moved one Newton step forward instead of back", PM, EV),
     M("E2", HYB, "rows.add([t_e], [X_e], mode)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
+      "            on, off = (\"contact\", \"release\") if i < self._contacts else (\"saturate\", \"desaturate\")\n"
+      "            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))\n"
       "        rows.add([t_e], [X_e], new)",
       "rows.add([t_e], [X_e], new)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
+      "            on, off = (\"contact\", \"release\") if i < self._contacts else (\"saturate\", \"desaturate\")\n"
+      "            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))\n"
       "        rows.add([t_e], [X_e], mode)",
       "the left- and right-limit rows at an event swapped (new mode first)", EV),
     M("E3", HYB, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
@@ -169,7 +173,7 @@ MUTANTS = [
 
     # -- simulate.py: the run loop, calls, retries ----------------------------------------------
     M("R1", SIM, "            elapsed = time.perf_counter() - start\n"
-      "                    if self.max_seconds and elapsed > self.max_seconds:\n"
+      "                    if limit and elapsed > limit:\n"
       "                        self._stops.reason = self._stops.reason or \"time budget\"\n"
       "                        raise KeyboardInterrupt\n",
       "            elapsed = time.perf_counter() - start\n",
@@ -178,7 +182,7 @@ MUTANTS = [
       "                raise KeyboardInterrupt from None\n",
       "pass\n",
       "a call cut short by a signal retried as if it were a solver failure", HO),
-    M("R3", SIM, "n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)", "n_rows = T / self.dt",
+    M("R3", SIM, "n_rows = T / self.dt * (2 if self.sampler else 1)", "n_rows = T / self.dt",
       "the row budget of a sampled run forgets its two rows per sample", HO, SA),
     M("R4", HYB, "            done = len(exc.Xs)\n", "            done = 0\n",
       "the CallFailed salvage dropped: a failed call's completed outputs discarded", PF),
@@ -221,7 +225,7 @@ MUTANTS = [
       "the output grid not set to the sample grid (samples only every dt)", SA),
     M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
-    M("S6", SMP, "(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)", "(q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode)",
+    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))", "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
       "measured and desired force swapped at the control step", SA),
     M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
@@ -230,7 +234,8 @@ MUTANTS = [
       "the row after a sample's update not recorded", SA),
     M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
       "the result's x_m read from the sensed mass's rate", SE),
-    M("S10", SMP, "q = q + noise.normal(0.0, ctrl.noise_q, n)", "q = q + noise.normal(0.0, ctrl.noise_F, n)",
+    M("S10", SMP, "        z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
+      "        z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
       "the noise on q drawn with noise_F's deviation", SA),
 
     # -- stops.py --------------------------------------------------------------------------------
@@ -245,7 +250,8 @@ MUTANTS = [
       "a signal followed by a failure of another cause is not handed back", HO),
     M("T3", ST, "EXIT = {\"SIGINT\": 130, \"SIGTERM\": 143}", "EXIT = {\"SIGINT\": 143, \"SIGTERM\": 130}",
       "exit codes of SIGINT and SIGTERM swapped", HO),
-    M("T4", ST, "self.reason = NAMES.get(signum, \"time budget\")", "self.reason = NAMES.get(signum, \"SIGINT\")",
+    M("T4", ST, "self.reason = record(signum) if signum in NAMES else \"time budget\"",
+      "self.reason = record(signum) if signum in NAMES else \"SIGINT\"",
       "the alarm of the time budget reported as SIGINT", HO),
     M("T5", ST, "if not (self._stops.reason or self._held):", "if not self._held:",
       "CasADi's 'failed: KeyboardInterrupt' lines no longer filtered while stopping", HO),
@@ -313,8 +319,8 @@ MUTANTS = [
     M("A10", AD, "return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)",
       "return 0.5 * ca.sum1(theta_err**2 * gamma) + 0.5 * ca.dot(z, z)",
       "V weighs theta~ by Gamma instead of Gamma^-1", PM),
-    M("A11", AD, "out[model.theta_names[model.theta_index(name)]] = float(value)",
-      "out.setdefault(model.theta_names[model.theta_index(name)], float(value))",
+    M("A11", AD, "            out[model.group(name)] = float(value)",
+      "            out.setdefault(model.group(name), float(value))",
       "the model's gains override the controller's instead of the reverse", ER, SC),
     M("A12", AD, "not lo < hi or", "lo > hi or",
       "an empty bound interval lo == hi accepted", RO),
@@ -363,7 +369,7 @@ MUTANTS = [
       "--samples on grid-only axes runs every point repeatedly", STY),
     M("Y2", STT, "if header != self.columns:", "if len(header) != len(self.columns):",
       "a table of another study with other axes (as many columns) is overwritten", STY),
-    M("Y3", STN, "if row[\"status\"] == \"interrupted\" or caught.signum:", "if caught.signum:",
+    M("Y3", STN, "if row[\"status\"] == \"interrupted\" or caught.received():", "if caught.received():",
       "a run cut short by a signal is recorded as a row", STY),
     M("Y4", STT, "        os.fsync(self._fh.fileno())\n", "",
       "a row is not fsynced when appended (lost to a crash of the machine)", STY),
@@ -403,7 +409,7 @@ MUTANTS = [
     M("R21", SCN, "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)",
       "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q)",
       "a sampled run's record loses the noise seed", SC, SA),
-    M("R22", SCN, "if sha and sha != self.model_sha256(model):", "if False:",
+    M("R22", "apfc/model.py", "    if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:", "    if False:",
       "a record re-run on a changed model", SC, HO),
     M("R23", SCN, "doc[\"model\"] = str(path.parent / model)  # a path relative to the scenario file", "pass",
       "a relative model path in a scenario file read from the working folder", SC),
@@ -448,6 +454,41 @@ MUTANTS = [
       "atomic() renames first and writes in place (a reader sees a partial file)", HO),
     M("X11", FIL, "        with contextlib.suppress(OSError):\n            os.unlink(tmp)\n", "",
       "a failed atomic write leaves its temporary file behind", HO),
+    # -- the one door and what it owns (issue 32) ----------------------------------------------------
+    M("D1", DOOR, "                if stops.pending() and code not in (130, 143):", "                if False:",
+      "a signal the command swallowed (a fallback) reported as its success", FA),
+    M("D2", DOOR, "                if stops.pending():  # a signal that landed inside CasADi or NumPy\n"
+      "                    return out.interrupted(None)\n", "",
+      "a signal CasADi turned into a SystemError reported as an internal error", FA),
+    M("D3", DOOR, "        if stops.pending():\n            return len(text)\n", "",
+      "lines written after a signal reach stderr beside the door's", FA),
+    M("D4", DOOR, "        warnings.showwarning = self._warning", "        pass",
+      "warnings printed as Python prints them (file, line, source)", FA),
+    M("D5", ST, "        self.reason = pending()  # a command a signal already cut short starts no run",
+      "        self.reason = None", "a run starts after a signal its command received", FA),
+    M("D6", ST, "    if _recording[0] and not _received:", "    if not _received:",
+      "signals recorded outside a command (an old Ctrl-C stops the next run in a notebook)", FA),
+    M("D7", SIM, "        limit = self.max_seconds if self.max_seconds is not None else budget.default()",
+      "        limit = self.max_seconds", "a run with no budget of its own ignores its command's", FA),
+    M("D8", STE, "            if stops.pending():  # a signal the set-up received: no run starts after it\n"
+      "                return\n", "", "a 1-worker study runs its rows after a signal its set-up swallowed", FA),
+    M("D9", CHK, "        if op in _SWITCH and (args[:1] == [True] if op == ca.OP_IF_ELSE_ZERO else depends):",
+      "        if False:", "a torque switching on F passes (the plant solved with one branch's torque)", R4),
+    M("D10", CHK, "(args[:1] == [True] if op == ca.OP_IF_ELSE_ZERO else depends)", "depends",
+      "an if_else switched on a state but with branches in F refused", R4),
+    M("D11", CHK, "        except (Exception, SystemExit) as err:  # noqa: BLE001 - the law's own failure, in one line\n"
+      "            raise LawError(f\"{label}: its {method}", "        except Exception as err:  # noqa: BLE001\n"
+      "            raise LawError(f\"{label}: its {method}", "a law's method calling sys.exit ends apfc", FA),
+    M("D12", CHK, "        if values.shape not in ((size,), (size, 1)):", "        if False:",
+      "an initial state of the wrong size reaches numpy ('could not broadcast')", R4),
+    M("D13", BA, "    if foreign:\n        raise ValueError(", "    if False:\n        raise ValueError(",
+      "a law's expression of a free symbol reaches CasADi", R4),
+    M("D14", FIL, "                if _alive(int(head)):\n                    continue\n", "                pass\n",
+      "the next run removes a live process's temporary file or build folder", R4),
+    M("D15", FIL, "    reap(path.parent, f\".{path.name}.\", \".tmp\")\n", "",
+      "a killed run's hidden temporary file is never removed", R4),
+    M("D16", SCN, "        if not (math.isfinite(duration) and duration > 0):",
+      "        if not math.isfinite(duration):", "a negative duration runs a study's rows, each failed", R4),
 ]
 
 
