@@ -259,11 +259,16 @@ def test_a_study_starts_no_run_after_a_signal_its_set_up_swallowed(tmp_path, cap
         stops.record(signal.SIGINT)  # the signal, swallowed where it landed
         return study
 
+    from apfc.study import executors
+
+    started = []
     monkeypatch.setattr(runner, "prepare", prepare)
+    monkeypatch.setattr(executors, "run_one", lambda doc, options: started.append(doc) or {})
     status = cli(["sweep", "--controller", "pi", "--duration", "0.5", "--grid", "K_i=1,2,3", "--workers", "1",
                   "--out", str(tmp_path / "s.csv")])
     err = capsys.readouterr().err
     assert status == 130 and _one_line(err) and "0 of 3 runs are in" in err, err
+    assert started == []  # not one run began
 
 
 # -- helpers ---------------------------------------------------------------------------------------
