@@ -12,6 +12,7 @@ from matplotlib.figure import Figure
 from apfc.files import atomic
 from apfc.lines import thin as _thin
 from apfc.result import Result
+from apfc.ticks import decades, readable, readable_span
 
 __all__ = ["force_figure", "angle_figure", "motion_figure", "torque_figure", "parameters_figure", "study_figure",
            "analysis_figure", "save"]
@@ -20,7 +21,7 @@ __all__ = ["force_figure", "angle_figure", "motion_figure", "torque_figure", "pa
 def _figure(rows=1, height=3.2):
     fig = Figure(figsize=(7.0, height * rows), layout="constrained")
     FigureCanvasAgg(fig)
-    return fig, fig.subplots(rows, 1, squeeze=False)[:, 0]
+    return fig, [readable(ax) for ax in fig.subplots(rows, 1, squeeze=False)[:, 0]]  # no axis at round-off scale
 
 
 _SHADES = ("0.88", "#cfe3f5", "#f7dcc6", "#d8efd2", "#eadcf2")
@@ -82,7 +83,7 @@ def force_figure(r: Result, title: str, zoom: float | None = None) -> Figure:
         _contacts(ax, r, legend=k == 0)
         ax.plot(*_thin(r.t[sel], r.F[sel]), lw=1.0, label="applied force F")
         ax.plot(*_thin(r.t[sel], r.F_d[sel]), "--", lw=1.2, label="desired force $F_d$")
-        ax.set_yscale(scale)
+        readable(ax, np.nanmax(np.abs(r.F_d))) if scale == "linear" else ax.set_yscale(scale)
         if tmax:
             ax.set_xlim(r.t[0], tmax)
             ax.set_title(f"first {tmax:g} s", fontsize=9, loc="right")
@@ -98,14 +99,13 @@ def _components_figure(r: Result, title: str, series, unit: str, labels=None) ->
     """One panel per component of an n-joint result: ``series`` are (array name, label,
     line style) drawn in each; panel i is labelled ``labels[i]`` (default: component i+1)."""
     fig, axes = _figure(r.n, height=2.4)
+    scale = max(np.nanmax(np.abs(getattr(r, name))) for name, _, _ in series)  # a component at 0 beside others
     for i, ax in enumerate(axes):
-        _contacts(ax, r, legend=i == 0)
+        _contacts(readable(ax, scale), r, legend=i == 0)
         for name, label, style in series:
             y = r.component(name, i)
             ax.plot(*_thin(r.t, y), style, lw=1.0, label=label)
-            finite = np.abs(y[np.isfinite(y)])
-            if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
-                ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
+            decades(ax, y)
         ax.set_ylabel(labels[i] if labels else f"component {i + 1}\n{unit}")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
@@ -173,9 +173,7 @@ def torque_figure(r: Result, title: str) -> Figure:
     fig, (ax,) = _figure()
     _contacts(ax, r, legend=True)
     ax.plot(*_thin(r.t, r.tau), lw=1.0, label="tau")
-    finite = np.abs(r.tau[np.isfinite(r.tau)])
-    if len(finite) and finite.max() > 1e3 * max(np.median(finite), 1e-12):
-        ax.set_yscale("symlog", linthresh=max(np.median(finite), 1e-12))
+    decades(ax, r.tau)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"tau [{r.units['tau']}]")
     ax.set_title(title)
@@ -193,6 +191,8 @@ def parameters_figure(r: Result, title: str) -> Figure:
     fig = Figure(figsize=(9.0, 1.8 * ((n + 1) // 2) + 2.2), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots((n + 1) // 2 + 1, 2, squeeze=False)
+    for ax in axes.flat:
+        readable(ax)
     for j, (name, y) in enumerate(r.states.items(), start=len(groups)):
         ax = axes[j // 2, j % 2]
         ax.plot(*_thin(r.t, y), lw=1.0, label="the law's own state")
@@ -207,7 +207,7 @@ def parameters_figure(r: Result, title: str) -> Figure:
             ax.plot(*_thin(r.t, est), lw=1.0, label="estimate")
             # scale to the estimate: a jumping theta* (0 to 4000 at each contact) must
             # not flatten it; what is off the axis is said in the title
-            lo, hi = float(np.min(est)), float(np.max(est))
+            lo, hi = readable_span(float(np.min(est)), float(np.max(est)), float(np.max(np.abs(star))))
             pad = 0.1 * max(hi - lo, 1e-9 * max(abs(lo), abs(hi), 1.0))
             lo, hi = lo - pad, hi + pad
             inside = star[(star >= lo) & (star <= hi)]

@@ -375,3 +375,51 @@ def test_a_csv_larger_than_the_memory_available_is_refused_before_it_is_read(a_r
     status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
     assert status == 2 and err.count("\n") == 1 and "rows of 22 numbers" in err, err
     assert "GB of memory available" in err and not figures(tmp_path / "figs")
+
+
+def _drawn_y(ax):
+    """(lo, hi, offset text) of an axis as a reader sees it, after the figure is drawn."""
+    ax.figure.canvas.draw()
+    lo, hi = ax.get_ylim()
+    return lo, hi, ax.yaxis.get_offset_text().get_text()
+
+
+@pytest.mark.parametrize("model, panel", [("single_link", 0), ("cartesian_hertz", 0), ("cartesian_hertz", 1)])
+def test_a_force_held_to_round_off_is_not_drawn_at_round_off_scale(model, panel):
+    """The non-adaptive law holds F = F_d to round-off: its force figure was scaled to that
+    noise (single_link: offset '1e-11+2'; cartesian_hertz's F2 = -20 N: '1e-11-2e1', with
+    ticks a reader took for +-2 N of chatter). An axis whose data span is below 1e-6 of its
+    magnitude (of the figure's largest force: cartesian_hertz's F1 = 2 N panel is 2 N wide
+    beside F2 = -20 N) shows a span of 10 % of it, centred on the data, with no offset
+    text. Catches the axis autoscaled to round-off again."""
+    r = Simulator(model, "nonadaptive").run(2.0)
+    F, F_d = r.component("F", panel), r.component("F_d", panel)[-1]
+    assert np.ptp(F) < 1e-9 * abs(F_d)  # the run is what the test is about: F = F_d to round-off
+    lo, hi, offset = _drawn_y(plot.force_figure(r, "", zoom=5.0).axes[panel])
+    scale = np.max(np.abs(r.F_d))
+    assert offset == "" and lo < F_d < hi
+    assert 0.1 * scale <= hi - lo <= 0.12 * scale  # 10 %, and matplotlib's 5 % margins
+
+
+def test_a_component_held_at_zero_to_round_off_is_not_drawn_at_round_off_scale():
+    """A component that is zero up to round-off (a force or torque component of 1e-15 N
+    beside a F_d of newtons) is drawn on the scale of the figure's force, not of its noise:
+    the floor is the axis's unit scale (max |F_d| for forces). Catches a component panel
+    autoscaled to 1e-15."""
+    from apfc.ticks import readable_span
+
+    lo, hi = readable_span(-3e-15, 2e-15, scale=4.0)
+    assert lo == pytest.approx(-0.2) and hi == pytest.approx(0.2)
+
+
+def test_data_that_varies_keeps_its_own_scale():
+    """The widening touches only round-off: the adaptive run's force (0 to a few N) and a
+    real ripple of 1e-5 on 2 (above 1e-6 of its magnitude) keep the limits matplotlib
+    gives them. Catches a widening that hides real data."""
+    from apfc.ticks import readable_span
+
+    assert readable_span(2.0, 2.0 + 1e-5) == (2.0, 2.0 + 1e-5)
+    r = Simulator("single_link", "adaptive").run(3.0)
+    lo, hi, _ = _drawn_y(plot.force_figure(r, "").axes[0])
+    span = np.ptp(r.F)
+    assert lo <= r.F.min() and hi >= r.F.max() and hi - lo < 1.2 * span
