@@ -205,8 +205,11 @@ class Result:
         return cls(**fields), record
 
     def settling_time(self, band: float = 0.02, final: float = 0.05) -> float | None:
-        """The last entry into the band |F - F_d| <= ``band`` |F_d| with no exit after it
-        (for n components, Euclidean norms).
+        """The force's settling time: the last entry into the band |F - F_d| <= ``band``
+        |F_d| with no exit after it (for n components, Euclidean norms). It says nothing
+        of the motion: the non-adaptive law holds F = F_d from t = 0 while the mass may
+        bounce on (``summary`` counts the contacts after this time, ``settling_words``
+        says both).
 
         None ("not settled") when the run ends outside the band or leaves it in the
         final ``final`` fraction of its duration (it cannot be said to stay there). The
@@ -226,17 +229,42 @@ class Result:
         return float(f"{self.t[last + 1]:.15g}")
 
     def summary(self) -> dict:
-        """Final F - F_d, settling time (2 % band, ``settling_time``), contacts, releases."""
+        """Final F - F_d, the force's settling time (2 % band, ``settling_time``), contacts,
+        releases, the contacts after the settling time (None when not settled) and the
+        last contact's time (None without one)."""
+        settle = self.settling_time()
+        contacts = [e.t for e in self.events if e.kind == "contact"]
         return {
             "controller": self.controller,
             "status": self.status,
             "t_end": float(self.t[-1]),
             "final_F_minus_F_d": float(self.F[-1] - self.F_d[-1]) if self.n == 1
             else [float(v) for v in self.F[-1] - self.F_d[-1]],
-            "settling_time": self.settling_time(),
-            "contacts": sum(e.kind == "contact" for e in self.events),
+            "settling_time": settle,
+            "contacts": len(contacts),
             "releases": sum(e.kind == "release" for e in self.events),
+            "contacts_after_settling": None if settle is None else sum(t > settle for t in contacts),
+            "last_contact": max(contacts) if contacts else None,
         }
+
+    def settling_words(self, summary: dict | None = None, final: float = 0.1) -> str:
+        """What settled, in words: 'F within 2 % of F_d from 20.66 s on', with the contacts
+        after that time where there are any ('the mass still made 12 contacts after that,
+        the last at 18.93 s'), said to go on where the last is in the run's final ``final``
+        fraction; or 'F not settled'. ``summary``: this run's ``summary()``, if at hand."""
+        s = summary or self.summary()
+        if s["settling_time"] is None:
+            return "F not settled"
+        words = f"F within 2 % of F_d from {s['settling_time']:.4g} s on"
+        after, last = s["contacts_after_settling"], s["last_contact"]
+        if not after:
+            return words
+        t0, t1 = float(self.t[0]), float(self.t[-1])
+        if last >= t1 - final * (t1 - t0):
+            return (f"{words}, but the contacts go on: {after} after that, the last at {last:.4g} s, "
+                    f"in the run's final {100 * final:g} %")
+        contacts = f"{after} contact{'s' if after > 1 else ''}"
+        return f"{words}; the mass still made {contacts} after that, the last at {last:.4g} s"
 
 
 CSV_BLOCK = 16384  # rows formatted at a time by Result.to_csv

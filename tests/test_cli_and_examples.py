@@ -267,3 +267,19 @@ def test_apfc_gains_prints_the_gains_of_the_scenario_at_hand(tmp_path):
     assert all(a[k] != b[k] for k in a if k != "b2")  # the rule ran over the other scenario
     res = run("-m", "apfc.cli", "gains", "--controller", "pi")
     assert res.returncode == 2 and "only the adaptive law has adaptation gains" in res.stderr
+
+
+def test_a_bouncing_run_whose_force_settles_is_not_called_settled(tmp_path):
+    """The non-adaptive law on a lightly damped wall (b = 1 N s/m) holds F = F_d from
+    t = 0 while the mass makes ten contacts, the last at 38.2 s: the summary line said
+    'settles at 0 s'. It says what settled (the force) and that the contacts go on. The
+    paper's adaptive run (its last contact before F settles) says the force settled and
+    nothing of contacts after it. Catches 'settles' said of a run whose mass still bounces."""
+    bouncy = run("-m", "apfc.cli", "simulate", "--controller", "nonadaptive", "--set", "b=1",
+                 "--out", str(tmp_path / "b.csv"))
+    assert bouncy.returncode == 0, bouncy.stderr
+    assert "settles at" not in bouncy.stdout
+    assert ("F within 2 % of F_d from 0 s on, but the contacts go on: 10 after that, the last at 38.22 s, "
+            "in the run's final 10 %") in bouncy.stdout
+    paper = run("-m", "apfc.cli", "simulate", "--controller", "adaptive", "--out", str(tmp_path / "p.csv"))
+    assert "13 contact(s)" in paper.stdout and "F within 2 % of F_d from 20.66 s on;" in paper.stdout

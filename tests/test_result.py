@@ -219,3 +219,36 @@ def test_without_a_record_the_status_and_the_law_are_unknown(tmp_path):
         "status": r.status, "message": r.message, "units": r.column_units()}}))
     back = Result.from_csv(csv)
     assert back.status == "stopped" and back.controller == "adaptive" and back.message == r.message
+
+
+def _with_contacts(F, times):
+    """``synthetic(F)`` with a contact (and its release 0.5 s later) at each of ``times``."""
+    from apfc.result import Event
+
+    r = synthetic(F)
+    r.events = [e for t in times for e in (Event(t, "contact", "delta"), Event(t + 0.5, "release", "delta"))]
+    return r
+
+
+@pytest.mark.parametrize("times, after, words", [
+    ([], 0, "F within 2 % of F_d from 0 s on"),
+    ([10.0, 20.0, 50.0], 3, "F within 2 % of F_d from 0 s on; the mass still made 3 contacts after that, "
+                            "the last at 50 s"),
+    ([10.0, 20.0, 95.0], 3, "F within 2 % of F_d from 0 s on, but the contacts go on: 3 after that, "
+                            "the last at 95 s, in the run's final 10 %"),
+])
+def test_the_summary_says_the_force_settled_and_whether_the_contacts_go_on(times, after, words):
+    """The non-adaptive law holds F = F_d from t = 0 while the mass bounces on (28 contacts,
+    'settles at 0 s'): settling_time is the force's, and summary() counts the contacts
+    after it and gives the last one's time; the words say what settled and, where contacts
+    follow, that they do (and that they go on to the end when the last is in the final
+    10 %). Catches a bouncing run called settled without a word of its contacts."""
+    r = _with_contacts([IN] * 100, times)
+    s = r.summary()
+    assert s["settling_time"] == 0.0 and s["contacts_after_settling"] == after
+    assert s["last_contact"] == (max(times) if times else None)
+    assert r.settling_words() == words
+    late = _with_contacts([OUT] * 30 + [IN] * 70, [10.0, 20.0])  # contacts before the force settled
+    assert late.summary()["contacts_after_settling"] == 0 and late.settling_words() == "F within 2 % of F_d from 30 s on"
+    never = _with_contacts([OUT] * 100, [10.0])
+    assert never.summary()["contacts_after_settling"] is None and never.settling_words() == "F not settled"

@@ -109,7 +109,7 @@ def simulate(args) -> int:
               "law need not bring to rest; more damping in the contact, a longer run, or for the adaptive law "
               "--theta0 nearer the contact's theta* (its estimates move at every bounce) may settle it",
               file=sys.stderr)
-    settle = "not settled" if s["settling_time"] is None else f"settles at {s['settling_time']:.4g} s"
+    settle = result.settling_words(s)  # the force's settling, and the contacts after it
     err = s["final_F_minus_F_d"]
     err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
     rows = f"{len(result.t)} rows" + ("" if kept is None else f" ({int(np.count_nonzero(kept))} in the CSV: every "
