@@ -9,6 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from derive import progress
 from derive.codegen import GENERATED, check, write
 from derive.mechanisms import FOLDER, builtin
 from derive.mechfile import MechanismFileError, load
@@ -44,6 +45,7 @@ def run(argv=None) -> tuple[int, list[Path]]:
     """``apfc derive``: (exit status, the modules written for the files given)."""
     args = parser().parse_args(argv)
     start = time.perf_counter()
+    progress.on = args.progress or sys.stderr.isatty()  # a derivation of several joints takes a while
     failed = 0
     if not args.check:
         problem = _writable_folder(args.out or (Path(".") if args.files else GENERATED))
@@ -70,9 +72,6 @@ def run(argv=None) -> tuple[int, list[Path]]:
     for loader, cmd, label in jobs:
         try:
             mechs = loader()
-            if sys.stderr.isatty():  # a derivation of several joints can take a while
-                for m in mechs:
-                    print(f"deriving {m.name} ...", file=sys.stderr, flush=True)
             for m in mechs:
                 if m.name in names:
                     raise ValueError(f"{m.source}: mechanism.name: {m.name!r} is also the name of "
@@ -133,4 +132,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--check", action="store_true",
                     help="regenerate into a temporary folder and fail if the output folder is stale")
     ap.add_argument("--out", type=Path, default=None, help="output folder")
+    ap.add_argument("--progress", action="store_true",
+                    help="name each step of each derivation on stderr (kinematics, passive model, regressor, "
+                         "identity check, printing) with the seconds so far (default: on a terminal)")
     return ap

@@ -21,7 +21,7 @@ from pathlib import Path
 import sympy as sp
 
 from derive.joint_space import Plant, joint_space, plant, verify_plant
-from derive import multi
+from derive import multi, progress
 from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
 from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.identity import verify
@@ -53,11 +53,15 @@ def derive(mech: Mechanism | MultiMechanism):
         gamma = {_group(mech, d, k): v for k, v in mech.gamma.items()}
         return dataclasses.replace(d, mechanism=dataclasses.replace(mech, gamma=gamma))
     mech.validate()
+    progress.step(mech.name, "kinematics", first=True)
     js = joint_space(mech)
+    progress.step(mech.name, "passive model")
     js_opaque = opaque(mech, js)
     pl = plant(js_opaque)
     verify_plant(js_opaque, pl)
+    progress.step(mech.name, "regressor")
     reg = extract(mech, js)
+    progress.step(mech.name, "identity check")
     verify(mech, reg, symbolic=False)  # extract proved it; this is the last word before writing
     psi = tuple(sp.cancel(c / J_SYM) for c in reg.Phi_opaque)
     mech = dataclasses.replace(mech, gamma={_group(mech, reg, k): v for k, v in mech.gamma.items()})
@@ -283,7 +287,9 @@ def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:
             raise ValueError(f"{mech.source or mech.name}: cannot write {path}: it is "
                              f"{'a folder' if path.is_dir() else 'not a regular file'}; give another --out")
         _refuse_other_source(path, mech)
-        _write_whole(path, render(derive(mech), (commands or {}).get(mech.name, "apfc derive")))
+        d = derive(mech)
+        progress.step(mech.name, "printing")
+        _write_whole(path, render(d, (commands or {}).get(mech.name, "apfc derive")))
         paths.append(path)
     return paths
 

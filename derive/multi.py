@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from derive import progress
 from derive.mechanism import MultiMechanism
 from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.identity import check_identity
@@ -75,6 +76,7 @@ def _opaque(M: sp.Matrix, base: str, state: set) -> tuple[sp.Matrix, dict]:
 def derive(mech: MultiMechanism) -> MultiDerivation:
     """Validate ``mech`` and derive the joint-space model, (3.7) and Psi."""
     mech.validate()
+    progress.step(mech.name, "kinematics", first=True)
     n = mech.n
     q, qd = sp.Matrix(mech.q), sp.Matrix(mech.qdot)
     xq = mech.x_of_q
@@ -86,6 +88,7 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     Jo, back = _opaque(J, "J", state)
     Jdo, back_d = _opaque(Jdot, "Jdot", state)
     back.update(back_d)
+    progress.step(mech.name, "passive model")
     to_joint = {**dict(zip(mech.x, xq)), **dict(zip(mech.xdot, J * qd))}
     to_opaque = {**dict(zip(mech.x, xq)), **dict(zip(mech.xdot, Jo * qd))}
     Hps, Cps, Gps = (getattr(mech, a).xreplace(to_joint) for a in ("Hp_star", "Cp_star", "Gp_star"))
@@ -110,6 +113,7 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     full_back = _resolved(back)
     space = Space(states=states, opaque=tuple(back), back=full_back, known=mech.known,
                   known_switches=known_sw, defaults=mech.defaults)
+    progress.step(mech.name, "regressor")
     columns = group_columns(parts, origin, unknown, space, mech.source or mech.name)
     Phi = tuple(c for c, _ in columns)
     theta = tuple(t for _, t in columns)
@@ -117,6 +121,7 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     target_opaque = tuple(sp.Add(*(p[i] for p in parts)) for i in range(n))
     target = tuple(t.xreplace(full_back) for t in target_opaque)
     Phi_full = tuple(tuple(e.xreplace(full_back) for e in c) for c in Phi)
+    progress.step(mech.name, "identity check")
     check_identity(mech, names, theta, Phi_full, target, Phi, target_opaque, full_back,
                    set(mech.q) | set(mech.qdot) | set(mech.F), ranges)
     return MultiDerivation(

@@ -220,3 +220,53 @@ def test_the_zero_test_decides_at_fifty_digits(expr, zero):
     slow = [t.evalf(50, subs=point) for t in terms]
     assert abs(fast[0] - float(abs(sp.Add(*slow).evalf(50)))) <= 1e-45 + 1e-12 * fast[0]
     assert fast[1] == pytest.approx(float(sum(abs(complex(v)) for v in slow)), rel=1e-12)
+
+
+STEPS = ("kinematics", "passive model", "regressor", "identity check", "printing")
+
+
+def _derive_progress(files, cwd, *flags, tty=False):
+    """`python -m derive FILES --out gen FLAGS` in ``cwd`` (made): (exit status, stderr),
+    stderr a terminal (a pseudo-terminal) when ``tty``."""
+    import pty
+
+    cwd.mkdir()
+    cmd = [sys.executable, "-m", "derive", *map(str, files), "--out", "gen", *flags]
+    if not tty:
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=300)
+        return res.returncode, res.stderr
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=slave, cwd=cwd)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:  # the child closed its end
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    return proc.wait(timeout=300), b"".join(chunks).decode().replace("\r\n", "\n")
+
+
+def test_derive_names_its_long_steps_on_stderr_and_writes_the_same_bytes(tmp_path):
+    """`apfc derive` of a several-joint mechanism takes seconds to a minute and said
+    nothing while it worked: it names each step (kinematics, passive model, regressor,
+    identity check, printing) of each mechanism on stderr, with the time so far, on a
+    terminal by default and anywhere with --progress; without either, stderr stays
+    empty. The modules written are byte-identical with and without the lines. Catches
+    the lines missing, out of order, on stdout, or changing what is written."""
+    files = [ROOT / "derive/mechanisms/single_link.toml", ROOT / "derive/mechanisms/planar_two_link.toml"]
+    status, quiet = _derive_progress(files, tmp_path / "quiet")
+    assert status == 0 and quiet == ""
+    status, loud = _derive_progress(files, tmp_path / "loud", "--progress")
+    assert status == 0, loud
+    for name in ("single_link", "planar_two_link"):
+        lines = [line for line in loud.splitlines() if line.startswith(f"apfc derive: {name}: ")]
+        assert [line.split(": ")[2].split(" (")[0] for line in lines] == list(STEPS), loud
+    for f in ("single_link.py", "planar_two_link.py"):
+        assert (tmp_path / "quiet/gen" / f).read_bytes() == (tmp_path / "loud/gen" / f).read_bytes()
+    status, tty = _derive_progress(files[:1], tmp_path / "tty", tty=True)
+    assert status == 0 and "apfc derive: single_link: identity check (" in tty, tty
