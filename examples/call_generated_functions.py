@@ -2,13 +2,19 @@
 
 The generated module (generated/single_link.py) builds plain CasADi Functions; a script
 can evaluate them numerically, differentiate them, or compose them into its own
-expressions. No SymPy is needed at run time.
+expressions. No SymPy is needed at run time. It prints what it finds and writes nothing.
+
+Usage: python examples/call_generated_functions.py
 """
+
+import argparse
 
 import casadi as ca
 import numpy as np
 
 from apfc import load
+
+argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
 
 model = load("single_link")
 p = model.params()                        # defaults, in model.parameters order

@@ -4,16 +4,21 @@ A revolute link (inertia d, viscous friction b_r) presses a mass m onto a soft w
 through x = r sin(q); the wall is a spring k with damper b, reached at x > L. The
 controller knows r and L; everything else is unknown to it.
 
-Usage: python examples/new_mechanism.py [OUT_DIR]
+Usage: python examples/new_mechanism.py [OUT_DIR]   (default: out/new_mechanism)
 """
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
 
 from apfc import Adaptive, Simulator, load, plot
 
-out = Path(sys.argv[1] if len(sys.argv) > 1 else "out/new_mechanism")
+cli = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+cli.add_argument("out", nargs="?", type=Path, default=Path("out/new_mechanism"),
+                 help="the folder of the mechanism file, its module and figures "
+                      "(default: out/new_mechanism; out/ is git-ignored)")
+out = cli.parse_args().out
 out.mkdir(parents=True, exist_ok=True)
 
 # 1. Describe the mechanism. Expressions are data: they are parsed, never executed.

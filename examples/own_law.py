@@ -18,10 +18,10 @@ whose first n entries are int F~, the model parameters p, the switches s). The t
 must be affine in the measured F: the closed loop solves the force/torque loop exactly,
 and a law that is not is refused in one line.
 
-Usage: python examples/own_law.py [OUT_DIR]
+Usage: python examples/own_law.py [OUT_DIR]   (default: out/own_law)
 """
 
-import sys
+import argparse
 from pathlib import Path
 
 import casadi as ca
@@ -80,4 +80,7 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1] if len(sys.argv) > 1 else "out/own_law"))
+    cli = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    cli.add_argument("out", nargs="?", type=Path, default=Path("out/own_law"),
+                     help="the folder of its figures, CSV and C code (default: out/own_law; out/ is git-ignored)")
+    main(cli.parse_args().out)

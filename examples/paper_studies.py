@@ -14,10 +14,10 @@ Each writes <out>/<name>.csv (resumable: run again to finish an interrupted stud
     apfc sweep --controller adaptive --stop-outside-range --random "set.d=uniform(14,26)" ... \\
         --samples 200 --seed 1 --out monte_carlo.csv --plot
 
-Usage: python examples/paper_studies.py [OUT] [--quick]   (--quick: a few runs of each)
+Usage: python examples/paper_studies.py [OUT] [--quick]   (default: out/studies; --quick: a few runs of each)
 """
 
-import sys
+import argparse
 import time
 from pathlib import Path
 
@@ -63,5 +63,10 @@ def _summary(title, rows, wall) -> str:
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--quick"]
-    main(Path(args[0]) if args else Path("studies"), "--quick" in sys.argv[1:])
+    cli = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    cli.add_argument("out", nargs="?", type=Path, default=Path("out/studies"),
+                     help="the folder of map.csv, map.png, monte_carlo.csv and monte_carlo.png "
+                          "(default: out/studies; out/ is git-ignored)")
+    cli.add_argument("--quick", action="store_true", help="a few runs of each study, 10 s each")
+    args = cli.parse_args()
+    main(args.out, args.quick)

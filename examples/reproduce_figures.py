@@ -3,17 +3,21 @@
 Fig. 3: PI control, applied vs desired force.   Fig. 4: PI control, angle q.
 Fig. 5: adaptive control, applied vs desired force.   Fig. 6: adaptive control, angle q.
 
-Usage: python examples/reproduce_figures.py [OUT_DIR] [DURATION_S]
+Usage: python examples/reproduce_figures.py [OUT_DIR] [DURATION_S]   (default: out/figures, 40 s)
 """
 
-import sys
+import argparse
 from pathlib import Path
 
 from apfc import plot
 from apfc.simulate import Simulator
 
-out = Path(sys.argv[1] if len(sys.argv) > 1 else "out")
-duration = float(sys.argv[2]) if len(sys.argv) > 2 else 40.0
+cli = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+cli.add_argument("out", nargs="?", type=Path, default=Path("out/figures"),
+                 help="the folder of fig3.png ... fig6.png (default: out/figures; out/ is git-ignored)")
+cli.add_argument("duration", nargs="?", type=float, default=40.0, help="seconds of each run (default 40)")
+args = cli.parse_args()
+out, duration = args.out, args.duration
 
 pi = Simulator("single_link", "pi").run(duration)
 adaptive = Simulator("single_link", "adaptive").run(duration)
