@@ -79,9 +79,11 @@ class Simulator:
         Built-in name (default ``"single_link"``) or path of a generated module.
     controller : str or Controller
         ``"pi"``, ``"nonadaptive"``, ``"adaptive"`` (paper gains) or an instance.
-    rtol, atol : float
-        CVODES relative and absolute tolerances (default 1e-10, 1e-11: event times to
-        about 1e-6 s over tens of contacts; see docs/benchmarks.md, 'What rtol buys').
+    rtol : float
+        CVODES relative tolerance (default 1e-10; with ``atol``, event times to about
+        1e-6 s over tens of contacts; see docs/benchmarks.md, 'What rtol buys').
+    atol : float
+        CVODES absolute tolerance (default 1e-11).
     dt : float
         Output interval in seconds.
     check_step : float or None

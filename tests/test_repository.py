@@ -52,7 +52,7 @@ def test_no_stray_files_tracked():
     ".run.csv.k2j4x8_q.tmp",          # apfc.files.atomic's temporary name for run.csv
     "sub/.map.events.csv.abcd1234.tmp",
     "run.csv", "study.parquet", "figure.png", "run.log", "longp.out", "longp.err", "longt.rc",
-    "longt.tty", "nohup.out",
+    "longt.tty", "nohup.out", "out/run.json", "examples/out/run.json", "out/gen/my_arm.py",
 ])
 def test_outputs_are_ignored(name):
     """git ignores what runs write, so ``git add .`` cannot pick it up by accident."""
@@ -141,3 +141,70 @@ def test_the_tutorials_mechanism_file_derives_and_runs(tmp_path):
     assert model.x_units == ("m",) and model.parameter_units["k"] == "N/m"
     r = Simulator(model, "nonadaptive").run(3.0)
     assert r.status == "ok" and r.column_units()["x"] == "m"
+
+
+def _prose(markdown: str) -> str:
+    """``markdown`` without its fenced code blocks, code spans and HTML comments: the
+    text Markdown reads as prose, where ``<name>`` would be taken for an HTML tag."""
+    markdown = re.sub(r"```.*?```", "", markdown, flags=re.S)
+    markdown = re.sub(r"<!--.*?-->", "", markdown, flags=re.S)
+    return re.sub(r"(`+).+?\1", "", markdown, flags=re.S)
+
+
+def _api_objects():
+    """The objects docs/reference/api.md renders (``::: module.name``)."""
+    import importlib
+
+    names = re.findall(r"^::: (\S+)", (ROOT / "docs/reference/api.md").read_text(), flags=re.M)
+    out = []
+    for name in names:
+        module, _, attr = name.rpartition(".")
+        try:
+            out.append((name, getattr(importlib.import_module(module), attr)))
+        except AttributeError:  # a module itself
+            out.append((name, importlib.import_module(name)))
+    return out
+
+
+def test_no_placeholder_is_taken_for_an_html_tag():
+    """A placeholder in prose (``<name>.py``) is read by Markdown as an HTML tag and
+    vanishes from the page: the mechanism-file reference, generated from derive.mechfile's
+    SCHEMA by tools/docs_hooks.py, showed 'the generated module is .py'. No page's prose,
+    no generated reference's and no docstring of the API page has a raw '<x' outside code.
+    Catches a hook that stops escaping, and a placeholder typed bare in a page."""
+    import importlib.util
+    import inspect
+
+    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "tools/docs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    texts = {"cli reference": hooks._cli(), "mechanism-file reference": hooks._mechanism_file()}
+    texts.update({str(p.relative_to(ROOT)): p.read_text() for p in [ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]})
+    for name, obj in _api_objects():
+        members = [obj] + [m for _, m in inspect.getmembers(obj) if inspect.isfunction(m) or isinstance(m, property)]
+        texts[name] = "\n".join(inspect.getdoc(m) or "" for m in members)
+    bare = {name: re.findall(r"<[A-Za-z_][^>]*>", _prose(t)) for name, t in texts.items()}
+    assert not {k: v for k, v in bare.items() if v}
+    assert "the generated module is &lt;name&gt;.py" in texts["mechanism-file reference"]
+
+
+def test_the_api_pages_defaults_are_the_signatures():
+    """mkdocstrings renders a numpy entry naming several parameters ('rtol, atol : float')
+    with the first one's default for each: the API page said atol's default was 1e-10
+    (it is 1e-11). Such an entry is allowed only where the parameters' defaults agree.
+    Catches two parameters of different defaults documented in one entry."""
+    import inspect
+
+    for name, obj in _api_objects():
+        for member in [obj, getattr(obj, "__init__", None), *vars(obj).values()] if inspect.isclass(obj) else [obj]:
+            if not callable(member):
+                continue
+            try:
+                sig = inspect.signature(member)
+            except (TypeError, ValueError):
+                continue
+            doc = inspect.getdoc(obj if member is getattr(obj, "__init__", None) else member) or ""
+            for entry in re.findall(r"^(\w+(?:, \w+)+) : ", doc, flags=re.M):
+                params = [p.strip() for p in entry.split(",")]
+                defaults = {repr(sig.parameters[p].default) for p in params if p in sig.parameters}
+                assert len(defaults) <= 1, f"{name}: '{entry}' documented in one entry, defaults {defaults}"

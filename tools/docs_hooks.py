@@ -31,6 +31,12 @@ def _cli() -> str:
     return "\n".join(out)
 
 
+def _text(prose: str) -> str:
+    """``prose`` safe as Markdown text: its ``<`` and ``>`` as entities, so that a
+    placeholder such as ``<name>.py`` is shown, not taken for an HTML tag and dropped."""
+    return prose.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
 def _mechanism_file() -> str:
     from derive.mechfile import SCHEMA, TABLES
 
@@ -38,11 +44,11 @@ def _mechanism_file() -> str:
            "reader accepts (any other is refused in one line naming the nearest valid one).", ""]
     for table, what in TABLES.items():
         head = f"[[{table}]]" if table == "switch" else f"[{table}]"
-        out += [f"## `{head}`", "", what[0].upper() + what[1:] + ".", ""]
+        out += [f"## `{head}`", "", _text(what[0].upper() + what[1:]) + ".", ""]
         keys = SCHEMA[table]
         if keys:
             out += ["| key | meaning |", "| --- | --- |"]
-            out += [f"| `{k}` | {v.replace('|', '&#124;')} |" for k, v in keys.items()]
+            out += [f"| `{k}` | {_text(v).replace('|', '&#124;')} |" for k, v in keys.items()]
             out.append("")
     for name, title in (("single_link", "One joint: the paper's mechanism"),
                         ("planar_two_link", "Two joints: the `[coordinates]` form")):
