@@ -179,7 +179,8 @@ def test_no_placeholder_is_taken_for_an_html_tag():
     hooks = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(hooks)
     texts = {"cli reference": hooks._cli(), "mechanism-file reference": hooks._mechanism_file()}
-    texts.update({str(p.relative_to(ROOT)): p.read_text() for p in [ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]})
+    pages = [ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]
+    texts.update({str(p.relative_to(ROOT)): p.read_text() for p in pages})
     for name, obj in _api_objects():
         members = [obj] + [m for _, m in inspect.getmembers(obj) if inspect.isfunction(m) or isinstance(m, property)]
         texts[name] = "\n".join(inspect.getdoc(m) or "" for m in members)

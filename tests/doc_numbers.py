@@ -1,0 +1,283 @@
+"""The numbers the README and the docs quote, in one place: what each says, where, and how
+it is measured.
+
+Each ``Quoted`` entry holds a number as a page writes it (``quoted``), the exact text it
+stands in on each page (``where``: file -> text, compared with whitespace collapsed, so a
+wrapped line matches), and either a function measuring it now (``measure``, with the
+tolerance a real change would break: ``tol`` absolute, or ``factor`` for a number at
+round-off level, where only its order means something) or, for a benchmark timing, the
+command that re-measures it (``command``, which must be quoted on that page too).
+tests/test_doc_numbers.py checks that every text is on its page with its number in it
+(docs and this file agree), and measures every number (``slow`` ones among the slow
+tests). A number the docs quote and this file lacks is not checked: add it here when you
+quote it. The suite's test count is not here (the merger updates it).
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Quoted:
+    name: str
+    quoted: str                       # the number as the pages write it
+    where: dict[str, str]             # file (from the repository root) -> the text it stands in
+    value: float | None = None        # the quoted number, as a float (None: a timing)
+    measure: Callable[[], float] | None = None
+    tol: float = 0.0                  # |measured - value| <= tol ...
+    factor: float | None = None       # ... or value/factor <= |measured| <= value*factor (round-off levels)
+    slow: bool = False
+    command: str | None = None        # a timing: the command that re-measures it, quoted on its pages
+    note: str = field(default="", compare=False)
+
+    def holds(self, measured: float) -> bool:
+        if self.factor is not None:
+            return self.value / self.factor <= abs(measured) <= self.value * self.factor
+        return abs(measured - self.value) <= self.tol
+
+
+# -- measurements (each run once per process) ---------------------------------------------------
+
+
+@functools.cache
+def _run(model: str, law: str, duration: float, **kw):
+    from apfc import Simulator
+
+    return Simulator(model, law, **kw).run(duration)
+
+
+def _summary(model, law, duration, **kw) -> dict:
+    return _run(model, law, duration, **kw).summary()
+
+
+@functools.cache
+def _explicit():
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        from own_law import ExplicitForce
+    finally:
+        sys.path.remove(str(ROOT / "examples"))
+    from apfc import Simulator
+
+    return Simulator("single_link", ExplicitForce()).run(40.0).summary()
+
+
+@functools.cache
+def _radius_at_100_hz() -> float:
+    import apfc
+    from apfc.controllers import Adaptive, Sampled
+
+    return apfc.analyze("single_link", Sampled(Adaptive(), 100.0)).modes[0]["spectral_radius"]
+
+
+@functools.cache
+def _columns(model: str) -> int:
+    from apfc import load
+
+    return len(load(model).theta_names)
+
+
+@functools.cache
+def _rule(model: str) -> dict:
+    """The 40 s adaptive run of ``model`` (a built-in name, or a mechanism file derived
+    into a temporary folder) with the gain rule's gains alone."""
+    import tempfile
+
+    from apfc import Adaptive, Simulator, load
+    from apfc.simulate import default_gains
+
+    if model.endswith(".toml"):
+        from derive.codegen import write
+        from derive.mechfile import load as load_file
+
+        folder = Path(tempfile.mkdtemp(prefix="apfc-doc-numbers-"))
+        (module,) = write([load_file(_mechanism_file(model, folder))], folder)
+        model = str(module)
+    m = load(model)
+    return Simulator(m, Adaptive(K_i=800.0, gamma=default_gains(m))).run(40.0).summary()
+
+
+def _mechanism_file(which: str, folder: Path) -> Path:
+    """pressing_link.toml (the file examples/new_mechanism.py writes) or wall.toml
+    (tests/test_events.py's template, prismatic, b = 1) written into ``folder``."""
+    path = folder / which
+    if which == "pressing_link.toml":
+        src = (ROOT / "examples/new_mechanism.py").read_text()
+        path.write_text(re.search(r"write_text\('''(.*?)'''\)", src, flags=re.S).group(1))
+    else:
+        sys.path.insert(0, str(ROOT / "tests"))
+        try:
+            from test_events import TEMPLATE
+        finally:
+            sys.path.remove(str(ROOT / "tests"))
+        path.write_text(TEMPLATE.format(name="doc_wall", joint="prismatic", x="r*q"))
+    return path
+
+
+@functools.cache
+def _thin_rows() -> int:
+    """Rows in the CSV of `apfc simulate --controller adaptive --rate 10000 --record-every 100`."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "apfc.cli", "simulate", "--controller", "adaptive", "--rate", "10000",
+                        "--record-every", "100", "--out", f"{tmp}/thin.csv"], check=True, capture_output=True)
+        with open(f"{tmp}/thin.csv") as fh:
+            return sum(1 for _ in fh) - 1
+
+
+@functools.cache
+def _sensor() -> dict:
+    from apfc.compliance import convergence
+
+    res = convergence(runs=1)
+    return {"rigid": res["rigid_steps"], **{f"{row['k_s']:.0e}": row["steps"] for row in res["rows"]}}
+
+
+def _events(model, law, duration, kinds, **kw) -> int:
+    return sum(e.kind in kinds for e in _run(model, law, duration, **kw).events)
+
+
+def _final(model, law, duration, **kw) -> float:
+    """|F - F_d| at the run's end (n components: the largest)."""
+    err = _summary(model, law, duration, **kw)["final_F_minus_F_d"]
+    return max(abs(e) for e in err) if isinstance(err, list) else abs(err)
+
+
+FRONT = ("README.md", "docs/index.md")  # the same front page twice
+FIG5 = "each of the mass's 13 contacts with the spring (shaded), the bounces shorten, and F settles at F_d = 2 N " \
+       "(within 2 % from 20.66 s; 3e-12 N off at 40 s)"
+TABLE = "| adaptive (4.2)-(4.3) | 3e-12 N | 20.66 s | 13 |"
+GS = "docs/getting-started.md"
+OWN_LAW = "docs/tutorials/own-law.md"
+MECH = "docs/tutorials/own-mechanism.md"
+HW = "docs/tutorials/hardware.md"
+NJ = "docs/tutorials/n-joints.md"
+
+NUMBERS = [
+    # the front page and getting started: the paper's adaptive run
+    Quoted("figure 5's contacts", "13", {**dict.fromkeys(FRONT, FIG5), GS: TABLE}, 13,
+           lambda: _summary("single_link", "adaptive", 40.0)["contacts"]),
+    Quoted("figure 5's settling time", "20.66 s", {**dict.fromkeys(FRONT, FIG5), GS: TABLE}, 20.66,
+           lambda: _summary("single_link", "adaptive", 40.0)["settling_time"], tol=0.005),
+    Quoted("figure 5's |F - F_d| at 40 s", "3e-12 N", {**dict.fromkeys(FRONT, FIG5), GS: TABLE}, 3e-12,
+           lambda: _final("single_link", "adaptive", 40.0), factor=3.0),
+    Quoted("the analyze example's spectral radius", "1.148",
+           dict.fromkeys(FRONT, "--rate 100 # unstable at 100 Hz? (yes: radius 1.148)"),
+           1.148, _radius_at_100_hz, tol=5e-4),
+    Quoted("the adaptive run's last contact", "19.18 s", {GS: "from 19.18 s it stays in contact"}, 19.18,
+           lambda: _summary("single_link", "adaptive", 40.0)["last_contact"], tol=0.005),
+    Quoted("the adaptive run's final angle", "1.1243798", {GS: "asin(L_r - L_m + F_d/k) = 1.1243798"}, 1.1243798,
+           lambda: float(_run("single_link", "adaptive", 40.0).q[-1]), tol=5e-8),
+    Quoted("the PI run's first contact", "2.09", {GS: "after the first contact (2.09-2.95 s)"}, 2.09,
+           lambda: _run("single_link", "pi", 4.0).events[0].t, tol=0.005),
+    Quoted("the PI run's first release", "2.95 s", {GS: "after the first contact (2.09-2.95 s)"}, 2.95,
+           lambda: _run("single_link", "pi", 4.0).events[1].t, tol=0.005),
+    Quoted("the PI run's events in 10 s", "212", {GS: "find the same 212 contacts and releases in the first 10 s"},
+           212, lambda: _events("single_link", "pi", 10.0, ("contact", "release"))),
+    Quoted("the PI run's contacts in 40 s", "about 5300", {GS: "oscillating | never | about 5300 |"},
+           5300, lambda: _summary("single_link", "pi", 40.0)["contacts"], tol=100, slow=True),
+    Quoted("apfc reproduce's time", "about 30 s", {"README.md": "The first takes about 30 s after the install"},
+           command="apfc reproduce --out out"),
+    # your own law: the table of examples/own_law.py
+    Quoted("the explicit law's final error", "1.5e-10 N",
+           {OWN_LAW: "| explicit (K_p = 3, K_i = 2, K_v = 150) | 1.5e-10 N | 16.66 s | 1 |"}, 1.5e-10,
+           lambda: abs(_explicit()["final_F_minus_F_d"]), factor=1.5),
+    Quoted("the explicit law's settling time", "16.66 s",
+           {OWN_LAW: "| explicit (K_p = 3, K_i = 2, K_v = 150) | 1.5e-10 N | 16.66 s | 1 |"}, 16.66,
+           lambda: _explicit()["settling_time"], tol=0.005),
+    Quoted("the own-law table's adaptive error", "3.3e-12 N",
+           {OWN_LAW: "| adaptive (the paper's) | 3.3e-12 N | 20.66 s | 13 |"},
+           3.3e-12, lambda: _final("single_link", "adaptive", 40.0), factor=3.0),
+    Quoted("the non-adaptive run's contacts", "12",
+           {OWN_LAW: "| non-adaptive (exact parameters) | -3.6e-12 N | 0 s | 12 |"},
+           12, lambda: _summary("single_link", "nonadaptive", 40.0)["contacts"]),
+    Quoted("the non-adaptive run's final error", "-3.6e-12 N",
+           {OWN_LAW: "| non-adaptive (exact parameters) | -3.6e-12 N | 0 s | 12 |"}, 3.6e-12,
+           lambda: _final("single_link", "nonadaptive", 40.0), factor=3.0),
+    # the regressors: columns of the built-ins, and how many built-ins there are
+    Quoted("the two-link arm's regressor columns", "27", {NJ: "| 2 revolute | 27 | 2.0 s |"}, 27,
+           lambda: _columns("planar_two_link")),
+    Quoted("the Cartesian robot's regressor columns", "8", {NJ: "| 2 prismatic | 8 | 0.10 s |"}, 8,
+           lambda: _columns("cartesian_hertz")),
+    *[Quoted(f"{m}'s regressor columns", str(n), {MECH: text}, n, functools.partial(_columns, m)) for m, n, text in (
+        ("single_link", 6, "| `single_link` (the paper) | 6 | 0.11 s |"),
+        ("prismatic_hunt_crossley", 4, "b pen^1.5 x' | 4 | 0.17 s |"),
+        ("slotted_lever", 5, "x = atan2(r sin q, D - r cos q) | 5 | 0.21 s |"),
+        ("cubic_spring", 8, "k_1 pen + k_3 pen^3 | 8 | 0.22 s |"),
+        ("crank_slider", 9, "pressing a mass onto a wall | 9 | 4.0 s |"))],
+    # the built-ins under the adaptive law with their files' gains, 40 s (and non-adaptive, n joints)
+    *[q for model, page, text, final, settle, contacts in (
+        ("prismatic_hunt_crossley", MECH, "| 4 | 0.17 s | 2e-7, settles at 5.3 s, 6 contacts |", "2e-7", "5.3", 6),
+        ("slotted_lever", MECH, "| 5 | 0.21 s | 1.5e-7, settles at 0.7 s,", "1.5e-7", "0.7", None),
+        ("cubic_spring", MECH, "| 8 | 0.22 s | 3e-6, settles at 23 s, 23 contacts |", "3e-6", "23", 23),
+        ("crank_slider", MECH, "| 9 | 4.0 s | 1e-14, settles at 0.91 s, 2 contacts |", "1e-14", "0.91", 2),
+        ("planar_two_link", NJ, "1e-14 N, settles at 0.33 s, 1 contact | 5e-15 N |", "1e-14", "0.33", 1),
+        ("cartesian_hertz", NJ, "| 1.6e-4 N, settles at 0.47 s, 1 contact | 2e-14 N |", "1.6e-4", "0.47", 1))
+      for q in (
+        Quoted(f"{model}'s adaptive final error", final, {page: text}, float(final),
+               functools.partial(lambda m: _final(m, "adaptive", 40.0), model), factor=3.0),
+        Quoted(f"{model}'s adaptive settling time", f"settles at {settle} s", {page: text}, float(settle),
+               functools.partial(lambda m: _summary(m, "adaptive", 40.0)["settling_time"], model),
+               tol=0.5 * 10 ** -len(settle.partition(".")[2])),
+        *([Quoted(f"{model}'s adaptive contacts", f"{contacts} contact", {page: text}, contacts,
+                  functools.partial(lambda m: _summary(m, "adaptive", 40.0)["contacts"], model))]
+          if contacts is not None else []))],
+    *[Quoted(f"{model}'s non-adaptive final error", quoted, {NJ: text}, value,
+             functools.partial(lambda m: _final(m, "nonadaptive", 40.0), model), factor=3.0)
+      for model, quoted, value, text in (
+          ("planar_two_link", "5e-15 N", 5e-15, "1 contact | 5e-15 N |"),
+          ("cartesian_hertz", "2e-14 N", 2e-14, "1 contact | 2e-14 N |"))],
+    Quoted("the built-in mechanisms", "seven", {MECH: "`apfc derive` for all seven built-ins"}, 7,
+           lambda: len(__import__("apfc").builtin_models())),
+    # the gain rule's table: 40 s adaptive runs with the rule's gains alone
+    *[q for model, row, final, factor, settle, contacts in (
+        ("single_link", "| `single_link` (the paper) | 9.3e-12 N | 20.1 s (paper gains: 20.7 s) | 12 |", 9.3e-12, 3.0,
+         20.1, 12),
+        ("cubic_spring", "| `cubic_spring` | 7.5e-13 N | 4.2 s (file gains: 23 s) | 5 |", 7.5e-13, 3.0, 4.2, 5),
+        ("prismatic_hunt_crossley", "| `prismatic_hunt_crossley` | 6.4e-6 N | 4.7 s (file gains: 5.3 s) | 6 |", 6.4e-6,
+         1.1, 4.7, 6),
+        ("slotted_lever", "| `slotted_lever` | 6.6e-7 N | 0.69 s | 0 |", 6.6e-7, 1.1, 0.69, 0),
+        ("pressing_link.toml", "| `pressing_link` (`examples/new_mechanism.py`) | 2.0e-6 N | 1.27 s | 2 |", 2.0e-6, 1.1,
+         1.27, 2),
+        ("wall.toml", "(`tests/test_events.py` template, b = 1) | 7.8e-5 N | 37 s | 15 |", 7.8e-5, 1.1, 37, 15))
+      for q in (
+        Quoted(f"the rule's final error on {model}", row.split(" | ")[1],
+               {MECH: row}, final, functools.partial(lambda m: abs(_rule(m)["final_F_minus_F_d"]), model),
+               factor=factor, slow=True),
+        Quoted(f"the rule's settling time on {model}", f"{settle:g} s", {MECH: row}, settle,
+               functools.partial(lambda m: _rule(m)["settling_time"], model),
+               tol=0.5 * 10 ** -len(f"{settle:g}".partition(".")[2]), slow=True),
+        Quoted(f"the rule's contacts on {model}", str(contacts), {MECH: row}, contacts,
+               functools.partial(lambda m: _rule(m)["contacts"], model), slow=True))],
+    # from simulation to hardware
+    Quoted("the thinned 10 kHz CSV's rows", "8051 rows",
+           {HW: "against 8051 rows and 2.3 MB with `--record-every 100`"}, 8051, _thin_rows, slow=True),
+    Quoted("the unbounded PI torque by 12 s", "-4.9e5 N m", {HW: "its torque reaches -4.9e5 N m by 12 s"}, -4.9e5,
+           lambda: float(_run("single_link", "pi", 12.0).tau.min()), tol=0.05e5),
+    Quoted("the saturated PI run's events", "94 events", {HW: "12 s, 94 events, of them 61 switches of the saturation"},
+           94, lambda: _events("single_link", "pi", 12.0, ("contact", "release", "saturate", "desaturate"),
+                               tau_max=100.0)),
+    Quoted("the saturated PI run's switches", "61 switches",
+           {HW: "12 s, 94 events, of them 61 switches of the saturation"}, 61,
+           lambda: _events("single_link", "pi", 12.0, ("saturate", "desaturate"), tau_max=100.0)),
+    *[Quoted(f"CVODES steps with a sensor of {k}", str(steps), {HW: f"| {label} |"}, steps,
+             functools.partial(lambda k: _sensor()[k], k)) for k, label, steps in (
+        ("rigid", "rigid | | | | 1103", 1103), ("1e+04", "1e4 N/m | 0.24 rad | 6.6 ms | 3.1 N | 1481", 1481),
+        ("1e+05", "1e5 N/m | 0.058 rad | 1.5 ms | 0.82 N | 2730", 2730),
+        ("1e+06", "1e6 N/m | 0.0063 rad | 0.12 ms | 0.10 N | 3793", 3793),
+        ("1e+07", "1e7 N/m | 0.00064 rad | 0.012 ms | 0.0099 N | 8220", 8220))],
+    Quoted("a rigid 5 s run's time", "9.4-10 ms", {HW: "| rigid | | | | 1103 | 9.4-10 ms (1x) |"},
+           command="apfc bench --sensor --runs 5"),
+    Quoted("the built-ins' derivation time", "6 to 9 s", {MECH: "SymPy import included, takes 6 to 9 s"},
+           command="/usr/bin/time apfc derive --out DIR"),
+]
