@@ -18,7 +18,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from apfc import gains
+from apfc import gains, watch
 from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Adaptive, Controller, Sampled, make
@@ -403,30 +403,9 @@ class Simulator:
         return np.concatenate([out[k] for k in self.loop.gains]) if out else np.zeros(0)
 
     def _scales(self, X0, p, F_d):
-        """(indices, scales) of the states watched for divergence: the rates (1 rad/s or
-        m/s, or more if they start larger), the integral of F~ (max(1, |F_d|) N s)
-        and the estimates (max(1, |theta*|) of the group, every switch on or off). Positions
-        may wind up (a spinning link) and held torques follow the law: not watched. None
-        depends on the run's duration: a run is the same as a longer one up to its end."""
-        names, n = self.loop.state_names, self.model.n
-        rates = set(self.model.state_labels()[1]) | set(names[3 * n:4 * n] if self.sensor else ())
-        integral = set(self.model.component_names("int_F_err"))
-        k = len(self.model.switches)  # the contact switches (not a saturation's)
-        theta = np.fmax(*(np.abs(np.array(self.model.theta(p, s)).ravel()) for s in (np.zeros(k), np.ones(k))))
-        theta = dict(zip((f"theta_hat_{i}" for i in self.model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0)))
-        watched, scale = [], []
-        for i, name in enumerate(names):
-            if name in integral:
-                least = max(1.0, float(np.max(np.abs(F_d))))
-            elif name in theta:
-                least = max(1.0, float(theta[name]))
-            elif name in rates:
-                least = 1.0
-            else:
-                continue
-            watched.append(i)
-            scale.append(max(least, abs(float(X0[i]))))
-        return np.array(watched, dtype=int), np.array(scale)
+        """(indices, scales) of the states watched for divergence (``apfc.watch``: the
+        rates at the decade of the model's operating range, int F~, the estimates)."""
+        return watch.scales(self.loop, self.model, self.sensor is not None, X0, p, F_d)
 
     def _check_growth(self, t, X, watched, scale) -> None:
         """Stop (SimulationError) a run whose watched state is GROWTH times its scale."""

@@ -80,8 +80,8 @@ SCHEMA = {
     },
     "kinematics": {
         "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x)",
-        "q_range": "optional: the operating range [low, high] of q (n joints: one pair per joint); x(q) must be "
-                   "defined and J invertible on it, and a q0 outside it is refused",
+        "q_range": "optional: the operating range [low, high] of q (n joints: one pair per joint): x(q) defined, J invertible "
+                   "and derive's random points on it, a q0 outside it refused, the divergence watch's rate scale from it",
         "joint": "optional: \"revolute\" (q in rad, tau in N m; the default) or \"prismatic\" (m, N) "
                  "(n joints: one for all, or a list)",
         "x_unit": "optional: the unit of the passive coordinate x, \"m\" (n joints: one for all, or a list); "

@@ -244,7 +244,8 @@ def _ratio(col: tuple, mcol: tuple):
 def space_of(mech: Mechanism, back: dict) -> Space:
     """The one-joint mechanism's :class:`Space`."""
     known_sw = tuple(sw for sw in mech.switch_symbols if sw not in mech.unknown_switches)
-    return Space(states=((q, -1.2, 1.2), (qdot, -2.0, 2.0), (F, -5.0, 5.0)), opaque=(_J, _Jdot),
+    lo, hi = mech.q_range or (-1.2, 1.2)  # where the mechanism works (its defaults' scale), as multi.derive
+    return Space(states=((q, lo, hi), (qdot, -2.0, 2.0), (F, -5.0, 5.0)), opaque=(_J, _Jdot),
                  back=back, known=mech.known, known_switches=known_sw, defaults=mech.defaults)
 
 
@@ -308,7 +309,9 @@ def _merge_dependent(space: Space, merged):
 
     Found by least squares on the columns evaluated at random points, the coefficients
     rationalised and the combination then proved symbolically; theta_i of the earlier
-    columns absorb c_i theta_j. Refuses a dependency it cannot prove.
+    columns absorb c_i theta_j. Refuses a dependency it cannot prove. Every test is
+    relative to the columns' sizes (each column scaled to norm 1 for the least squares):
+    the decisions do not depend on the scale of the defaults (a file in micrometres).
     """
     if len(merged) < 2:
         return merged
@@ -316,21 +319,29 @@ def _merge_dependent(space: Space, merged):
     A = np.array(_column_values(space, [tuple(e.xreplace(back) for e in c) for c, _ in merged]))
     if not np.all(np.isfinite(A)):
         return merged
+    norms = np.linalg.norm(A, axis=0)
+    unit = A / np.where(norms > 0, norms, 1.0)  # each column of norm 1 (or 0)
     kept: list[int] = []
     out = list(merged)
     zero = lambda col: all(is_zero(e.xreplace(back)) for e in col)  # noqa: E731
     for j in range(len(merged)):
-        tiny = np.linalg.norm(A[:, j]) <= 1e-12 * max(1.0, float(np.max(np.linalg.norm(A, axis=0))))
+        tiny = norms[j] <= 1e-12 * float(np.max(norms))
         if tiny and zero(out[j][0]):
             # e.g. J' q'^2/J where J is constant, or M J J' q' from H/H_p C_p cancelling
             # the M J J_q q'^2 of C (a configuration-dependent inertia)
             out[j] = (out[j][0], sp.Integer(0))
             continue
+        if norms[j] == 0:
+            q_lo, q_hi = space.states[0][1:]
+            raise NotLinearInParameters(
+                f"regressor column {_shown(out[j][0])} vanishes at every random point (q in [{q_lo:g}, "
+                f"{q_hi:g}], known parameters near their defaults) but not identically; give the range "
+                "where the mechanism works as kinematics.q_range (points are drawn there)")
         if kept:
-            B = A[:, kept]
-            coef, *_ = np.linalg.lstsq(B, A[:, j], rcond=None)
-            resid = np.linalg.norm(B @ coef - A[:, j])
-            if resid <= 1e-9 * max(1.0, np.linalg.norm(A[:, j])):
+            coef, *_ = np.linalg.lstsq(unit[:, kept], unit[:, j], rcond=None)
+            resid = np.linalg.norm(unit[:, kept] @ coef - unit[:, j])
+            if resid <= 1e-9:
+                coef = coef * norms[j] / norms[kept]  # the combination of the columns themselves
                 c = [sp.nsimplify(round(float(v.real), 12), rational=True) for v in coef]
                 combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept)) for k in range(len(out[j][0]))]
                 if not zero(tuple(a - b for a, b in zip(out[j][0], combo))):
