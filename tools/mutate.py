@@ -112,7 +112,7 @@ MUTANTS = [
     # is back under error control: a call settling onto a guard fails, as before the fix.)
     M("C1", CV, "self._w_scale = W_SCALE * atol", "self._w_scale = 1.0",
       "w integrated unscaled: back under CVODES' error control (W_SCALE lost)", PF, EV),
-    M("C2", CV, "frozen = ca.mmax(ca.vertcat(*wrong, singular))", "frozen = ca.mmax(ca.vertcat(*wrong))",
+    M("C2", CV, "return ca.mmax(ca.vertcat(*wrong, singular))", "return ca.mmax(ca.vertcat(*wrong))",
       "a singular law no longer freezes the mode (only guards do)", ER, EV),
     M("C3", CV, "return ca.if_else(switch > 0.5, guard <= 0, guard > 0)",
       "return ca.if_else(switch > 0.5, guard < 0, guard >= 0)",
@@ -145,10 +145,12 @@ MUTANTS = [
     M("E1", HYB, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
       "the located event moved one Newton step forward instead of back", PM, EV),
     M("E2", HYB, "rows.add([t_e], [X_e], mode)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
+      "            on, off = (\"contact\", \"release\") if i < self._contacts else (\"saturate\", \"desaturate\")\n"
+      "            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))\n"
       "        rows.add([t_e], [X_e], new)",
       "rows.add([t_e], [X_e], new)\n        for i in np.nonzero(new != mode)[0]:\n"
-      "            events.append(Event(float(t_e), \"contact\" if new[i] else \"release\", self.switches[i]))\n"
+      "            on, off = (\"contact\", \"release\") if i < self._contacts else (\"saturate\", \"desaturate\")\n"
+      "            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))\n"
       "        rows.add([t_e], [X_e], mode)",
       "the left- and right-limit rows at an event swapped (new mode first)", EV),
     M("E3", HYB, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
@@ -178,7 +180,7 @@ MUTANTS = [
       "                raise KeyboardInterrupt from None\n",
       "pass\n",
       "a call cut short by a signal retried as if it were a solver failure", HO),
-    M("R3", SIM, "n_rows = T / self.dt * (2 if isinstance(self.controller, Sampled) else 1)", "n_rows = T / self.dt",
+    M("R3", SIM, "n_rows = T / self.dt * (2 if self.sampler else 1)", "n_rows = T / self.dt",
       "the row budget of a sampled run forgets its two rows per sample", HO, SA),
     M("R4", HYB, "            done = len(exc.Xs)\n", "            done = 0\n",
       "the CallFailed salvage dropped: a failed call's completed outputs discarded", PF),
@@ -221,8 +223,9 @@ MUTANTS = [
       "the output grid not set to the sample grid (samples only every dt)", SA),
     M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
-    M("S6", SMP, "(q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)", "(q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode)",
-      "measured and desired force swapped at the control step", SA),
+    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))",
+      "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
+      "measured and desired force swapped at the control step (a sample through CVODES)", SA),
     M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
       "the held torque written at the rigid loop's offset (wrong with a compliant sensor)", SE, SA),
@@ -230,8 +233,9 @@ MUTANTS = [
       "the row after a sample's update not recorded", SA),
     M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
       "the result's x_m read from the sensed mass's rate", SE),
-    M("S10", SMP, "q = q + noise.normal(0.0, ctrl.noise_q, n)", "q = q + noise.normal(0.0, ctrl.noise_F, n)",
-      "the noise on q drawn with noise_F's deviation", SA),
+    M("S10", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
+      "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
+      "the noise on q drawn with noise_F's deviation (a sample through CVODES)", SA),
 
     # -- stops.py --------------------------------------------------------------------------------
     M("T1", ST, "        if self.reason:  # the first stop wins; later signals must not break its clean-up\n"
@@ -313,8 +317,8 @@ MUTANTS = [
     M("A10", AD, "return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)",
       "return 0.5 * ca.sum1(theta_err**2 * gamma) + 0.5 * ca.dot(z, z)",
       "V weighs theta~ by Gamma instead of Gamma^-1", PM),
-    M("A11", AD, "out[model.theta_names[model.theta_index(name)]] = float(value)",
-      "out.setdefault(model.theta_names[model.theta_index(name)], float(value))",
+    M("A11", AD, "out[model.group(name)] = float(value)",
+      "out.setdefault(model.group(name), float(value))",
       "the model's gains override the controller's instead of the reverse", ER, SC),
     M("A12", AD, "not lo < hi or", "lo > hi or",
       "an empty bound interval lo == hi accepted", RO),
@@ -403,7 +407,7 @@ MUTANTS = [
     M("R21", SCN, "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)",
       "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q)",
       "a sampled run's record loses the noise seed", SC, SA),
-    M("R22", SCN, "if sha and sha != self.model_sha256(model):", "if False:",
+    M("R22", "apfc/model.py", "if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:", "if False:",
       "a record re-run on a changed model", SC, HO),
     M("R23", SCN, "doc[\"model\"] = str(path.parent / model)  # a path relative to the scenario file", "pass",
       "a relative model path in a scenario file read from the working folder", SC),
