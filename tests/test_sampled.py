@@ -341,3 +341,34 @@ def test_a_sampled_run_steps_with_its_own_parameters():
     again = sim.run(5.0)
     fresh = Simulator("single_link", Sampled(NonAdaptive(), 1000.0)).run(5.0)
     assert np.array_equal(again.F, fresh.F) and np.array_equal(again.q, fresh.q)
+
+
+@pytest.mark.parametrize("batches", [True, False], ids=["batches", "cvodes"])
+def test_each_noise_is_its_own_draws_on_either_path(batches):
+    """With noise on F only, on q only and on both (the same seed), on the batch path and
+    with every sample through CVODES: the torque held at each sample is the control step's
+    at the measured q + noise_q z_q and F + noise_F z_F, where z is the law's stream
+    (default_rng(seed)) of per-sample rows [z_q (if noise_q), z_F (if noise_F)]: F's noise
+    is F's draws, q's is q's, whichever else is on. Catches the two noises swapped, or
+    sharing one draw, on either path (no test varied them apart: test_layers checks one
+    sample of noise_F alone, the digests noise_F alone)."""
+    from apfc.controllers import NonAdaptive
+    from apfc.step import control_step
+
+    rate, seed, duration = 1000.0, 6, 0.5
+    step = control_step("single_link", NonAdaptive(K_i=10.0))
+    for noise_F, noise_q in ((0.5, 0.0), (0.0, 0.02), (0.5, 0.02)):
+        sim = Simulator("single_link", Sampled(NonAdaptive(K_i=10.0), rate, noise_F=noise_F, noise_q=noise_q,
+                                               seed=seed), batches=batches)
+        r = sim.run(duration)
+        assert (r.stats.get("batch_samples", 0) > 0.9 * rate * duration) == batches, r.stats
+        z = np.random.default_rng(seed).standard_normal((4096, bool(noise_q) + bool(noise_F)))
+        z_q = z[:, 0] if noise_q else np.zeros(4096)
+        z_F = z[:, -1] if noise_F else np.zeros(4096)
+        pre = np.nonzero((r.t[:-1] == r.t[1:]) & np.all(r.switches[:-1] == r.switches[1:], axis=1))[0]
+        k = np.rint(r.t[pre] * rate).astype(int)  # the sample index: its draws' row
+        assert len(pre) >= rate * duration and np.array_equal(k, np.arange(len(k)))
+        want = [float(step(r.q[i] + noise_q * z_q[j], r.qdot[i], r.F[i] + noise_F * z_F[j], r.F_d[i],
+                           r.int_F_err[i], 1.0 / rate, r.switches[i])[0]) for i, j in zip(pre, k)]
+        got = r.tau[pre + 1]  # the row after the sample: the torque it holds
+        assert np.max(np.abs(got - want)) < 1e-9 * max(1.0, np.max(np.abs(want))), (noise_F, noise_q)

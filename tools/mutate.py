@@ -66,7 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it exists
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
-CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py",
+CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py", "apfc/watch.py",
               "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
@@ -104,6 +104,7 @@ SCN, EXP, SEX, FIL = "apfc/scenario.py", "apfc/expr.py", "derive/safe_expr.py", 
 STA, STR, STT, STE, STN = ("apfc/study/axes.py", "apfc/study/runs.py", "apfc/study/table.py", "apfc/study/executors.py",
                            "apfc/study/runner.py")
 STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
+PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -236,6 +237,24 @@ MUTANTS = [
     M("S10", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
       "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
       "the noise on q drawn with noise_F's deviation (a sample through CVODES)", SA),
+
+    # -- sampling.py: each noise its own draws, on either path (issue 32, 3f) ----------------------
+    M("Z1", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
+      "        S = self.control", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        S = self.control",
+      "a sample through CVODES: F's noise from q's draws (one stream shared)", SA),
+    M("Z2", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
+      "        mode = P[", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
+      "the batches: F's noise from q's draws (one stream shared)", SA),
+    M("Z3", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]",
+      "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]",
+      "a sample through CVODES: the draws of q and F swapped", SA),
+    M("Z4", SMP, "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n        mode = P[",
+      "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:self._nz]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
+      "the batches: the draws of q and F swapped", SA),
 
     # -- stops.py --------------------------------------------------------------------------------
     M("T1", ST, "        if self.reason:  # the first stop wins; later signals must not break its clean-up\n"
