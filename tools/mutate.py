@@ -256,6 +256,21 @@ MUTANTS = [
       "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
       "the batches: the draws of q and F swapped", SA),
 
+    # -- behaviour pinned by tests/test_pinned.py (issue 32, 3g) and the watch's scale (3d) ------
+    M("Q1", SIM, "mode = self.hybrid.settle(0.0, X, p, F_d, (self.hybrid.point(0.0, X, P)[0] > 0).astype(float))",
+      "mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)",
+      "the saturation at t = 0 decided with the unsaturated force only", PIN, EV, JOI),
+    M("Q2", CLP, "ca.jtimes(g, X, rhs) + ca.jacobian(g, t))", "ca.jtimes(g, X, rhs))",
+      "the saturation guard's rate without the explicit time derivative of an F_d(t)", PIN, EV, SC),
+    M("Q3", HYB, "while hi - lo > 1e-9 * (times[0] - t):", "while hi - lo > 1e-9:",
+      "a failed call's bisection tolerance absolute instead of relative to the interval", PIN, PF, ER),
+    M("Q4", HYB, "j = int(np.argmin(np.abs(ago)))", "j = int(np.argmin(ago))",
+      "with no guard fired, the nearest crossing picked without |.| (the furthest ahead)", PIN, EV, PF),
+    M("Q5", "apfc/result.py", "near = np.rint(k)", "near = np.floor(k)",
+      "--record-every's sample index by floor instead of rounding", PIN, SA, RST),
+    M("W1", "apfc/watch.py", "return [_decade((hi - lo) / 2) for lo, hi in ranges]", "return [1.0] * model.n",
+      "the divergence watch's rate scale 1 whatever the model's unit (a file in micrometres diverges)", UNI, SA),
+
     # -- stops.py --------------------------------------------------------------------------------
     M("T1", ST, "        if self.reason:  # the first stop wins; later signals must not break its clean-up\n"
       "            return\n", "",
