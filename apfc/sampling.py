@@ -188,7 +188,7 @@ class SampledLoop:
                     f = ca.Function(f"apfc_{name}", args, outs, {**self._options, **CSE})
             except RuntimeError as err:  # compiled or not, the same function
                 jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
-                self._options = None
+                self._options, self._compiled = None, False  # no more attempts (a batch of another size)
         self._bodies[key] = f or ca.Function(name, args, outs, CSE)
         return self._bodies[key]
 

@@ -138,6 +138,27 @@ def test_without_a_compiler_a_long_sampled_run_says_nothing_and_runs_uncompiled(
     assert res.stdout == f"False {expected}\n"
 
 
+@pytest.mark.skipif(shutil.which("sh") is None, reason="the compiler stand-in is a shell script")
+def test_a_long_sampled_run_whose_compiler_fails_runs_uncompiled_with_one_line(tmp_path):
+    """A sampled run of 50000 samples (its batches compiled by default) with a C compiler
+    that fails: one line says compilation is not used, no traceback, and the run is the
+    uncompiled one (its events and final state, bit for bit). Catches the batch of a second
+    size or substep count built with the options the first failure had cleared: 'TypeError:
+    'NoneType' object is not a mapping' (the docs promise it continues uncompiled)."""
+    from apfc.controllers import Sampled, make
+
+    cc = tmp_path / "broken-cc"
+    cc.write_text("#!/bin/sh\necho 'broken compiler' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    env = {**os.environ, "CC": str(cc), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    res = run_python(LONG_SAMPLED, env)
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("apfc: JIT compilation not used (compilation failed")
+    r = Simulator("single_link", Sampled(make("adaptive"), 10000.0), jit=False).run(5.0)
+    expected = " ".join(repr(e.t) for e in r.events) + " " + repr(float(r.q[-1])) + " " + repr(float(r.F[-1]))
+    assert res.stdout == f"False {expected}\n"
+
+
 @needs_cc
 def test_a_simulator_run_again_compiles_and_gives_the_same_bits():
     """By default a Simulator's first run is uncompiled and its second compiles the

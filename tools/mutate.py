@@ -255,6 +255,9 @@ MUTANTS = [
       "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:self._nz]\n"
       "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
       "the batches: the draws of q and F swapped", SA),
+    M("J1", SMP, "self._options, self._compiled = None, False", "self._options = None",
+      "after a failed compilation a batch of another size compiled again with no options (TypeError)",
+      "tests/test_jit.py"),
 
     # -- behaviour pinned by tests/test_pinned.py (issue 32, 3g) and the watch's scale (3d) ------
     M("Q1", SIM, "mode = self.hybrid.settle(0.0, X, p, F_d, (self.hybrid.point(0.0, X, P)[0] > 0).astype(float))",
