@@ -92,17 +92,18 @@ def test_a_freeze_with_no_guard_fired_takes_the_guard_it_is_on():
 
 
 def test_record_every_keeps_exactly_every_nth_sample():
-    """A 1 kHz run of 1.3 s thinned with every_nth_sample(100): the rows kept off the
-    events are the two rows of each sample whose index is a multiple of 100 (t = 0, 0.1,
-    ..., 1.2: 13 samples) and the last row, none other; every row at an event is kept.
-    Sample times are k/rate to round-off, below or above the integer k. Catches (Q5) the
-    sample index taken by floor instead of rounding: t rate just below an integer was
-    then read as 'off the grid', and those rows were all kept (hundreds more)."""
-    rate = 1000.0
-    r = Simulator("single_link", Sampled(NonAdaptive(K_i=10.0), rate)).run(1.3)
+    """A 3 kHz run of 0.4 s thinned with every_nth_sample(100): the rows kept off the
+    events are the two rows of each sample whose index is a multiple of 100 (t = 0, 1/30,
+    ..., 11/30: 12 samples) and the last row, none other; every row at an event is kept.
+    At 3 kHz most sample times k/rate give t rate just below or above the integer k (at
+    1 kHz none of the first 1300 does). Catches (Q5) the sample index taken by floor
+    instead of rounding: t rate just below an integer was then read as 'off the grid',
+    and those rows were all kept (hundreds more)."""
+    rate = 3000.0
+    r = Simulator("single_link", Sampled(NonAdaptive(K_i=10.0), rate)).run(0.4)
     keep = r.every_nth_sample(100, rate)
     at_event = np.isin(r.t, [e.t for e in r.events])
     assert np.all(keep[at_event])
     t = r.t[keep & ~at_event]
-    assert len(t) == 2 * 13 + 1, len(t)
-    assert np.allclose(t[:-1], np.repeat(np.arange(13) / 10, 2), rtol=0, atol=1e-12) and t[-1] == 1.3
+    assert len(t) == 2 * 12 + 1, len(t)
+    assert np.allclose(t[:-1], np.repeat(np.arange(12) / 30, 2), rtol=0, atol=1e-12) and t[-1] == 0.4
