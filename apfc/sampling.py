@@ -33,15 +33,28 @@ from apfc.cvodes import Buffered, frozen_expression
 from apfc.hybrid import SimulationError
 from apfc.step import control_step
 
-__all__ = ["SampledLoop", "MAX_SUBSTEPS", "MAX_BATCH"]
+__all__ = ["SampledLoop", "MAX_SUBSTEPS", "MAX_BATCH", "compile_pays"]
 
 MAX_SUBSTEPS = 32   # Dormand-Prince steps per sample interval, at most (then CVODES)
 MAX_BATCH = 4096    # samples per batch call, at most
 MIN_BATCH = 8
 BLOCK = 4  # samples a call of the batch's mapped function (a batch of fewer: one)
-JIT_SAMPLES = 50_000  # a run of this many samples compiles its batches by default (about 0.7 s, once)
+# by default a batch body is compiled where this many samples of the run are left to use it:
+# where a first compilation paid back (apfc bench --batches, docs/benchmarks.md)
+COMPILE_SAMPLES = 1_000_000
 CSE = {"cse": True}  # the stages share the guards' and the force's subexpressions: a fifth fewer operations
 NOISE_BLOCK = 4096  # noise rows drawn at a time (the stream is the same in any blocks)
+
+
+def compile_pays(samples: int) -> bool:
+    """Whether compiling a batch body pays over ``samples`` samples: at least
+    COMPILE_SAMPLES. Measured (``apfc bench --batches``, 400000 samples at 2 kHz, every
+    built-in and a three-link arm): a first compilation costs 0.7-20 s and a compiled
+    body saves 1.1-23 us a sample, both growing with the body, so that it paid back after
+    0.23-1.1 million samples (0.5-2.6 million on a busier machine) whatever the model; a
+    run of fewer is faster uncompiled. (A compiled object already in the cache would pay
+    sooner: it is not looked for.)"""
+    return samples >= COMPILE_SAMPLES
 
 
 class SampledLoop:
@@ -50,9 +63,9 @@ class SampledLoop:
     held torque, then the law's own); ``hybrid`` (the loop's ``HybridIntegrator``) names
     states in messages; ``rtol``/``atol`` are the run's tolerances, which the batches'
     error estimates are held to; ``options`` compile the batch's sample function
-    (``apfc.jit``; None: CasADi's virtual machine, as it is anyway where ``always`` is
-    False and a run has fewer than ``JIT_SAMPLES`` samples: compiled or not, the results
-    are the same to the bit).
+    (``apfc.jit``; None: CasADi's virtual machine): every body where ``always``, else a
+    body where it pays (``compile_pays``); compiled or not, the results are the same to
+    the bit.
 
     ``fast = False`` takes every sample through CVODES (the tests compare the two paths).
     """
@@ -82,14 +95,15 @@ class SampledLoop:
         self._params = key
         self.step_function = control_step(self.model, self.controller.inner, params)
         self.control = Buffered(self.step_function)
-        self._bodies, self._batches = {}, {}
+        self._bodies, self._batches, self._graphs = {}, {}, {}
 
     def reset(self, stats: dict, samples: int = 0, params: dict | None = None) -> None:
         """Before a run of ``samples`` samples at parameters ``params``: the control step
         for them, the noise from the law's seed; samples counted in ``stats``."""
         self._step_for(params)
         self.stats, self._rng = stats, np.random.default_rng(self.controller.seed)
-        self._compiled = bool(self._options) and (self._always or samples >= JIT_SAMPLES)
+        self._compiled = False  # whether a body of this run runs compiled
+        self._decided: dict = {}  # (substeps, block) -> compiled, for this run
         self._z, self._z0 = np.zeros((0, self._nz)), 0
         self.index = 0  # samples taken
         self.substeps, self.size = 1, 64
@@ -173,14 +187,18 @@ class SampledLoop:
         key = (substeps, compiled, block)
         if key in self._bodies:
             return self._bodies[key]
-        one = self._sample(substeps)
-        X, P = ca.SX.sym("X", one.size1_in(0)), ca.SX.sym("P", one.size1_in(1))
-        t0, t1, z = ca.SX.sym("t0", 1, block), ca.SX.sym("t1", 1, block), ca.SX.sym("z", one.size1_in(4), block)
-        x, cols = X, []
-        for j in range(block):
-            cols.append(one(x, P, t0[j], t1[j], z[:, j]))
-            x = cols[-1][0]
-        args, outs = [X, P, t0, t1, z], [x] + [ca.horzcat(*[c[i] for c in cols]) for i in range(4)]
+        if (substeps, block) not in self._graphs:  # built once, for the plain and the compiled body
+            one = self._sample(substeps)
+            X, P = ca.SX.sym("X", one.size1_in(0)), ca.SX.sym("P", one.size1_in(1))
+            t0, t1 = ca.SX.sym("t0", 1, block), ca.SX.sym("t1", 1, block)
+            z = ca.SX.sym("z", one.size1_in(4), block)
+            x, cols = X, []
+            for j in range(block):
+                cols.append(one(x, P, t0[j], t1[j], z[:, j]))
+                x = cols[-1][0]
+            self._graphs[(substeps, block)] = [X, P, t0, t1, z], [x] + [ca.horzcat(*[c[i] for c in cols])
+                                                                     for i in range(4)]
+        args, outs = self._graphs[(substeps, block)]
         name, f = f"sample_{substeps}_{block}", None
         if compiled:
             try:
@@ -188,17 +206,32 @@ class SampledLoop:
                     f = ca.Function(f"apfc_{name}", args, outs, {**self._options, **CSE})
             except RuntimeError as err:  # compiled or not, the same function
                 jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
-                self._options, self._compiled = None, False  # no more attempts (a batch of another size)
-        self._bodies[key] = f or ca.Function(name, args, outs, CSE)
+                self._options = None  # no more attempts (a batch of another size: uncompiled)
+        self._bodies[key] = f or self._bodies.get((substeps, False, block)) or ca.Function(name, args, outs, CSE)
         return self._bodies[key]
 
-    def _batch(self, substeps: int, size: int) -> Buffered:
-        """``size`` samples as one call: BLOCK at a time (one at a time for fewer)."""
-        key = (substeps, self._compiled, size)
+    def _compiles(self, substeps: int, block: int, left: int) -> bool:
+        """Whether the body of (substeps, block) runs compiled for the rest of this run,
+        ``left`` samples: every body where ``always`` (jit=True), else where it pays
+        (``compile_pays``); never without options (no compiler, jit=False, or a compilation
+        of this Simulator failed). Decided once per body and run."""
+        key = (substeps, block)
+        if key not in self._decided:
+            self._decided[key] = bool(self._options) and (self._always or compile_pays(left))
+        return self._decided[key] and bool(self._options)
+
+    def _batch(self, substeps: int, size: int, left: int) -> Buffered:
+        """``size`` samples as one call: BLOCK at a time (one at a time for fewer), of a
+        run with ``left`` samples to go."""
+        block = BLOCK if size % BLOCK == 0 else 1
+        compiled = self._compiles(substeps, block, left)
+        key = (substeps, compiled, size)
         if key not in self._batches:
-            block = BLOCK if size % BLOCK == 0 else 1
-            body = self._body(substeps, self._compiled, block)
+            body = self._body(substeps, compiled, block)
+            compiled = compiled and bool(self._options)  # (a failed compilation: the uncompiled body)
+            key = (substeps, compiled, size)
             self._batches[key] = Buffered(body.mapaccum(f"batch_{size}", size // block, [0], [0]))
+        self._compiled |= compiled
         return self._batches[key]
 
     def batch(self, t, X, k, P, mode, grid, rows):
@@ -209,7 +242,7 @@ class SampledLoop:
         while True:
             left = len(grid) - k
             size = 1 << (min(self.size, left, MAX_BATCH).bit_length() - 1)
-            B = self._batch(self.substeps, size)
+            B = self._batch(self.substeps, size, left)
             x0, p, t0, t1, z = B.args
             x0[:, 0], p[:, :] = X, P[:, None]
             t1[0, :] = grid[k:k + size]

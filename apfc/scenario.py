@@ -41,8 +41,8 @@ KEYS = {
     "K_i": ((float, list), "integral force gain, 1/s (default: the law's, 800; PI 10); n joints: "
                            "a number or a list (a diagonal gain)"),
     "K_p": (float, "proportional force gain of PI (default 1)"),
-    "jit": (bool, "compile to C: true, everything; false, nothing (default: a long sampled run's batches, "
-                  "where a C compiler exists)"),
+    "jit": (bool, "compile to C: true, everything; false, nothing (default: a sampled run's batches where "
+                  "that pays back, where a C compiler exists)"),
     "rate": (float, "run the law at this many samples per second, zero-order hold on tau (default: continuous)"),
     "noise_F": (float, "with rate: std. dev. of Gaussian noise on the measured F, N (default 0)"),
     "noise_q": (float, "with rate: std. dev. of Gaussian noise on the measured q, rad or m (default 0)"),

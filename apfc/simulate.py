@@ -91,12 +91,12 @@ class Simulator:
     jit : bool or None
         True: compile the functions CVODES calls to C, cached on disk (``apfc.jit``): about
         a quarter less time inside CVODES, after a first compilation of about a second.
-        None (default): where a C compiler exists, compile a long sampled run's batches
-        (``apfc.sampling``, at least 50000 samples: twice as fast after a first compilation
-        of about 0.7 s), and the functions CVODES calls from a Simulator's second run on
-        (a Simulator run again, by a study or a script, pays a compilation once; a single
-        run does not). False: compile nothing. Compiled or not, runs are the same to the
-        bit.
+        None (default): where a C compiler exists, compile a sampled run's batches where a
+        first compilation pays back (``apfc.sampling.compile_pays``: a million samples
+        or more, 500 s at 2 kHz), and the functions CVODES calls from a
+        Simulator's second run on (a Simulator run again, by a study or a script, pays a
+        compilation once; a single run does not). False: compile nothing. Compiled or not,
+        runs are the same to the bit.
     max_events : int
         A run that reaches this many events stops (``SimulationStopped``, partial result
         kept): a chattering contact cannot run forever.

@@ -110,3 +110,36 @@ def test_the_gains_benchmark_sets_a_grid_of_laws_against_one_of_parameters(tmp_p
                                                                        for r in g.values())
     ratio = g["Gamma x K_i", 1]["runs_per_min"] / g["m x d", 1]["runs_per_min"]
     assert lines[1].split()[:3] == ["Gamma", "x", "K_i"] and f"{ratio:.2f}x the m x d grid" in lines[1]
+
+
+def test_the_batches_benchmark_times_three_ways_side_by_side(tmp_path):
+    """`apfc bench --batches MODEL ...` prints one row per model (its body's size, the run
+    with a first compilation, the medians of the uncompiled, compiled and default runs
+    and their speed-ups against uncompiled); a model whose run stops is named with its
+    reason, not timed; a bad --rate is one line, exit 2. Each speed-up is the uncompiled
+    median over the way's (checked against the printed medians, to their rounding). Catches a speed-up taken the wrong
+    way round, a model dropped, a stopped run timed."""
+    import os
+    import subprocess
+    import sys
+
+    from apfc import jit
+
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    cmd = [sys.executable, "-m", "apfc.cli", "bench", "--batches"]
+    res = subprocess.run(cmd + ["--rate", "0"], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "--rate positive" in res.stderr, res.stderr
+    if jit.compiler() is None:
+        return
+    res = subprocess.run(cmd + ["single_link", "cubic_spring", "--duration", "0.4", "--runs", "1"],
+                         capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("adaptive law sampled at 2000 Hz for 0.4 s, median of 1") and len(lines) == 4
+    assert lines[2].split()[:3] == ["single_link", "2512", "1"] and lines[2].count("x") == 2
+    assert lines[3].startswith("  cubic_spring            not timed: cubic_spring at 2000 Hz: diverged at t=")
+    cells = lines[2].split()
+    u, c, d = (float(cells[i].rstrip("s")) for i in (4, 5, 7))  # medians, to 1 ms
+    for median, speedup in ((c, cells[6]), (d, cells[8])):
+        low, high = (u - 5e-4) / (median + 5e-4), (u + 5e-4) / (median - 5e-4)
+        assert low - 0.005 <= float(speedup.rstrip("x")) <= high + 0.005, (u, median, speedup)

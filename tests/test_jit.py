@@ -93,28 +93,53 @@ def test_jit_falls_back_when_compilation_fails(tmp_path):
 
 
 LONG_SAMPLED = """
+import apfc.sampling
 from apfc import Simulator
 from apfc.controllers import Sampled, make
+apfc.sampling.COMPILE_SAMPLES = 50_000  # so that this 5 s run's batches compile by default
 s = Simulator("single_link", Sampled(make("adaptive"), 10000.0))
 r = s.run(5.0)
 print(s.sampler._compiled, " ".join(repr(e.t) for e in r.events), repr(float(r.q[-1])), repr(float(r.F[-1])))
 """
 
 
+def test_the_default_compiles_a_batch_body_where_a_first_compilation_pays_back():
+    """apfc.sampling.compile_pays, the default's criterion: a batch body is compiled where
+    at least COMPILE_SAMPLES (1e6) samples of the run are left to use it (a first
+    compilation paid back after 0.23-1.1 million samples on every model measured by apfc
+    bench --batches; docs/benchmarks.md). Catches the old default, every run of 50000
+    samples compiled: 200 s at 2 kHz (400000 samples) then took longer compiled than
+    uncompiled on every model measured (single_link 1.6 s against 1.0 s, a three-link arm
+    32 s against 22 s)."""
+    from apfc.sampling import COMPILE_SAMPLES, compile_pays
+
+    assert COMPILE_SAMPLES == 1_000_000
+    assert compile_pays(1_000_000) and not compile_pays(400_000) and not compile_pays(50_000)
+
+
 @needs_cc
-def test_a_long_sampled_run_compiles_its_batches_by_default_with_the_same_bits():
-    """By default (jit None) a sampled run of 50000 samples or more compiles its batches
-    and a shorter one does not; jit=False compiles nothing; compiled or not, the run is
-    the same to the bit (every row's q, F and tau, every event). Catches: the default not
-    compiling, compiling short runs (a 0.4 s compilation a 1 kHz run does not pay back), or
-    compiled batches that compute other values."""
+def test_a_sampled_run_compiles_its_batches_by_default_where_it_pays_with_the_same_bits(monkeypatch):
+    """By default (jit None) the paper's law at 10 kHz for 5 s (50000 samples) runs
+    uncompiled; with COMPILE_SAMPLES lowered to 50000 the same run compiles its batches
+    and a 1 s run (10000 samples) still does not (nor, in the 5 s run, the body of
+    single samples its last 8 samples use: a body is decided on the samples left to use
+    it); jit=False compiles nothing; compiled or not, the run is the same to the bit
+    (every row's q, F and tau, every event). Catches the default compiling where a first
+    compilation does not pay back, or compiled batches that compute other values."""
+    import apfc.sampling
     from apfc.controllers import Sampled, make
 
+    s = Simulator("single_link", Sampled(make("adaptive"), 10000.0))
+    s.run(5.0)
+    assert s.sampler._compiled is False
+    monkeypatch.setattr(apfc.sampling, "COMPILE_SAMPLES", 50_000)
     runs = {}
     for jit_ in (None, False):
         s = Simulator("single_link", Sampled(make("adaptive"), 10000.0), jit=jit_)
         runs[jit_] = s.run(5.0)
         assert s.sampler._compiled is (jit_ is None)
+        if jit_ is None:  # decided on the samples left to use each body: a batch of 1 comes in the last 8
+            assert s.sampler._decided == {(1, 4): True, (1, 1): False}
         s.run(1.0)
         assert s.sampler._compiled is False  # 10000 samples
     a, b = runs[None], runs[False]
@@ -140,8 +165,8 @@ def test_without_a_compiler_a_long_sampled_run_says_nothing_and_runs_uncompiled(
 
 @pytest.mark.skipif(shutil.which("sh") is None, reason="the compiler stand-in is a shell script")
 def test_a_long_sampled_run_whose_compiler_fails_runs_uncompiled_with_one_line(tmp_path):
-    """A sampled run of 50000 samples (its batches compiled by default) with a C compiler
-    that fails: one line says compilation is not used, no traceback, and the run is the
+    """A sampled run whose batches are compiled by default (50000 samples, COMPILE_SAMPLES
+    lowered to them) with a C compiler that fails: one line says compilation is not used, no traceback, and the run is the
     uncompiled one (its events and final state, bit for bit). Catches the batch of a second
     size or substep count built with the options the first failure had cleared: 'TypeError:
     'NoneType' object is not a mapping' (the docs promise it continues uncompiled)."""

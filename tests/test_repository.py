@@ -141,3 +141,15 @@ def test_the_tutorials_mechanism_file_derives_and_runs(tmp_path):
     assert model.x_units == ("m",) and model.parameter_units["k"] == "N/m"
     r = Simulator(model, "nonadaptive").run(3.0)
     assert r.status == "ok" and r.column_units()["x"] == "m"
+
+
+def test_the_mutation_list_matches_the_code():
+    """``tools/mutate.py --list`` validates every mutant (its snippet occurs exactly once
+    in its file, the mutated file compiles, its test files exist) and exits 0. Catches the
+    list gone stale as the code changed: seven snippets had (C2, E2, R3, S6, S10, A11,
+    R22), and the tool then refused to run any mutant, --only included."""
+    import sys
+
+    res = subprocess.run([sys.executable, str(ROOT / "tools" / "mutate.py"), "--list"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.rstrip().endswith(" mutants"), res.stderr

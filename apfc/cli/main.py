@@ -161,6 +161,10 @@ def parser() -> Parser:
     bench.add_argument("--sampled", action="store_true",
                        help="instead: wall time of the paper's run sampled at 1 and 10 kHz against the continuous "
                             "run (needs no extra)")
+    bench.add_argument("--batches", nargs="*", metavar="MODEL",
+                       help="instead: a sampled run's batches compiled, uncompiled and as by default, side by side, "
+                            "on each MODEL (default every built-in; a generated .py adds your own); needs a C compiler")
+    bench.add_argument("--rate", type=float, default=2000.0, help="with --batches: samples per second (default 2000)")
     bench.add_argument("--reproduce", action="store_true",
                        help="instead: the main job (apfc reproduce) timed by part, with each run's CVODES steps, "
                             "Jacobian evaluations and time per step (needs no extra)")

@@ -226,7 +226,7 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--no-jit", dest="no_jit", action="store_true",
-                     help="compile nothing (by default a long sampled run's batches are compiled where a C "
+                     help="compile nothing (by default a sampled run's batches are compiled where that pays back and a C "
                           "compiler exists; the results are the same to the bit)")
     sim.add_argument("--record-every", dest="record_every", type=int, metavar="N",
                      help="with --rate: write the rows of every N-th sample to the CSV (and both rows of every "

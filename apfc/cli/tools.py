@@ -131,6 +131,20 @@ def bench(args) -> int:
             return 2
         print_sweep_benchmark(sweep_benchmark(args.sweep_runs, args.duration, out=args.out))
         return 0
+    if args.batches is not None:
+        from apfc.bench_batches import batches_benchmark, header, row
+
+        if args.runs < 1 or not all(math.isfinite(v) and v > 0 for v in (args.duration, args.rate)):
+            print("apfc bench: error: --runs must be >= 1, --duration and --rate positive and finite", file=sys.stderr)
+            return 2
+        print(header(args.rate, args.duration, args.runs), flush=True)
+        try:
+            batches_benchmark(args.batches or None, args.rate, args.duration, args.runs,
+                              report=lambda name, r: print(row(name, r), flush=True))
+        except (ValueError, FileNotFoundError) as err:
+            print(f"apfc bench: error: {err}", file=sys.stderr)
+            return 2
+        return 0
     if args.reproduce:
         from apfc import bench as b
 
