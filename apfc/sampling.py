@@ -217,7 +217,7 @@ class SampledLoop:
         of this Simulator failed). Decided once per body and run."""
         key = (substeps, block)
         if key not in self._decided:
-            self._decided[key] = bool(self._options) and (self._always or compile_pays(left))
+            self._decided[key] = self._always or compile_pays(left)
         return self._decided[key] and bool(self._options)
 
     def _batch(self, substeps: int, size: int, left: int) -> Buffered:

@@ -96,7 +96,7 @@ LONG_SAMPLED = """
 import apfc.sampling
 from apfc import Simulator
 from apfc.controllers import Sampled, make
-apfc.sampling.COMPILE_SAMPLES = 50_000  # so that this 5 s run's batches compile by default
+apfc.sampling.COMPILE_SAMPLES = 1  # so that every batch body of this run compiles by default
 s = Simulator("single_link", Sampled(make("adaptive"), 10000.0))
 r = s.run(5.0)
 print(s.sampler._compiled, " ".join(repr(e.t) for e in r.events), repr(float(r.q[-1])), repr(float(r.F[-1])))
@@ -165,8 +165,8 @@ def test_without_a_compiler_a_long_sampled_run_says_nothing_and_runs_uncompiled(
 
 @pytest.mark.skipif(shutil.which("sh") is None, reason="the compiler stand-in is a shell script")
 def test_a_long_sampled_run_whose_compiler_fails_runs_uncompiled_with_one_line(tmp_path):
-    """A sampled run whose batches are compiled by default (50000 samples, COMPILE_SAMPLES
-    lowered to them) with a C compiler that fails: one line says compilation is not used, no traceback, and the run is the
+    """A sampled run whose batch bodies are all compiled by default (COMPILE_SAMPLES
+    lowered to 1) with a C compiler that fails: one line says compilation is not used, no traceback, and the run is the
     uncompiled one (its events and final state, bit for bit). Catches the batch of a second
     size or substep count built with the options the first failure had cleared: 'TypeError:
     'NoneType' object is not a mapping' (the docs promise it continues uncompiled)."""

@@ -255,12 +255,12 @@ MUTANTS = [
       "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:self._nz]\n"
       "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
       "the batches: the draws of q and F swapped", SA),
-    M("J1", SMP, "self._decided[key] = bool(self._options) and (", "self._decided[key] = (",
+    M("J1", SMP, "return self._decided[key] and bool(self._options)", "return self._decided[key]",
       "after a failed compilation a body of another size compiled again with no options (TypeError)",
       "tests/test_jit.py"),
     M("K1", SMP, "return samples >= COMPILE_SAMPLES", "return samples >= 50_000",
       "the default compiles every run of 50000 samples, paid back or not (the old rule)", "tests/test_jit.py"),
-    M("K2", SMP, "(self._always or compile_pays(left))", "(self._always or compile_pays(self.index + left))",
+    M("K2", SMP, "self._always or compile_pays(left)", "self._always or compile_pays(self.index + left)",
       "the default decides a body's compilation on the whole run, not the samples left to use it", "tests/test_jit.py"),
 
     # -- behaviour pinned by tests/test_pinned.py (issue 32, 3g) and the watch's scale (3d) ------
