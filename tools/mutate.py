@@ -37,7 +37,7 @@ status: 0 if at least 90 % are killed in every area run, 1 otherwise, 2 on an er
 the tool (a stale snippet, a failing baseline, a mutant whose tests could not be collected).
 
 How long, with ``--jobs 2`` on a 2-core machine: both areas about 30 minutes (129
-mutants, 83 core and 46 around; measured 29.7 min): a baseline of 3-4 minutes, then most
+mutants then, 83 core and 46 around; measured 29.7 min; 142 now): a baseline of 3-4 minutes, then most
 mutants are killed by their first failing test within seconds; a study mutant runs most
 of tests/test_study.py, about 80 s, before the test that kills it; a surviving one runs
 all its files, up to a minute or two; a mutant that hangs costs its timeout. The core
