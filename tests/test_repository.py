@@ -209,3 +209,15 @@ def test_the_api_pages_defaults_are_the_signatures():
                 params = [p.strip() for p in entry.split(",")]
                 defaults = {repr(sig.parameters[p].default) for p in params if p in sig.parameters}
                 assert len(defaults) <= 1, f"{name}: '{entry}' documented in one entry, defaults {defaults}"
+
+
+def test_the_mutation_list_matches_the_code():
+    """``tools/mutate.py --list`` validates every mutant (its snippet occurs exactly once
+    in its file, the mutated file compiles, its test files exist) and exits 0. Catches the
+    list gone stale as the code changed: seven snippets had (C2, E2, R3, S6, S10, A11,
+    R22), and the tool then refused to run any mutant, --only included."""
+    import sys
+
+    res = subprocess.run([sys.executable, str(ROOT / "tools" / "mutate.py"), "--list"], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.rstrip().endswith(" mutants"), res.stderr

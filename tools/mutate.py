@@ -37,7 +37,7 @@ status: 0 if at least 90 % are killed in every area run, 1 otherwise, 2 on an er
 the tool (a stale snippet, a failing baseline, a mutant whose tests could not be collected).
 
 How long, with ``--jobs 2`` on a 2-core machine: both areas about 30 minutes (129
-mutants, 83 core and 46 around; measured 29.7 min): a baseline of 3-4 minutes, then most
+mutants then, 83 core and 46 around; measured 29.7 min; 142 now): a baseline of 3-4 minutes, then most
 mutants are killed by their first failing test within seconds; a study mutant runs most
 of tests/test_study.py, about 80 s, before the test that kills it; a surviving one runs
 all its files, up to a minute or two; a mutant that hangs costs its timeout. The core
@@ -66,7 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it exists
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
-CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py",
+CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py", "apfc/watch.py",
               "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
@@ -106,6 +106,7 @@ STA, STR, STT, STE, STN = ("apfc/study/axes.py", "apfc/study/runs.py", "apfc/stu
 STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
 FA, R4 = "tests/test_faults.py", "tests/test_round4.py"
 DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
+PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -225,8 +226,9 @@ MUTANTS = [
       "the output grid not set to the sample grid (samples only every dt)", SA),
     M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
-    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))", "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
-      "measured and desired force swapped at the control step", SA),
+    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))",
+      "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
+      "measured and desired force swapped at the control step (a sample through CVODES)", SA),
     M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
       "the held torque written at the rigid loop's offset (wrong with a compliant sensor)", SE, SA),
@@ -234,9 +236,49 @@ MUTANTS = [
       "the row after a sample's update not recorded", SA),
     M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
       "the result's x_m read from the sensed mass's rate", SE),
-    M("S10", SMP, "        z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
-      "        z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
-      "the noise on q drawn with noise_F's deviation", SA),
+    M("S10", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
+      "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
+      "the noise on q drawn with noise_F's deviation (a sample through CVODES)", SA),
+
+    # -- sampling.py: each noise its own draws, on either path (issue 32, 3f) ----------------------
+    M("Z1", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
+      "        S = self.control", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        S = self.control",
+      "a sample through CVODES: F's noise from q's draws (one stream shared)", SA),
+    M("Z2", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
+      "        mode = P[", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
+      "the batches: F's noise from q's draws (one stream shared)", SA),
+    M("Z3", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]",
+      "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]",
+      "a sample through CVODES: the draws of q and F swapped", SA),
+    M("Z4", SMP, "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n        mode = P[",
+      "        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[self._nz - n:self._nz]\n"
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
+      "the batches: the draws of q and F swapped", SA),
+    M("J1", SMP, "return self._decided[key] and bool(self._options)", "return self._decided[key]",
+      "after a failed compilation a body of another size compiled again with no options (TypeError)",
+      "tests/test_jit.py"),
+    M("K1", SMP, "return samples >= COMPILE_SAMPLES", "return samples >= 50_000",
+      "the default compiles every run of 50000 samples, paid back or not (the old rule)", "tests/test_jit.py"),
+    M("K2", SMP, "self._always or compile_pays(left)", "self._always or compile_pays(self.index + left)",
+      "the default decides a body's compilation on the whole run, not the samples left to use it", "tests/test_jit.py"),
+
+    # -- behaviour pinned by tests/test_pinned.py (issue 32, 3g) and the watch's scale (3d) ------
+    M("Q1", SIM, "mode = self.hybrid.settle(0.0, X, p, F_d, (self.hybrid.point(0.0, X, P)[0] > 0).astype(float))",
+      "mode = (self.hybrid.point(0.0, X, P)[0] > 0).astype(float)",
+      "the saturation at t = 0 decided with the unsaturated force only", PIN, EV, JOI),
+    M("Q2", CLP, "ca.jtimes(g, X, rhs) + ca.jacobian(g, t))", "ca.jtimes(g, X, rhs))",
+      "the saturation guard's rate without the explicit time derivative of an F_d(t)", PIN, EV, SC),
+    M("Q3", HYB, "while hi - lo > 1e-9 * (times[0] - t):", "while hi - lo > 1e-9:",
+      "a failed call's bisection tolerance absolute instead of relative to the interval", PIN, PF, ER),
+    M("Q4", HYB, "j = int(np.argmin(np.abs(ago)))", "j = int(np.argmin(ago))",
+      "with no guard fired, the nearest crossing picked without |.| (the furthest ahead)", PIN, EV, PF),
+    M("Q5", "apfc/result.py", "near = np.rint(k)", "near = np.floor(k)",
+      "--record-every's sample index by floor instead of rounding", PIN, SA, RST),
+    M("W1", "apfc/watch.py", "return [_decade((hi - lo) / 2) for lo, hi in ranges]", "return [1.0] * model.n",
+      "the divergence watch's rate scale 1 whatever the model's unit (a file in micrometres diverges)", UNI, SA),
 
     # -- stops.py --------------------------------------------------------------------------------
     M("T1", ST, "        if self.reason:  # the first stop wins; later signals must not break its clean-up\n"
@@ -319,8 +361,8 @@ MUTANTS = [
     M("A10", AD, "return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)",
       "return 0.5 * ca.sum1(theta_err**2 * gamma) + 0.5 * ca.dot(z, z)",
       "V weighs theta~ by Gamma instead of Gamma^-1", PM),
-    M("A11", AD, "            out[model.group(name)] = float(value)",
-      "            out.setdefault(model.group(name), float(value))",
+    M("A11", AD, "out[model.group(name)] = float(value)",
+      "out.setdefault(model.group(name), float(value))",
       "the model's gains override the controller's instead of the reverse", ER, SC),
     M("A12", AD, "not lo < hi or", "lo > hi or",
       "an empty bound interval lo == hi accepted", RO),
@@ -409,7 +451,7 @@ MUTANTS = [
     M("R21", SCN, "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q, seed=ctrl.seed)",
       "out.update(rate=ctrl.rate, noise_F=ctrl.noise_F, noise_q=ctrl.noise_q)",
       "a sampled run's record loses the noise seed", SC, SA),
-    M("R22", "apfc/model.py", "    if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:", "    if False:",
+    M("R22", "apfc/model.py", "if sha256 is not None and hashlib.sha256(raw).hexdigest() != sha256:", "if False:",
       "a record re-run on a changed model", SC, HO),
     M("R23", SCN, "doc[\"model\"] = str(path.parent / model)  # a path relative to the scenario file", "pass",
       "a relative model path in a scenario file read from the working folder", SC),
