@@ -1,31 +1,40 @@
-"""A run's result does not depend on the duration asked.
+"""A run's result and its cost do not depend on the duration asked.
 
 A run of duration T1 gives the rows and events of a run of T2 > T1 up to T1, to the
-solver's accuracy. The runs are not bit-identical: a CVODES call ends where its output
-grid does, so the shorter run restarts CVODES at other times. The comparison allows what
-the solver itself does not resolve at rtol 1e-12: measured against rtol 1e-13 over runs
-of this family, event times differ by up to 1.3e-8 s, q by 1.2e-8 rad and q' by 4e-7
-rad/s. A missed or extra event, another mode or a run that stops fails it by orders of
-magnitude.
+solver's accuracy, and costs about as many CVODES steps per simulated second. The runs are
+not bit-identical: a CVODES call ends where its output grid does (its last output time is
+reached exactly, not interpolated), and the event of a call that froze is dated from the
+end of the call, so the shorter run restarts CVODES at other times and states. A missed or
+extra event, another mode or a run that stops fails the comparison by orders of magnitude.
 
-The family spans the built-ins and mechanisms derived here: a link pressing a mass onto a
-two-stage wall (two springs engaging one after the other, switches known to the
-controller and unknown to it), at a force in the second stage and at the force where the
-mass comes to rest on the second spring's threshold; every law; continuous and sampled;
-rigid and with a compliant sensor. Resting on a threshold is where the duration once
-decided whether a run finished: the state froze and thawed by round-off at every step,
-CVODES took 100000 steps per output interval there, and whether a call reached that
-interval depended on how long the run was.
+The property is checked over random scenarios (hypothesis, derandomized: the same cases on
+every machine): a built-in of one or two joints, the adaptive or non-adaptive law, K_i,
+the adaptation gains, the output interval and both durations, at the default tolerances,
+each run under a bound on its steps per simulated second. Hand-picked cases cover what no
+random scenario does: PI, mechanisms derived here (a link pressing a mass onto a two-stage
+wall, two springs engaging one after the other, switches known to the controller and
+unknown to it, at a force in the second stage and at the force where the mass comes to
+rest on the second spring's threshold), sampled laws (bit for bit) and a compliant sensor,
+at rtol 1e-12: there the comparison allows what the solver itself does not resolve,
+measured against rtol 1e-13 over those runs: event times up to 1.3e-8 s, q 1.2e-8 rad,
+q' 4e-7 rad/s. Resting on a threshold is where the duration once decided whether a run
+finished: the state froze and thawed by round-off at every step, CVODES took 100000 steps
+per output interval there, and whether a call reached that interval depended on how long
+the run was.
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from apfc import Adaptive, NonAdaptive, Simulator
 from apfc.controllers import Sampled
 from apfc.cvodes import CallFailed
+from apfc.simulate import SimulationError
 
 TWO_STAGE = """
 [mechanism]
@@ -265,26 +274,130 @@ def test_a_call_that_froze_before_it_failed_hands_its_event_on():
     assert r.stats["solver_failures"] == 1
 
 
-# -- the prefix property over the family ---------------------------------------------------
+# -- the prefix property over random scenarios ----------------------------------------------
+# Measured over the default test's 150 scenarios (re-measure: python tests/test_prefix.py
+# --measure; --wide for the slow test's 150): 42 to 7.6e3 CVODES steps per simulated second
+# (median 560; the slow test's: 46 to 8.2e3), the shorter run's event times within 3.6e-8 s
+# of the longer one's, q within 4.4e-8 and q' within 6.9e-7 (the slow test's: 2.7e-9, 4.8e-9,
+# 9.7e-8). A call sliding along a guard (its state frozen and thawed at every step) takes
+# 1.4e6 steps per simulated second. The bound is 2.4 times the worst measured cost; the
+# tolerances are the accuracy the default tolerances promise for an event time (1e-6 s) and
+# 20 and 14 times the worst q and q' measured.
+STEPS_PER_SECOND = 20_000
+DEFAULT_EVENT_TOL = 1e-6  # s: what the default tolerances promise for an event time
+DEFAULT_STATE_TOL = {"q": 1e-6, "qdot": 1e-5}  # rad or m, rad/s or m/s
+GRIDS = (0.002, 0.01, 0.05)
+POOL = ("single_link", "prismatic_hunt_crossley", "cartesian_hertz")  # the last with two joints
+WIDE_POOL = POOL + ("planar_two_link", "cubic_spring", "slotted_lever", "crank_slider")
+_SIMULATORS: dict = {}
+_MEASURED = None  # a list while ``--measure`` runs: (steps per second, event, q, q' differences) per scenario
 
+
+def _tunable(model, law, dt):
+    """One Simulator per (model, law, dt), its gains set per run (``tunable``: the same
+    bits as a Simulator built with them); never compiled (compiled or not, the same bits)."""
+    key = (model, law, dt)
+    if key not in _SIMULATORS:
+        _SIMULATORS[key] = Simulator(model, law, dt=dt, tunable=True, jit=False, max_seconds=30.0)
+    return _SIMULATORS[key]
+
+
+@st.composite
+def scenarios(draw, pool):
+    """(model, law, dt, gains, factor, T1, T2): a random built-in, law, output interval,
+    K_i, a common factor on every adaptation gain (None for the non-adaptive law) and two
+    durations, neither a multiple of dt as a rule."""
+    model = draw(st.sampled_from(pool))
+    law = draw(st.sampled_from(("adaptive", "nonadaptive")))
+    dt = draw(st.sampled_from(GRIDS))
+    gains = {"K_i": draw(st.floats(200.0, 2000.0))}
+    factor = draw(st.floats(0.25, 4.0)) if law == "adaptive" else None
+    T1 = draw(st.floats(0.5, 30.0))
+    T2 = T1 + draw(st.floats(0.5, 30.0))
+    return model, law, dt, gains, factor, T1, T2
+
+
+def _run(sim, T, gains):
+    try:
+        return sim.run(T, gains=gains, progress=False)
+    except SimulationError as err:  # a failure or a stop: its partial result, status and message
+        return err.result
+
+
+def assert_prefix_at_defaults(short, long, T1):
+    """``short`` (duration T1, default tolerances) is ``long`` up to T1: the same events
+    (kind, switch), times within DEFAULT_EVENT_TOL, and the same rows but the last (the
+    short run's row at T1, off the longer run's grid) within DEFAULT_STATE_TOL."""
+    e1 = [(e.kind, e.switch) for e in short.events]
+    e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
+    assert e1 == e2, (e1[:5], e2[:5], len(e1), len(e2))
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    assert dt < DEFAULT_EVENT_TOL, dt
+    n = len(short.t) - 1
+    assert len(long.t) > n
+    assert np.allclose(short.t[:n], long.t[:n], rtol=0, atol=DEFAULT_EVENT_TOL)
+    for name, tol in DEFAULT_STATE_TOL.items():
+        err = np.max(np.abs(getattr(short, name)[:n] - getattr(long, name)[:n]), initial=0.0)
+        assert err < tol, (name, err)
+
+
+def _check_scenario(model, law, dt, gains, factor, T1, T2):
+    sim = _tunable(model, law, dt)
+    if factor is not None:
+        gains = {**gains, "gamma": {k: v * factor for k, v in sim.controller.gains(sim.model).items()}}
+    short, long = _run(sim, T1, gains), _run(sim, T2, gains)
+    if _MEASURED is not None:
+        k = len(short.t) - 1
+        _MEASURED.append([max(r.stats["cvodes_steps"] / r.t[-1] for r in (short, long)),
+                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0),
+                          np.max(np.abs(short.q[:k] - long.q[:k]), initial=0.0),
+                          np.max(np.abs(short.qdot[:k] - long.qdot[:k]), initial=0.0)])
+    for r, T in ((short, T1), (long, T2)):
+        assert r.stats["cvodes_steps"] < STEPS_PER_SECOND * r.t[-1], (T, r.t[-1], r.stats["cvodes_steps"])
+    assert long.status == "ok" or long.message.startswith(("diverged", "CVODES failed", "ill-posed")), long.message
+    if long.status != "ok" and long.t[-1] <= T1:  # it ended before T1: the shorter run ends there too
+        assert short.status == long.status and short.t[-1] == long.t[-1], (short.message, long.message)
+        (what, at), (what2, at2) = (re.match(r"(.*?) at t=(\S+) s", r.message).groups() for r in (short, long))
+        assert what == what2 and abs(float(at) - float(at2)) < DEFAULT_EVENT_TOL, (short.message, long.message)
+        return
+    assert short.status == "ok", short.message
+    assert_prefix_at_defaults(short, long, T1)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True, database=None)
+@given(scenarios(POOL))
+def test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost(case):
+    """Random scenarios (a built-in of one or two joints, the adaptive or non-adaptive law,
+    K_i and the adaptation gains, the output interval, two durations): each run costs fewer
+    than STEPS_PER_SECOND CVODES steps per simulated second (measured: at most 7.6e3), and
+    the shorter run is the longer one up to its end (events, rows; to the default
+    tolerances' accuracy), or both fail alike before its end. Catches a run whose result
+    depends on its duration (an event dated off by 1e-6 of the frozen rest of its call
+    fails it), a run that grinds (a step bound of 2e-5 s fails it) and a run that stops."""
+    _check_scenario(*case)
+
+
+@pytest.mark.slow
+@settings(max_examples=150, deadline=None, derandomize=True, database=None)
+@given(scenarios(WIDE_POOL))
+def test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost_over_the_built_ins(case):
+    """The property above over seven built-ins and 150 scenarios."""
+    _check_scenario(*case)
+
+
+# -- hand-picked: what no random scenario covers ------------------------------------------
+# a law outside the random pool (PI, which turns the link over), the two-stage walls derived
+# here (switches known to the controller and unknown to it, two springs engaging in turn, at
+# rest on a threshold), sampled laws (one CVODES call per sample: bit for bit) and the
+# compliant sensor, all at rtol 1e-12.
 FAST = [
-    ("single_link", "adaptive", {}, 5.0),
-    ("single_link", "nonadaptive", {}, 5.0),
     ("single_link", "pi", {}, 3.0),
-    ("prismatic_hunt_crossley", "adaptive", {}, 5.0),
-    ("planar_two_link", "adaptive", {}, 1.0),
     ("known", "nonadaptive5", {"F_d": 5.0}, 6.0),
     ("unknown", "nonadaptive5", {"F_d": 5.0}, 6.0),
     ("single_link", "sampled", {}, 1.0),
 ]
 SLOW = [
-    ("single_link", "adaptive", {}, 20.0),
     ("single_link", "pi", {}, 6.0),
-    ("cubic_spring", "adaptive", {}, 10.0),
-    ("slotted_lever", "adaptive", {}, 2.0),
-    ("crank_slider", "adaptive", {}, 2.0),
-    ("cartesian_hertz", "adaptive", {}, 1.5),
-    ("planar_two_link", "nonadaptive", {}, 1.5),
     ("known", "adaptive_theta", {"F_d": F_REST}, 20.0),
     ("unknown", "nonadaptive5", {"F_d": F_REST}, 20.0),
     ("known", "sampled_nonadaptive", {"F_d": 5.0}, 4.0),
@@ -318,14 +431,36 @@ def _check(walls, model, law, kw, T1):
 
 @pytest.mark.parametrize("model,law,kw,T1", FAST, ids=[f"{m}-{c}" for m, c, _, _ in FAST])
 def test_a_shorter_run_is_a_prefix_of_a_longer_one(walls, model, law, kw, T1):
-    """Runs of T1 and 2 T1: the same events up to T1 (kind, switch, times within 2e-8 s at
-    rtol 1e-12) and the same rows to the solver's accuracy; a sampled run, one CVODES call
-    per sample either way, is bit-identical."""
+    """Runs of T1 and 2 T1 of the hand-picked cases: the same events up to T1 (kind, switch,
+    times within 2e-8 s at rtol 1e-12) and the same rows to the solver's accuracy; a sampled
+    run, one CVODES call per sample either way, is bit-identical."""
     _check(walls, model, law, kw, T1)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("model,law,kw,T1", SLOW, ids=[f"{m}-{c}" for m, c, _, _ in SLOW])
 def test_a_shorter_run_is_a_prefix_of_a_longer_one_for_the_whole_family(walls, model, law, kw, T1):
-    """The prefix property over the rest of the family and longer horizons."""
+    """The hand-picked cases over longer horizons, at rest on a threshold and with the sensor."""
     _check(walls, model, law, kw, T1)
+
+
+
+def _measure(test):
+    """Print the cost and the prefix differences over the scenarios ``test`` draws (the
+    same ones: a derandomized test draws by its own name)."""
+    global _MEASURED
+    _MEASURED = []
+    test()
+    cost, event, q, qdot = np.array(_MEASURED).T
+    print(f"{len(cost)} scenarios: steps per simulated second {cost.min():.0f} to {cost.max():.0f} (median "
+          f"{np.median(cost):.0f}); worst differences: event times {event.max():.2g} s, q {q.max():.2g}, "
+          f"q' {qdot.max():.2g}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] not in (["--measure"], ["--measure", "--wide"]):
+        sys.exit("usage: python tests/test_prefix.py --measure [--wide]")
+    _measure(test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost_over_the_built_ins if "--wide" in sys.argv
+             else test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost)
