@@ -28,6 +28,16 @@ every step that froze failed the error test on w's kink: CVODES took 100000 step
 output interval and never passed the guard. Freezing a state at rest changes X by nothing,
 so X's own error test accepts it and the call goes on.
 
+A freeze that holds (``hold``: frozen wherever w > 0, once counted) is the hybrid
+integrator's remedy for a slide along a guard (``apfc.slides``), never its integrator for
+the rows of a normal run: w's column in the Jacobian changes CVODES' linear algebra, hence
+every run's round-off. A step that crosses a guard counts w at its Newton iterates, past
+the guard, and may accept a state a rounding error short of it; a state moving into the
+guard then thaws and freezes within every later step's Newton iteration, and CVODES accepts
+only steps over which the mode's motion is below its Newton tolerance: 1.4e6 steps per
+simulated second (the adaptive run at K_i = 500 from 18.45 s). Held, the state stays where
+the freeze was counted, as it does while sliding (``apfc.slides``), in a few steps.
+
 Times are mapped: the integrator's variable s runs over [0, n] and interval k (s in
 [k-1, k]) covers real time t = a_k + b_k s, with (a_k, b_k) passed as CasADi's piecewise
 constant input ``u``. One integrator per grid length n serves every duration; n is a power
@@ -135,13 +145,17 @@ class ModeIntegrator:
         Jacobian's sparsity, the Newton matrix and its round-off are not the plain
         integrator's: the simulator uses such an integrator only to tell a blow-up from a
         hard interval after a failure, never for the rows of a run.
+    hold : bool
+        A freeze holds once counted (frozen wherever w > 0): see above. Likewise not the
+        plain integrator's round-off: used only where a slide was detected.
 
     ``advance`` returns the states and the frozen time w at the requested times;
     ``totals`` accumulates CVODES' counters and the wall time spent inside CVODES.
     """
 
     def __init__(self, loop, rtol: float, atol: float, max_step: float | None = None,
-                 max_num_steps: int = 100000, jit: bool = False, watch: bool = False):
+                 max_num_steps: int = 100000, jit: bool = False, watch: bool = False,
+                 hold: bool = False):
         self.loop = lp = loop
         self.rtol, self.atol, self.max_step, self.max_num_steps = rtol, atol, max_step, int(max_num_steps)
         frozen = frozen_expression(lp)
@@ -149,11 +163,13 @@ class ModeIntegrator:
         if watch:  # also frozen where a state is past its limit, nx more parameters after P
             limit = ca.SX.sym("limit", lp.nx)
             frozen, P = ca.fmax(frozen, ca.mmax(ca.fabs(lp.X) > limit)), ca.vertcat(P, limit)
-        s, u = ca.SX.sym("s"), ca.SX.sym("u", 2)
+        s, u, w = ca.SX.sym("s"), ca.SX.sym("u", 2), ca.SX.sym("w")
         t = u[0] + u[1] * s
+        if hold:  # a freeze once counted holds
+            frozen = ca.fmax(frozen, w > 0)
         self._w_scale = W_SCALE * atol
         ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen * self._w_scale)
-        self._dae = {"x": ca.vertcat(lp.X, ca.SX.sym("w")), "p": P, "u": u, "t": s,
+        self._dae = {"x": ca.vertcat(lp.X, w), "p": P, "u": u, "t": s,
                      "ode": u[1] * ca.substitute(ode, lp.t, t)}
         self._opts = {"abstol": atol, "reltol": rtol, "max_num_steps": int(max_num_steps),
                       "disable_internal_warnings": True, "show_eval_warnings": False}

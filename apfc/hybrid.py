@@ -21,6 +21,12 @@ Nothing is re-integrated and no scan grid is needed: a mode costs one CVODES cal
 next output time and one to the end of the run (in calls of a power of two of output
 times, at most 4096). CVODES gets the exact Jacobian from CasADi's AD of the SX graph.
 
+A slide along a guard is held (``apfc.slides``): a step that crosses a guard may accept a
+state a rounding error short of it, on the mode's own side; moving into the guard, it then
+freezes and thaws within every later step, at 1.4e6 CVODES steps per simulated second.
+Its cost gives it away (the first attempt's budget, ``slide_steps``), and that interval is
+integrated once more with a freeze that holds, which stops at the crossing in a few steps.
+
 A failed call keeps what it completed; a failing single interval is bisected; a law
 that becomes singular, a switch below the solver's resolution and a solver failure are
 ``SimulationError``s naming time, state and cause, never a silent result. The caller
@@ -30,6 +36,7 @@ a reason set there makes a call under way end as KeyboardInterrupt), samples, pr
 
 from __future__ import annotations
 
+import math
 import re
 
 import casadi as ca
@@ -37,10 +44,20 @@ import numpy as np
 
 from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator, regular as _regular
 from apfc.result import Event
+from apfc.slides import Holder, ago as _ago, at_guard, horizon as _horizon
 
 __all__ = ["HybridIntegrator", "SimulationError"]
 
 FIRST_STEPS = 20_000  # CVODES steps an output interval in a call's first attempt (then the full budget)
+# ... and at most this many per simulated second of the interval, at least SLIDE_FLOOR (a call's
+# start, an event), while the run's own intervals need less: a slide along a guard takes 1.4e6
+# per second (``apfc.slides``), the paper's runs at most 292 steps in an interval (PI at dt =
+# 0.01 s; the sampled runs 42 in 1 ms: python tests/test_prefix.py --budgets). An interval that
+# fails it and proves the run's own (no slide; the full budget finishes it) raises it to
+# SLIDE_MARGIN times what that interval took, for the rest of the run.
+SLIDE_RATE = 100_000
+SLIDE_FLOOR = 500
+SLIDE_MARGIN = 4
 
 
 class SimulationError(RuntimeError):
@@ -78,9 +95,13 @@ class HybridIntegrator:
         # least 10000 steps (a diverging run's failure took 18 s of probes with a call's, now 3 s)
         self.probe_steps = min(int(max_num_steps), max(int(max_num_steps) // 10, 10_000))
         # the step budget of a call's first attempt: a blow-up inside a call runs into it in a
-        # fifth of the time the whole budget took (1.75 s of a 3.5 s failure, before)
+        # fifth of the time the whole budget took (1.75 s of a 3.5 s failure, before); a slide
+        # along a guard (``apfc.slides``) into ``slide_steps`` (at SLIDE_RATE, at least
+        # SLIDE_FLOOR an interval, plus the steps a bound on the step forces; raised by ``advance``)
         self.first_steps = min(int(max_num_steps), FIRST_STEPS)
+        self.slide_base = max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt)) + (math.ceil(1.0 / max_step) if max_step else 0)
         self.watcher = None  # the watching integrator (``watch``), built on the first failure
+        self.holder = Holder(self.mode)  # a freeze that holds, where a slide is found (``apfc.slides``)
         out = loop.expressions()
         self._scan = Buffered(ca.Function("scan", [loop.t, loop.X, loop.P], [
             out["guard"], out["guard_rate"], out["singularity"], loop.rhs]))
@@ -99,6 +120,8 @@ class HybridIntegrator:
         if self.watcher is not None:
             self.watcher.stops = stops
         stats.setdefault("solver_failures", 0)
+        stats.setdefault("slides_held", 0)
+        self.slide_steps = self.slide_base  # the run's own hard intervals raise it (``advance``)
         self.retried = None  # the time of the last unconfirmed freeze integrated again
         self.retry_at = None  # the last output time a failed call completed
         self.mode.reset_totals()
@@ -107,6 +130,7 @@ class HybridIntegrator:
     def release(self) -> None:
         """After a run: its stops no longer apply."""
         self.stops = self.mode.stops = None
+        self.holder.release()
         if self.watcher is not None:
             self.watcher.stops = None
 
@@ -173,38 +197,53 @@ class HybridIntegrator:
         if w[0] > 0:  # frozen: at a limit (growth raises) or at a guard (it does not)
             self.growth(t_end - w[0], Xs[0])
 
-    def advance(self, X, P, t, times):
-        """(times, Xs, w) from one CVODES call. A failing call keeps the output times it
-        completed and returns them: if the mode froze before the failure, for the event to
-        be handled (a call is never integrated again for a freeze), else the next call, from
-        the last of them, covers the failing interval alone. A call first gets
-        ``first_steps`` steps an output interval; a single interval that fails there is
-        integrated once more by the watching integrator (``watch``), which tells a blow-up
-        (a ``growth`` error) from a hard interval, then, if hard, with the full budget, and
+    def advance(self, X, P, t, times, mode=None):
+        """(times, Xs, w) from one CVODES call in ``mode`` (its switches). A failing call
+        keeps the output times it completed and returns them: if the mode froze before the
+        failure, for the event to be handled (a call is never integrated again for a
+        freeze), else the next call, from the last of them, covers the failing interval
+        alone. A call first gets ``first_steps`` steps an output interval, at most
+        ``slide_steps``; a single interval that fails there is integrated once more with a
+        freeze that holds, which ends it at a guard it slid along (``apfc.slides``; counted
+        in stats["slides_held"]), else by the watching integrator (``watch``), which tells
+        a blow-up (a ``growth`` error) from a hard interval, then, if hard, with the full
+        budget (which raises ``slide_steps`` to SLIDE_MARGIN times its steps), and
         if that fails too, bisected: if the mode froze before the failure, that point is
         returned likewise, else the failure is raised as a SimulationError naming time,
         state and nearest singularity."""
         failure = None
+        first = min(self.first_steps, self.slide_steps)
+        first = first if first < self.mode.max_num_steps else None
         if len(times) > 1 or t != self.retry_at:  # (else this interval just failed in a longer call)
             try:
-                first = self.first_steps if self.first_steps < self.mode.max_num_steps else None
                 return (times, *self._call(X, P, t, times, first))
             except CallFailed as exc:
                 done = len(exc.Xs)
                 if done:
                     if exc.w[-1] == 0:
                         self.retry_at = times[done - 1]  # the next call: the failing interval alone
+                    elif mode is not None and at_guard(self.point, times[done - 1] - exc.w[-1], exc.Xs[-1], P, mode):
+                        self.stats["slides_held"] += 1  # it froze, then failed: it slid (see apfc.slides)
                     return times[:done], exc.Xs, exc.w
                 if len(times) > 1:
                     self.retry_at = t  # it failed in the first interval: that alone, once more
-                    return self.advance(X, P, t, times[:1])
+                    return self.advance(X, P, t, times[:1], mode)
                 failure = exc
-        if self.first_steps < self.mode.max_num_steps or failure is None:
+        if mode is not None:  # a slide along a guard is held (the paper's runs never get here)
+            held = self.holder.interval(X, P, t, times, mode, first, self.stops, self.point)
+            if held is not None:
+                self.stats["slides_held"] += 1
+                return (times, *held)
+        if first is not None or failure is None:
             self.watch(X, P, t, times[0])
+            before = self.mode.totals["steps"]
             try:
-                return (times, *self._call(X, P, t, times, None))
+                out = (times, *self._call(X, P, t, times, None))
             except CallFailed as exc:
                 failure = exc
+            else:  # the run's own dynamics, not a slide: they need that many steps an interval
+                self.slide_steps = max(self.slide_steps, SLIDE_MARGIN * (self.mode.totals["steps"] - before))
+                return out
         lo, hi, X_lo = 0.0, times[0] - t, X
         while hi - lo > 1e-9 * (times[0] - t):
             mid = 0.5 * (lo + hi)
@@ -264,7 +303,7 @@ class HybridIntegrator:
         # there) gets a call of its own: a call's intervals are regular
         end = len(grid) - int(len(grid) > 1 and not _regular(grid[-1] - grid[-2], self.dt, grid[-1]))
         times = grid[k:k + self.mode.fit(end - k)] if many and k < end else grid[k:k + 1]
-        times, Xs, w = self.advance(X, P, t, times)
+        times, Xs, w = self.advance(X, P, t, times, mode)
         if w[-1] == 0.0:  # no step ended past a guard
             rows.add(times, Xs, mode)
             return times[-1], Xs[-1], k + len(times), mode, P
@@ -279,9 +318,7 @@ class HybridIntegrator:
         X_f, t_f = Xs[-1], times[-1] - w_end
         g, rate, ratio, f = self.point(t_f, X_f, P)
         fired = (g > 0) != (mode > 0.5)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ago = np.nan_to_num(np.where(rate != 0, g / rate, np.inf), nan=np.inf)  # crossed this long ago
-        horizon = 1e-6 * max(1.0, abs(t_f))
+        ago, horizon = _ago(g, rate), _horizon(t_f)  # crossed this long ago; round-off's reach
         if not np.any(fired):
             i = int(np.argmin(ratio))
             if not ratio[i] > SINGULAR:

@@ -193,6 +193,105 @@ def test_the_adaptive_law_with_known_switches_comes_to_rest_on_the_threshold(wal
     assert long.stats["cvodes_steps"] < 3.0 * short.stats["cvodes_steps"]
 
 
+# -- moving into a guard: a slide along it, held ------------------------------------------
+
+def test_the_adaptive_run_at_K_i_500_of_59_s_is_the_58_s_run_at_its_cost():
+    """`apfc simulate --controller adaptive --K-i 500 --duration 59` (issue 32, 3b): the 59 s
+    run is the 58 s run up to 58 s (events and rows, to the default tolerances' accuracy)
+    at about its cost in CVODES steps, and says it held a slide. Before, the call after the
+    contact at 18.1508 s froze at the release at 18.4511 s with its accepted state a rounding
+    error short of the guard (g = +2.2e-16, the contact's side) and the link moving into it:
+    every later step froze and thawed within its Newton iteration, CVODES crept along the
+    guard at 1.4e6 steps per simulated second, under the first attempt's budget, and the run
+    stopped at 18.16 s on its time budget (the 58 s run: 19493 steps, 0.2 s). Catches a slide
+    that no budget cuts short, and a remedy that records no event or another one."""
+    sim = Simulator("single_link", Adaptive(K_i=500.0), jit=False, max_seconds=10.0)
+    short, long = sim.run(58.0), sim.run(59.0)
+    assert long.status == "ok", long.message
+    assert not _stored_platform() or long.stats["slides_held"] >= 1 and short.stats["slides_held"] == 0
+    assert long.stats["cvodes_steps"] < 2.0 * short.stats["cvodes_steps"], long.stats["cvodes_steps"]
+    assert_prefix_at_defaults(short, long, 58.0)
+
+
+def _stored_platform() -> bool:
+    """Whether this is the platform tests/digests.json was stored on: where a slide happens
+    is round-off's choice, so a test can say it happened only there."""
+    import json
+
+    from test_digests import STORE, platform_id
+
+    return json.loads(STORE.read_text())["platform"] == platform_id()
+
+
+def test_a_slide_at_an_output_interval_of_1_ms_is_cut_at_its_cost():
+    """The adaptive run at K_i = 1042.66 with dt = 1 ms (found by a random search of
+    durations and K_i): the call from 18.995 s freezes at a release and slides along the
+    guard. Before, at 20000 steps an interval (2e7 per simulated second at 1 ms) nothing cut
+    it: the run stopped at 18.995 s on a 100 s budget after 9.4e5 steps. Now the first
+    attempt's budget (500 steps an interval) cuts it, the freeze is handed on, and the 30 s
+    run gives the events and rows of the run at dt = 10 ms, which does not slide (events
+    within 1e-6 s, measured 4.5e-9; q and q' at the common output times), at about its
+    cost. Catches a first attempt's budget that does not scale with the output interval."""
+    K_i = {"K_i": 1042.663863699021}
+    fine = Simulator("single_link", "adaptive", dt=0.001, tunable=True, jit=False, max_seconds=10.0)
+    coarse = Simulator("single_link", "adaptive", dt=0.01, tunable=True, jit=False, max_seconds=10.0)
+    a, b = fine.run(30.0, gains=K_i), coarse.run(30.0, gains=K_i)
+    assert a.status == "ok", a.message
+    assert not _stored_platform() or a.stats["slides_held"] >= 1
+    assert a.stats["cvodes_steps"] < 2.0 * b.stats["cvodes_steps"]
+    assert [(e.kind, e.switch) for e in a.events] == [(e.kind, e.switch) for e in b.events]
+    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events)) < DEFAULT_EVENT_TOL
+
+    def every_10_ms(r):  # {k: row} of the output rows at k x 10 ms
+        k = np.round(r.t / 0.01)
+        rows = np.nonzero(np.abs(r.t - 0.01 * k) < 1e-9)[0]
+        return dict(zip(k[rows].astype(int), rows))
+
+    ra, rb = every_10_ms(a), every_10_ms(b)
+    common = sorted(set(ra) & set(rb))
+    assert len(common) == 3001
+    for name, tol in DEFAULT_STATE_TOL.items():
+        x, y = getattr(a, name), getattr(b, name)
+        assert max(abs(x[ra[k]] - y[rb[k]]) for k in common) < tol, name
+
+
+def test_the_papers_runs_never_reach_the_slide_remedy():
+    """The paper's runs (those of tests/test_digests.py) never fail a first attempt, so
+    never integrate an interval with the freeze that holds: their rows are today's
+    integrator's, bit for bit (their digests). Catches a first attempt's budget that a
+    paper run reaches (100 steps an interval fails it: PI takes up to 292 in an interval at
+    dt = 0.01 s, python tests/test_prefix.py --budgets) and a remedy taken on a path that has
+    not failed."""
+    from test_digests import CVODES_ONLY, RUNS
+
+    for name, (law, duration) in sorted(RUNS.items()):
+        sim = Simulator("single_link", law())
+        if name in CVODES_ONLY:
+            sim.sampler.fast = False
+        r = sim.run(duration)
+        assert r.stats["solver_failures"] == 0 and r.stats["slides_held"] == 0, (name, r.stats)
+
+
+def test_a_freeze_held_short_of_a_guard_at_rest_is_not_an_event(walls):
+    """At rest 1e-12 m below the second spring's threshold (issue 22's case), the freeze
+    that holds stops a rounding error short of the guard (g = -3e-13 m, rate 1e-11 m/s: the
+    crossing 0.03 s ahead, not within round-off): that is no crossing, and the remedy
+    hands the interval back (None) to today's integrator, whose freeze thaws there and
+    crosses at the solver's resolution. Catches a remedy that takes any held freeze for
+    an event (it would record a contact the state has not made)."""
+    from apfc.cvodes import ModeIntegrator
+
+    sim, X, P = _near_the_threshold(walls, 1e-12)
+    times, mode = 0.01 * np.arange(1, 17), np.array([1.0, 0.0])
+    plain = sim.hybrid.mode
+    held = ModeIntegrator(sim.loop, plain.rtol, plain.atol, plain.max_step, plain.max_num_steps, hold=True)
+    Xs, w = held.advance(X, P, 0.0, times)
+    g = sim.hybrid.point(times[-1] - w[-1], Xs[-1], P)[0]
+    assert w[-1] > 0 and -1e-10 < g[1] < 0  # held, short of the guard
+    sim.hybrid.reset({})
+    assert sim.hybrid.holder.interval(X, P, 0.0, times, mode, None, None, sim.hybrid.point) is None
+
+
 # -- a failed call keeps what it completed ------------------------------------------------
 
 def test_a_failed_call_hands_back_the_output_times_it_completed():
@@ -457,10 +556,36 @@ def _measure(test):
           f"q' {qdot.max():.2g}")
 
 
+def _budgets():
+    """Print, for each of the paper's runs, the least first-attempt budget (CVODES steps an
+    output interval) at which it fails no first attempt, and the budget it is given."""
+    from test_digests import CVODES_ONLY, RUNS
+
+    for name, (law, duration) in sorted(RUNS.items()):
+        sim = Simulator("single_link", law())
+        if name in CVODES_ONLY:
+            sim.sampler.fast = False
+        given = min(sim.hybrid.first_steps, sim.hybrid.slide_base)
+
+        def fails(budget):
+            sim.hybrid.first_steps = budget
+            return sim.run(duration, progress=False).stats["solver_failures"] > 0
+
+        lo, hi = 1, given  # fails at lo, not at hi
+        assert fails(lo) and not fails(hi), name
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if fails(mid) else (lo, mid)
+        print(f"{name} (dt = {sim.dt:g} s): at least {hi} steps an interval; given {given}")
+
+
 if __name__ == "__main__":
     import sys
 
+    if sys.argv[1:] == ["--budgets"]:
+        _budgets()
+        sys.exit()
     if sys.argv[1:] not in (["--measure"], ["--measure", "--wide"]):
-        sys.exit("usage: python tests/test_prefix.py --measure [--wide]")
+        sys.exit("usage: python tests/test_prefix.py --measure [--wide] | --budgets")
     _measure(test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost_over_the_built_ins if "--wide" in sys.argv
              else test_a_run_is_a_prefix_of_a_longer_one_at_a_bounded_cost)

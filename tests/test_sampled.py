@@ -270,15 +270,20 @@ def test_a_blow_up_inside_one_solver_call_stops_as_diverged_without_grinding():
     stable) blows up inside one CVODES call (qdot from 2e2 to 7e7 rad/s within 0.23 ms): the
     call runs into its first step budget, and one integration of the failing interval,
     frozen where a watched state passes its limit, says 'diverged' at t = 0.4002 s naming
-    qdot, the rows to 0.4 s kept. Catches the watch missing (the run then spent the full
-    step budget twice and 16 bisection probes, 3.5 s, and said 'CVODES failed'), and the
-    full budget tried before the watch (over 180000 steps)."""
+    qdot, the rows to 0.4 s kept. Before it, two intervals of the stiff loop (1059 and
+    4621 steps, at 0.13 and 0.36 s) pass the first attempt's budget for a slide along a
+    guard (apfc.slides; 1000 steps an interval at dt = 0.01 s): each is finished by the
+    full budget once and raises that budget fourfold, so that the run's own intervals do
+    not fail it at every call (without the raise: 28 failures, 167879 steps). Catches the
+    watch missing (the run then spent the full step budget twice and 16 bisection probes,
+    3.5 s, and said 'CVODES failed'), and the full budget tried before the watch (over
+    180000 steps)."""
     with pytest.raises(SimulationError) as info:
         Simulator("single_link", "adaptive", sensor=(1e6, 0.0)).run(40.0)
     err = info.value
     assert str(err).startswith("diverged at t=0.4002") and ": qdot = " in str(err), str(err)
     assert err.result.t[-1] == pytest.approx(0.4) and err.result.status == "failed"
-    assert err.result.stats["cvodes_steps"] < 120_000 and err.result.stats["solver_failures"] == 1
+    assert err.result.stats["cvodes_steps"] < 120_000 and err.result.stats["solver_failures"] == 3
 
 
 def test_an_interval_past_the_first_step_budget_is_finished_with_the_full_one():

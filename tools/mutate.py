@@ -66,8 +66,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it exists
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
-CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py", "apfc/watch.py",
-              "apfc/closed_loop.py", "apfc/controllers/")
+CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/slides.py", "apfc/sampling.py", "apfc/simulate.py",
+              "apfc/stops.py", "apfc/watch.py", "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
 # themselves are run in parallel (--jobs), and -x stops at the first failure at once
@@ -96,7 +96,7 @@ HO, JO, CS = "tests/test_hostile.py", "tests/test_joints.py", "tests/test_contro
 SC, CL, ME = "tests/test_scenario.py", "tests/test_cli_and_examples.py", "tests/test_mechanisms.py"
 
 CV, SIM, ST, CLP = "apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py"
-HYB, SMP = "apfc/hybrid.py", "apfc/sampling.py"
+HYB, SMP, SLI = "apfc/hybrid.py", "apfc/sampling.py", "apfc/slides.py"
 AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
                         "apfc/controllers/sampled.py", "apfc/controllers/base.py")
 STP, GA = "apfc/step.py", "apfc/gains.py"
@@ -163,7 +163,7 @@ MUTANTS = [
       "the landing offset eta on the old side of the guard instead of the new", EV, PM),
     M("E5", HYB, "elif self.retried != t_f:", "elif self.retried is None:",
       "an unconfirmed freeze is retried once per run instead of once per freeze", EV, PF),
-    M("E6", HYB, "horizon = 1e-6 * max(1.0, abs(t_f))", "horizon = 1e-12 * max(1.0, abs(t_f))",
+    M("E6", SLI, "return 1e-6 * max(1.0, abs(t))", "return 1e-12 * max(1.0, abs(t))",
       "the round-off horizon of a crossing too small (1e-12 instead of 1e-6)", PF, EV),
     M("E7", HYB, "fired = (g > 0) != (mode > 0.5)", "fired = (g > 0) == (mode > 0.5)",
       "a fired guard detected with the comparison inverted", EV),
