@@ -153,6 +153,62 @@ def _final(model, law, duration, **kw) -> float:
     return max(abs(e) for e in err) if isinstance(err, list) else abs(err)
 
 
+@functools.cache
+def _slide_steps(duration: float) -> int:
+    """CVODES steps of the adaptive run at K_i = 500 (the slide along a guard at 59 s)."""
+    from apfc import Adaptive, Simulator
+
+    return Simulator("single_link", Adaptive(K_i=500.0), jit=False).run(duration).stats["cvodes_steps"]
+
+
+@functools.cache
+def _slide_rate() -> float:
+    """CVODES steps per simulated second of the slide at K_i = 500: the 59 s run's call
+    from 18.16 s (where it slid) integrated by today's integrator with its full budget
+    over 64 output times, its steps over its frozen time w."""
+    from apfc import Adaptive, Simulator
+
+    sim = Simulator("single_link", Adaptive(K_i=500.0), jit=False)
+    mode, calls = sim.hybrid.mode, []
+    real = mode.advance
+
+    def advance(X, P, t, times, steps=None):
+        if len(times) == 2048 and abs(t - 18.16) < 1e-9 and not calls:
+            calls.append((X.copy(), P.copy(), t, times.copy()))
+        return real(X, P, t, times, steps)
+
+    mode.advance = advance
+    sim.run(59.0)
+    X, P, t, times = calls[0]
+    mode.reset_totals()
+    _, w = real(X, P, t, times[:64])
+    return mode.totals["steps"] / w[-1]
+
+
+def _least_first_budget(law: str, duration: float) -> int:
+    """The least first-attempt budget (steps an output interval) at which the paper's run
+    of ``law`` fails no first attempt (as ``python tests/test_prefix.py --budgets``)."""
+    from apfc import Simulator
+
+    sim = Simulator("single_link", law, jit=False)
+
+    def fails(budget):
+        sim.hybrid.first_steps = budget
+        return sim.run(duration, progress=False).stats["solver_failures"] > 0
+
+    lo, hi = 1, sim.hybrid.slide_base
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if fails(mid) else (lo, mid)
+    return hi
+
+
+def _constant(name: str) -> float:
+    from apfc import hybrid
+
+    return getattr(hybrid, name)
+
+
 FRONT = ("README.md", "docs/index.md")  # the same front page twice
 FIG5 = "each of the mass's 13 contacts with the spring (shaded), the bounces shorten, and F settles at F_d = 2 N " \
        "(within 2 % from 20.66 s; 3e-12 N off at 40 s)"
@@ -162,6 +218,7 @@ OWN_LAW = "docs/tutorials/own-law.md"
 MECH = "docs/tutorials/own-mechanism.md"
 HW = "docs/tutorials/hardware.md"
 NJ = "docs/tutorials/n-joints.md"
+EVT, OUT, OPEN = "docs/explanation/events.md", "docs/reference/outputs.md", "docs/open-work.md"
 
 NUMBERS = [
     # the front page and getting started: the paper's adaptive run
@@ -280,4 +337,29 @@ NUMBERS = [
            command="apfc bench --sensor --runs 5"),
     Quoted("the built-ins' derivation time", "6 to 9 s", {MECH: "SymPy import included, takes 6 to 9 s"},
            command="/usr/bin/time apfc derive --out DIR"),
+    # a slide along a guard (events.md): its cost, the budget that tells it, the runs it ended
+    Quoted("a slide's CVODES steps per simulated second", "1.4e6",
+           {EVT: "h |f| is below its tolerance, 1.4e6 CVODES steps per simulated second for the rest of the call",
+            OPEN: "intervals under 0.36 ms at the 1.4e6 per second measured"}, 1.4e6, _slide_rate, tol=0.05e6,
+           slow=True),
+    Quoted("the first attempt's budget per simulated second", "1e5",
+           {EVT: "a call's first attempt gets at most 1e5 steps per simulated second of an output interval",
+            OUT: "A call's first attempt gets at most 1e5 steps per simulated second of an interval",
+            OPEN: "slower than 1e5 steps per simulated second"}, 1e5, lambda: _constant("SLIDE_RATE")),
+    Quoted("the first attempt's budget per interval, at least", "500",
+           {EVT: "(at least 500 an interval: a call's start, an event;",
+            OUT: "(at least 500 an interval)", OPEN: "one below 500 steps an interval"}, 500,
+           lambda: _constant("SLIDE_FLOOR")),
+    Quoted("the raise of the first attempt's budget", "4 times",
+           {EVT: "raises the first attempt's budget to 4 times its steps"}, 4, lambda: _constant("SLIDE_MARGIN")),
+    Quoted("the paper's runs' costliest interval", "292",
+           {EVT: "the paper's runs need at most 292 in an interval"}, 292, lambda: _least_first_budget("pi", 12.0),
+           slow=True),
+    Quoted("the 59 s run's CVODES steps at K_i = 500", "19584",
+           {EVT: "59 s run takes 19584 steps (the 58 s run 19493)"}, 19584, lambda: _slide_steps(59.0)),
+    Quoted("the 58 s run's CVODES steps at K_i = 500", "19493",
+           {EVT: "59 s run takes 19584 steps (the 58 s run 19493)"}, 19493, lambda: _slide_steps(58.0)),
+    Quoted("the sweep over K_i of 59 s runs", "1.4 s",
+           {EVT: "--grid K_i=400,500,600 --duration 59 --workers 1` 1.4 s"},
+           command="apfc sweep --controller adaptive --grid K_i=400,500,600 --duration 59 --workers 1"),
 ]

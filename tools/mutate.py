@@ -172,6 +172,20 @@ MUTANTS = [
     M("E9", HYB, "                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand\n", "",
       "a run that turns singular drops the rows it computed before the freeze", ER, EV),
 
+    # -- slides.py, hybrid.py: a slide along a guard held at its freeze ---------------------------
+    M("H1", SLI, "return bool(np.any((g > 0) != (np.asarray(mode) > 0.5)) or np.min(np.abs(ago(g, rate))) <= horizon(t))",
+      "return True", "any held freeze taken for an event (one short of a guard at rest on it too)", PF),
+    M("H2", CV, "            frozen = ca.fmax(frozen, w > 0)\n", "            pass\n",
+      "the held integrator's freeze does not hold", PF),
+    M("H3", HYB, "        if mode is not None:  # a slide along a guard is held",
+      "        if False:  # a slide along a guard is held", "a slide's interval never integrated with the freeze held", PF),
+    M("H4", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * 0.02))",
+      "the first attempt's budget for a slide not scaled by the output interval (2000 at every dt)", PF),
+    M("H5", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR // 5, math.ceil(SLIDE_RATE * dt) // 10)",
+      "the first attempt's budget a tenth of the slide budget: normal runs fail first attempts (the paper's PI)", PF),
+    M("H6", HYB, "self.slide_steps = max(self.slide_steps, SLIDE_MARGIN * (self.mode.totals[\"steps\"] - before))",
+      "pass", "the run's own hard intervals do not raise the budget: a stiff loop fails it at every call", SA),
+
     # -- simulate.py: the run loop, calls, retries ----------------------------------------------
     M("R1", SIM, "            elapsed = time.perf_counter() - start\n"
       "                    if limit and elapsed > limit:\n"
