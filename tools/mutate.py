@@ -66,8 +66,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it exists
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
-CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/sampling.py", "apfc/simulate.py", "apfc/stops.py", "apfc/watch.py",
-              "apfc/closed_loop.py", "apfc/controllers/")
+CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/slides.py", "apfc/sampling.py", "apfc/simulate.py",
+              "apfc/stops.py", "apfc/watch.py", "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
 # themselves are run in parallel (--jobs), and -x stops at the first failure at once
@@ -96,7 +96,7 @@ HO, JO, CS = "tests/test_hostile.py", "tests/test_joints.py", "tests/test_contro
 SC, CL, ME = "tests/test_scenario.py", "tests/test_cli_and_examples.py", "tests/test_mechanisms.py"
 
 CV, SIM, ST, CLP = "apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py"
-HYB, SMP = "apfc/hybrid.py", "apfc/sampling.py"
+HYB, SMP, SLI = "apfc/hybrid.py", "apfc/sampling.py", "apfc/slides.py"
 AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
                         "apfc/controllers/sampled.py", "apfc/controllers/base.py")
 STP, GA = "apfc/step.py", "apfc/gains.py"
@@ -163,7 +163,7 @@ MUTANTS = [
       "the landing offset eta on the old side of the guard instead of the new", EV, PM),
     M("E5", HYB, "elif self.retried != t_f:", "elif self.retried is None:",
       "an unconfirmed freeze is retried once per run instead of once per freeze", EV, PF),
-    M("E6", HYB, "horizon = 1e-6 * max(1.0, abs(t_f))", "horizon = 1e-12 * max(1.0, abs(t_f))",
+    M("E6", SLI, "return 1e-6 * max(1.0, abs(t))", "return 1e-12 * max(1.0, abs(t))",
       "the round-off horizon of a crossing too small (1e-12 instead of 1e-6)", PF, EV),
     M("E7", HYB, "fired = (g > 0) != (mode > 0.5)", "fired = (g > 0) == (mode > 0.5)",
       "a fired guard detected with the comparison inverted", EV),
@@ -171,6 +171,20 @@ MUTANTS = [
       "the frozen output rows after the located event kept (and counted as passed)", EV, PM),
     M("E9", HYB, "                rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand\n", "",
       "a run that turns singular drops the rows it computed before the freeze", ER, EV),
+
+    # -- slides.py, hybrid.py: a slide along a guard held at its freeze ---------------------------
+    M("H1", SLI, "return bool(np.any((g > 0) != (np.asarray(mode) > 0.5)) or np.min(np.abs(ago(g, rate))) <= horizon(t))",
+      "return True", "any held freeze taken for an event (one short of a guard at rest on it too)", PF),
+    M("H2", CV, "            frozen = ca.fmax(frozen, w > 0)\n", "            pass\n",
+      "the held integrator's freeze does not hold", PF),
+    M("H3", HYB, "        if mode is not None:  # a slide along a guard is held",
+      "        if False:  # a slide along a guard is held", "a slide's interval never integrated with the freeze held", PF),
+    M("H4", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * 0.02))",
+      "the first attempt's budget for a slide not scaled by the output interval (2000 at every dt)", PF),
+    M("H5", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR // 5, math.ceil(SLIDE_RATE * dt) // 10)",
+      "the first attempt's budget a tenth of the slide budget: normal runs fail first attempts (the paper's PI)", PF),
+    M("H6", HYB, "self.slide_steps = max(self.slide_steps, SLIDE_MARGIN * (self.mode.totals[\"steps\"] - before))",
+      "pass", "the run's own hard intervals do not raise the budget: a stiff loop fails it at every call", SA),
 
     # -- simulate.py: the run loop, calls, retries ----------------------------------------------
     M("R1", SIM, "            elapsed = time.perf_counter() - start\n"
