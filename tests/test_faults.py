@@ -46,8 +46,8 @@ def commands() -> list[str]:
 # and whether it lasts long enough (over 5 s here) for a signal to land in its work, not
 # only in its imports and set-up.
 WORK = {
-    "derive": (["derive", "derive/mechanisms/planar_two_link.toml", "derive/mechanisms/cartesian_hertz.toml",
-                "--out", "OUT"], True),  # two two-joint mechanisms: about 10 s (one, 4.6 s, raced the 4 s moment)
+    "derive": (["derive", "tests/data/four_link.toml", "--out", "OUT"], True),  # a four-link arm: about 50 s
+    # (two two-joint mechanisms took 5 s here and under 4 s in CI: they raced the 4 s moment)
     "simulate": (["simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches", "--out", "OUT/r.csv"], True),
     "analyze": (["analyze", "--controller", "adaptive", "--json", "OUT/a.json"], False),  # about a second
     "sweep": (["sweep", "--controller", "nonadaptive", "--rate", "10000", "--no-batches", "--duration", "8",
