@@ -28,6 +28,16 @@ every step that froze failed the error test on w's kink: CVODES took 100000 step
 output interval and never passed the guard. Freezing a state at rest changes X by nothing,
 so X's own error test accepts it and the call goes on.
 
+A guard may depend on t itself: the saturation's, the law's torque against its bound, reads
+F_d(t) (a contact's guard reads q only). Frozen, X stays where it crossed while t moves on,
+and such a guard read at (t, X) could swing back and thaw the state within the call: the
+crossing was lost, and the frozen rows kept with the law's torque past its bound and the
+switch off (issue 32). So a freezing test that depends on t reads it at ``t - w``, the time
+the freeze began: that is t itself until a step ends past a guard (w is exactly zero), and
+while frozen it stays where the freeze was counted, as X does, so the test holds what it
+read and the event is located at the point it read (``t_end - w``, X). A test without t in
+it (every run of constant F_d, the paper's) is built as before, bit for bit.
+
 A freeze that holds (``hold``: frozen wherever w > 0, once counted) is the hybrid
 integrator's remedy for a slide along a guard (``apfc.slides``), never its integrator for
 the rows of a normal run: w's column in the Jacobian changes CVODES' linear algebra, hence
@@ -165,9 +175,11 @@ class ModeIntegrator:
             frozen, P = ca.fmax(frozen, ca.mmax(ca.fabs(lp.X) > limit)), ca.vertcat(P, limit)
         s, u, w = ca.SX.sym("s"), ca.SX.sym("u", 2), ca.SX.sym("w")
         t = u[0] + u[1] * s
+        self._w_scale = W_SCALE * atol
+        if ca.depends_on(frozen, lp.t):  # a guard of t (F_d(t) in the saturation's): read at the freeze's time
+            frozen = ca.substitute(frozen, lp.t, lp.t - w / self._w_scale)
         if hold:  # a freeze once counted holds
             frozen = ca.fmax(frozen, w > 0)
-        self._w_scale = W_SCALE * atol
         ode = ca.vertcat(ca.if_else(frozen, ca.DM.zeros(lp.nx), lp.rhs), frozen * self._w_scale)
         self._dae = {"x": ca.vertcat(lp.X, w), "p": P, "u": u, "t": s,
                      "ode": u[1] * ca.substitute(ode, lp.t, t)}

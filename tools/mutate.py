@@ -143,6 +143,14 @@ MUTANTS = [
       "w counts the unfrozen time instead of the frozen time", EV, PM),
     M("C10", CV, "SINGULAR = 1e-9 ", "SINGULAR = 1e-3 ",
       "the singularity threshold too coarse (1e-3): a law is declared singular far from where it is", ER, EV),
+    # a guard of t (the saturation's, under F_d(t)) read at the freeze's time t - w (issue 32)
+    M("C13", CV, "frozen = ca.substitute(frozen, lp.t, lp.t - w / self._w_scale)", "pass",
+      "a freezing test of t read at the current t: a frozen state thaws as F_d(t) swings back, its crossing lost",
+      "tests/test_time_guards.py"),
+    M("C14", CV, "frozen = ca.substitute(frozen, lp.t, lp.t - w / self._w_scale)",
+      "frozen = ca.substitute(frozen, lp.t, lp.t + w / self._w_scale)",
+      "a freezing test of t read w after the current t instead of w before it (at the freeze)",
+      "tests/test_time_guards.py"),
 
     # -- simulate.py: event location ---------------------------------------------------------------
     M("E1", HYB, "step = float(np.clip(step, -horizon, t_f - t))", "step = -float(np.clip(step, -horizon, t_f - t))",
