@@ -161,7 +161,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     S = ca.vertcat(s, sat.s)
     P = ca.vertcat(p, S, F_d_par, *gains.values(), d_tau)
 
-    x_pos = model.joint_space(q, qdot, p, s)[0]
+    x_pos = model.joint_space(q, qdot, p, s).x
     guard, guard_rate = sat.guards(model.guards(q, qdot, p), tau_law, t, X, rhs)
     V = controller.lyapunov(model, sig)
     loop = "H + (J - dtau/dF) Hp" if n == 1 else "det(H + (J^T - dtau/dF) Hp)"
@@ -242,7 +242,8 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     sat = Saturation(model, tau_max)
     d_tau = ca.SX.sym("d_tau", n if torque_input else 0)
     q, qdot, x_m, xdot_m, xc = X[:n], X[n:2 * n], X[2 * n:3 * n], X[3 * n:4 * n], X[4 * n:]
-    x_pos, xdot, J, _, H, C, G = model.joint_space(q, qdot, p, s)[:7]
+    js = model.joint_space(q, qdot, p, s)
+    x_pos, xdot, J, H, C, G = js.x, js.xdot, js.J, js.H, js.C, js.G
     force = sensor.stiffness * (x_pos - x_m) + sensor.damping * (xdot - xdot_m)
     sig = Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
     tau_law, xc_dot = call_law(controller, model, sig)

@@ -14,6 +14,8 @@ from types import ModuleType
 
 import numpy as np
 
+from apfc.joint_space import JointSpaceFunction
+
 __all__ = ["Model", "load", "builtin_models"]
 
 
@@ -84,8 +86,11 @@ class Model:
 
     # The CasADi functions, built once on first use.
     @cached_property
-    def joint_space(self):
-        return self.module.joint_space()
+    def joint_space(self) -> JointSpaceFunction:
+        """(q, qdot, p, s), or a law's ``sig`` -> :class:`~apfc.joint_space.JointSpace`: x, xdot,
+        J, Jdot, H, C, G, Hp, Cp, Gp by name (``model.joint_space(sig).G``, the robot's
+        gravity), still a tuple for the index form."""
+        return JointSpaceFunction(self.module.joint_space())
 
     @cached_property
     def plant(self):

@@ -55,7 +55,7 @@ def sensor_rate_scales(model, p) -> list[float]:
     points = list(itertools.product(*ranges)) + [tuple((lo + hi) / 2 for lo, hi in ranges)]
     s, zero = np.zeros(len(model.switches)), np.zeros(model.n)
     with np.errstate(all="ignore"):
-        xs = np.array([np.array(model.joint_space(np.array(q), zero, p, s)[0]).ravel() for q in points])
+        xs = np.array([np.array(model.joint_space(np.array(q), zero, p, s).x).ravel() for q in points])
     return [_decade(float(np.ptp(xs[:, i])) / 2) for i in range(model.n)]
 
 

@@ -41,7 +41,7 @@ class ExplicitForce(Controller):
         self.K_p, self.K_i, self.K_v = float(K_p), float(K_i), float(K_v)
 
     def law(self, model, sig: Signals):
-        G = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[6]  # the robot's gravity, its own model
+        G = model.joint_space(sig).G  # the robot's gravity, its own model
         F_err = sig.F_d - sig.F
         push = sig.F + self.K_p * F_err + self.K_i * integral(model, sig)
         tau = G + ca.mtimes(jacobian_transpose(model, sig), push) - self.K_v * sig.qdot

@@ -141,7 +141,7 @@ class Filtered(Controller):
         return super().state_names(model) + ["F_filt"]
 
     def law(self, model, sig):
-        G = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[6]
+        G = model.joint_space(sig).G
         push = sig.F + self.K_p * (sig.F_d - sig.F) + self.K_i * integral(model, sig)
         tau = G + ca.mtimes(jacobian_transpose(model, sig), push) - self.K_v * sig.qdot
         return tau, ca.vertcat(sig.F_d - sig.F, 10.0 * (sig.F - sig.xc[1]))

@@ -15,17 +15,38 @@ import numpy as np
 
 @dataclass
 class Signals:
-    """Symbolic signals a controller law reads (CasADi SX; q, qdot, F, F_d have n entries)."""
+    """The symbols a control law reads (CasADi SX; q, qdot, F and F_d have n entries).
+
+    ``Controller.law(model, sig)`` returns its torque and its states' rates as expressions
+    of these::
+
+        def law(self, model, sig):                       # examples/own_law.py's explicit force law
+            G = model.joint_space(sig).G                 # the robot's gravity, by name
+            F_err = sig.F_d - sig.F
+            push = sig.F + 3.0 * F_err + 2.0 * integral(model, sig)
+            tau = G + ca.mtimes(jacobian_transpose(model, sig), push) - 150.0 * sig.qdot
+            return tau, F_err                            # the rate of int F~ is F~
+    """
 
     t: ca.SX
+    """Time (a law may read it; F_d may depend on it)."""
     q: ca.SX
+    """The joint coordinates (n)."""
     qdot: ca.SX
-    F: ca.SX        # measured force
-    F_d: ca.SX      # desired force
-    xc: ca.SX       # controller states; xc[:n] is z = int F~
-    p: ca.SX        # true plant parameters (only the non-adaptive law may read them)
-    s: ca.SX        # contact switches (only the non-adaptive law may read them)
-    gains: dict | None = None  # {name: SX}: the gains the closed loop made parameters (``Controller.tunable``)
+    """The joint rates (n)."""
+    F: ca.SX
+    """The measured force (n): the torque must be affine in it (``apfc.controllers.checked``)."""
+    F_d: ca.SX
+    """The desired force (n)."""
+    xc: ca.SX
+    """The law's states: the first n are z = int F~ (:func:`integral`), then the law's own."""
+    p: ca.SX
+    """The true plant parameters, in ``model.parameters`` order (only a benchmark law such as
+    the non-adaptive one should read them: a law for hardware does not know them)."""
+    s: ca.SX
+    """The contact switches (1 where a guard holds; a benchmark law's, as ``p``)."""
+    gains: dict | None = None
+    """{name: SX}: the gains the closed loop made parameters (``Controller.tunable``), else None."""
 
 
 class Controller:
@@ -93,13 +114,21 @@ def gain_of(model, name: str, value):
 
 
 def integral(model, sig: Signals):
-    """z = int F~, the first n controller states."""
+    """z = int_0^t F~, the first n entries of the law's states ``sig.xc`` (F~ = F_d - F).
+
+    Example: a PI force law's torque, ``tau = ca.mtimes(jacobian_transpose(model, sig),
+    sig.F_d + K_p * (sig.F_d - sig.F) + K_i * integral(model, sig))``.
+    """
     return sig.xc[:model.n]
 
 
 def jacobian_transpose(model, sig: Signals):
-    """J^T (J for one joint): it maps a force at the passive mechanism to joint torques."""
-    return model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2].T
+    """J^T (J for one joint): it maps a force at the passive mechanism to joint torques.
+
+    Example: the torque that presses with the desired force, ``ca.mtimes(jacobian_transpose(
+    model, sig), sig.F_d)`` (``model.joint_space(sig).J.T`` for n joints, the same).
+    """
+    return model.joint_space(sig).J.T
 
 
 def jacobian_singularity(model, sig: Signals):
@@ -107,7 +136,7 @@ def jacobian_singularity(model, sig: Signals):
     singular. For n joints |det J| is judged against the product of J's row norms (an
     upper bound, Hadamard's), so the ratio is 1 for orthogonal rows and 0 at a
     singularity (an outstretched arm)."""
-    J = model.joint_space(sig.q, sig.qdot, sig.p, sig.s)[2]
+    J = model.joint_space(sig).J
     if model.n == 1:
         J_q = ca.jacobian(J, sig.q)
         return [("the Jacobian J (Phi and Psi divide by it)", J, ca.sqrt(J**2 + J_q**2))]
