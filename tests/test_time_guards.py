@@ -30,17 +30,31 @@ from apfc.model import builtin_models
 REPRO_F_D, REPRO_TAU_MAX = "2 + 30*sin(20*t)", 20.0
 
 
-def law_guard(sim, r) -> np.ndarray:
-    """The saturation guards (tau_law - tau_max, -tau_max - tau_law per component) at every
-    row of ``r``, from the row's state and switches, evaluated afresh (the loop's own
-    expressions at one point, not the integrator's freezes)."""
+def at_rows(sim, r) -> list[tuple]:
+    """The loop's (guard, guard rate, ...) at every row of ``r``, from the row's state and
+    switches, evaluated afresh (the loop's own expressions at one point, not the
+    integrator's freezes)."""
     cols = {"q": r.q, "qdot": r.qdot, "int_F_err": r.int_F_err}
     assert sim.loop.state_names == ["q", "qdot", "int_F_err"], sim.loop.state_names
     X = np.column_stack([cols[n] for n in sim.loop.state_names])
-    ns, p = len(sim.model.switches), sim.model.params()
-    out = [sim.hybrid.point(t, x, np.concatenate([p, s, np.zeros(sim.model.n), sim.hybrid.gains]))[0][ns:]
-           for t, x, s in zip(r.t, X, r.switches)]
-    return np.array(out)
+    p, zero = sim.model.params(), np.zeros(sim.model.n)
+    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains])) for t, x, s in zip(r.t, X, r.switches)]
+
+
+def law_guard(sim, r) -> np.ndarray:
+    """The saturation guards (tau_law - tau_max, -tau_max - tau_law per component) at every
+    row of ``r``."""
+    ns = len(sim.model.switches)
+    return np.array([out[0][ns:] for out in at_rows(sim, r)])
+
+
+def landing(sim, r) -> np.ndarray:
+    """At every row of ``r``: how far past the bound a located saturation event may land, the
+    largest saturation guard rate there times ``apfc.hybrid``'s widest landing step in time,
+    1e-12 (1 + t) s (its eta, 1e-15 |rate| (1 + t), grown tenfold up to three times)."""
+    ns = len(sim.model.switches)
+    rate = np.array([np.max(np.abs(out[1][ns:])) for out in at_rows(sim, r)])
+    return rate * 1e-12 * (1.0 + np.abs(r.t))
 
 
 def left_limits(r) -> np.ndarray:
@@ -114,8 +128,10 @@ def test_the_reported_run_holds_its_bound_and_locates_every_crossing(tmp_path):
        tau_max=milli(5.0, 40.0))
 def test_a_saturation_under_a_sine_F_d_holds_its_bound_with_switches_on_the_torques_side(law, a, b, w, tau_max):
     """Random F_d(t) = a + b sin(w t) and bounds (to three decimals), the PI and non-adaptive laws, 2 s: every
-    row's torque is within +-tau_max to 1e-9 N m (an event's left-limit row, the law's own
-    torque landed just past the guard by 1e-15 of its rate, to 1e-9 of the bound), and every
+    row's torque is within +-tau_max to 1e-9 N m, but an event's left-limit row, where the
+    law's own torque lands just past the guard by at most its rate times 1e-12 (1 + t) s
+    (``apfc.hybrid``'s landing; 2.3e-7 N m where the torque swings by 2.6e6 N m/s near the
+    singular pose, one draw of a = 5.191, b = 33.553, w = 19.593, tau_max = 23.289), and every
     row's switches agree with the side of the bound that the law's own torque, computed
     afresh from the row's state, is on. A run the simulator refuses (the non-adaptive law
     under a pulling F_d swings the link to its singular pose q = pi/2 in some draws) is held
@@ -131,7 +147,9 @@ def test_a_saturation_under_a_sine_F_d_holds_its_bound_with_switches_on_the_torq
         r = before(err.result, err.t)
     left = left_limits(r)
     assert np.max(np.abs(r.tau[~left]), initial=0.0) <= tau_max + 1e-9
-    assert np.max(np.abs(r.tau)) <= tau_max * (1 + 1e-9), (r.t[np.argmax(np.abs(r.tau))], np.max(np.abs(r.tau)))
+    excess = np.abs(r.tau[left]) - tau_max
+    allowed = landing(sim, r)[left] + 1e-9
+    assert np.all(excess <= allowed), (r.t[left][excess > allowed], excess[excess > allowed], allowed[excess > allowed])
     bad = disagreements(sim, r)
     assert len(bad) == 0, (len(bad), r.t[bad[:5]])
 
