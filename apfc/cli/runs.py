@@ -131,8 +131,10 @@ def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
 
 def analyze(args) -> int:
     """apfc analyze: the scenario's closed loop linearised at its steady contact."""
-    from apfc.analysis_checks import HeldRunError, check_outputs, scenario_held
     from apfc.analyze import analyze_simulator
+    from apfc.analyze.errors import HeldRunError
+    from apfc.analyze.held import scenario_held
+    from apfc.analyze.report import check_outputs
     from apfc.files import check_writable
 
     try:
