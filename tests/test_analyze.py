@@ -362,13 +362,15 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
     radius crosses 1 between the periods around h_max, so the figure and the bisection
     agree. Catches a sweep of another quantity than the margin's, or over other gains."""
     from apfc import plot
+    from apfc.analyze.figure import analysis_figure
+
     for law, key in (("pi", "K_i_max"), (Sampled(NonAdaptive(), 1000.0), "h_max")):
         a = analyze("single_link", law, sweep=True)
         sw, margin = a.sweep, a.margins[key]
         v, metric = np.array(sw["values"]), np.array(sw["metric"]) - sw["bound"]
         below, above = metric[v < 0.9 * margin], metric[(v > 1.1 * margin) & (v < 3 * margin)]
         assert len(below) and len(above) and below[-1] < 0 < above[0], (key, below[-3:], above[:3])
-        fig = plot.analysis_figure(a)
+        fig = analysis_figure(a)
         assert len(fig.axes) == 2 and plot.save(fig, tmp_path / f"{key}.png").stat().st_size > 10_000
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "pi", "--plot",
                           str(tmp_path / "cli.png")], capture_output=True, text=True)

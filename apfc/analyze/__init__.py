@@ -31,14 +31,14 @@ law, default gains, F_d and sensor it shares) and
 With a sensor, also the smallest sensor damping b_s_min (the stiffness, law and an
 adaptive law's held estimates held). ``Analysis.statespace()``: the linear model for
 python-control (a sampled law's: the one-sample map's, discrete); an estimate frozen
-outside the law's bounds is projected onto them. ``apfc.plot.analysis_figure``: the
-eigenvalues and the margin's sweep (``sweep=True``).
+outside the law's bounds is projected onto them. ``apfc.analyze.figure.analysis_figure``:
+the eigenvalues and the margin's sweep (``sweep=True``).
 
 One step a module: ``held`` (the held run), ``point`` (the operating point, with
 ``newton``), ``linear`` (the continuous linearisation), ``sampled`` (the one-sample map),
 ``margins`` (by bisection, and the margin's sweep), ``export`` (the linear model's inputs
-and outputs, python-control) and ``report`` (``Analysis``: its table and JSON);
-``steps`` runs them in order, ``errors`` holds the one-line refusals.
+and outputs, python-control), ``report`` (``Analysis``: its table and JSON) and
+``figure``; ``steps`` runs them in order, ``errors`` holds the one-line refusals.
 """
 
 from apfc.analyze.errors import AnalysisError

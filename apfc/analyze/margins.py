@@ -9,7 +9,7 @@ law's ``h_max`` is the longest sample period that keeps its map stable; with a s
 ``b_s_min`` the smallest sensor damping (the stiffness, law and an adaptive law's held
 estimates held). Each is local: the linear model at this operating point, the others
 held. The sweep is the stability measure over the margin's quantity (K_i; a sampled
-law: h) around it, drawn by ``apfc.plot.analysis_figure``.
+law: h) around it, drawn by ``apfc.analyze.figure``.
 """
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
                       held_seconds: float | None = HELD_SECONDS) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags). ``sweep``: also the stability measure over the margin's
-    quantity (K_i; a sampled law: h) around it, for ``apfc.plot.analysis_figure``.
+    quantity (K_i; a sampled law: h) around it, for ``apfc.analyze.figure.analysis_figure``.
     ``held``: the Simulator of an adaptive law's held run (or a function giving it;
     default ``apfc.analyze.held.continuous_simulator(sim)``: ``sim`` itself where
     continuous), its budget its ``max_seconds``, else ``held_seconds`` (None: none)."""

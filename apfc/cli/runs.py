@@ -166,10 +166,11 @@ def analyze(args) -> int:
             return 1
         print(f"wrote {args.json}")
     if args.plot is not None:
-        from apfc import plot as _plot
+        from apfc.analyze.figure import analysis_figure
+        from apfc.plot import save
 
         try:
-            _plot.save(_plot.analysis_figure(res), args.plot, format=kind)
+            save(analysis_figure(res), args.plot, format=kind)
         except OSError as err:
             print(f"apfc analyze: error: --plot {args.plot}: cannot write ({err.strerror or err})", file=sys.stderr)
             return 1
