@@ -689,3 +689,23 @@ def test_the_figure_is_written_in_the_format_its_suffix_names(tmp_path):
         res = _analyze_cli("--controller", "nonadaptive", "--plot", str(tmp_path / name))
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
         assert res.stderr.startswith("apfc analyze: error: --plot") and not (tmp_path / name).exists(), res.stderr
+
+
+def test_apfc_analyze_stays_the_function_beside_the_package_of_its_steps():
+    """``apfc.analyze`` (the docs' ``apfc.analyze(...)``) is the function, and the package
+    ``apfc.analyze`` re-exports analyze, analyze_simulator, Analysis and AnalysisError,
+    even once every module of the package is loaded (in a fresh interpreter, before and
+    after ``import apfc``). Catches: apfc/__init__'s ``_Package`` property dropped (the
+    import of a step module binds ``apfc.analyze`` to the package), a step module named
+    ``analyze`` (rebinding the package's name to that module)."""
+    code = ("import importlib, pkgutil, sys\n"
+            "pkg = importlib.import_module('apfc.analyze')\n"
+            "steps = [importlib.import_module(f'apfc.analyze.{m.name}') for m in pkgutil.iter_modules(pkg.__path__)]\n"
+            "import apfc\n"
+            "from apfc.analyze import Analysis, AnalysisError, analyze, analyze_simulator\n"
+            "print(len(steps), apfc.analyze is analyze is pkg.analyze, callable(apfc.analyze),\n"
+            "      sys.modules['apfc.analyze'] is pkg, analyze_simulator is pkg.analyze_simulator)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    assert res.returncode == 0, res.stderr
+    count, *checks = res.stdout.split()
+    assert int(count) >= 8 and checks == ["True"] * 4, res.stdout
