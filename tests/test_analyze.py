@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
+from apfc.cli import main as cli
 from apfc.analyze import AnalysisError, analyze
 from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 from apfc.model import builtin_models
@@ -709,3 +710,31 @@ def test_apfc_analyze_stays_the_function_beside_the_package_of_its_steps():
     assert res.returncode == 0, res.stderr
     count, *checks = res.stdout.split()
     assert int(count) >= 8 and checks == ["True"] * 4, res.stdout
+
+
+def test_a_margin_search_never_tries_a_value_past_its_floor_or_limit():
+    """``largest`` searches by factors of 4 within (floor, limit]: a predicate unstable
+    everywhere is asked nothing below the floor (it returned 0 after asking a quarter of
+    it), one stable everywhere nothing above the limit. Catches the b_s_min search asking
+    for a sensor damping past the sensor's maximum, which refused the whole analysis
+    (`apfc analyze --controller pi --rate 1000 --sensor-stiffness 1e5 --sensor-damping 50`
+    exited 2: "sensor damping must be ... at most 1e+12, got 3.43597e+12")."""
+    from apfc.analyze.margins import largest
+
+    asked = []
+    assert largest(lambda x: asked.append(x) or False, 1.0, 1e-3, 1e3) == 0.0
+    assert min(asked) >= 1e-3 and asked[-1] == 1e-3, asked
+    asked.clear()
+    assert largest(lambda x: asked.append(x) or True, 1.0, 1e-3, 1e3) == math.inf
+    assert max(asked) <= 1e3 and asked[-1] == 1e3, asked
+
+
+def test_the_sensor_damping_margin_of_a_sampled_pi_loop_is_found(tmp_path):
+    """The reported case, through the command: exit 0 and a b_s_min within the sensor's
+    range (0, 1e12] N s/m in its JSON (9.88e11 here: the loop at 1 kHz needs a damping near
+    the largest a sensor may have)."""
+    out = tmp_path / "a.json"
+    assert cli(["analyze", "--controller", "pi", "--rate", "1000", "--sensor-stiffness", "1e5",
+                "--sensor-damping", "50", "--json", str(out)]) == 0
+    b_s_min = json.loads(out.read_text())["margins"]["b_s_min"]
+    assert 0.0 < b_s_min <= 1e12, b_s_min

@@ -48,7 +48,7 @@ def largest(stable, x0: float, floor: float, limit: float, rel: float = 1e-6) ->
     else:
         hi = x = x0
         while x > floor:
-            x /= 4.0
+            x = max(x / 4.0, floor)
             if stable(x):
                 lo = x
                 break

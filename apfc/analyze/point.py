@@ -176,8 +176,8 @@ class RestPoint:
             u = np.zeros(len(self.unknown))
             u[:n] = q
             if self.sim.loop.sensor is not None:
-                u[n:2 * n] = np.array(m.joint_space(np.atleast_1d(q), np.zeros(n), self.p,
-                                                    np.ones(len(m.switches)))[0]).ravel()
+                x = m.joint_space(np.atleast_1d(q), np.zeros(n), self.p, np.ones(len(m.switches))).x
+                u[n:2 * n] = np.array(x).ravel()
             starts.append(u)
         return starts
 
