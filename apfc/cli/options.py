@@ -12,39 +12,39 @@ __all__ = ["Parser", "VALUE_FLAGS", "bounds", "flagged", "force", "joined", "num
            "robust_flags", "robust_options", "scenario", "scenario_flags"]
 
 
-def pairs(flag, items):
-    """NAME=VALUE strings of a repeatable flag as {name: float}; one-line errors."""
+def _named(flag, items, parse, expected: str, twice: str) -> dict:
+    """NAME=VALUE strings of a repeatable flag as {name: parse(VALUE)}: one-line errors, the
+    flag named, ``expected`` the form, ``twice`` the word for a name given again."""
     out = {}
     for item in items or []:
         name, sep, value = item.partition("=")
         try:
             if not sep or not name.strip():
                 raise ValueError
-            number = float(value)
+            parsed = parse(value)
         except ValueError:
-            raise ValueError(f"{flag}: expected NAME=NUMBER, got {item!r}") from None
+            raise ValueError(f"{flag}: expected {expected}, got {item!r}") from None
         if name.strip() in out:
-            raise ValueError(f"{flag}: {name.strip()!r} is given twice")
-        out[name.strip()] = number
+            raise ValueError(f"{flag}: {name.strip()!r} is {twice}")
+        out[name.strip()] = parsed
     return out
+
+
+def pairs(flag, items):
+    """NAME=VALUE strings of a repeatable flag as {name: float}; one-line errors."""
+    return _named(flag, items, float, "NAME=NUMBER", "given twice")
+
+
+def _interval(value: str) -> tuple[float, float]:
+    lo, colon, hi = value.partition(":")
+    if not colon:
+        raise ValueError
+    return (float(lo) if lo.strip() else -math.inf, float(hi) if hi.strip() else math.inf)
 
 
 def bounds(flag, items):
     """GROUP=LO:HI strings as {group: (lo, hi)}; an empty side is unbounded (GROUP=0: is >= 0)."""
-    out = {}
-    for item in items or []:
-        name, sep, value = item.partition("=")
-        lo, colon, hi = value.partition(":")
-        try:
-            if not sep or not colon or not name.strip():
-                raise ValueError
-            pair = (float(lo) if lo.strip() else -math.inf, float(hi) if hi.strip() else math.inf)
-        except ValueError:
-            raise ValueError(f"{flag}: expected GROUP=LO:HI (a side may be empty), got {item!r}") from None
-        if name.strip() in out:
-            raise ValueError(f"{flag}: {name.strip()!r} is bounded twice")
-        out[name.strip()] = pair
-    return out
+    return _named(flag, items, _interval, "GROUP=LO:HI (a side may be empty)", "bounded twice")
 
 
 def robust_options(args) -> dict:
