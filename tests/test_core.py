@@ -289,7 +289,7 @@ def test_a_sampled_run_counts_two_rows_per_sample_against_the_row_budget():
 ])
 def test_the_memory_estimate_holds_a_run_to_it(model, law, dt, T):
     """The peak of Python's and numpy's allocations during a run is within 0.8x to 1.25x
-    of the estimate the row check compares with the memory available (``_memory``).
+    of the estimate the row check compares with the memory available (``Assembler.memory``).
     Catches: an estimate of state size alone (the old one: 2.9 GB printed for 8 GB used),
     rows kept as one small array each (a sampled run then used 870 bytes a row), the
     result function evaluated over the whole run at once (its buffers grow with it)."""
@@ -303,7 +303,7 @@ def test_the_memory_estimate_holds_a_run_to_it(model, law, dt, T):
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert 0.8 <= peak / sim._memory(len(r.t)) <= 1.25, (peak, sim._memory(len(r.t)))
+    assert 0.8 <= peak / sim.assembler.memory(len(r.t)) <= 1.25, (peak, sim.assembler.memory(len(r.t)))
 
 
 def test_a_run_larger_than_the_memory_available_is_refused_up_front(monkeypatch):
@@ -338,8 +338,9 @@ def test_result_columns_do_not_depend_on_how_rows_are_chunked(monkeypatch, law):
         return {k: getattr(r, k) for k in ("t", "q", "qdot", "F", "tau", "V", "switches", "theta_hat",
                                              "theta_star")}
     whole = run()
-    monkeypatch.setattr(simulate, "RESULT_CHUNK", 12)
-    monkeypatch.setattr(simulate, "RESULT_UNROLL", 4)
+    assemble = importlib.import_module("apfc.assemble")  # where the result function's blocks are sized
+    monkeypatch.setattr(assemble, "RESULT_CHUNK", 12)
+    monkeypatch.setattr(assemble, "RESULT_UNROLL", 4)
     monkeypatch.setattr(simulate, "Rows", lambda t, X, mode, capacity=0: Rows(t, X, mode, capacity=5))
     monkeypatch.setattr(Rows, "CHUNK", 7)
     parts = run()

@@ -13,10 +13,11 @@ that runs longer than ``--timeout`` counts as killed (reported as "timeout"); py
 4 or 5 (usage error, no tests collected) is an error of this tool, not a kill.
 
 The mutants fall in two areas, each held to the same target: ``core``, the simulator
-(apfc/cvodes.py, simulate.py, stops.py, closed_loop.py, controllers/), where
-tests/test_core.py, when it exists, is added to every mutant's test files; and
-``around``, the code around it (the control step, the default gain rule, studies,
-scenarios and run records, the guards of expressions and of output files).
+(apfc/cvodes.py, simulate.py with running.py, assemble.py and inputs.py, stops.py,
+closed_loop.py, controllers/), where tests/test_core.py, when it exists, is added to
+every mutant's test files; and ``around``, the code around it (the control step, the
+default gain rule, studies, scenarios and run records, the guards of expressions and of
+output files).
 
 Before anything runs, every mutant's snippet must occur exactly once in its file and its
 replacement must change the file (so the list stays honest as the code changes), and the
@@ -67,6 +68,7 @@ CORE_TEST = "tests/test_core.py"  # added to every core mutant's tests when it e
 # the areas: the simulator's core, and the code around it (the step, the gain rule,
 # studies, scenarios and run records, the guards of expressions and output files)
 CORE_FILES = ("apfc/cvodes.py", "apfc/hybrid.py", "apfc/slides.py", "apfc/sampling.py", "apfc/simulate.py",
+              "apfc/running.py", "apfc/assemble.py", "apfc/inputs.py",
               "apfc/stops.py", "apfc/watch.py", "apfc/closed_loop.py", "apfc/controllers/")
 AREAS = ("core", "around")
 # pytest-xdist, if installed, runs in-process (-n 0 overrides an addopts "-n 2"): the mutants
@@ -97,6 +99,7 @@ SC, CL, ME = "tests/test_scenario.py", "tests/test_cli_and_examples.py", "tests/
 
 CV, SIM, ST, CLP = "apfc/cvodes.py", "apfc/simulate.py", "apfc/stops.py", "apfc/closed_loop.py"
 HYB, SMP, SLI = "apfc/hybrid.py", "apfc/sampling.py", "apfc/slides.py"
+RUN, ASM = "apfc/running.py", "apfc/assemble.py"
 AD, NA, PIF, SAF, BA = ("apfc/controllers/adaptive.py", "apfc/controllers/nonadaptive.py", "apfc/controllers/pi.py",
                         "apfc/controllers/sampled.py", "apfc/controllers/base.py")
 STP, GA = "apfc/step.py", "apfc/gains.py"
@@ -195,11 +198,11 @@ MUTANTS = [
       "pass", "the run's own hard intervals do not raise the budget: a stiff loop fails it at every call", SA),
 
     # -- simulate.py: the run loop, calls, retries ----------------------------------------------
-    M("R1", SIM, "            elapsed = time.perf_counter() - start\n"
-      "                    if limit and elapsed > limit:\n"
-      "                        self._stops.reason = self._stops.reason or \"time budget\"\n"
-      "                        raise KeyboardInterrupt\n",
-      "            elapsed = time.perf_counter() - start\n",
+    M("R1", RUN, "    elapsed = time.perf_counter() - start\n"
+      "    if limit and elapsed > limit:\n"
+      "        stops.reason = stops.reason or \"time budget\"\n"
+      "        raise KeyboardInterrupt\n",
+      "    elapsed = time.perf_counter() - start\n",
       "the wall-time budget checked only by the alarm, not between solver calls", HO),
     M("R2", HYB, "if self.stops.reason:  # a signal or the time budget, not a solver failure\n"
       "                raise KeyboardInterrupt from None\n",
@@ -246,7 +249,8 @@ MUTANTS = [
       "a compliant sensor starts with x_m' = 0 instead of J q0'", SE),
     M("S4", SIM, "        if sampled:\n            self.dt = 1.0 / sampled.rate  # the output grid is the sample grid\n", "",
       "the output grid not set to the sample grid (samples only every dt)", SA),
-    M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
+    M("S5", RUN, "if sampler and self.t >= self.t_sample - 1e-12 * max(1.0, self.t_sample)",
+      "if sampler and self.t > self.t_sample",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
     M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))",
       "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
@@ -254,9 +258,9 @@ MUTANTS = [
     M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
       "the held torque written at the rigid loop's offset (wrong with a compliant sensor)", SE, SA),
-    M("S8", SIM, "                        rows.add([t], [X], mode)\n                        t_sample", "                        t_sample",
+    M("S8", RUN, "        self.rows.add([self.t], [self.X], self.mode)\n        self.t_sample", "        self.t_sample",
       "the row after a sample's update not recorded", SA),
-    M("S9", SIM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
+    M("S9", ASM, "x_m=vec(X[:, 2 * k:3 * k].T) if self.sensor", "x_m=vec(X[:, 3 * k:4 * k].T) if self.sensor",
       "the result's x_m read from the sensed mass's rate", SE),
     M("S10", SMP, "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_q * z[:n]",
       "z = self.noise(self.index)[0]\n        if ctrl.noise_q:\n            q = q + ctrl.noise_F * z[:n]",
