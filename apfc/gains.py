@@ -23,7 +23,7 @@ import itertools
 
 import numpy as np
 
-__all__ = ["T_A", "rule"]
+__all__ = ["T_A", "fill", "rule"]
 
 T_A = 200.0  # s
 
@@ -33,7 +33,7 @@ def rule(model, run_nominal, K_i: float = 800.0, params: dict | None = None) -> 
     adaptive law with gain ``K_i`` (a number or a diagonal) at parameters ``params``.
     ``run_nominal(controller)`` runs the scenario under the given controller (here the
     non-adaptive law with the same K_i) and returns its ``apfc.result.Result``; the
-    caller owns the scenario (``apfc.simulate.default_gains`` runs it on a Simulator),
+    caller owns the scenario (``apfc.simulate.nominal_run`` runs it on a Simulator),
     so this module needs no simulator."""
     from apfc.controllers import NonAdaptive
 
@@ -58,3 +58,26 @@ def rule(model, run_nominal, K_i: float = 800.0, params: dict | None = None) -> 
                              f"rms(Psi) = {ps:.3g} on the nominal run; give its gain")
         gains[name] = float(k * th / (T_A * ps * rms_F))
     return gains
+
+
+def fill(model, ctrl, rule_for) -> tuple:
+    """(``ctrl`` with a gain for every parameter group, the gains the rule gave it): an
+    adaptive law, sampled or not, gets ``rule_for(K_i)``'s gains (the rule's {group: gain}
+    at the law's K_i, over the caller's nominal run: ``apfc.simulate.resolve_gains``) for
+    the groups neither it nor the model's table gives, every other option kept; the rule
+    runs only when a group lacks a gain. Any other law is returned as it is."""
+    from apfc.controllers import Adaptive, Sampled
+
+    law = ctrl.inner if isinstance(ctrl, Sampled) else ctrl
+    if not isinstance(law, Adaptive):
+        return ctrl, {}
+    out = law.for_model(model)  # groups as the model names them; two spellings of one refused
+    missing = out.missing_gains(model)
+    filled = {}
+    if missing:
+        rule = rule_for(law.K_i)
+        filled = {n: rule[n] for n in missing}
+        out.gamma = {**out.gains(model), **filled}  # every other option (theta0, robust modifications) kept
+    if isinstance(ctrl, Sampled):
+        out = Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed)
+    return out, filled

@@ -217,7 +217,8 @@ class Scenario:
         ``tunable``: the Simulator's ``tunable`` (its law's gains parameters of a run)."""
         from apfc.controllers import CONTROLLERS, make
         from apfc.model import file_may_name, is_sha256, load
-        from apfc.simulate import Simulator
+        from apfc.inputs import numbers
+        from apfc.simulate import Simulator, resolve_gains
 
         controller = self.get("controller")
         if controller is None:
@@ -326,7 +327,9 @@ class Scenario:
         except ValueError as err:
             raise ScenarioError(f"{self.where('set')}: {err}") from None
         try:
-            sim = Simulator(model, ctrl, nominal=nominal, sensor=kw_sensor, tunable=tunable, **kw)
+            numbers(kw["rtol"], kw["atol"], kw["dt"])  # refused before the nominal run, as the Simulator would
+            ctrl, filled = resolve_gains(model, ctrl, kw["F_d"], nominal)  # the nominal run, if a gain is missing
+            sim = Simulator(model, ctrl, default_gains=filled, sensor=kw_sensor, tunable=tunable, **kw)
         except ValueError as err:
             if str(err).startswith("default adaptation gains"):  # the scenario's nominal run, not one flag
                 raise ScenarioError(f"{err} (the rule runs the non-adaptive law over this scenario: its F_d, "

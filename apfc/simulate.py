@@ -4,10 +4,10 @@ A Simulator resolves what a run needs (the model, the law and its default gains,
 the sensor), builds the closed loop (``apfc.closed_loop``) and runs it on the hybrid
 integrator (``apfc.hybrid``: one contact mode at a time, every guard checked at every
 solver step, events located), with the samples of a fixed-rate law around it
-(``apfc.sampling``). Here and only here: the output grid, the budgets (rows, events,
-wall time), signals (``apfc.stops``) and progress; the result is assembled by
-``apfc.assemble``, the inputs checked by ``apfc.inputs``. Integrators are built once per
-Simulator (for sweeps: build once, call ``run`` many times).
+(``apfc.sampling``), as named steps: the output grid and the budgets (rows, events, wall
+time) here, the loop under them in ``apfc.running``, the result in ``apfc.assemble``.
+Integrators are built once per Simulator (build once, call ``run`` many times). Default
+gains: ``resolve_gains``, a nominal run of its own, before the scenario's Simulator is built.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from apfc import gains, inputs, watch
 from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.assemble import Assembler
 from apfc.closed_loop import Sensor, build
-from apfc.controllers import Adaptive, Controller, Sampled, make
+from apfc.controllers import Controller, Sampled, make
 from apfc.desired import DesiredForce, default_F_d, resolve
 from apfc.files import memory_available
 from apfc.hybrid import HybridIntegrator, SimulationError
@@ -31,7 +31,8 @@ from apfc.running import Run, SimulationStopped, stopped
 from apfc.sampling import SampledLoop
 from apfc.stops import Interrupted, Stops, budget
 
-__all__ = ["Simulator", "SimulationError", "SimulationStopped", "default_gains", "simulate", "with_default_gains"]
+__all__ = ["Simulator", "SimulationError", "SimulationStopped", "default_gains", "nominal_run", "resolve_gains",
+           "simulate", "with_default_gains"]
 
 
 GROWTH = 1e6  # a rate, integral of F~ or estimate this many times its scale: the run has diverged
@@ -88,7 +89,11 @@ class Simulator:
     nominal : dict, optional
         The scenario (``duration``, ``q0``, ``qdot0``, ``params``) of the nominal run from
         which ``apfc.gains`` sets the adaptation gains no one gave (default: 40 s from rest
-        at q = 0, default parameters). The gains it set are ``default_gains``.
+        at q = 0, default parameters), by ``resolve_gains`` before anything is built. The
+        gains it set are ``default_gains``.
+    default_gains : dict, optional
+        The gains of ``controller`` that ``resolve_gains`` set where the scenario was
+        resolved (its second value), kept in ``default_gains`` for the run's record.
     sensor : Sensor or (stiffness, damping), optional
         A compliant force sensor between the end-effector and the mass (``apfc.closed_loop.
         Sensor``): the mass's position x_m and rate become states, the contact guards act
@@ -125,16 +130,16 @@ class Simulator:
                  F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
                  max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
                  stop_outside_range: bool = False, batches: bool = True, tunable: bool = False,
-                 tau_max: float | None = None):
+                 tau_max: float | None = None, default_gains: dict | None = None):
         self.sensor = inputs.sensor(sensor)
         (self.rtol, self.atol, self.max_events, self.max_seconds, self.dt,
          self.check_step) = inputs.numbers(rtol, atol, dt, max_events, max_seconds, check_step)
         self.model = load(model)
         if F_d is None:  # the mechanism file's [start], else 2 N (on every component)
             F_d = default_F_d(self.model)
-        controller = make(controller) if isinstance(controller, str) else controller
         nominal = {"max_seconds": self.max_seconds or NOMINAL_SECONDS, **(nominal or {})}  # its own budget
-        self.controller, self.default_gains = _fill_gains(self.model, controller, F_d, nominal)
+        self.controller, filled = resolve_gains(self.model, controller, F_d, nominal)  # nothing built yet
+        self.default_gains = {**(default_gains or {}), **filled}
         self._build(F_d, stop_outside_range, tau_max, tunable, max_num_steps, jit, batches)
 
     def _build(self, F_d, stop_outside_range, tau_max, tunable, max_num_steps, jit, batches) -> None:
@@ -327,6 +332,23 @@ class Simulator:
         return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])
 
 
+# -- default gains: resolved before a Simulator is built -------------------------------------
+def nominal_run(model: Model, law: Controller, F_d=None, duration: float = 40.0, q0=None, qdot0=None,
+                params: dict | None = None, max_seconds: float | None = NOMINAL_SECONDS) -> Result:
+    """The nominal run behind default gains: ``law`` on ``model`` over the scenario (F_d,
+    duration, q0, qdot0, params), within ``max_seconds`` of wall time, every other option
+    a Simulator's default. A run that stops is a ValueError naming it; a signal that
+    stops it, ``apfc.stops.Interrupted``."""
+    try:
+        return Simulator(model, law, F_d=F_d, max_seconds=max_seconds).run(duration, q0=q0, qdot0=qdot0,
+                                                                            params=params, progress=False)
+    except SimulationError as err:
+        if isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM"):
+            raise Interrupted(err.reason, f"{err} (the nominal run behind the default gains)") from None
+        raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}; give "
+                         "--gamma (or [gamma]) for every group to need no nominal run") from None
+
+
 def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
                   qdot0=None, params: dict | None = None,
                   max_seconds: float | None = NOMINAL_SECONDS) -> dict[str, float]:
@@ -337,36 +359,22 @@ def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: fl
     0, 0). A nominal run that stops (a solver failure, its ``max_seconds`` of wall time)
     is a ValueError naming it."""
     model = load(model)
-
-    def run_nominal(law):
-        try:
-            return Simulator(model, law, F_d=F_d, max_seconds=max_seconds).run(duration, q0=q0, qdot0=qdot0,
-                                                                                params=params, progress=False)
-        except SimulationError as err:
-            if isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM"):
-                raise Interrupted(err.reason, f"{err} (the nominal run behind the default gains)") from None
-            raise ValueError(f"default adaptation gains: the nominal (non-adaptive) run stopped: {err}; give "
-                             "--gamma (or [gamma]) for every group to need no nominal run") from None
-
-    return gains.rule(model, run_nominal, K_i=K_i, params=params)
+    return gains.rule(model, lambda law: nominal_run(model, law, F_d, duration, q0, qdot0, params, max_seconds),
+                      K_i=K_i, params=params)
 
 
-def _fill_gains(model: Model, ctrl: Controller, F_d, nominal: dict) -> tuple[Controller, dict]:
-    """(``ctrl`` with ``default_gains`` for the groups neither it nor the model's table
-    gives, those gains): an adaptive law, sampled or not; any other law as it is."""
-    law = ctrl.inner if isinstance(ctrl, Sampled) else ctrl
-    if not isinstance(law, Adaptive):
-        return ctrl, {}
-    out = law.for_model(model)  # groups as the model names them; two spellings of one refused
-    missing = out.missing_gains(model)
-    filled = {}
-    if missing:
-        rule = default_gains(model, K_i=law.K_i, F_d=F_d, **nominal)
-        filled = {n: rule[n] for n in missing}
-        out.gamma = {**out.gains(model), **filled}  # every other option (theta0, robust modifications) kept
-    if isinstance(ctrl, Sampled):
-        out = Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed)
-    return out, filled
+def resolve_gains(model: str | Model, controller: str | Controller, F_d=None,
+                  nominal: dict | None = None) -> tuple[Controller, dict]:
+    """(``controller`` with every gain, the gains the rule set): an adaptive law (sampled
+    or not) gets ``default_gains`` at its K_i, over the nominal run of ``model`` at ``F_d``
+    and ``nominal`` (the scenario: ``duration``, ``q0``, ``qdot0``, ``params``,
+    ``max_seconds``), for the groups neither it nor the model's table gives; any other law
+    is returned as it is. Where a scenario is resolved (``apfc.scenario.Scenario.simulator``,
+    ``simulate``) it runs before the scenario's Simulator is built, and a Simulator given
+    a law without every gain calls it before it builds anything."""
+    model = load(model)
+    ctrl = make(controller) if isinstance(controller, str) else controller
+    return gains.fill(model, ctrl, lambda K_i: default_gains(model, K_i=K_i, F_d=F_d, **(nominal or {})))
 
 
 def with_default_gains(model: str | Model, controller: str | Controller, params: dict | None = None) -> Controller:
@@ -374,13 +382,15 @@ def with_default_gains(model: str | Model, controller: str | Controller, params:
     it: an adaptive law (sampled or not) gets ``default_gains`` for the groups neither it
     nor the model's table gives; any other controller is returned as it is. For
     ``apfc.step.control_step`` and ``generate``, which need every gain."""
-    model = load(model)
-    ctrl = make(controller) if isinstance(controller, str) else controller
-    return _fill_gains(model, ctrl, None, {"params": params or {}})[0]
+    return resolve_gains(model, controller, None, {"params": params or {}})[0]
 
 
 def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,
              model: str | Model = "single_link", rtol: float = 1e-10, atol: float = 1e-11,
              dt: float = 0.01, **run_options) -> Result:
-    """One-shot helper: ``Simulator(model, controller, ...).run(duration, ...)``."""
-    return Simulator(model, controller, rtol=rtol, atol=atol, dt=dt).run(duration, **run_options)
+    """One-shot helper: ``Simulator(model, controller, ...).run(duration, ...)``, the
+    default gains resolved first (``resolve_gains``), after rtol, atol and dt are checked."""
+    inputs.numbers(rtol, atol, dt)
+    model = load(model)
+    law, filled = resolve_gains(model, controller)
+    return Simulator(model, law, rtol=rtol, atol=atol, dt=dt, default_gains=filled).run(duration, **run_options)
