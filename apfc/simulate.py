@@ -329,7 +329,7 @@ class Simulator:
         if self.sensor is None:
             return np.zeros(0)
         out = self.model.joint_space(q0, qdot0, p, np.zeros(len(self.model.switches)))
-        return np.concatenate([out[0].full().ravel(), out[1].full().ravel()])
+        return np.concatenate([out.x.full().ravel(), out.xdot.full().ravel()])
 
 
 # -- default gains: resolved before a Simulator is built -------------------------------------
