@@ -106,16 +106,7 @@ def gain_vector(model, order, base: dict, gains: dict | None) -> np.ndarray:
         if name == "gamma":
             if not isinstance(value, dict):
                 raise ValueError(f"gains: gamma must be {{group: gain}}, got {value!r}")
-            spelled: dict = {}  # group index -> the spelling that set it
-            for group, v in value.items():
-                try:
-                    i = model.theta_index(group)
-                except KeyError as err:
-                    raise ValueError(f"gains: gamma: {err.args[0]}") from None
-                if i in spelled:
-                    raise ValueError(f"gains: gamma: {spelled[i]!r} and {group!r} name the same parameter group "
-                                     f"{model.theta_names[i]!r}; give it once")
-                spelled[i] = group
+            for i, group, v in model.spelled("gains: gamma", value):
                 out[name][i] = positive(f"gamma[{group}]", v)
             continue
         vals = np.atleast_1d(np.array(value, dtype=object)).ravel()

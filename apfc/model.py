@@ -175,6 +175,22 @@ class Model:
         (``theta_index``); KeyError naming the groups otherwise."""
         return self.theta_names[self.theta_index(name)]
 
+    def spelled(self, option: str, given: dict) -> list[tuple[int, str, object]]:
+        """``given`` {spelling of a group: value} as (group index, spelling, value), in its
+        order: a spelling of no group, or two spellings of one group (one would silently
+        win), is a ValueError of one line naming ``option``."""
+        out: dict[int, tuple[int, str, object]] = {}
+        for name, value in given.items():
+            try:
+                i = self.theta_index(name)
+            except KeyError as err:
+                raise ValueError(f"{option}: {err.args[0]}") from None
+            if i in out:
+                raise ValueError(f"{option}: {out[i][1]!r} and {name!r} name the same parameter group "
+                                 f"{self.theta_names[i]!r}; give it once")
+            out[i] = (i, name, value)
+        return list(out.values())
+
     def theta_index(self, name: str) -> int:
         """Index of a regressor parameter group, by name, identifier or any spelling of
         the same expression (``d*k*delta/m`` for ``d*delta*k/m``: compared at random

@@ -103,17 +103,7 @@ class Adaptive(Controller):
             given = getattr(self, option)
             if given is None:
                 continue
-            canonical, spelt = {}, {}
-            for name, value in given.items():
-                try:
-                    group = model.group(name)
-                except KeyError as err:
-                    raise ValueError(f"{option}: {err.args[0]}") from None
-                if group in canonical:
-                    raise ValueError(f"{option}: {spelt[group]!r} and {name!r} name the same parameter group "
-                                     f"{group!r}; give it once")
-                canonical[group], spelt[group] = value, name
-            setattr(out, option, canonical)
+            setattr(out, option, {model.theta_names[i]: value for i, _, value in model.spelled(option, given)})
         return out
 
     @property
