@@ -5,7 +5,8 @@ import math
 
 import numpy as np
 
-from apfc import Simulator, bench, peers
+from apfc import Simulator, peers
+from apfc.bench import work_precision
 
 
 def test_hand_written_closed_loop_is_apfc_closed_loop():
@@ -37,17 +38,17 @@ def test_errors_compare_events_and_the_grid_away_from_events():
     ref = (t, X, [(0.25, "contact")])
     shifted = X.copy()
     shifted[[2, 6, 7], 0] += [5.0, 0.5, 1e-3]  # row 2 and 6 are within 2 dt of the event
-    e_t, e_q = bench.errors((t, shifted, [(0.25 + 3e-4, "contact")]), ref, dt)
+    e_t, e_q = work_precision.errors((t, shifted, [(0.25 + 3e-4, "contact")]), ref, dt)
     assert math.isclose(e_t, 3e-4) and math.isclose(e_q, 1e-3)
-    assert bench.errors((t, X, [(0.25, "release")]), ref, dt) == (math.inf, math.inf)
+    assert work_precision.errors((t, X, [(0.25, "release")]), ref, dt) == (math.inf, math.inf)
 
 
 def test_interpolation_at_equal_accuracy_is_log_log():
     """Time at a target error is read off the curve between the two bracketing points,
     linearly in log-log; a curve that does not reach the target gives None."""
     curve = [(1e-4, 10.0), (1e-6, 100.0), (math.inf, 1.0)]
-    assert math.isclose(bench.interpolate(curve, 1e-5), math.sqrt(10.0 * 100.0))
-    assert bench.interpolate(curve, 1e-8) is None
+    assert math.isclose(work_precision.interpolate(curve, 1e-5), math.sqrt(10.0 * 100.0))
+    assert work_precision.interpolate(curve, 1e-8) is None
 
 
 def test_bench_without_its_peers_says_what_to_install(monkeypatch, capsys):
@@ -56,7 +57,7 @@ def test_bench_without_its_peers_says_what_to_install(monkeypatch, capsys):
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "numba" else real(name, *a))
-    assert bench.main(runs=1) == 2
+    assert work_precision.main(runs=1) == 2
     assert "pip install -e '.[bench]'" in capsys.readouterr().err
 
 
@@ -100,10 +101,10 @@ def test_the_gains_benchmark_sets_a_grid_of_laws_against_one_of_parameters(tmp_p
     grid and worker count with runs per minute, its runs all done, and the gains grid's
     throughput as a ratio of the parameter grid's. Catches a grid that runs other runs
     than it says or a ratio taken against the wrong row."""
-    from apfc import bench
+    from apfc.bench import gains
 
-    res = bench.gains_benchmark(0.5, workers=(1,), out=tmp_path, n=2)
-    bench.print_gains_benchmark(res)
+    res = gains.gains_benchmark(0.5, workers=(1,), out=tmp_path, n=2)
+    gains.print_gains_benchmark(res)
     lines = capsys.readouterr().out.splitlines()
     g = res["grids"]
     assert [k for k in g] == [("Gamma x K_i", 1), ("m x d", 1)] and all(r["runs"] == 4 and not r["failed"]

@@ -114,7 +114,7 @@ def gains(args) -> int:
 
 def bench(args) -> int:
     if args.sweep and args.gains:
-        from apfc.bench import gains_benchmark, print_gains_benchmark
+        from apfc.bench.gains import gains_benchmark, print_gains_benchmark
 
         print_gains_benchmark(gains_benchmark(args.duration, out=args.out))
         return 0
@@ -124,7 +124,7 @@ def bench(args) -> int:
         if importlib.util.find_spec("scipy") is None:
             print("apfc bench --sweep needs scipy (its baseline): pip install -e '.[bench]'", file=sys.stderr)
             return 2
-        from apfc.bench import print_sweep_benchmark, sweep_benchmark
+        from apfc.bench.sweep import print_sweep_benchmark, sweep_benchmark
 
         if not 1 <= args.sweep_runs <= 100_000:
             print("apfc bench: error: --sweep-runs must be in [1, 100000]", file=sys.stderr)
@@ -146,23 +146,23 @@ def bench(args) -> int:
             return 2
         return 0
     if args.reproduce:
-        from apfc import bench as b
+        from apfc.bench.reproduce import print_reproduce_benchmark, reproduce_benchmark
 
         if args.runs < 1:
             print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
             return 2
-        b.print_reproduce_benchmark(b.reproduce_benchmark(args.runs, args.duration))
+        print_reproduce_benchmark(reproduce_benchmark(args.runs, args.duration))
         return 0
     if args.sampled or args.diverging:
-        from apfc import bench as b
+        from apfc.bench import diverging, sampled
 
         if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
             print("apfc bench: error: --runs must be >= 1 and --duration positive and finite", file=sys.stderr)
             return 2
         if args.sampled:
-            b.print_sampled_benchmark(b.sampled_benchmark(args.duration, runs=args.runs))
+            sampled.print_sampled_benchmark(sampled.sampled_benchmark(args.duration, runs=args.runs))
         else:
-            b.print_diverging_benchmark(b.diverging_benchmark(args.runs, args.duration))
+            diverging.print_diverging_benchmark(diverging.diverging_benchmark(args.runs, args.duration))
         return 0
     if args.sensor:
         from apfc.compliance import convergence, print_convergence
@@ -173,7 +173,7 @@ def bench(args) -> int:
         print_convergence(convergence(runs=args.runs))
         return 0
     if args.control_step:
-        from apfc.bench import print_step_benchmark, step_benchmark
+        from apfc.bench.control_step import print_step_benchmark, step_benchmark
 
         if args.runs < 1:
             print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
@@ -190,7 +190,7 @@ def bench(args) -> int:
             print(f"apfc bench: error: {flagged(err)}", file=sys.stderr)
             return 2
         return 0
-    from apfc.bench import main
+    from apfc.bench.work_precision import main
 
     if args.runs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
         print("apfc bench: error: --runs must be >= 1 and --duration positive and finite", file=sys.stderr)
