@@ -1,6 +1,6 @@
 # The docs site: `pip install -e ".[docs]" && mkdocs build --strict` (CI builds it so, warnings
 # being errors). The command-line and mechanism-file references are generated at build time
-# from the parsers and from derive.mechfile's schema by tools/docs_hooks.py.
+# from the parsers and from derive.mechfile_schema by tools/docs_hooks.py.
 site_name: apfc
 site_description: Adaptive pure force control, from symbols to simulation
 theme:

@@ -1,11 +1,13 @@
 """Read a mechanism from a TOML file, safely, with one-line errors naming the field.
 
-The format is ``TABLES`` and ``SCHEMA`` below: the tables and keys a file may have, each
-with what it means. The reader refuses any other, naming the nearest, and the docs'
-mechanism-file reference (docs/reference/mechanism-file.md) is generated from them, so
-the two cannot disagree; ``derive/mechanisms/*.toml`` are worked examples. Every
-expression is a string parsed by :mod:`derive.safe_expr` (nothing in a file is run); a
-file with a ``[coordinates]`` table is read by :mod:`derive.multifile` (n joints).
+The format is ``TABLES`` and ``SCHEMA`` of :mod:`derive.mechfile_schema`: the tables and
+keys a file may have, each with what it means. The reader refuses any other, naming the
+nearest, and the docs' mechanism-file reference (docs/reference/mechanism-file.md) is
+generated from them, so the two cannot disagree; ``derive/mechanisms/*.toml`` are worked
+examples. Every expression is a string parsed by :mod:`derive.safe_expr` (nothing in a
+file is run); a file with a ``[coordinates]`` table is read by :mod:`derive.multifile` (n
+joints); a one-joint file's numbers on its operating range are checked by
+:mod:`derive.mechfile_checks`.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import sympy as sp
 
 from derive.mechanism import (FIELDS, MAX_SWITCHES, MAX_TERMS, Mechanism, MultiMechanism, Switch, column_names,
                               expanded_terms, is_column_prefix, is_finite_number, q, qdot, x, xdot)
+from derive.mechfile_checks import check_numbers
+from derive.mechfile_schema import SCHEMA
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
 
 MAX_FILE = 16_000_000  # bytes: a larger file is refused before parsing
@@ -34,83 +38,6 @@ MAX_NAME = 64          # characters in a name (a mechanism's names a file)
 MAX_PARAMETERS = 1000
 MAX_UNIT = 32          # characters in a unit
 UNIT = re.compile(r"[A-Za-z0-9 /*^.()%+-]+")
-# The tables a file may have and what each holds, and the keys of each with what each
-# means: the one source of truth for the reader (an unknown table or key is refused,
-# naming the nearest) and for the reference page of the docs, which is generated from it.
-# [defaults] and [gamma] hold names of the file's own (None). A description's "n joints:"
-# says how the [coordinates] form (derive.multifile) gives the field.
-TABLES = {
-    "mechanism": "the mechanism's name (required)",
-    "coordinates": "n joints only: the joint and passive coordinates' names; with this table every field of "
-                   "[robot], [kinematics] and [passive] is a list (a vector) or a list of rows (a matrix)",
-    "parameters": "the symbols of the expressions, known to the controller or not (required)",
-    "robot": "the robot, H q'' + C(q, q') + G(q) + J(q)^T F = tau: H, C, G, or energies (required)",
-    "kinematics": "where the robot holds the passive mechanism, x(q) (required)",
-    "passive": "the passive mechanism, H_p x'' + C_p(x, x') + G_p(x) = F: H, C, G, or energies (required)",
-    "switch": "zero or more contact switches, each an array entry [[switch]]: 1 where its guard holds, else 0",
-    "defaults": "a finite number for every parameter: NAME = VALUE (required)",
-    "gamma": "optional: the adaptive law's gain of a parameter group, by the group's name: \"d/m\" = 10.0 "
-             "(any spelling of the product; groups without one get apfc.gains' rule)",
-    "start": "n joints only: the default scenario of apfc simulate",
-}
-SCHEMA = {
-    "mechanism": {
-        "name": "a Python identifier of at most 64 characters: the generated module is <name>.py",
-        "description": "optional: one printable line (at most 1000 characters), in the generated module's header",
-    },
-    "coordinates": {
-        "q": "the joint coordinates' names, 1 to 4 identifiers; their rates are named <name>dot",
-        "x": "the passive coordinates' names, as many as q (J = dx/dq is square)",
-    },
-    "parameters": {
-        "known": "names of the parameters the controller knows (they may appear in x(q) and in Phi)",
-        "unknown": "names of the parameters it does not know (they make up theta*)",
-        "positive": "optional: names the derivation may assume > 0 (default: every parameter); their "
-                    "defaults must be > 0",
-        "units": "optional: a table NAME = \"UNIT\" of parameters' units, { m = \"kg\", k = \"N/m\" }, shown on "
-                 "figures (a sweep's axes) and in run records",
-    },
-    "robot": {
-        "H": "the inertia H(q), an expression in q and the parameters (n joints: a list of rows, symmetric)",
-        "C": "the velocity forces C(q, q'), in q and qdot (not a matrix: the whole term; n joints: a list)",
-        "G": "the position forces G(q), gravity (n joints: a list)",
-        "kinetic": "instead of H, C, G: the kinetic energy (1/2) q'^T H(q) q' (Lagrange's equations build H, C, G)",
-        "potential": "with kinetic: the potential energy U(q) (default 0), G = dU/dq",
-        "dissipation": "with kinetic: the Rayleigh dissipation function D(q, q') (default 0), adding dD/dq' to C",
-    },
-    "kinematics": {
-        "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x)",
-        "q_range": "optional: the operating range [low, high] of q (n joints: one pair per joint): x(q) defined, J invertible "
-                   "and derive's random points on it, a q0 outside it refused, the divergence watch's rate scale from it",
-        "joint": "optional: \"revolute\" (q in rad, tau in N m; the default) or \"prismatic\" (m, N) "
-                 "(n joints: one for all, or a list)",
-        "x_unit": "optional: the unit of the passive coordinate x, \"m\" (n joints: one for all, or a list); "
-                  "default q's unit where x = +-q + const (J = +-1, or +-I), else none",
-    },
-    "passive": {
-        "H": "the passive inertia H_p(x), in x and the parameters (n joints: a list of rows); positive",
-        "C": "the passive velocity forces C_p(x, x'), in x and xdot (n joints: a list)",
-        "G": "the passive position forces G_p(x), springs (n joints: a list)",
-        "kinetic": "instead of H, C, G: the passive kinetic energy (1/2) x'^T H_p(x) x'",
-        "potential": "with kinetic: the passive potential energy (default 0)",
-        "dissipation": "with kinetic: the passive Rayleigh dissipation function (default 0)",
-    },
-    "switch": {
-        "name": "the switch's symbol, usable in [robot] and [passive] (delta in the paper)",
-        "guard": "a comparison of the passive coordinates with a threshold, \"x > L_r - L_m\": the switch is 1 where "
-                 "it holds",
-        "known": "optional: true if the controller measures the switch (it moves from theta* into Phi; "
-                 "default false)",
-        "description": "optional: one printable line",
-    },
-    "defaults": None,
-    "gamma": None,
-    "start": {
-        "q0": "the initial joint coordinates, n finite numbers (inside q_range)",
-        "qdot0": "the initial joint rates, n finite numbers",
-        "F_d": "the desired force, n finite numbers",
-    },
-}
 # Names a parameter or switch may not take: Python's keywords and the names expressions call.
 FORBIDDEN = frozenset(keyword.kwlist) | frozenset(keyword.softkwlist) | frozenset(FUNCTIONS) | {"ifelse", "pi"}
 
@@ -180,6 +107,8 @@ class _Reader:
     def __init__(self, doc: dict, where: str):
         self.doc, self.where = doc, where
         self.fields = {f: f for f in FIELDS.values()}  # file field -> where its expression is given
+
+    short = staticmethod(_short)  # for the checks of derive.mechfile_checks
 
     def fail(self, field: str, message: str):
         raise MechanismFileError(f"{self.where}: {field}: {message}")
@@ -412,7 +341,7 @@ class _Reader:
             for attr, fld in mech.fields.items():
                 msg = msg.replace(f"field {attr}:", f"{fld}:").replace(f"field {attr} ", f"{fld}: ")
             raise MechanismFileError(f"{self.where}: {msg}") from None
-        (check or self.check_numbers)(mech)
+        (check or (lambda m: check_numbers(self, m)))(mech)
         return mech
 
     def switches(self, switches_raw, sym, sw_syms, coords) -> list[Switch]:
@@ -454,65 +383,3 @@ class _Reader:
                 self.fail(f"gamma.{_short(repr(k), 40)}", f"expected a positive finite number, got {_short(repr(v), 40)}")
             gamma[self.text(f"gamma.{_short(repr(k), 40)}", k)] = float(v)
         return gamma
-
-    def check_numbers(self, mech: Mechanism) -> None:
-        """J != 0, x(q) monotonic and inertias > 0 on the operating range, and no fractional
-        power of a negative number, at the defaults."""
-        lo, hi = mech.q_range or (-np.pi, np.pi)
-        qs = np.linspace(lo, hi, 2001)
-        subs = {p: mech.defaults[str(p)] for p in mech.parameters}
-        self.check_powers(mech, qs, subs)
-        with np.errstate(all="ignore"):
-            xs = np.broadcast_to(sp.lambdify(q, mech.x_of_q.subs(subs), "numpy")(qs), qs.shape)
-            J = np.broadcast_to(sp.lambdify(q, sp.diff(mech.x_of_q, q).subs(subs), "numpy")(qs), qs.shape)
-        for name, vals in (("x(q)", xs), ("J = dx/dq", J)):
-            bad = ~np.isfinite(vals)  # NaN would pass every check below vacuously
-            if np.any(bad):
-                self.fail("kinematics.x", f"{name} is not defined at q = {qs[np.argmax(bad)]:.4g}, inside the "
-                                          f"operating range {[float(lo), float(hi)]} (at the defaults)")
-        if mech.q_range is not None:
-            sign = np.sign(J)
-            if np.any(sign != sign[0]) and sign[0] != 0 and np.any(sign * sign[0] < 0):
-                i = int(np.nonzero(sign * sign[0] < 0)[0][0])
-                self.fail("kinematics.x", f"x(q) is not monotonic on q_range {list(mech.q_range)}: "
-                                          f"J = dx/dq changes sign near q = {qs[i]:.4g}")
-            small = np.abs(J) <= 1e-9 * max(1.0, float(np.max(np.abs(J))))
-            if np.any(small):
-                self.fail("kinematics.x", f"J = dx/dq vanishes inside q_range {list(mech.q_range)}, "
-                                          f"near q = {qs[int(np.nonzero(small)[0][0])]:.4g}")
-        for field, expr, coord, rate, pts in ((mech.fields["H"], mech.H, q, qdot, qs),
-                                              (mech.fields["Hp_star"], mech.Hp_star, x, xdot, xs)):
-            f = sp.lambdify((coord, rate) + mech.switch_symbols, expr.subs(subs), "numpy")
-            for modes in ([0.0] * len(mech.switches), [1.0] * len(mech.switches)):
-                vals = np.broadcast_to(f(pts, 0.0, *modes), pts.shape)
-                if not np.all(vals > 0):
-                    i = int(np.nonzero(~(vals > 0))[0][0])
-                    self.fail(field, f"inertia must be positive: {expr} = {vals[i]:.4g} at {coord} = {pts[i]:.4g}")
-
-    def check_powers(self, mech: Mechanism, qs, subs) -> None:
-        """A fractional power (or sqrt) of a base that is negative somewhere on the
-        operating range, at the defaults and rates in [-2, 2], is refused by field: it has
-        no real value there (a spring written (x - L)**1.5 where max(x - L, 0)**1.5 is meant)."""
-        x_q = mech.x_of_q.subs(subs)
-        rates = np.linspace(-2.0, 2.0, 5)
-        for attr, field in mech.fields.items():
-            expr = getattr(mech, attr).xreplace({xdot: sp.Symbol("_v")})
-            for pw in sp.preorder_traversal(expr):
-                if not (isinstance(pw, sp.Pow) and not pw.exp.is_integer and pw.base.free_symbols):
-                    continue
-                if pw.base.is_nonnegative:
-                    continue
-                base = pw.base.subs(subs).xreplace({x: x_q})
-                syms = (q, qdot, sp.Symbol("_v")) + mech.switch_symbols
-                f = sp.lambdify(syms, base, "numpy")
-                for v in rates:
-                    for mode in (0.0, 1.0):
-                        with np.errstate(all="ignore"):
-                            vals = np.broadcast_to(f(qs, v, v, *([mode] * len(mech.switches))), qs.shape)
-                        if np.any(vals < 0):
-                            shown = _short(str(pw.base).replace("_v", "xdot"), 60)
-                            exp = f"{float(pw.exp):g}" if pw.exp.is_number else f"({pw.exp})"
-                            self.fail(field, f"{_short(str(pw).replace('_v', 'xdot'), 60)} takes a fractional "
-                                             f"power of {shown}, negative on the operating range (at q = "
-                                             f"{qs[np.argmax(vals < 0)]:.4g}, at the defaults); write "
-                                             f"max({shown}, 0)**{exp} if that is meant")

@@ -4,7 +4,7 @@ A file with a ``[coordinates]`` table names its joint coordinates (``q = ["q1", 
 rates ``q1dot``, ...) and the passive ones (``x = ["x1", "x2"]``); every field of
 ``[robot]``, ``[kinematics]`` and ``[passive]`` then holds a list (a vector, one entry per
 coordinate) or a list of rows (a matrix), energies stay scalars, and ``[start]`` gives the
-default scenario. The fields are those of ``derive.mechfile.SCHEMA`` (with their n-joint
+default scenario. The fields are those of ``derive.mechfile_schema.SCHEMA`` (with their n-joint
 forms); ``derive/mechanisms/planar_two_link.toml`` is a worked example. Entries are named
 by 1-based indices in messages: ``robot.H[1,2]``, ``passive.G[2]``. Everything else
 (parameters, switches, defaults, gamma) is read as for one joint.

@@ -224,11 +224,11 @@ def test_a_start_table_in_a_one_joint_file_is_refused_not_ignored(tmp_path):
 
 
 def test_every_table_and_key_the_reader_accepts_has_its_reference_text():
-    """The mechanism-file reference in the docs is generated from derive.mechfile's
+    """The mechanism-file reference in the docs is generated from derive.mechfile_schema's
     TABLES and SCHEMA, which the reader also checks keys against: every table has a
     description and every key of a keyed table one (a key added to the reader without its
     text fails here, so the reference cannot fall behind the format)."""
-    from derive.mechfile import SCHEMA, TABLES
+    from derive.mechfile_schema import SCHEMA, TABLES
 
     assert set(TABLES) == set(SCHEMA) and all(TABLES.values())
     for table, keys in SCHEMA.items():

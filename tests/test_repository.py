@@ -168,7 +168,7 @@ def _api_objects():
 
 def test_no_placeholder_is_taken_for_an_html_tag():
     """A placeholder in prose (``<name>.py``) is read by Markdown as an HTML tag and
-    vanishes from the page: the mechanism-file reference, generated from derive.mechfile's
+    vanishes from the page: the mechanism-file reference, generated from derive.mechfile_schema's
     SCHEMA by tools/docs_hooks.py, showed 'the generated module is .py'. No page's prose,
     no generated reference's and no docstring of the API page has a raw '<x' outside code.
     Catches a hook that stops escaping, and a placeholder typed bare in a page."""

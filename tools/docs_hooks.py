@@ -3,7 +3,7 @@
 A page holding ``<!-- generated: cli -->`` gets the help of every command, rendered from
 the parsers themselves (``apfc.cli.commands.parser``, ``derive.cli.parser``); one holding
 ``<!-- generated: mechanism-file -->`` gets the mechanism-file reference from
-``derive.mechfile.TABLES`` and ``SCHEMA`` (which the reader checks files against) and the
+``derive.mechfile_schema.TABLES`` and ``SCHEMA`` (which the reader checks files against) and the
 built-in files as examples. Nothing is copied by hand, so nothing drifts.
 """
 
@@ -38,9 +38,9 @@ def _text(prose: str) -> str:
 
 
 def _mechanism_file() -> str:
-    from derive.mechfile import SCHEMA, TABLES
+    from derive.mechfile_schema import SCHEMA, TABLES
 
-    out = ["This page is generated from `derive.mechfile.TABLES` and `SCHEMA`, the tables and keys the "
+    out = ["This page is generated from `derive.mechfile_schema.TABLES` and `SCHEMA`, the tables and keys the "
            "reader accepts (any other is refused in one line naming the nearest valid one).", ""]
     for table, what in TABLES.items():
         head = f"[[{table}]]" if table == "switch" else f"[{table}]"
