@@ -37,7 +37,7 @@ def dispatch(argv: list[str]) -> int:
 def parser() -> Parser:
     """The ``apfc`` command's parser (``apfc derive`` has its own: ``derive.cli.parser``);
     the docs' command-line reference is generated from it."""
-    from apfc.scenario import KEYS
+    from apfc.scenario_keys import KEYS
 
     from apfc import __version__
 
