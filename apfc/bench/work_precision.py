@@ -201,8 +201,9 @@ def report(results, ref, out: Path) -> list[str]:
 
 def _plot(curves, path):
     from apfc import plot
+    from apfc.canvas import figure
 
-    fig, (ax,) = plot._figure(height=4.5)
+    fig, (ax,) = figure(height=4.5)
     for m, pts in curves.items():
         pts = sorted((e, t) for e, t in pts if math.isfinite(e))
         if pts:
