@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
+from apfc.cli import main as cli
 from apfc.analyze import AnalysisError, analyze
 from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 from apfc.model import builtin_models
@@ -362,13 +363,15 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
     radius crosses 1 between the periods around h_max, so the figure and the bisection
     agree. Catches a sweep of another quantity than the margin's, or over other gains."""
     from apfc import plot
+    from apfc.analyze.figure import analysis_figure
+
     for law, key in (("pi", "K_i_max"), (Sampled(NonAdaptive(), 1000.0), "h_max")):
         a = analyze("single_link", law, sweep=True)
         sw, margin = a.sweep, a.margins[key]
         v, metric = np.array(sw["values"]), np.array(sw["metric"]) - sw["bound"]
         below, above = metric[v < 0.9 * margin], metric[(v > 1.1 * margin) & (v < 3 * margin)]
         assert len(below) and len(above) and below[-1] < 0 < above[0], (key, below[-3:], above[:3])
-        fig = plot.analysis_figure(a)
+        fig = analysis_figure(a)
         assert len(fig.axes) == 2 and plot.save(fig, tmp_path / f"{key}.png").stat().st_size > 10_000
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", "pi", "--plot",
                           str(tmp_path / "cli.png")], capture_output=True, text=True)
@@ -687,3 +690,51 @@ def test_the_figure_is_written_in_the_format_its_suffix_names(tmp_path):
         res = _analyze_cli("--controller", "nonadaptive", "--plot", str(tmp_path / name))
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and res.stdout == "", res.stderr
         assert res.stderr.startswith("apfc analyze: error: --plot") and not (tmp_path / name).exists(), res.stderr
+
+
+def test_apfc_analyze_stays_the_function_beside_the_package_of_its_steps():
+    """``apfc.analyze`` (the docs' ``apfc.analyze(...)``) is the function, and the package
+    ``apfc.analyze`` re-exports analyze, analyze_simulator, Analysis and AnalysisError,
+    even once every module of the package is loaded (in a fresh interpreter, before and
+    after ``import apfc``). Catches: apfc/__init__'s ``_Package`` property dropped (the
+    import of a step module binds ``apfc.analyze`` to the package), a step module named
+    ``analyze`` (rebinding the package's name to that module)."""
+    code = ("import importlib, pkgutil, sys\n"
+            "pkg = importlib.import_module('apfc.analyze')\n"
+            "steps = [importlib.import_module(f'apfc.analyze.{m.name}') for m in pkgutil.iter_modules(pkg.__path__)]\n"
+            "import apfc\n"
+            "from apfc.analyze import Analysis, AnalysisError, analyze, analyze_simulator\n"
+            "print(len(steps), apfc.analyze is analyze is pkg.analyze, callable(apfc.analyze),\n"
+            "      sys.modules['apfc.analyze'] is pkg, analyze_simulator is pkg.analyze_simulator)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    assert res.returncode == 0, res.stderr
+    count, *checks = res.stdout.split()
+    assert int(count) >= 8 and checks == ["True"] * 4, res.stdout
+
+
+def test_a_margin_search_never_tries_a_value_past_its_floor_or_limit():
+    """``largest`` searches by factors of 4 within (floor, limit]: a predicate unstable
+    everywhere is asked nothing below the floor (it returned 0 after asking a quarter of
+    it), one stable everywhere nothing above the limit. Catches the b_s_min search asking
+    for a sensor damping past the sensor's maximum, which refused the whole analysis
+    (`apfc analyze --controller pi --rate 1000 --sensor-stiffness 1e5 --sensor-damping 50`
+    exited 2: "sensor damping must be ... at most 1e+12, got 3.43597e+12")."""
+    from apfc.analyze.margins import largest
+
+    asked = []
+    assert largest(lambda x: asked.append(x) or False, 1.0, 1e-3, 1e3) == 0.0
+    assert min(asked) >= 1e-3 and asked[-1] == 1e-3, asked
+    asked.clear()
+    assert largest(lambda x: asked.append(x) or True, 1.0, 1e-3, 1e3) == math.inf
+    assert max(asked) <= 1e3 and asked[-1] == 1e3, asked
+
+
+def test_the_sensor_damping_margin_of_a_sampled_pi_loop_is_found(tmp_path):
+    """The reported case, through the command: exit 0 and a b_s_min within the sensor's
+    range (0, 1e12] N s/m in its JSON (9.88e11 here: the loop at 1 kHz needs a damping near
+    the largest a sensor may have)."""
+    out = tmp_path / "a.json"
+    assert cli(["analyze", "--controller", "pi", "--rate", "1000", "--sensor-stiffness", "1e5",
+                "--sensor-damping", "50", "--json", str(out)]) == 0
+    b_s_min = json.loads(out.read_text())["margins"]["b_s_min"]
+    assert 0.0 < b_s_min <= 1e12, b_s_min

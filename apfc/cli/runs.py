@@ -131,8 +131,10 @@ def bouncing(result, summary, contacts: int = 5, final: float = 0.1) -> bool:
 
 def analyze(args) -> int:
     """apfc analyze: the scenario's closed loop linearised at its steady contact."""
-    from apfc.analysis_checks import HeldRunError, check_outputs, scenario_held
     from apfc.analyze import analyze_simulator
+    from apfc.analyze.errors import HeldRunError
+    from apfc.analyze.held import scenario_held
+    from apfc.analyze.report import check_outputs
     from apfc.files import check_writable
 
     try:
@@ -164,10 +166,11 @@ def analyze(args) -> int:
             return 1
         print(f"wrote {args.json}")
     if args.plot is not None:
-        from apfc import plot as _plot
+        from apfc.analyze.figure import analysis_figure
+        from apfc.plot import save
 
         try:
-            _plot.save(_plot.analysis_figure(res), args.plot, format=kind)
+            save(analysis_figure(res), args.plot, format=kind)
         except OSError as err:
             print(f"apfc analyze: error: --plot {args.plot}: cannot write ({err.strerror or err})", file=sys.stderr)
             return 1
