@@ -9,7 +9,7 @@ tests/ and tools/ have their own limit, 1000 lines: their files are lists of ind
 cases (tests, each read by its name and docstring; mutants, one plausible bug each) that
 grow by a few entries an issue, not one flow read top to bottom. Measured when the limit
 was set (``wc -l tests/*.py tools/*.py``): the largest were tests/test_hostile_round3.py,
-933 lines, and tools/mutate.py, 861 (its mutant list and the runner that plants them). The
+933 lines, and tools/mutate.py, 864 (its mutant list and the runner that plants them). The
 limit holds them from growing far; one that reaches it is split by subject.
 """
 
@@ -20,8 +20,6 @@ LIMIT = 400  # apfc/ and derive/
 LIMIT_TESTS_TOOLS = 1000  # tests/ and tools/: lists of cases (see the module's docstring)
 # Files that are over and may stay so: none. (A file named here would need its reason.)
 EXCEPTIONS: dict[str, str] = {}
-# until i33-ana / i33-sim merge: the two files those branches split; the lead removes this
-PENDING = {"apfc/analyze.py", "apfc/simulate.py"}
 
 
 def lines(path: Path) -> int:
@@ -63,7 +61,7 @@ def test_no_file_of_apfc_or_derive_is_over_400_lines():
     """Every .py file of apfc/ and derive/ (packages included) has at most 400 lines.
     Catches a module grown past the limit, as apfc/bench.py (530) and derive/mechfile.py
     (518) had; the message names each file with its count."""
-    big = over(["apfc", "derive"], LIMIT, skip=set(EXCEPTIONS) | PENDING)
+    big = over(["apfc", "derive"], LIMIT, skip=set(EXCEPTIONS))
     assert not big, f"files of apfc/ and derive/ over {LIMIT} lines (split each by concern): {', '.join(big)}"
 
 
