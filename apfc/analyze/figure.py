@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from apfc.plot import _figure, _legend
+from apfc.canvas import figure as _figure
+from apfc.canvas import legend as _legend
 
 __all__ = ["analysis_figure"]
 
