@@ -197,8 +197,10 @@ class _Reader:
             self.fail(field, f"expands into more than {MAX_TERMS} products; write it in a simpler form")
         return e
 
-    def dynamics(self, table, coord, rate, symbols):
-        """(H, C, G) from a table giving them directly or as energies (Lagrange)."""
+    def energies(self, table, symbols):
+        """The table of one side's dynamics: None where it gives H, C, G directly, else its
+        energies (T, U, D) (Lagrange), recording that H, C and G come from them. Both forms,
+        or no table, is one line naming it."""
         tab = self.doc.get(table)
         if not isinstance(tab, dict):
             self.fail(table, "missing table")
@@ -206,12 +208,19 @@ class _Reader:
         energy = [k for k in ("kinetic", "potential", "dissipation") if k in tab]
         if direct and energy:
             self.fail(table, f"give either H, C, G or energies, not both ({', '.join(direct + energy)})")
-        if energy:
-            self.fields.update({f"{table}.H": f"{table}.kinetic", f"{table}.C": f"{table}.kinetic/dissipation",
-                                f"{table}.G": f"{table}.potential"})
-            T = self.expr(f"{table}.kinetic", self.get(table, "kinetic"), symbols)
-            U = self.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
-            D = self.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
+        if not energy:
+            return None
+        self.fields.update({f"{table}.H": f"{table}.kinetic", f"{table}.C": f"{table}.kinetic/dissipation",
+                            f"{table}.G": f"{table}.potential"})
+        return (self.expr(f"{table}.kinetic", self.get(table, "kinetic"), symbols),
+                self.expr(f"{table}.potential", tab.get("potential", "0"), symbols),
+                self.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols))
+
+    def dynamics(self, table, coord, rate, symbols):
+        """(H, C, G) from a table giving them directly or as energies (Lagrange)."""
+        energies = self.energies(table, symbols)
+        if energies:
+            T, U, D = energies
             H = sp.diff(T, rate, 2)
             if H.has(rate) or sp.expand(T - H * rate**2 / 2 - T.subs(rate, 0)).has(rate):
                 self.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) H({coord}) {rate}^2")

@@ -129,21 +129,11 @@ def _ranges(r, n):
 def _dynamics(r, table, coords, rates, symbols):
     """(H, C, G) of one side, given directly (matrix and vectors) or as energies."""
     n = len(coords)
-    tab = r.doc.get(table)
-    if not isinstance(tab, dict):
-        r.fail(table, "missing table")
-    direct = [k for k in ("H", "C", "G") if k in tab]
-    energy = [k for k in ("kinetic", "potential", "dissipation") if k in tab]
-    if direct and energy:
-        r.fail(table, f"give either H, C, G or energies, not both ({', '.join(direct + energy)})")
-    if not energy:
+    energies = r.energies(table, symbols)
+    if energies is None:
         return (_matrix(r, table, "H", n, symbols), _vector(r, table, "C", n, symbols),
                 _vector(r, table, "G", n, symbols))
-    r.fields.update({f"{table}.H": f"{table}.kinetic", f"{table}.C": f"{table}.kinetic/dissipation",
-                     f"{table}.G": f"{table}.potential"})
-    T = r.expr(f"{table}.kinetic", r.get(table, "kinetic"), symbols)
-    U = r.expr(f"{table}.potential", tab.get("potential", "0"), symbols)
-    D = r.expr(f"{table}.dissipation", tab.get("dissipation", "0"), symbols)
+    T, U, D = energies
     v = sp.Matrix(rates)
     H = sp.hessian(T, rates).applyfunc(_trig_folded)
     # the residual of the quadratic form: zero as a function (decided as derive decides its
