@@ -213,6 +213,33 @@ def test_a_signal_a_command_swallowed_is_still_its_end_and_its_line_the_only_one
     assert stops.pending() is None  # the record is the command's: none outside it
 
 
+def test_a_run_a_signal_stopped_says_where_its_rows_went(tmp_path, capsys, monkeypatch):
+    """A run that SIGINT stopped after some rows: apfc simulate writes them, exits 130, and
+    its one line says where they are. Catches the command reading the except clause's
+    variable after the clause (Python unbinds it there): an UnboundLocalError, 'internal
+    error' and exit 1, or after a real signal the door's bare 'interrupted (SIGINT)' with
+    not a word of the rows (ruff's F821 found it)."""
+    from apfc.simulate import SimulationStopped, Simulator
+
+    original = Simulator.run
+
+    def stopped(self, duration, **kw):
+        result = original(self, 0.2)  # the rows before the signal
+        err = SimulationStopped(f"interrupted (SIGINT) at t={result.t[-1]:.6g} s", result.t[-1], {}, "SIGINT", 130,
+                                result=result)
+        err.result.status = err.status = "interrupted"
+        raise err
+
+    monkeypatch.setattr(Simulator, "run", stopped)
+    out = tmp_path / "r.csv"
+    status = cli(["simulate", "--controller", "pi", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 130, err
+    assert err == (f"apfc simulate: interrupted (SIGINT): at t=0.2 s; wrote the rows up to t=0.2 s to {out}, "
+                   f"{out.with_name('r.events.csv')} and {out.with_name('r.json')}\n"), err
+    assert out.exists() and len(out.read_text().splitlines()) > 1
+
+
 def test_a_run_started_after_a_signal_stops_at_once_and_none_is_recorded_outside_a_command():
     """Inside a command, a run that starts after a signal was received (and swallowed
     during the set-up) stops at t = 0 instead of running; outside a command (the library in

@@ -64,10 +64,11 @@ def simulate(args) -> int:
     except SimulationError as err:
         stopped = isinstance(err, SimulationStopped)
         signal = err.reason if stopped and err.reason in ("SIGINT", "SIGTERM") else None
-        message = f"apfc simulate: {'' if stopped else 'error: '}{err}"
+        why = str(err)  # `err` itself is unbound after the clause
+        message = f"apfc simulate: {'' if stopped else 'error: '}{why}"
         if err.result is None:
             if signal:
-                raise Interrupted(signal, str(err)) from None
+                raise Interrupted(signal, why) from None
             print(message, file=sys.stderr)
             return err.exit_code if stopped else 1
         result, code = err.result, err.exit_code if stopped else 1
@@ -83,7 +84,7 @@ def simulate(args) -> int:
         if code:  # one line: what stopped the run, and where its rows are
             saved = f"wrote the rows up to t={result.t[-1]:.6g} s to {csv}, {events} and {record}"
             if signal:  # the door says it (after a signal, its line is the only one)
-                raise Interrupted(signal, f"{err}; {saved}")
+                raise Interrupted(signal, f"{why}; {saved}")
             print(f"{message}; {saved}", file=sys.stderr)
             return code
         if args.plot:
