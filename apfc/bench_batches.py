@@ -40,7 +40,7 @@ def _run(model, rate: float, duration: float, way: str) -> tuple[float, object]:
     """(wall seconds, Simulator) of one run built and run ``way``; a run that stops is a
     ValueError naming the model (its time would say nothing)."""
     from apfc.controllers import Sampled, make
-    from apfc.simulate import Simulator, SimulationError
+    from apfc.simulate import SimulationError, Simulator
 
     t0 = time.perf_counter()
     sim = Simulator(model, Sampled(make("adaptive"), rate), jit=False if way == "uncompiled" else None)

@@ -216,7 +216,7 @@ class ModeIntegrator:
 
     def reset_totals(self) -> None:
         """Zero the accumulated CVODES statistics."""
-        self.totals = {"calls": 0, **{v: 0 for v in _COUNTERS.values()}, "jacobian_evals": 0, "time": 0.0}
+        self.totals = {"calls": 0, **dict.fromkeys(_COUNTERS.values(), 0), "jacobian_evals": 0, "time": 0.0}
 
     def _integrator(self, n: int, steps: int | None = None) -> Buffered:
         """The integrator of ``n`` output times (``steps``: its step budget, if not the

@@ -107,7 +107,7 @@ def _layout(H: list[str], where: str) -> dict:
     if n is None:
         raise ValueError(f"{where}: not a run's CSV: no rate column {short(H[1] + 'dot' if len(H) > 1 else 'qdot')} "
                          "after the joint coordinates")
-    num = (lambda b: [b]) if n == 1 else (lambda b: [f"{b}{i + 1}" for i in range(n)])  # noqa: E731
+    num = (lambda b: [b]) if n == 1 else (lambda b: [f"{b}{i + 1}" for i in range(n)])
     out = {"n": n, "t": slice(0, 1), "q": slice(1, 1 + n), "qdot": slice(1 + n, 1 + 2 * n)}
 
     def expect(names, at):
@@ -320,7 +320,7 @@ def read(path: str | Path, model=None) -> tuple[dict, dict]:
         c = L.get(k)
         if c is None or c.start == c.stop:
             return None
-        return D[c.start] if k == "V" or n == 1 and k not in ("theta_hat", "theta_star", "switches") else D[c].T
+        return D[c.start] if k == "V" or (n == 1 and k not in ("theta_hat", "theta_star", "switches")) else D[c].T
 
     ids = tuple(c.removeprefix("theta_star_") for c in H[L["theta_star"]])
     coordinates, endpoint = tuple(H[L["q"]]), tuple(H[L["x"]])

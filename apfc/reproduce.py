@@ -10,8 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from apfc import jit as _jit
-from apfc import plot
+from apfc import jit as _jit, plot
 from apfc.files import atomic
 from apfc.simulate import SimulationError, SimulationStopped, Simulator
 from apfc.stops import Interrupted

@@ -90,13 +90,13 @@ class Result:
         for i, c in enumerate(self.coordinates):
             u = self.joint_units(i)
             out[c], out[c + "dot"] = u["q"], u["qdot"]
-        num = (lambda base: [base]) if self.n == 1 else (lambda base: [f"{base}{i + 1}" for i in range(self.n)])  # noqa: E731
+        num = (lambda base: [base]) if self.n == 1 else (lambda base: [f"{base}{i + 1}" for i in range(self.n)])
         for i, e in enumerate(self.endpoint):
             out[e] = self.joint_units(i)["x"]
             if self.x_m is not None:
                 out[f"{e}_m"] = out[e]
         for base, unit in (("F", "N"), ("F_d", "N"), ("int_F_err", "N s")):
-            out.update({c: unit for c in num(base)})
+            out.update(dict.fromkeys(num(base), unit))
         out.update({c: self.joint_units(i)["tau"] for i, c in enumerate(num("tau"))})
         return {c: out.get(c, "") for c in self.columns()}
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from apfc import Controller, Simulator, Signals, plot
+from apfc import Controller, Signals, Simulator, plot
 from apfc.controllers import Sampled
 from apfc.controllers.base import integral, jacobian_transpose
 from apfc.step import generate

@@ -151,7 +151,7 @@ class RestPoint:
                 atol = 1e-9 if floor is None else max(1e-9, FLOOR_FACTOR * float(np.max(floor[-n:])))
                 if (not np.allclose(F, self.F_d, rtol=1e-6, atol=atol) or not np.all((g > 0) == (mode > 0.5))
                         or (len(contact) and not np.any(contact > 0.5))
-                        or m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n]))):
+                        or (m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])))):
                     rejected += 1
                     continue
                 found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X, floor))

@@ -65,9 +65,8 @@ class SampledMap:
     the law's tunable gains as inputs) and their Jacobians."""
 
     def __init__(self, sim, params, theta0, start, hold=None):
-        from apfc.simulate import Simulator
-
         from apfc.closed_loop import build
+        from apfc.simulate import Simulator
 
         m, n, law = sim.model, sim.model.n, sim.controller
         # the Simulator's sampled loop with a disturbance torque d_tau last in P, added to

@@ -37,9 +37,8 @@ def dispatch(argv: list[str]) -> int:
 def parser() -> Parser:
     """The ``apfc`` command's parser (``apfc derive`` has its own: ``derive.cli.parser``);
     the docs' command-line reference is generated from it."""
-    from apfc.scenario import KEYS
-
     from apfc import __version__
+    from apfc.scenario import KEYS
 
     ap = Parser(prog="apfc", description="Adaptive pure force control toolkit.")
     ap.add_argument("--version", action="version", version=f"apfc {__version__}")

@@ -212,9 +212,9 @@ def _facts(s: dict) -> str:
 
 
 def _plots(result, csv: Path, sampling: str = "") -> None:
-    from apfc import plot
-
     import textwrap
+
+    from apfc import plot
 
     ended = "" if result.status == "ok" else (" (how the run ended is not recorded)" if result.status == "unknown"
                                               else f" (the run {result.status})")
@@ -247,7 +247,7 @@ def plot(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))
     except (ValueError, OSError) as err:
-        print(f"apfc plot: error: {getattr(err, 'strerror', None) and f'{path}: {err.strerror}' or err}",
+        print(f"apfc plot: error: {(getattr(err, 'strerror', None) and f'{path}: {err.strerror}') or err}",
               file=sys.stderr)
         return 2
     except MemoryError:

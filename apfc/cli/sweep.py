@@ -45,9 +45,8 @@ def sweep(args) -> int:
     failed = sum(r["status"] != "ok" for r in rows)
     print(f"{len(rows)} runs ({failed} failed); wrote {out}")
     if args.plot:
-        from apfc.plot import save, study_figure
-
         from apfc.model import load
+        from apfc.plot import save, study_figure
 
         units = load(sc.get("model") or "single_link").parameter_units  # the axes' units, where the file declares them
         fig = study_figure([study.typed(r) for r in rows], axes, sc.get("controller"), units)

@@ -36,7 +36,6 @@ from apfc.controllers.base import Controller, Signals, integral, jacobian_singul
 from apfc.controllers.pi import _gain, _nonnegative, _positive, _values, shown
 
 
-
 class Adaptive(Controller):
     """Adaptive pure force control.
 

@@ -75,7 +75,7 @@ class Controller:
 
     def lyapunov(self, model, sig: Signals):
         """The controller's Lyapunov function V, or None where it has none."""
-        return None
+        return
 
     def held_states(self, model) -> int:
         """States of the closed loop before the law's own (a sampled law's held torque)."""

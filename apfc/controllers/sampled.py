@@ -54,8 +54,8 @@ class Sampled(Controller):
             if not (math.isfinite(tau_max) and tau_max > 0):
                 raise ValueError(f"tau_max must be positive and finite, got {tau_max}")
         self.tau_max = tau_max
-        if (isinstance(seed, bool) or not isinstance(seed, (int, float)) or isinstance(seed, float)
-                and not math.isfinite(seed) or int(seed) != seed or seed < 0):
+        if (isinstance(seed, bool) or not isinstance(seed, (int, float)) or (isinstance(seed, float)
+                and not math.isfinite(seed)) or int(seed) != seed or seed < 0):
             raise ValueError(f"seed must be an integer >= 0, got {seed}")
         self.seed = int(seed)
 

@@ -23,7 +23,7 @@ row (status ``failed``, its message), never the end of the study.
 """
 
 from apfc.study.axes import Axis, SweepError, parse_grid, parse_random, plan
-from apfc.study.runner import StudyInterrupted, StudyFailed, prepare, run, sweep
+from apfc.study.runner import StudyFailed, StudyInterrupted, prepare, run, sweep
 from apfc.study.runs import COLUMNS, run_one
 from apfc.study.table import typed
 
