@@ -20,11 +20,11 @@ from pathlib import Path
 
 import sympy as sp
 
-from derive.joint_space import Plant, joint_space, plant, verify_plant
 from derive import multi, progress
-from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
-from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.identity import verify
+from derive.joint_space import Plant, joint_space, plant, verify_plant
+from derive.mechanism import J_SYM, JDOT_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
+from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.regressor import Regressor, extract, opaque
 from derive.safe_expr import ExpressionError, parse
 from derive.zero import is_zero

@@ -88,7 +88,7 @@ def _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, bac
         for kind, exprs in (("parameter group", [(t,) for t in theta]), ("regressor column of", Phi)):
             for name, e in zip(names, exprs):
                 # only an entry holding a switch can become infinite when it is set
-                if any(c.has(*bad) or c.free_symbols & set(switches) and sp.cancel(c.xreplace(sub)).has(*bad)
+                if any(c.has(*bad) or (c.free_symbols & set(switches) and sp.cancel(c.xreplace(sub)).has(*bad))
                        for c in e):
                     raise NotLinearInParameters(
                         f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")

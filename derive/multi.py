@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import sympy as sp
 
 from derive import progress
+from derive.identity import check_identity
 from derive.mechanism import MultiMechanism
 from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
-from derive.identity import check_identity
 from derive.regressor import Space, group_columns, identifier
 
 __all__ = ["MultiDerivation", "derive", "render_into"]

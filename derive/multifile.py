@@ -18,8 +18,7 @@ import numpy as np
 import sympy as sp
 from sympy.simplify.fu import TR10i
 
-from derive.mechanism import (MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number,
-                              reserved_for)
+from derive.mechanism import MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number, reserved_for
 from derive.zero import is_zero
 
 __all__ = ["read"]
@@ -148,7 +147,7 @@ def _dynamics(r, table, coords, rates, symbols):
     H = sp.hessian(T, rates).applyfunc(_trig_folded)
     # the residual of the quadratic form: zero as a function (decided as derive decides its
     # identities; written the usual way, sum m |v|^2 / 2, it holds sin^2 + cos^2 - 1 terms)
-    residual = T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates})
+    residual = T - (v.T * H * v)[0] / 2 - T.xreplace(dict.fromkeys(rates, 0))
     if H.has(*rates) or not is_zero(residual):
         r.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) {rates_text(rates)}' H {rates_text(rates)}, "
                                    "quadratic in the rates")
@@ -226,7 +225,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
             k = int(np.argmax(small))
             r.fail("kinematics.x", f"J = dx/dq is singular inside q_range near {where(k)} "
                                    f"(|det J| = {det[k]:.3g}); narrow the range")
-    zero_rates = {s: 0 for s in mech.qdot + mech.xdot}
+    zero_rates = dict.fromkeys(mech.qdot + mech.xdot, 0)
     for attr, coords, points in (("H", mech.q, pts), ("Hp_star", mech.x, xs)):
         field, Hm = mech.fields[attr], getattr(mech, attr)
         for i, j in itertools.combinations(range(n), 2):
@@ -234,7 +233,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
                 r.fail(field, f"inertia must be symmetric: entry [{i + 1},{j + 1}] is {Hm[i, j]}, "
                               f"[{j + 1},{i + 1}] is {Hm[j, i]}")
         for mode in (0, 1):
-            modes = {s: mode for s in mech.switch_symbols}
+            modes = dict.fromkeys(mech.switch_symbols, mode)
             vals = _values(Hm.subs(subs).xreplace({**zero_rates, **modes}), coords, list(points))
             eig = np.linalg.eigvalsh(np.moveaxis(vals, -1, 0))[:, 0]
             bad = ~(eig > 0)

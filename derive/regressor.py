@@ -28,9 +28,8 @@ import numpy as np
 import sympy as sp
 
 from derive.joint_space import JointSpace
+from derive.mechanism import J_SYM, JDOT_SYM, MAX_PRODUCTS, MAX_TERMS, F, Mechanism, expanded_terms, q, qdot, x, xdot
 from derive.zero import is_zero
-from derive.mechanism import (JDOT_SYM, J_SYM, MAX_PRODUCTS, MAX_TERMS, F, Mechanism, expanded_terms, q, qdot,
-                              x, xdot)
 
 
 class NotLinearInParameters(ValueError):

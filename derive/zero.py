@@ -24,12 +24,12 @@ def _atoms_as_symbols(expr: sp.Expr) -> sp.Expr:
     for node in sp.preorder_traversal(expr):
         if isinstance(node, sp.Pow) and node.exp.is_Rational and not node.exp.is_integer:
             roots.setdefault((node.base, node.exp.q), sp.Dummy())
-        elif isinstance(node, sp.Function) or isinstance(node, sp.Pow) and not node.exp.is_Rational:
+        elif isinstance(node, sp.Function) or (isinstance(node, sp.Pow) and not node.exp.is_Rational):
             calls.setdefault(node, sp.Dummy())  # sin(q), ..., and x**n with a symbolic n
     def atomize(e):
         if isinstance(e, sp.Pow) and e.exp.is_Rational and not e.exp.is_integer:
             return roots[(e.base, e.exp.q)] ** e.exp.p
-        if isinstance(e, sp.Function) or isinstance(e, sp.Pow) and not e.exp.is_Rational:
+        if isinstance(e, sp.Function) or (isinstance(e, sp.Pow) and not e.exp.is_Rational):
             return calls[e]
         if e.args:
             return e.func(*(atomize(a) for a in e.args))
