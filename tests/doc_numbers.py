@@ -18,9 +18,9 @@ from __future__ import annotations
 import functools
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -111,7 +111,7 @@ def _mechanism_file(which: str, folder: Path) -> Path:
     path = folder / which
     if which == "pressing_link.toml":
         src = (ROOT / "examples/new_mechanism.py").read_text()
-        path.write_text(re.search(r"write_text\('''(.*?)'''\)", src, flags=re.S).group(1))
+        path.write_text(re.search(r"write_text\('''(.*?)'''\)", src, flags=re.DOTALL).group(1))
     else:
         sys.path.insert(0, str(ROOT / "tests"))
         try:

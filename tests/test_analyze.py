@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
-from apfc.cli import main as cli
 from apfc.analyze import AnalysisError, analyze
+from apfc.cli import main as cli
 from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 from apfc.model import builtin_models
 
@@ -271,7 +271,7 @@ def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
     a = analyze("single_link", Sampled(Adaptive(**law_kw), rate), theta0={"d/m": d_m}, margins=False)
     op = a.operating_point["state"]
     m = Simulator("single_link", "adaptive").model
-    law = Sampled(Adaptive(theta0=_held_estimates(m, op), gamma={g: 1e-12 for g in m.theta_names}, **law_kw), rate)
+    law = Sampled(Adaptive(theta0=_held_estimates(m, op), gamma=dict.fromkeys(m.theta_names, 1e-12), **law_kw), rate)
     try:
         r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-4, int_F_err0=op["int_F_err"])
     except SimulationError:

@@ -455,7 +455,7 @@ def test_the_sigma_leak_pulls_towards_theta_hat_0_also_inside_the_dead_zone():
     towards 0, and the dead zone switching the leak off with the gradient."""
     model = load("single_link")
     theta0 = {name: 0.5 * (i + 1) for i, name in enumerate(model.theta_names)}
-    gamma = {name: 10.0 for name in model.theta_names}
+    gamma = dict.fromkeys(model.theta_names, 10.0)
     ctrl = Adaptive(gamma=gamma, theta0=theta0, sigma=0.1, dead_zone=0.5)
     start = np.array(list(theta0.values()))
     offset = np.linspace(-1.0, 2.0, len(start))

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from derive.codegen import GENERATED, _strip_versions, check, render, derive as derive_mech
+from derive.codegen import GENERATED, _strip_versions, check, derive as derive_mech, render
 from derive.mechanism import Mechanism, q, x
 from derive.mechanisms import builtin
 from derive.regressor import NotLinearInParameters
@@ -61,7 +61,7 @@ def test_derive_refuses_a_perturbed_regressor_column(monkeypatch):
     (as a bug in the grouping or merging would make it) is refused, not written."""
     import dataclasses
 
-    import derive.codegen as codegen
+    from derive import codegen
 
     real = codegen.extract
 
@@ -78,7 +78,7 @@ def test_derive_refuses_a_wrong_plant_solution(monkeypatch):
     """A plant whose q'' is off by 0.1 % does not satisfy the robot's equation: refused."""
     import dataclasses
 
-    import derive.codegen as codegen
+    from derive import codegen
 
     real = codegen.plant
     monkeypatch.setattr(codegen, "plant", lambda js: dataclasses.replace(real(js), qddot=real(js).qddot * 1.001))

@@ -61,7 +61,7 @@ def documented() -> list[tuple[str, str, str]]:
     pages = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
     found = []
     for page in pages:
-        for block in re.findall(r"```sh\n(.*?)```", page.read_text(), flags=re.S):
+        for block in re.findall(r"```sh\n(.*?)```", page.read_text(), flags=re.DOTALL):
             folder = "."
             for line in block.replace("\\\n", " ").splitlines():
                 for part in line.split("&&"):
@@ -101,7 +101,7 @@ def test_every_documented_command_is_classified():
     assert set(NOT_RUN) <= commands and SLOW_COMMANDS <= commands, (set(NOT_RUN) | SLOW_COMMANDS) - commands
 
 
-@pytest.fixture()
+@pytest.fixture
 def clone(tmp_path):
     """A copy of the repository's tracked files (as they are in the work tree), made a git
     repository of its own with one commit, and the user's own mechanism file my.toml (the

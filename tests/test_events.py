@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
+
 from exact_events import bounce_events
 
 TEMPLATE = """

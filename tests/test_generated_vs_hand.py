@@ -9,8 +9,7 @@ derive step's expressions, and numpy versions of the hand forms.
 
 import numpy as np
 import sympy as sp
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from derive.mechanism import F, q, qdot
 

@@ -333,10 +333,9 @@ def test_an_atomic_write_is_invisible_until_it_is_whole(tmp_path):
         assert path.read_text() == "previous\n"
         assert [p.name.startswith(".out.csv.") for p in tmp_path.iterdir() if p != path] == [True]
     assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
-    with pytest.raises(RuntimeError, match="cut short"):
-        with atomic(path) as fh:
-            fh.write("half")
-            raise RuntimeError("cut short")
+    with pytest.raises(RuntimeError, match="cut short"), atomic(path) as fh:
+        fh.write("half")
+        raise RuntimeError("cut short")
     assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
 
 

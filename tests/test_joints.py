@@ -16,8 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from apfc import Simulator, builtin_models, load
 from apfc.controllers import NonAdaptive

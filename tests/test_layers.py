@@ -12,7 +12,8 @@ from apfc.hybrid import HybridIntegrator
 from apfc.result import Rows
 from apfc.sampling import SampledLoop
 from apfc.step import control_step
-from test_events import F_D, L, TEMPLATE, exact, member
+
+from test_events import F_D, TEMPLATE, L, exact, member
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,7 @@ import re
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from apfc import Adaptive, Simulator, builtin_models, load
 

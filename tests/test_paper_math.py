@@ -8,6 +8,7 @@ import pytest
 
 from apfc import Adaptive, NonAdaptive, Simulator
 from apfc.closed_loop import build
+
 from conftest import PAPER
 
 K_I = 800.0  # the adaptive run's K_i

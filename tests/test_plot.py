@@ -55,7 +55,7 @@ def test_estimates_are_drawn_on_their_own_scale():
     ax = fig.axes[i]
     est = r.theta_hat[:, i]
     lo, hi = ax.get_ylim()
-    assert lo <= est.min() and est.max() <= hi and hi < 0.5 * np.max(r.theta_star[:, i])
+    assert lo <= est.min() and est.max() <= hi < 0.5 * np.max(r.theta_star[:, i])
     # where the true value is, in words and by an arrow at the axis's edge (it said "off
     # scale", leaving the reader to guess which way)
     assert "(true 4e+03 above this axis)" in ax.get_title() and ax.texts

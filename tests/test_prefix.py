@@ -28,8 +28,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from apfc import Adaptive, NonAdaptive, Simulator
 from apfc.controllers import Sampled
@@ -208,7 +207,7 @@ def test_the_adaptive_run_at_K_i_500_of_59_s_is_the_58_s_run_at_its_cost():
     sim = Simulator("single_link", Adaptive(K_i=500.0), jit=False, max_seconds=10.0)
     short, long = sim.run(58.0), sim.run(59.0)
     assert long.status == "ok", long.message
-    assert not _stored_platform() or long.stats["slides_held"] >= 1 and short.stats["slides_held"] == 0
+    assert not _stored_platform() or (long.stats["slides_held"] >= 1 and short.stats["slides_held"] == 0)
     assert long.stats["cvodes_steps"] < 2.0 * short.stats["cvodes_steps"], long.stats["cvodes_steps"]
     assert_prefix_at_defaults(short, long, 58.0)
 

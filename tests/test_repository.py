@@ -129,7 +129,7 @@ def test_the_tutorials_mechanism_file_derives_and_runs(tmp_path):
     import sys
 
     text = (ROOT / "docs" / "tutorials" / "own-mechanism.md").read_text()
-    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.DOTALL)
     assert len(blocks) == 1
     (tmp_path / "pressing_link.toml").write_text(blocks[0])
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(tmp_path / "pressing_link.toml"), "--out",
@@ -146,16 +146,16 @@ def test_the_tutorials_mechanism_file_derives_and_runs(tmp_path):
 def _prose(markdown: str) -> str:
     """``markdown`` without its fenced code blocks, code spans and HTML comments: the
     text Markdown reads as prose, where ``<name>`` would be taken for an HTML tag."""
-    markdown = re.sub(r"```.*?```", "", markdown, flags=re.S)
-    markdown = re.sub(r"<!--.*?-->", "", markdown, flags=re.S)
-    return re.sub(r"(`+).+?\1", "", markdown, flags=re.S)
+    markdown = re.sub(r"```.*?```", "", markdown, flags=re.DOTALL)
+    markdown = re.sub(r"<!--.*?-->", "", markdown, flags=re.DOTALL)
+    return re.sub(r"(`+).+?\1", "", markdown, flags=re.DOTALL)
 
 
 def _api_objects():
     """The objects docs/reference/api.md renders (``::: module.name``)."""
     import importlib
 
-    names = re.findall(r"^::: (\S+)", (ROOT / "docs/reference/api.md").read_text(), flags=re.M)
+    names = re.findall(r"^::: (\S+)", (ROOT / "docs/reference/api.md").read_text(), flags=re.MULTILINE)
     out = []
     for name in names:
         module, _, attr = name.rpartition(".")
@@ -205,7 +205,7 @@ def test_the_api_pages_defaults_are_the_signatures():
             except (TypeError, ValueError):
                 continue
             doc = inspect.getdoc(obj if member is getattr(obj, "__init__", None) else member) or ""
-            for entry in re.findall(r"^(\w+(?:, \w+)+) : ", doc, flags=re.M):
+            for entry in re.findall(r"^(\w+(?:, \w+)+) : ", doc, flags=re.MULTILINE):
                 params = [p.strip() for p in entry.split(",")]
                 defaults = {repr(sig.parameters[p].default) for p in params if p in sig.parameters}
                 assert len(defaults) <= 1, f"{name}: '{entry}' documented in one entry, defaults {defaults}"

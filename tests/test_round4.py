@@ -13,8 +13,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from apfc import Controller, Simulator, load
 from apfc.cli import main as cli
@@ -247,7 +246,7 @@ def test_a_check_that_finds_no_mechanism_fails(tmp_path, capsys, monkeypatch):
     exit 2, saying it found none (and the wheel ships them: .ci/run installs one)."""
     import derive.mechanisms
 
-    monkeypatch.setattr(derive.mechanisms, "files", lambda: [])
+    monkeypatch.setattr(derive.mechanisms, "files", list)
     for args in (["derive", "--check"], ["derive", "--out", str(tmp_path)]):
         status = cli(args)
         captured = capsys.readouterr()

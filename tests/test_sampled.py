@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
-from apfc.hybrid import SimulationError
 from apfc.controllers import Sampled, make
+from apfc.hybrid import SimulationError
 from apfc.step import generate
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")

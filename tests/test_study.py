@@ -406,8 +406,9 @@ def test_a_port_that_is_no_scheduler_is_one_line_in_bounded_time(tmp_path):
     import socket
     import threading
 
-    from apfc.study.executors import _connect
     from dask.distributed import Client
+
+    from apfc.study.executors import _connect
 
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
@@ -554,7 +555,7 @@ def test_a_failed_run_keeps_the_contacts_it_made(tmp_path):
     """A run stopped by its event budget (max_events = 3: contact, release, contact) is a
     failed row that still counts its 2 contacts, as the stopped run's own partial result
     does. Catches: a failed row's contacts dropped."""
-    from apfc import Simulator, SimulationError
+    from apfc import SimulationError, Simulator
 
     (row,) = apfc.sweep({"controller": "adaptive", "duration": 40.0}, grid=["K_i=800"], out=tmp_path / "t.csv",
                         max_events=3)

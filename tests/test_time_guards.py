@@ -19,8 +19,7 @@ import sys
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 
 from apfc import Result, SimulationError, Simulator
 from apfc.controllers import PI, Sampled
