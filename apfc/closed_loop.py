@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import chain
 
 import casadi as ca
 
@@ -105,8 +106,8 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
             continue
         lo, hi = rng
         label = "q_range" if model.n == 1 else f"q_range[{i + 1}]"
-        out.append((f"the margin of {name} to its operating range [{lo:g}, {hi:g}] (the file's {label}; "
-                    "stop_outside_range)", ca.fmax(ca.fmin(q[i] - lo, hi - q[i]), 0.0), ca.SX(hi - lo)))
+        out.append(((f"the margin of {name} to its operating range [{lo:g}, {hi:g}] (the file's {label}; "
+                     "stop_outside_range)"), ca.fmax(ca.fmin(q[i] - lo, hi - q[i]), 0.0), ca.SX(hi - lo)))
     return out
 
 
@@ -129,7 +130,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     if sensor is not None:
         return _compliant(model, controller, desired, sensor, stop_outside_range, tunable, tau_max, torque_input)
     n = model.n
-    names = sum(model.state_labels(), []) + controller.state_names(model)
+    names = [*chain(*model.state_labels()), *controller.state_names(model)]
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
     sat = Saturation(model, tau_max)
@@ -236,7 +237,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
                tunable: bool = False, tau_max: float | None = None, torque_input: bool = False) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
-    names = sum(model.state_labels(), []) + sum(sensor_labels(model), []) + controller.state_names(model)
+    names = [*chain(*model.state_labels(), *sensor_labels(model)), *controller.state_names(model)]
     t, X, p, s, F_d_par, F_d = _symbols(model, names, desired)
     gains = _gains(model, controller, tunable)
     sat = Saturation(model, tau_max)

@@ -194,6 +194,23 @@ def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
     assert all(nm in titles for nm in names)
 
 
+def test_a_law_naming_its_states_in_a_tuple_runs():
+    """A law of one's own whose state_names returns a tuple (which the check of a law's
+    methods accepts, as it says: a list or a tuple of names) runs, rigid or with a
+    compliant sensor, its states named as it says. Catches the closed loop adding the
+    model's list of names to the law's ('can only concatenate list (not "tuple") to
+    list': an internal error; found by ruff's RUF017 on that line)."""
+    from apfc import Sensor, Simulator
+
+    class Tupled(own_laws()[0]):
+        def state_names(self, model):
+            return tuple(super().state_names(model))
+
+    for sensor in (None, Sensor(1e6, 50.0)):
+        r = Simulator("single_link", Tupled(), sensor=sensor).run(0.2)
+        assert r.status == "ok" and list(r.states) == ["F_filt"], r.message
+
+
 def test_without_a_record_the_status_and_the_law_are_unknown(tmp_path):
     """The CSV and its events do not say how a run ended or which law ran (they are the
     paper's stored bytes: nothing can be added to them): read without the record beside
