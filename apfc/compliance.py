@@ -61,7 +61,7 @@ def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=Non
     for k_s in stiffnesses:
         sim = Simulator(model, rigid_sim.controller, sensor=Sensor(k_s, damping))
         r, wall_s = _timed(sim, duration, runs)
-        t_c, q_c, F_c = _on_grid(r, sim.dt)
+        _, q_c, F_c = _on_grid(r, sim.dt)
         ev_c = [e.t for e in r.events]
         late = t_r > settle
         rows.append({

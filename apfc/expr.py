@@ -11,6 +11,7 @@ SymPy; apfc never imports SymPy) with the same functions and limits.
 from __future__ import annotations
 
 import ast
+from typing import NoReturn
 
 import casadi as ca
 import numpy as np
@@ -89,10 +90,10 @@ class _Builder:
     def __init__(self, symbols, where):
         self.symbols, self.where = symbols, where
 
-    def fail(self, node, message):
+    def fail(self, node: ast.AST, message: str) -> NoReturn:
         raise ExpressionError(f"{self.where}: column {getattr(node, 'col_offset', -1) + 1}: {message}")
 
-    def build(self, node):
+    def build(self, node):  # noqa: RET503 - each path returns or calls fail, which raises (NoReturn)
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -87,11 +87,10 @@ def check_writable(*paths: str | Path) -> None:
     """Raise ValueError (one line) unless each path can be written as a regular file:
     not empty, not a folder or a device, its folder existing and writable (tried with a
     temporary file there: this also refuses /proc and /sys)."""
-    for path in paths:
-        text = str(path)
-        if not text.strip():
+    for given in paths:
+        if not str(given).strip():
             raise ValueError("--out: empty path")
-        path = Path(path)
+        path = Path(given)
         if path.exists() and not path.is_file():
             kind = "a folder" if path.is_dir() else "not a regular file"
             raise ValueError(f"{path}: is {kind}; give the path of a file to write")

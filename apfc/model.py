@@ -289,7 +289,7 @@ def _module(name: str, path: Path, sha256: str | None = None) -> ModuleType:
     module.__file__ = str(path)
     try:
         exec(compile(text, str(path), "exec"), module.__dict__)  # noqa: S102 - verified above
-    except Exception as err:  # a generated module that does not run: one line
+    except Exception as err:  # noqa: BLE001 - a generated module that does not run: one line
         raise ValueError(f"{shown(path)}: a generated model that does not load ({type(err).__name__}: "
                          f"{str(err)[:200]})") from None
     missing = [a for a in REQUIRED if not hasattr(module, a)]

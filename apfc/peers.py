@@ -72,7 +72,7 @@ class Scenario:
         gamma = [model.gamma[n] for n in model.theta_names]
         self.c = np.array([p[n] for n in ("r", "g", "d", "m_r", "m", "b", "k", "L_m", "L_r")] + [F_d, K_i] + gamma)
         self.X0 = np.zeros(3 + len(gamma))
-        n = int(round(duration / dt))
+        n = round(duration / dt)
         self.grid = np.arange(n + 1) * dt
         self.grid[-1] = duration
         self._numba = None
@@ -94,7 +94,8 @@ class Scenario:
 
 
 def _collect(ts, Xs, t, X):
-    ts.append(np.atleast_1d(t)); Xs.append(np.atleast_2d(X))
+    ts.append(np.atleast_1d(t))
+    Xs.append(np.atleast_2d(X))
 
 
 def run_scipy(sc: Scenario, method: str, rtol: float, atol: float, engine: str = "python"):
@@ -174,5 +175,5 @@ PEERS = {
     "scipy BDF, Python RHS": lambda sc, rt, at: run_scipy(sc, "BDF", rt, at),
     "scipy LSODA, Python RHS": lambda sc, rt, at: run_scipy(sc, "LSODA", rt, at),
     "scipy LSODA, numba RHS": lambda sc, rt, at: run_scipy(sc, "LSODA", rt, at, "numba"),
-    "SUNDIALS CVODE (scikit-sundae), numba RHS": lambda sc, rt, at: run_sundae(sc, rt, at),
+    "SUNDIALS CVODE (scikit-sundae), numba RHS": run_sundae,
 }

@@ -173,8 +173,8 @@ def _check_model(L: dict, H: list[str], m, where: str) -> None:
 def _diagnose(lines, first: int, H, limit: int, where: str, err=None):
     """The one line that says what is wrong in ``lines`` (file line ``first`` onwards)."""
     w = len(H)
-    for i, line in enumerate(lines):
-        line = line.removesuffix("\r")
+    for i, raw in enumerate(lines):
+        line = raw.removesuffix("\r")
         cells = line.split(",")
         for j, cell in enumerate(cells[:w]):
             if len(cell) > MAX_CELL:

@@ -282,7 +282,8 @@ def law_states(model, names, X) -> tuple[np.ndarray | None, dict]:
     if ids and names[:len(ids)] == ids:
         theta, names, X = X[:, :len(ids)], names[len(ids):], X[:, len(ids):]
     states = {}
-    for j, name in enumerate(names):
+    for j, given in enumerate(names):
+        name = given
         if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}", name)) or name in states:
             name = f"state_{k + j + 1}"
             while name in states:

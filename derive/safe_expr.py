@@ -12,6 +12,7 @@ on the text.
 from __future__ import annotations
 
 import ast
+from typing import NoReturn
 
 import sympy as sp
 
@@ -89,11 +90,11 @@ class _Builder:
     def __init__(self, symbols, where):
         self.symbols, self.where = symbols, where
 
-    def fail(self, node, message):
+    def fail(self, node: ast.AST, message: str) -> NoReturn:
         col = getattr(node, "col_offset", -1) + 1
         raise ExpressionError(f"{self.where}: column {col}: {message}")
 
-    def build(self, node, top_compare=False):
+    def build(self, node, top_compare=False):  # noqa: RET503 - each path returns or calls fail, which raises
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):

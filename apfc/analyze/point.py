@@ -144,7 +144,7 @@ class RestPoint:
                     continue
                 floor = self.floor
                 X = self.state(u, mode)
-                rhs, _, F, _, g = self.evaluate(X, self.P(mode, gains))
+                _, _, F, _, g = self.evaluate(X, self.P(mode, gains))
                 # F to 1e-6 (a stiff sensor's force is x_m's round-off times k_s) or to the
                 # round-off Newton stalled at (F_d - F is the last n equations), in contact
                 contact = mode[:len(m.switches)]

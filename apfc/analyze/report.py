@@ -77,8 +77,8 @@ class Analysis:
                 s = m["least_damped"]
                 lines.append(f"  least damped: {s['eigenvalue'][0]:.6g} +- {abs(s['eigenvalue'][1]):.6g}j "
                              f"(damping ratio {s['damping_ratio']:.3g})")
-            for d in m.get("marginal_directions", []):
-                lines.append("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items()))
+            lines.extend("  marginal direction: " + ", ".join(f"{k} {v:+.3g}" for k, v in d.items())
+                         for d in m.get("marginal_directions", []))
         lines += margin_lines(self.margins, LIMITS, self.at)
         return "\n".join(lines)
 

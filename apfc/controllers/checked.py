@@ -96,11 +96,11 @@ def _state_names(self, out, model=None):
     if bad:
         return f"returned the name {bad[0][:40]!r}: a state's name is letters, digits, '_' or '.' (a CSV column)"
     if len(set(out)) != len(out):
-        return f"returned a name twice: {sorted(n for n in set(out) if list(out).count(n) > 1)[0]!r}"
+        return f"returned a name twice: {min(n for n in set(out) if list(out).count(n) > 1)!r}"
     if model is not None:
         if len(out) < model.n:
             return f"returned {len(out)} names; the first {model.n} are int F~'s ({', '.join(model.component_names('int_F_err'))})"
-        taken = set(sum(model.state_labels(), []))
+        taken = {name for labels in model.state_labels() for name in labels}
         clash = [n for n in out if n in taken]
         if clash:
             return f"returned {clash[0]!r}, the name of a state of {model.name}"

@@ -21,6 +21,9 @@ MAX_RUNS = 100_000  # planned up front, settings and key each: 1e5 runs take 2.4
 
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+# one draw of a random axis from its generator and the distribution's two parameters
+_DRAW = {"uniform": lambda rng, p1, p2: rng.uniform(p1, p2), "normal": lambda rng, p1, p2: rng.normal(p1, p2),
+         "loguniform": lambda rng, p1, p2: math.exp(rng.uniform(math.log(p1), math.log(p2)))}
 
 
 class SweepError(ValueError):
@@ -105,7 +108,7 @@ def parse_grid(text: str) -> Axis:
         n = _count(flag, name, parts[2])
         values = np.linspace(a, b, n) if n > 1 else np.array([a])
     elif len(parts) == 1:
-        items = [v for v in spec.split(",")]
+        items = spec.split(",")
         if any(not v.strip() for v in items):
             raise SweepError(f"{flag} {name}: an empty value in {spec!r}")
         values = np.array([_float(flag, name, v) for v in items])
@@ -169,13 +172,10 @@ def plan(axes: list[Axis], samples: int = 1, seed: int = 0) -> list[dict]:
         row = {}
         for a in rand:
             kind, p1, p2 = a.dist
-            v = {"uniform": lambda: rng.uniform(p1, p2), "normal": lambda: rng.normal(p1, p2),
-                 "loguniform": lambda: math.exp(rng.uniform(math.log(p1), math.log(p2)))}[kind]()
-            row[a.name] = float(v)
+            row[a.name] = float(_DRAW[kind](rng, p1, p2))
         draws.append(row)
     runs = []
     for combo in itertools.product(*[a.values for a in grid]):
         point = dict(zip([a.name for a in grid], combo))
-        for d in draws:
-            runs.append({name: {**point, **d}[name] for name in names})
+        runs.extend({name: {**point, **d}[name] for name in names} for d in draws)
     return runs

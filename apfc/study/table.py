@@ -55,10 +55,8 @@ class _Lock:
 
     def release(self) -> None:
         if self.fd is not None:
-            try:
+            with contextlib.suppress(OSError):
                 os.unlink(self.path)
-            except OSError:
-                pass
             os.close(self.fd)
             self.fd = None
 
@@ -75,7 +73,7 @@ class Table:
             if self.path.exists():
                 self._read()
             self._rewrite()  # whole rows only: a run cut off while being written is dropped
-            self._fh = open(self.path, "a", newline="")
+            self._fh = open(self.path, "a", newline="")  # noqa: SIM115 - the table's, open until close()
         except BaseException:
             self._lock.release()
             raise
@@ -137,7 +135,7 @@ class Table:
         """Forget rows (already removed from ``rows``): the file is rewritten without them."""
         self._fh.close()
         self._rewrite()
-        self._fh = open(self.path, "a", newline="")
+        self._fh = open(self.path, "a", newline="")  # noqa: SIM115 - the table's, open until close()
         self._writer = csv.writer(self._fh)
 
     def add(self, row: dict) -> None:
