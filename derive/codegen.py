@@ -214,7 +214,10 @@ def render(d, command: str = "apfc derive") -> str:
         multi.render_into(w, d)
         return seal(w.text())
     js, pl = d.joint, d.plant
-    sx = lambda n, size=None: f"ca.SX.sym({n!r})" if size is None else f"ca.SX.sym({n!r}, {size})"
+
+    def sx(n, size=None):
+        return f"ca.SX.sym({n!r})" if size is None else f"ca.SX.sym({n!r}, {size})"
+
     q_in = [("q", sx("q")), ("qdot", sx("qdot"))]
     p_in = ("p", sx("p", len(params)))
     s_in = ("s", sx("s", len(switches)))
@@ -272,7 +275,7 @@ def seal(text: str) -> str:
 
 
 def _strip_versions(text: str) -> str:
-    return "".join(l for l in text.splitlines(True) if not l.startswith(VERSIONS_PREFIX))
+    return "".join(line for line in text.splitlines(True) if not line.startswith(VERSIONS_PREFIX))
 
 
 def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:

@@ -48,9 +48,9 @@ def check_identity(mech, names, theta, Phi, target, Phi_opaque, target_opaque, b
             raise RuntimeError(f"{mech.name}: the column of {name} uses {leak}, unknown to the controller")
     lhs = [sp.Add(*(c[i] * t for c, t in zip(Phi, theta))) for i in range(len(target))]
     if symbolic:
-        for i, (l, r) in enumerate(zip(lhs, target)):
-            if not is_zero(l - r):
-                raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {l - r}")
+        for left, right in zip(lhs, target, strict=True):
+            if not is_zero(left - right):
+                raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {left - right}")
     _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, back)
     rng = random.Random(seed)
     symbols = sorted(set().union(*(e.free_symbols for e in (*lhs, *target))), key=str)

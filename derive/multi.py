@@ -243,8 +243,8 @@ def render_into(w, d: MultiDerivation) -> None:
     known_in = ("known", sx("known", len(known)))
     reg_in = q_in + [("F", sx("F", n)), known_in, s_in]
     for name, doc in (
-        ("regressor", f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): one column per THETA "
-                      "(s: known switches only)."),
+        ("regressor", (f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): one column per THETA "
+                       "(s: known switches only).")),
         ("psi", "Psi = J^-T Phi (the error model's), one column per THETA."),
     ):
         header(name, doc, reg_in, base + [(F_names, "F"), (known, "known"), (switches, "s")])

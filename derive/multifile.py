@@ -176,7 +176,7 @@ def rates_text(rates) -> str:
 
 def _grid(ranges, n, total=4000):
     """Points of the operating box (or [-pi, pi] per joint), about ``total`` of them."""
-    per = max(3, int(round(total ** (1.0 / n))))
+    per = max(3, round(total ** (1.0 / n)))
     axes = [np.linspace(lo, hi, per) for lo, hi in (ranges or [(-np.pi, np.pi)] * n)]
     return np.array(list(itertools.product(*axes))).T  # n x N
 

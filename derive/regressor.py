@@ -169,8 +169,8 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
     varying = space.varying
     merged: list[tuple[tuple, sp.Expr]] = []  # (column, parameter)
     probe = _Probe(groups.values(), varying)
-    for par, col in groups.items():
-        col = tuple(sp.cancel(c) for c in col)
+    for par, given in groups.items():
+        col = tuple(sp.cancel(c) for c in given)
         for i, (mcol, mpar) in enumerate(merged):
             if not probe.maybe_proportional(col, mcol):
                 continue
@@ -182,8 +182,8 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
             merged.append((col, par))
     merged = _merge_dependent(space, merged)
     out = []
-    for col, par in merged:
-        par = sp.factor(par)
+    for col, unfactored in merged:
+        par = sp.factor(unfactored)
         if par == 0:
             continue
         coeff, rest = par.as_coeff_Mul()
@@ -263,7 +263,7 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
     if not zero_for_the_jacobian(resid, back):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
-    reg = Regressor(
+    return Regressor(
         Phi=tuple(sp.cancel(c.xreplace(back)) for c in opaque_cols), theta=tuple(theta),
         Phi_opaque=tuple(opaque_cols),
         names=tuple(str(t) for t in theta),
@@ -271,7 +271,6 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
         switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta),
         target=target, target_opaque=sp.Add(*parts), back=tuple(back.items()),
     )
-    return reg
 
 
 def _column_values(space: Space, cols, points=40, seed=1):
