@@ -210,8 +210,8 @@ def _constant(name: str) -> float:
 
 
 FRONT = ("README.md", "docs/index.md")  # the same front page twice
-FIG5 = "each of the mass's 13 contacts with the spring (shaded), the bounces shorten, and F settles at F_d = 2 N " \
-       "(within 2 % from 20.66 s; 3e-12 N off at 40 s)"
+FIG5 = ("each of the mass's 13 contacts with the spring (shaded), the bounces shorten, and F settles at F_d = 2 N "
+        "(within 2 % from 20.66 s; 3e-12 N off at 40 s)")
 TABLE = "| adaptive (4.2)-(4.3) | 3e-12 N | 20.66 s | 13 |"
 GS = "docs/getting-started.md"
 OWN_LAW = "docs/tutorials/own-law.md"

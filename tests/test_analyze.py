@@ -1,6 +1,7 @@
 """apfc analyze: the closed loop linearised at its steady contact, checked against the
 paper's algebra and against simulation on both sides of each margin it predicts."""
 
+import itertools
 import json
 import math
 import subprocess
@@ -386,7 +387,7 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
 
 def _growth(r, error, T):
     edges = np.linspace(T / 10, T, 9)
-    peaks = [np.max(error[(r.t >= a) & (r.t < b)]) for a, b in zip(edges[:-1], edges[1:])]
+    peaks = [np.max(error[(r.t >= a) & (r.t < b)]) for a, b in itertools.pairwise(edges)]
     return float(np.polyfit(0.5 * (edges[:-1] + edges[1:]), np.log(peaks), 1)[0])
 
 

@@ -106,7 +106,7 @@ def test_the_gains_benchmark_sets_a_grid_of_laws_against_one_of_parameters(tmp_p
     bench.print_gains_benchmark(res)
     lines = capsys.readouterr().out.splitlines()
     g = res["grids"]
-    assert [k for k in g] == [("Gamma x K_i", 1), ("m x d", 1)] and all(r["runs"] == 4 and not r["failed"]
+    assert list(g) == [("Gamma x K_i", 1), ("m x d", 1)] and all(r["runs"] == 4 and not r["failed"]
                                                                        for r in g.values())
     ratio = g["Gamma x K_i", 1]["runs_per_min"] / g["m x d", 1]["runs_per_min"]
     assert lines[1].split()[:3] == ["Gamma", "x", "K_i"] and f"{ratio:.2f}x the m x d grid" in lines[1]

@@ -108,7 +108,7 @@ def test_reproduce_command(tmp_path):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "pi " in res.stdout and "adaptive" in res.stdout and "settling" in res.stdout
     summary = (tmp_path / "summary.txt").read_text().splitlines()
-    assert len(summary) == 3 and summary[0].startswith("controller") and all(l in res.stdout for l in summary)
+    assert len(summary) == 3 and summary[0].startswith("controller") and all(line in res.stdout for line in summary)
 
 
 def test_apfc_derive_check_via_the_apfc_command():

@@ -130,7 +130,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
     model = load(name)
     controller = with_default_gains(model, controller)
     f = control_step(model, controller)
-    paths, lib = _compile(tmp_path, name, controller)
+    _, lib = _compile(tmp_path, name, controller)
     fn = getattr(lib, f.name())
     dbl = ctypes.POINTER(ctypes.c_double)
     fn.argtypes = [ctypes.POINTER(dbl), ctypes.POINTER(dbl), ctypes.POINTER(ctypes.c_longlong), dbl, ctypes.c_int]
@@ -183,9 +183,9 @@ def test_a_step_without_every_gain_is_refused_and_with_default_gains_fills_them(
     gains for the model's default scenario, exactly the Simulator's, and the step builds.
     Catches: a step built with gains missing."""
     model = load("planar_two_link")
-    with pytest.raises(ValueError) as exc:
+    with pytest.raises(ValueError, match="no adaptation gain for") as exc:
         control_step(model, "adaptive")
-    assert "no adaptation gain for" in str(exc.value) and "with_default_gains" in str(exc.value)
+    assert "with_default_gains" in str(exc.value)
     assert "\n" not in str(exc.value)
     law = with_default_gains(model, "adaptive")
     assert law.gains(model) == Simulator(model, "adaptive").controller.gains(model)

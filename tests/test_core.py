@@ -197,7 +197,7 @@ def test_the_time_budget_is_checked_between_solver_calls(monkeypatch):
     """Without the alarm (off the main thread there is none) the wall-time budget still
     stops a run: between two CVODES calls. Catches: the budget checked by the alarm only."""
     monkeypatch.setattr(signal, "setitimer", lambda *args: None)
-    with pytest.raises(SimulationStopped, match="max_seconds = 0.05 s") as err:
+    with pytest.raises(SimulationStopped, match=re.escape("max_seconds = 0.05 s")) as err:
         Simulator("single_link", "pi", max_seconds=0.05).run(10.0)
     assert err.value.reason == "time budget" and err.value.result.t[-1] < 10.0
 

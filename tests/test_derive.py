@@ -153,7 +153,7 @@ def test_toy_mechanism_derives():
 def test_refuses_a_term_without_unknowns():
     """A term of (3.7) made only of known quantities belongs to no parameter group:
     refused with a message, not silently dropped."""
-    m, k, c = sp.symbols("m k c", positive=True)
+    m = sp.Symbol("m", positive=True)
     with pytest.raises(NotLinearInParameters, match="holds no unknown parameter"):
         derive_mech(_toy(H=m))
 
@@ -169,7 +169,7 @@ def test_refuses_unknown_inside_a_function():
 def test_refuses_undeclared_symbol():
     """A symbol that is neither a parameter nor a coordinate is named in the error."""
     zeta = sp.Symbol("zeta")
-    with pytest.raises(ValueError, match="Gp_star uses undeclared symbol.*zeta"):
+    with pytest.raises(ValueError, match=r"Gp_star uses undeclared symbol.*zeta"):
         derive_mech(_toy(Gp_star=zeta * x))
 
 
@@ -193,7 +193,7 @@ def test_printer_piecewise_and_refusal():
     a = sp.Symbol("a")
     code = casadi_code(sp.Piecewise((a**2, a > 1), (-a, True)))
     sym = ca.SX.sym("a")
-    f = ca.Function("f", [sym], [eval(code, {"ca": ca, "a": sym})])
+    f = ca.Function("f", [sym], [eval(code, {"ca": ca, "a": sym})])  # noqa: S307 - the printer's own output
     assert float(f(2.0)) == 4.0 and float(f(0.5)) == -0.5
     with pytest.raises(ValueError, match="no CasADi counterpart"):
         casadi_code(sp.besselj(0, a))

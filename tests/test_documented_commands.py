@@ -44,12 +44,12 @@ SLOW_COMMANDS = {  # the long ones (and those that need them), outside the defau
     "apfc simulate --scenario out/run.json --controller own_law:ExplicitForce --out out/again.csv",
     "apfc sweep --controller own_law:ExplicitForce --grid F_d=1,2,4 --out out/study.csv",
     "apfc simulate --controller adaptive --rate 10000 --record-every 100 --out out/thin.csv",
-    "apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 --out out/gains_map.csv "
-    "--plot",
-    "apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 --workers 2 "
-    "--out out/mc.csv --plot",
-    "apfc sweep --controller adaptive --stop-outside-range --grid 'gamma.d*delta*k/m=log:100:10000:5' "
-    "--grid 'K_i=log:100:1600:5' --out out/map.csv --plot",
+    ("apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 --out out/gains_map.csv "
+     "--plot"),
+    ("apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 --workers 2 "
+     "--out out/mc.csv --plot"),
+    ("apfc sweep --controller adaptive --stop-outside-range --grid 'gamma.d*delta*k/m=log:100:10000:5' "
+     "--grid 'K_i=log:100:1600:5' --out out/map.csv --plot"),
 }
 
 

@@ -10,7 +10,7 @@ from apfc import Adaptive, SimulationError, Simulator, make, simulate
 
 def test_unknown_controller():
     """An unknown controller name lists the valid ones."""
-    with pytest.raises(ValueError, match="unknown controller 'pd'.*adaptive"):
+    with pytest.raises(ValueError, match=r"unknown controller 'pd'.*adaptive"):
         make("pd")
 
 

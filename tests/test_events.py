@@ -5,6 +5,7 @@ its spring-damper with a closed-form solution (``exact_events.py``, no ODE solve
 mechanisms are derived from a template file into a temporary folder, as a user would.
 """
 
+import itertools
 import math
 
 import numpy as np
@@ -111,7 +112,7 @@ def test_the_family_spans_the_stated_contact_durations():
     exact contact phases of the undamped members, from 0.3 s to 1e-5 s."""
     for contact in (0.3, 3e-2, 3e-3, 3e-4, 3e-5, 1e-5):
         ex, _ = exact(member(contact, 0.0))
-        durations = [b[0] - a[0] for a, b in zip(ex, ex[1:]) if a[1] == "contact"]
+        durations = [b[0] - a[0] for a, b in itertools.pairwise(ex) if a[1] == "contact"]
         assert durations and all(abs(d / contact - 1) < 0.2 for d in durations), (contact, durations)
 
 
@@ -202,9 +203,9 @@ def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported()
     mode = np.zeros(1)
     P = np.concatenate([p, mode, [2.0]])
     rows = Rows(0.0, X, mode)
-    t, X1, mode1, P1, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+    t, X1, _, P1, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
     assert (t, passed) == (0.0, 0) and np.array_equal(X1, X) and np.array_equal(P1, P)
-    with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
+    with pytest.raises(SimulationError, match=r"unresolved switch at t=0\.5 s.*'delta'"):
         sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
 
 

@@ -134,7 +134,7 @@ def test_a_python_warning_is_one_line_without_source(tmp_path, capsys, monkeypat
 
     def warn(args):
         for _ in range(3):
-            warnings.warn("something odd\nsecond line", RuntimeWarning)
+            warnings.warn("something odd\nsecond line", RuntimeWarning, stacklevel=1)
         return 0
 
     monkeypatch.setattr(runs, "reproduce", warn)
@@ -346,9 +346,8 @@ def _left_behind(*folders: Path) -> list[str]:
     """Hidden or temporary files, and apfc's build folders, left in ``folders``."""
     out = []
     for folder in folders:
-        for path in folder.rglob("*"):
-            if path.name.startswith(".") or path.name.endswith(".tmp") or path.name.startswith("apfc-jit-"):
-                out.append(str(path.relative_to(folder)))
+        out.extend(str(path.relative_to(folder)) for path in folder.rglob("*")
+                   if path.name.startswith(".") or path.name.endswith(".tmp") or path.name.startswith("apfc-jit-"))
     return out
 
 
@@ -610,7 +609,7 @@ def _law_module(tmp_path: Path, method: str, behaviour: str, index: int) -> str:
     body = {m.strip("_") if m == "__init__" else m: "pass" for m in METHODS}
     key = "init" if method == "__init__" else method
     body[key] = BEHAVIOURS[behaviour] if not (behaviour == "wrong" and method == "__init__") else "self.name = 5"
-    if behaviour == "wrong" and method in ("advance",):  # the wrong shape, not only the wrong type
+    if behaviour == "wrong" and method == "advance":  # the wrong shape, not only the wrong type
         body[key] = "return ca.vertcat(xc, xc)"
     (tmp_path / f"{name}.py").write_text(LAW_MODULE.format(method=method, **body))
     return name

@@ -124,7 +124,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
     close(Phi @ theta, rhs)
     Psi = np.array(model.psi(qv, qdv, Fv, known, [dl])).ravel()
     close(Psi, Phi / (p["r"] * np.cos(qv)))
-    qdd, force, den, _ = (float(v) for v in model.plant(qv, qdv, pv, [dl], pt["tau0"], pt["tau_F"]))
+    qdd, force, _, _ = (float(v) for v in model.plant(qv, qdv, pv, [dl], pt["tau0"], pt["tau_F"]))
     qdd_h, force_h = hand_plant_force(qv, qdv, p, dl, (pt["tau0"], pt["tau_F"]))
     close([qdd, force], [qdd_h, force_h], 1e-9)
     js = [float(v) for v in model.joint_space(qv, qdv, pv, [dl])]

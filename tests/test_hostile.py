@@ -58,7 +58,7 @@ def test_a_description_cannot_break_out_of_the_generated_module(tmp_path, descri
     try:
         mech = load(path)
     except MechanismFileError as err:
-        assert "control characters" in str(err) and "\n" in text
+        assert "control characters" in str(err) and "\n" in text  # noqa: PT017 - refused is one right outcome
         return
     (module,) = write([mech], tmp_path)
     model = load_model(str(module))
@@ -93,7 +93,7 @@ def test_a_hand_edited_module_is_refused(tmp_path):
     text = (ROOT / "generated" / "single_link.py").read_text()
     edited = tmp_path / "edited.py"
     edited.write_text(text.replace("x = r*ca.sin(q)", "x = 2*r*ca.sin(q)", 1))
-    with pytest.raises(ValueError, match="modified since apfc derive wrote it.*regenerate it with: apfc derive"):
+    with pytest.raises(ValueError, match=r"modified since apfc derive wrote it.*regenerate it with: apfc derive"):
         load_model(str(edited))
     cut = tmp_path / "cut.py"
     cut.write_text(text[: len(text) // 2])
@@ -218,9 +218,9 @@ def test_a_signal_stops_the_run_and_keeps_its_rows(tmp_path, sig, code, word):
     first = proc.stderr.readline()  # the run has started: its first progress line (at 4 s of 40)
     assert first.startswith("  t = "), first
     proc.send_signal(getattr(signal, sig))
-    out, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
-    lines = [l for l in err.splitlines() if not l.startswith("  t = ")]
+    lines = [line for line in err.splitlines() if not line.startswith("  t = ")]
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in err and "rhs failed" not in err
     rec = json.loads((tmp_path / "cut.json").read_text())["record"]
     assert rec["status"] == "interrupted" and rec["summary"]["t_end"] < 40
@@ -312,7 +312,7 @@ def test_outputs_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(files.os, "replace", broken)
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="disk full"):
         r.to_csv(path)
     assert path.read_text() == "previous\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
@@ -333,9 +333,14 @@ def test_an_atomic_write_is_invisible_until_it_is_whole(tmp_path):
         assert path.read_text() == "previous\n"
         assert [p.name.startswith(".out.csv.") for p in tmp_path.iterdir() if p != path] == [True]
     assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
-    with pytest.raises(RuntimeError, match="cut short"), atomic(path) as fh:
-        fh.write("half")
-        raise RuntimeError("cut short")
+
+    def cut_short():
+        with atomic(path) as fh:
+            fh.write("half")
+            raise RuntimeError("cut short")
+
+    with pytest.raises(RuntimeError, match="cut short"):
+        cut_short()
     assert path.read_text() == "new\n" and [p.name for p in tmp_path.iterdir()] == ["out.csv"]
 
 
@@ -349,8 +354,8 @@ RUNTIME_REFUSED = [  # (F_d text, message): apfc/expr.py, which builds CasADi
     ("t**65", "column 1: exponent 65 is out of range (|n| <= 64)"),
     ("sin(t, 1)", "column 1: sin() takes 1 argument(s), got 2"),
     ("+".join(["t"] * 300), "expression has 1199 syntax nodes (limit 500)"),
-    ("8,-5", "2 values separated by ',' where one is expected; the components of a force are separated by ';' "
-             "(F1;F2)"),
+    ("8,-5", ("2 values separated by ',' where one is expected; the components of a force are separated by ';' "
+              "(F1;F2)")),
 ]
 
 

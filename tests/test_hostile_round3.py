@@ -178,8 +178,8 @@ def test_a_scenario_file_naming_a_module_runs_nothing(tmp_path, capsys, spelling
                  ["sweep", "--scenario", scenario, "--grid", "K_i=1,2", "--out", tmp_path / "t.csv"]):
         status, _, err = run(capsys, *args)
         assert status == 2 and err.count("\n") == 1, err
-        assert "is a generated module (Python code, run when loaded); a file may name only a built-in model: " \
-               "give --model" in err, err
+        assert ("is a generated module (Python code, run when loaded); a file may name only a built-in model: "
+                "give --model") in err, err
         assert not canary.exists()
 
 
@@ -835,8 +835,8 @@ def test_the_nominal_run_of_default_gains_keeps_the_time_budget(tmp_path, capsys
     status, _, err = run(capsys, command, "--model", "cartesian_hertz", "--controller", "adaptive", "--duration", "1e4",
                          "--max-seconds", "0.05", *extra, "--out", tmp_path / "t.csv")
     assert status == 2 and err.count("\n") == 1, err
-    assert "default adaptation gains: the nominal (non-adaptive) run stopped: stopped: the run took longer than " \
-           "max_seconds = 0.05 s of wall time" in err, err
+    assert ("default adaptation gains: the nominal (non-adaptive) run stopped: stopped: the run took longer than "
+            "max_seconds = 0.05 s of wall time") in err, err
     # the scenario's nominal run, not the flag --controller the user may not even have given
     assert "--controller:" not in err and "runs the non-adaptive law over this scenario" in err, err
 
@@ -850,8 +850,8 @@ def test_an_axis_over_every_component_and_one_over_a_component_are_refused(tmp_p
     status, _, err = run(capsys, "sweep", "--model", "planar_two_link", "--controller", "nonadaptive", "--duration", "1",
                          "--grid", first, "--grid", second, "--out", tmp_path / "t.csv")
     whole, part = sorted([first.split("=")[0], second.split("=")[0]], key=len)
-    assert status == 2 and err == f"apfc sweep: error: axes {whole} and {part} both set component " \
-                                  f"{part[-1]} of {whole}; give one\n", err
+    assert status == 2 and err == (f"apfc sweep: error: axes {whole} and {part} both set component "
+                                   f"{part[-1]} of {whole}; give one\n"), err
     assert not (tmp_path / "t.csv").exists()
 
 
@@ -862,7 +862,7 @@ def test_a_full_disk_during_codegen_leaves_no_cut_file(tmp_path):
     one line, exit 1 (a failure, not bad input)."""
     status, err = _apfc_with_file_limit(1000, "codegen", "--controller", "adaptive", "--out", "cg", cwd=tmp_path)
     assert status == 1 and err.count("\n") == 1 and "cut short (a full disk?)" in err, err
-    assert not [p for p in (tmp_path / "cg").iterdir()]
+    assert not list((tmp_path / "cg").iterdir())
 
 
 def test_many_products_of_one_column_are_grouped_in_seconds(tmp_path):

@@ -127,7 +127,7 @@ def test_regressor_satisfies_37_against_hand_forms(derived, name, data):
     Phi = np.array(model.regressor(q, qd, F, known, [delta]))
     Psi = np.array(model.psi(q, qd, F, known, [delta]))
     theta = np.array(model.theta(pv, [delta])).ravel()
-    x, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
+    _, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
     Hp, Cp = Hps @ J, Cps + Hps @ Jdot @ qd
     target = H @ np.linalg.solve(Hp, F - Cp - Gps) + C + G
     scale = np.abs(H) @ np.abs(np.linalg.solve(Hp, np.abs(F) + np.abs(Cp) + np.abs(Gps))) + np.abs(C) + np.abs(G)
@@ -149,7 +149,7 @@ def test_plant_solves_robot_and_passive_mechanism_together(derived, name, data):
     pv = np.array([p[n] for n in model.parameters])
     qdd, F, den, scale = (np.array(v) for v in model.plant(q, qd, pv, [delta], tau0, tau_F))
     qdd, F = qdd.ravel(), F.ravel()
-    x, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
+    _, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
     M = H + (J.T - tau_F) @ Hps @ J
     assert abs(den.item() - np.linalg.det(M)) <= 1e-9 * scale.item()
     size = np.abs(H) @ np.abs(qdd) + np.abs(tau0) + np.abs(tau_F) @ np.abs(F) + np.abs(J.T) @ np.abs(F)

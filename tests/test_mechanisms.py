@@ -49,9 +49,9 @@ def cubic_spring(q, qd, p, delta):
 def crank_slider(q, qd, p, delta):
     # slider at x = -a sin q + S, S = sqrt(l^2 - a^2 cos^2 q); J = dx/dq and J_q = dJ/dq by
     # hand; H = I + M J^2 (crank inertia and slider mass), so Lagrange's C = M J J_q q'^2
-    a, l = p["a"], p["l"]
+    a, length = p["a"], p["l"]
     s, c = np.sin(q), np.cos(q)
-    S = np.sqrt(l**2 - a**2 * c**2)
+    S = np.sqrt(length**2 - a**2 * c**2)
     x = -a * s + S
     J = -a * c + a**2 * s * c / S
     Jq = a * s + a**2 * (c**2 - s**2) / S - a**4 * s**2 * c**2 / S**3

@@ -127,7 +127,7 @@ def test_multi_file_derive_names_each_bad_file_and_derives_the_rest(tmp_path):
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(bad1), str(good), str(bad2),
                           "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2
-    errors = [l for l in res.stderr.splitlines() if "error:" in l]
+    errors = [line for line in res.stderr.splitlines() if "error:" in line]
     assert len(errors) == 2 and "bad1.toml: passive.C" in errors[0] and "bad2.toml: kinematics.x" in errors[1]
     assert (tmp_path / "good_link.py").is_file() and "Traceback" not in res.stderr
 

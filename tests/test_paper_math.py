@@ -1,5 +1,6 @@
 """The paper's mathematics along simulated trajectories, and what it reports."""
 
+import itertools
 import math
 
 import casadi as ca
@@ -17,7 +18,7 @@ K_I = 800.0  # the adaptive run's K_i
 def mode_intervals(r):
     """Index ranges [a, b) of rows with constant contact mode (event rows split them)."""
     cuts = [0] + [i for i in range(1, len(r.t)) if r.t[i] == r.t[i - 1]] + [len(r.t)]
-    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b - a > 4]
+    return [(a, b) for a, b in itertools.pairwise(cuts) if b - a > 4]
 
 
 def test_error_model_311_along_adaptive_trajectory(model, adaptive_run):
@@ -205,8 +206,11 @@ def _pi_by_hand(T, h=1e-4, K_p=1.0, K_i=10.0, F_d=2.0):
         F = p["m"] * J * qdd + rest
         return np.array([qd, qdd, F_d - F]), F
     X, out = np.zeros(3), {}
-    for i in range(1, int(round(T / h)) + 1):
-        k1 = f(X)[0]; k2 = f(X + h / 2 * k1)[0]; k3 = f(X + h / 2 * k2)[0]; k4 = f(X + h * k3)[0]
+    for i in range(1, round(T / h) + 1):
+        k1 = f(X)[0]
+        k2 = f(X + h / 2 * k1)[0]
+        k3 = f(X + h / 2 * k2)[0]
+        k4 = f(X + h * k3)[0]
         X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         if i % 1000 == 0:
             out[round(i * h, 6)] = (X[0], f(X)[1])

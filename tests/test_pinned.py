@@ -85,7 +85,7 @@ def test_a_freeze_with_no_guard_fired_takes_the_guard_it_is_on():
     ago = g / rate
     assert g[0] <= 0 and abs(ago[0]) < 1e-12 and np.min(ago[1:]) < -1e-3, (g, rate)  # the case described
     rows, events = Rows(1.0, X_f, mode), []
-    t_e, X_e, new, _, passed = hyb.event(1.0, X_f, np.array([1.01]), np.array([X_f]), 0.005, p, F_d, mode,
+    t_e, _, new, _, passed = hyb.event(1.0, X_f, np.array([1.01]), np.array([X_f]), 0.005, p, F_d, mode,
                                          rows, events)
     assert [(e.kind, e.switch) for e in events] == [("contact", "delta")] and new[0] == 1.0
     assert abs(t_e - 1.005) < 1e-9 and passed == 0

@@ -148,7 +148,7 @@ def test_apfc_plot_draws_an_own_laws_run_from_its_files(tmp_path, capsys, monkey
     assert status == 0, err
     (tmp_path / "ownstates.py").unlink()
     forbid_building(monkeypatch)
-    status, out, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
     assert status == 0, err
     assert figures(tmp_path / "figs") == [f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
     assert "ownstates" not in sys.modules

@@ -546,7 +546,7 @@ def test_a_shorter_run_is_a_prefix_of_a_longer_one_for_the_whole_family(walls, m
 def _measure(test):
     """Print the cost and the prefix differences over the scenarios ``test`` draws (the
     same ones: a derandomized test draws by its own name)."""
-    global _MEASURED
+    global _MEASURED  # noqa: PLW0603 - the script's --measure switches the recording on
     _MEASURED = []
     test()
     cost, event, q, qdot = np.array(_MEASURED).T
@@ -566,7 +566,7 @@ def _budgets():
             sim.sampler.fast = False
         given = min(sim.hybrid.first_steps, sim.hybrid.slide_base)
 
-        def fails(budget):
+        def fails(budget, sim=sim, duration=duration):
             sim.hybrid.first_steps = budget
             return sim.run(duration, progress=False).stats["solver_failures"] > 0
 

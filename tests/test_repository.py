@@ -93,10 +93,10 @@ def test_the_license_pyproject_names_is_in_the_repository():
     licence (before: no LICENSE at all)."""
     import tomllib
 
-    license = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"]["text"]
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"]["text"]
     assert "LICENSE" in tracked()
     text = (ROOT / "LICENSE").read_text()
-    assert license == "MIT" and text.startswith("MIT License") and "Permission is hereby granted" in text
+    assert declared == "MIT" and text.startswith("MIT License") and "Permission is hereby granted" in text
 
 
 def test_the_readme_is_short_and_its_links_resolve():

@@ -164,7 +164,7 @@ class Many(Filtered):
 def own_laws():
     """The classes of OWN_STATES, as a module of one's own would give them."""
     space = {}
-    exec(compile(OWN_STATES, "own_states", "exec"), space)
+    exec(compile(OWN_STATES, "own_states", "exec"), space)  # noqa: S102 - the test's own module text
     return space["Filtered"], space["Many"]
 
 
@@ -249,10 +249,10 @@ def _with_contacts(F, times):
 
 @pytest.mark.parametrize("times, after, words", [
     ([], 0, "F within 2 % of F_d from 0 s on"),
-    ([10.0, 20.0, 50.0], 3, "F within 2 % of F_d from 0 s on; the mass still made 3 contacts after that, "
-                            "the last at 50 s"),
-    ([10.0, 20.0, 95.0], 3, "F within 2 % of F_d from 0 s on, but the contacts go on: 3 after that, "
-                            "the last at 95 s, in the run's final 10 %"),
+    ([10.0, 20.0, 50.0], 3, ("F within 2 % of F_d from 0 s on; the mass still made 3 contacts after that, "
+                             "the last at 50 s")),
+    ([10.0, 20.0, 95.0], 3, ("F within 2 % of F_d from 0 s on, but the contacts go on: 3 after that, "
+                             "the last at 95 s, in the run's final 10 %")),
 ])
 def test_the_summary_says_the_force_settled_and_whether_the_contacts_go_on(times, after, words):
     """The non-adaptive law holds F = F_d from t = 0 while the mass bounces on (28 contacts,

@@ -4,6 +4,7 @@ and what killed processes leave behind. Each test names the hole it closes and w
 against the code before its fix, where it failed."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -98,7 +99,7 @@ def test_a_random_law_is_refused_or_the_run_is_driven_by_the_torque_it_reports(t
     try:
         sim = Simulator(model, _Law(_torque(terms)), F_d=2.0)
     except ValueError as err:
-        assert "switches on the measured force" in str(err) or "not affine" in str(err), err
+        assert "switches on the measured force" in str(err) or "not affine" in str(err), err  # noqa: PT017 - refused is one right outcome
         return
     from apfc.simulate import SimulationError
 
@@ -109,7 +110,7 @@ def test_a_random_law_is_refused_or_the_run_is_driven_by_the_torque_it_reports(t
     p = model.params()
     for i in range(0, len(r.t), 3):
         s = r.switches[i][:len(model.switches)]
-        qddot, F, _, _ = (np.array(v).ravel() for v in model.plant(r.q[i], r.qdot[i], p, s, r.tau[i], 0.0))
+        _, F, _, _ = (np.array(v).ravel() for v in model.plant(r.q[i], r.qdot[i], p, s, r.tau[i], 0.0))
         assert abs(F[0] - r.F[i]) <= 1e-6 * max(1.0, abs(r.F[i])), (terms, r.t[i], F[0], r.F[i])
 
 
@@ -203,7 +204,7 @@ def test_run_gains_must_be_a_table_naming_each_group_once():
     """run(gains=[1, 2]) was an AttributeError; run(gains={"gamma": {"d/m": 5, "1/m*d": 7}})
     set one group twice, the second spelling silently winning."""
     sim = Simulator("single_link", "adaptive", tunable=True)
-    with pytest.raises(ValueError, match="gains: expected {name: value}"):
+    with pytest.raises(ValueError, match=re.escape("gains: expected {name: value}")):
         sim.run(0.1, gains=[1, 2])
     with pytest.raises(ValueError, match="'d/m' and '1/m\\*d' name the same parameter group 'd/m'"):
         sim.run(0.1, gains={"gamma": {"d/m": 5, "1/m*d": 7}})
@@ -230,8 +231,8 @@ def test_what_a_killed_process_left_is_removed_by_the_next(tmp_path):
         proc.wait()
         while len(list(tmp_path.glob("apfc-jit-*"))) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
-        subprocess.run([sys.executable, "-c", "from apfc.files import atomic\nfrom apfc import jit\n"
-                        f"jit._workdir()\nwith atomic({str(target)!r}) as fh:\n    fh.write('y')\n"], env=env, check=True)
+        subprocess.run([sys.executable, "-c", ("from apfc.files import atomic\nfrom apfc import jit\n"
+                        f"jit._workdir()\nwith atomic({str(target)!r}) as fh:\n    fh.write('y')\n")], env=env, check=True)
         assert not list(tmp_path.glob(".out.csv.*.tmp")) and target.read_text() == "y"
         left = sorted(p.name for p in tmp_path.glob("apfc-jit-*"))
         assert left == [p for p in left if p.startswith(f"apfc-jit-{live.pid}-")] and len(left) == 1, left

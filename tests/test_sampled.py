@@ -184,7 +184,7 @@ def test_every_interval_with_an_event_goes_through_cvodes():
     could take (every such sample pays a CVODES call). A batch that checks only at the
     start of each sample finds a crossing one sample late: the test above catches that."""
     r = _run(1000.0)
-    intervals = {int(math.floor(e.t * 1000.0)) for e in r.events}
+    intervals = {math.floor(e.t * 1000.0) for e in r.events}
     assert len(r.events) >= 2
     assert r.stats["samples"] - r.stats["batch_samples"] == len(intervals), (r.stats, intervals)
 

@@ -82,7 +82,7 @@ def test_default_gains_are_used_printed_and_recorded(tmp_path):
     (path,) = write([load(f)], tmp_path)
     res = apfc("simulate", "--model", path, "--controller", "adaptive", "--out", tmp_path / "r.csv")
     assert res.returncode == 0, res.stderr
-    line = [l for l in res.stdout.splitlines() if l.startswith("default adaptation gains")]
+    line = [s for s in res.stdout.splitlines() if s.startswith("default adaptation gains")]
     assert len(line) == 1 and "d*delta*k/m = 1927" in line[0] and "d*delta*k*(L_m - L_r)/m = 1550" in line[0]
     rec = json.loads((tmp_path / "r.json").read_text())
     assert set(rec["record"]["default_gains"]) == set(rec["gamma"]) and len(rec["gamma"]) == 6
@@ -136,7 +136,7 @@ def test_a_solver_stop_writes_partial_results_and_a_failed_record(tmp_path):
     error line, exit 1, and the CSV, events and a record with status 'failed' written."""
     res = apfc("simulate", "--controller", "adaptive", "--theta0", "d/m=5", "--out", tmp_path / "bad.csv")
     assert res.returncode == 1
-    errors = [l for l in res.stderr.splitlines() if "error:" in l]
+    errors = [line for line in res.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1 and "ill-posed at t=0 s" in errors[0] and "Traceback" not in res.stderr
     assert (tmp_path / "bad.csv").is_file() and (tmp_path / "bad.events.csv").is_file()
     assert json.loads((tmp_path / "bad.json").read_text())["record"]["status"] == "failed"

@@ -1,6 +1,8 @@
 """A compliant force sensor: F = k_s (x(q) - x_m) + b_s (J q' - x_m'), the mass's x_m
 and x_m' as states, contact guards on x_m; the rigid model is its limit."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -23,7 +25,7 @@ def test_compliant_runs_converge_to_the_rigid_one_about_like_one_over_k_s():
     assert res["events"] == 2 and all(r["events"] == 2 for r in rows)
     for key in ("q_err", "event_err", "F_err"):
         e = [r[key] for r in rows]
-        ratios = [a / b for a, b in zip(e, e[1:])]
+        ratios = [a / b for a, b in itertools.pairwise(e)]
         assert all(r > 3.5 for r in ratios) and all(7.0 < r < 14.0 for r in ratios[1:]), (key, e)
     assert rows[-1]["q_err"] < 1e-3 and rows[-1]["event_err"] < 3e-5 and rows[-1]["F_err"] < 2e-2
     # the docs' table
@@ -112,7 +114,7 @@ def test_a_two_joint_arm_through_a_compliant_sensor_follows_the_rigid_run():
 def test_bad_sensors_are_refused_in_one_line():
     """Zero, negative or non-finite stiffness, negative damping: ValueError naming it."""
     for args in ((0.0,), (-1.0,), (float("inf"),), (1e6, -1.0), ("stiff",)):
-        with pytest.raises(ValueError, match="sensor (stiffness|damping)"):
+        with pytest.raises(ValueError, match=r"sensor (stiffness|damping)"):
             Sensor(*args)
 
 
@@ -124,7 +126,7 @@ def test_a_sensor_is_given_as_a_sensor_or_a_pair_of_numbers():
 
     assert apfc.Sensor is Sensor
     for args in (("1e6", "1000"), (True,), (1e13,), (1e6, 1e13)):
-        with pytest.raises(ValueError, match="sensor (stiffness|damping)"):
+        with pytest.raises(ValueError, match=r"sensor (stiffness|damping)"):
             Sensor(*args)
     with pytest.raises(ValueError, match="a pair"):
         Simulator("single_link", "adaptive", sensor=5)

@@ -270,7 +270,7 @@ def test_plots_for_one_and_two_grid_axes_and_for_random_axes(tmp_path, axes):
                       out=tmp_path / "r.csv")
     fig = study_figure(rand, [parse_random("F_d=uniform(1,3)")], "nonadaptive")
     assert "5 runs" in fig._suptitle.get_text() and sum(ax.get_visible() for ax in fig.axes) == 3
-    res = subprocess.run(APFC + ["sweep", "--controller", "nonadaptive", "--duration", "1", *sum((["--grid", a] for a in axes), []),
+    res = subprocess.run(APFC + ["sweep", "--controller", "nonadaptive", "--duration", "1", *[w for a in axes for w in ("--grid", a)],
                                  "--out", str(tmp_path / "cli.csv"), "--plot"], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0 and (tmp_path / "cli.png").stat().st_size > 10_000, res.stderr
 

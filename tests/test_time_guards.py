@@ -142,7 +142,7 @@ def test_a_saturation_under_a_sine_F_d_holds_its_bound_with_switches_on_the_torq
     try:
         r = sim.run(2.0)
     except SimulationError as err:
-        assert re.match(r"(ill-posed|unresolved switch) at t=", str(err)), str(err)
+        assert re.match(r"(ill-posed|unresolved switch) at t=", str(err)), str(err)  # noqa: PT017 - may be refused
         r = before(err.result, err.t)
     left = left_limits(r)
     assert np.max(np.abs(r.tau[~left]), initial=0.0) <= tau_max + 1e-9

@@ -40,8 +40,8 @@ def _text(prose: str) -> str:
 def _mechanism_file() -> str:
     from derive.mechfile import SCHEMA, TABLES
 
-    out = ["This page is generated from `derive.mechfile.TABLES` and `SCHEMA`, the tables and keys the "
-           "reader accepts (any other is refused in one line naming the nearest valid one).", ""]
+    out = [("This page is generated from `derive.mechfile.TABLES` and `SCHEMA`, the tables and keys the "
+            "reader accepts (any other is refused in one line naming the nearest valid one)."), ""]
     for table, what in TABLES.items():
         head = f"[[{table}]]" if table == "switch" else f"[{table}]"
         out += [f"## `{head}`", "", _text(what[0].upper() + what[1:]) + ".", ""]

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
 import csv
 import importlib.util
 import os
@@ -85,8 +86,8 @@ class Mutant:
     tests: tuple       # test files to run, relative to the root
 
 
-def M(id, file, old, new, description, *tests):
-    return Mutant(id, file, old, new, description, tuple(tests))
+def M(ident, file, old, new, description, *tests):
+    return Mutant(ident, file, old, new, description, tuple(tests))
 
 
 # test files, by area
@@ -606,7 +607,7 @@ def tests_of(m: Mutant) -> list[str]:
 def repo_files() -> list[str]:
     """Tracked files (as in the work tree) and untracked, not ignored, files under tests/."""
     def ls(*args):
-        res = subprocess.run(["git", "ls-files", "-z", *args], cwd=ROOT, capture_output=True, text=True)
+        res = subprocess.run(["git", "ls-files", "-z", *args], cwd=ROOT, capture_output=True, text=True, check=False)
         if res.returncode != 0:
             fail(f"git ls-files failed in {ROOT}: {res.stderr.strip()}")
         return [p for p in res.stdout.split("\0") if p]
@@ -632,7 +633,8 @@ def env_for(copy: Path) -> dict:
 
 def check_shadowing(copy: Path) -> None:
     code = "import apfc, derive, generated; print(apfc.__file__); print(derive.__file__); print(generated.__file__)"
-    res = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env_for(copy), capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env_for(copy), capture_output=True, text=True,
+                         check=False)
     paths = res.stdout.split()
     if res.returncode != 0 or len(paths) != 3 or not all(Path(p).resolve().is_relative_to(copy.resolve()) for p in paths):
         fail(f"the scratch copy does not shadow the installed packages: in {copy}, import apfc, derive, generated "
@@ -665,10 +667,8 @@ def run_pytest(copy: Path, tests, timeout: float):
 
 
 def _kill(pgid: int) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(pgid, signal.SIGKILL)  # pytest and the processes its tests started
-    except ProcessLookupError:
-        pass
 
 
 def _interrupt(signum, frame):
@@ -680,7 +680,7 @@ def first_failure(output: str) -> str:
     for line in output.splitlines():
         if line.startswith(("FAILED ", "ERROR ")):
             return line.split(" - ")[0].split(" ", 1)[1]
-    lines = [l.strip() for l in output.strip().splitlines() if l.strip()]
+    lines = [s.strip() for s in output.strip().splitlines() if s.strip()]
     for line in reversed(lines):
         if line.startswith(("!!!", "E ", "KeyboardInterrupt", "Interrupted", "Fatal", "Traceback")) or "Error" in line:
             return line[:160]
@@ -728,7 +728,7 @@ def baseline(copies: list[Path], tests: list[str], timeout: float) -> float:
     with concurrent.futures.ThreadPoolExecutor(len(copies)) as pool:
         futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0)) for c, s in zip(copies, shares) if s]
         for f in futures:
-            code, seconds, out = f.result()
+            code, _, out = f.result()
             if code != 0:
                 tail = "\n".join(out.strip().splitlines()[-15:])
                 fail(f"the suite fails without mutants: pytest exit {code}\n{tail}")
