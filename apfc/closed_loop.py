@@ -78,7 +78,7 @@ class ClosedLoop:
     def expressions(self) -> dict:
         """The outputs as SX expressions of (t, X, P), by name (built once)."""
         if self._expressions is None:
-            self._expressions = dict(zip(self.outputs.name_out(), self.outputs(self.t, self.X, self.P)))
+            self._expressions = dict(zip(self.outputs.name_out(), self.outputs(self.t, self.X, self.P), strict=True))
         return self._expressions
 
     @property
@@ -101,7 +101,7 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
     """(description, margin, scale) per joint with an operating range: the margin is 0 at
     or beyond the range's ends, so a run that leaves it stops there like at a singularity."""
     out = []
-    for i, (name, rng) in enumerate(zip(model.coordinates, model.q_ranges or ())):
+    for i, (name, rng) in enumerate(zip(model.coordinates, model.q_ranges or (), strict=False)):
         if rng is None:
             continue
         lo, hi = rng

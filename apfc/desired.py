@@ -47,7 +47,7 @@ def resolve(model, F_d):
                          f"({', '.join(model.component_names('F_d'))}), got {F_d!r}{hint}")
     names = model.component_names("F_d")
     values = []
-    for name, v in zip(names, F_d):
+    for name, v in zip(names, F_d, strict=True):
         if isinstance(v, str):
             expr.function(v, ["t"], name)
             values.append(v)
@@ -59,7 +59,7 @@ def resolve(model, F_d):
 
     def desired(t):
         return ca.vertcat(*[expr.parse(v, {"t": t}, nm) if isinstance(v, str) else v
-                            for nm, v in zip(names, values)])
+                            for nm, v in zip(names, values, strict=True)])
     return kept, desired
 
 

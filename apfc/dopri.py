@@ -34,7 +34,7 @@ A = ((),
      (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84))
 B5 = A[6] + (0.0,)  # first same as last: the 5th-order solution is the 7th stage's point
 B4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
-E = tuple(b5 - b4 for b5, b4 in zip(B5, B4))
+E = tuple(b5 - b4 for b5, b4 in zip(B5, B4, strict=True))
 
 
 def _finite(x):

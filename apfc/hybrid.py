@@ -142,10 +142,10 @@ class HybridIntegrator:
         return tuple(r[:, 0].copy() for r in S.res)
 
     def state_text(self, X) -> str:
-        return ", ".join(f"{n}={v:.6g}" for n, v in zip(self.loop.state_names, X))
+        return ", ".join(f"{n}={v:.6g}" for n, v in zip(self.loop.state_names, X, strict=True))
 
     def state(self, X) -> dict:
-        return dict(zip(self.loop.state_names, map(float, X)))
+        return dict(zip(self.loop.state_names, map(float, X), strict=True))
 
     def check(self, t, X, P):
         """Raise a clear error where the state is not finite or a law is singular."""

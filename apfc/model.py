@@ -159,7 +159,7 @@ class Model:
         merged = {**self.defaults, **values}
         p = np.array([float(merged[n]) for n in self.parameters])
         if not np.all(np.isfinite(p)):
-            bad = [n for n, v in zip(self.parameters, p) if not np.isfinite(v)]
+            bad = [n for n, v in zip(self.parameters, p, strict=True) if not np.isfinite(v)]
             raise ValueError(f"parameter(s) {', '.join(bad)} are not finite")
         bad = [f"{n} = {merged[n]:g}" for n in self.positive if not merged[n] > 0]
         if bad:

@@ -172,7 +172,7 @@ class Result:
             if rows is not None:
                 columns = [c[rows] for c in columns]
             for a in range(0, len(columns[0]), CSV_BLOCK):
-                text = zip(*(map(repr, c[a:a + CSV_BLOCK].tolist()) for c in columns))
+                text = zip(*(map(repr, c[a:a + CSV_BLOCK].tolist()) for c in columns), strict=True)
                 fh.write("".join(",".join(row) + "\r\n" for row in text))
             w = csv.writer(fe)
             w.writerow(["t", "kind", "switch"])

@@ -132,7 +132,7 @@ class SampledLoop:
         if ctrl.noise_F:
             F = F + ctrl.noise_F * z[self._nq:self._nq + n]
         S = self.control
-        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)):
+        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode), strict=True):
             arg.reshape(-1, order="F")[:] = value
         S()
         tau, xc_next = S.res[0][:, 0], S.res[1][:, 0]

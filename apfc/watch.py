@@ -63,13 +63,13 @@ def scales(loop, model, sensor: bool, X0, p, F_d) -> tuple[np.ndarray, np.ndarra
     """(indices, scales) of the states of ``loop`` watched for divergence (module
     docstring), each scale at least the state's size at the start ``X0``."""
     names, n = loop.state_names, model.n
-    rates = dict(zip(model.state_labels()[1], rate_scales(model)))
+    rates = dict(zip(model.state_labels()[1], rate_scales(model), strict=True))
     if sensor:
-        rates.update(zip(names[3 * n:4 * n], sensor_rate_scales(model, p)))
+        rates.update(zip(names[3 * n:4 * n], sensor_rate_scales(model, p), strict=True))
     integral = set(model.component_names("int_F_err"))
     k = len(model.switches)  # the contact switches (not a saturation's)
     theta = np.fmax(*(np.abs(np.array(model.theta(p, s)).ravel()) for s in (np.zeros(k), np.ones(k))))
-    theta = dict(zip((f"theta_hat_{i}" for i in model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0)))
+    theta = dict(zip((f"theta_hat_{i}" for i in model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0), strict=True))
     watched, scale = [], []
     for i, name in enumerate(names):
         if name in integral:

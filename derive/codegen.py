@@ -82,7 +82,7 @@ def _group(mech: Mechanism, reg: Regressor, key: str) -> str:
     except ExpressionError:
         expr = None
     if expr is not None:
-        for name, theta in zip(reg.names, reg.theta):
+        for name, theta in zip(reg.names, reg.theta, strict=True):
             if is_zero(expr - theta):
                 return name
     near = difflib.get_close_matches(key, reg.names, n=1)

@@ -42,11 +42,11 @@ def check_identity(mech, names, theta, Phi, target, Phi_opaque, target_opaque, b
     if len(set(names)) != len(names):
         raise RuntimeError(f"{mech.name}: two parameter groups share a name")
     allowed = set(state) | set(mech.known) | (set(mech.switch_symbols) - set(mech.unknown_switches))
-    for name, col in zip(names, Phi):
+    for name, col in zip(names, Phi, strict=True):
         leak = set().union(*(c.free_symbols for c in col)) - allowed
         if leak:
             raise RuntimeError(f"{mech.name}: the column of {name} uses {leak}, unknown to the controller")
-    lhs = [sp.Add(*(c[i] * t for c, t in zip(Phi, theta))) for i in range(len(target))]
+    lhs = [sp.Add(*(c[i] * t for c, t in zip(Phi, theta, strict=True))) for i in range(len(target))]
     if symbolic:
         for left, right in zip(lhs, target, strict=True):
             if not is_zero(left - right):
@@ -67,7 +67,7 @@ def check_identity(mech, names, theta, Phi, target, Phi_opaque, target_opaque, b
             got, want = lhs_f(*vals.values()), rhs_f(*vals.values())
         except (ValueError, ZeroDivisionError, OverflowError):
             continue  # outside the domain of some function: another point
-        if any(abs(a - b) > 1e-10 * max(1.0, abs(b)) for a, b in zip(got, want)):
+        if any(abs(a - b) > 1e-10 * max(1.0, abs(b)) for a, b in zip(got, want, strict=True)):
             raise RuntimeError(f"{mech.name}: (3.7) fails numerically at {vals}")
         checked += 1
         if checked == points:
@@ -83,16 +83,16 @@ def _check_switch_values(mech, names, theta, Phi, Phi_opaque, target_opaque, bac
     switches = mech.switch_symbols
     bad = (sp.zoo, sp.oo, -sp.oo, sp.nan)
     for values in itertools.product((0, 1), repeat=len(switches)):
-        sub = dict(zip(switches, map(sp.Integer, values)))
+        sub = dict(zip(switches, map(sp.Integer, values), strict=True))
         where = ", ".join(f"{k} = {v}" for k, v in sub.items())
         for kind, exprs in (("parameter group", [(t,) for t in theta]), ("regressor column of", Phi)):
-            for name, e in zip(names, exprs):
+            for name, e in zip(names, exprs, strict=True):
                 # only an entry holding a switch can become infinite when it is set
                 if any(c.has(*bad) or (c.free_symbols & set(switches) and sp.cancel(c.xreplace(sub)).has(*bad))
                        for c in e):
                     raise NotLinearInParameters(
                         f"{mech.source or mech.name}: {kind} {name} is not finite where {where}")
         for i, want in enumerate(target_opaque):
-            lhs = sp.Add(*(c[i].xreplace(sub) * t.xreplace(sub) for c, t in zip(Phi_opaque, theta)))
+            lhs = sp.Add(*(c[i].xreplace(sub) * t.xreplace(sub) for c, t in zip(Phi_opaque, theta, strict=True)))
             if not zero_for_the_jacobian(lhs - want.xreplace(sub), back):
                 raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) where {where}")

@@ -89,8 +89,8 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     Jdo, back_d = _opaque(Jdot, "Jdot", state)
     back.update(back_d)
     progress.step(mech.name, "passive model")
-    to_joint = {**dict(zip(mech.x, xq)), **dict(zip(mech.xdot, J * qd))}
-    to_opaque = {**dict(zip(mech.x, xq)), **dict(zip(mech.xdot, Jo * qd))}
+    to_joint = {**dict(zip(mech.x, xq, strict=True)), **dict(zip(mech.xdot, J * qd, strict=True))}
+    to_opaque = {**dict(zip(mech.x, xq, strict=True)), **dict(zip(mech.xdot, Jo * qd, strict=True))}
     Hps, Cps, Gps = (getattr(mech, a).xreplace(to_joint) for a in ("Hp_star", "Cp_star", "Gp_star"))
     Hps_o, Cps_o, Gps_o = (getattr(mech, a).xreplace(to_opaque) for a in ("Hp_star", "Cp_star", "Gp_star"))
     det = Jo.det(method="berkowitz")
@@ -107,7 +107,7 @@ def derive(mech: MultiMechanism) -> MultiDerivation:
     origin = (f"{f['H']} and {f['Hp_star']}", f"{f['Cp_star']} (or {f['Hp_star']})", f["Gp_star"], f["C"], f["G"])
     unknown = set(mech.unknown) | set(mech.unknown_switches)
     known_sw = tuple(sw for sw in mech.switch_symbols if sw not in mech.unknown_switches)
-    ranges = dict(zip(mech.q, mech.q_range or [(-1.2, 1.2)] * n))
+    ranges = dict(zip(mech.q, mech.q_range or [(-1.2, 1.2)] * n, strict=True))
     states = tuple((s, *ranges[s]) for s in mech.q) + tuple((s, -2.0, 2.0) for s in mech.qdot) \
         + tuple((s, -5.0, 5.0) for s in mech.F)
     full_back = _resolved(back)
@@ -253,7 +253,7 @@ def render_into(w, d: MultiDerivation) -> None:
             used |= d.inv_JT.free_symbols
         jacobians(used)
         w("regressor = ca.horzcat(" if d.Phi else f"regressor = ca.SX({n}, 0)", 1)
-        for c, nm in zip(d.Phi, d.names):
+        for c, nm in zip(d.Phi, d.names, strict=True):
             w(f"ca.vertcat({', '.join(casadi_code(e) for e in c)}),  # {_printable(nm)}", 2)
         if d.Phi:
             w(")", 1)
@@ -267,8 +267,8 @@ def render_into(w, d: MultiDerivation) -> None:
     w(f"theta = {_vector_code(d.theta) if d.theta else 'ca.SX(0, 1)'}", 1)
     footer("theta", [p_in, s_in], ["theta"])
 
-    guards = [s.guard.xreplace(dict(zip(mech.x, d.x))) for s in mech.switches]
-    rates = [sum(sp.diff(g, qi) * qdi for qi, qdi in zip(mech.q, mech.qdot)) for g in guards]
+    guards = [s.guard.xreplace(dict(zip(mech.x, d.x, strict=True))) for s in mech.switches]
+    rates = [sum(sp.diff(g, qi) * qdi for qi, qdi in zip(mech.q, mech.qdot, strict=True)) for g in guards]
     header("guards", "Contact guards (switch i is 1 where guard_i > 0) and their rates.", q_in + [p_in],
            base + [(params, "p")])
     w(f"guard = {_vector_code(guards) if guards else 'ca.SX(0, 1)'}", 1)
@@ -279,7 +279,7 @@ def render_into(w, d: MultiDerivation) -> None:
     header("passive", PASSIVE_DOC, x_in + [p_in, s_in],
            [([str(v) for v in mech.x], "x"), ([str(v) for v in mech.xdot], "xdot"), (params, "p"), (switches, "s")])
     x_guards = [s.guard for s in mech.switches]
-    x_rates = [sum(sp.diff(g, xi) * xdi for xi, xdi in zip(mech.x, mech.xdot)) for g in x_guards]
+    x_rates = [sum(sp.diff(g, xi) * xdi for xi, xdi in zip(mech.x, mech.xdot, strict=True)) for g in x_guards]
     for nm, code in (("Hp_star", _matrix_code(mech.Hp_star)), ("Cp_star", _vector_code(mech.Cp_star)),
                      ("Gp_star", _vector_code(mech.Gp_star)),
                      ("guard", _vector_code(x_guards) if x_guards else "ca.SX(0, 1)"),

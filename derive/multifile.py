@@ -201,7 +201,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
     n = mech.n
     subs = {p: mech.defaults[str(p)] for p in mech.parameters}
     pts = _grid(mech.q_range, n)
-    where = lambda k: "(" + ", ".join(f"{s} = {v:.4g}" for s, v in zip(mech.q, pts[:, k])) + ")"  # noqa: E731
+    where = lambda k: "(" + ", ".join(f"{s} = {v:.4g}" for s, v in zip(mech.q, pts[:, k], strict=True)) + ")"  # noqa: E731
     J = mech.x_of_q.jacobian(sp.Matrix(mech.q))
     xs = _values(mech.x_of_q.subs(subs), mech.q, list(pts))[:, 0, :]
     Js = _values(J.subs(subs), mech.q, list(pts))

@@ -148,7 +148,7 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
     n = len(parts[0])
     state = tuple(s for s, _, _ in space.states) + tuple(space.opaque)
     groups: dict[sp.Expr, list] = {}
-    for part, field in zip(parts, origin):
+    for part, field in zip(parts, origin, strict=True):
         for i, component in enumerate(part):
             here = f"{where}: {field}" + (f" (component {i + 1})" if n > 1 else "")
             try:
@@ -235,7 +235,7 @@ def _ratio(col: tuple, mcol: tuple):
     if k is None:
         return None
     ratio = sp.cancel(col[k] / mcol[k])
-    if any(sp.cancel(a - ratio * b) != 0 for i, (a, b) in enumerate(zip(col, mcol)) if i != k):
+    if any(sp.cancel(a - ratio * b) != 0 for i, (a, b) in enumerate(zip(col, mcol, strict=True)) if i != k):
         return None
     return ratio
 
@@ -260,7 +260,7 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     columns = group_columns([(p,) for p in parts], origin, unknown, space_of(mech, back), mech.source or mech.name)
     opaque_cols = [c for (c,), _ in columns]
     theta = [t for _, t in columns]
-    resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
+    resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta, strict=True))) - sp.Add(*parts)
     if not zero_for_the_jacobian(resid, back):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
     return Regressor(
@@ -341,12 +341,12 @@ def _merge_dependent(space: Space, merged):
             if resid <= 1e-9:
                 coef = coef * norms[j] / norms[kept]  # the combination of the columns themselves
                 c = [sp.nsimplify(round(float(v.real), 12), rational=True) for v in coef]
-                combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept)) for k in range(len(out[j][0]))]
-                if not zero(tuple(a - b for a, b in zip(out[j][0], combo))):
+                combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept, strict=True)) for k in range(len(out[j][0]))]
+                if not zero(tuple(a - b for a, b in zip(out[j][0], combo, strict=True))):
                     raise NotLinearInParameters(
                         f"regressor column {_shown(out[j][0])} is numerically a combination of others "
                         "but the combination could not be proved; refusing to guess")
-                for ci, i in zip(c, kept):
+                for ci, i in zip(c, kept, strict=True):
                     out[i] = (out[i][0], sp.factor(out[i][1] + ci * out[j][1]))
                 out[j] = (out[j][0], sp.Integer(0))
                 continue

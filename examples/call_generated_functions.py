@@ -24,7 +24,7 @@ known = model.known_values(p)             # [r, g]: all the adaptive law may use
 q, qdot, F, delta = 1.0, 0.3, 2.0, 1.0
 Phi = np.array(model.regressor(q, qdot, F, known, [delta])).ravel()
 theta = np.array(model.theta(p, [delta])).ravel()
-for name, phi_i, theta_i in zip(model.theta_names, Phi, theta):
+for name, phi_i, theta_i in zip(model.theta_names, Phi, theta, strict=True):
     print(f"{name:>26}:  Phi = {phi_i:+.6f}   theta* = {theta_i:+.3f}")
 print(f"Phi . theta* = {Phi @ theta:.6f}  (the right-hand side of (3.7))")
 

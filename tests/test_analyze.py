@@ -259,7 +259,7 @@ def test_the_sampled_exports_step_response_is_the_simulated_one():
 
 def _held_estimates(m, op) -> dict:
     """{group: estimate} an analysis's operating point holds (its theta_hat_<id> states)."""
-    return {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
+    return {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids, strict=True)}
 
 
 def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):

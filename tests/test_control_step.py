@@ -144,7 +144,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
         res = (dbl * max(1, f.sz_res()))(*[o.ctypes.data_as(dbl) for o in outs])
         assert fn(arg, res, iw, w, 0) == 0
         want = [np.array(v).ravel() for v in f(*inputs)]
-        for got, ref in zip(outs, want):
+        for got, ref in zip(outs, want, strict=True):
             assert np.all(np.abs(got - ref) <= 1e-12 * np.maximum(1.0, np.abs(ref))), (got, ref)
 
 

@@ -68,7 +68,7 @@ def test_the_two_rows_at_an_event_are_the_left_then_the_right_limit():
     p = model.params()
     pairs = [k for k in range(1, len(r.t)) if r.t[k] == r.t[k - 1]]
     assert len(pairs) == len(r.events) >= 4
-    for k, e in zip(pairs, r.events):
+    for k, e in zip(pairs, r.events, strict=True):
         old, new = (0.0, 1.0) if e.kind == "contact" else (1.0, 0.0)
         assert (r.delta[k - 1], r.delta[k]) == (old, new) and r.t[k] == e.t
         assert np.array_equal(r.q[k - 1], r.q[k]) and np.array_equal(r.qdot[k - 1], r.qdot[k])
@@ -486,7 +486,7 @@ def test_the_n_joint_pi_law_maps_the_force_error_through_J_transpose():
     X[:2], X[4:6] = [0.3, 1.1], [0.02, -0.01]  # q1, q2; int F~ (two components)
     p = model.params()
     P = np.concatenate([p, np.zeros(sim.ns), [4.0, 1.0]])
-    out = dict(zip(sim.loop.outputs.name_out(), sim.loop.outputs(0.0, X, P)))
+    out = dict(zip(sim.loop.outputs.name_out(), sim.loop.outputs(0.0, X, P), strict=True))
     F, tau = np.array(out["F"]).ravel(), np.array(out["tau"]).ravel()
     l1, l2 = (p[model.parameters.index(n)] for n in ("l1", "l2"))
     q1, q2 = X[:2]
@@ -517,7 +517,7 @@ def test_the_gain_rule_scales_by_the_rms_of_F_d():
     rms_F = np.sqrt(np.mean(r.F_d**2))
     assert abs(rms_F - np.mean(np.abs(r.F_d))) > 0.2
     theta = np.max([np.abs(np.array(model.theta(p, [s])).ravel()) for s in (0.0, 1.0)], axis=0)
-    for name, th, ps in zip(model.theta_names, theta, rms_psi):
+    for name, th, ps in zip(model.theta_names, theta, rms_psi, strict=True):
         assert gains[name] == pytest.approx(800.0 * th / (T_A * ps * rms_F), rel=1e-9), name
 
 
@@ -672,12 +672,12 @@ def test_a_tunable_simulator_runs_given_gains_to_the_bit_of_a_simulator_built_wi
     gain put in the wrong slot of P, and parameters that change the arithmetic."""
     tun = Simulator(model, law, tunable=True, sensor=sensor)
     if fresh is None:  # the same Gamma as the tunable Simulator's defaults, K_i as given
-        gamma = dict(zip(tun.model.theta_names, tun.gains["gamma"]))
+        gamma = dict(zip(tun.model.theta_names, tun.gains["gamma"], strict=True))
         fresh = lambda: Adaptive(K_i=gains["K_i"], gamma=gamma)  # noqa: E731
     ref = Simulator(model, fresh(), sensor=sensor)
     first, second, want = tun.run(T, gains=gains), tun.run(T, gains=gains), ref.run(T)
     assert len(want.events) >= 1
-    for a, b, c in zip(_columns(first), _columns(second), _columns(want)):
+    for a, b, c in zip(_columns(first), _columns(second), _columns(want), strict=True):
         assert np.array_equal(a, c, equal_nan=True) and np.array_equal(b, c, equal_nan=True)
     default = tun.run(T)  # no gains: the Simulator's own
     assert not np.array_equal(default.F, want.F)
@@ -733,7 +733,7 @@ def test_a_continuous_saturation_holds_its_bound_with_located_switches():
         k = int(np.flatnonzero(r.t == e.t)[0])  # the first of the event's two rows
         assert abs(abs(r.tau[k]) - 100.0) < 1e-6 and abs(r.tau[k + 1]) == 100.0, (e, r.tau[k])
     assert [(e.kind, e.switch) for e in r.events] == [(e.kind, e.switch) for e in ref.events]
-    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True)) < 1e-6
 
 
 def test_tau_max_of_a_continuous_run_from_the_command_line_and_its_bad_values(tmp_path):

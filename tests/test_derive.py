@@ -144,7 +144,7 @@ def test_toy_mechanism_derives():
     """A second, hand-checkable mechanism: (3.7) is M/(m c) (F - k c q), so theta* is
     {M/m, M k/m} with columns F/c and -q."""
     reg = derive_mech(_toy()).regressor
-    got = dict(zip(reg.names, reg.Phi))
+    got = dict(zip(reg.names, reg.Phi, strict=True))
     assert set(got) == {"M/m", "M*k/m"}
     F, c = sp.Symbol("F", real=True), sp.Symbol("c", positive=True)
     assert sp.simplify(got["M/m"] - F / c) == 0 and sp.simplify(got["M*k/m"] + q) == 0

@@ -103,7 +103,7 @@ def test_events_match_the_closed_form_at_default_settings(family, joint, zeta, c
     r = Simulator(family[joint], "nonadaptive").run(end, params=p)
     assert [e.kind for e in r.events] == [kind for _, kind in ex]
     assert len(ex) >= 3
-    err = max(abs(e.t - t) for e, (t, _) in zip(r.events, ex))
+    err = max(abs(e.t - t) for e, (t, _) in zip(r.events, ex, strict=True))
     assert err < 1e-6, err
 
 
@@ -128,7 +128,7 @@ def test_paper_events_do_not_depend_on_output_grid_or_step_bound():
         for check_step in (1.0, 0.1, 0.01):
             r = Simulator("single_link", "adaptive", dt=dt, check_step=check_step, **tight).run(40.0)
             assert [(e.kind, e.switch) for e in r.events] == [(e.kind, e.switch) for e in ref.events], (dt, check_step)
-            err = max(abs(a.t - b.t) for a, b in zip(r.events, ref.events))
+            err = max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True))
             assert err < 1e-6, (dt, check_step, err)
             assert len(r.t) == 1 + round(40.0 / dt) + 2 * len(r.events)
 
@@ -141,7 +141,7 @@ def test_event_rows_are_left_and_right_limits_on_the_new_side(model):
     i = [k for k in range(1, len(r.t)) if r.t[k] == r.t[k - 1]]
     assert len(i) == len(r.events) == 4
     p = model.params()
-    for k, e in zip(i, r.events):
+    for k, e in zip(i, r.events, strict=True):
         assert r.delta[k - 1] != r.delta[k] and r.q[k - 1] == r.q[k]
         g = float(model.guards(r.q[k], r.qdot[k], p)[0])
         assert (g > 0) == (e.kind == "contact")

@@ -56,7 +56,7 @@ def test_regressor_has_the_six_groups_of_reading(derivation):
     equals the hand-written one (by name, so ordering cannot hide a swap)."""
     reg = derivation.regressor
     assert sorted(reg.names) == sorted(PHI_H)
-    for name, col, th in zip(reg.names, reg.Phi, reg.theta):
+    for name, col, th in zip(reg.names, reg.Phi, reg.theta, strict=True):
         assert sp.simplify(col - PHI_H[name]) == 0, name
         assert sp.simplify(th - THETA_H[name]) == 0, name
 
@@ -99,7 +99,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
     derivation and with the numpy hand forms, to 1e-10 relative."""
     from conftest import PAPER
 
-    p = {n: PAPER[n] * s for n, s in zip(model.parameters, pt["scale"])}
+    p = {n: PAPER[n] * s for n, s in zip(model.parameters, pt["scale"], strict=True)}
     pv = np.array([p[n] for n in model.parameters])
     known = np.array([p[n] for n in model.known])
     qv, qdv, Fv, dl = pt["q"], pt["qdot"], pt["F"], pt["delta"]

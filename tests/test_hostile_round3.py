@@ -580,7 +580,7 @@ def _four_link_usual(tmp_path) -> Path:
         '[passive]', 'H = [["m", "0", "0", "0"], ["0", "m", "0", "0"], ["0", "0", "m", "0"], ["0", "0", "0", "m"]]',
         'C = ["0", "0", "0", "0"]', 'G = ["k_w*delta*(x1 - x_w)", "k_s*x2", "k_s*x3", "k_s*x4"]',
         '[[switch]]', 'name = "delta"', 'guard = "x1 > x_w"', '[defaults]',
-        *(f"{p} = {v}" for p, v in zip(["l1", "l2", "l3", "l4"], [1.0, 0.8, 0.5, 0.3])),
+        *(f"{p} = {v}" for p, v in zip(["l1", "l2", "l3", "l4"], [1.0, 0.8, 0.5, 0.3], strict=True)),
         *(f"{p} = 0.5" for p in unknown if p != "x_w"), "x_w = 1.5", ""])
     path = tmp_path / "four_link.toml"
     path.write_text(text)

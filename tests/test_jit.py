@@ -38,7 +38,7 @@ def test_jit_gives_the_run_of_the_virtual_machine():
     a = Simulator("single_link", "adaptive").run(6.0)
     b = Simulator("single_link", "adaptive", jit=True).run(6.0)
     assert len(a.events) == len(b.events) == 4
-    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events)) < 1e-9
+    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events, strict=True)) < 1e-9
     assert len(a.t) == len(b.t) and np.allclose(a.q, b.q, rtol=0, atol=1e-9)
     assert np.allclose(a.F, b.F, rtol=1e-9, atol=1e-9)
 

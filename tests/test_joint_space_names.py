@@ -31,7 +31,7 @@ def test_every_field_is_the_output_of_its_name_and_the_index_form_still_works(na
     assert np.array_equal(np.array(js[6]), np.array(js.G)) and len(js[:7]) == 7
     sig = Signals(t=ca.DM(0), q=q, qdot=qdot, F=0, F_d=0, xc=0, p=p, s=s)
     by_sig = model.joint_space(sig)
-    assert all(np.array_equal(np.array(a), np.array(b)) for a, b in zip(by_sig, js))
+    assert all(np.array_equal(np.array(a), np.array(b)) for a, b in zip(by_sig, js, strict=True))
 
 
 def test_a_function_with_other_outputs_is_refused_in_one_line():

@@ -104,7 +104,7 @@ def test_joint_space_equals_hand_forms(derived, name, data):
     at random states, parameters and switch values."""
     model, q, qd, p, delta = _point(derived[name], data)
     pv = np.array([p[n] for n in model.parameters])
-    out = dict(zip(model.joint_space.name_out(), (np.array(v) for v in model.joint_space(q, qd, pv, [delta]))))
+    out = dict(zip(model.joint_space.name_out(), (np.array(v) for v in model.joint_space(q, qd, pv, [delta])), strict=True))
     x, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
     want = {"x": x, "J": J, "Jdot": Jdot, "H": H, "C": C, "G": G, "Hp": Hps @ J,
             "Cp": Cps + Hps @ Jdot @ qd, "Gp": Gps, "xdot": J @ qd}

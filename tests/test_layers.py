@@ -55,7 +55,7 @@ def test_the_hybrid_integrator_alone_locates_the_closed_form_events(wall, contac
     while k < len(grid):
         t, X, k, mode, P = hybrid.step(t, X, k, mode, P, p, F_d, grid, rows, events)
     assert [e.kind for e in events] == [kind for _, kind in ex] and len(ex) >= 3
-    assert max(abs(e.t - t_ex) for e, (t_ex, _) in zip(events, ex)) < 1e-6
+    assert max(abs(e.t - t_ex) for e, (t_ex, _) in zip(events, ex, strict=True)) < 1e-6
     ts, Xs, S = rows.arrays()
     for e in events:
         i = np.nonzero(ts == e.t)[0]
@@ -86,7 +86,7 @@ def test_the_sampled_loop_alone_holds_the_saturated_step_with_seeded_noise():
             loop.reset(stats)
             X = np.array([0.0, 0.0, 0.0, z])  # q, q', the held torque, int F~
             P = np.concatenate([p, s, F_d])
-            out = dict(zip(lp.output_names, lp.outputs(0.0, X, P)))
+            out = dict(zip(lp.output_names, lp.outputs(0.0, X, P), strict=True))
             F = float(out["F"]) + np.random.default_rng(4).normal(0.0, 0.1, 1)[0]
             tau, xc_next = (float(v) for v in control_step(model, law.inner)(X[0], X[1], F, F_d, X[3:], 1e-3, s))
             assert abs(tau) > 50.0 and np.sign(tau) == np.sign(z)

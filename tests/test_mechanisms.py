@@ -94,7 +94,7 @@ def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delt
     the hand solution of the robot/mass loop; the generated regressor and theta* equal
     lambdify of the derivation."""
     model = load(name)
-    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale)}
+    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale, strict=True)}
     pv = np.array([p[n] for n in model.parameters])
     known = np.array([p[n] for n in model.known])
     s = [delta] * len(model.switches)
@@ -249,7 +249,7 @@ def test_known_switch_against_hand_forms(tmp_path, which):
     for _ in range(50):
         q, qd, F, dl = rng.uniform(-1.1, 1.1), rng.uniform(-2, 2), rng.uniform(-5, 5), float(rng.integers(0, 2))
         Phi = np.array(model.regressor(q, qd, F, known, [dl])).ravel()
-        for name, col in zip(model.theta_names, Phi):
+        for name, col in zip(model.theta_names, Phi, strict=True):
             want = hand[name](q, qd, F, p, dl)
             assert abs(col - want) <= 1e-12 * max(1.0, abs(want)), (name, dl)
 
@@ -297,7 +297,7 @@ def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
         s = [float(rng.integers(0, 2))] * len(model.switches)
         X = np.concatenate([[q, qd, z], th])
         P = np.concatenate([pv, s, [2.0]])
-        out = dict(zip(lp.outputs.name_out(), lp.outputs(0.0, X, P)))
+        out = dict(zip(lp.outputs.name_out(), lp.outputs(0.0, X, P), strict=True))
         F, tau, qdd = float(out["F"]), float(out["tau"]), float(out["rhs"][1])
         J, H, C, G, Hp, Cp, Gp = HAND[name](q, qd, p, s[0] if s else 0.0)
         phi = np.array(lam_phi(q, qd, F, *pv, *s), float)
@@ -331,7 +331,7 @@ def test_crank_slider_inertia_from_its_kinetic_energy():
     for _ in range(30):
         q, qd = rng.uniform(-1.3, 1.3), rng.uniform(-3, 3)
         J, H, C, *_ = crank_slider(q, qd, p, 0.0)
-        out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0])))
+        out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0]), strict=True))
         assert abs(float(out["J"]) - J) < 1e-12 and abs(float(out["H"]) - H) < 1e-12 * H
         assert abs(float(out["C"]) - C) < 1e-11 * max(1.0, abs(C))
-    assert float(dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0])))["C"]) == 0.0
+    assert float(dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0]), strict=True))["C"]) == 0.0

@@ -41,7 +41,7 @@ def test_each_contact_interval_is_shaded_and_named_in_the_legend():
     assert len(shaded) == 1
     boxes = [p.vertices[:, 0] for p in shaded[0].get_paths()]
     assert len(boxes) == len(contacts) >= 2
-    for xs, t0, t1 in zip(boxes, contacts, releases):
+    for xs, t0, t1 in zip(boxes, contacts, releases, strict=True):
         assert xs.min() == t0 and xs.max() == t1
     assert "delta = 1" in [t.get_text() for t in ax.get_legend().get_texts()]
 

@@ -110,7 +110,7 @@ def _theta_law(path, K_i=5.0):
 
     model = load(path)
     theta = np.array(model.theta(model.params(), [0.0, 0.0])).ravel()
-    theta0 = dict(zip(model.theta_names, map(float, theta)))
+    theta0 = dict(zip(model.theta_names, map(float, theta), strict=True))
     gamma = {name: 1000.0 if "k1" in name or "k2" in name else 10.0 for name in model.theta_names}
     return Adaptive(K_i=K_i, gamma=gamma, theta0=theta0)
 
@@ -120,7 +120,7 @@ def assert_prefix(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0)
     assert dt < EVENT_TOL, dt
     n = len(short.t)
     assert np.allclose(short.t, long.t[:n], rtol=0, atol=EVENT_TOL)
@@ -239,12 +239,12 @@ def test_a_slide_at_an_output_interval_of_1_ms_is_cut_at_its_cost():
     assert not _stored_platform() or a.stats["slides_held"] >= 1
     assert a.stats["cvodes_steps"] < 2.0 * b.stats["cvodes_steps"]
     assert [(e.kind, e.switch) for e in a.events] == [(e.kind, e.switch) for e in b.events]
-    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events)) < DEFAULT_EVENT_TOL
+    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events, strict=True)) < DEFAULT_EVENT_TOL
 
     def every_10_ms(r):  # {k: row} of the output rows at k x 10 ms
         k = np.round(r.t / 0.01)
         rows = np.nonzero(np.abs(r.t - 0.01 * k) < 1e-9)[0]
-        return dict(zip(k[rows].astype(int), rows))
+        return dict(zip(k[rows].astype(int), rows, strict=True))
 
     ra, rb = every_10_ms(a), every_10_ms(b)
     common = sorted(set(ra) & set(rb))
@@ -348,7 +348,7 @@ def test_after_a_failed_call_only_its_failing_interval_is_integrated_again():
     assert calls[i] == (0.0, 256) and calls[i + 1] == (pytest.approx(1.0), 1)
     assert r.stats["solver_failures"] == 1
     assert [e.kind for e in r.events] == [e.kind for e in ref.events]
-    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True)) < 1e-6
     assert len(r.t) == len(ref.t)
 
 
@@ -429,7 +429,7 @@ def assert_prefix_at_defaults(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (e1[:5], e2[:5], len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0)
     assert dt < DEFAULT_EVENT_TOL, dt
     n = len(short.t) - 1
     assert len(long.t) > n
@@ -447,7 +447,7 @@ def _check_scenario(model, law, dt, gains, factor, T1, T2):
     if _MEASURED is not None:
         k = len(short.t) - 1
         _MEASURED.append([max(r.stats["cvodes_steps"] / r.t[-1] for r in (short, long)),
-                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0),
+                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0),
                           np.max(np.abs(short.q[:k] - long.q[:k]), initial=0.0),
                           np.max(np.abs(short.qdot[:k] - long.qdot[:k]), initial=0.0)])
     for r, T in ((short, T1), (long, T2)):

@@ -113,8 +113,8 @@ def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
     run = Simulator("single_link", "adaptive").run(4.0)
     for draw in (plot.force_figure, plot.motion_figure, plot.torque_figure, plot.parameters_figure):
         a, b = draw(run, "x"), draw(back, "x")
-        lines = [(la.get_xydata(), lb.get_xydata()) for xa, xb in zip(a.axes, b.axes)
-                 for la, lb in zip(xa.get_lines(), xb.get_lines())]
+        lines = [(la.get_xydata(), lb.get_xydata()) for xa, xb in zip(a.axes, b.axes, strict=True)
+                 for la, lb in zip(xa.get_lines(), xb.get_lines(), strict=True)]
         assert len(a.axes) == len(b.axes) and lines
         assert all(np.array_equal(p, q) for p, q in lines), draw.__name__
     (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
@@ -177,7 +177,7 @@ def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
     as nine theta_hat columns (a silently wrong file); its parameters figure crashed too."""
     from apfc import Simulator
 
-    ctrl = dict(zip(("Filtered", "Many"), own_laws()))[law]()
+    ctrl = dict(zip(("Filtered", "Many"), own_laws(), strict=True))[law]()
     r = Simulator("single_link", ctrl).run(1.0)
     names = ["F_filt"] if law == "Filtered" else [f"s{i}" for i in range(10)]
     assert r.theta_hat is None and list(r.states) == names

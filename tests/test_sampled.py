@@ -167,8 +167,8 @@ def test_the_batches_give_the_cvodes_paths_run_with_the_same_noise_and_closer_to
     fast, slow, ref = run(True), run(False), run(False, 1e-13)
     assert [e.kind for e in fast.events] == [e.kind for e in slow.events] == [e.kind for e in ref.events]
     assert len(fast.events) == 4 and len(fast.t) == len(slow.t) == len(ref.t)
-    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events)) < 1e-7
-    assert max(abs(a.t - b.t) for a, b in zip(fast.events, slow.events)) < 5e-6
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events, strict=True)) < 1e-7
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, slow.events, strict=True)) < 5e-6
     assert np.max(np.abs(fast.F - ref.F)) < 1e-4 and np.max(np.abs(slow.F - ref.F)) < 1e-2
     assert np.max(np.abs(fast.q - ref.q)) < np.max(np.abs(slow.q - ref.q))
     assert fast.stats["samples"] == slow.stats["samples"] == 6000
@@ -206,7 +206,7 @@ def test_a_batch_too_coarse_for_the_tolerances_takes_more_substeps():
     fast, slow, ref = run(True), run(False), run(False, 1e-13)
     assert fast.stats["batch_substeps"] >= 4 and fast.stats["batch_samples"] > 0.9 * fast.stats["samples"]
     assert [e.kind for e in fast.events] == [e.kind for e in ref.events] == ["contact", "release"]
-    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events)) < 1e-7
+    assert max(abs(a.t - b.t) for a, b in zip(fast.events, ref.events, strict=True)) < 1e-7
     assert np.max(np.abs(fast.F - ref.F)) < np.max(np.abs(slow.F - ref.F))
 
 
@@ -233,8 +233,8 @@ def test_record_every_thins_the_csv_and_nothing_else(tmp_path):
         outs[name] = (Result.from_csv(tmp_path / f"{name}.csv"), res.stdout,
                       json.loads((tmp_path / f"{name}.json").read_text())["record"]["summary"])
     whole, thin = outs["whole"][0], outs["thin"][0]
-    rows = set(zip(whole.t, whole.q, whole.tau))
-    assert all(row in rows for row in zip(thin.t, thin.q, thin.tau))
+    rows = set(zip(whole.t, whole.q, whole.tau, strict=True))
+    assert all(row in rows for row in zip(thin.t, thin.q, thin.tau, strict=True))
     k = np.round(thin.t * 1000.0).astype(int)
     on_grid = np.abs(thin.t * 1000.0 - k) < 1e-6
     for tk in range(0, 3000, 10):
@@ -298,7 +298,7 @@ def test_an_interval_past_the_first_step_budget_is_finished_with_the_full_one():
     r = sim.run(5.0)
     assert r.status == "ok" and r.stats["solver_failures"] >= 10 and len(r.t) == len(ref.t)
     assert [e.kind for e in r.events] == [e.kind for e in ref.events] and len(r.events) == 2
-    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-9
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True)) < 1e-9
     assert np.max(np.abs(r.q - ref.q)) < 1e-7
 
 
@@ -312,7 +312,7 @@ def test_the_divergence_scales_are_the_rates_integral_and_estimates_at_their_siz
     s = Simulator("single_link", "adaptive")
     X0 = np.zeros(s.loop.nx)
     watched, scale = s._scales(X0, s.model.params(None), np.array([2.0]))
-    got = dict(zip((s.loop.state_names[i] for i in watched), scale))
+    got = dict(zip((s.loop.state_names[i] for i in watched), scale, strict=True))
     assert "q" not in got and got["qdot"] == 1.0 and got["int_F_err"] == 2.0
     assert got["theta_hat_d_delta_k_per_m"] == pytest.approx(4000.0) and got["theta_hat_d_per_m"] == pytest.approx(4.0)
     assert len(got) == s.loop.nx - 1
@@ -374,6 +374,6 @@ def test_each_noise_is_its_own_draws_on_either_path(batches):
         k = np.rint(r.t[pre] * rate).astype(int)  # the sample index: its draws' row
         assert len(pre) >= rate * duration and np.array_equal(k, np.arange(len(k)))
         want = [float(step(r.q[i] + noise_q * z_q[j], r.qdot[i], r.F[i] + noise_F * z_F[j], r.F_d[i],
-                           r.int_F_err[i], 1.0 / rate, r.switches[i])[0]) for i, j in zip(pre, k)]
+                           r.int_F_err[i], 1.0 / rate, r.switches[i])[0]) for i, j in zip(pre, k, strict=True)]
         got = r.tau[pre + 1]  # the row after the sample: the torque it holds
         assert np.max(np.abs(got - want)) < 1e-9 * max(1.0, np.max(np.abs(want))), (noise_F, noise_q)

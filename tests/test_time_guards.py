@@ -37,7 +37,7 @@ def at_rows(sim, r) -> list[tuple]:
     assert sim.loop.state_names == ["q", "qdot", "int_F_err"], sim.loop.state_names
     X = np.column_stack([cols[n] for n in sim.loop.state_names])
     p, zero = sim.model.params(), np.zeros(sim.model.n)
-    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains])) for t, x, s in zip(r.t, X, r.switches)]
+    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains])) for t, x, s in zip(r.t, X, r.switches, strict=True)]
 
 
 def law_guard(sim, r) -> np.ndarray:
@@ -118,7 +118,7 @@ def test_the_reported_run_holds_its_bound_and_locates_every_crossing(tmp_path):
     got, ref = saturation_events(r), saturation_events(fine)
     assert len(ref) >= 20 and {e.switch for e in ref} == {"tau_high", "tau_low"}
     assert [(e.kind, e.switch) for e in got] == [(e.kind, e.switch) for e in ref]
-    assert max(abs(a.t - b.t) for a, b in zip(got, ref)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(got, ref, strict=True)) < 1e-6
 
 
 @settings(max_examples=100, deadline=None, derandomize=True, database=None, phases=[Phase.generate],

@@ -61,7 +61,7 @@ def test_the_same_run_in_micrometres_is_the_same_run(pair):
     m, um = (Simulator(model, "nonadaptive").run(40.0, progress=False) for model in pair)
     assert m.status == um.status == "ok"
     assert [e.kind for e in m.events] == [e.kind for e in um.events] and len(m.events) >= 10
-    assert max(abs(a.t - b.t) for a, b in zip(m.events, um.events)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(m.events, um.events, strict=True)) < 1e-6
     assert np.max(np.abs(m.F - um.F)) < 1e-6 and np.max(np.abs(UM * m.x - um.x)) < 1e-6 * UM * np.max(np.abs(m.x))
 
 
@@ -75,7 +75,7 @@ def test_default_gains_in_micrometres_are_the_same_gains_in_its_units(pair):
     g_m, g_um = default_gains(m), default_gains(um)
     assert list(g_m) == list(g_um) == list(m.theta_names)
     for name, th_m, th_um in zip(m.theta_names, *(np.abs(np.array(x.theta(x.params(), [1.0])).ravel())
-                                                  for x in pair)):
+                                                  for x in pair), strict=True):
         assert g_um[name] == pytest.approx(g_m[name] * (th_um / th_m) ** 2, rel=1e-6), name
 
 

@@ -249,8 +249,8 @@ MUTANTS = [
       "the output grid not set to the sample grid (samples only every dt)", SA),
     M("S5", SIM, "if self.sampler and t >= t_sample - 1e-12 * max(1.0, t_sample):", "if self.sampler and t > t_sample:",
       "sample-time test strict: no sample at t = 0, and samples at events", SA),
-    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode))",
-      "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode))",
+    M("S6", SMP, "zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode), strict=True)",
+      "zip(S.args, (q, qdot, F_d, F, xc, 1.0 / ctrl.rate, mode), strict=True)",
       "measured and desired force swapped at the control step (a sample through CVODES)", SA),
     M("S7", SMP, "out[self._np:self._np + n], out[self._np + n:] = tau, xc_next",
       "out[2 * n:3 * n], out[3 * n:] = tau, xc_next",
@@ -726,7 +726,7 @@ def baseline(copies: list[Path], tests: list[str], timeout: float) -> float:
     for t in sorted(tests, key=durations.get, reverse=True):
         min(shares, key=lambda s: sum(durations[x] for x in s)).append(t)
     with concurrent.futures.ThreadPoolExecutor(len(copies)) as pool:
-        futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0)) for c, s in zip(copies, shares) if s]
+        futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0)) for c, s in zip(copies, shares, strict=True) if s]
         for f in futures:
             code, _, out = f.result()
             if code != 0:

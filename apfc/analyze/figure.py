@@ -46,7 +46,7 @@ def analysis_figure(a) -> Figure:
         bx.axhline(sw["bound"], color="0.4", lw=0.8, ls="--", label=f"stability bound ({sw['bound']:g})")
         bx.axvline(sw["at"], color="C2", lw=1.0, label=f"{sw['name']} of the law ({sw['at']:g} {sw['unit']})")
         edges = sw.get("edges", [("margin", sw["margin"])] if sw["margin"] and np.isfinite(sw["margin"]) else [])
-        for (name, value), style in zip(edges, (":", "-.")):  # the margin's edges, as the table gives them
+        for (name, value), style in zip(edges, (":", "-."), strict=False):  # the margin's edges (one or two), as the table gives them
             bx.axvline(value, color="C3", lw=1.0, ls=style, label=f"{name} {value:.4g} {sw['unit']}")
         bx.set_xscale("log")
         bx.set_xlabel(f"{sw['name']} [{sw['unit']}] (at this operating point, the others held)")

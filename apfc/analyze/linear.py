@@ -70,7 +70,7 @@ class Linear(RestPoint):
         marginal = on_axis(lam)
         tol = ZERO * max(1.0, float(np.max(np.abs(lam))))
         verdict = "unstable" if np.any(lam.real > tol) else "marginal" if np.any(marginal) else "stable"
-        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, point[0]))),
+        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, point[0]), strict=True)),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in lam], "stable": verdict == "stable",
                "verdict": verdict, "max_real": float(np.max(lam.real))}
         rest = lam[~marginal]

@@ -60,7 +60,7 @@ def failed_text(F_d, starts: int, modes: int, closest, rejected: int, switch_nam
             f"equations (q'' = 0, F = F_d) failed from {starts} start(s) in each of {modes} contact mode(s)")
     if closest is not None:
         res, q, mode = closest
-        where = ", ".join(f"{k} = {v:g}" for k, v in zip(switch_names, mode)) or "no switches"
+        where = ", ".join(f"{k} = {v:g}" for k, v in zip(switch_names, mode, strict=True)) or "no switches"
         text += (f" (the closest: residual {res:.3g} from q = {', '.join(f'{v:.6g}' for v in q)} in mode {where})")
     if rejected:
         text += (f"; {rejected} solution(s) it did find are out of contact, outside q_range, off F_d or in a mode "

@@ -151,7 +151,7 @@ class RestPoint:
                 atol = 1e-9 if floor is None else max(1e-9, FLOOR_FACTOR * float(np.max(floor[-n:])))
                 if (not np.allclose(F, self.F_d, rtol=1e-6, atol=atol) or not np.all((g > 0) == (mode > 0.5))
                         or (len(contact) and not np.any(contact > 0.5))
-                        or (m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n])))):
+                        or (m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n], strict=True)))):
                     rejected += 1
                     continue
                 found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X, floor))
@@ -198,7 +198,7 @@ class RestPoint:
                 how += (f"; theta0 of {', '.join(self.projected)} projected onto the law's bounds "
                         "(the bounded law never holds an estimate outside them)")
         return {"state": {self.names[i]: float(X[i]) for i in range(len(X))},
-                "F": dict(zip(m.component_names("F"), map(float, F))),
-                "tau": dict(zip(m.component_names("tau"), map(float, tau))),
-                "mode": dict(zip(self.sim.loop.switch_names, map(float, mode))), "how": how,
+                "F": dict(zip(m.component_names("F"), map(float, F), strict=True)),
+                "tau": dict(zip(m.component_names("tau"), map(float, tau), strict=True)),
+                "mode": dict(zip(self.sim.loop.switch_names, map(float, mode), strict=True)), "how": how,
                 "frozen": [self.names[i] for i in self.theta] if self.frozen else []}

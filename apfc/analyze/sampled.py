@@ -148,7 +148,7 @@ class SampledMap:
         on_circle = np.abs(np.abs(mu) - 1.0) <= CIRCLE
         rho = float(np.max(np.abs(mu)))
         verdict = map_verdict(mu, CIRCLE)
-        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
+        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode), strict=True)),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
                "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
                "fixed_point_residual": residual, "sample_time": self.h0}

@@ -89,7 +89,7 @@ def _start(model, q0) -> np.ndarray:
     model's q0), refused outside the model's operating range."""
     start = np.array(model.start.get("q0", 0.0) if q0 is None else q0, dtype=float).reshape(-1)
     start = np.repeat(start, model.n) if start.size == 1 else start
-    for value, rng in zip(start, model.q_ranges or [None] * model.n):
+    for value, rng in zip(start, model.q_ranges or [None] * model.n, strict=True):
         if not np.isfinite(value) or (rng is not None and not rng[0] <= value <= rng[1]):
             raise AnalysisError(f"q0 = {value:g} is outside the operating range of {model.name}"
                                 + (f" [{rng[0]:g}, {rng[1]:g}]" if rng else ""))
@@ -129,7 +129,7 @@ def _sampled(sim, params, theta0, start, margins, hold, sweep) -> Analysis:
         raise AnalysisError(f"tau_max = {law.tau_max:g}: the steady contact needs |tau| = {np.max(np.abs(tau)):.6g}, "
                             "past the saturation: no steady contact")
     point = smp.cont.describe((smp.mode, np.delete(smp.X, range(smp.np, smp.np + sim.model.n))))
-    point["state"] = dict(zip(sim.loop.state_names, map(float, smp.X)))
+    point["state"] = dict(zip(sim.loop.state_names, map(float, smp.X), strict=True))
     point["how"] += (f"; sampled at {law.rate:g} Hz: the one-sample map (the control step, then the plant over "
                      "h = 1/rate with the torque held) at that point, its noise left out")
     mode = smp.spectrum()

@@ -45,7 +45,7 @@ def _groups(path: Path) -> None:
     width = max(len(n) for n in model.theta_names) + 2
     print(f"  {'group':<{width}}{'switches':<10}{'value at defaults':>20}  gain")
     table = []
-    for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched)):
+    for i, (name, switched) in enumerate(zip(model.theta_names, model.theta_switched, strict=True)):
         v = values[-1][i]
         off = values[0][i]
         value = f"{v:.6g}" + (f" ({off + 0.0:.6g} off)" if switched and off != v else "")  # + 0.0: no "-0"

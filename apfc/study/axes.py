@@ -176,6 +176,6 @@ def plan(axes: list[Axis], samples: int = 1, seed: int = 0) -> list[dict]:
         draws.append(row)
     runs = []
     for combo in itertools.product(*[a.values for a in grid]):
-        point = dict(zip([a.name for a in grid], combo))
+        point = dict(zip([a.name for a in grid], combo, strict=True))
         runs.extend({name: {**point, **d}[name] for name in names} for d in draws)
     return runs

@@ -110,7 +110,7 @@ def execute(docs, options, workers: int, scheduler: str | None):
             with contextlib.suppress(Exception):
                 client.cancel(futures)
                 client.close(timeout=5)
-            for q, level in zip(quiet, levels):
+            for q, level in zip(quiet, levels, strict=True):
                 q.setLevel(level)
         return
     if workers <= 1:

@@ -108,7 +108,7 @@ def _check_values(axes: list[Axis], runs: list[dict], controller: str) -> None:
 def _check_resumed(table: Table, study: Study, out) -> None:
     """Refuse a table that holds runs of another study (same axes, other settings: the
     rows would mix), and run again the rows whose axis cells contradict their key."""
-    planned = dict(zip(study.keys, study.runs))
+    planned = dict(zip(study.keys, study.runs, strict=True))
     foreign = [k for k in table.rows if k not in planned]
     if foreign:
         raise SweepError(f"--out: {out} holds {len(foreign)} run(s) of another study (the same axes with other "

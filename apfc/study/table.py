@@ -108,7 +108,7 @@ class Table:
                                  f"{shown if len(shown) <= 300 else shown[:297] + '...'}); give another --out")
             for cells in reader:
                 if len(cells) == len(self.columns) and cells[-1] and cells[-1] not in self.rows:
-                    self.rows[cells[-1]] = dict(zip(self.columns, cells))
+                    self.rows[cells[-1]] = dict(zip(self.columns, cells, strict=True))
         except csv.Error as err:
             raise SweepError(f"--out: cannot read {self.path}: {err}") from None
 
