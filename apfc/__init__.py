@@ -11,8 +11,8 @@ import sys
 import types
 from typing import TYPE_CHECKING
 
-__all__ = ["PI", "Adaptive", "NonAdaptive", "Controller", "Signals", "make", "Sensor", "Model", "load", "builtin_models",
-           "Event", "Result", "SimulationError", "Simulator", "simulate", "sweep", "analyze"]
+__all__ = ["PI", "Adaptive", "NonAdaptive", "Controller", "Signals", "make", "Sensor", "Model", "load",
+           "builtin_models", "Event", "Result", "SimulationError", "Simulator", "simulate", "sweep", "analyze"]
 __version__ = "0.1.0"
 
 _HOME = {"analyze": "apfc.analyze", "Sensor": "apfc.closed_loop", "PI": "apfc.controllers",

@@ -108,4 +108,5 @@ def row(name: str, r: dict) -> str:
     med, ratio = r["median_s"], r["ratio"]
     failed = "" if r["compiled_ok"] else "  (a compilation failed or timed out)"
     return (f"  {name:<24}{r['ops']:>7}{r['substeps']:>6}{r['first']:>8.2f}s{med['uncompiled']:>11.3f}s"
-            f"{med['compiled']:>9.3f}s {ratio['compiled']:>4.2f}x{med['default']:>9.3f}s {ratio['default']:>4.2f}x{failed}")
+            f"{med['compiled']:>9.3f}s {ratio['compiled']:>4.2f}x"
+            f"{med['default']:>9.3f}s {ratio['default']:>4.2f}x{failed}")

@@ -268,7 +268,8 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
             scale = scale * ca.norm_2(M[i, :])
         return ca.fabs(ca.det(M)) / scale
 
-    sing = [("the robot inertia H", det_ratio(H)), ("the passive inertia H_p* (a sensed mass needs one)", det_ratio(Hp))]
+    sing = [("the robot inertia H", det_ratio(H)),
+            ("the passive inertia H_p* (a sensed mass needs one)", det_ratio(Hp))]
     more = controller.singularities(model, sig) + (range_margins(model, q) if stop_outside_range else [])
     sing += [(d, ca.fabs(v) / sc) for d, v, sc in more]
     outs = {

@@ -66,8 +66,8 @@ def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=Non
         late = t_r > settle
         rows.append({
             "k_s": k_s, "q_err": float(np.max(np.abs(q_c - q_r))),
-            "event_err": float(max(abs(a - b) for a, b in zip(ev_r, ev_c, strict=True))) if len(ev_c) == len(ev_r) and ev_r
-            else float("nan"),
+            "event_err": (float(max(abs(a - b) for a, b in zip(ev_r, ev_c, strict=True)))
+                          if len(ev_c) == len(ev_r) and ev_r else float("nan")),
             "F_err": float(np.max(np.abs(F_c - F_r)[late])), "events": len(ev_c),
             "steps": r.stats["cvodes_steps"], "wall_s": wall_s,
         })

@@ -83,7 +83,8 @@ def draw(results: dict, out: Path) -> list[Path]:
     figs = {
         "fig3_pi_force.png": plot.force_figure(pi, "Fig. 3 - PI control (4.1): applied and desired force", zoom=3.5),
         "fig4_pi_angle.png": plot.angle_figure(pi, "Fig. 4 - PI control (4.1): angular position q", zoom=3.5),
-        "fig5_adaptive_force.png": plot.force_figure(ad, "Fig. 5 - adaptive control (4.2)-(4.3): applied and desired force"),
+        "fig5_adaptive_force.png": plot.force_figure(ad, "Fig. 5 - adaptive control (4.2)-(4.3): applied and "
+                                                         "desired force"),
         "fig6_adaptive_angle.png": plot.angle_figure(ad, "Fig. 6 - adaptive control: angular position q", q_ref),
         "adaptive_parameters.png": plot.parameters_figure(ad, "Adaptive control: parameter estimates, V and |F~|"),
     }

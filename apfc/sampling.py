@@ -8,12 +8,13 @@ derivative, reset here.
 Two paths, one result:
 
 - **Batches** (the fast path): one CasADi call runs many samples (``mapaccum``, ``BLOCK``
-  samples per call of its body): each the control step, then the plant over the sample interval by ``substeps`` Dormand-Prince
-  5(4) steps (``apfc.dopri``), no Python between samples. A sample is kept only if it can
-  be vouched for: the freezing test of the CVODES path (every guard on its switch's side,
-  no law singular) held at every stage point, and the local error estimate is within
-  CVODES' tolerances (rtol, atol: the same scale). Too large an error doubles the
-  substeps (up to ``MAX_SUBSTEPS``) and the batch is run again from that sample.
+  samples per call of its body): each the control step, then the plant over the sample
+  interval by ``substeps`` Dormand-Prince 5(4) steps (``apfc.dopri``), no Python between
+  samples. A sample is kept only if it can be vouched for: the freezing test of the CVODES
+  path (every guard on its switch's side, no law singular) held at every stage point, and
+  the local error estimate is within CVODES' tolerances (rtol, atol: the same scale). Too
+  large an error doubles the substeps (up to ``MAX_SUBSTEPS``) and the batch is run again
+  from that sample.
 - **One sample through CVODES** (``sample``, then the hybrid integrator's step) for a
   sample the batch did not vouch for: the contact or release inside it is located as
   ever, a singularity or blow-up reported with its message.

@@ -140,7 +140,8 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
         f"Controller: {ctrl.describe()}.",
         *(["Gamma in effect: " + ", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items()) + "."]
           if isinstance(ctrl, Adaptive) else []),
-        "Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p, strict=True)) + ".",
+        "Parameters (constants of the step): "
+        + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p, strict=True)) + ".",
         "",
         "One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
         + ("; then the bounded estimates are clipped to their bounds." if getattr(ctrl, "bounds", None) else "."),

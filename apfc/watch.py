@@ -69,7 +69,8 @@ def scales(loop, model, sensor: bool, X0, p, F_d) -> tuple[np.ndarray, np.ndarra
     integral = set(model.component_names("int_F_err"))
     k = len(model.switches)  # the contact switches (not a saturation's)
     theta = np.fmax(*(np.abs(np.array(model.theta(p, s)).ravel()) for s in (np.zeros(k), np.ones(k))))
-    theta = dict(zip((f"theta_hat_{i}" for i in model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0), strict=True))
+    theta = dict(zip((f"theta_hat_{i}" for i in model.theta_ids), np.nan_to_num(theta, nan=1.0, posinf=1.0),
+                     strict=True))
     watched, scale = [], []
     for i, name in enumerate(names):
         if name in integral:

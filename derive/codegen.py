@@ -237,7 +237,8 @@ def render(d, command: str = "apfc derive") -> str:
               unpack_all, jac)
     known_in = ("known", sx("known", len(known)))
     for name, doc, exprs in (
-        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).", reg.Phi_opaque),
+        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).",
+         reg.Phi_opaque),
         ("psi", "Psi = Phi/J (3.9), one entry per THETA.", d.psi),
     ):
         _function(w, name, doc, q_in + [("F", sx("F")), known_in, s_in],

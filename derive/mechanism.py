@@ -157,7 +157,8 @@ class Mechanism(_Declared):
         params = set(self.parameters)
         for sym in self.parameters + self.switch_symbols:
             if str(sym) in RESERVED or not str(sym).isidentifier():
-                raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an identifier")
+                raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an "
+                                 "identifier")
         for sym in self.switch_symbols:
             if str(sym) in column_names(1) or is_column_prefix(str(sym)):
                 raise ValueError(f"{self.name}: field parameters: the switch name {str(sym)!r} is a column of "

@@ -56,7 +56,8 @@ def read(r) -> MultiMechanism:
     H, C, G = _dynamics(r, "robot", qs, qds, robot_syms)
     x_of_q = _vector(r, "kinematics", "x", n, {**sym, **{str(s): s for s in qs}})
     q_range = _ranges(r, n)
-    joint = r.doc.get("kinematics", {}).get("joint", "revolute") if isinstance(r.doc.get("kinematics"), dict) else "revolute"
+    kinematics = r.doc.get("kinematics")
+    joint = kinematics.get("joint", "revolute") if isinstance(kinematics, dict) else "revolute"
     joints = [joint] * n if isinstance(joint, str) else joint
     if not isinstance(joints, list) or len(joints) != n or any(j not in ("revolute", "prismatic") for j in joints):
         r.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", or a list of {n} of them, got {joint!r}")

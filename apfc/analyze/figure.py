@@ -35,7 +35,8 @@ def analysis_figure(a) -> Figure:
         ax.set_ylabel("Im lambda [1/s]")
     ax.plot(lam.real[~on], lam.imag[~on], "x", color="C0", ms=7, label="eigenvalues")
     if np.any(on):
-        ax.plot(lam.real[on], lam.imag[on], "o", mfc="none", color="C3", ms=7, label=f"marginal ({np.count_nonzero(on)})")
+        ax.plot(lam.real[on], lam.imag[on], "o", mfc="none", color="C3", ms=7,
+                label=f"marginal ({np.count_nonzero(on)})")
     law = a.controller if len(a.controller) <= 70 else a.controller[:67] + "..."
     ax.set_title(f"{a.model}: {m['verdict']}\n{law}", fontsize=10)
     ax.grid(alpha=0.3)
@@ -46,7 +47,8 @@ def analysis_figure(a) -> Figure:
         bx.axhline(sw["bound"], color="0.4", lw=0.8, ls="--", label=f"stability bound ({sw['bound']:g})")
         bx.axvline(sw["at"], color="C2", lw=1.0, label=f"{sw['name']} of the law ({sw['at']:g} {sw['unit']})")
         edges = sw.get("edges", [("margin", sw["margin"])] if sw["margin"] and np.isfinite(sw["margin"]) else [])
-        for (name, value), style in zip(edges, (":", "-."), strict=False):  # the margin's edges (one or two), as the table gives them
+        # the margin's edges (one or two), as the table gives them
+        for (name, value), style in zip(edges, (":", "-."), strict=False):
             bx.axvline(value, color="C3", lw=1.0, ls=style, label=f"{name} {value:.4g} {sw['unit']}")
         bx.set_xscale("log")
         bx.set_xlabel(f"{sw['name']} [{sw['unit']}] (at this operating point, the others held)")

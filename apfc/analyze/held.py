@@ -71,7 +71,8 @@ def held_run(held, inner, params, theta0, start, duration, qdot0=None, budget: f
 
     if not isinstance(inner, Adaptive) or theta0:
         return None
-    what = f"the held run (the scenario's continuous run of {duration:g} s, whose end gives the adaptive law's estimates)"
+    what = (f"the held run (the scenario's continuous run of {duration:g} s, whose end gives the adaptive law's "
+            "estimates)")
     own = held.max_seconds
     held.max_seconds = own or budget
     try:

@@ -151,7 +151,8 @@ class RestPoint:
                 atol = 1e-9 if floor is None else max(1e-9, FLOOR_FACTOR * float(np.max(floor[-n:])))
                 if (not np.allclose(F, self.F_d, rtol=1e-6, atol=atol) or not np.all((g > 0) == (mode > 0.5))
                         or (len(contact) and not np.any(contact > 0.5))
-                        or (m.q_ranges and not all(r is None or r[0] <= v <= r[1] for r, v in zip(m.q_ranges, X[:n], strict=True)))):
+                        or (m.q_ranges and not all(r is None or r[0] <= v <= r[1]
+                                                   for r, v in zip(m.q_ranges, X[:n], strict=True)))):
                     rejected += 1
                     continue
                 found.append((float(np.linalg.norm(X[:n] - q_start)), mode, X, floor))
@@ -189,8 +190,8 @@ class RestPoint:
         m = self.sim.model
         how = "at rest with F = F_d by Newton's method on the exact Jacobian, nearest the start q0"
         if self.point_floor is not None:
-            how += (f" (its steps stalled at the rest equations' round-off: residual within {FLOOR_FACTOR:g}x its floor, "
-                    f"F = F_d to {FLOOR_FACTOR * float(np.max(self.point_floor[-self.n:])):.2g} N)")
+            how += (f" (its steps stalled at the rest equations' round-off: residual within {FLOOR_FACTOR:g}x its "
+                    f"floor, F = F_d to {FLOOR_FACTOR * float(np.max(self.point_floor[-self.n:])):.2g} N)")
         if self.theta:
             how += "; estimates " + ("frozen at theta0 (the other groups at theta*)" if self.frozen
                                      else self.hold[1] if self.hold else "at theta* of the mode")

@@ -150,7 +150,8 @@ class SampledMap:
         verdict = map_verdict(mu, CIRCLE)
         out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode), strict=True)),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
-               "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
+               "verdict": verdict, "spectral_radius": rho,
+               "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
                "fixed_point_residual": residual, "sample_time": self.h0}
         off = mu[~on_circle]
         out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0

@@ -86,9 +86,10 @@ def parser() -> Parser:
     an.add_argument("--max-seconds", dest="max_seconds", type=float, default=600.0,
                     help="wall-time budget of the held run (an adaptive law's continuous run of the scenario) "
                          "and of a nominal run for default gains, s (default 600; 0: no limit)")
-    an.add_argument("--plot", metavar="FILE", help="also draw the eigenvalues (s-plane or unit circle) and the margin's "
-                                                   "sweep (largest real part or spectral radius against K_i or h), in "
-                                                   "the format its suffix names (.png, .pdf, .svg, ...)")
+    an.add_argument("--plot", metavar="FILE",
+                    help="also draw the eigenvalues (s-plane or unit circle) and the margin's sweep (largest real "
+                         "part or spectral radius against K_i or h), in the format its suffix names (.png, .pdf, "
+                         ".svg, ...)")
     sw = sub.add_parser(
         "sweep", help="a study: one scenario, axes over its settings, a table of outcomes (and plots)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -174,9 +175,11 @@ def parser() -> Parser:
                        help="with --control-step: the law (default adaptive)")
     robust_flags(bench)
     cg = sub.add_parser("codegen", help="write one control step of a law as self-contained C (for a fixed-rate loop)")
-    cg.add_argument("--model", default="single_link", help="built-in name or path of a generated .py (default single_link)")
+    cg.add_argument("--model", default="single_link",
+                    help="built-in name or path of a generated .py (default single_link)")
     cg.add_argument("--controller", required=True, metavar="LAW",
-                    help="pi, nonadaptive, adaptive, or MODULE:CLASS (a law of your own; imports, that is runs, MODULE)")
+                    help="pi, nonadaptive, adaptive, or MODULE:CLASS (a law of your own; imports, that is runs, "
+                         "MODULE)")
     cg.add_argument("--out", required=True, help="folder for <model>_<controller>_step.c, .h, _apfc.h and _main.c")
     cg.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
     cg.add_argument("--K-i", dest="K_i", type=numbers("--K-i"), metavar="K_I", help="integral force gain")

@@ -110,7 +110,8 @@ def scenario(args, seed_flag: str = "--seed"):
     flags = {"model": "--model", "controller": "--controller", "duration": "--duration", "dt": "--dt",
              "rtol": "--rtol", "atol": "--atol", "q0": "--q0", "qdot0": "--qdot0", "F_d": "--F-d",
              "K_i": "--K-i", "K_p": "--K-p", "set": "--set", "gamma": "--gamma", "theta0": "--theta0",
-             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max", "seed": seed_flag,
+             "rate": "--rate", "noise_F": "--noise-F", "noise_q": "--noise-q", "tau_max": "--tau-max",
+             "seed": seed_flag,
              "sensor_stiffness": "--sensor-stiffness", "sensor_damping": "--sensor-damping",
              "sigma": "--sigma", "dead_zone": "--dead-zone", "bounds": "--bound",
              "stop_outside_range": "--stop-outside-range", "batches": "--no-batches",
@@ -182,9 +183,11 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                      help="initial joint rate, rad/s or m/s (default 0); n joints: V1,V2,... (or V1;V2;...)")
     sim.add_argument("--F-d", dest="F_d", metavar="F_D",
                      help="desired force, N: a number or an expression of t such as '2 + 0.5*sin(2*t)' (default: "
-                          "the model's [start], else 2); n joints: F1;F2;... (each a number or an expression; numbers alone also F1,F2,...)")
+                          "the model's [start], else 2); n joints: F1;F2;... (each a number or an expression; "
+                          "numbers alone also F1,F2,...)")
     sim.add_argument("--K-i", dest="K_i", type=numbers("--K-i"), metavar="K_I",
-                     help="integral force gain, 1/s (default: 800; PI 10); n joints: one, or K1,K2,... or K1;K2;... (diagonal)")
+                     help="integral force gain, 1/s (default: 800; PI 10); n joints: one, or K1,K2,... or "
+                          "K1;K2;... (diagonal)")
     sim.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain (default 1)")
     sim.add_argument("--set", action="append", metavar="NAME=VALUE", help="a model parameter (repeatable)")
     sim.add_argument("--gamma", action="append", metavar="GROUP=VALUE",
@@ -216,8 +219,8 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
     sim.add_argument("--jit", action="store_true",
                      help="compile the model to C first (needs a C compiler; cached; pays for long runs)")
     sim.add_argument("--no-jit", dest="no_jit", action="store_true",
-                     help="compile nothing (by default a sampled run's batches are compiled where that pays back and a C "
-                          "compiler exists; the results are the same to the bit)")
+                     help="compile nothing (by default a sampled run's batches are compiled where that pays back and "
+                          "a C compiler exists; the results are the same to the bit)")
     sim.add_argument("--record-every", dest="record_every", type=int, metavar="N",
                      help="with --rate: write the rows of every N-th sample to the CSV (and both rows of every "
                           "event; the run and its summary use every row; default 1)")

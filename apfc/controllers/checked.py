@@ -99,7 +99,8 @@ def _state_names(self, out, model=None):
         return f"returned a name twice: {min(n for n in set(out) if list(out).count(n) > 1)!r}"
     if model is not None:
         if len(out) < model.n:
-            return f"returned {len(out)} names; the first {model.n} are int F~'s ({', '.join(model.component_names('int_F_err'))})"
+            return (f"returned {len(out)} names; the first {model.n} are int F~'s "
+                    f"({', '.join(model.component_names('int_F_err'))})")
         taken = {name for labels in model.state_labels() for name in labels}
         clash = [n for n in out if n in taken]
         if clash:

@@ -86,7 +86,8 @@ class Sampled(Controller):
         return self.inner.singularities(model, inner)
 
     def describe(self) -> str:
-        extra = [f"noise F {self.noise_F:g} N" if self.noise_F else "", f"noise q {self.noise_q:g}" if self.noise_q else "",
+        extra = [f"noise F {self.noise_F:g} N" if self.noise_F else "",
+                 f"noise q {self.noise_q:g}" if self.noise_q else "",
                  f"|tau| <= {self.tau_max:g}" if self.tau_max else ""]
         extra = ", ".join(e for e in extra if e)
         return f"{self.inner.describe()}, sampled at {self.rate:g} Hz (zero-order hold{', ' + extra if extra else ''})"

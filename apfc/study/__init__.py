@@ -27,5 +27,5 @@ from apfc.study.runner import StudyFailed, StudyInterrupted, prepare, run, sweep
 from apfc.study.runs import COLUMNS, run_one
 from apfc.study.table import typed
 
-__all__ = ["Axis", "COLUMNS", "StudyInterrupted", "StudyFailed", "SweepError", "parse_grid", "parse_random", "plan", "prepare", "run",
-           "run_one", "sweep", "typed"]
+__all__ = ["Axis", "COLUMNS", "StudyInterrupted", "StudyFailed", "SweepError", "parse_grid", "parse_random", "plan",
+           "prepare", "run", "run_one", "sweep", "typed"]

@@ -73,7 +73,8 @@ def _connect(Client, scheduler: str, seconds: float = 15.0):
     thread.join(seconds + 5.0)
     if "client" in box:
         return box["client"]
-    why = one_line(box["error"]) if "error" in box else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?"
+    why = (one_line(box["error"]) if "error" in box
+           else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?")
     raise SweepError(f"--scheduler: cannot reach {scheduler}: {why}")
 
 

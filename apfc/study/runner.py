@@ -73,7 +73,8 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
                              "give one")
         if m and (model.n == 1 or int(m.group(2)) > model.n):
             raise SweepError(f"axis {a.name}: " + (f"{model.name} has one joint: use {m.group(1)}" if model.n == 1 else
-                             f"{model.name} has {model.n} joints: the axes are {m.group(1)}.1 ... {m.group(1)}.{model.n}"))
+                             f"{model.name} has {model.n} joints: the axes are {m.group(1)}.1 ... "
+                             f"{m.group(1)}.{model.n}"))
         if m and not isinstance(base.get(m.group(1)), list):
             base[m.group(1)] = [base[m.group(1)]] * model.n  # a number for every component: now a list
         if a.name == "K_p" and law.name != "pi":
