@@ -113,7 +113,8 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
     assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
-    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2, "a steady contact needs a constant desired force"),
+    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2,
+                                    "a steady contact needs a constant desired force"),
                                    ("nonadaptive", ["--F-d", "1e9"], 2, "no steady contact with F = F_d"),
                                    ("adaptive", ["--F-d", "1e9"], 1, "the held run")):
         res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", law, *flags],

@@ -59,7 +59,8 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
         if getattr(ctrl, "bounds", None):  # projection: the estimates clipped to their bounds
             lo, hi = ctrl.bound_vectors(model)
             want[model.n:] = np.clip(want[model.n:], lo, hi)
-            clipped += int(np.any((xc[model.n:] + h * rhs[3 * model.n:] < lo) | (xc[model.n:] + h * rhs[3 * model.n:] > hi)))
+            euler = xc[model.n:] + h * rhs[3 * model.n:]
+            clipped += int(np.any((euler < lo) | (euler > hi)))
         assert np.allclose(xc_next, want, rtol=1e-12, atol=1e-14)
     assert clipped > 5 or not getattr(ctrl, "bounds", None)  # the clip was exercised
 

@@ -51,7 +51,8 @@ def test_the_event_is_one_newton_step_back_from_the_frozen_state():
     mode, times, w_end = np.zeros(1), np.array([2.0, 2.01]), 0.004
     t_f = times[-1] - w_end
     rows, events = Rows(1.99, X_f, mode), []
-    t_e, X_e, new, _, passed = sim.hybrid.event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows, events)
+    t_e, X_e, new, _, passed = sim.hybrid.event(1.99, X_f, times, np.vstack([X_f, X_f]), w_end, p, 2.0, mode, rows,
+                                                events)
     rate = math.cos(X_f[0]) * 0.5  # x' = J q'
     assert t_e == pytest.approx(t_f - 1e-9 / rate, abs=1e-13)  # the step: 4e-9 s
     assert 0 < math.sin(X_e[0]) - L < 1e-14  # just past the guard, on the contact side
@@ -314,7 +315,8 @@ def test_a_run_larger_than_the_memory_available_is_refused_up_front(monkeypatch)
 
     monkeypatch.setattr(simulate, "memory_available", lambda: 0.0005)  # 0.5 MB
     sim = Simulator("single_link", "adaptive")
-    with pytest.raises(ValueError, match=r"= 4e\+03 output rows \(about 0\.00[0-9]+ GB; 0\.0005 GB of memory available\)"):
+    with pytest.raises(ValueError,
+                       match=r"= 4e\+03 output rows \(about 0\.00[0-9]+ GB; 0\.0005 GB of memory available\)"):
         sim.run(40.0)
     monkeypatch.setattr(simulate, "memory_available", lambda: None)  # unknown: the row limit alone
     assert sim.run(1.0).status == "ok"
@@ -653,7 +655,8 @@ def test_a_failing_interval_is_bisected_alike_with_the_probe_budget(monkeypatch)
 # -- gains as parameters (tunable) ------------------------------------------------------
 
 def _columns(r):
-    return [getattr(r, k) for k in ("t", "q", "qdot", "F", "tau", "theta_hat", "int_F_err", "V") if getattr(r, k) is not None]
+    return [getattr(r, k) for k in ("t", "q", "qdot", "F", "tau", "theta_hat", "int_F_err", "V")
+            if getattr(r, k) is not None]
 
 
 @pytest.mark.parametrize("model,law,gains,fresh,sensor,T", [

@@ -30,7 +30,8 @@ import pytest
 from apfc.cli import main as cli
 
 ROOT = Path(__file__).resolve().parent.parent
-SIGNALS = {"SIGINT": (signal.SIGINT, 130, "interrupted (SIGINT)"), "SIGTERM": (signal.SIGTERM, 143, "terminated (SIGTERM)")}
+SIGNALS = {"SIGINT": (signal.SIGINT, 130, "interrupted (SIGINT)"),
+           "SIGTERM": (signal.SIGTERM, 143, "terminated (SIGTERM)")}
 
 
 def commands() -> list[str]:
@@ -48,7 +49,8 @@ def commands() -> list[str]:
 WORK = {
     "derive": (["derive", "tests/data/four_link.toml", "--out", "OUT"], True),  # a four-link arm: about 50 s
     # (two two-joint mechanisms took 5 s here and under 4 s in CI: they raced the 4 s moment)
-    "simulate": (["simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches", "--out", "OUT/r.csv"], True),
+    "simulate": (["simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches", "--out", "OUT/r.csv"],
+                 True),
     "analyze": (["analyze", "--controller", "adaptive", "--json", "OUT/a.json"], False),  # about a second
     "sweep": (["sweep", "--controller", "nonadaptive", "--rate", "10000", "--no-batches", "--duration", "8",
                "--grid", "K_i=1,2", "--workers", "1", "--out", "OUT/s.csv"], True),
@@ -386,8 +388,9 @@ def _casadi_loaded(pid: int) -> bool:
 def test_a_signal_at_any_moment_is_one_line_and_its_exit_status(tmp_path, run_csv, command, sig, moment):
     """SIGINT or SIGTERM at import time (the moment the door's handler is in place, while
     NumPy, CasADi and the command's modules are still loading), during the set-up (the
-    moment CasADi's library is loaded, or 1 s on), and 3 s into the work of a long invocation: exit 130 or 143, exactly one line on stderr saying so,
-    no traceback, no hidden or temporary file left, no build folder in the temp folder.
+    moment CasADi's library is loaded, or 1 s on), and 3 s into the work of a long
+    invocation: exit 130 or 143, exactly one line on stderr saying so, no traceback, no
+    hidden or temporary file left, no build folder in the temp folder.
     Catches: a KeyboardInterrupt traceback from an import (16 of 40 moments), a SystemError
     from a signal inside CasADi, a command that goes on after a signal CasADi swallowed."""
     number, code, words = SIGNALS[sig]

@@ -472,7 +472,8 @@ def test_tracebacks_of_round_3_are_one_line(tmp_path, capsys):
     (tmp_path / "d" / "single_link.py").mkdir(parents=True)
     cases.append((["derive", FOLDER / "single_link.toml", "--out", tmp_path / "d"], "single_link.py: it is a folder"))
     wide = tmp_path / "wide.toml"
-    wide.write_text(re.sub(r"q_range = \[[^]]*\]", f"q_range = [-{BIG}, 1.5]", (FOLDER / "single_link.toml").read_text()))
+    wide.write_text(re.sub(r"q_range = \[[^]]*\]", f"q_range = [-{BIG}, 1.5]",
+                           (FOLDER / "single_link.toml").read_text()))
     cases.append((["derive", wide, "--out", tmp_path / "w"], "kinematics.q_range: expected [low, high], finite"))
     wide2 = tmp_path / "wide2.toml"  # the n-joint reader likewise
     wide2.write_text((FOLDER / "planar_two_link.toml").read_text().replace("[[-1.2, 1.2], [0.3, 2.8]]",
@@ -567,7 +568,8 @@ def _four_link_usual(tmp_path) -> Path:
     rate = lambda i: "(" + " + ".join(f"q{j}dot" for j in range(1, i + 1)) + ")"  # noqa: E731
     T = []
     for i in range(1, 5):
-        vx = " + ".join([f"(-l{j}*sin({phi(j)})*{rate(j)})" for j in range(1, i)] + [f"(-c{i}*sin({phi(i)})*{rate(i)})"])
+        vx = " + ".join([f"(-l{j}*sin({phi(j)})*{rate(j)})" for j in range(1, i)]
+                        + [f"(-c{i}*sin({phi(i)})*{rate(i)})"])
         vy = " + ".join([f"(l{j}*cos({phi(j)})*{rate(j)})" for j in range(1, i)] + [f"(c{i}*cos({phi(i)})*{rate(i)})"])
         T.append(f"m{i}*(({vx})**2 + ({vy})**2)/2 + I{i}*{rate(i)}**2/2")
     tip = [" + ".join(f"l{j}*{f}({phi(j)})" for j in range(1, 5)) for f in ("cos", "sin")]
@@ -576,7 +578,8 @@ def _four_link_usual(tmp_path) -> Path:
         '[mechanism]', 'name = "four_link"', '[coordinates]', 'q = ["q1", "q2", "q3", "q4"]',
         'x = ["x1", "x2", "x3", "x4"]', '[parameters]', 'known = ["l1", "l2", "l3", "l4"]',
         f"unknown = {unknown!r}".replace("'", '"'), '[robot]', f'kinetic = "{" + ".join(T)}"', '[kinematics]',
-        f'x = ["{tip[0]}", "{tip[1]}", "{phi(4)}", "q4"]', 'q_range = [[-0.5, 0.5], [0.3, 1.2], [0.3, 1.2], [0.3, 1.2]]',
+        f'x = ["{tip[0]}", "{tip[1]}", "{phi(4)}", "q4"]',
+        'q_range = [[-0.5, 0.5], [0.3, 1.2], [0.3, 1.2], [0.3, 1.2]]',
         '[passive]', 'H = [["m", "0", "0", "0"], ["0", "m", "0", "0"], ["0", "0", "m", "0"], ["0", "0", "0", "m"]]',
         'C = ["0", "0", "0", "0"]', 'G = ["k_w*delta*(x1 - x_w)", "k_s*x2", "k_s*x3", "k_s*x4"]',
         '[[switch]]', 'name = "delta"', 'guard = "x1 > x_w"', '[defaults]',
@@ -661,7 +664,8 @@ def test_more_switches_than_the_limit_are_refused_by_the_reader(tmp_path):
     def file(n):
         extra = "".join(f'[[switch]]\nname = "d{i}"\nguard = "x > L_r - L_m + {i + 1}/100"\n\n' for i in range(n - 1))
         c = " + ".join(f"b*d{i}*xdot" for i in range(n - 1))
-        return _single_link(tmp_path, **{'C = "b*delta*xdot"': f'C = "b*delta*xdot + {c}"' if c else 'C = "b*delta*xdot"',
+        return _single_link(tmp_path, **{'C = "b*delta*xdot"': (f'C = "b*delta*xdot + {c}"' if c
+                                                                else 'C = "b*delta*xdot"'),
                                          "[defaults]": extra + "[defaults]"})
 
     assert len(load(file(MAX_SWITCHES)).switches) == MAX_SWITCHES
@@ -689,14 +693,16 @@ def test_more_parameter_products_than_the_limit_are_refused_before_grouping(tmp_
     adaptive law; more than MAX_PRODUCTS are refused in one line before grouping."""
     from derive.mechanism import MAX_PRODUCTS
 
-    path = _single_link(tmp_path, **{'G = "k*delta*(x + L_m - L_r)"': 'G = "k*delta*(x + L_m - L_r) + (x + k + m)**30"'})
+    path = _single_link(tmp_path,
+                        **{'G = "k*delta*(x + L_m - L_r)"': 'G = "k*delta*(x + L_m - L_r) + (x + k + m)**30"'})
     status, err = _derive_in_child(path, seconds=20)
     assert status == 2, err
     assert err.strip().count("\n") == 0 and f"more than {MAX_PRODUCTS} distinct products" in err, err
 
 
 @pytest.mark.parametrize("term,message", [
-    ("m*1e15**20*1e15**20", "passive.G: k*delta*(x + L_m - L_r) + m*1e15**20*1e15**20 holds a constant beyond float range"),
+    ("m*1e15**20*1e15**20",
+     "passive.G: k*delta*(x + L_m - L_r) + m*1e15**20*1e15**20 holds a constant beyond float range"),
     ("m*1e-15**20*1e-15**20*x", "holds a constant beyond float range"),   # 1e-600: every value zero
     ("m*(1e15*x + 1)**64", "big.toml: a constant of the derivation grew beyond float range"),  # 1e960 once expanded
 ])
@@ -806,8 +812,9 @@ def test_a_full_disk_during_reproduce_is_one_line(tmp_path):
     traceback)."""
     status, err = _apfc_with_file_limit(3000, "reproduce", "--out", "rep", "--duration", "1", cwd=tmp_path)
     assert status == 1 and "Traceback" not in err, err
+    full = "apfc reproduce: error: --out rep: cannot write (File too large)"
     assert [line for line in err.splitlines() if "error" in line] == [line for line in err.splitlines()
-                                                                        if line.startswith("apfc reproduce: error: --out rep: cannot write (File too large)")], err
+                                                                        if line.startswith(full)], err
 
 
 def test_a_study_over_the_run_limit_is_refused_before_it_is_planned(capsys, tmp_path):
@@ -847,8 +854,8 @@ def test_an_axis_over_every_component_and_one_over_a_component_are_refused(tmp_p
     """--grid K_i.1=300,400 --grid K_i=100,200 ran 4 rows with 2 keys: the later axis set
     component 1 as well, and 300 vanished (the order decided which). The two set one
     setting: refused in one line before any run, whichever comes first."""
-    status, _, err = run(capsys, "sweep", "--model", "planar_two_link", "--controller", "nonadaptive", "--duration", "1",
-                         "--grid", first, "--grid", second, "--out", tmp_path / "t.csv")
+    status, _, err = run(capsys, "sweep", "--model", "planar_two_link", "--controller", "nonadaptive",
+                         "--duration", "1", "--grid", first, "--grid", second, "--out", tmp_path / "t.csv")
     whole, part = sorted([first.split("=")[0], second.split("=")[0]], key=len)
     assert status == 2 and err == (f"apfc sweep: error: axes {whole} and {part} both set component "
                                    f"{part[-1]} of {whole}; give one\n"), err
@@ -875,7 +882,8 @@ def test_many_products_of_one_column_are_grouped_in_seconds(tmp_path):
     status, err = _derive_in_child(path)
     assert status == 0, err
     # the products merged with the contact offset's group (one column): one group of six
-    assert "'d*(L_m*delta*k - L_r*delta*k + b**19*d**18 + 18*b**19*d**17*m" in (path.parent / "out" / "big.py").read_text()
+    big = (path.parent / "out" / "big.py").read_text()
+    assert "'d*(L_m*delta*k - L_r*delta*k + b**19*d**18 + 18*b**19*d**17*m" in big
 
 
 BAD_LAWS = '''
@@ -916,7 +924,8 @@ def test_a_law_of_ones_own_that_fails_is_one_line(tmp_path, monkeypatch, capsys,
     the law called unchecked anywhere."""
     (tmp_path / "badlaws.py").write_text(BAD_LAWS)
     monkeypatch.chdir(tmp_path)
-    for command in (["simulate", "--duration", "0.1", "--out", tmp_path / "r.csv"], ["codegen", "--out", tmp_path / "c"]):
+    for command in (["simulate", "--duration", "0.1", "--out", tmp_path / "r.csv"],
+                    ["codegen", "--out", tmp_path / "c"]):
         status, _, err = run(capsys, command[0], "--controller", f"badlaws:{law}", *command[1:])
         assert status == 2 and err.count("\n") == 1 and text in err, err
     sys.modules.pop("badlaws", None)

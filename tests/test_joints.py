@@ -104,7 +104,8 @@ def test_joint_space_equals_hand_forms(derived, name, data):
     at random states, parameters and switch values."""
     model, q, qd, p, delta = _point(derived[name], data)
     pv = np.array([p[n] for n in model.parameters])
-    out = dict(zip(model.joint_space.name_out(), (np.array(v) for v in model.joint_space(q, qd, pv, [delta])), strict=True))
+    out = dict(zip(model.joint_space.name_out(), (np.array(v) for v in model.joint_space(q, qd, pv, [delta])),
+                   strict=True))
     x, J, Jdot, H, C, G, Hps, Cps, Gps = HAND[name](q, qd, p, delta)
     want = {"x": x, "J": J, "Jdot": Jdot, "H": H, "C": C, "G": G, "Hp": Hps @ J,
             "Cp": Cps + Hps @ Jdot @ qd, "Gp": Gps, "xdot": J @ qd}
@@ -352,8 +353,9 @@ def test_csv_columns_are_named_per_component(adaptive_runs):
 
 def test_simulate_command_runs_an_n_joint_model(tmp_path):
     """`apfc simulate` for an n-joint model: --q0 and --F-d take one value per component
-    (',' and ';' separated; a negative first value is a value, not an option), the figures have one panel per component, and a wrong
-    number of components (of q0, or of a diagonal K_i) is one line naming the flag."""
+    (',' and ';' separated; a negative first value is a value, not an option), the figures
+    have one panel per component, and a wrong number of components (of q0, or of a
+    diagonal K_i) is one line naming the flag."""
     cmd = [sys.executable, "-m", "apfc.cli", "simulate", "--model", "planar_two_link", "--controller",
            "adaptive", "--duration", "2", "--q0", "-0.1,1.4", "--F-d", "8;12", "--out", str(tmp_path / "r.csv"),
            "--plot"]
@@ -390,7 +392,8 @@ BAD = [
      "kinematics.x: J = dx/dq is singular inside q_range"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "0"], ["0", "m"], ["0", "0"]]', "passive.H: expected 2 rows of 2"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "m/10"], ["0", "m"]]', "passive.H: inertia must be symmetric"),
-    ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "2*m"], ["2*m", "m"]]', "passive.H: inertia must be positive definite"),
+    ('H = [["m", "0"], ["0", "m"]]', 'H = [["m", "2*m"], ["2*m", "m"]]',
+     "passive.H: inertia must be positive definite"),
     ('H = [["m", "0"], ["0", "m"]]', 'H = [["m + b_s*x1**2", "0"], ["0", "m"]]', "not linear in any function"),
     ('q = ["q1", "q2"]', 'q = ["q1", "q"]', "coordinates.q: 'q' is a name apfc uses itself"),
     ('q = ["q1", "q2"]', 'q = ["q1", "t"]', "coordinates.q: 't' is a name apfc uses itself"),

@@ -190,7 +190,8 @@ def _known_contact_variant(tmp_path, text, name):
     text = re.sub(r'name = "\w+"', f'name = "{name}"', text, count=1)
     text = text.replace('guard = "x > L_r - L_m"', 'guard = "x > L_r - L_m"\nknown = true')
     text = text.replace('guard = "x > L"', 'guard = "x > L"\nknown = true')
-    for old, new in (("b*d*delta/m", "b*d/m"), ("d*delta*k/m", "d*k/m"), ("d*delta*k*(L_m - L_r)/m", "d*k*(L_m - L_r)/m")):
+    for old, new in (("b*d*delta/m", "b*d/m"), ("d*delta*k/m", "d*k/m"),
+                     ("d*delta*k*(L_m - L_r)/m", "d*k*(L_m - L_r)/m")):
         text = text.replace(f'"{old}"', f'"{new}"')  # the paper's gains, under the known-switch names
     f = tmp_path / f"{name}.toml"
     f.write_text(text)
@@ -334,4 +335,5 @@ def test_crank_slider_inertia_from_its_kinetic_energy():
         out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0]), strict=True))
         assert abs(float(out["J"]) - J) < 1e-12 and abs(float(out["H"]) - H) < 1e-12 * H
         assert abs(float(out["C"]) - C) < 1e-11 * max(1.0, abs(C))
-    assert float(dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0]), strict=True))["C"]) == 0.0
+    at_rest = dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0]), strict=True))
+    assert float(at_rest["C"]) == 0.0

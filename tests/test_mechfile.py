@@ -68,7 +68,8 @@ def test_huge_expression_and_file(tmp_path):
 
 
 @pytest.mark.parametrize("old, new, fragments", [
-    ('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r) + zeta*x"', ["passive.G", "'zeta' is not a declared symbol"]),
+    ('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r) + zeta*x"',
+     ["passive.G", "'zeta' is not a declared symbol"]),
     ('x = "r*sin(q)"\n', '', ["kinematics.x", "missing field"]),
     ('[robot]\nH = "d"', '[robot]\nHH = "d"', ["robot.HH", "unknown field", "did you mean 'H'?"]),
     ('x = "r*sin(q)"', 'x = "r"', ["kinematics.x: J = dx/dq is identically zero"]),
@@ -89,7 +90,8 @@ def test_bad_mechanisms_get_one_line(tmp_path, old, new, fragments):
     if not fragments:
         from derive.codegen import derive
 
-        with pytest.raises(ValueError, match=r"gamma.'d/mass': not a parameter group; did you mean 'd/m'\? the groups are d/m, d, "):
+        with pytest.raises(ValueError, match=r"gamma.'d/mass': not a parameter group; did you mean 'd/m'\? "
+                                             r"the groups are d/m, d, "):
             derive(load(path))
         return
     one_line_error(path, *fragments)

@@ -266,6 +266,7 @@ def test_the_summary_says_the_force_settled_and_whether_the_contacts_go_on(times
     assert s["last_contact"] == (max(times) if times else None)
     assert r.settling_words() == words
     late = _with_contacts([OUT] * 30 + [IN] * 70, [10.0, 20.0])  # contacts before the force settled
-    assert late.summary()["contacts_after_settling"] == 0 and late.settling_words() == "F within 2 % of F_d from 30 s on"
+    assert late.summary()["contacts_after_settling"] == 0
+    assert late.settling_words() == "F within 2 % of F_d from 30 s on"
     never = _with_contacts([OUT] * 100, [10.0])
     assert never.summary()["contacts_after_settling"] is None and never.settling_words() == "F not settled"

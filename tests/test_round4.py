@@ -138,7 +138,8 @@ def test_an_initial_state_of_the_wrong_size_is_one_line(tmp_path, capsys, monkey
     status = cli(["simulate", "--controller", "sizelaw:Law", "--duration", "0.2", "--out", str(tmp_path / "r.csv")])
     sys.modules.pop("sizelaw", None)
     err = capsys.readouterr().err
-    assert status == 2 and err.count("\n") == 1 and "sizelaw:Law: its initial_state(...) returned shape (3,)" in err, err
+    assert status == 2 and err.count("\n") == 1, err
+    assert "sizelaw:Law: its initial_state(...) returned shape (3,)" in err, err
 
 
 def test_a_duration_that_is_not_positive_is_refused_before_any_run(tmp_path, capsys):
@@ -162,7 +163,8 @@ def test_a_duration_that_is_not_positive_is_refused_before_any_run(tmp_path, cap
 def test_a_gain_axis_a_law_of_ones_own_does_not_take_is_refused(tmp_path, capsys, monkeypatch):
     """sweep --grid K_i=... with a law whose constructor takes no K_i ran failed rows; the
     axis is refused before any run, naming it."""
-    (tmp_path / "fixedlaw.py").write_text("from apfc import Controller\n\nclass Law(Controller):\n    name = 'fixed'\n\n"
+    (tmp_path / "fixedlaw.py").write_text("from apfc import Controller\n\nclass Law(Controller):\n"
+                                          "    name = 'fixed'\n\n"
                                           "    def law(self, model, sig):\n        return sig.F_d + 0 * sig.F, "
                                           "sig.F_d - sig.F\n")
     monkeypatch.chdir(tmp_path)
@@ -232,7 +234,8 @@ def test_what_a_killed_process_left_is_removed_by_the_next(tmp_path):
         while len(list(tmp_path.glob("apfc-jit-*"))) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         subprocess.run([sys.executable, "-c", ("from apfc.files import atomic\nfrom apfc import jit\n"
-                        f"jit._workdir()\nwith atomic({str(target)!r}) as fh:\n    fh.write('y')\n")], env=env, check=True)
+                                               f"jit._workdir()\nwith atomic({str(target)!r}) as fh:\n"
+                                               "    fh.write('y')\n")], env=env, check=True)
         assert not list(tmp_path.glob(".out.csv.*.tmp")) and target.read_text() == "y"
         left = sorted(p.name for p in tmp_path.glob("apfc-jit-*"))
         assert left == [p for p in left if p.startswith(f"apfc-jit-{live.pid}-")] and len(left) == 1, left

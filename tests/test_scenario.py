@@ -64,7 +64,8 @@ def test_gains_and_estimates_are_matched_by_symbolic_equality():
     assert sim.controller.gains(sim.model)["d*delta*k/m"] == 123.0
     assert sim.controller.initial_state(sim.model)[1 + sim.model.theta_index("d*delta*k/m")] == 7.0
     sc.update({"gamma": {"d*k/m": 1.0}}, lambda k: f"--{k}")
-    with pytest.raises(ScenarioError, match=r"--gamma: 'd\*k/m' is not a parameter group of single_link; .*groups are d/m, d, "):
+    with pytest.raises(ScenarioError,
+                       match=r"--gamma: 'd\*k/m' is not a parameter group of single_link; .*groups are d/m, d, "):
         sc.simulator()
 
 

@@ -19,7 +19,8 @@ from apfc.study import SweepError, parse_grid, parse_random, plan
 
 REPO = Path(__file__).resolve().parent.parent
 APFC = [sys.executable, "-m", "apfc.cli"]
-OUTCOME = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact", "settings_digest")
+OUTCOME = ("status", "message", "final_F_err", "settling_time", "contacts", "max_F_err_after_contact",
+           "settings_digest")
 
 
 def _table(path):
@@ -127,7 +128,8 @@ def test_a_killed_study_resumes_without_losing_or_repeating_a_run(tmp_path):
     after = _table(out)
     keys = [r["settings_digest"] for r in after]
     assert len(keys) == len(set(keys)) == 10
-    assert {r["settings_digest"]: r["wall_s"] for r in before}.items() <= {r["settings_digest"]: r["wall_s"] for r in after}.items()
+    walls = [{r["settings_digest"]: r["wall_s"] for r in rows} for rows in (before, after)]
+    assert walls[0].items() <= walls[1].items()
     clean = tmp_path / "clean.csv"
     assert subprocess.run(_sweep_cmd(clean), cwd=REPO, capture_output=True).returncode == 0
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
@@ -270,8 +272,9 @@ def test_plots_for_one_and_two_grid_axes_and_for_random_axes(tmp_path, axes):
                       out=tmp_path / "r.csv")
     fig = study_figure(rand, [parse_random("F_d=uniform(1,3)")], "nonadaptive")
     assert "5 runs" in fig._suptitle.get_text() and sum(ax.get_visible() for ax in fig.axes) == 3
-    res = subprocess.run(APFC + ["sweep", "--controller", "nonadaptive", "--duration", "1", *[w for a in axes for w in ("--grid", a)],
-                                 "--out", str(tmp_path / "cli.csv"), "--plot"], capture_output=True, text=True, cwd=REPO)
+    grids = [w for a in axes for w in ("--grid", a)]
+    res = subprocess.run([*APFC, "sweep", "--controller", "nonadaptive", "--duration", "1", *grids,
+                          "--out", str(tmp_path / "cli.csv"), "--plot"], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0 and (tmp_path / "cli.png").stat().st_size > 10_000, res.stderr
 
 
@@ -318,7 +321,8 @@ def test_the_table_is_also_written_as_parquet_when_pyarrow_is_installed(tmp_path
     rows = apfc.sweep({"controller": "nonadaptive", "duration": 1.0}, grid=["K_i=100,200"], out=tmp_path / "t.csv")
     table = pq.read_table(tmp_path / "t.parquet").to_pylist()
     csv_rows = _table(tmp_path / "t.csv")
-    assert [r["settings_digest"] for r in table] == [r["settings_digest"] for r in csv_rows] == [r["settings_digest"] for r in rows]
+    assert ([r["settings_digest"] for r in table] == [r["settings_digest"] for r in csv_rows]
+            == [r["settings_digest"] for r in rows])
     assert list(table[0]) == list(csv_rows[0])
 
 

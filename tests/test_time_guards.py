@@ -37,7 +37,8 @@ def at_rows(sim, r) -> list[tuple]:
     assert sim.loop.state_names == ["q", "qdot", "int_F_err"], sim.loop.state_names
     X = np.column_stack([cols[n] for n in sim.loop.state_names])
     p, zero = sim.model.params(), np.zeros(sim.model.n)
-    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains])) for t, x, s in zip(r.t, X, r.switches, strict=True)]
+    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains]))
+            for t, x, s in zip(r.t, X, r.switches, strict=True)]
 
 
 def law_guard(sim, r) -> np.ndarray:

@@ -115,7 +115,8 @@ def hunt_crossley_in(metres_per_unit: float) -> str:
     text = (DATA / "hc15_m.toml").read_text()
     name = f"hc15_{u:.0e}".replace("-", "m").replace("+", "")
     text = text[:text.index("[gamma]")].replace('name = "hc15_m"', f'name = "{name}"')
-    for old, new in (('x_unit = "m"', f'x_unit = "{u:g} m"'), ("q_range = [-2.0, 2.0]", f"q_range = [{-2 / u!r}, {2 / u!r}]"),
+    for old, new in (('x_unit = "m"', f'x_unit = "{u:g} m"'),
+                     ("q_range = [-2.0, 2.0]", f"q_range = [{-2 / u!r}, {2 / u!r}]"),
                      ("L = 0.5", f"L = {0.5 / u!r}"), ("M = 2.0", f"M = {2 * u!r}"), ("b_r = 1.0", f"b_r = {u!r}"),
                      ("m = 1.0", f"m = {u!r}"), ("k = 2000.0", f"k = {2000 * u ** 1.5!r}"),
                      ("b = 2000.0", f"b = {2000 * u ** 2.5!r}")):

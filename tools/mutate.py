@@ -165,7 +165,8 @@ MUTANTS = [
       "            events.append(Event(float(t_e), on if new[i] else off, self.switches[i]))\n"
       "        rows.add([t_e], [X_e], mode)",
       "the left- and right-limit rows at an event swapped (new mode first)", EV),
-    M("E3", HYB, "j = int(np.argmax(np.where(fired, tau, -np.inf)))", "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
+    M("E3", HYB, "j = int(np.argmax(np.where(fired, tau, -np.inf)))",
+      "j = int(np.argmin(np.where(fired, tau, -np.inf)))",
       "with several guards fired, the latest (or an unfired one) taken instead of the earliest", PF, EV),
     M("E4", HYB, "step = (g[j] - (eta if new_positive else -eta)) / rate[j]",
       "step = (g[j] - (-eta if new_positive else eta)) / rate[j]",
@@ -182,15 +183,18 @@ MUTANTS = [
       "a run that turns singular drops the rows it computed before the freeze", ER, EV),
 
     # -- slides.py, hybrid.py: a slide along a guard held at its freeze ---------------------------
-    M("H1", SLI, "return bool(np.any((g > 0) != (np.asarray(mode) > 0.5)) or np.min(np.abs(ago(g, rate))) <= horizon(t))",
+    M("H1", SLI,
+      "return bool(np.any((g > 0) != (np.asarray(mode) > 0.5)) or np.min(np.abs(ago(g, rate))) <= horizon(t))",
       "return True", "any held freeze taken for an event (one short of a guard at rest on it too)", PF),
     M("H2", CV, "            frozen = ca.fmax(frozen, w > 0)\n", "            pass\n",
       "the held integrator's freeze does not hold", PF),
     M("H3", HYB, "        if mode is not None:  # a slide along a guard is held",
-      "        if False:  # a slide along a guard is held", "a slide's interval never integrated with the freeze held", PF),
+      "        if False:  # a slide along a guard is held",
+      "a slide's interval never integrated with the freeze held", PF),
     M("H4", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * 0.02))",
       "the first attempt's budget for a slide not scaled by the output interval (2000 at every dt)", PF),
-    M("H5", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))", "max(SLIDE_FLOOR // 5, math.ceil(SLIDE_RATE * dt) // 10)",
+    M("H5", HYB, "max(SLIDE_FLOOR, math.ceil(SLIDE_RATE * dt))",
+      "max(SLIDE_FLOOR // 5, math.ceil(SLIDE_RATE * dt) // 10)",
       "the first attempt's budget a tenth of the slide budget: normal runs fail first attempts (the paper's PI)", PF),
     M("H6", HYB, "self.slide_steps = max(self.slide_steps, SLIDE_MARGIN * (self.mode.totals[\"steps\"] - before))",
       "pass", "the run's own hard intervals do not raise the budget: a stiff loop fails it at every call", SA),
@@ -265,7 +269,8 @@ MUTANTS = [
 
     # -- sampling.py: each noise its own draws, on either path (issue 32, 3f) ----------------------
     M("Z1", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
-      "        S = self.control", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        S = self.control",
+      "        S = self.control",
+      "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        S = self.control",
       "a sample through CVODES: F's noise from q's draws (one stream shared)", SA),
     M("Z2", SMP, "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[self._nq:self._nq + n]\n"
       "        mode = P[", "        if ctrl.noise_F:\n            F = F + ctrl.noise_F * z[:n]\n        mode = P[",
@@ -320,7 +325,8 @@ MUTANTS = [
       "the alarm of the time budget reported as SIGINT", HO),
     M("T5", ST, "if not (self._stops.reason or self._held):", "if not self._held:",
       "CasADi's 'failed: KeyboardInterrupt' lines no longer filtered while stopping", HO),
-    M("T6", ST, "        if self.armed:  # abort the CVODES call", "        if not self.armed:  # abort the CVODES call",
+    M("T6", ST, "        if self.armed:  # abort the CVODES call",
+      "        if not self.armed:  # abort the CVODES call",
       "a signal raises outside solver calls and not inside them", HO),
     M("T7", ST, "        if signal.SIGALRM in self._saved:\n            signal.setitimer(signal.ITIMER_REAL, 0)\n", "",
       "the budget's alarm timer left running after the run", HO, PF),
@@ -342,8 +348,8 @@ MUTANTS = [
       "sensor damping force of the wrong sign", SE),
     M("L7", CLP, "robot = tau - C - G - ca.mtimes(J.T, force)", "robot = tau - C - G + ca.mtimes(J.T, force)",
       "the sensor's reaction on the robot of the wrong sign", SE),
-    M("L8", CLP, "    sing = [(\"the robot inertia H\", det_ratio(H)), "
-      "(\"the passive inertia H_p* (a sensed mass needs one)\", det_ratio(Hp))]",
+    M("L8", CLP, "    sing = [(\"the robot inertia H\", det_ratio(H)),\n"
+      "            (\"the passive inertia H_p* (a sensed mass needs one)\", det_ratio(Hp))]",
       "    sing = [(\"the robot inertia H\", det_ratio(H))]",
       "the guard against a vanishing sensed mass removed", SE),
     M("L9", CLP, "(v <= 0 if low is not None else v < 0)", "(v <= 0)",
@@ -376,7 +382,8 @@ MUTANTS = [
       "a bounded estimate may start outside its bounds", RO),
     M("A7", AD, "return bool(self.sigma or self.dead_zone or self.bounds)", "return bool(self.sigma or self.dead_zone)",
       "projection alone does not turn the robust update on (continuous projection lost)", RO),
-    M("A8", AD, "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)", "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Phi.T), z)",
+    M("A8", AD, "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)",
+      "rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Phi.T), z)",
       "the update uses Phi instead of Psi = Phi/J", PM),
     M("A9", AD, "tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)",
       "tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d - K_i * z)",
@@ -514,8 +521,10 @@ MUTANTS = [
       "the literal limit of mechanism-file expressions not applied", MF, HO),
     M("X9", SEX, "    if depth > MAX_CALL_DEPTH:", "    if depth > 10 * MAX_CALL_DEPTH:",
       "the call-depth limit of mechanism-file expressions not applied", MF, HO),
-    M("X10", FIL, "        with os.fdopen(fd, mode, **open_args) as fh:\n            yield fh\n        os.replace(tmp, path)",
-      "        os.close(fd)\n        os.replace(tmp, path)\n        with open(path, mode, **open_args) as fh:\n            yield fh",
+    M("X10", FIL,
+      "        with os.fdopen(fd, mode, **open_args) as fh:\n            yield fh\n        os.replace(tmp, path)",
+      "        os.close(fd)\n        os.replace(tmp, path)\n"
+      "        with open(path, mode, **open_args) as fh:\n            yield fh",
       "atomic() renames first and writes in place (a reader sees a partial file)", HO),
     M("X11", FIL, "        with contextlib.suppress(OSError):\n            os.unlink(tmp)\n", "",
       "a failed atomic write leaves its temporary file behind", HO),
@@ -541,7 +550,8 @@ MUTANTS = [
       "        if False:", "a torque switching on F passes (the plant solved with one branch's torque)", R4),
     M("D10", CHK, "(args[:1] == [True] if op == ca.OP_IF_ELSE_ZERO else depends)", "depends",
       "an if_else switched on a state but with branches in F refused", R4),
-    M("D11", CHK, "        except (Exception, SystemExit) as err:  # noqa: BLE001 - the law's own failure, in one line\n"
+    M("D11", CHK,
+      "        except (Exception, SystemExit) as err:  # noqa: BLE001 - the law's own failure, in one line\n"
       "            raise LawError(f\"{label}: its {method}", "        except Exception as err:  # noqa: BLE001\n"
       "            raise LawError(f\"{label}: its {method}", "a law's method calling sys.exit ends apfc", FA),
     M("D12", CHK, "        if values.shape not in ((size,), (size, 1)):", "        if False:",
@@ -636,7 +646,8 @@ def check_shadowing(copy: Path) -> None:
     res = subprocess.run([sys.executable, "-c", code], cwd=copy, env=env_for(copy), capture_output=True, text=True,
                          check=False)
     paths = res.stdout.split()
-    if res.returncode != 0 or len(paths) != 3 or not all(Path(p).resolve().is_relative_to(copy.resolve()) for p in paths):
+    if (res.returncode != 0 or len(paths) != 3
+            or not all(Path(p).resolve().is_relative_to(copy.resolve()) for p in paths)):
         fail(f"the scratch copy does not shadow the installed packages: in {copy}, import apfc, derive, generated "
              f"gave {paths or res.stderr.strip()[-200:]} (PYTHONPATH={copy}); the mutants would not be tested")
 
@@ -726,7 +737,8 @@ def baseline(copies: list[Path], tests: list[str], timeout: float) -> float:
     for t in sorted(tests, key=durations.get, reverse=True):
         min(shares, key=lambda s: sum(durations[x] for x in s)).append(t)
     with concurrent.futures.ThreadPoolExecutor(len(copies)) as pool:
-        futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0)) for c, s in zip(copies, shares, strict=True) if s]
+        futures = [pool.submit(run_pytest, c, s, max(timeout, 1800.0))
+                   for c, s in zip(copies, shares, strict=True) if s]
         for f in futures:
             code, _, out = f.result()
             if code != 0:
