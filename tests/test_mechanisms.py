@@ -94,7 +94,8 @@ def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delt
     the hand solution of the robot/mass loop; the generated regressor and theta* equal
     lambdify of the derivation."""
     model = load(name)
-    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale, strict=True)}
+    # twelve scales drawn, the first of them for the model's parameters (fewer)
+    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale, strict=False)}
     pv = np.array([p[n] for n in model.parameters])
     known = np.array([p[n] for n in model.known])
     s = [delta] * len(model.switches)

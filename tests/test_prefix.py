@@ -120,7 +120,8 @@ def assert_prefix(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0)
+    # the longer run's events after T1 have no partner: zip stops at the shorter's
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0)
     assert dt < EVENT_TOL, dt
     n = len(short.t)
     assert np.allclose(short.t, long.t[:n], rtol=0, atol=EVENT_TOL)
@@ -429,7 +430,8 @@ def assert_prefix_at_defaults(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (e1[:5], e2[:5], len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0)
+    # the longer run's events after T1 have no partner: zip stops at the shorter's
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0)
     assert dt < DEFAULT_EVENT_TOL, dt
     n = len(short.t) - 1
     assert len(long.t) > n
@@ -447,7 +449,7 @@ def _check_scenario(model, law, dt, gains, factor, T1, T2):
     if _MEASURED is not None:
         k = len(short.t) - 1
         _MEASURED.append([max(r.stats["cvodes_steps"] / r.t[-1] for r in (short, long)),
-                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=True)), default=0.0),
+                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0),
                           np.max(np.abs(short.q[:k] - long.q[:k]), initial=0.0),
                           np.max(np.abs(short.qdot[:k] - long.qdot[:k]), initial=0.0)])
     for r, T in ((short, T1), (long, T2)):
