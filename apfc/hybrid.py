@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -45,6 +46,9 @@ import numpy as np
 from apfc.cvodes import SINGULAR, Buffered, CallFailed, ModeIntegrator, regular as _regular
 from apfc.result import Event
 from apfc.slides import Holder, ago as _ago, at_guard, horizon as _horizon
+
+if TYPE_CHECKING:
+    from apfc.stops import Stops
 
 __all__ = ["HybridIntegrator", "SimulationError"]
 
@@ -105,7 +109,7 @@ class HybridIntegrator:
         out = loop.expressions()
         self._scan = Buffered(ca.Function("scan", [loop.t, loop.X, loop.P], [
             out["guard"], out["guard_rate"], out["singularity"], loop.rhs]))
-        self.stops = None
+        self.stops: Stops | None = None  # a run's (none for a caller of this layer alone)
         self.reset({})
 
     def reset(self, stats: dict, stops=None, limits=None, growth=None, gains=None) -> None:
@@ -168,7 +172,7 @@ class HybridIntegrator:
         try:
             return self.mode.advance(X, P, t, times, steps=steps)
         except CallFailed:
-            if self.stops.reason:  # a signal or the time budget, not a solver failure
+            if self.stops is not None and self.stops.reason:  # a signal or the time budget, not a solver failure
                 raise KeyboardInterrupt from None
             self.stats["solver_failures"] += 1
             raise
@@ -187,7 +191,7 @@ class HybridIntegrator:
         try:
             Xs, w = self.watcher.advance(X, np.concatenate([P, self.limits]), t, np.array([t_end]))
         except CallFailed:
-            if self.stops.reason:
+            if self.stops is not None and self.stops.reason:
                 raise KeyboardInterrupt from None
             return
         finally:  # its work is the run's
@@ -250,7 +254,7 @@ class HybridIntegrator:
             try:
                 Xs, w = self.mode.advance(X, P, t, np.array([t + mid]), steps=self.probe_steps)
             except RuntimeError:
-                if self.stops.reason:
+                if self.stops is not None and self.stops.reason:
                     raise KeyboardInterrupt from None
                 hi = mid
                 continue
@@ -260,8 +264,8 @@ class HybridIntegrator:
             lo, X_lo = mid, Xs[0]
             if w[0] > 0:  # frozen: a guard was crossed before the failure
                 return np.array([t + mid]), Xs, w
-        flag = re.search(r'returned "(\w+)"', str(failure))
-        flag = flag.group(1) if flag else str(failure).strip().splitlines()[-1][:120]
+        found = re.search(r'returned "(\w+)"', str(failure))
+        flag = found.group(1) if found else str(failure).strip().splitlines()[-1][:120]
         ratio = self.point(t + lo, X_lo, P)[2]
         order = np.argsort(ratio)
         near = [i for i in order if ratio[i] < 1e-2] or [int(order[0])]  # every one it is close to
@@ -320,13 +324,13 @@ class HybridIntegrator:
         fired = (g > 0) != (mode > 0.5)
         ago, horizon = _ago(g, rate), _horizon(t_f)  # crossed this long ago; round-off's reach
         if not np.any(fired):
-            i = int(np.argmin(ratio))
-            if not ratio[i] > SINGULAR:
+            least = int(np.argmin(ratio))
+            if not ratio[least] > SINGULAR:
                 before = times < t_f
                 rows.add(times[before], Xs[before], mode)  # the rows up to the freeze stand
                 raise SimulationError(
-                    f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[i]} vanishes "
-                    f"(|value|/scale = {ratio[i]:.3g}); state {self.state_text(X_f)}", t_f, self.state(X_f))
+                    f"ill-posed at t={t_f:.9g} s: {self.loop.singularity_names[least]} vanishes "
+                    f"(|value|/scale = {ratio[least]:.3g}); state {self.state_text(X_f)}", t_f, self.state(X_f))
             j = int(np.argmin(np.abs(ago)))
             if abs(ago[j]) <= horizon:
                 fired[j] = True  # at the guard to round-off: the crossing is this close ahead

@@ -67,6 +67,28 @@ def test_the_hybrid_integrator_alone_locates_the_closed_form_events(wall, contac
     assert np.array_equal(on_grid, grid) and stats["solver_failures"] == 0 and t == end
 
 
+def test_the_hybrid_integrator_alone_counts_a_failed_call(wall, monkeypatch):
+    """A CVODES call that fails in a HybridIntegrator used alone, reset without a run's
+    stops (as the test above uses it): the failure is counted and raised as CallFailed,
+    for the caller to retry. Catches the layer reading the stop reason of the stops it was
+    not given: an AttributeError on None instead (mypy found it)."""
+    from apfc.cvodes import CallFailed
+
+    hybrid = HybridIntegrator(build(wall, NonAdaptive()), wall, 1e-10, 1e-11, None, 100_000, False, 0.01)
+    stats = {}
+    hybrid.reset(stats)
+
+    def failing(*args, **kw):
+        raise CallFailed("the CVODES call failed", np.zeros((0, 3)), np.zeros(0))
+
+    monkeypatch.setattr(hybrid.mode, "advance", failing)
+    X = np.concatenate([[0.0, 0.0], NonAdaptive().initial_state(wall)])
+    P = np.concatenate([wall.params(), [0.0], [F_D]])
+    with pytest.raises(CallFailed, match="the CVODES call failed"):
+        hybrid._call(X, P, 0.0, np.array([0.01]), None)
+    assert stats["solver_failures"] == 1
+
+
 def test_the_sampled_loop_alone_holds_the_saturated_step_with_seeded_noise():
     """SampledLoop.sample at a state: the torque held is the control step's at the
     measured force plus the law's seeded noise (the first draw of default_rng(seed)),

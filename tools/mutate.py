@@ -206,7 +206,7 @@ MUTANTS = [
       "                        raise KeyboardInterrupt\n",
       "            elapsed = time.perf_counter() - start\n",
       "the wall-time budget checked only by the alarm, not between solver calls", HO),
-    M("R2", HYB, "if self.stops.reason:  # a signal or the time budget, not a solver failure\n"
+    M("R2", HYB, "if self.stops is not None and self.stops.reason:  # a signal or the time budget, not a solver failure\n"
       "                raise KeyboardInterrupt from None\n",
       "pass\n",
       "a call cut short by a signal retried as if it were a solver failure", HO),
