@@ -74,6 +74,8 @@ def _workdir() -> Path:
         from apfc.files import reap
 
         cc = compiler()
+        if cc is None:  # options() asks first; a compiler gone since is a failed compilation
+            raise RuntimeError("no C compiler found: set CC or install cc, gcc or clang")
         reap(tempfile.gettempdir(), "apfc-jit-")  # the build folders of killed processes
         work = Path(tempfile.mkdtemp(prefix=f"apfc-jit-{os.getpid()}-"))
         atexit.register(shutil.rmtree, work, True)

@@ -219,3 +219,14 @@ def test_the_main_jobs_pi_run_is_compiled_with_the_same_bits():
     for k in ("t", "q", "qdot", "F", "tau", "int_F_err"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
     assert reproduce.paper_simulator("adaptive").hybrid.mode.jit_options("x") is None  # 0.2 s: not worth it
+
+
+def test_a_build_with_no_compiler_left_is_a_failed_compilation(monkeypatch):
+    """A build folder asked for where no C compiler is found (options() found one, and it
+    is gone, or building() without options()): a RuntimeError saying so, which the callers
+    take for a failed compilation and run uncompiled. Catches the wrapper written with the
+    path of no compiler: an AttributeError on None, an internal error (mypy found it)."""
+    monkeypatch.setattr(jit, "_state", {})
+    monkeypatch.setattr(jit, "compiler", lambda: None)
+    with pytest.raises(RuntimeError, match="no C compiler found"), jit.building():
+        pass
