@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from apfc.study import sweep
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     if name in _HOME:
         value = getattr(importlib.import_module(_HOME[name]), name)
         globals()[name] = value

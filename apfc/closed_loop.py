@@ -16,8 +16,10 @@ model is its limit as k_s grows.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import chain
+from typing import Any
 
 import casadi as ca
 
@@ -27,6 +29,8 @@ from apfc.model import Model
 
 __all__ = ["ClosedLoop", "Sensor", "build"]
 
+
+Desired = Callable[[ca.SX], ca.SX]  # the desired force as an expression of time t
 
 SENSOR_MAX = 1e12  # N/m and N s/m: stiffer or more damped than any sensor, and past CVODES' reach
 
@@ -39,7 +43,7 @@ class Sensor:
     stiffness: float
     damping: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, value, low in (("sensor stiffness", self.stiffness, 0.0), ("sensor damping", self.damping, None)):
             if isinstance(value, (bool, str)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
@@ -71,11 +75,11 @@ class ClosedLoop:
     outputs: ca.Function
 
     sensor: Sensor | None = None
-    gains: dict = field(default_factory=dict)  # {name: size}: the law's gains made parameters, last in P
-    switch_names: list = field(default_factory=list)  # S's: the model's, then the saturation's (tau_max)
-    _expressions: dict | None = field(default=None, repr=False, compare=False)
+    gains: dict[str, int] = field(default_factory=dict)  # {name: size}: the law's gains made parameters, last in P
+    switch_names: list[str] = field(default_factory=list)  # S's: the model's, then the saturation's (tau_max)
+    _expressions: dict[str, ca.SX] | None = field(default=None, repr=False, compare=False)
 
-    def expressions(self) -> dict:
+    def expressions(self) -> dict[str, ca.SX]:
         """The outputs as SX expressions of (t, X, P), by name (built once)."""
         if self._expressions is None:
             self._expressions = dict(zip(self.outputs.name_out(), self.outputs(self.t, self.X, self.P), strict=True))
@@ -97,7 +101,7 @@ def sensor_labels(model: Model) -> tuple[list[str], list[str]]:
     return names, [c + "dot" for c in names]
 
 
-def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
+def range_margins(model: Model, q: ca.SX) -> list[tuple[str, ca.SX, ca.SX]]:
     """(description, margin, scale) per joint with an operating range: the margin is 0 at
     or beyond the range's ends, so a run that leaves it stops there like at a singularity."""
     out = []
@@ -111,7 +115,7 @@ def range_margins(model: Model, q) -> list[tuple[str, ca.SX, ca.SX]]:
     return out
 
 
-def build(model: Model, controller: Controller, desired=None, sensor: Sensor | None = None,
+def build(model: Model, controller: Controller, desired: Desired | None = None, sensor: Sensor | None = None,
           stop_outside_range: bool = False, tunable: bool = False, tau_max: float | None = None,
           torque_input: bool = False) -> ClosedLoop:
     """Build the closed-loop ODE and its output map for ``model`` under ``controller``.
@@ -138,7 +142,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
     F = ca.SX.sym("F", n)
     q, qdot, xc = X[:n], X[n:2 * n], X[2 * n:]
 
-    def signals(force):
+    def signals(force: ca.SX) -> Signals:
         return Signals(t=t, q=q, qdot=qdot, F=force, F_d=F_d, xc=xc, p=p, s=s, gains=gains)
 
     tau_free = _disturbed(sat.applied(call_law(controller, model, signals(F))[0]), d_tau)
@@ -183,7 +187,7 @@ def build(model: Model, controller: Controller, desired=None, sensor: Sensor | N
                       switch_names=list(model.switches) + sat.names)
 
 
-def _symbols(model: Model, names, desired):
+def _symbols(model: Model, names: list[str], desired: Desired | None) -> tuple[ca.SX, ...]:
     """t, X (one entry per name), p, s, the parameter F_d and the desired force (F_d or desired(t))."""
     t = ca.SX.sym("t")
     X = ca.SX.sym("X", len(names))
@@ -206,15 +210,16 @@ class Saturation:
         self.names = [] if tau_max is None else [f"tau_{side}{i}" for i in num for side in ("high", "low")]
         self.s = ca.SX.sym("s_tau", len(self.names))
 
-    def applied(self, tau):
+    def applied(self, tau: ca.SX) -> ca.SX:
         if self.tau_max is None:
             return tau
         parts = [ca.if_else(self.s[2 * i] > 0.5, self.tau_max,
                             ca.if_else(self.s[2 * i + 1] > 0.5, -self.tau_max, tau[i])) for i in range(tau.numel())]
         return ca.vertcat(*parts)
 
-    def guards(self, model_guards, tau_law, t, X, rhs):
-        """The model's (guard, guard rate) with the saturation's after them."""
+    def guards(self, model_guards: Any, tau_law: ca.SX, t: ca.SX, X: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """The model's (guard, guard rate) with the saturation's after them (``model_guards``:
+        the model's two-output call, which CasADi's stubs type as one SX)."""
         guard, rate = model_guards
         if self.tau_max is None:
             return guard, rate
@@ -223,17 +228,17 @@ class Saturation:
         return ca.vertcat(guard, g), ca.vertcat(rate, ca.jtimes(g, X, rhs) + ca.jacobian(g, t))
 
 
-def _disturbed(tau, d_tau):
+def _disturbed(tau: ca.SX, d_tau: ca.SX) -> ca.SX:
     """``tau`` plus a disturbance torque where there is one (none: ``tau`` itself)."""
     return tau + d_tau if d_tau.numel() else tau
 
 
-def _gains(model: Model, controller: Controller, tunable: bool) -> dict:
+def _gains(model: Model, controller: Controller, tunable: bool) -> dict[str, ca.SX]:
     """{name: SX parameter} of the law's tunable gains, or none."""
     return {k: ca.SX.sym(k, len(v)) for k, v in controller.tunable(model).items()} if tunable else {}
 
 
-def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, stop_outside_range: bool,
+def _compliant(model: Model, controller: Controller, desired: Desired | None, sensor: Sensor, stop_outside_range: bool,
                tunable: bool = False, tau_max: float | None = None, torque_input: bool = False) -> ClosedLoop:
     """The closed loop with a compliant sensor: an ODE in [q, q', x_m, x_m', xc]."""
     n = model.n
@@ -260,7 +265,7 @@ def _compliant(model: Model, controller: Controller, desired, sensor: Sensor, st
     guard, guard_rate = sat.guards((guard, guard_rate), tau_law, t, X, rhs)
     V = None  # (3.13) is the rigid loop's: with a sensor V' is not -K_i s's
 
-    def det_ratio(M):
+    def det_ratio(M: ca.SX) -> ca.SX:
         if n == 1:
             return ca.fabs(M) / ca.fmax(ca.fabs(M), 1e-300)  # 1, or NaN/0 where M is 0 or NaN
         scale = ca.norm_2(M[0, :])

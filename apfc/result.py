@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from apfc.files import atomic
+
+if TYPE_CHECKING:
+    from apfc.model import Model
 
 __all__ = ["Event", "Result", "Rows", "law_states"]
 
@@ -53,15 +59,16 @@ class Result:
     theta_names: tuple[str, ...]
     theta_ids: tuple[str, ...]
     events: list[Event] = field(default_factory=list)
-    stats: dict = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
-    joint: str | tuple = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic); per joint for n
+    joint: str | tuple[str, ...] = "revolute"  # units: q in rad and tau in N m, or m and N (prismatic); per joint for n
     coordinates: tuple[str, ...] = ("q",)  # the joint coordinates' names
     endpoint: tuple[str, ...] = ("x",)     # the passive coordinates' names
     x_m: np.ndarray | None = None  # the sensed mass's position (a compliant sensor's), else None
     x_units: tuple[str, ...] = ()  # the passive coordinates' units ("" or absent: none declared)
-    states: dict = field(default_factory=dict)  # a law's own states beyond int F~ and theta_hat: {name: (N,)}
+    # a law's own states beyond int F~ and theta_hat: {name: (N,)}
+    states: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -74,7 +81,7 @@ class Result:
         a = getattr(self, name)
         return a if a.ndim == 1 else a[:, i]
 
-    def joint_units(self, i: int = 0) -> dict:
+    def joint_units(self, i: int = 0) -> dict[str, str]:
         """Units of q, qdot and tau of joint i, and of the passive coordinate x of component
         i ("" where the mechanism file declares none)."""
         kind = self.joint if isinstance(self.joint, str) else self.joint[i]
@@ -83,7 +90,7 @@ class Result:
             return {"q": "m", "qdot": "m/s", "tau": "N", "x": x}
         return {"q": "rad", "qdot": "rad/s", "tau": "N m", "x": x}
 
-    def column_units(self) -> dict:
+    def column_units(self) -> dict[str, str]:
         """The unit of every column of ``columns()`` ("" where none: a switch, an estimate,
         an undeclared passive coordinate)."""
         out = {"t": "s"}
@@ -101,7 +108,7 @@ class Result:
         return {c: out.get(c, "") for c in self.columns()}
 
     @property
-    def units(self) -> dict:
+    def units(self) -> dict[str, str]:
         """Units of q, qdot and tau for labels: rad, rad/s, N m or m, m/s, N (joint 1)."""
         return self.joint_units(0)
 
@@ -119,9 +126,12 @@ class Result:
         """Every named array as one CSV column each; for n joints one column per component,
         named after the coordinate (q1, q1dot, x1) or numbered (F1, F_d1, int_F_err1, tau1)."""
         n = self.n
-        def each(name, labels):
+        def each(name: str, labels: Sequence[str]) -> dict[str, np.ndarray]:
             return {lab: self.component(name, i) for i, lab in enumerate(labels)}
-        num = lambda base: [base] if n == 1 else [f"{base}{i + 1}" for i in range(n)]  # noqa: E731
+
+        def num(base: str) -> list[str]:
+            return [base] if n == 1 else [f"{base}{i + 1}" for i in range(n)]
+
         cols = {"t": self.t}
         cols.update(each("q", self.coordinates))
         cols.update(each("qdot", [c + "dot" for c in self.coordinates]))
@@ -154,7 +164,7 @@ class Result:
         keep[0] = keep[-1] = True
         return keep
 
-    def to_csv(self, path: str | Path, rows=None) -> tuple[Path, Path]:
+    def to_csv(self, path: str | Path, rows: np.ndarray | Sequence[int] | None = None) -> tuple[Path, Path]:
         """Write ``path`` (one row per output time; ``rows``: a mask or indices of the rows
         to write, default all) and ``<stem>.events.csv`` (t, kind, switch)."""
         path = Path(path)
@@ -181,7 +191,7 @@ class Result:
         return path, events
 
     @classmethod
-    def from_csv(cls, path: str | Path, model=None) -> Result:
+    def from_csv(cls, path: str | Path, model: str | Path | Model | None = None) -> Result:
         """A run read back from the files it wrote: ``path`` (the CSV of ``to_csv``),
         ``<stem>.events.csv`` and, where there is one, ``<stem>.json`` (the record `apfc
         simulate` writes: model, law, status, units). Nothing is imported or run: the
@@ -195,7 +205,7 @@ class Result:
         return cls.read_back(path, model)[0]
 
     @classmethod
-    def read_back(cls, path: str | Path, model=None) -> tuple[Result, dict]:
+    def read_back(cls, path: str | Path, model: str | Path | Model | None = None) -> tuple[Result, dict[str, Any]]:
         """``from_csv``'s Result and the record it read ({} without one)."""
         from apfc.model import load
         from apfc.readback import read
@@ -228,7 +238,7 @@ class Result:
             return None
         return float(f"{self.t[last + 1]:.15g}")
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """Final F - F_d, the force's settling time (2 % band, ``settling_time``), contacts,
         releases, the contacts after the settling time (None when not settled) and the
         last contact's time (None without one)."""
@@ -247,7 +257,7 @@ class Result:
             "last_contact": max(contacts) if contacts else None,
         }
 
-    def settling_words(self, summary: dict | None = None, final: float = 0.1) -> str:
+    def settling_words(self, summary: dict[str, Any] | None = None, final: float = 0.1) -> str:
         """What settled, in words: 'F within 2 % of F_d from 20.66 s on', with the contacts
         after that time where there are any ('the mass still made 12 contacts after that,
         the last at 18.93 s'), said to go on where the last is in the run's final ``final``
@@ -270,7 +280,7 @@ class Result:
 CSV_BLOCK = 16384  # rows formatted at a time by Result.to_csv
 
 
-def law_states(model, names, X) -> tuple[np.ndarray | None, dict]:
+def law_states(model: Model, names: Sequence[str], X: np.ndarray) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
     """(theta_hat, states) of a law's states ``X`` (rows, named ``names``) after its n
     int F~: the estimates where the next are named theta_hat_<id> for each of the model's
     groups (an adaptive law), the rest the law's own, by name (a name that is not an
@@ -301,7 +311,7 @@ class Rows:
 
     CHUNK = 4096
 
-    def __init__(self, t, X, mode, capacity: int = 0):
+    def __init__(self, t: float, X: ArrayLike, mode: ArrayLike, capacity: int = 0) -> None:
         X, mode = np.asarray(X, float), np.asarray(mode, float)
         self.nx, self.width = len(X), 1 + len(X) + len(mode)
         self.first = max(int(capacity), 1)
@@ -316,7 +326,7 @@ class Rows:
         i, at = divmod(row - self.first, self.CHUNK)
         return i + 1, at
 
-    def add(self, ts, Xs, mode, keep=None):
+    def add(self, ts: ArrayLike, Xs: ArrayLike, mode: ArrayLike, keep: np.ndarray | None = None) -> None:
         ts, Xs = np.asarray(ts, float), np.asarray(Xs, float)
         if keep is not None:
             ts, Xs = ts[keep], Xs[keep]
@@ -331,7 +341,7 @@ class Rows:
             done += c
         self.n = n + done  # the whole block at once: rows stay consistent whatever stops the run
 
-    def add_pairs(self, t0, X0, t1, X1, mode):
+    def add_pairs(self, t0: np.ndarray, X0: np.ndarray, t1: np.ndarray, X1: np.ndarray, mode: ArrayLike) -> None:
         """Rows (t0[i], X0[:, i]), (t1[i], X1[:, i]) for each i, in that order (a sample
         after its update, then at the next sample time): written in place where they fit
         in the current block, else through ``add``."""
@@ -363,7 +373,7 @@ class Rows:
             self.chunks, self.first = [whole], self.n
         return self.chunks[0][:self.n]
 
-    def arrays(self):
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, X, switches) of all rows, as views of ``whole()``."""
         whole = self.whole()
         return whole[:, 0], whole[:, 1:1 + self.nx], whole[:, 1 + self.nx:]

@@ -9,7 +9,7 @@ from apfc.controllers.sampled import Sampled
 CONTROLLERS = {"pi": PI, "nonadaptive": NonAdaptive, "adaptive": Adaptive}
 
 
-def make(name: str, **options) -> Controller:
+def make(name: str, **options: object) -> Controller:
     """A controller by name ('pi', 'nonadaptive', 'adaptive') with its paper defaults, or
     a law of your own named 'MODULE:CLASS' (``import_law``: imports, that is runs, MODULE)."""
     if ":" in name:

@@ -28,12 +28,17 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
-from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
+from apfc.controllers.base import Controller, GainLike, Signals, integral, jacobian_singularity, jacobian_transpose
 from apfc.controllers.pi import _gain, _nonnegative, _positive, _values, shown
+
+if TYPE_CHECKING:
+    from apfc.model import Model
 
 
 class Adaptive(Controller):
@@ -63,8 +68,9 @@ class Adaptive(Controller):
 
     name = "adaptive"
 
-    def __init__(self, K_i: float = 800.0, gamma: dict | None = None, theta0: dict | None = None,
-                 sigma: float = 0.0, bounds: dict | None = None, dead_zone: float = 0.0):
+    def __init__(self, K_i: GainLike = 800.0, gamma: dict[str, float] | None = None,
+                 theta0: dict[str, float] | None = None, sigma: float = 0.0,
+                 bounds: dict[str, tuple[float | None, float | None]] | None = None, dead_zone: float = 0.0) -> None:
         self.K_i = _gain(K_i=K_i)
         self.gamma = None if gamma is None else dict(gamma)
         self.theta0 = dict(theta0 or {})
@@ -75,7 +81,7 @@ class Adaptive(Controller):
             raise ValueError(f"{'sigma' if self.sigma > 1e6 else 'dead_zone'} must be at most "
                              f"{'1e6 (1/s)' if self.sigma > 1e6 else '1e9 (N)'}, got "
                              f"{self.sigma if self.sigma > 1e6 else self.dead_zone:g}")
-        self.bounds = {}
+        self.bounds: dict[str, tuple[float, float]] = {}
         if bounds is not None and not isinstance(bounds, dict):
             raise ValueError(f"bounds must be a dict {{group: (lo, hi)}}, got {type(bounds).__name__}")
         for name, pair in (bounds or {}).items():
@@ -92,7 +98,7 @@ class Adaptive(Controller):
                 raise ValueError(f"bounds[{name}] must lie within +-1e15, got ({lo:g}, {hi:g})")
             self.bounds[name] = (lo, hi)
 
-    def for_model(self, model) -> Adaptive:
+    def for_model(self, model: Model) -> Adaptive:
         """This law with every group of ``gamma``, ``theta0`` and ``bounds`` named as
         ``model`` names it (its THETA entry), so that what is recorded or written into C is
         the model's own text, never a spelling given by a user. Two spellings of one group
@@ -102,7 +108,8 @@ class Adaptive(Controller):
             given = getattr(self, option)
             if given is None:
                 continue
-            canonical, spelt = {}, {}
+            canonical: dict[str, object] = {}
+            spelt: dict[str, str] = {}
             for name, value in given.items():
                 try:
                     group = model.group(name)
@@ -120,7 +127,7 @@ class Adaptive(Controller):
         """Whether any robust modification is on."""
         return bool(self.sigma or self.dead_zone or self.bounds)
 
-    def bound_vectors(self, model) -> tuple[np.ndarray, np.ndarray]:
+    def bound_vectors(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) in THETA order, -inf/inf where a group is not bounded."""
         lo, hi = np.full(len(model.theta_names), -np.inf), np.full(len(model.theta_names), np.inf)
         for name, (a, b) in self.bounds.items():
@@ -128,19 +135,19 @@ class Adaptive(Controller):
             lo[i], hi[i] = a, b
         return lo, hi
 
-    def gains(self, model) -> dict:
+    def gains(self, model: Model) -> dict[str, float]:
         """{group name: gain}: the model's table overridden by this controller's, by name."""
         out = {model.group(n): float(v) for n, v in model.gamma.items()}
         for name, value in (self.gamma or {}).items():
             out[model.group(name)] = float(value)
         return out
 
-    def missing_gains(self, model) -> list[str]:
+    def missing_gains(self, model: Model) -> list[str]:
         """The groups neither the model's table nor this controller gives a gain."""
         given = self.gains(model)
         return [n for n in model.theta_names if n not in given]
 
-    def gamma_vector(self, model) -> np.ndarray:
+    def gamma_vector(self, model: Model) -> np.ndarray:
         """Gamma's diagonal in the model's THETA order, matched by name."""
         missing = self.missing_gains(model)
         if missing:
@@ -148,11 +155,11 @@ class Adaptive(Controller):
         given = self.gains(model)
         return np.array([given[n] for n in model.theta_names])
 
-    def state_names(self, model) -> list[str]:
+    def state_names(self, model: Model) -> list[str]:
         """int F~ (n of them), then one estimate per parameter group (named by identifier)."""
         return super().state_names(model) + [f"theta_hat_{i}" for i in model.theta_ids]
 
-    def initial_state(self, model, int_F_err0=0.0) -> np.ndarray:
+    def initial_state(self, model: Model, int_F_err0: float | Sequence[float] = 0.0) -> np.ndarray:
         """int F~(0) and theta_hat(0) (``theta0`` by name, else 0)."""
         x0 = super().initial_state(model, int_F_err0)
         for name, value in self.theta0.items():
@@ -162,7 +169,7 @@ class Adaptive(Controller):
             x0[model.n:] = np.clip(x0[model.n:], lo, hi)
         return x0
 
-    def advance(self, model, xc, xc_dot, h):
+    def advance(self, model: Model, xc: ca.SX, xc_dot: ca.SX, h: ca.SX) -> ca.SX:
         """The discrete update: forward Euler, then the estimates clipped to their bounds."""
         nxt = xc + h * xc_dot
         if not self.bounds:
@@ -174,7 +181,7 @@ class Adaptive(Controller):
                  for i in range(theta.numel())]
         return ca.vertcat(nxt[:n], *parts)
 
-    def law(self, model, sig: Signals):
+    def law(self, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         Psi = model.Psi(sig.q, sig.qdot, sig.F, known, sig.s)
@@ -188,7 +195,7 @@ class Adaptive(Controller):
             rate = self._robust(model, sig, theta_hat, rate)
         return tau, ca.vertcat(sig.F_d - sig.F, rate)
 
-    def _robust(self, model, sig, theta_hat, rate):
+    def _robust(self, model: Model, sig: Signals, theta_hat: ca.SX, rate: ca.SX) -> ca.SX:
         """The update with the dead zone, sigma-modification and projection, in that order."""
         K_i = self.gain(model, sig, "K_i", self.K_i)
         if self.dead_zone:
@@ -209,7 +216,7 @@ class Adaptive(Controller):
             rate = ca.vertcat(*parts)
         return rate
 
-    def lyapunov(self, model, sig: Signals):
+    def lyapunov(self, model: Model, sig: Signals) -> ca.SX | None:
         """V = 1/2 theta~' Gamma^-1 theta~ + 1/2 s's, s = int F~, theta* of the current mode (3.13);
         None with a robust modification (its V' is not -K_i s's)."""
         if self.robust:
@@ -219,18 +226,18 @@ class Adaptive(Controller):
         gamma = self._gamma(model, sig)
         return 0.5 * ca.sum1(theta_err**2 / gamma) + 0.5 * ca.dot(z, z)
 
-    def _gamma(self, model, sig: Signals):
+    def _gamma(self, model: Model, sig: Signals) -> ca.SX | ca.DM:
         """Gamma's diagonal as the law reads it: the closed loop's parameter, else the gains."""
         if sig.gains and "gamma" in sig.gains:
             return sig.gains["gamma"]
         return ca.DM(self.gamma_vector(model))
 
-    def tunable(self, model):
+    def tunable(self, model: Model) -> dict[str, np.ndarray]:
         """K_i and Gamma's diagonal (in THETA order); the robust options are not: each
         changes the Jacobian's structure, so the law is rebuilt for them."""
         return {"K_i": _values(model, "K_i", self.K_i), "gamma": self.gamma_vector(model)}
 
-    def singularities(self, model, sig: Signals):
+    def singularities(self, model: Model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
         return jacobian_singularity(model, sig)
 
     def describe(self) -> str:

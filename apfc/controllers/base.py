@@ -7,10 +7,20 @@ in the measured force F (the closed loop solves the force/torque loop exactly).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from apfc.model import Model
+
+Gain = float | tuple[float, ...]
+"""A gain as a law holds it: a number, or (n joints) the diagonal, one number a component."""
+GainLike = float | Sequence[float]
+"""A gain as a law's constructor takes it: a number, or n of them (the diagonal)."""
 
 
 @dataclass
@@ -40,12 +50,13 @@ class Signals:
     """The desired force (n)."""
     xc: ca.SX
     """The law's states: the first n are z = int F~ (:func:`integral`), then the law's own."""
-    p: ca.SX
+    p: ca.SX | ca.DM
     """The true plant parameters, in ``model.parameters`` order (only a benchmark law such as
-    the non-adaptive one should read them: a law for hardware does not know them)."""
+    the non-adaptive one should read them: a law for hardware does not know them); numbers
+    (a DM) in a control step, whose parameters are fixed."""
     s: ca.SX
     """The contact switches (1 where a guard holds; a benchmark law's, as ``p``)."""
-    gains: dict | None = None
+    gains: dict[str, ca.SX] | None = None
     """{name: SX}: the gains the closed loop made parameters (``Controller.tunable``), else None."""
 
 
@@ -54,34 +65,34 @@ class Controller:
 
     name = "controller"
 
-    def state_names(self, model) -> list[str]:
+    def state_names(self, model: Model) -> list[str]:
         """Names of the controller states; the first n are always int F~ (one per force
         component: ``int_F_err`` for one joint, ``int_F_err1``, ... for n)."""
         return model.component_names("int_F_err")
 
-    def initial_state(self, model, int_F_err0=0.0) -> np.ndarray:
+    def initial_state(self, model: Model, int_F_err0: float | Sequence[float] = 0.0) -> np.ndarray:
         """Initial controller states (``int_F_err0``: a number, or n of them)."""
         x0 = np.zeros(len(self.state_names(model)))
         x0[:model.n] = int_F_err0
         return x0
 
-    def law(self, model, sig: Signals):
+    def law(self, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
         """Return (tau, d(xc)/dt) as CasADi expressions."""
         raise NotImplementedError
 
-    def advance(self, model, xc, xc_dot, h):
+    def advance(self, model: Model, xc: ca.SX, xc_dot: ca.SX, h: ca.SX) -> ca.SX:
         """The discrete update of the law's states over a sample time h (forward Euler)."""
         return xc + h * xc_dot
 
-    def lyapunov(self, model, sig: Signals):
+    def lyapunov(self, model: Model, sig: Signals) -> ca.SX | None:
         """The controller's Lyapunov function V, or None where it has none."""
-        return
+        return None
 
-    def held_states(self, model) -> int:
+    def held_states(self, model: Model) -> int:
         """States of the closed loop before the law's own (a sampled law's held torque)."""
         return 0
 
-    def singularities(self, model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
+    def singularities(self, model: Model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
         """(description, value, scale): the law is undefined where value/scale -> 0."""
         return []
 
@@ -89,14 +100,14 @@ class Controller:
         """One line naming the law and its gains."""
         return self.name
 
-    def tunable(self, model) -> dict[str, np.ndarray]:
+    def tunable(self, model: Model) -> dict[str, np.ndarray]:
         """The gains a Simulator built with ``tunable=True`` makes parameters of its
         compiled functions, so that ``Simulator.run(gains=...)`` changes them without a
         rebuild: {name: values now} (a law of your own: none, unless it says so here and
         reads each through ``gain``)."""
         return {}
 
-    def gain(self, model, sig: Signals, name: str, value):
+    def gain(self, model: Model, sig: Signals, name: str, value: Gain) -> float | ca.SX | ca.DM:
         """The gain ``name`` as the law reads it: the closed loop's parameter where it made
         one (``sig.gains``), else ``value`` (a number, or a diagonal as n numbers)."""
         if sig.gains and name in sig.gains:
@@ -104,7 +115,7 @@ class Controller:
         return gain_of(model, name, value)
 
 
-def gain_of(model, name: str, value):
+def gain_of(model: Model, name: str, value: Gain) -> float | ca.DM:
     """``value`` for the closed loop: the number, or the diagonal as a column of n."""
     if not isinstance(value, tuple):
         return value
@@ -113,7 +124,7 @@ def gain_of(model, name: str, value):
     return ca.DM(value)
 
 
-def integral(model, sig: Signals):
+def integral(model: Model, sig: Signals) -> ca.SX:
     """z = int_0^t F~, the first n entries of the law's states ``sig.xc`` (F~ = F_d - F).
 
     Example: a PI force law's torque, ``tau = ca.mtimes(jacobian_transpose(model, sig),
@@ -122,7 +133,7 @@ def integral(model, sig: Signals):
     return sig.xc[:model.n]
 
 
-def jacobian_transpose(model, sig: Signals):
+def jacobian_transpose(model: Model, sig: Signals) -> ca.SX:
     """J^T (J for one joint): it maps a force at the passive mechanism to joint torques.
 
     Example: the torque that presses with the desired force, ``ca.mtimes(jacobian_transpose(
@@ -131,7 +142,7 @@ def jacobian_transpose(model, sig: Signals):
     return model.joint_space(sig).J.T
 
 
-def jacobian_singularity(model, sig: Signals):
+def jacobian_singularity(model: Model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
     """Phi and Psi divide by J (by det J for n joints): the law is undefined where J is
     singular. For n joints |det J| is judged against the product of J's row norms (an
     upper bound, Hadamard's), so the ratio is 1 for orthogonal rows and 0 at a
@@ -148,7 +159,7 @@ def jacobian_singularity(model, sig: Signals):
              ca.det(J), scale)]
 
 
-def import_law(spec: str) -> type:
+def import_law(spec: str) -> type[Controller]:
     """The Controller subclass named ``MODULE:CLASS`` (``mylaws:Impedance``): MODULE is
     imported, which runs its code, from the working folder or the Python path. For the
     command line's ``--controller``; unlike a mechanism file, this is code you chose to run.
@@ -187,7 +198,7 @@ def import_law(spec: str) -> type:
     return checked(cls)
 
 
-def call_law(controller: Controller, model, sig: Signals):
+def call_law(controller: Controller, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
     """``controller.law(model, sig)`` as the closed loop and the control step call it:
     (tau, the rates of the law's states), checked to be a pair of the right sizes. A law
     of one's own that raises, or returns something else, is a ValueError of one line
@@ -196,7 +207,7 @@ def call_law(controller: Controller, model, sig: Signals):
     as it is."""
     name = getattr(controller, "name", type(controller).__name__)
     try:
-        out = controller.law(model, sig)
+        out: object = controller.law(model, sig)  # a law of one's own may return anything
     except ValueError:  # a law's own refusal of its settings (K_i of the wrong size): its message as it is
         raise
     except Exception as err:  # noqa: BLE001 - the law's own failure, in one line

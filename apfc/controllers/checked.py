@@ -16,9 +16,19 @@ from __future__ import annotations
 
 import functools
 import re
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from apfc.model import Model
+
+# What the checks below are handed: the law's own return values, anything at all (``out``),
+# and the arguments apfc called the method with. ``sig`` is an apfc.controllers.Signals,
+# written Any here: the module that defines it imports this one.
+Law = Any
 
 __all__ = ["LawError", "METHODS", "checked", "free_symbols", "switches_on"]
 
@@ -37,13 +47,13 @@ def _text(err: BaseException) -> str:
     return f"{type(err).__name__}: {lines[0][:200]}" if lines else type(err).__name__
 
 
-def checked(cls: type) -> type:
+def checked(cls: type[Law]) -> type[Law]:
     """A subclass of the law ``cls`` whose methods' failures are one line (``LawError``)."""
     if cls.__dict__.get("_apfc_checked"):
         return cls
     label = f"controller {cls.__module__}:{cls.__qualname__}"
 
-    def init(self, *args, **kwargs):
+    def init(self: Law, *args: Any, **kwargs: Any) -> None:
         try:
             cls.__init__(self, *args, **kwargs)
         except LawError:
@@ -61,12 +71,12 @@ def checked(cls: type) -> type:
     return type(cls.__name__, (cls,), namespace)
 
 
-def _method(cls, method: str, label: str):
+def _method(cls: type[Law], method: str, label: str) -> Callable[..., Any]:
     inner = getattr(cls, method)
     check = _CHECKS[method]
 
     @functools.wraps(inner)
-    def call(self, *args, **kwargs):
+    def call(self: Law, *args: Any, **kwargs: Any) -> Any:
         try:
             out = inner(self, *args, **kwargs)
         except LawError:
@@ -83,13 +93,13 @@ def _method(cls, method: str, label: str):
 
 # -- what each method must return (None: it does; else what is wrong, in words) -----------------
 
-def _law(self, out, model=None, sig=None):
+def _law(self: Law, out: object, model: Model | None = None, sig: Any = None) -> str | None:
     if not (isinstance(out, (tuple, list)) and len(out) == 2):
         return f"must return (tau, rates of its states), got {type(out).__name__}"
     return None  # sizes and symbols: apfc.controllers.base.call_law, which sees the signals
 
 
-def _state_names(self, out, model=None):
+def _state_names(self: Law, out: object, model: Model | None = None) -> str | None:
     if not isinstance(out, (list, tuple)) or not all(isinstance(n, str) for n in out):
         return f"must return a list of names (strings), got {_short(out)}"
     bad = [n for n in out if not NAME.fullmatch(n)]
@@ -108,7 +118,7 @@ def _state_names(self, out, model=None):
     return None
 
 
-def _initial_state(self, out, model=None, *args):
+def _initial_state(self: Law, out: object, model: Model | None = None, *args: Any) -> str | None:
     try:
         values = np.asarray(out, dtype=float)
     except (TypeError, ValueError):
@@ -122,7 +132,7 @@ def _initial_state(self, out, model=None, *args):
     return None
 
 
-def _lyapunov(self, out, model=None, sig=None):
+def _lyapunov(self: Law, out: object, model: Model | None = None, sig: Any = None) -> str | None:
     if out is None:
         return None
     if isinstance(out, (int, float)) and not isinstance(out, bool):
@@ -132,7 +142,7 @@ def _lyapunov(self, out, model=None, sig=None):
     return _foreign(out, sig)
 
 
-def _tunable(self, out, model=None):
+def _tunable(self: Law, out: object, model: Model | None = None) -> str | None:
     if not isinstance(out, dict):
         return f"must return a dict {{name: values}}, got {_short(out)}"
     for name, value in out.items():
@@ -147,7 +157,8 @@ def _tunable(self, out, model=None):
     return None
 
 
-def _advance(self, out, model=None, xc=None, xc_dot=None, h=None):
+def _advance(self: Law, out: Any, model: Model | None = None, xc: Any = None, xc_dot: Any = None,
+             h: Any = None) -> str | None:
     try:
         size = ca.SX(out).numel() if not isinstance(out, np.ndarray) else out.size
     except (NotImplementedError, TypeError, RuntimeError):
@@ -158,7 +169,7 @@ def _advance(self, out, model=None, xc=None, xc_dot=None, h=None):
     return None
 
 
-def _singularities(self, out, model=None, sig=None):
+def _singularities(self: Law, out: object, model: Model | None = None, sig: Any = None) -> str | None:
     if not isinstance(out, (list, tuple)):
         return f"must return a list of (description, value, scale), got {_short(out)}"
     for item in out:
@@ -177,22 +188,23 @@ def _singularities(self, out, model=None, sig=None):
     return None
 
 
-def _describe(self, out):
+def _describe(self: Law, out: object) -> str | None:
     if not isinstance(out, str):
         return f"must return a string, got {_short(out)}"
     return None
 
 
-_CHECKS = {"law": _law, "state_names": _state_names, "initial_state": _initial_state, "lyapunov": _lyapunov,
-           "tunable": _tunable, "advance": _advance, "singularities": _singularities, "describe": _describe}
+_CHECKS: dict[str, Callable[..., str | None]] = {
+    "law": _law, "state_names": _state_names, "initial_state": _initial_state, "lyapunov": _lyapunov,
+    "tunable": _tunable, "advance": _advance, "singularities": _singularities, "describe": _describe}
 
 
-def _short(value) -> str:
+def _short(value: object) -> str:
     text = repr(value)
     return f"{type(value).__name__} {text[:60]}" + ("..." if len(text) > 60 else "")
 
 
-def free_symbols(expr, sig) -> list[str]:
+def free_symbols(expr: ca.SX | ca.DM | float, sig: Any) -> list[str]:
     """Names of the symbols of ``expr`` that are none of ``sig``'s (a ``Signals``)."""
     if sig is None:
         return []
@@ -203,7 +215,7 @@ def free_symbols(expr, sig) -> list[str]:
     return sorted({v.name() for v in ca.symvar(ca.SX(expr))} - known)
 
 
-def _foreign(expr, sig) -> str | None:
+def _foreign(expr: ca.SX | ca.DM, sig: Any) -> str | None:
     names = free_symbols(expr, sig)
     if names:
         return (f"returned an expression of the symbol {names[0]!r}, which is none of the signals (t, q, qdot, F, "

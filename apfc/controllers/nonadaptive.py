@@ -6,10 +6,16 @@ delta, paper note 10, docs/explanation/paper.md). With it the force error obeys 
 
 from __future__ import annotations
 
-import casadi as ca
+from typing import TYPE_CHECKING
 
-from apfc.controllers.base import Controller, Signals, integral, jacobian_singularity, jacobian_transpose
+import casadi as ca
+import numpy as np
+
+from apfc.controllers.base import Controller, GainLike, Signals, integral, jacobian_singularity, jacobian_transpose
 from apfc.controllers.pi import _gain, _values, shown
+
+if TYPE_CHECKING:
+    from apfc.model import Model
 
 
 class NonAdaptive(Controller):
@@ -17,10 +23,10 @@ class NonAdaptive(Controller):
 
     name = "nonadaptive"
 
-    def __init__(self, K_i: float = 800.0):
+    def __init__(self, K_i: GainLike = 800.0) -> None:
         self.K_i = _gain(K_i=K_i)
 
-    def law(self, model, sig: Signals):
+    def law(self, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
         known = ca.vertcat(*model.known_values(ca.vertsplit(sig.p)))
         Phi = model.Phi(sig.q, sig.qdot, sig.F, known, sig.s)
         theta = model.theta(sig.p, sig.s)
@@ -29,14 +35,14 @@ class NonAdaptive(Controller):
         tau = ca.mtimes(Phi, theta) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
         return tau, sig.F_d - sig.F
 
-    def lyapunov(self, model, sig: Signals):
+    def lyapunov(self, model: Model, sig: Signals) -> ca.SX:
         z = integral(model, sig)
         return 0.5 * ca.dot(z, z)
 
-    def tunable(self, model):
+    def tunable(self, model: Model) -> dict[str, np.ndarray]:
         return {"K_i": _values(model, "K_i", self.K_i)}
 
-    def singularities(self, model, sig: Signals):
+    def singularities(self, model: Model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
         return jacobian_singularity(model, sig)
 
     def describe(self) -> str:

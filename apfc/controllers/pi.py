@@ -4,11 +4,15 @@ tau = J^T (K_p F~ + K_i int F~), the kinematics only)."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
-from apfc.controllers.base import Controller, Signals, gain_of, integral, jacobian_transpose
+from apfc.controllers.base import Controller, Gain, GainLike, Signals, gain_of, integral, jacobian_transpose
+
+if TYPE_CHECKING:
+    from apfc.model import Model
 
 
 class PI(Controller):
@@ -16,10 +20,10 @@ class PI(Controller):
 
     name = "pi"
 
-    def __init__(self, K_p: float = 1.0, K_i: float = 10.0):
+    def __init__(self, K_p: GainLike = 1.0, K_i: GainLike = 10.0) -> None:
         self.K_p, self.K_i = _gain(K_p=K_p), _gain(K_i=K_i)
 
-    def law(self, model, sig: Signals):
+    def law(self, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
         F_err = sig.F_d - sig.F
         z = integral(model, sig)
         K_p, K_i = self.gain(model, sig, "K_p", self.K_p), self.gain(model, sig, "K_i", self.K_i)
@@ -33,11 +37,11 @@ class PI(Controller):
         """One line naming the law and its gains."""
         return f"PI (4.1), K_p = {shown(self.K_p)}, K_i = {shown(self.K_i)}"
 
-    def tunable(self, model) -> dict[str, np.ndarray]:
+    def tunable(self, model: Model) -> dict[str, np.ndarray]:
         return {"K_p": _values(model, "K_p", self.K_p), "K_i": _values(model, "K_i", self.K_i)}
 
 
-def _positive(**kw) -> float:
+def _positive(**kw: Any) -> float:
     (name, value), = kw.items()
     value = float(value)
     if not (value > 0 and math.isfinite(value)):
@@ -45,7 +49,7 @@ def _positive(**kw) -> float:
     return value
 
 
-def _nonnegative(name, value) -> float:
+def _nonnegative(name: str, value: Any) -> float:
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -55,7 +59,7 @@ def _nonnegative(name, value) -> float:
     return value
 
 
-def _gain(**kw):
+def _gain(**kw: Any) -> Gain:
     """A positive gain, or (for n joints) a diagonal one: a tuple of positive gains."""
     (name, value), = kw.items()
     if isinstance(value, (list, tuple)):
@@ -65,12 +69,12 @@ def _gain(**kw):
     return _positive(**kw)
 
 
-def _values(model, name, value) -> np.ndarray:
+def _values(model: Model, name: str, value: Gain) -> np.ndarray:
     """A gain as the closed loop's parameter holds it: n numbers (the diagonal; a number on
     each), so that a run may give either."""
     values = np.atleast_1d(np.array(gain_of(model, name, value), dtype=float)).ravel()
     return np.repeat(values, model.n) if len(values) == 1 else values
 
 
-def shown(value) -> str:
+def shown(value: Gain) -> str:
     return f"{value:g}" if not isinstance(value, tuple) else "diag(" + ", ".join(f"{v:g}" for v in value) + ")"

@@ -12,12 +12,17 @@ before and after the update).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
-from apfc.controllers.base import Controller, Signals
+from apfc.controllers.base import Controller, Gain, Signals
 from apfc.controllers.pi import _nonnegative
+
+if TYPE_CHECKING:
+    from apfc.model import Model
 
 __all__ = ["Sampled"]
 
@@ -40,7 +45,7 @@ class Sampled(Controller):
     """
 
     def __init__(self, inner: Controller, rate: float, noise_F: float = 0.0, noise_q: float = 0.0,
-                 tau_max: float | None = None, seed: int = 0):
+                 tau_max: float | None = None, seed: int = 0) -> None:
         if isinstance(inner, Sampled):
             raise ValueError("a sampled controller cannot be sampled again")
         self.inner = inner
@@ -60,28 +65,29 @@ class Sampled(Controller):
         self.seed = int(seed)
 
     @property
-    def name(self) -> str:
+    def name(self) -> str:  # type: ignore[override]  # read-only: the inner law's name
         return self.inner.name
 
     @property
-    def K_i(self):
-        return self.inner.K_i
+    def K_i(self) -> Gain:
+        """The inner law's integral gain (an AttributeError where a law of one's own has none)."""
+        return self.inner.K_i  # type: ignore[attr-defined]  # PI, NonAdaptive and Adaptive have one
 
-    def held_states(self, model) -> int:
+    def held_states(self, model: Model) -> int:
         """The held torque: n states before the law's own."""
         return model.n
 
-    def state_names(self, model) -> list[str]:
+    def state_names(self, model: Model) -> list[str]:
         return model.component_names("tau_held") + self.inner.state_names(model)
 
-    def initial_state(self, model, int_F_err0=0.0) -> np.ndarray:
+    def initial_state(self, model: Model, int_F_err0: float | Sequence[float] = 0.0) -> np.ndarray:
         return np.concatenate([np.zeros(model.n), self.inner.initial_state(model, int_F_err0)])
 
-    def law(self, model, sig: Signals):
+    def law(self, model: Model, sig: Signals) -> tuple[ca.SX, ca.SX]:
         """Between samples: the held torque, and nothing moves in the controller."""
         return sig.xc[:model.n], ca.SX.zeros(sig.xc.numel())
 
-    def singularities(self, model, sig: Signals):
+    def singularities(self, model: Model, sig: Signals) -> list[tuple[str, ca.SX, ca.SX]]:
         inner = Signals(t=sig.t, q=sig.q, qdot=sig.qdot, F=sig.F, F_d=sig.F_d, xc=sig.xc[model.n:], p=sig.p, s=sig.s)
         return self.inner.singularities(model, inner)
 
@@ -89,5 +95,6 @@ class Sampled(Controller):
         extra = [f"noise F {self.noise_F:g} N" if self.noise_F else "",
                  f"noise q {self.noise_q:g}" if self.noise_q else "",
                  f"|tau| <= {self.tau_max:g}" if self.tau_max else ""]
-        extra = ", ".join(e for e in extra if e)
-        return f"{self.inner.describe()}, sampled at {self.rate:g} Hz (zero-order hold{', ' + extra if extra else ''})"
+        options = ", ".join(e for e in extra if e)
+        return (f"{self.inner.describe()}, sampled at {self.rate:g} Hz (zero-order hold"
+                f"{', ' + options if options else ''})")

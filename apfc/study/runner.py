@@ -7,14 +7,20 @@ import difflib
 import math
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from apfc import stops
 from apfc.study.axes import COMPONENT, Axis, SweepError, parse_grid, parse_random, plan
 from apfc.study.executors import SchedulerLost, execute
 from apfc.study.runs import COLUMNS, KEY, apply, key_of
 from apfc.study.table import Table, parquet, typed
+
+if TYPE_CHECKING:
+    from apfc.scenario import Scenario
 
 __all__ = ["Study", "StudyInterrupted", "StudyFailed", "prepare", "run", "sweep"]
 
@@ -23,11 +29,11 @@ __all__ = ["Study", "StudyInterrupted", "StudyFailed", "prepare", "run", "sweep"
 class Study:
     """A planned study: the base settings, the axes, the runs (settings and keys)."""
 
-    base: dict
+    base: dict[str, Any]
     axes: list[Axis]
     model: object
-    runs: list[dict]   # axis values per run
-    docs: list[dict]   # full settings per run
+    runs: list[dict[str, Any]]   # axis values per run
+    docs: list[dict[str, Any]]   # full settings per run
     keys: list[str]
 
     @property
@@ -35,7 +41,8 @@ class Study:
         return [a.name for a in self.axes] + list(COLUMNS) + [KEY]
 
 
-def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_seconds: float | None = None) -> Study:
+def prepare(scenario: Scenario, axes: list[Axis], samples: int = 1, seed: int = 0,
+            max_seconds: float | None = None) -> Study:
     """Resolve the base scenario once (apfc.scenario.Scenario), check the axes against its
     model and law, and plan the runs. ``max_seconds``: the budget of the nominal run that
     picks default gains, if one is needed."""
@@ -48,7 +55,7 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
     law = getattr(ctrl, "inner", ctrl)
     base = scenario.resolved(sim)
     base.pop("dt" if "rate" in base else "_", None)  # a sampled law's output interval is 1/rate
-    groups = {}  # group: the axis that sets it
+    groups: dict[str, str] = {}  # group: the axis that sets it
     names = {a.name for a in axes}
     for a in axes:
         if a.name.startswith("set.") and a.name[4:] not in model.parameters:
@@ -87,7 +94,7 @@ def prepare(scenario, axes: list[Axis], samples: int = 1, seed: int = 0, max_sec
     return Study(base, axes, model, runs, docs, keys)
 
 
-def _check_values(axes: list[Axis], runs: list[dict], controller: str) -> None:
+def _check_values(axes: list[Axis], runs: list[dict[str, Any]], controller: str) -> None:
     """Refuse, before any run, axis values no run could take: a duration that is not
     positive, or a gain a law of one's own does not take (its constructor refuses it)."""
     for a in axes:
@@ -106,7 +113,7 @@ def _check_values(axes: list[Axis], runs: list[dict], controller: str) -> None:
                                  f"({err})") from None
 
 
-def _check_resumed(table: Table, study: Study, out) -> None:
+def _check_resumed(table: Table, study: Study, out: str | Path) -> None:
     """Refuse a table that holds runs of another study (same axes, other settings: the
     rows would mix), and run again the rows whose axis cells contradict their key."""
     planned = dict(zip(study.keys, study.runs, strict=True))
@@ -140,7 +147,7 @@ class StudyFailed(RuntimeError):
 class StudyInterrupted(KeyboardInterrupt):
     """A study stopped by SIGINT or SIGTERM (``signum``); its rows so far are in the table."""
 
-    def __init__(self, message: str, signum=None):
+    def __init__(self, message: str, signum: int | None = None) -> None:
         super().__init__(message)
         self.signum = signum
 
@@ -150,20 +157,21 @@ class _Signals:
     signal between two runs would otherwise raise inside CasADi, which can swallow it. A
     run's own handlers (apfc.stops) take over during the run and hand a signal back here."""
 
-    def __init__(self, active: bool = True):
+    def __init__(self, active: bool = True) -> None:
         import signal
         import threading
 
-        self.signum, self._saved = None, {}
+        self.signum: int | None = None
+        self._saved: dict[int, Any] = {}  # signal: its handler before
         if active and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._saved[sig] = signal.signal(sig, self._record)
 
-    def _record(self, signum, frame):
+    def _record(self, signum: int, frame: FrameType | None) -> None:
         self.signum = self.signum or signum
         stops.record(signum)
 
-    def received(self):
+    def received(self) -> int | None:
         """The signal that stops the study: this study's, or one the command received
         before (during its set-up, where CasADi may have swallowed it)."""
         import signal
@@ -171,7 +179,7 @@ class _Signals:
         pending = stops.pending()
         return self.signum or (None if pending is None else signal.SIGTERM if pending == "SIGTERM" else signal.SIGINT)
 
-    def restore(self):
+    def restore(self) -> None:
         import signal
 
         for sig, old in self._saved.items():
@@ -195,7 +203,7 @@ class _Progress:
             except ImportError:
                 pass
 
-    def update(self, row: dict) -> None:
+    def update(self, row: dict[str, Any]) -> None:
         self.done += 1
         self.new += 1
         self.failed += row["status"] != "ok"
@@ -216,9 +224,10 @@ class _Progress:
             self.bar.close()
 
 
-def sweep(scenario, grid=(), random=(), *, out: str | Path, samples: int = 1, seed: int = 0, workers: int = 1,
+def sweep(scenario: dict[str, Any] | str | Path | Scenario, grid: Iterable[str | Axis] = (),
+          random: Iterable[str | Axis] = (), *, out: str | Path, samples: int = 1, seed: int = 0, workers: int = 1,
           scheduler: str | None = None, progress: bool | None = None, max_events: int = 100_000,
-          max_seconds: float | None = None) -> list[dict]:
+          max_seconds: float | None = None) -> list[dict[str, Any]]:
     """A study from Python, as ``apfc sweep`` runs it: ``scenario`` a dict of settings
     (the keys of a scenario file), a scenario file's path or an ``apfc.scenario.Scenario``;
     ``grid``/``random`` axis texts as the flags take them (``"K_i=200:1000:5"``,
@@ -240,9 +249,9 @@ def sweep(scenario, grid=(), random=(), *, out: str | Path, samples: int = 1, se
     return [typed(r) for r in rows]
 
 
-def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: int = 0, workers: int = 1,
+def run(scenario: Scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: int = 0, workers: int = 1,
         scheduler: str | None = None, progress: bool | None = None, max_events: int = 100_000,
-        max_seconds: float | None = None) -> list[dict]:
+        max_seconds: float | None = None) -> list[dict[str, Any]]:
     """Run the study and return its table as written (one dict of cells per run, in plan
     order). Rows are appended to ``out`` as runs finish; runs whose key ``out`` already
     holds are skipped."""
@@ -261,7 +270,8 @@ def run(scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: 
               f"running the other {len(todo)}", file=sys.stderr)
     bar = _Progress(len(study.keys), len(study.keys) - len(todo), progress)
     options = {"max_events": max_events, "max_seconds": max_seconds}
-    interrupted, failure = False, None
+    interrupted = False
+    failure: OSError | SchedulerLost | None = None
     caught = _Signals(active=scheduler is None and int(workers) <= 1)  # elsewhere Ctrl-C raises as usual
     try:
         for j, row in execute([study.docs[i] for i in todo], options, int(workers), scheduler):
