@@ -30,13 +30,19 @@ import shutil
 import statistics
 import tempfile
 import time
+from typing import TYPE_CHECKING, cast
+
+if TYPE_CHECKING:
+    from apfc.model import Model
+    from apfc.sampling import SampledLoop
+    from apfc.simulate import Simulator
 
 __all__ = ["batches_benchmark", "header", "row"]
 
 WAYS = ("uncompiled", "compiled", "default")
 
 
-def _run(model, rate: float, duration: float, way: str) -> tuple[float, object]:
+def _run(model: Model, rate: float, duration: float, way: str) -> tuple[float, Simulator]:
     """(wall seconds, Simulator) of one run built and run ``way``; a run that stops is a
     ValueError naming the model (its time would say nothing)."""
     from apfc.controllers import Sampled, make
@@ -44,7 +50,7 @@ def _run(model, rate: float, duration: float, way: str) -> tuple[float, object]:
 
     t0 = time.perf_counter()
     sim = Simulator(model, Sampled(make("adaptive"), rate), jit=False if way == "uncompiled" else None)
-    if way == "compiled":
+    if way == "compiled" and sim.sampler is not None:  # (a sampled law: it has one)
         sim.sampler._always = True  # every body compiled, and nothing else
     try:
         sim.run(duration, progress=False)
@@ -72,15 +78,16 @@ def batches_benchmark(models=None, rate: float = 2000.0, duration: float = 30.0,
     atexit.register(shutil.rmtree, cache, True)
     os.environ["XDG_CACHE_HOME"] = cache
     jit._state["warned"] = True  # a failed compilation is a column here, not a line
-    out = {}
+    out: dict[str, dict] = {}
     for model in models or builtin_models():
         m = load(model)
         try:
             _run(m, rate, duration, "uncompiled")  # a run that stops, stops here, before any compilation
             first, sim = _run(m, rate, duration, "compiled")  # the bodies compiled from nothing
-            ok = sim.sampler._options is not None  # None: a compilation failed (or ran past the wrapper's timeout)
-            ops = max(f.n_instructions() for f in sim.sampler._bodies.values())
-            times = {w: [] for w in WAYS}
+            sampler = cast("SampledLoop", sim.sampler)  # (a sampled law's)
+            ok = sampler._options is not None  # None: a compilation failed (or ran past the wrapper's timeout)
+            ops = max(f.n_instructions() for f in sampler._bodies.values())
+            times: dict[str, list[float]] = {w: [] for w in WAYS}
             for _ in range(runs):
                 for w in WAYS:
                     times[w].append(_run(m, rate, duration, w)[0])
@@ -88,7 +95,7 @@ def batches_benchmark(models=None, rate: float = 2000.0, duration: float = 30.0,
             out[m.name] = {"stopped": str(err)}
         else:
             med = {w: statistics.median(v) for w, v in times.items()}
-            out[m.name] = {"ops": ops, "substeps": sim.sampler.substeps, "first": first, "compiled_ok": ok,
+            out[m.name] = {"ops": ops, "substeps": sampler.substeps, "first": first, "compiled_ok": ok,
                            "median_s": med, "ratio": {w: med["uncompiled"] / med[w] for w in WAYS}}
         if report:
             report(m.name, out[m.name])

@@ -65,11 +65,15 @@ again.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from apfc import jit as _jit
+
+if TYPE_CHECKING:
+    from apfc.stops import Stops
 
 __all__ = ["Buffered", "CallFailed", "ModeIntegrator", "SINGULAR", "MAX_POINTS", "frozen_expression"]
 
@@ -93,10 +97,11 @@ class Buffered:
         self.buffer, self._eval = f.buffer()
         self.args = [np.zeros(f.size_in(i), order="F") for i in range(f.n_in())]
         self.res = [np.zeros(f.size_out(i), order="F") for i in range(f.n_out())]
+        # CasADi's stubs list the buffer's size too, which its binding takes from the memoryview
         for i, a in enumerate(self.args):
-            self.buffer.set_arg(i, memoryview(a.reshape(-1, order="F")))
+            self.buffer.set_arg(i, a.reshape(-1, order="F").data)  # type: ignore[call-arg]
         for i, r in enumerate(self.res):
-            self.buffer.set_res(i, memoryview(r.reshape(-1, order="F")))
+            self.buffer.set_res(i, r.reshape(-1, order="F").data)  # type: ignore[call-arg]
 
     def __call__(self) -> None:
         self._eval()
@@ -192,9 +197,10 @@ class ModeIntegrator:
             self._jit = _jit.options("apfc_mode")
             if self._jit is None:
                 _jit.warn("no C compiler found: set CC or install cc, gcc or clang")
-        self._cache: dict[int, Buffered] = {}
-        self._jac_calls: dict[int, int] = {}
-        self.stops = None  # an apfc.stops.Stops while a run lasts
+        # by output times, or (output times, step budget) where a budget is not the default's
+        self._cache: dict[int | tuple[int, int], Buffered] = {}
+        self._jac_calls: dict[int | tuple[int, int], int] = {}
+        self.stops: Stops | None = None  # while a run lasts
         self.reset_totals()
 
     def compile(self) -> bool:

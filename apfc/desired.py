@@ -46,7 +46,7 @@ def resolve(model, F_d):
         raise ValueError(f"F_d must give {n} component{'s' if n > 1 else ''} for the {n}-joint model {model.name} "
                          f"({', '.join(model.component_names('F_d'))}), got {F_d!r}{hint}")
     names = model.component_names("F_d")
-    values = []
+    values: list[str | float] = []  # an expression's text, or a number
     for name, v in zip(names, F_d, strict=True):
         if isinstance(v, str):
             expr.function(v, ["t"], name)

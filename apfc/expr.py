@@ -11,7 +11,8 @@ SymPy; apfc never imports SymPy) with the same functions and limits.
 from __future__ import annotations
 
 import ast
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import casadi as ca
 import numpy as np
@@ -23,7 +24,7 @@ MAX_NODES = 500
 MAX_EXPONENT = 64
 MAX_NUMBER = 1e15
 
-FUNCTIONS = {
+FUNCTIONS: dict[str, Callable[..., Any]] = {
     "sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "asin": ca.asin, "acos": ca.acos,
     "atan": ca.atan, "atan2": ca.atan2, "sinh": ca.sinh, "cosh": ca.cosh, "tanh": ca.tanh,
     "exp": ca.exp, "log": ca.log, "sqrt": ca.sqrt, "abs": ca.fabs, "sign": ca.sign,

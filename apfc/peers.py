@@ -75,7 +75,7 @@ class Scenario:
         n = round(duration / dt)
         self.grid = np.arange(n + 1) * dt
         self.grid[-1] = duration
-        self._numba = None
+        self._numba: tuple | None = None  # (closed_loop, guard) compiled, on first use
 
     def functions(self, engine: str):
         """(rhs(t, X, delta, out), guard(X)) run by plain Python or compiled by numba."""
@@ -113,11 +113,11 @@ def run_scipy(sc: Scenario, method: str, rtol: float, atol: float, engine: str =
     def event(t, X, delta):
         return g(X)
 
-    event.terminal = True
+    event.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads an event's terminal, direction
     t0, X, delta = 0.0, sc.X0.copy(), 0.0
     ts, Xs, events = [np.array([0.0])], [X[None, :]], []
     while True:
-        event.direction = 1.0 if delta == 0 else -1.0
+        event.direction = 1.0 if delta == 0 else -1.0  # type: ignore[attr-defined]
         t_eval = sc.grid[sc.grid > t0]
         sol = solve_ivp(fun, (t0, sc.duration), X, method=method, t_eval=t_eval, events=event,
                         args=(delta,), rtol=rtol, atol=atol)
@@ -148,7 +148,7 @@ def run_sundae(sc: Scenario, rtol: float, atol: float, engine: str = "numba"):
         def eventsfn(t, y, ev, data):
             ev[0] = g(y)
 
-        eventsfn.terminal, eventsfn.direction = [True], [direction]
+        eventsfn.terminal, eventsfn.direction = [True], [direction]  # type: ignore[attr-defined]  # CVODE reads them
         solvers[delta] = CVODE(rhsfn, userdata=np.array([delta]), eventsfn=eventsfn, num_events=1,
                                rtol=rtol, atol=atol, max_num_steps=100000)
     t0, X, delta = 0.0, sc.X0.copy(), 0.0

@@ -18,6 +18,7 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def read_record(path: Path) -> dict:
     return doc
 
 
-def _layout(H: list[str], where: str) -> dict:
+def _layout(H: list[str], where: str) -> dict[str, Any]:
     """Where each field's columns are in the header ``H``: {field: slice} and the names."""
     for j, name in enumerate(H):
         if len(name) > MAX_NAME:
@@ -108,7 +109,7 @@ def _layout(H: list[str], where: str) -> dict:
         raise ValueError(f"{where}: not a run's CSV: no rate column {short(H[1] + 'dot' if len(H) > 1 else 'qdot')} "
                          "after the joint coordinates")
     num = (lambda b: [b]) if n == 1 else (lambda b: [f"{b}{i + 1}" for i in range(n)])
-    out = {"n": n, "t": slice(0, 1), "q": slice(1, 1 + n), "qdot": slice(1 + n, 1 + 2 * n)}
+    out: dict[str, Any] = {"n": n, "t": slice(0, 1), "q": slice(1, 1 + n), "qdot": slice(1 + n, 1 + 2 * n)}
 
     def expect(names, at):
         for k, name in enumerate(names):
@@ -198,8 +199,8 @@ def _rows(path: Path, where: str) -> tuple[list[str], dict, np.ndarray]:
     """(header, layout, data) of the CSV: data an array (columns, rows), filled block by block."""
     with open(path, "rb") as fh:
         lines, last = 0, b""
-        for block in iter(lambda: fh.read(1 << 22), b""):
-            lines, last = lines + block.count(b"\n"), block[-1:]
+        for raw in iter(lambda: fh.read(1 << 22), b""):
+            lines, last = lines + raw.count(b"\n"), raw[-1:]
     lines += last not in (b"", b"\n")
     if lines == 0:
         raise ValueError(f"{where}: empty, not a run's CSV")
@@ -267,7 +268,7 @@ def _events(path: Path, switches, rows: int) -> list[tuple]:
     if not path.is_file():
         raise ValueError(f"{path}: " + ("no such file: a run writes its events beside its CSV" if not path.exists()
                                        else "not a regular file (a run's events)"))
-    out = []
+    out: list[tuple] = []
     with open(path, encoding="utf-8", newline="") as fh:
         try:
             for no, line in enumerate(iter(lambda: fh.readline(MAX_EVENT_LINE + 1), ""), start=1):
@@ -281,9 +282,9 @@ def _events(path: Path, switches, rows: int) -> list[tuple]:
                     continue
                 if len(cells) != 3:
                     raise ValueError(f"{path}: line {no}: {len(cells)} cell(s), not t,kind,switch")
-                t, kind, switch = cells
+                t_cell, kind, switch = cells
                 try:
-                    t = float(t)
+                    t = float(t_cell)
                 except ValueError:
                     t = math.nan
                 if not math.isfinite(t):

@@ -75,7 +75,8 @@ class SampledLoop:
                  atol: float = 1e-11, options: dict | None = None, always: bool = False):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
         self.loop, self.rtol, self.atol, self._options, self._always = loop, rtol, atol, options, always
-        self.model, self._params = model, None
+        self.model = model
+        self._params: tuple | None = None  # the parameters the control step was built with
         self._step_for(None)
         out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
@@ -96,7 +97,9 @@ class SampledLoop:
         self._params = key
         self.step_function = control_step(self.model, self.controller.inner, params)
         self.control = Buffered(self.step_function)
-        self._bodies, self._batches, self._graphs = {}, {}, {}
+        self._bodies: dict[tuple, ca.Function] = {}
+        self._batches: dict[tuple, Buffered] = {}
+        self._graphs: dict[tuple, tuple] = {}
 
     def reset(self, stats: dict, samples: int = 0, params: dict | None = None) -> None:
         """Before a run of ``samples`` samples at parameters ``params``: the control step
@@ -204,7 +207,7 @@ class SampledLoop:
         if compiled:
             try:
                 with jit.building():
-                    f = ca.Function(f"apfc_{name}", args, outs, {**self._options, **CSE})
+                    f = ca.Function(f"apfc_{name}", args, outs, {**(self._options or {}), **CSE})
             except RuntimeError as err:  # compiled or not, the same function
                 jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
                 self._options = None  # no more attempts (a batch of another size: uncompiled)

@@ -74,7 +74,8 @@ class Holder:
     """
 
     def __init__(self, plain: ModeIntegrator):
-        self.plain, self.integrator = plain, None
+        self.plain = plain
+        self.integrator: ModeIntegrator | None = None
 
     def release(self) -> None:
         if self.integrator is not None:

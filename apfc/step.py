@@ -77,7 +77,7 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
                     list(INPUTS), list(OUTPUTS))
     if f.has_free():
         raise ValueError(f"controller {ctrl.name!r} reads a signal the control step has not: {f.get_free()}")
-    f.controller = ctrl  # for the header: gains in effect
+    f.controller = ctrl  # type: ignore[attr-defined]  # the law it runs, for generate's header: gains in effect
     return f
 
 
@@ -112,7 +112,7 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     example fixed-rate loop that also times the step); return the paths."""
     model = load(model)
     f = control_step(model, controller, params)
-    ctrl, name = f.controller, f.name()
+    ctrl, name = f.controller, f.name()  # type: ignore[attr-defined]  # (control_step's)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)

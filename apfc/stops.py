@@ -146,7 +146,8 @@ class Stops:
     """
 
     def __init__(self, max_seconds: float | None = None):
-        self.max_seconds, self.reason = max_seconds, None
+        self.max_seconds = max_seconds
+        self.reason: str | None = None  # what stopped the run: a signal's name or a budget
         self.armed = False  # inside a solver call: only there does a signal raise
         self._saved: dict = {}
 
@@ -188,4 +189,4 @@ class Stops:
     @property
     def exit_code(self) -> int:
         """The exit status a command should end with for this stop."""
-        return EXIT.get(self.reason, 1)
+        return EXIT.get(self.reason or "", 1)

@@ -7,6 +7,7 @@ import shlex
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from derive import progress
@@ -61,14 +62,14 @@ def run(argv=None) -> tuple[int, list[Path]]:
             return 2, []
     if args.files:
         out = args.out or Path(".")
-        jobs = []  # (mechanism loader, regenerate command, name in messages), one per file
+        jobs: list[tuple[Callable[..., list], str, str]] = []  # (loader, regenerate command, name in messages)
         for f in args.files:
             cmd = f"apfc derive {shlex.quote(str(f))}" + (f" --out {shlex.quote(str(args.out))}" if args.out else "")
             jobs.append((lambda f=f: [load(f)], cmd, str(f)))
     else:
         out = args.out or GENERATED
         jobs = [(lambda: list(builtin().values()), "apfc derive", "the built-in mechanisms")]
-    stale, done, written, names = [], 0, [], {}
+    stale, done, written, names = [], 0, [], dict[str, str]()
     for loader, cmd, label in jobs:
         try:
             mechs = loader()

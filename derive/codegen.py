@@ -68,7 +68,7 @@ def derive(mech: Mechanism | MultiMechanism):
     return Derivation(mech, js, pl, reg, psi)
 
 
-def _group(mech: Mechanism, reg: Regressor, key: str) -> str:
+def _group(mech: Mechanism | MultiMechanism, reg: Regressor | multi.MultiDerivation, key: str) -> str:
     """The parameter group a [gamma] key names: by name or identifier, or any spelling of
     the same expression (``d*k*delta/m`` for ``d*delta*k/m``). Groups the table leaves out
     get apfc's default gain at run time."""
@@ -213,6 +213,7 @@ def render(d, command: str = "apfc derive") -> str:
     if reg is d:
         multi.render_into(w, d)
         return seal(w.text())
+    reg = d.regressor  # what it was: a one-joint Derivation's
     js, pl = d.joint, d.plant
 
     def sx(n, size=None):
@@ -334,7 +335,7 @@ def _write_whole(path: Path, text: str) -> None:
 
 def check(mechs, out: Path = GENERATED, commands: dict | None = None) -> str:
     """Regenerate into a temporary folder; return a unified diff against ``out`` ('' if fresh)."""
-    diffs = []
+    diffs: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for new in write(mechs, Path(tmp), commands):
             old = out / new.name

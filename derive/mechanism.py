@@ -57,6 +57,14 @@ class Switch:
 class _Declared:
     """What both kinds of mechanism derive from their declarations."""
 
+    # declared by both (their dataclass fields; annotations here, on a plain class, are no fields)
+    name: str
+    known: tuple[sp.Symbol, ...]
+    unknown: tuple[sp.Symbol, ...]
+    x_of_q: sp.Expr  # a Matrix for a MultiMechanism
+    switches: tuple[Switch, ...]
+    defaults: dict[str, float]
+
     @property
     def parameters(self) -> tuple[sp.Symbol, ...]:
         """All parameters, known first, in declaration order."""

@@ -20,7 +20,8 @@ def _atoms_as_symbols(expr: sp.Expr) -> sp.Expr:
     """``expr`` with every function call (sin(q), ...) and every fractional power base
     b**(1/n) replaced by a fresh symbol: a rational function. Zero there means zero for
     the real atoms; the converse may fail (an identity that needs sin^2 + cos^2 = 1)."""
-    roots, calls = {}, {}
+    roots: dict[tuple, sp.Dummy] = {}
+    calls: dict[sp.Expr, sp.Dummy] = {}
     for node in sp.preorder_traversal(expr):
         if isinstance(node, sp.Pow) and node.exp.is_Rational and not node.exp.is_integer:
             roots.setdefault((node.base, node.exp.q), sp.Dummy())
@@ -109,7 +110,7 @@ def _size_at(expr: sp.Expr, point: dict, digits: int):
     terms = sp.Add.make_args(sp.expand(expr, deep=False))
     try:
         with mpmath.workdps(digits + 20):
-            at, memo = {s: mpmath.mpf(v) for s, v in point.items()}, {}
+            at, memo = {s: mpmath.mpf(v) for s, v in point.items()}, dict[sp.Expr, object]()
             vals = [_mp_value(t, at, memo) for t in terms]
             return float(abs(mpmath.fsum(vals))), float(mpmath.fsum(abs(v) for v in vals))
     except (_Unsupported, TypeError, ValueError, ZeroDivisionError, RecursionError):

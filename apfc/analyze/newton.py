@@ -45,7 +45,7 @@ def newton(f, u, iters: int = 60, stall: int = 6):
             break
         if np.max(np.abs(step)) <= 1e-13 * max(1.0, np.max(np.abs(u))):
             return u, None, r
-    if best_u is None:
+    if best_u is None or best_r is None:  # (set together)
         return None, None, None
     floor = _floor(f, best_u, best_r)
     if floor is not None and np.all(np.abs(best_r) <= FLOOR_FACTOR * floor):

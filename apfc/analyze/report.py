@@ -106,8 +106,10 @@ def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
     """The table's lines of ``margins`` (``limits``: each search's limit; ``at``: the
     law's ``K_i``, whether the loop is ``stable`` there off its marginal modes, a sampled
     law's ``h``), and one saying what they are."""
-    lines, K0, h0 = [], at.get("K_i"), at.get("h")
-    if "K_i_max" in margins:
+    lines: list[str] = []
+    K0 = at.get("K_i")  # None for a law without one
+    if "K_i_max" in margins:  # searched for a law with a K_i
+        K0 = float(at["K_i"])
         hi, lo, top, bottom = margins["K_i_max"], margins.get("K_i_min"), limits["K_i_max"], K0 * 1e-6
         if at.get("stable"):
             a = f"every value tried down to {bottom:g}" if lo == 0 else f"K_i_min = {lo:.6g} (unstable just below)"
@@ -118,8 +120,8 @@ def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
             b = (f"stable again from K_i_min = {lo:.6g}" if lo is not None and math.isfinite(lo)
                  else f"unstable at every value tried up to {top:g}")
             lines.append(f"margin: K_i unstable at the law's {K0:g}: {a}; {b}")
-    if "h_max" in margins:
-        h = margins["h_max"]
+    if "h_max" in margins:  # searched for a sampled law
+        h, h0 = margins["h_max"], float(at["h"])
         if h == 0:
             lines.append(f"margin: h_max: unstable at every sample period tried, from the law's {h0:.6g} s "
                          f"down to 1e-07 s" if h0 > 1e-7 else f"margin: h_max: unstable at the law's {h0:.6g} s "

@@ -62,16 +62,16 @@ def simulate(args) -> int:
         result = sim.run(sc.get("duration"), progress=True if args.progress else None, **run)
         code = 0
     except SimulationError as err:
-        stopped = isinstance(err, SimulationStopped)
-        signal = err.reason if stopped and err.reason in ("SIGINT", "SIGTERM") else None
+        stopped = err if isinstance(err, SimulationStopped) else None
+        signal = stopped.reason if stopped and stopped.reason in ("SIGINT", "SIGTERM") else None
         why = str(err)  # `err` itself is unbound after the clause
         message = f"apfc simulate: {'' if stopped else 'error: '}{why}"
         if err.result is None:
             if signal:
                 raise Interrupted(signal, why) from None
             print(message, file=sys.stderr)
-            return err.exit_code if stopped else 1
-        result, code = err.result, err.exit_code if stopped else 1
+            return stopped.exit_code if stopped else 1
+        result, code = err.result, stopped.exit_code if stopped else 1
     except ValueError as err:
         print(f"apfc simulate: error: {err}", file=sys.stderr)
         return 2
@@ -111,12 +111,12 @@ def simulate(args) -> int:
               "--theta0 nearer the contact's theta* (its estimates move at every bounce) may settle it",
               file=sys.stderr)
     settle = result.settling_words(s)  # the force's settling, and the contacts after it
-    err = s["final_F_minus_F_d"]
-    err = f"{err:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in err) + ")"
+    off = s["final_F_minus_F_d"]
+    off_text = f"{off:.3g}" if result.n == 1 else "(" + ", ".join(f"{v:.3g}" for v in off) + ")"
     rows = f"{len(result.t)} rows" + ("" if kept is None else f" ({int(np.count_nonzero(kept))} in the CSV: every "
                                                             f"{every}th sample and the events')")
     print(f"{sim.controller.name}: {rows}, {s['contacts']} contact(s), final F - F_d = "
-          f"{err} N, {settle}; wrote {csv}, {events} and {record}")
+          f"{off_text} N, {settle}; wrote {csv}, {events} and {record}")
     return 0
 
 
@@ -166,7 +166,7 @@ def analyze(args) -> int:
             print(f"apfc analyze: error: --json {args.json}: cannot write ({err.strerror or err})", file=sys.stderr)
             return 1
         print(f"wrote {args.json}")
-    if args.plot is not None:
+    if kind is not None:  # (--plot)
         from apfc.analyze.figure import analysis_figure
         from apfc.plot import save
 
@@ -247,7 +247,7 @@ def plot(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         check_writable(*(out / f"{path.stem}.{k}.png" for k in ("force", "motion", "torque", "parameters")))
     except (ValueError, OSError) as err:
-        print(f"apfc plot: error: {(getattr(err, 'strerror', None) and f'{path}: {err.strerror}') or err}",
+        print(f"apfc plot: error: {f'{path}: {err.strerror}' if isinstance(err, OSError) and err.strerror else err}",
               file=sys.stderr)
         return 2
     except MemoryError:

@@ -43,7 +43,7 @@ class Axis:
         return self.dist is not None
 
     def describe(self) -> str:
-        if self.random:
+        if self.dist is not None:  # random
             kind, a, b = self.dist
             return f"{self.name} ~ {kind}({a:g}, {b:g})"
         return f"{self.name} in {len(self.values)} values [{min(self.values):g}, {max(self.values):g}]"
@@ -156,7 +156,7 @@ def plan(axes: list[Axis], samples: int = 1, seed: int = 0) -> list[dict]:
         dup = next(n for n in names if names.count(n) > 1)
         raise SweepError(f"axis {dup!r} is given twice")
     grid = [a for a in axes if not a.random]
-    rand = [a for a in axes if a.random]
+    rand = {a.name: a.dist for a in axes if a.dist is not None}  # the random axes' distributions
     if isinstance(samples, bool) or int(samples) != samples or samples < 1:
         raise SweepError(f"--samples must be a positive integer, got {samples}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
@@ -170,11 +170,10 @@ def plan(axes: list[Axis], samples: int = 1, seed: int = 0) -> list[dict]:
     for j in range(samples):
         rng = np.random.default_rng([int(seed), j])
         row = {}
-        for a in rand:
-            kind, p1, p2 = a.dist
-            row[a.name] = float(_DRAW[kind](rng, p1, p2))
+        for name, (kind, p1, p2) in rand.items():
+            row[name] = float(_DRAW[kind](rng, p1, p2))
         draws.append(row)
-    runs = []
+    runs: list[dict] = []
     for combo in itertools.product(*[a.values for a in grid]):
         point = dict(zip([a.name for a in grid], combo, strict=True))
         runs.extend({name: {**point, **d}[name] for name in names} for d in draws)

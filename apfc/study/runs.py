@@ -111,8 +111,8 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
 
     options = options or {}
     t0 = time.perf_counter()
-    row = {"status": "ok", "message": "", "final_F_err": "", "settling_time": "", "contacts": "",
-           "max_F_err_after_contact": ""}
+    row: dict[str, object] = {"status": "ok", "message": "", "final_F_err": "", "settling_time": "", "contacts": "",
+                              "max_F_err_after_contact": ""}
     try:
         sim, per_run = _simulator(doc)
         sim.max_events = int(options.get("max_events", 100_000))
@@ -130,7 +130,7 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
     return row
 
 
-def one_line(err) -> str:
-    text = str(err.args[0] if isinstance(err, KeyError) and err.args else err).strip().splitlines()
-    text = text[0] if text else type(err).__name__
+def one_line(err: BaseException) -> str:
+    lines = str(err.args[0] if isinstance(err, KeyError) and err.args else err).strip().splitlines()
+    text = lines[0] if lines else type(err).__name__
     return text if len(text) <= 300 else text[:297] + "..."
