@@ -11,8 +11,8 @@ import sys
 import types
 from typing import TYPE_CHECKING
 
-__all__ = ["PI", "Adaptive", "NonAdaptive", "Controller", "Signals", "make", "Sensor", "Model", "load", "builtin_models",
-           "Event", "Result", "SimulationError", "Simulator", "simulate", "sweep", "analyze"]
+__all__ = ["PI", "Adaptive", "NonAdaptive", "Controller", "Signals", "make", "Sensor", "Model", "load",
+           "builtin_models", "Event", "Result", "SimulationError", "Simulator", "simulate", "sweep", "analyze"]
 __version__ = "0.1.0"
 
 _HOME = {"analyze": "apfc.analyze", "Sensor": "apfc.closed_loop", "PI": "apfc.controllers",
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from apfc.study import sweep
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     if name in _HOME:
         value = getattr(importlib.import_module(_HOME[name]), name)
         globals()[name] = value

@@ -30,7 +30,8 @@ class Assembler:
 
     def rebuild(self) -> None:
         """The result function (again: compiled if the integrators now are), no maps yet."""
-        self.function, self._maps = self._result_function(), {}
+        self.function = self._result_function()
+        self._maps: dict[int, tuple] = {}  # block count: (buffer, its call)
 
     def _result_function(self) -> ca.Function:
         """The outputs of ``RESULT_UNROLL`` rows from (rows, p, [F_d, gains]): rows as ``Rows`` holds
@@ -41,7 +42,8 @@ class Assembler:
         nx, ns, n_p = lp.nx, lp.S.numel(), len(self.model.parameters)
         rows, p = ca.SX.sym("rows", 1 + nx + ns, K), ca.SX.sym("p", n_p)
         tail = ca.SX.sym("F_d_gains", lp.P.numel() - n_p - ns)  # P after the switches: F_d, the gains
-        cols = [dict(zip(lp.outputs.name_out(), lp.outputs(r[0], r[1:1 + nx], ca.vertcat(p, r[1 + nx:], tail))))
+        cols = [dict(zip(lp.outputs.name_out(), lp.outputs(r[0], r[1:1 + nx], ca.vertcat(p, r[1 + nx:], tail)),
+                         strict=True))
                 for r in (rows[:, j] for j in range(K))]
         outs = [ca.horzcat(*[c[k] for c in cols]) for k in NAMES]
         return self._function("apfc_result", [rows, p, tail], outs)
@@ -97,7 +99,7 @@ class Assembler:
             block[:n - full], block[n - full:] = whole[full:], whole[-1]
             outs = [np.empty((K, o[k].shape[1])) for k in NAMES]
             self._evaluate(1, [block] + args, outs)
-            for k, out in zip(NAMES, outs):
+            for k, out in zip(NAMES, outs, strict=True):
                 o[k][full:] = out[:n - full]
         return {k: v.T for k, v in o.items()}
 
@@ -112,7 +114,7 @@ class Assembler:
         stats.update({f"cvodes_{k}": v for k, v in self.mode.totals.items()})
         stats.update(wall_time=time.perf_counter() - start, events=len(events))
         m, k = self.model, self.model.n
-        vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())  # noqa: E731
+        vec = (lambda a: a.ravel()) if k == 1 else (lambda a: a.T.copy())
         ctrl = X[:, self.loop.plant_states + self.controller.held_states(m):]
         theta_hat, own = law_states(m, self.loop.state_names[X.shape[1] - ctrl.shape[1]:], ctrl)
         return Result(

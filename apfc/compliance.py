@@ -61,13 +61,13 @@ def convergence(stiffnesses=STIFFNESSES, damping: float = 1000.0, controller=Non
     for k_s in stiffnesses:
         sim = Simulator(model, rigid_sim.controller, sensor=Sensor(k_s, damping))
         r, wall_s = _timed(sim, duration, runs)
-        t_c, q_c, F_c = _on_grid(r, sim.dt)
+        _, q_c, F_c = _on_grid(r, sim.dt)
         ev_c = [e.t for e in r.events]
         late = t_r > settle
         rows.append({
             "k_s": k_s, "q_err": float(np.max(np.abs(q_c - q_r))),
-            "event_err": float(max(abs(a - b) for a, b in zip(ev_r, ev_c))) if len(ev_c) == len(ev_r) and ev_r
-            else float("nan"),
+            "event_err": (float(max(abs(a - b) for a, b in zip(ev_r, ev_c, strict=True)))
+                          if len(ev_c) == len(ev_r) and ev_r else float("nan")),
             "F_err": float(np.max(np.abs(F_c - F_r)[late])), "events": len(ev_c),
             "steps": r.stats["cvodes_steps"], "wall_s": wall_s,
         })

@@ -11,6 +11,8 @@ SymPy; apfc never imports SymPy) with the same functions and limits.
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import casadi as ca
 import numpy as np
@@ -22,7 +24,7 @@ MAX_NODES = 500
 MAX_EXPONENT = 64
 MAX_NUMBER = 1e15
 
-FUNCTIONS = {
+FUNCTIONS: dict[str, Callable[..., Any]] = {
     "sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "asin": ca.asin, "acos": ca.acos,
     "atan": ca.atan, "atan2": ca.atan2, "sinh": ca.sinh, "cosh": ca.cosh, "tanh": ca.tanh,
     "exp": ca.exp, "log": ca.log, "sqrt": ca.sqrt, "abs": ca.fabs, "sign": ca.sign,
@@ -89,10 +91,10 @@ class _Builder:
     def __init__(self, symbols, where):
         self.symbols, self.where = symbols, where
 
-    def fail(self, node, message):
+    def fail(self, node: ast.AST, message: str) -> NoReturn:
         raise ExpressionError(f"{self.where}: column {getattr(node, 'col_offset', -1) + 1}: {message}")
 
-    def build(self, node):
+    def build(self, node):  # noqa: RET503 - each path returns or calls fail, which raises (NoReturn)
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -52,7 +52,7 @@ def rule(model, run_nominal, K_i: float = 800.0, params: dict | None = None) -> 
     theta = np.max([np.abs(np.array(m.theta(p, list(c))).ravel()) for c in combos], axis=0)
     k = float(np.exp(np.mean(np.log(K_i))))  # a diagonal K_i: its geometric mean
     gains = {}
-    for name, th, ps in zip(m.theta_names, theta, rms_psi):
+    for name, th, ps in zip(m.theta_names, theta, rms_psi, strict=True):
         if not (th > 0 and ps > 0 and rms_F > 0):
             raise ValueError(f"default adaptation gains: group {name} has |theta*| = {th:.3g} and "
                              f"rms(Psi) = {ps:.3g} on the nominal run; give its gain")
@@ -79,5 +79,5 @@ def fill(model, ctrl, rule_for) -> tuple:
         filled = {n: rule[n] for n in missing}
         out.gamma = {**out.gains(model), **filled}  # every other option (theta0, robust modifications) kept
     if isinstance(ctrl, Sampled):
-        out = Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed)
+        return Sampled(out, ctrl.rate, ctrl.noise_F, ctrl.noise_q, ctrl.tau_max, ctrl.seed), filled
     return out, filled

@@ -80,7 +80,7 @@ def start(model, q0, qdot0, int_F_err0) -> tuple:
 def in_operating_range(model, q0) -> None:
     """Refuse a start q0 outside the model's operating range (its file's q_range)."""
     n = model.n
-    for i, (name, value) in enumerate(zip(model.coordinates, q0)):
+    for i, (name, value) in enumerate(zip(model.coordinates, q0, strict=True)):
         rng = model.q_ranges[i] if model.q_ranges else None
         if rng is not None and not rng[0] <= value <= rng[1]:
             label = "q0" if n == 1 else f"q0 ({name})"

@@ -72,10 +72,10 @@ class Scenario:
         gamma = [model.gamma[n] for n in model.theta_names]
         self.c = np.array([p[n] for n in ("r", "g", "d", "m_r", "m", "b", "k", "L_m", "L_r")] + [F_d, K_i] + gamma)
         self.X0 = np.zeros(3 + len(gamma))
-        n = int(round(duration / dt))
+        n = round(duration / dt)
         self.grid = np.arange(n + 1) * dt
         self.grid[-1] = duration
-        self._numba = None
+        self._numba: tuple | None = None  # (closed_loop, guard) compiled, on first use
 
     def functions(self, engine: str):
         """(rhs(t, X, delta, out), guard(X)) run by plain Python or compiled by numba."""
@@ -94,7 +94,8 @@ class Scenario:
 
 
 def _collect(ts, Xs, t, X):
-    ts.append(np.atleast_1d(t)); Xs.append(np.atleast_2d(X))
+    ts.append(np.atleast_1d(t))
+    Xs.append(np.atleast_2d(X))
 
 
 def run_scipy(sc: Scenario, method: str, rtol: float, atol: float, engine: str = "python"):
@@ -112,11 +113,11 @@ def run_scipy(sc: Scenario, method: str, rtol: float, atol: float, engine: str =
     def event(t, X, delta):
         return g(X)
 
-    event.terminal = True
+    event.terminal = True  # type: ignore[attr-defined]  # solve_ivp reads an event's terminal, direction
     t0, X, delta = 0.0, sc.X0.copy(), 0.0
     ts, Xs, events = [np.array([0.0])], [X[None, :]], []
     while True:
-        event.direction = 1.0 if delta == 0 else -1.0
+        event.direction = 1.0 if delta == 0 else -1.0  # type: ignore[attr-defined]
         t_eval = sc.grid[sc.grid > t0]
         sol = solve_ivp(fun, (t0, sc.duration), X, method=method, t_eval=t_eval, events=event,
                         args=(delta,), rtol=rtol, atol=atol)
@@ -147,7 +148,7 @@ def run_sundae(sc: Scenario, rtol: float, atol: float, engine: str = "numba"):
         def eventsfn(t, y, ev, data):
             ev[0] = g(y)
 
-        eventsfn.terminal, eventsfn.direction = [True], [direction]
+        eventsfn.terminal, eventsfn.direction = [True], [direction]  # type: ignore[attr-defined]  # CVODE reads them
         solvers[delta] = CVODE(rhsfn, userdata=np.array([delta]), eventsfn=eventsfn, num_events=1,
                                rtol=rtol, atol=atol, max_num_steps=100000)
     t0, X, delta = 0.0, sc.X0.copy(), 0.0
@@ -174,5 +175,5 @@ PEERS = {
     "scipy BDF, Python RHS": lambda sc, rt, at: run_scipy(sc, "BDF", rt, at),
     "scipy LSODA, Python RHS": lambda sc, rt, at: run_scipy(sc, "LSODA", rt, at),
     "scipy LSODA, numba RHS": lambda sc, rt, at: run_scipy(sc, "LSODA", rt, at, "numba"),
-    "SUNDIALS CVODE (scikit-sundae), numba RHS": lambda sc, rt, at: run_sundae(sc, rt, at),
+    "SUNDIALS CVODE (scikit-sundae), numba RHS": run_sundae,
 }

@@ -11,8 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from apfc.canvas import figure as _figure
-from apfc.canvas import legend as _legend
+from apfc.canvas import figure as _figure, legend as _legend
 from apfc.files import atomic
 from apfc.lines import thin as _thin
 from apfc.result import Result
@@ -43,7 +42,7 @@ def _contacts(ax, r: Result, legend: bool = False):
         if on[-1]:
             ends.append(r.t[-1])
         if starts:
-            boxes = [((t0, 0.0), (t0, 1.0), (t1, 1.0), (t1, 0.0)) for t0, t1 in zip(starts, ends)]
+            boxes = [((t0, 0.0), (t0, 1.0), (t1, 1.0), (t1, 0.0)) for t0, t1 in zip(starts, ends, strict=True)]
             ax.add_collection(PolyCollection(
                 boxes, transform=ax.get_xaxis_transform(), facecolor=_SHADES[j % len(_SHADES)],
                 alpha=0.6 if several else 1.0, hatch=_HATCHES[j % len(_HATCHES)] if several else None,
@@ -136,9 +135,10 @@ def motion_figure(r: Result, title: str) -> Figure:
 
     panels += [(r.component("x", i), passive(i, c)) for i, c in enumerate(r.endpoint)]
     fig, axes = _figure(len(panels), height=2.6 if r.n == 1 else 2.0)
-    for ax, (y, label) in zip(axes, panels):
+    for ax, (y, label) in zip(axes, panels, strict=True):
         _contacts(ax, r, legend=ax is axes[0])
-        ax.plot(*_thin(r.t, y), lw=1.0, label="end-effector x(q)" if r.x_m is not None and "(passive" in label else None)
+        end_effector = r.x_m is not None and "(passive" in label
+        ax.plot(*_thin(r.t, y), lw=1.0, label="end-effector x(q)" if end_effector else None)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     if r.x_m is not None:  # a compliant sensor: the mass is where x_m is, not at x(q)
@@ -188,6 +188,7 @@ def parameters_figure(r: Result, title: str) -> Figure:
         ax.grid(alpha=0.3)
     for i, name in enumerate(groups):
         ax = axes[i // 2, i % 2]
+        title = name
         star = r.theta_star[:, i]
         ax.plot(*_thin(r.t, star), "--", lw=0.8, label="true (current mode)")
         if r.theta_hat is not None:
@@ -204,11 +205,12 @@ def parameters_figure(r: Result, title: str) -> Figure:
             out = [v for v in np.unique(star) if v < lo or v > hi]
             if out:  # say where the true value is: the axis is the estimate's
                 where = ", ".join(f"{v:.3g} {'above' if v > hi else 'below'}" for v in out[:2])
-                ax.annotate("", xy=(0.985, 1.0 if out[-1] > hi else 0.0), xytext=(0.985, 0.75 if out[-1] > hi else 0.25),
+                up = out[-1] > hi
+                ax.annotate("", xy=(0.985, 1.0 if up else 0.0), xytext=(0.985, 0.75 if up else 0.25),
                             xycoords="axes fraction", arrowprops={"arrowstyle": "->", "color": "C0", "lw": 1.0})
                 note = f"(true {where} this axis)"
-                name += f"\n{note}" if len(name) + len(note) > 48 else f"  {note}"  # a long group: two lines
-        ax.set_title(name, fontsize=9)
+                title = name + (f"\n{note}" if len(name) + len(note) > 48 else f"  {note}")  # a long group: two lines
+        ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     _legend(axes[0, 0], fontsize=8)
     ax = axes[-1, 0]
@@ -230,7 +232,7 @@ def parameters_figure(r: Result, title: str) -> Figure:
     return fig
 
 
-def save(fig: Figure, path: str | Path, dpi: int = 120, format: str = "png") -> Path:
+def save(fig: Figure, path: str | Path, dpi: int = 120, format: str = "png") -> Path:  # noqa: A002 (savefig's name)
     """Write ``fig`` to ``path`` (whole or not at all) as ``format`` (png, pdf, svg, ...)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

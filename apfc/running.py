@@ -24,6 +24,7 @@ class SimulationStopped(SimulationError):
     def __init__(self, message, t, state, reason: str, exit_code: int, result=None):
         super().__init__(message, t, state, result)
         self.reason, self.exit_code = reason, exit_code
+        self.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"  # the result's status
 
 
 @dataclass
@@ -74,7 +75,8 @@ class Run:
         on from where the batch ended), else one sample's update (False: then the plant
         moves on to the next output time)."""
         if sampler.fast:  # as many samples as a batch vouches for
-            self.t, self.X, self.k, done = sampler.batch(self.t, self.X, self.k, self.P, self.mode, self.grid, self.rows)
+            self.t, self.X, self.k, done = sampler.batch(self.t, self.X, self.k, self.P, self.mode, self.grid,
+                                                         self.rows)
             if done:
                 check_growth(self.t, self.X, self.watched, self.scale)
                 self.t_sample = self.t  # the next sample is due at once
@@ -124,7 +126,5 @@ def stopped(stops, hybrid, t, X, n_events, limit) -> SimulationStopped:
            "event budget": f"stopped: {n_events} events, the event budget (max_events; a chattering "
                            "contact?)"}[reason]
     at = "at simulated t" if reason == "time budget" else "at t"
-    err = SimulationStopped(f"{why} {at}={t:.6g} s; state {hybrid.state_text(X)}", t, hybrid.state(X),
-                            reason, stops.exit_code)
-    err.status = "interrupted" if reason in ("SIGINT", "SIGTERM") else "stopped"
-    return err
+    return SimulationStopped(f"{why} {at}={t:.6g} s; state {hybrid.state_text(X)}", t, hybrid.state(X),
+                             reason, stops.exit_code)

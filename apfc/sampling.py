@@ -8,12 +8,13 @@ derivative, reset here.
 Two paths, one result:
 
 - **Batches** (the fast path): one CasADi call runs many samples (``mapaccum``, ``BLOCK``
-  samples per call of its body): each the control step, then the plant over the sample interval by ``substeps`` Dormand-Prince
-  5(4) steps (``apfc.dopri``), no Python between samples. A sample is kept only if it can
-  be vouched for: the freezing test of the CVODES path (every guard on its switch's side,
-  no law singular) held at every stage point, and the local error estimate is within
-  CVODES' tolerances (rtol, atol: the same scale). Too large an error doubles the
-  substeps (up to ``MAX_SUBSTEPS``) and the batch is run again from that sample.
+  samples per call of its body): each the control step, then the plant over the sample
+  interval by ``substeps`` Dormand-Prince 5(4) steps (``apfc.dopri``), no Python between
+  samples. A sample is kept only if it can be vouched for: the freezing test of the CVODES
+  path (every guard on its switch's side, no law singular) held at every stage point, and
+  the local error estimate is within CVODES' tolerances (rtol, atol: the same scale). Too
+  large an error doubles the substeps (up to ``MAX_SUBSTEPS``) and the batch is run again
+  from that sample.
 - **One sample through CVODES** (``sample``, then the hybrid integrator's step) for a
   sample the batch did not vouch for: the contact or release inside it is located as
   ever, a singularity or blow-up reported with its message.
@@ -74,7 +75,8 @@ class SampledLoop:
                  atol: float = 1e-11, options: dict | None = None, always: bool = False):
         self.n, self.controller, self._np, self._hybrid = model.n, controller, plant_states, hybrid
         self.loop, self.rtol, self.atol, self._options, self._always = loop, rtol, atol, options, always
-        self.model, self._params = model, None
+        self.model = model
+        self._params: tuple | None = None  # the parameters the control step was built with
         self._step_for(None)
         out = loop.expressions()
         self._measure = Buffered(ca.Function("measure", [loop.t, loop.X, loop.P], [out["F"], out["F_d"]]))
@@ -95,7 +97,9 @@ class SampledLoop:
         self._params = key
         self.step_function = control_step(self.model, self.controller.inner, params)
         self.control = Buffered(self.step_function)
-        self._bodies, self._batches, self._graphs = {}, {}, {}
+        self._bodies: dict[tuple, ca.Function] = {}
+        self._batches: dict[tuple, Buffered] = {}
+        self._graphs: dict[tuple, tuple] = {}
 
     def reset(self, stats: dict, samples: int = 0, params: dict | None = None) -> None:
         """Before a run of ``samples`` samples at parameters ``params``: the control step
@@ -132,7 +136,7 @@ class SampledLoop:
         if ctrl.noise_F:
             F = F + ctrl.noise_F * z[self._nq:self._nq + n]
         S = self.control
-        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode)):
+        for arg, value in zip(S.args, (q, qdot, F, F_d, xc, 1.0 / ctrl.rate, mode), strict=True):
             arg.reshape(-1, order="F")[:] = value
         S()
         tau, xc_next = S.res[0][:, 0], S.res[1][:, 0]
@@ -203,7 +207,7 @@ class SampledLoop:
         if compiled:
             try:
                 with jit.building():
-                    f = ca.Function(f"apfc_{name}", args, outs, {**self._options, **CSE})
+                    f = ca.Function(f"apfc_{name}", args, outs, {**(self._options or {}), **CSE})
             except RuntimeError as err:  # compiled or not, the same function
                 jit.warn(f"compilation failed: {str(err).strip().splitlines()[-1][:100]}")
                 self._options = None  # no more attempts (a batch of another size: uncompiled)

@@ -11,6 +11,7 @@ and the package versions, so that ``apfc simulate --scenario run.json`` runs it 
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import importlib.metadata
 import json
@@ -111,8 +112,8 @@ class Scenario:
     def update(self, values: dict, where, from_file: bool = False) -> None:
         """Set ``values`` (key: value; None means unset), ``where(key)`` naming each;
         ``from_file``: they come from a file's text (which may not name code to run)."""
-        for key, value in values.items():
-            if value is None:
+        for key, raw in values.items():
+            if raw is None:
                 continue
             (self.from_files.add if from_file else self.from_files.discard)(key)
             if key not in KEYS:
@@ -120,7 +121,7 @@ class Scenario:
                 hint = f"; did you mean {near[0]!r}?" if near else f"; settings are {', '.join(KEYS)}"
                 raise ScenarioError(f"{where(key)}: unknown setting{hint}")
             kind = KEYS[key][0]
-            value = _floats(value, lambda: where(key))  # from here on, every number is a float
+            value = _floats(raw, functools.partial(where, key))  # from here on, every number is a float
             if kind == "bounds":
                 self._set_bounds(value, where)
                 continue
@@ -129,7 +130,7 @@ class Scenario:
                 if not value or any(isinstance(v, bool) or not isinstance(v, allowed) for v in value):
                     what = "numbers or expressions" if str in kind else "numbers"
                     raise ScenarioError(f"{where(key)}: expected a list of {what}, got {_short(value)}")
-            if isinstance(value, bool) and kind is not bool or not isinstance(value, kind):
+            if (isinstance(value, bool) and kind is not bool) or not isinstance(value, kind):
                 raise ScenarioError(f"{where(key)}: expected {getattr(kind, '__name__', 'a number or an expression')}, "
                                     f"got {type(value).__name__} {_short(value)}")
             if kind is dict:
@@ -151,7 +152,7 @@ class Scenario:
         merged = dict(self.settings.get("bounds", {}))
         for name, pair in value.items():
             ok = (isinstance(pair, (list, tuple)) and len(pair) == 2
-                  and all(v is None or isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair))
+                  and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in pair))
             if not ok:
                 raise ScenarioError(f"{where('bounds')}: {name}: expected [lo, hi] (null or inf for an open side), "
                                     f"got {_short(pair)}")
@@ -173,8 +174,8 @@ class Scenario:
         adaptation gains, if one is needed (else ``apfc.simulate.NOMINAL_SECONDS``);
         ``tunable``: the Simulator's ``tunable`` (its law's gains parameters of a run)."""
         from apfc.controllers import CONTROLLERS, make
-        from apfc.model import file_may_name, is_sha256, load
         from apfc.inputs import numbers
+        from apfc.model import file_may_name, is_sha256, load
         from apfc.simulate import Simulator, resolve_gains
 
         controller = self.get("controller")
@@ -185,8 +186,8 @@ class Scenario:
             raise ScenarioError(f"{self.where('duration')} must be positive and finite, got {duration:g}")
         own = ":" in controller
         if own and "controller" in self.from_files:  # a file's text never runs code
-            raise ScenarioError(f"{self.where('controller')}: {_short(controller)} names a module to import (run); only "
-                                f"--controller on the command line may: give --controller {controller}")
+            raise ScenarioError(f"{self.where('controller')}: {_short(controller)} names a module to import (run); "
+                                f"only --controller on the command line may: give --controller {controller}")
         if not own and controller not in CONTROLLERS:
             raise ScenarioError(f"{self.where('controller')}: unknown controller {_short(controller)}; "
                                 f"choose one of {', '.join(sorted(CONTROLLERS))}")
@@ -218,7 +219,8 @@ class Scenario:
         for i, value in enumerate(q0):
             rng = model.q_ranges[i] if model.q_ranges else None
             if rng is not None and not rng[0] <= value <= rng[1]:
-                label, field = ("q0", "q_range") if model.n == 1 else (f"q0 ({model.coordinates[i]})", f"q_range[{i + 1}]")
+                label, field = (("q0", "q_range") if model.n == 1 else
+                                (f"q0 ({model.coordinates[i]})", f"q_range[{i + 1}]"))
                 raise ScenarioError(f"{self.where('q0')}: {label} = {value:g} is outside the operating range of "
                                     f"{model.name}, {field} = [{rng[0]:g}, {rng[1]:g}]")
         params = self.get("set") or {}
@@ -226,8 +228,8 @@ class Scenario:
             if name not in model.parameters:
                 near = difflib.get_close_matches(name, model.parameters, n=1)
                 hint = f"; did you mean {near[0]!r}?" if near else ""
-                raise ScenarioError(f"{self.where('set', name)}: {_short(name)} is not a parameter of {model.name}{hint} "
-                                    f"(parameters: {', '.join(model.parameters)})")
+                raise ScenarioError(f"{self.where('set', name)}: {_short(name)} is not a parameter of "
+                                    f"{model.name}{hint} (parameters: {', '.join(model.parameters)})")
         options = {}
         for key in ("K_i", "K_p"):
             if key in self.settings:
@@ -241,7 +243,8 @@ class Scenario:
         try:
             ctrl = make(controller, **options)
         except ValueError as err:
-            key = next((k for k in ("K_i", "K_p", "gamma", "sigma", "dead_zone", "bounds") if k in str(err)), "controller")
+            named = ("K_i", "K_p", "gamma", "sigma", "dead_zone", "bounds")
+            key = next((k for k in named if k in str(err)), "controller")
             raise ScenarioError(f"{self.where(key)}: {err}") from None
         sampling = [k for k in (*SAMPLING, "batches", "record_every") if k in self.settings and k != "tau_max"]
         if sampling and "rate" not in self.settings:
@@ -311,7 +314,8 @@ class Scenario:
         """``key``'s table ({group: value}) by the model's group names. Two spellings of
         one group from the same file or flags are refused; from two sources, the later
         (a flag over a file) wins, as for any setting."""
-        out, spelt = {}, {}
+        out: dict[str, object] = {}
+        spelt: dict[str, str] = {}
         for name, value in self.settings[key].items():
             try:
                 group = model.group(name)
@@ -362,11 +366,11 @@ class Scenario:
             out.update(sensor_stiffness=sim.sensor.stiffness, sensor_damping=sim.sensor.damping)
         if ctrl.name == "pi":
             out["K_p"] = ctrl.K_p
-        out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {}))))
+        out["set"] = dict(zip(model.parameters, map(float, model.params(self.get("set") or {})), strict=True))
         if isinstance(ctrl, Adaptive):
             out["gamma"] = ctrl.gains(model)
             x0 = ctrl.initial_state(model)[model.n:]
-            out["theta0"] = dict(zip(model.theta_names, map(float, x0)))
+            out["theta0"] = dict(zip(model.theta_names, map(float, x0), strict=True))
             if ctrl.sigma:
                 out["sigma"] = ctrl.sigma
             if ctrl.dead_zone:

@@ -18,13 +18,13 @@ import time
 import numpy as np
 
 from apfc import gains, inputs, watch
-from apfc import jit as _jit  # the module, where the argument ``jit`` hides its name
 from apfc.assemble import Assembler
 from apfc.closed_loop import Sensor, build
 from apfc.controllers import Controller, Sampled, make
 from apfc.desired import DesiredForce, default_F_d, resolve
 from apfc.files import memory_available
 from apfc.hybrid import HybridIntegrator, SimulationError
+from apfc.jit import options as jit_options  # the argument ``jit`` hides the module's name
 from apfc.model import Model, load
 from apfc.result import Result, Rows
 from apfc.running import Run, SimulationStopped, stopped
@@ -162,14 +162,14 @@ class Simulator:
         self.gains = {k: v.copy() for k, v in self.controller.tunable(self.model).items() if k in lp.gains}
         self._np = lp.plant_states  # states before the controller's
         max_step = None if self.check_step is None else self.check_step / self.dt
-        self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit is True, self.dt,
-                                       one_interval=sampled is not None, hint=self._sensor_hint())
+        self.hybrid = HybridIntegrator(lp, self.model, self.rtol, self.atol, max_step, max_num_steps, jit is True,
+                                       self.dt, one_interval=sampled is not None, hint=self._sensor_hint())
         self.ns = lp.S.numel()
         self.assembler = Assembler(self.model, self.controller, lp, self.hybrid.mode, self.sensor)
         self.stats: dict = {}
         self._stops = Stops()
         # the samples: the control step (apfc.step, what the C code runs) and the force measured
-        compiled = _jit.options("apfc_sample") if jit is not False else None  # None: no compiler
+        compiled = jit_options("apfc_sample") if jit is not False else None  # None: no compiler
         self.sampler = SampledLoop(self.model, sampled, lp, self._np, self.hybrid, self.rtol, self.atol,
                                    compiled, always=jit is True) if sampled else None
         self.jit, self._runs = jit, 0
@@ -178,13 +178,14 @@ class Simulator:
             self.sampler.fast = self.batches
 
     def _sensor_hint(self) -> str:
-        """With a compliant sensor, the likeliest cause of a blow-up (docs/tutorials/hardware.md, "A compliant sensor")."""
+        """With a compliant sensor, the likeliest cause of a blow-up (hardware.md, "A compliant sensor")."""
         if self.sensor is None:
             return ""
         return (f"; with a compliant sensor (k_s = {self.sensor.stiffness:g}, b_s = {self.sensor.damping:g}) an "
-                "integral force law needs enough sensor damping for its K_i (docs/tutorials/hardware.md, 'A compliant sensor': "
-                "for one joint, b_s > K_i H (m J/den)^2 in the stiff limit, K_i H/J^2 for the non-adaptive "
-                "law); if it is short of that, give more --sensor-damping or a lower --K-i")
+                "integral force law needs enough sensor damping for its K_i "
+                "(docs/tutorials/hardware.md, 'A compliant sensor': for one joint, b_s > K_i H (m J/den)^2 in the "
+                "stiff limit, K_i H/J^2 for the non-adaptive law); if it is short of that, give more "
+                "--sensor-damping or a lower --K-i")
 
     # -- the run: its steps -----------------------------------------------------------------
     def run(self, duration: float = 40.0, *, q0=None, qdot0=None,
@@ -224,7 +225,7 @@ class Simulator:
         past the memory available."""
         n_rows = T / self.dt * (2 if self.sampler else 1)  # a sample: two rows
         mem, free = self.assembler.memory(n_rows) / 1e9, memory_available()
-        if n_rows > MAX_ROWS or free is not None and mem > free:
+        if n_rows > MAX_ROWS or (free is not None and mem > free):
             what = ("duration x rate x 2 (two rows per sample)" if isinstance(self.controller, Sampled)
                     else "duration / dt")
             fix = "a lower rate" if isinstance(self.controller, Sampled) else "a larger dt"
@@ -255,7 +256,7 @@ class Simulator:
     def _plan_grid(self, T, params) -> np.ndarray:
         """The output times in (0, T] (multiples of dt, and T), the sampler set up for a
         run over them, and F_d(t) checked finite at each."""
-        n = int(math.floor(T / self.dt + 1e-9))
+        n = math.floor(T / self.dt + 1e-9)
         grid = np.arange(1, n + 1) * self.dt
         if n == 0 or T - grid[-1] > 1e-9 * T:
             grid = np.append(grid, T)

@@ -77,7 +77,7 @@ def control_step(model: str | Model, controller: str | Controller = "adaptive",
                     list(INPUTS), list(OUTPUTS))
     if f.has_free():
         raise ValueError(f"controller {ctrl.name!r} reads a signal the control step has not: {f.get_free()}")
-    f.controller = ctrl  # for the header: gains in effect
+    f.controller = ctrl  # type: ignore[attr-defined]  # the law it runs, for generate's header: gains in effect
     return f
 
 
@@ -112,7 +112,7 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
     example fixed-rate loop that also times the step); return the paths."""
     model = load(model)
     f = control_step(model, controller, params)
-    ctrl, name = f.controller, f.name()
+    ctrl, name = f.controller, f.name()  # type: ignore[attr-defined]  # (control_step's)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -140,7 +140,8 @@ def generate(model: str | Model, controller: str | Controller, out: str | Path,
         f"Controller: {ctrl.describe()}.",
         *(["Gamma in effect: " + ", ".join(f"{k}: {v:.17g}" for k, v in ctrl.gains(model).items()) + "."]
           if isinstance(ctrl, Adaptive) else []),
-        "Parameters (constants of the step): " + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p)) + ".",
+        "Parameters (constants of the step): "
+        + ", ".join(f"{k} = {v:.17g}" for k, v in zip(model.parameters, p, strict=True)) + ".",
         "",
         "One sample: (q, qdot, F, F_d, xc, h, s) -> (tau, xc_next), xc_next = xc + h xc' (forward Euler)"
         + ("; then the bounded estimates are clipped to their bounds." if getattr(ctrl, "bounds", None) else "."),

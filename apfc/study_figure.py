@@ -7,8 +7,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from apfc.canvas import figure as _figure
-from apfc.canvas import legend as _legend
+from apfc.canvas import figure as _figure, legend as _legend
 
 __all__ = ["study_figure"]
 
@@ -21,13 +20,14 @@ def _axis_label(name: str, units: dict | None = None) -> str:
     if name.startswith("set."):
         unit = (units or {}).get(name.removeprefix("set."))
     else:
-        unit = _AXIS_UNITS.get(name.split(".")[0])  # K_i.1: a component of K_i
+        unit = _AXIS_UNITS.get(name.split(".", maxsplit=1)[0])  # K_i.1: a component of K_i
     return f"{name} [{unit}]" if unit else name
 
 
 def _geometric(values) -> bool:
     v = np.array(sorted(values), dtype=float)
-    return len(v) > 2 and np.all(v > 0) and np.allclose(v[1:] / v[:-1], v[1] / v[0], rtol=1e-6) and v[1] / v[0] > 1.5
+    return bool(len(v) > 2 and np.all(v > 0) and np.allclose(v[1:] / v[:-1], v[1] / v[0], rtol=1e-6)
+                and v[1] / v[0] > 1.5)
 
 
 def study_figure(rows: list[dict], axes, controller: str | None = None, units: dict | None = None) -> Figure:
@@ -47,11 +47,11 @@ def study_figure(rows: list[dict], axes, controller: str | None = None, units: d
         a, b = grid
         fig, (ax,) = _figure(1, height=4.6)
         M = np.full((len(b.values), len(a.values)), np.nan)
-        for r, s in zip(rows, settle):
+        for r, s in zip(rows, settle, strict=True):
             M[b.values.index(r[b.name]), a.values.index(r[a.name])] = s
         mesh = ax.imshow(M, origin="lower", aspect="auto", cmap="viridis")
         fig.colorbar(mesh, ax=ax, label="settling time [s] (2 % band)")
-        for r, f, u in zip(rows, failed, unsettled):
+        for r, f, u in zip(rows, failed, unsettled, strict=True):
             i, j = b.values.index(r[b.name]), a.values.index(r[a.name])
             if f:
                 ax.plot(j, i, "x", color="red", ms=10, mew=2)

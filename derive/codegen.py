@@ -20,11 +20,11 @@ from pathlib import Path
 
 import sympy as sp
 
-from derive.joint_space import Plant, joint_space, plant, verify_plant
 from derive import multi, progress
-from derive.mechanism import JDOT_SYM, J_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
-from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.identity import verify
+from derive.joint_space import Plant, joint_space, plant, verify_plant
+from derive.mechanism import J_SYM, JDOT_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
+from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
 from derive.regressor import Regressor, extract, opaque
 from derive.safe_expr import ExpressionError, parse
 from derive.zero import is_zero
@@ -68,7 +68,7 @@ def derive(mech: Mechanism | MultiMechanism):
     return Derivation(mech, js, pl, reg, psi)
 
 
-def _group(mech: Mechanism, reg: Regressor, key: str) -> str:
+def _group(mech: Mechanism | MultiMechanism, reg: Regressor | multi.MultiDerivation, key: str) -> str:
     """The parameter group a [gamma] key names: by name or identifier, or any spelling of
     the same expression (``d*k*delta/m`` for ``d*delta*k/m``). Groups the table leaves out
     get apfc's default gain at run time."""
@@ -82,7 +82,7 @@ def _group(mech: Mechanism, reg: Regressor, key: str) -> str:
     except ExpressionError:
         expr = None
     if expr is not None:
-        for name, theta in zip(reg.names, reg.theta):
+        for name, theta in zip(reg.names, reg.theta, strict=True):
             if is_zero(expr - theta):
                 return name
     near = difflib.get_close_matches(key, reg.names, n=1)
@@ -213,8 +213,12 @@ def render(d, command: str = "apfc derive") -> str:
     if reg is d:
         multi.render_into(w, d)
         return seal(w.text())
+    reg = d.regressor  # what it was: a one-joint Derivation's
     js, pl = d.joint, d.plant
-    sx = lambda n, size=None: f"ca.SX.sym({n!r})" if size is None else f"ca.SX.sym({n!r}, {size})"
+
+    def sx(n, size=None):
+        return f"ca.SX.sym({n!r})" if size is None else f"ca.SX.sym({n!r}, {size})"
+
     q_in = [("q", sx("q")), ("qdot", sx("qdot"))]
     p_in = ("p", sx("p", len(params)))
     s_in = ("s", sx("s", len(switches)))
@@ -234,7 +238,8 @@ def render(d, command: str = "apfc derive") -> str:
               unpack_all, jac)
     known_in = ("known", sx("known", len(known)))
     for name, doc, exprs in (
-        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).", reg.Phi_opaque),
+        ("regressor", "The regressor Phi(q, qdot, F) of (3.7), one entry per THETA (s: known switches only).",
+         reg.Phi_opaque),
         ("psi", "Psi = Phi/J (3.9), one entry per THETA.", d.psi),
     ):
         _function(w, name, doc, q_in + [("F", sx("F")), known_in, s_in],
@@ -272,7 +277,7 @@ def seal(text: str) -> str:
 
 
 def _strip_versions(text: str) -> str:
-    return "".join(l for l in text.splitlines(True) if not l.startswith(VERSIONS_PREFIX))
+    return "".join(line for line in text.splitlines(True) if not line.startswith(VERSIONS_PREFIX))
 
 
 def write(mechs, out: Path, commands: dict | None = None) -> list[Path]:
@@ -330,7 +335,7 @@ def _write_whole(path: Path, text: str) -> None:
 
 def check(mechs, out: Path = GENERATED, commands: dict | None = None) -> str:
     """Regenerate into a temporary folder; return a unified diff against ``out`` ('' if fresh)."""
-    diffs = []
+    diffs: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for new in write(mechs, Path(tmp), commands):
             old = out / new.name

@@ -57,6 +57,14 @@ class Switch:
 class _Declared:
     """What both kinds of mechanism derive from their declarations."""
 
+    # declared by both (their dataclass fields; annotations here, on a plain class, are no fields)
+    name: str
+    known: tuple[sp.Symbol, ...]
+    unknown: tuple[sp.Symbol, ...]
+    x_of_q: sp.Expr  # a Matrix for a MultiMechanism
+    switches: tuple[Switch, ...]
+    defaults: dict[str, float]
+
     @property
     def parameters(self) -> tuple[sp.Symbol, ...]:
         """All parameters, known first, in declaration order."""
@@ -157,7 +165,8 @@ class Mechanism(_Declared):
         params = set(self.parameters)
         for sym in self.parameters + self.switch_symbols:
             if str(sym) in RESERVED or not str(sym).isidentifier():
-                raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an identifier")
+                raise ValueError(f"{self.name}: field parameters: the name {str(sym)!r} is reserved or not an "
+                                 "identifier")
         for sym in self.switch_symbols:
             if str(sym) in column_names(1) or is_column_prefix(str(sym)):
                 raise ValueError(f"{self.name}: field parameters: the switch name {str(sym)!r} is a column of "

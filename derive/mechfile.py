@@ -16,19 +16,33 @@ import dataclasses
 import difflib
 import hashlib
 import keyword
-import os
 import re
-import stat
 import tomllib
 import unicodedata
 from collections import Counter
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import sympy as sp
 
-from derive.mechanism import (FIELDS, MAX_SWITCHES, MAX_TERMS, Mechanism, MultiMechanism, Switch, column_names,
-                              expanded_terms, is_column_prefix, is_finite_number, q, qdot, x, xdot)
+from derive.bounded import read_bounded
+from derive.mechanism import (
+    FIELDS,
+    MAX_SWITCHES,
+    MAX_TERMS,
+    Mechanism,
+    MultiMechanism,
+    Switch,
+    column_names,
+    expanded_terms,
+    is_column_prefix,
+    is_finite_number,
+    q,
+    qdot,
+    x,
+    xdot,
+)
 from derive.mechfile_checks import check_numbers
 from derive.mechfile_schema import SCHEMA
 from derive.safe_expr import FUNCTIONS, ExpressionError, parse
@@ -67,24 +81,11 @@ class MechanismFileError(ValueError):
     """A mechanism file is malformed; the message is one line naming file and field."""
 
 
-def load(path: str | Path, source: str | None = None) -> Mechanism:
+def load(path: str | Path, source: str | None = None) -> Mechanism | MultiMechanism:
     """Parse ``path`` into a validated :class:`Mechanism` (nothing in it is executed)."""
     path = Path(path)
     where = source or _printable(str(path))
-    try:
-        # a regular file only (not /dev/zero, a FIFO, a folder), and no more than the limit
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise MechanismFileError(f"{where}: not a regular file")
-            with os.fdopen(fd, "rb", closefd=False) as fh:
-                raw = fh.read(MAX_FILE + 1)
-        finally:
-            os.close(fd)
-    except OSError as err:
-        raise MechanismFileError(f"{where}: cannot read: {err.strerror}") from None
-    if len(raw) > MAX_FILE:
-        raise MechanismFileError(f"{where}: file is over {MAX_FILE} bytes (the limit)")
+    raw = read_bounded(path, where, MAX_FILE, MechanismFileError)
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
@@ -110,7 +111,7 @@ class _Reader:
 
     short = staticmethod(_short)  # for the checks of derive.mechfile_checks
 
-    def fail(self, field: str, message: str):
+    def fail(self, field: str, message: str) -> NoReturn:
         raise MechanismFileError(f"{self.where}: {field}: {message}")
 
     def check_keys(self) -> None:
@@ -169,7 +170,7 @@ class _Reader:
                 value = float(value)
             except OverflowError:
                 self.fail(f"{table}.{key}", f"the number {_short(value, 30)} is beyond float range")
-        if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
+        if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
             self.fail(f"{table}.{key}", f"expected {kind.__name__}, got {type(value).__name__}")
         return value
 
@@ -264,7 +265,7 @@ class _Reader:
         if "coordinates" in self.doc:
             from derive.multifile import read
 
-            mech = read(self)
+            mech: Mechanism | MultiMechanism = read(self)
         else:
             mech = self.one_joint()
         return dataclasses.replace(mech, **self.units(mech))
@@ -389,6 +390,7 @@ class _Reader:
         gamma = {}
         for k, v in (self.doc.get("gamma") or {}).items():
             if not (is_finite_number(v) and v > 0):
-                self.fail(f"gamma.{_short(repr(k), 40)}", f"expected a positive finite number, got {_short(repr(v), 40)}")
+                self.fail(f"gamma.{_short(repr(k), 40)}",
+                          f"expected a positive finite number, got {_short(repr(v), 40)}")
             gamma[self.text(f"gamma.{_short(repr(k), 40)}", k)] = float(v)
         return gamma

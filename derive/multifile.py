@@ -18,8 +18,7 @@ import numpy as np
 import sympy as sp
 from sympy.simplify.fu import TR10i
 
-from derive.mechanism import (MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number,
-                              reserved_for)
+from derive.mechanism import MAX_JOINTS, MultiMechanism, column_names, is_column_prefix, is_finite_number, reserved_for
 from derive.zero import is_zero
 
 __all__ = ["read"]
@@ -57,7 +56,8 @@ def read(r) -> MultiMechanism:
     H, C, G = _dynamics(r, "robot", qs, qds, robot_syms)
     x_of_q = _vector(r, "kinematics", "x", n, {**sym, **{str(s): s for s in qs}})
     q_range = _ranges(r, n)
-    joint = r.doc.get("kinematics", {}).get("joint", "revolute") if isinstance(r.doc.get("kinematics"), dict) else "revolute"
+    kinematics = r.doc.get("kinematics")
+    joint = kinematics.get("joint", "revolute") if isinstance(kinematics, dict) else "revolute"
     joints = [joint] * n if isinstance(joint, str) else joint
     if not isinstance(joints, list) or len(joints) != n or any(j not in ("revolute", "prismatic") for j in joints):
         r.fail("kinematics.joint", f"expected \"revolute\" or \"prismatic\", or a list of {n} of them, got {joint!r}")
@@ -138,7 +138,7 @@ def _dynamics(r, table, coords, rates, symbols):
     H = sp.hessian(T, rates).applyfunc(_trig_folded)
     # the residual of the quadratic form: zero as a function (decided as derive decides its
     # identities; written the usual way, sum m |v|^2 / 2, it holds sin^2 + cos^2 - 1 terms)
-    residual = T - (v.T * H * v)[0] / 2 - T.xreplace({s: 0 for s in rates})
+    residual = T - (v.T * H * v)[0] / 2 - T.xreplace(dict.fromkeys(rates, 0))
     if H.has(*rates) or not is_zero(residual):
         r.fail(f"{table}.kinetic", f"kinetic energy must be (1/2) {rates_text(rates)}' H {rates_text(rates)}, "
                                    "quadratic in the rates")
@@ -167,7 +167,7 @@ def rates_text(rates) -> str:
 
 def _grid(ranges, n, total=4000):
     """Points of the operating box (or [-pi, pi] per joint), about ``total`` of them."""
-    per = max(3, int(round(total ** (1.0 / n))))
+    per = max(3, round(total ** (1.0 / n)))
     axes = [np.linspace(lo, hi, per) for lo, hi in (ranges or [(-np.pi, np.pi)] * n)]
     return np.array(list(itertools.product(*axes))).T  # n x N
 
@@ -192,7 +192,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
     n = mech.n
     subs = {p: mech.defaults[str(p)] for p in mech.parameters}
     pts = _grid(mech.q_range, n)
-    where = lambda k: "(" + ", ".join(f"{s} = {v:.4g}" for s, v in zip(mech.q, pts[:, k])) + ")"  # noqa: E731
+    where = lambda k: "(" + ", ".join(f"{s} = {v:.4g}" for s, v in zip(mech.q, pts[:, k], strict=True)) + ")"  # noqa: E731
     J = mech.x_of_q.jacobian(sp.Matrix(mech.q))
     xs = _values(mech.x_of_q.subs(subs), mech.q, list(pts))[:, 0, :]
     Js = _values(J.subs(subs), mech.q, list(pts))
@@ -216,7 +216,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
             k = int(np.argmax(small))
             r.fail("kinematics.x", f"J = dx/dq is singular inside q_range near {where(k)} "
                                    f"(|det J| = {det[k]:.3g}); narrow the range")
-    zero_rates = {s: 0 for s in mech.qdot + mech.xdot}
+    zero_rates = dict.fromkeys(mech.qdot + mech.xdot, 0)
     for attr, coords, points in (("H", mech.q, pts), ("Hp_star", mech.x, xs)):
         field, Hm = mech.fields[attr], getattr(mech, attr)
         for i, j in itertools.combinations(range(n), 2):
@@ -224,7 +224,7 @@ def check_numbers(r, mech: MultiMechanism) -> None:
                 r.fail(field, f"inertia must be symmetric: entry [{i + 1},{j + 1}] is {Hm[i, j]}, "
                               f"[{j + 1},{i + 1}] is {Hm[j, i]}")
         for mode in (0, 1):
-            modes = {s: mode for s in mech.switch_symbols}
+            modes = dict.fromkeys(mech.switch_symbols, mode)
             vals = _values(Hm.subs(subs).xreplace({**zero_rates, **modes}), coords, list(points))
             eig = np.linalg.eigvalsh(np.moveaxis(vals, -1, 0))[:, 0]
             bad = ~(eig > 0)

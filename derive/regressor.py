@@ -28,9 +28,8 @@ import numpy as np
 import sympy as sp
 
 from derive.joint_space import JointSpace
+from derive.mechanism import J_SYM, JDOT_SYM, MAX_PRODUCTS, MAX_TERMS, F, Mechanism, expanded_terms, q, qdot, x, xdot
 from derive.zero import is_zero
-from derive.mechanism import (JDOT_SYM, J_SYM, MAX_PRODUCTS, MAX_TERMS, F, Mechanism, expanded_terms, q, qdot,
-                              x, xdot)
 
 
 class NotLinearInParameters(ValueError):
@@ -149,7 +148,7 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
     n = len(parts[0])
     state = tuple(s for s, _, _ in space.states) + tuple(space.opaque)
     groups: dict[sp.Expr, list] = {}
-    for part, field in zip(parts, origin):
+    for part, field in zip(parts, origin, strict=True):
         for i, component in enumerate(part):
             here = f"{where}: {field}" + (f" (component {i + 1})" if n > 1 else "")
             try:
@@ -170,8 +169,8 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
     varying = space.varying
     merged: list[tuple[tuple, sp.Expr]] = []  # (column, parameter)
     probe = _Probe(groups.values(), varying)
-    for par, col in groups.items():
-        col = tuple(sp.cancel(c) for c in col)
+    for par, given in groups.items():
+        col = tuple(sp.cancel(c) for c in given)
         for i, (mcol, mpar) in enumerate(merged):
             if not probe.maybe_proportional(col, mcol):
                 continue
@@ -183,8 +182,8 @@ def group_columns(parts, origin, unknown: set, space: Space, where: str) -> list
             merged.append((col, par))
     merged = _merge_dependent(space, merged)
     out = []
-    for col, par in merged:
-        par = sp.factor(par)
+    for col, unfactored in merged:
+        par = sp.factor(unfactored)
         if par == 0:
             continue
         coeff, rest = par.as_coeff_Mul()
@@ -236,7 +235,7 @@ def _ratio(col: tuple, mcol: tuple):
     if k is None:
         return None
     ratio = sp.cancel(col[k] / mcol[k])
-    if any(sp.cancel(a - ratio * b) != 0 for i, (a, b) in enumerate(zip(col, mcol)) if i != k):
+    if any(sp.cancel(a - ratio * b) != 0 for i, (a, b) in enumerate(zip(col, mcol, strict=True)) if i != k):
         return None
     return ratio
 
@@ -261,10 +260,10 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
     columns = group_columns([(p,) for p in parts], origin, unknown, space_of(mech, back), mech.source or mech.name)
     opaque_cols = [c for (c,), _ in columns]
     theta = [t for _, t in columns]
-    resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta))) - sp.Add(*parts)
+    resid = sp.Add(*(c * t for c, t in zip(opaque_cols, theta, strict=True))) - sp.Add(*parts)
     if not zero_for_the_jacobian(resid, back):
         raise RuntimeError(f"{mech.name}: Phi . theta* differs from (3.7) by {resid}")
-    reg = Regressor(
+    return Regressor(
         Phi=tuple(sp.cancel(c.xreplace(back)) for c in opaque_cols), theta=tuple(theta),
         Phi_opaque=tuple(opaque_cols),
         names=tuple(str(t) for t in theta),
@@ -272,7 +271,6 @@ def extract(mech: Mechanism, js: JointSpace) -> Regressor:
         switched=tuple(bool(t.free_symbols & set(mech.unknown_switches)) for t in theta),
         target=target, target_opaque=sp.Add(*parts), back=tuple(back.items()),
     )
-    return reg
 
 
 def _column_values(space: Space, cols, points=40, seed=1):
@@ -343,12 +341,12 @@ def _merge_dependent(space: Space, merged):
             if resid <= 1e-9:
                 coef = coef * norms[j] / norms[kept]  # the combination of the columns themselves
                 c = [sp.nsimplify(round(float(v.real), 12), rational=True) for v in coef]
-                combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept)) for k in range(len(out[j][0]))]
-                if not zero(tuple(a - b for a, b in zip(out[j][0], combo))):
+                combo = [sum(ci * out[i][0][k] for ci, i in zip(c, kept, strict=True)) for k in range(len(out[j][0]))]
+                if not zero(tuple(a - b for a, b in zip(out[j][0], combo, strict=True))):
                     raise NotLinearInParameters(
                         f"regressor column {_shown(out[j][0])} is numerically a combination of others "
                         "but the combination could not be proved; refusing to guess")
-                for ci, i in zip(c, kept):
+                for ci, i in zip(c, kept, strict=True):
                     out[i] = (out[i][0], sp.factor(out[i][1] + ci * out[j][1]))
                 out[j] = (out[j][0], sp.Integer(0))
                 continue

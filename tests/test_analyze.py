@@ -1,6 +1,7 @@
 """apfc analyze: the closed loop linearised at its steady contact, checked against the
 paper's algebra and against simulation on both sides of each margin it predicts."""
 
+import itertools
 import json
 import math
 import subprocess
@@ -11,8 +12,8 @@ import numpy as np
 import pytest
 
 from apfc import Simulator
-from apfc.cli import main as cli
 from apfc.analyze import AnalysisError, analyze
+from apfc.cli import main as cli
 from apfc.controllers import PI, Adaptive, NonAdaptive, Sampled
 from apfc.model import builtin_models
 
@@ -112,7 +113,8 @@ def test_the_command_line_prints_a_table_and_writes_the_json_keys(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) >= {"operating_point", "modes", "margins"} and doc["margins"]["K_i_max"] is None  # no bound: null
     assert all(len(pair) == 2 for pair in doc["modes"][0]["eigenvalues"]) and doc["modes"][0]["stable"] is True
-    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2, "a steady contact needs a constant desired force"),
+    for law, flags, code, text in (("adaptive", ["--F-d", "2+sin(t)"], 2,
+                                    "a steady contact needs a constant desired force"),
                                    ("nonadaptive", ["--F-d", "1e9"], 2, "no steady contact with F = F_d"),
                                    ("adaptive", ["--F-d", "1e9"], 1, "the held run")):
         res = subprocess.run([sys.executable, "-m", "apfc.cli", "analyze", "--controller", law, *flags],
@@ -258,7 +260,7 @@ def test_the_sampled_exports_step_response_is_the_simulated_one():
 
 def _held_estimates(m, op) -> dict:
     """{group: estimate} an analysis's operating point holds (its theta_hat_<id> states)."""
-    return {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids)}
+    return {g: op["theta_hat_" + i] for g, i in zip(m.theta_names, m.theta_ids, strict=True)}
 
 
 def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
@@ -271,7 +273,7 @@ def _frozen_run(law_kw, d_m, rate=10000.0, T=1.0):
     a = analyze("single_link", Sampled(Adaptive(**law_kw), rate), theta0={"d/m": d_m}, margins=False)
     op = a.operating_point["state"]
     m = Simulator("single_link", "adaptive").model
-    law = Sampled(Adaptive(theta0=_held_estimates(m, op), gamma={g: 1e-12 for g in m.theta_names}, **law_kw), rate)
+    law = Sampled(Adaptive(theta0=_held_estimates(m, op), gamma=dict.fromkeys(m.theta_names, 1e-12), **law_kw), rate)
     try:
         r = Simulator("single_link", law).run(T, q0=op["q"], qdot0=1e-4, int_F_err0=op["int_F_err"])
     except SimulationError:
@@ -386,7 +388,7 @@ def test_the_figure_draws_the_eigenvalues_and_a_sweep_that_crosses_at_the_margin
 
 def _growth(r, error, T):
     edges = np.linspace(T / 10, T, 9)
-    peaks = [np.max(error[(r.t >= a) & (r.t < b)]) for a, b in zip(edges[:-1], edges[1:])]
+    peaks = [np.max(error[(r.t >= a) & (r.t < b)]) for a, b in itertools.pairwise(edges)]
     return float(np.polyfit(0.5 * (edges[:-1] + edges[1:]), np.log(peaks), 1)[0])
 
 

@@ -59,7 +59,8 @@ def test_step_is_the_continuous_law_at_the_sample(name, controller):
         if getattr(ctrl, "bounds", None):  # projection: the estimates clipped to their bounds
             lo, hi = ctrl.bound_vectors(model)
             want[model.n:] = np.clip(want[model.n:], lo, hi)
-            clipped += int(np.any((xc[model.n:] + h * rhs[3 * model.n:] < lo) | (xc[model.n:] + h * rhs[3 * model.n:] > hi)))
+            euler = xc[model.n:] + h * rhs[3 * model.n:]
+            clipped += int(np.any((euler < lo) | (euler > hi)))
         assert np.allclose(xc_next, want, rtol=1e-12, atol=1e-14)
     assert clipped > 5 or not getattr(ctrl, "bounds", None)  # the clip was exercised
 
@@ -130,7 +131,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
     model = load(name)
     controller = with_default_gains(model, controller)
     f = control_step(model, controller)
-    paths, lib = _compile(tmp_path, name, controller)
+    _, lib = _compile(tmp_path, name, controller)
     fn = getattr(lib, f.name())
     dbl = ctypes.POINTER(ctypes.c_double)
     fn.argtypes = [ctypes.POINTER(dbl), ctypes.POINTER(dbl), ctypes.POINTER(ctypes.c_longlong), dbl, ctypes.c_int]
@@ -144,7 +145,7 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
         res = (dbl * max(1, f.sz_res()))(*[o.ctypes.data_as(dbl) for o in outs])
         assert fn(arg, res, iw, w, 0) == 0
         want = [np.array(v).ravel() for v in f(*inputs)]
-        for got, ref in zip(outs, want):
+        for got, ref in zip(outs, want, strict=True):
             assert np.all(np.abs(got - ref) <= 1e-12 * np.maximum(1.0, np.abs(ref))), (got, ref)
 
 
@@ -183,9 +184,9 @@ def test_a_step_without_every_gain_is_refused_and_with_default_gains_fills_them(
     gains for the model's default scenario, exactly the Simulator's, and the step builds.
     Catches: a step built with gains missing."""
     model = load("planar_two_link")
-    with pytest.raises(ValueError) as exc:
+    with pytest.raises(ValueError, match="no adaptation gain for") as exc:
         control_step(model, "adaptive")
-    assert "no adaptation gain for" in str(exc.value) and "with_default_gains" in str(exc.value)
+    assert "with_default_gains" in str(exc.value)
     assert "\n" not in str(exc.value)
     law = with_default_gains(model, "adaptive")
     assert law.gains(model) == Simulator(model, "adaptive").controller.gains(model)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
-from derive.codegen import GENERATED, _strip_versions, check, render, derive as derive_mech
+from derive.codegen import GENERATED, _strip_versions, check, derive as derive_mech, render
 from derive.mechanism import Mechanism, q, x
 from derive.mechanisms import builtin
 from derive.regressor import NotLinearInParameters
@@ -61,7 +61,7 @@ def test_derive_refuses_a_perturbed_regressor_column(monkeypatch):
     (as a bug in the grouping or merging would make it) is refused, not written."""
     import dataclasses
 
-    import derive.codegen as codegen
+    from derive import codegen
 
     real = codegen.extract
 
@@ -78,7 +78,7 @@ def test_derive_refuses_a_wrong_plant_solution(monkeypatch):
     """A plant whose q'' is off by 0.1 % does not satisfy the robot's equation: refused."""
     import dataclasses
 
-    import derive.codegen as codegen
+    from derive import codegen
 
     real = codegen.plant
     monkeypatch.setattr(codegen, "plant", lambda js: dataclasses.replace(real(js), qddot=real(js).qddot * 1.001))
@@ -144,7 +144,7 @@ def test_toy_mechanism_derives():
     """A second, hand-checkable mechanism: (3.7) is M/(m c) (F - k c q), so theta* is
     {M/m, M k/m} with columns F/c and -q."""
     reg = derive_mech(_toy()).regressor
-    got = dict(zip(reg.names, reg.Phi))
+    got = dict(zip(reg.names, reg.Phi, strict=True))
     assert set(got) == {"M/m", "M*k/m"}
     F, c = sp.Symbol("F", real=True), sp.Symbol("c", positive=True)
     assert sp.simplify(got["M/m"] - F / c) == 0 and sp.simplify(got["M*k/m"] + q) == 0
@@ -153,7 +153,7 @@ def test_toy_mechanism_derives():
 def test_refuses_a_term_without_unknowns():
     """A term of (3.7) made only of known quantities belongs to no parameter group:
     refused with a message, not silently dropped."""
-    m, k, c = sp.symbols("m k c", positive=True)
+    m = sp.Symbol("m", positive=True)
     with pytest.raises(NotLinearInParameters, match="holds no unknown parameter"):
         derive_mech(_toy(H=m))
 
@@ -169,7 +169,7 @@ def test_refuses_unknown_inside_a_function():
 def test_refuses_undeclared_symbol():
     """A symbol that is neither a parameter nor a coordinate is named in the error."""
     zeta = sp.Symbol("zeta")
-    with pytest.raises(ValueError, match="Gp_star uses undeclared symbol.*zeta"):
+    with pytest.raises(ValueError, match=r"Gp_star uses undeclared symbol.*zeta"):
         derive_mech(_toy(Gp_star=zeta * x))
 
 
@@ -193,7 +193,7 @@ def test_printer_piecewise_and_refusal():
     a = sp.Symbol("a")
     code = casadi_code(sp.Piecewise((a**2, a > 1), (-a, True)))
     sym = ca.SX.sym("a")
-    f = ca.Function("f", [sym], [eval(code, {"ca": ca, "a": sym})])
+    f = ca.Function("f", [sym], [eval(code, {"ca": ca, "a": sym})])  # noqa: S307 - the printer's own output
     assert float(f(2.0)) == 4.0 and float(f(0.5)) == -0.5
     with pytest.raises(ValueError, match="no CasADi counterpart"):
         casadi_code(sp.besselj(0, a))

@@ -44,12 +44,12 @@ SLOW_COMMANDS = {  # the long ones (and those that need them), outside the defau
     "apfc simulate --scenario out/run.json --controller own_law:ExplicitForce --out out/again.csv",
     "apfc sweep --controller own_law:ExplicitForce --grid F_d=1,2,4 --out out/study.csv",
     "apfc simulate --controller adaptive --rate 10000 --record-every 100 --out out/thin.csv",
-    "apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 --out out/gains_map.csv "
-    "--plot",
-    "apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 --workers 2 "
-    "--out out/mc.csv --plot",
-    "apfc sweep --controller adaptive --stop-outside-range --grid 'gamma.d*delta*k/m=log:100:10000:5' "
-    "--grid 'K_i=log:100:1600:5' --out out/map.csv --plot",
+    ("apfc sweep --controller adaptive --grid 'gamma.d/m=log:1:100:5' --grid K_i=200:1000:5 --out out/gains_map.csv "
+     "--plot"),
+    ("apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 --workers 2 "
+     "--out out/mc.csv --plot"),
+    ("apfc sweep --controller adaptive --stop-outside-range --grid 'gamma.d*delta*k/m=log:100:10000:5' "
+     "--grid 'K_i=log:100:1600:5' --out out/map.csv --plot"),
 }
 
 
@@ -61,7 +61,7 @@ def documented() -> list[tuple[str, str, str]]:
     pages = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
     found = []
     for page in pages:
-        for block in re.findall(r"```sh\n(.*?)```", page.read_text(), flags=re.S):
+        for block in re.findall(r"```sh\n(.*?)```", page.read_text(), flags=re.DOTALL):
             folder = "."
             for line in block.replace("\\\n", " ").splitlines():
                 for part in line.split("&&"):
@@ -101,7 +101,7 @@ def test_every_documented_command_is_classified():
     assert set(NOT_RUN) <= commands and SLOW_COMMANDS <= commands, (set(NOT_RUN) | SLOW_COMMANDS) - commands
 
 
-@pytest.fixture()
+@pytest.fixture
 def clone(tmp_path):
     """A copy of the repository's tracked files (as they are in the work tree), made a git
     repository of its own with one commit, and the user's own mechanism file my.toml (the

@@ -5,12 +5,14 @@ its spring-damper with a closed-form solution (``exact_events.py``, no ODE solve
 mechanisms are derived from a template file into a temporary folder, as a user would.
 """
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from apfc import Simulator
+
 from exact_events import bounce_events
 
 TEMPLATE = """
@@ -101,7 +103,7 @@ def test_events_match_the_closed_form_at_default_settings(family, joint, zeta, c
     r = Simulator(family[joint], "nonadaptive").run(end, params=p)
     assert [e.kind for e in r.events] == [kind for _, kind in ex]
     assert len(ex) >= 3
-    err = max(abs(e.t - t) for e, (t, _) in zip(r.events, ex))
+    err = max(abs(e.t - t) for e, (t, _) in zip(r.events, ex, strict=True))
     assert err < 1e-6, err
 
 
@@ -110,7 +112,7 @@ def test_the_family_spans_the_stated_contact_durations():
     exact contact phases of the undamped members, from 0.3 s to 1e-5 s."""
     for contact in (0.3, 3e-2, 3e-3, 3e-4, 3e-5, 1e-5):
         ex, _ = exact(member(contact, 0.0))
-        durations = [b[0] - a[0] for a, b in zip(ex, ex[1:]) if a[1] == "contact"]
+        durations = [b[0] - a[0] for a, b in itertools.pairwise(ex) if a[1] == "contact"]
         assert durations and all(abs(d / contact - 1) < 0.2 for d in durations), (contact, durations)
 
 
@@ -126,7 +128,7 @@ def test_paper_events_do_not_depend_on_output_grid_or_step_bound():
         for check_step in (1.0, 0.1, 0.01):
             r = Simulator("single_link", "adaptive", dt=dt, check_step=check_step, **tight).run(40.0)
             assert [(e.kind, e.switch) for e in r.events] == [(e.kind, e.switch) for e in ref.events], (dt, check_step)
-            err = max(abs(a.t - b.t) for a, b in zip(r.events, ref.events))
+            err = max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True))
             assert err < 1e-6, (dt, check_step, err)
             assert len(r.t) == 1 + round(40.0 / dt) + 2 * len(r.events)
 
@@ -139,7 +141,7 @@ def test_event_rows_are_left_and_right_limits_on_the_new_side(model):
     i = [k for k in range(1, len(r.t)) if r.t[k] == r.t[k - 1]]
     assert len(i) == len(r.events) == 4
     p = model.params()
-    for k, e in zip(i, r.events):
+    for k, e in zip(i, r.events, strict=True):
         assert r.delta[k - 1] != r.delta[k] and r.q[k - 1] == r.q[k]
         g = float(model.guards(r.q[k], r.qdot[k], p)[0])
         assert (g > 0) == (e.kind == "contact")
@@ -201,9 +203,9 @@ def test_a_freeze_the_state_does_not_confirm_is_integrated_again_then_reported()
     mode = np.zeros(1)
     P = np.concatenate([p, mode, [2.0]])
     rows = Rows(0.0, X, mode)
-    t, X1, mode1, P1, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
+    t, X1, _, P1, passed = sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
     assert (t, passed) == (0.0, 0) and np.array_equal(X1, X) and np.array_equal(P1, P)
-    with pytest.raises(SimulationError, match="unresolved switch at t=0.5 s.*'delta'"):
+    with pytest.raises(SimulationError, match=r"unresolved switch at t=0\.5 s.*'delta'"):
         sim.hybrid.event(0.0, X, np.array([1.0]), X[None, :], 0.5, p, 2.0, mode, rows, [])
 
 

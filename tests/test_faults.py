@@ -30,7 +30,8 @@ import pytest
 from apfc.cli import main as cli
 
 ROOT = Path(__file__).resolve().parent.parent
-SIGNALS = {"SIGINT": (signal.SIGINT, 130, "interrupted (SIGINT)"), "SIGTERM": (signal.SIGTERM, 143, "terminated (SIGTERM)")}
+SIGNALS = {"SIGINT": (signal.SIGINT, 130, "interrupted (SIGINT)"),
+           "SIGTERM": (signal.SIGTERM, 143, "terminated (SIGTERM)")}
 
 
 def commands() -> list[str]:
@@ -48,7 +49,8 @@ def commands() -> list[str]:
 WORK = {
     "derive": (["derive", "tests/data/four_link.toml", "--out", "OUT"], True),  # a four-link arm: about 50 s
     # (two two-joint mechanisms took 5 s here and under 4 s in CI: they raced the 4 s moment)
-    "simulate": (["simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches", "--out", "OUT/r.csv"], True),
+    "simulate": (["simulate", "--controller", "adaptive", "--rate", "10000", "--no-batches", "--out", "OUT/r.csv"],
+                 True),
     "analyze": (["analyze", "--controller", "adaptive", "--json", "OUT/a.json"], False),  # about a second
     "sweep": (["sweep", "--controller", "nonadaptive", "--rate", "10000", "--no-batches", "--duration", "8",
                "--grid", "K_i=1,2", "--workers", "1", "--out", "OUT/s.csv"], True),
@@ -134,7 +136,7 @@ def test_a_python_warning_is_one_line_without_source(tmp_path, capsys, monkeypat
 
     def warn(args):
         for _ in range(3):
-            warnings.warn("something odd\nsecond line", RuntimeWarning)
+            warnings.warn("something odd\nsecond line", RuntimeWarning, stacklevel=1)
         return 0
 
     monkeypatch.setattr(runs, "reproduce", warn)
@@ -211,6 +213,33 @@ def test_a_signal_a_command_swallowed_is_still_its_end_and_its_line_the_only_one
     err = capsys.readouterr().err
     assert status == 130 and err == "apfc reproduce: interrupted (SIGINT)\n", err
     assert stops.pending() is None  # the record is the command's: none outside it
+
+
+def test_a_run_a_signal_stopped_says_where_its_rows_went(tmp_path, capsys, monkeypatch):
+    """A run that SIGINT stopped after some rows: apfc simulate writes them, exits 130, and
+    its one line says where they are. Catches the command reading the except clause's
+    variable after the clause (Python unbinds it there): an UnboundLocalError, 'internal
+    error' and exit 1, or after a real signal the door's bare 'interrupted (SIGINT)' with
+    not a word of the rows (ruff's F821 found it)."""
+    from apfc.simulate import SimulationStopped, Simulator
+
+    original = Simulator.run
+
+    def stopped(self, duration, **kw):
+        result = original(self, 0.2)  # the rows before the signal
+        err = SimulationStopped(f"interrupted (SIGINT) at t={result.t[-1]:.6g} s", result.t[-1], {}, "SIGINT", 130,
+                                result=result)
+        err.result.status = err.status = "interrupted"
+        raise err
+
+    monkeypatch.setattr(Simulator, "run", stopped)
+    out = tmp_path / "r.csv"
+    status = cli(["simulate", "--controller", "pi", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 130, err
+    assert err == (f"apfc simulate: interrupted (SIGINT): at t=0.2 s; wrote the rows up to t=0.2 s to {out}, "
+                   f"{out.with_name('r.events.csv')} and {out.with_name('r.json')}\n"), err
+    assert out.exists() and len(out.read_text().splitlines()) > 1
 
 
 def test_a_run_started_after_a_signal_stops_at_once_and_none_is_recorded_outside_a_command():
@@ -311,7 +340,7 @@ def _handler_installed(pid: int) -> bool:
         status = Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return False
-    caught = int(re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.M).group(1), 16)
+    caught = int(re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.MULTILINE).group(1), 16)
     return bool(caught >> (signal.SIGTERM - 1) & 1)
 
 
@@ -319,9 +348,8 @@ def _left_behind(*folders: Path) -> list[str]:
     """Hidden or temporary files, and apfc's build folders, left in ``folders``."""
     out = []
     for folder in folders:
-        for path in folder.rglob("*"):
-            if path.name.startswith(".") or path.name.endswith(".tmp") or path.name.startswith("apfc-jit-"):
-                out.append(str(path.relative_to(folder)))
+        out.extend(str(path.relative_to(folder)) for path in folder.rglob("*")
+                   if path.name.startswith(".") or path.name.endswith(".tmp") or path.name.startswith("apfc-jit-"))
     return out
 
 
@@ -360,8 +388,9 @@ def _casadi_loaded(pid: int) -> bool:
 def test_a_signal_at_any_moment_is_one_line_and_its_exit_status(tmp_path, run_csv, command, sig, moment):
     """SIGINT or SIGTERM at import time (the moment the door's handler is in place, while
     NumPy, CasADi and the command's modules are still loading), during the set-up (the
-    moment CasADi's library is loaded, or 1 s on), and 3 s into the work of a long invocation: exit 130 or 143, exactly one line on stderr saying so,
-    no traceback, no hidden or temporary file left, no build folder in the temp folder.
+    moment CasADi's library is loaded, or 1 s on), and 3 s into the work of a long
+    invocation: exit 130 or 143, exactly one line on stderr saying so, no traceback, no
+    hidden or temporary file left, no build folder in the temp folder.
     Catches: a KeyboardInterrupt traceback from an import (16 of 40 moments), a SystemError
     from a signal inside CasADi, a command that goes on after a signal CasADi swallowed."""
     number, code, words = SIGNALS[sig]
@@ -583,7 +612,7 @@ def _law_module(tmp_path: Path, method: str, behaviour: str, index: int) -> str:
     body = {m.strip("_") if m == "__init__" else m: "pass" for m in METHODS}
     key = "init" if method == "__init__" else method
     body[key] = BEHAVIOURS[behaviour] if not (behaviour == "wrong" and method == "__init__") else "self.name = 5"
-    if behaviour == "wrong" and method in ("advance",):  # the wrong shape, not only the wrong type
+    if behaviour == "wrong" and method == "advance":  # the wrong shape, not only the wrong type
         body[key] = "return ca.vertcat(xc, xc)"
     (tmp_path / f"{name}.py").write_text(LAW_MODULE.format(method=method, **body))
     return name

@@ -9,8 +9,7 @@ derive step's expressions, and numpy versions of the hand forms.
 
 import numpy as np
 import sympy as sp
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from derive.mechanism import F, q, qdot
 
@@ -57,7 +56,7 @@ def test_regressor_has_the_six_groups_of_reading(derivation):
     equals the hand-written one (by name, so ordering cannot hide a swap)."""
     reg = derivation.regressor
     assert sorted(reg.names) == sorted(PHI_H)
-    for name, col, th in zip(reg.names, reg.Phi, reg.theta):
+    for name, col, th in zip(reg.names, reg.Phi, reg.theta, strict=True):
         assert sp.simplify(col - PHI_H[name]) == 0, name
         assert sp.simplify(th - THETA_H[name]) == 0, name
 
@@ -100,7 +99,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
     derivation and with the numpy hand forms, to 1e-10 relative."""
     from conftest import PAPER
 
-    p = {n: PAPER[n] * s for n, s in zip(model.parameters, pt["scale"])}
+    p = {n: PAPER[n] * s for n, s in zip(model.parameters, pt["scale"], strict=True)}
     pv = np.array([p[n] for n in model.parameters])
     known = np.array([p[n] for n in model.known])
     qv, qdv, Fv, dl = pt["q"], pt["qdot"], pt["F"], pt["delta"]
@@ -125,7 +124,7 @@ def test_generated_functions_agree_numerically(model, derivation, pt):
     close(Phi @ theta, rhs)
     Psi = np.array(model.psi(qv, qdv, Fv, known, [dl])).ravel()
     close(Psi, Phi / (p["r"] * np.cos(qv)))
-    qdd, force, den, _ = (float(v) for v in model.plant(qv, qdv, pv, [dl], pt["tau0"], pt["tau_F"]))
+    qdd, force, _, _ = (float(v) for v in model.plant(qv, qdv, pv, [dl], pt["tau0"], pt["tau_F"]))
     qdd_h, force_h = hand_plant_force(qv, qdv, p, dl, (pt["tau0"], pt["tau_F"]))
     close([qdd, force], [qdd_h, force_h], 1e-9)
     js = [float(v) for v in model.joint_space(qv, qdv, pv, [dl])]

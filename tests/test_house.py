@@ -69,4 +69,4 @@ def test_no_file_of_tests_or_tools_is_over_1000_lines():
     """Every .py file of tests/ and tools/ has at most 1000 lines (the module's docstring
     says why that limit). Catches a test file or the mutant list grown past it."""
     big = over(["tests", "tools"], LIMIT_TESTS_TOOLS)
-    assert not big, f"files of tests/ and tools/ over {LIMIT_TESTS_TOOLS} lines (split each by subject): {', '.join(big)}"
+    assert not big, f"tests/ and tools/ files over {LIMIT_TESTS_TOOLS} lines (split each by subject): {', '.join(big)}"

@@ -12,7 +12,8 @@ from apfc.hybrid import HybridIntegrator
 from apfc.result import Rows
 from apfc.sampling import SampledLoop
 from apfc.step import control_step
-from test_events import F_D, L, TEMPLATE, exact, member
+
+from test_events import F_D, TEMPLATE, L, exact, member
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_the_hybrid_integrator_alone_locates_the_closed_form_events(wall, contac
     while k < len(grid):
         t, X, k, mode, P = hybrid.step(t, X, k, mode, P, p, F_d, grid, rows, events)
     assert [e.kind for e in events] == [kind for _, kind in ex] and len(ex) >= 3
-    assert max(abs(e.t - t_ex) for e, (t_ex, _) in zip(events, ex)) < 1e-6
+    assert max(abs(e.t - t_ex) for e, (t_ex, _) in zip(events, ex, strict=True)) < 1e-6
     ts, Xs, S = rows.arrays()
     for e in events:
         i = np.nonzero(ts == e.t)[0]
@@ -64,6 +65,28 @@ def test_the_hybrid_integrator_alone_locates_the_closed_form_events(wall, contac
         assert (g > 0) == (e.kind == "contact") and abs(g) < 1e-12, (e, g)
     on_grid = np.setdiff1d(ts[1:], [e.t for e in events])
     assert np.array_equal(on_grid, grid) and stats["solver_failures"] == 0 and t == end
+
+
+def test_the_hybrid_integrator_alone_counts_a_failed_call(wall, monkeypatch):
+    """A CVODES call that fails in a HybridIntegrator used alone, reset without a run's
+    stops (as the test above uses it): the failure is counted and raised as CallFailed,
+    for the caller to retry. Catches the layer reading the stop reason of the stops it was
+    not given: an AttributeError on None instead (mypy found it)."""
+    from apfc.cvodes import CallFailed
+
+    hybrid = HybridIntegrator(build(wall, NonAdaptive()), wall, 1e-10, 1e-11, None, 100_000, False, 0.01)
+    stats = {}
+    hybrid.reset(stats)
+
+    def failing(*args, **kw):
+        raise CallFailed("the CVODES call failed", np.zeros((0, 3)), np.zeros(0))
+
+    monkeypatch.setattr(hybrid.mode, "advance", failing)
+    X = np.concatenate([[0.0, 0.0], NonAdaptive().initial_state(wall)])
+    P = np.concatenate([wall.params(), [0.0], [F_D]])
+    with pytest.raises(CallFailed, match="the CVODES call failed"):
+        hybrid._call(X, P, 0.0, np.array([0.01]), None)
+    assert stats["solver_failures"] == 1
 
 
 def test_the_sampled_loop_alone_holds_the_saturated_step_with_seeded_noise():
@@ -85,7 +108,7 @@ def test_the_sampled_loop_alone_holds_the_saturated_step_with_seeded_noise():
             loop.reset(stats)
             X = np.array([0.0, 0.0, 0.0, z])  # q, q', the held torque, int F~
             P = np.concatenate([p, s, F_d])
-            out = dict(zip(lp.output_names, lp.outputs(0.0, X, P)))
+            out = dict(zip(lp.output_names, lp.outputs(0.0, X, P), strict=True))
             F = float(out["F"]) + np.random.default_rng(4).normal(0.0, 0.1, 1)[0]
             tau, xc_next = (float(v) for v in control_step(model, law.inner)(X[0], X[1], F, F_d, X[3:], 1e-3, s))
             assert abs(tau) > 50.0 and np.sign(tau) == np.sign(z)

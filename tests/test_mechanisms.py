@@ -7,8 +7,7 @@ import re
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from apfc import Adaptive, Simulator, builtin_models, load
 
@@ -50,9 +49,9 @@ def cubic_spring(q, qd, p, delta):
 def crank_slider(q, qd, p, delta):
     # slider at x = -a sin q + S, S = sqrt(l^2 - a^2 cos^2 q); J = dx/dq and J_q = dJ/dq by
     # hand; H = I + M J^2 (crank inertia and slider mass), so Lagrange's C = M J J_q q'^2
-    a, l = p["a"], p["l"]
+    a, length = p["a"], p["l"]
     s, c = np.sin(q), np.cos(q)
-    S = np.sqrt(l**2 - a**2 * c**2)
+    S = np.sqrt(length**2 - a**2 * c**2)
     x = -a * s + S
     J = -a * c + a**2 * s * c / S
     Jq = a * s + a**2 * (c**2 - s**2) / S - a**4 * s**2 * c**2 / S**3
@@ -95,7 +94,8 @@ def test_generated_against_hand_and_derivation(name, derivations, q, qd, F, delt
     the hand solution of the robot/mass loop; the generated regressor and theta* equal
     lambdify of the derivation."""
     model = load(name)
-    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale)}
+    # twelve scales drawn, the first of them for the model's parameters (fewer)
+    p = {n: model.defaults[n] * s for n, s in zip(model.parameters, scale, strict=False)}
     pv = np.array([p[n] for n in model.parameters])
     known = np.array([p[n] for n in model.known])
     s = [delta] * len(model.switches)
@@ -191,7 +191,8 @@ def _known_contact_variant(tmp_path, text, name):
     text = re.sub(r'name = "\w+"', f'name = "{name}"', text, count=1)
     text = text.replace('guard = "x > L_r - L_m"', 'guard = "x > L_r - L_m"\nknown = true')
     text = text.replace('guard = "x > L"', 'guard = "x > L"\nknown = true')
-    for old, new in (("b*d*delta/m", "b*d/m"), ("d*delta*k/m", "d*k/m"), ("d*delta*k*(L_m - L_r)/m", "d*k*(L_m - L_r)/m")):
+    for old, new in (("b*d*delta/m", "b*d/m"), ("d*delta*k/m", "d*k/m"),
+                     ("d*delta*k*(L_m - L_r)/m", "d*k*(L_m - L_r)/m")):
         text = text.replace(f'"{old}"', f'"{new}"')  # the paper's gains, under the known-switch names
     f = tmp_path / f"{name}.toml"
     f.write_text(text)
@@ -250,7 +251,7 @@ def test_known_switch_against_hand_forms(tmp_path, which):
     for _ in range(50):
         q, qd, F, dl = rng.uniform(-1.1, 1.1), rng.uniform(-2, 2), rng.uniform(-5, 5), float(rng.integers(0, 2))
         Phi = np.array(model.regressor(q, qd, F, known, [dl])).ravel()
-        for name, col in zip(model.theta_names, Phi):
+        for name, col in zip(model.theta_names, Phi, strict=True):
             want = hand[name](q, qd, F, p, dl)
             assert abs(col - want) <= 1e-12 * max(1.0, abs(want)), (name, dl)
 
@@ -298,7 +299,7 @@ def test_adaptive_closed_loop_against_hand_forms(name, loops, derivations):
         s = [float(rng.integers(0, 2))] * len(model.switches)
         X = np.concatenate([[q, qd, z], th])
         P = np.concatenate([pv, s, [2.0]])
-        out = dict(zip(lp.outputs.name_out(), lp.outputs(0.0, X, P)))
+        out = dict(zip(lp.outputs.name_out(), lp.outputs(0.0, X, P), strict=True))
         F, tau, qdd = float(out["F"]), float(out["tau"]), float(out["rhs"][1])
         J, H, C, G, Hp, Cp, Gp = HAND[name](q, qd, p, s[0] if s else 0.0)
         phi = np.array(lam_phi(q, qd, F, *pv, *s), float)
@@ -332,7 +333,8 @@ def test_crank_slider_inertia_from_its_kinetic_energy():
     for _ in range(30):
         q, qd = rng.uniform(-1.3, 1.3), rng.uniform(-3, 3)
         J, H, C, *_ = crank_slider(q, qd, p, 0.0)
-        out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0])))
+        out = dict(zip(model.joint_space.name_out(), model.joint_space(q, qd, pv, [0.0]), strict=True))
         assert abs(float(out["J"]) - J) < 1e-12 and abs(float(out["H"]) - H) < 1e-12 * H
         assert abs(float(out["C"]) - C) < 1e-11 * max(1.0, abs(C))
-    assert float(dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0])))["C"]) == 0.0
+    at_rest = dict(zip(model.joint_space.name_out(), model.joint_space(0.4, 0.0, pv, [0.0]), strict=True))
+    assert float(at_rest["C"]) == 0.0

@@ -68,7 +68,8 @@ def test_huge_expression_and_file(tmp_path):
 
 
 @pytest.mark.parametrize("old, new, fragments", [
-    ('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r) + zeta*x"', ["passive.G", "'zeta' is not a declared symbol"]),
+    ('G = "k*delta*(x + L_m - L_r)"', 'G = "k*delta*(x + L_m - L_r) + zeta*x"',
+     ["passive.G", "'zeta' is not a declared symbol"]),
     ('x = "r*sin(q)"\n', '', ["kinematics.x", "missing field"]),
     ('[robot]\nH = "d"', '[robot]\nHH = "d"', ["robot.HH", "unknown field", "did you mean 'H'?"]),
     ('x = "r*sin(q)"', 'x = "r"', ["kinematics.x: J = dx/dq is identically zero"]),
@@ -89,7 +90,8 @@ def test_bad_mechanisms_get_one_line(tmp_path, old, new, fragments):
     if not fragments:
         from derive.codegen import derive
 
-        with pytest.raises(ValueError, match=r"gamma.'d/mass': not a parameter group; did you mean 'd/m'\? the groups are d/m, d, "):
+        with pytest.raises(ValueError, match=r"gamma.'d/mass': not a parameter group; did you mean 'd/m'\? "
+                                             r"the groups are d/m, d, "):
             derive(load(path))
         return
     one_line_error(path, *fragments)
@@ -127,7 +129,7 @@ def test_multi_file_derive_names_each_bad_file_and_derives_the_rest(tmp_path):
     res = subprocess.run([sys.executable, "-m", "apfc.cli", "derive", str(bad1), str(good), str(bad2),
                           "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2
-    errors = [l for l in res.stderr.splitlines() if "error:" in l]
+    errors = [line for line in res.stderr.splitlines() if "error:" in line]
     assert len(errors) == 2 and "bad1.toml: passive.C" in errors[0] and "bad2.toml: kinematics.x" in errors[1]
     assert (tmp_path / "good_link.py").is_file() and "Traceback" not in res.stderr
 

@@ -41,7 +41,7 @@ def test_each_contact_interval_is_shaded_and_named_in_the_legend():
     assert len(shaded) == 1
     boxes = [p.vertices[:, 0] for p in shaded[0].get_paths()]
     assert len(boxes) == len(contacts) >= 2
-    for xs, t0, t1 in zip(boxes, contacts, releases):
+    for xs, t0, t1 in zip(boxes, contacts, releases, strict=True):
         assert xs.min() == t0 and xs.max() == t1
     assert "delta = 1" in [t.get_text() for t in ax.get_legend().get_texts()]
 
@@ -55,7 +55,7 @@ def test_estimates_are_drawn_on_their_own_scale():
     ax = fig.axes[i]
     est = r.theta_hat[:, i]
     lo, hi = ax.get_ylim()
-    assert lo <= est.min() and est.max() <= hi and hi < 0.5 * np.max(r.theta_star[:, i])
+    assert lo <= est.min() and est.max() <= hi < 0.5 * np.max(r.theta_star[:, i])
     # where the true value is, in words and by an arrow at the axis's edge (it said "off
     # scale", leaving the reader to guess which way)
     assert "(true 4e+03 above this axis)" in ax.get_title() and ax.texts
@@ -148,7 +148,7 @@ def test_apfc_plot_draws_an_own_laws_run_from_its_files(tmp_path, capsys, monkey
     assert status == 0, err
     (tmp_path / "ownstates.py").unlink()
     forbid_building(monkeypatch)
-    status, out, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
+    status, _, err = run(capsys, "plot", tmp_path / "run.csv", "--out", tmp_path / "figs")
     assert status == 0, err
     assert figures(tmp_path / "figs") == [f"run.{k}.png" for k in ("force", "motion", "parameters", "torque")]
     assert "ownstates" not in sys.modules

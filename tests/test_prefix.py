@@ -28,8 +28,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from apfc import Adaptive, NonAdaptive, Simulator
 from apfc.controllers import Sampled
@@ -111,7 +110,7 @@ def _theta_law(path, K_i=5.0):
 
     model = load(path)
     theta = np.array(model.theta(model.params(), [0.0, 0.0])).ravel()
-    theta0 = dict(zip(model.theta_names, map(float, theta)))
+    theta0 = dict(zip(model.theta_names, map(float, theta), strict=True))
     gamma = {name: 1000.0 if "k1" in name or "k2" in name else 10.0 for name in model.theta_names}
     return Adaptive(K_i=K_i, gamma=gamma, theta0=theta0)
 
@@ -121,7 +120,8 @@ def assert_prefix(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    # the longer run's events after T1 have no partner: zip stops at the shorter's
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0)
     assert dt < EVENT_TOL, dt
     n = len(short.t)
     assert np.allclose(short.t, long.t[:n], rtol=0, atol=EVENT_TOL)
@@ -208,7 +208,7 @@ def test_the_adaptive_run_at_K_i_500_of_59_s_is_the_58_s_run_at_its_cost():
     sim = Simulator("single_link", Adaptive(K_i=500.0), jit=False, max_seconds=10.0)
     short, long = sim.run(58.0), sim.run(59.0)
     assert long.status == "ok", long.message
-    assert not _stored_platform() or long.stats["slides_held"] >= 1 and short.stats["slides_held"] == 0
+    assert not _stored_platform() or (long.stats["slides_held"] >= 1 and short.stats["slides_held"] == 0)
     assert long.stats["cvodes_steps"] < 2.0 * short.stats["cvodes_steps"], long.stats["cvodes_steps"]
     assert_prefix_at_defaults(short, long, 58.0)
 
@@ -240,12 +240,12 @@ def test_a_slide_at_an_output_interval_of_1_ms_is_cut_at_its_cost():
     assert not _stored_platform() or a.stats["slides_held"] >= 1
     assert a.stats["cvodes_steps"] < 2.0 * b.stats["cvodes_steps"]
     assert [(e.kind, e.switch) for e in a.events] == [(e.kind, e.switch) for e in b.events]
-    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events)) < DEFAULT_EVENT_TOL
+    assert max(abs(x.t - y.t) for x, y in zip(a.events, b.events, strict=True)) < DEFAULT_EVENT_TOL
 
     def every_10_ms(r):  # {k: row} of the output rows at k x 10 ms
         k = np.round(r.t / 0.01)
         rows = np.nonzero(np.abs(r.t - 0.01 * k) < 1e-9)[0]
-        return dict(zip(k[rows].astype(int), rows))
+        return dict(zip(k[rows].astype(int), rows, strict=True))
 
     ra, rb = every_10_ms(a), every_10_ms(b)
     common = sorted(set(ra) & set(rb))
@@ -349,7 +349,7 @@ def test_after_a_failed_call_only_its_failing_interval_is_integrated_again():
     assert calls[i] == (0.0, 256) and calls[i + 1] == (pytest.approx(1.0), 1)
     assert r.stats["solver_failures"] == 1
     assert [e.kind for e in r.events] == [e.kind for e in ref.events]
-    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(r.events, ref.events, strict=True)) < 1e-6
     assert len(r.t) == len(ref.t)
 
 
@@ -430,7 +430,8 @@ def assert_prefix_at_defaults(short, long, T1):
     e1 = [(e.kind, e.switch) for e in short.events]
     e2 = [(e.kind, e.switch) for e in long.events if e.t <= T1]
     assert e1 == e2, (e1[:5], e2[:5], len(e1), len(e2))
-    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0)
+    # the longer run's events after T1 have no partner: zip stops at the shorter's
+    dt = max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0)
     assert dt < DEFAULT_EVENT_TOL, dt
     n = len(short.t) - 1
     assert len(long.t) > n
@@ -448,7 +449,7 @@ def _check_scenario(model, law, dt, gains, factor, T1, T2):
     if _MEASURED is not None:
         k = len(short.t) - 1
         _MEASURED.append([max(r.stats["cvodes_steps"] / r.t[-1] for r in (short, long)),
-                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events)), default=0.0),
+                          max((abs(a.t - b.t) for a, b in zip(short.events, long.events, strict=False)), default=0.0),
                           np.max(np.abs(short.q[:k] - long.q[:k]), initial=0.0),
                           np.max(np.abs(short.qdot[:k] - long.qdot[:k]), initial=0.0)])
     for r, T in ((short, T1), (long, T2)):
@@ -547,7 +548,7 @@ def test_a_shorter_run_is_a_prefix_of_a_longer_one_for_the_whole_family(walls, m
 def _measure(test):
     """Print the cost and the prefix differences over the scenarios ``test`` draws (the
     same ones: a derandomized test draws by its own name)."""
-    global _MEASURED
+    global _MEASURED  # noqa: PLW0603 - the script's --measure switches the recording on
     _MEASURED = []
     test()
     cost, event, q, qdot = np.array(_MEASURED).T
@@ -567,7 +568,7 @@ def _budgets():
             sim.sampler.fast = False
         given = min(sim.hybrid.first_steps, sim.hybrid.slide_base)
 
-        def fails(budget):
+        def fails(budget, sim=sim, duration=duration):
             sim.hybrid.first_steps = budget
             return sim.run(duration, progress=False).stats["solver_failures"] > 0
 

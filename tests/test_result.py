@@ -113,8 +113,8 @@ def test_apfc_plot_redraws_a_runs_figures_from_its_files(tmp_path):
     run = Simulator("single_link", "adaptive").run(4.0)
     for draw in (plot.force_figure, plot.motion_figure, plot.torque_figure, plot.parameters_figure):
         a, b = draw(run, "x"), draw(back, "x")
-        lines = [(la.get_xydata(), lb.get_xydata()) for xa, xb in zip(a.axes, b.axes)
-                 for la, lb in zip(xa.get_lines(), xb.get_lines())]
+        lines = [(la.get_xydata(), lb.get_xydata()) for xa, xb in zip(a.axes, b.axes, strict=True)
+                 for la, lb in zip(xa.get_lines(), xb.get_lines(), strict=True)]
         assert len(a.axes) == len(b.axes) and lines
         assert all(np.array_equal(p, q) for p, q in lines), draw.__name__
     (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
@@ -164,7 +164,7 @@ class Many(Filtered):
 def own_laws():
     """The classes of OWN_STATES, as a module of one's own would give them."""
     space = {}
-    exec(compile(OWN_STATES, "own_states", "exec"), space)
+    exec(compile(OWN_STATES, "own_states", "exec"), space)  # noqa: S102 - the test's own module text
     return space["Filtered"], space["Many"]
 
 
@@ -177,7 +177,7 @@ def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
     as nine theta_hat columns (a silently wrong file); its parameters figure crashed too."""
     from apfc import Simulator
 
-    ctrl = dict(zip(("Filtered", "Many"), own_laws()))[law]()
+    ctrl = dict(zip(("Filtered", "Many"), own_laws(), strict=True))[law]()
     r = Simulator("single_link", ctrl).run(1.0)
     names = ["F_filt"] if law == "Filtered" else [f"s{i}" for i in range(10)]
     assert r.theta_hat is None and list(r.states) == names
@@ -192,6 +192,23 @@ def test_a_laws_own_states_are_written_as_its_own_and_read_back(law, tmp_path):
 
     titles = [ax.get_title() for ax in plot.parameters_figure(back, "").axes]
     assert all(nm in titles for nm in names)
+
+
+def test_a_law_naming_its_states_in_a_tuple_runs():
+    """A law of one's own whose state_names returns a tuple (which the check of a law's
+    methods accepts, as it says: a list or a tuple of names) runs, rigid or with a
+    compliant sensor, its states named as it says. Catches the closed loop adding the
+    model's list of names to the law's ('can only concatenate list (not "tuple") to
+    list': an internal error; found by ruff's RUF017 on that line)."""
+    from apfc import Sensor, Simulator
+
+    class Tupled(own_laws()[0]):
+        def state_names(self, model):
+            return tuple(super().state_names(model))
+
+    for sensor in (None, Sensor(1e6, 50.0)):
+        r = Simulator("single_link", Tupled(), sensor=sensor).run(0.2)
+        assert r.status == "ok" and list(r.states) == ["F_filt"], r.message
 
 
 def test_without_a_record_the_status_and_the_law_are_unknown(tmp_path):
@@ -232,10 +249,10 @@ def _with_contacts(F, times):
 
 @pytest.mark.parametrize("times, after, words", [
     ([], 0, "F within 2 % of F_d from 0 s on"),
-    ([10.0, 20.0, 50.0], 3, "F within 2 % of F_d from 0 s on; the mass still made 3 contacts after that, "
-                            "the last at 50 s"),
-    ([10.0, 20.0, 95.0], 3, "F within 2 % of F_d from 0 s on, but the contacts go on: 3 after that, "
-                            "the last at 95 s, in the run's final 10 %"),
+    ([10.0, 20.0, 50.0], 3, ("F within 2 % of F_d from 0 s on; the mass still made 3 contacts after that, "
+                             "the last at 50 s")),
+    ([10.0, 20.0, 95.0], 3, ("F within 2 % of F_d from 0 s on, but the contacts go on: 3 after that, "
+                             "the last at 95 s, in the run's final 10 %")),
 ])
 def test_the_summary_says_the_force_settled_and_whether_the_contacts_go_on(times, after, words):
     """The non-adaptive law holds F = F_d from t = 0 while the mass bounces on (28 contacts,
@@ -249,6 +266,7 @@ def test_the_summary_says_the_force_settled_and_whether_the_contacts_go_on(times
     assert s["last_contact"] == (max(times) if times else None)
     assert r.settling_words() == words
     late = _with_contacts([OUT] * 30 + [IN] * 70, [10.0, 20.0])  # contacts before the force settled
-    assert late.summary()["contacts_after_settling"] == 0 and late.settling_words() == "F within 2 % of F_d from 30 s on"
+    assert late.summary()["contacts_after_settling"] == 0
+    assert late.settling_words() == "F within 2 % of F_d from 30 s on"
     never = _with_contacts([OUT] * 100, [10.0])
     assert never.summary()["contacts_after_settling"] is None and never.settling_words() == "F not settled"

@@ -19,8 +19,7 @@ import sys
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 
 from apfc import Result, SimulationError, Simulator
 from apfc.controllers import PI, Sampled
@@ -38,7 +37,8 @@ def at_rows(sim, r) -> list[tuple]:
     assert sim.loop.state_names == ["q", "qdot", "int_F_err"], sim.loop.state_names
     X = np.column_stack([cols[n] for n in sim.loop.state_names])
     p, zero = sim.model.params(), np.zeros(sim.model.n)
-    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains])) for t, x, s in zip(r.t, X, r.switches)]
+    return [sim.hybrid.point(t, x, np.concatenate([p, s, zero, sim.hybrid.gains]))
+            for t, x, s in zip(r.t, X, r.switches, strict=True)]
 
 
 def law_guard(sim, r) -> np.ndarray:
@@ -119,7 +119,7 @@ def test_the_reported_run_holds_its_bound_and_locates_every_crossing(tmp_path):
     got, ref = saturation_events(r), saturation_events(fine)
     assert len(ref) >= 20 and {e.switch for e in ref} == {"tau_high", "tau_low"}
     assert [(e.kind, e.switch) for e in got] == [(e.kind, e.switch) for e in ref]
-    assert max(abs(a.t - b.t) for a, b in zip(got, ref)) < 1e-6
+    assert max(abs(a.t - b.t) for a, b in zip(got, ref, strict=True)) < 1e-6
 
 
 @settings(max_examples=100, deadline=None, derandomize=True, database=None, phases=[Phase.generate],
@@ -143,7 +143,7 @@ def test_a_saturation_under_a_sine_F_d_holds_its_bound_with_switches_on_the_torq
     try:
         r = sim.run(2.0)
     except SimulationError as err:
-        assert re.match(r"(ill-posed|unresolved switch) at t=", str(err)), str(err)
+        assert re.match(r"(ill-posed|unresolved switch) at t=", str(err)), str(err)  # noqa: PT017 - may be refused
         r = before(err.result, err.t)
     left = left_limits(r)
     assert np.max(np.abs(r.tau[~left]), initial=0.0) <= tau_max + 1e-9

@@ -45,7 +45,7 @@ def newton(f, u, iters: int = 60, stall: int = 6):
             break
         if np.max(np.abs(step)) <= 1e-13 * max(1.0, np.max(np.abs(u))):
             return u, None, r
-    if best_u is None:
+    if best_u is None or best_r is None:  # (set together)
         return None, None, None
     floor = _floor(f, best_u, best_r)
     if floor is not None and np.all(np.abs(best_r) <= FLOOR_FACTOR * floor):
@@ -60,7 +60,7 @@ def failed_text(F_d, starts: int, modes: int, closest, rejected: int, switch_nam
             f"equations (q'' = 0, F = F_d) failed from {starts} start(s) in each of {modes} contact mode(s)")
     if closest is not None:
         res, q, mode = closest
-        where = ", ".join(f"{k} = {v:g}" for k, v in zip(switch_names, mode)) or "no switches"
+        where = ", ".join(f"{k} = {v:g}" for k, v in zip(switch_names, mode, strict=True)) or "no switches"
         text += (f" (the closest: residual {res:.3g} from q = {', '.join(f'{v:.6g}' for v in q)} in mode {where})")
     if rejected:
         text += (f"; {rejected} solution(s) it did find are out of contact, outside q_range, off F_d or in a mode "

@@ -65,9 +65,8 @@ class SampledMap:
     the law's tunable gains as inputs) and their Jacobians."""
 
     def __init__(self, sim, params, theta0, start, hold=None):
-        from apfc.simulate import Simulator
-
         from apfc.closed_loop import build
+        from apfc.simulate import Simulator
 
         m, n, law = sim.model, sim.model.n, sim.controller
         # the Simulator's sampled loop with a disturbance torque d_tau last in P, added to
@@ -149,9 +148,10 @@ class SampledMap:
         on_circle = np.abs(np.abs(mu) - 1.0) <= CIRCLE
         rho = float(np.max(np.abs(mu)))
         verdict = map_verdict(mu, CIRCLE)
-        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode))),
+        out = {"mode": dict(zip(self.sim.loop.switch_names, map(float, self.mode), strict=True)),
                "eigenvalues": [[float(v.real), float(v.imag)] for v in mu], "stable": verdict == "stable",
-               "verdict": verdict, "spectral_radius": rho, "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
+               "verdict": verdict, "spectral_radius": rho,
+               "max_real": float(np.log(rho) / self.h0) if rho > 0 else -math.inf,
                "fixed_point_residual": residual, "sample_time": self.h0}
         off = mu[~on_circle]
         out["radius_off_circle"] = float(np.max(np.abs(off))) if len(off) else 0.0

@@ -11,6 +11,7 @@ import numpy as np
 
 from apfc.simulate import with_default_gains
 
+
 def step_benchmark(model: str = "single_link", controller: str = "adaptive", calls: int = 1_000_000,
                    repeats: int = 5) -> dict:
     """Nanoseconds per control step, median of ``repeats``, three ways in one process:
@@ -26,26 +27,30 @@ def step_benchmark(model: str = "single_link", controller: str = "adaptive", cal
     from apfc.model import load
     from apfc.step import control_step, generate
 
-    model = load(model)
-    f = control_step(model, with_default_gains(model, controller))
+    m = load(model)
+    f = control_step(m, with_default_gains(m, controller))
+    ctrl = f.controller  # type: ignore[attr-defined]  # the law control_step ran, its gains in effect
     inputs = [np.full(f.numel_in(i), 0.1) for i in range(f.n_in())]
     inputs[3][:] = 2.0  # F_d
     inputs[5][:] = 1e-3  # h
-    out = {"model": model.name, "controller": f.controller.name, "c_ns": None}
+    out = {"model": m.name, "controller": ctrl.name, "c_ns": None}
     cc = jit.compiler()
     if cc:
         with tempfile.TemporaryDirectory() as tmp:
-            paths = generate(model, f.controller, tmp)
+            paths = generate(m, ctrl, tmp)
             exe = Path(tmp) / "loop"
             subprocess.run([cc, "-O2", str(paths[3]), str(paths[0]), "-lm", "-o", str(exe)], check=True,
                            capture_output=True)
             runs = []
             for _ in range(repeats):
                 text = subprocess.run([str(exe), str(calls)], capture_output=True, text=True, check=True).stdout
-                runs.append(float(re.search(r"([0-9.]+) ns CPU per step", text).group(1)))
+                found = re.search(r"([0-9.]+) ns CPU per step", text)
+                if found is None:
+                    raise RuntimeError(f"the C loop printed no time per step: {text[:200]!r}")
+                runs.append(float(found.group(1)))
             out["c_ns"] = statistics.median(runs)
     B = Buffered(f)
-    for a, v in zip(B.args, inputs):
+    for a, v in zip(B.args, inputs, strict=True):
         a[:] = v.reshape(a.shape)
     n_buf, n_plain = max(1000, calls // 10), max(100, calls // 100)
     buf, plain = [], []

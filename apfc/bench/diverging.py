@@ -6,6 +6,7 @@ from __future__ import annotations
 import statistics
 import time
 
+
 def diverging_benchmark(runs: int = 3, duration: float = 40.0) -> dict:
     """Wall time to its failure of the adaptive run with an undamped sensor (k_s = 1e6
     N/m, b_s = 0: no integral law is stable) against its damped twin (b_s = 1000 N s/m,
@@ -13,7 +14,7 @@ def diverging_benchmark(runs: int = 3, duration: float = 40.0) -> dict:
     builds one); medians and their ratio. The target of issue 19: at most 3x."""
     from apfc.simulate import SimulationError, Simulator
 
-    times = {"undamped (fails)": [], "damped (succeeds)": []}
+    times: dict[str, list[float]] = {"undamped (fails)": [], "damped (succeeds)": []}
     outcome = {}
     for _ in range(runs):
         for name, b in (("undamped (fails)", 0.0), ("damped (succeeds)", 1000.0)):

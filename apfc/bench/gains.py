@@ -22,18 +22,19 @@ def gains_benchmark(duration: float = 40.0, workers=(1, 2), out: str | Path = "b
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result = {"duration": duration, "grids": {}}
+    grids: dict[tuple[str, int], dict] = {}
+    result = {"duration": duration, "grids": grids}
     for label, texts in (("Gamma x K_i", GAINS_AXES), ("m x d", MASS_AXES)):
         axes = [study.parse_grid(t.format(n=n)) for t in texts]
         for w in workers:
-            path = out / f"gains_{len(result['grids'])}_{w}.csv"
+            path = out / f"gains_{len(grids)}_{w}.csv"
             path.unlink(missing_ok=True)
             sc = Scenario()
             sc.update({"controller": "adaptive", "duration": float(duration)}, lambda k: k)
             t0 = time.perf_counter()
             rows = study.run(sc, axes, path, workers=w, progress=False)
             wall = time.perf_counter() - t0
-            result["grids"][label, w] = {"runs": len(rows), "wall_s": wall, "runs_per_min": len(rows) / wall * 60.0,
+            grids[label, w] = {"runs": len(rows), "wall_s": wall, "runs_per_min": len(rows) / wall * 60.0,
                                          "failed": sum(r["status"] != "ok" for r in rows)}
     return result
 
@@ -45,6 +46,9 @@ def print_gains_benchmark(res: dict) -> None:
     g = res["grids"]
     for (label, w), r in g.items():
         other = g.get(("m x d", w))
-        ratio = f"  {r['runs_per_min'] / other['runs_per_min']:.2f}x the m x d grid" if label != "m x d" and other else ""
-        print(f"  {label:<12} {w} worker{'s' if w > 1 else ' '} {r['runs_per_min']:9.1f} runs/min  ({r['runs']} runs in "
+        ratio = ""
+        if label != "m x d" and other:
+            ratio = f"  {r['runs_per_min'] / other['runs_per_min']:.2f}x the m x d grid"
+        workers = f"{w} worker{'s' if w > 1 else ' '}"
+        print(f"  {label:<12} {workers} {r['runs_per_min']:9.1f} runs/min  ({r['runs']} runs in "
               f"{r['wall_s']:.1f} s, {r['failed']} failed){ratio}")

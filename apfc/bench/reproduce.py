@@ -7,6 +7,7 @@ import statistics
 import time
 from pathlib import Path
 
+
 def reproduce_benchmark(runs: int = 1, duration: float = 40.0) -> dict:
     """The main job, ``apfc reproduce``, timed by part: each paper run (Simulator built,
     then run) with its CVODES steps, Jacobian evaluations and time per step, and the
@@ -16,7 +17,7 @@ def reproduce_benchmark(runs: int = 1, duration: float = 40.0) -> dict:
 
     from apfc import reproduce
 
-    parts = {"pi": [], "adaptive": [], "figures": []}
+    parts: dict[str, list[float]] = {"pi": [], "adaptive": [], "figures": []}
     stats = {}
     for _ in range(runs):
         results = {}

@@ -6,6 +6,7 @@ from __future__ import annotations
 import statistics
 import time
 
+
 def sampled_benchmark(duration: float = 40.0, rates=(1000.0, 10000.0), runs: int = 3,
                       controller: str = "adaptive") -> dict:
     """Wall time of the paper's run under ``controller`` continuous and sampled at each
@@ -20,7 +21,7 @@ def sampled_benchmark(duration: float = 40.0, rates=(1000.0, 10000.0), runs: int
     for sim in sims.values():
         sim.run(min(duration, 0.1))  # functions built and cached,
         sim.run(min(duration, 0.1))  # and compiled from the second run (the default): neither timed
-    times = {k: [] for k in sims}
+    times: dict[str, list[float]] = {k: [] for k in sims}
     for _ in range(runs):
         for name, sim in sims.items():
             t0 = time.perf_counter()

@@ -31,17 +31,18 @@ def sweep_benchmark(n_runs: int = 200, duration: float = 40.0, workers=(1, 2), s
     out.mkdir(parents=True, exist_ok=True)
     axes = [study.parse_random(SWEEP_AXIS)]
     base = {"controller": "adaptive", "duration": float(duration)}
-    result = {"n_runs": n_runs, "duration": duration, "workers": {}}
+    per_workers: dict[int, dict] = {}
+    result = {"n_runs": n_runs, "duration": duration, "workers": per_workers}
     for w in workers:
         path = out / f"sweep_{w}_workers.csv"
         path.unlink(missing_ok=True)
-        sc = Scenario()
-        sc.update(base, lambda k: k)
+        scenario = Scenario()
+        scenario.update(base, lambda k: k)
         t0 = time.perf_counter()
-        rows = study.run(sc, axes, path, samples=n_runs, seed=0, workers=w, progress=False)
+        rows = study.run(scenario, axes, path, samples=n_runs, seed=0, workers=w, progress=False)
         wall = time.perf_counter() - t0
-        result["workers"][w] = {"wall_s": wall, "runs_per_min": n_runs / wall * 60.0,
-                                "failed": sum(r["status"] != "ok" for r in rows)}
+        per_workers[w] = {"wall_s": wall, "runs_per_min": n_runs / wall * 60.0,
+                          "failed": sum(r["status"] != "ok" for r in rows)}
     masses = [r["set.m"] for r in study.plan(axes, n_runs, 0)]
     m_index = 4  # peers.Scenario's constants: r, g, d, m_r, m, ...
     k = n_runs if scipy_runs is None else min(scipy_runs, n_runs)
@@ -61,7 +62,7 @@ def sweep_benchmark(n_runs: int = 200, duration: float = 40.0, workers=(1, 2), s
     def event_error(events):
         if len(events) != len(ref):
             return math.inf
-        return max(abs(a - b[0]) for a, b in zip(events, ref)) if ref else 0.0
+        return max(abs(a - b[0]) for a, b in zip(events, ref, strict=True)) if ref else 0.0
     result["event_error"] = {"apfc": event_error([e.t for e in ours]), "scipy": event_error([e[0] for e in loop])}
     return result
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import inspect
+import itertools
 import math
 import os
 import statistics
@@ -55,7 +56,7 @@ def reference(sc: peers.Scenario, cache: Path | None = None):
     path = (cache or _cache_dir()) / f"bench-reference-{key}.npz"
     if path.is_file():
         data = np.load(path, allow_pickle=False)
-        return data["t"], data["X"], list(zip(data["event_t"].tolist(), data["event_kind"].tolist()))
+        return data["t"], data["X"], list(zip(data["event_t"].tolist(), data["event_kind"].tolist(), strict=True))
     print(f"computing the reference (scipy DOP853, rtol {REFERENCE_RTOL:g}) once; cached in {path}", flush=True)
     t, X, events = peers.run_scipy(sc, "DOP853", REFERENCE_RTOL, REFERENCE_RTOL * 1e-2, engine="numba")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -79,7 +80,7 @@ def errors(run, ref, dt):
     (t, X, ev), (tr, Xr, evr) = run, ref
     if [k for _, k in ev] != [k for _, k in evr]:
         return math.inf, math.inf
-    e_time = max((abs(a[0] - b[0]) for a, b in zip(ev, evr)), default=0.0)
+    e_time = max((abs(a[0] - b[0]) for a, b in zip(ev, evr, strict=True)), default=0.0)
     got, want = on_grid(t, X, dt), on_grid(tr, Xr, dt)
     near = np.array([e[0] for e in evr])
     e_q = 0.0
@@ -93,7 +94,7 @@ def interpolate(points, target):
     """Time at event error ``target`` along a curve [(error, time)], log-log, or None
     when the curve does not bracket it."""
     pts = sorted((e, t) for e, t in points if math.isfinite(e) and e > 0)
-    for (e0, t0), (e1, t1) in zip(pts, pts[1:]):
+    for (e0, t0), (e1, t1) in itertools.pairwise(pts):
         if e0 <= target <= e1:
             if e1 == e0:
                 return min(t0, t1)
@@ -108,6 +109,7 @@ def _apfc_runner(sc, rtol, stats, jit):
     def run():
         r = sim.run(sc.duration)
         stats.append((r.stats["wall_time"], r.stats["cvodes_time"]))
+        assert r.theta_hat is not None  # the adaptive law's
         X = np.column_stack([r.q, r.qdot, r.int_F_err, r.theta_hat])
         return r.t, X, [(e.t, e.kind) for e in r.events]
 
@@ -121,19 +123,24 @@ def measure(sc, runs, max_seconds, quick=False):
     """{method: {rtol: dict(time, times, event_error, q_error, cvodes)}} and the reference."""
     ref = reference(sc)
     methods = {APFC: None, APFC_JIT: None, **peers.PEERS}
-    ladders = {m: LADDER[1:] if m in OURS else LADDER for m in methods}
+    ladders: dict[str, tuple[float, ...]] = {m: LADDER[1:] if m in OURS else LADDER for m in methods}
     if quick:
         ladders = {m: lad[2:4] for m, lad in ladders.items()}
     sc.functions("numba")  # compile outside the timing
-    runners, results, apfc_stats = {}, {}, {}
-    for m in methods:
+    runners: dict = {}
+    results: dict[str, dict] = {}
+    apfc_stats: dict[tuple[str, float], list] = {}
+    def peer_runner(solve, rtol):
+        return lambda: solve(sc, rtol, rtol * 1e-2)
+
+    for m, solve in methods.items():
         results[m] = {}
         for rtol in ladders[m]:
             if m in OURS:
                 apfc_stats[m, rtol] = []
                 runners[m, rtol] = _apfc_runner(sc, rtol, apfc_stats[m, rtol], m == APFC_JIT)
             else:
-                runners[m, rtol] = (lambda f, r: lambda: f(sc, r, r * 1e-2))(methods[m], rtol)
+                runners[m, rtol] = peer_runner(solve, rtol)
     skipped = set()
     for m in methods:  # warm-up, untimed: first calls of a library set things up
         runners[m, ladders[m][0]]()
@@ -157,11 +164,11 @@ def measure(sc, runs, max_seconds, quick=False):
             # tighter rungs would take longer still, or buy accuracy no target needs
             if rnd == 0 and (elapsed > max_seconds or res["event_error"] < min(TARGETS) / 3):
                 skipped.update((m, r) for r in ladders[m] if r < rtol)
-    for m in results:
-        for rtol, res in results[m].items():
+    for m, rows in results.items():
+        for rtol, res in rows.items():
             res["time"] = statistics.median(res["times"])
             if m in OURS and apfc_stats[m, rtol]:
-                wall, cv = zip(*apfc_stats[m, rtol])
+                wall, cv = zip(*apfc_stats[m, rtol], strict=True)
                 res["cvodes"] = statistics.median(cv) / statistics.median(wall)
     return results, ref
 
@@ -172,7 +179,8 @@ def report(results, ref, out: Path) -> list[str]:
              f"{'method':<44}{'rtol':>8}{'median time':>13}{'event error':>13}{'max |dq|':>11}"]
     for m, rows in results.items():
         for rtol, res in sorted(rows.items(), reverse=True):
-            lines.append(f"{m:<44}{rtol:>8.0e}{1e3 * res['time']:>10.1f} ms{res['event_error']:>13.1e}{res['q_error']:>11.1e}")
+            cells = f"{1e3 * res['time']:>10.1f} ms{res['event_error']:>13.1e}{res['q_error']:>11.1e}"
+            lines.append(f"{m:<44}{rtol:>8.0e}{cells}")
     lines.append("")
     curves = {m: [(res["event_error"], res["time"]) for res in rows.values()] for m, rows in results.items()}
     at = {m: {tg: interpolate(c, tg) for tg in TARGETS} for m, c in curves.items()}
@@ -204,8 +212,8 @@ def _plot(curves, path):
     from apfc.canvas import figure
 
     fig, (ax,) = figure(height=4.5)
-    for m, pts in curves.items():
-        pts = sorted((e, t) for e, t in pts if math.isfinite(e))
+    for m, curve in curves.items():
+        pts = sorted((e, t) for e, t in curve if math.isfinite(e))
         if pts:
             ax.loglog([e for e, _ in pts], [1e3 * t for _, t in pts], "o-", lw=1.8 if m in OURS else 1.0, label=m)
     for tg in TARGETS:

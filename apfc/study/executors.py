@@ -73,7 +73,8 @@ def _connect(Client, scheduler: str, seconds: float = 15.0):
     thread.join(seconds + 5.0)
     if "client" in box:
         return box["client"]
-    why = one_line(box["error"]) if "error" in box else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?"
+    why = (one_line(box["error"]) if "error" in box
+           else f"no answer in {seconds + 5:g} s; is it a dask scheduler's address?")
     raise SweepError(f"--scheduler: cannot reach {scheduler}: {why}")
 
 
@@ -110,7 +111,7 @@ def execute(docs, options, workers: int, scheduler: str | None):
             with contextlib.suppress(Exception):
                 client.cancel(futures)
                 client.close(timeout=5)
-            for q, level in zip(quiet, levels):
+            for q, level in zip(quiet, levels, strict=True):
                 q.setLevel(level)
         return
     if workers <= 1:

@@ -55,10 +55,8 @@ class _Lock:
 
     def release(self) -> None:
         if self.fd is not None:
-            try:
+            with contextlib.suppress(OSError):
                 os.unlink(self.path)
-            except OSError:
-                pass
             os.close(self.fd)
             self.fd = None
 
@@ -75,7 +73,7 @@ class Table:
             if self.path.exists():
                 self._read()
             self._rewrite()  # whole rows only: a run cut off while being written is dropped
-            self._fh = open(self.path, "a", newline="")
+            self._fh = open(self.path, "a", newline="")  # noqa: SIM115 - the table's, open until close()
         except BaseException:
             self._lock.release()
             raise
@@ -110,7 +108,7 @@ class Table:
                                  f"{shown if len(shown) <= 300 else shown[:297] + '...'}); give another --out")
             for cells in reader:
                 if len(cells) == len(self.columns) and cells[-1] and cells[-1] not in self.rows:
-                    self.rows[cells[-1]] = dict(zip(self.columns, cells))
+                    self.rows[cells[-1]] = dict(zip(self.columns, cells, strict=True))
         except csv.Error as err:
             raise SweepError(f"--out: cannot read {self.path}: {err}") from None
 
@@ -137,7 +135,7 @@ class Table:
         """Forget rows (already removed from ``rows``): the file is rewritten without them."""
         self._fh.close()
         self._rewrite()
-        self._fh = open(self.path, "a", newline="")
+        self._fh = open(self.path, "a", newline="")  # noqa: SIM115 - the table's, open until close()
         self._writer = csv.writer(self._fh)
 
     def add(self, row: dict) -> None:

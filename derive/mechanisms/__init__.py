@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from derive.mechanism import Mechanism
+from derive.mechanism import Mechanism, MultiMechanism
 from derive.mechfile import load
 
 FOLDER = Path(__file__).resolve().parent
@@ -15,9 +15,9 @@ def files() -> list[Path]:
     return sorted(FOLDER.glob("*.toml"))
 
 
-def builtin() -> dict[str, Mechanism]:
+def builtin() -> dict[str, Mechanism | MultiMechanism]:
     """All built-in mechanisms by name, in sorted file order."""
-    found = {}
+    found: dict[str, Mechanism | MultiMechanism] = {}
     for path in files():
         mech = load(path, source=f"derive/mechanisms/{path.name}")
         if mech.name in found:
