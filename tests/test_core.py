@@ -649,7 +649,9 @@ def test_a_failing_interval_is_bisected_alike_with_the_probe_budget(monkeypatch)
 
     assert Simulator("single_link", "adaptive").hybrid.probe_steps == 10_000
     (fast, r_fast), (full, r_full) = run(10_000), run(0)
-    assert fast == full and "CVODES failed at t=0.400228736 s (CV_TOO_MUCH_WORK)" in fast
+    # the time moved from 0.400228736 s to ...735 with issue 32's slide held at its freeze (4335443):
+    # a state a rounding error short of the guard is no longer taken, so the steps differ by round-off
+    assert fast == full and "CVODES failed at t=0.400228735 s (CV_TOO_MUCH_WORK)" in fast
     assert np.array_equal(r_fast.t, r_full.t) and np.array_equal(r_fast.theta_hat, r_full.theta_hat)
 
 
