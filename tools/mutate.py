@@ -111,6 +111,8 @@ STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
 FA, R4 = "tests/test_faults.py", "tests/test_round4.py"
 DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
 PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
+URD, UCH, RBD = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py"
+UPIN, URT = "tests/test_robots_pinocchio.py", "tests/test_urdf.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -569,6 +571,20 @@ MUTANTS = [
       "a killed run's hidden temporary file is never removed", R4),
     M("D16", SCN, "        if not (math.isfinite(duration) and duration > 0):",
       "        if not math.isfinite(duration):", "a negative duration runs a study's rows, each failed", R4),
+    # -- derive/urdf.py, derive/urdf_chain.py, apfc/rigid_body.py: a robot from its URDF -----------------
+    M("U1", URD, 'T[:3, :3] = rpy(*_numbers(o, "rpy", 3, who, (0.0, 0.0, 0.0)))',
+      'T[:3, :3] = rpy(*_numbers(o, "rpy", 3, who, (0.0, 0.0, 0.0))[::-1])',
+      "an origin's roll and yaw swapped (URDF's fixed-axis order lost)", UPIN),
+    M("U2", URD, "return Inertial(mass, T[:3, 3].copy(), R @ inertia @ R.T)",
+      "return Inertial(mass, T[:3, 3].copy(), inertia)", "an <inertial> origin's rotation not applied", UPIN),
+    M("U3", UCH, "            fold(folder, robot.joints[name].child, T @ moved)", "            pass",
+      "a rigidly attached side branch (a camera, locked fingers) left out of its body", UPIN, URT),
+    M("U4", UCH, "    return None if source is None else mimic[1] * source + mimic[2]", "    return None",
+      "a mimic joint not locked with the joint it mimics", UPIN, URT),
+    M("U5", RBD, "            dv = dv + (ca.cross(w, sv) + ca.cross(v, sw)) * qdot[i]",
+      "            dv = dv + ca.cross(w, sv) * qdot[i]", "the RNEA's velocity-product acceleration half lost", UPIN),
+    M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
+      "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]
 
 
