@@ -43,6 +43,7 @@ nav:
   - Tutorials:
       - Your own mechanism: tutorials/own-mechanism.md
       - Robots with n joints: tutorials/n-joints.md
+      - Your robot from a URDF: tutorials/urdf.md
       - Your own control law: tutorials/own-law.md
       - "From simulation to hardware": tutorials/hardware.md
       - Studies, sweeps and Monte Carlo: tutorials/studies.md

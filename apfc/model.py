@@ -143,6 +143,18 @@ class Model:
         out = self.regressor(q, qdot, F, known, s)
         return out if self.multi else out.T
 
+    @cached_property
+    def _known_torque(self) -> ca.Function | None:
+        make = getattr(self.module, "known_torque", None)
+        return make() if make is not None else None
+
+    def known_torque(self, q: Arg, qdot: Arg, F: Arg, known: Arg, s: Arg) -> Any | None:
+        """The part of (3.7) without unknown parameters (a URDF robot's known dynamics),
+        which a model-based law adds to Phi theta; None for a model without one (every
+        model whose robot is unknown, as the paper's)."""
+        f = self._known_torque
+        return None if f is None else f(q, qdot, F, known, s)
+
     def Psi(self, q: Arg, qdot: Arg, F: Arg, known: Arg, s: Arg) -> Any:
         """Psi = J^-T Phi as an n x m matrix."""
         out = self.psi(q, qdot, F, known, s)

@@ -21,7 +21,7 @@ a URDF's cos(pi/2) = 6e-17 would keep alive. Everything is SX: exact derivatives
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -30,13 +30,25 @@ SNAP = 1e-14
 GRAVITY = (0.0, 0.0, -9.81)
 
 
-class BodyLike(Protocol):
+@dataclass(frozen=True)
+class Body:
+    """One body of a chain: a movable joint and the rigid body after it (numbers only; a
+    ``derive.urdf_chain.Body`` has the same fields and serves as well)."""
+
     type: str
     origin: np.ndarray
     axis: np.ndarray
     mass: float
     h: np.ndarray
     inertia: np.ndarray
+
+
+def bodies(table: Sequence[tuple]) -> tuple[Body, ...]:
+    """The bodies of a generated module's table: per body (type, origin (4 rows of 4),
+    axis, mass, h, inertia (3 rows of 3))."""
+    return tuple(Body(kind, np.array(origin, dtype=float), np.array(axis, dtype=float), float(mass),
+                      np.array(h, dtype=float), np.array(inertia, dtype=float))
+                 for kind, origin, axis, mass, h, inertia in table)
 
 
 def _snap(M) -> np.ndarray:
@@ -58,7 +70,7 @@ def _rotation(axis, c: ca.SX, s: ca.SX) -> ca.SX:
     return ca.SX.eye(3) + s * _dm(K) + (1 - c) * _dm(K @ K)
 
 
-def _links(bodies: Sequence[BodyLike], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+def _links(bodies: Sequence[Body], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
     """Per body: (R, p), its frame's rotation and origin in the previous body's frame."""
     out = []
     for i, b in enumerate(bodies):
@@ -70,7 +82,7 @@ def _links(bodies: Sequence[BodyLike], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
     return out
 
 
-def frames(bodies: Sequence[BodyLike], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+def frames(bodies: Sequence[Body], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
     """Per body: its frame's rotation and origin in the base frame."""
     R, p = ca.SX.eye(3), ca.SX.zeros(3)
     out = []
@@ -80,25 +92,26 @@ def frames(bodies: Sequence[BodyLike], q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
     return out
 
 
-def pose(bodies: Sequence[BodyLike], tool: np.ndarray, q: ca.SX) -> tuple[ca.SX, ca.SX]:
+def pose(bodies: Sequence[Body], tool: np.ndarray, q: ca.SX) -> tuple[ca.SX, ca.SX]:
     """The tool frame's rotation (3x3) and position (3) in the base frame."""
+    tool = np.asarray(tool, dtype=float)
     R, p = frames(bodies, q)[-1]
     return ca.mtimes(R, _dm(tool[:3, :3])), p + ca.mtimes(R, _dm(tool[:3, 3]))
 
 
-def _motion_subspace(b: BodyLike) -> tuple[ca.SX, ca.SX]:
+def _motion_subspace(b: Body) -> tuple[ca.SX, ca.SX]:
     """The joint's motion subspace S as (angular, linear) parts."""
     a, z = _dm(b.axis), ca.SX.zeros(3)
     return (z, a) if b.type == "prismatic" else (a, z)
 
 
-def _inertia_times(b: BodyLike, w: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
+def _inertia_times(b: Body, w: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
     """The body's spatial inertia times the motion (w, v): the force (moment, force)."""
     h, inertia = _dm(b.h), _dm(b.inertia)
     return ca.mtimes(inertia, w) + ca.cross(h, v), b.mass * v - ca.cross(h, w)
 
 
-def rnea(bodies: Sequence[BodyLike], q: ca.SX, qdot: ca.SX | None, qddot: ca.SX | None,
+def rnea(bodies: Sequence[Body], q: ca.SX, qdot: ca.SX | None, qddot: ca.SX | None,
          gravity: Sequence[float] = GRAVITY) -> ca.SX:
     """tau = H(q) q'' + C(q, q') q' + G(q); ``qdot`` or ``qddot`` None means zero, so
     ``rnea(b, q, None, None)`` is G(q) and ``rnea(b, q, qdot, None)`` is C(q, q') q' + G(q)."""
@@ -140,7 +153,7 @@ def _skew(v: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0))
 
 
-def crba(bodies: Sequence[BodyLike], q: ca.SX) -> ca.SX:
+def crba(bodies: Sequence[Body], q: ca.SX) -> ca.SX:
     """H(q), the joint-space inertia, symmetric (composite rigid body algorithm)."""
     links, n = _links(bodies, q), len(bodies)
     mass = [b.mass for b in bodies]
@@ -183,9 +196,34 @@ def log3(R: ca.SX) -> ca.SX:
     return k * w
 
 
-def tool_pose(bodies: Sequence[BodyLike], tool: np.ndarray, q: ca.SX, reference: np.ndarray | None = None) -> ca.SX:
+def tool_position(bodies: Sequence[Body], tool: np.ndarray, q: ca.SX) -> ca.SX:
+    """x(q): the tool's position in the base frame, three numbers."""
+    return pose(bodies, tool, q)[1]
+
+
+def tool_pose(bodies: Sequence[Body], tool: np.ndarray, q: ca.SX, reference: np.ndarray | None = None) -> ca.SX:
     """x(q): the tool's position and its orientation as the rotation vector of
     R_ref^T R(q) (``reference``: R_ref, default the identity), six numbers."""
     R, p = pose(bodies, tool, q)
     ref = np.eye(3) if reference is None else reference
     return ca.vertcat(p, log3(ca.mtimes(_dm(ref).T, R)))
+
+
+def known_robot(bodies: Sequence[Body], tool: np.ndarray, kind: str, reference: np.ndarray, q: ca.SX,
+                qdot: ca.SX) -> tuple[ca.SX, ...]:
+    """A known robot at (q, q'): x(q) (``kind`` "position" or "pose"), x', J = dx/dq, J',
+    H, C (the velocity forces C(q, q') q') and G, as a generated module uses them."""
+    x = tool_position(bodies, tool, q) if kind == "position" else tool_pose(bodies, tool, q, np.asarray(reference))
+    J = ca.jacobian(x, q)
+    Jdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(J), q), qdot), J.size1(), J.size2())
+    G = rnea(bodies, q, None, None)
+    C = rnea(bodies, q, qdot, None, gravity=(0.0, 0.0, 0.0))
+    return x, ca.mtimes(J, qdot), J, Jdot, crba(bodies, q), C, G
+
+
+def row_norms_product(M: ca.SX) -> ca.SX:
+    """The product of M's row norms: |det M| <= it (Hadamard), the scale of a det's smallness."""
+    out = ca.SX(1)
+    for i in range(M.size1()):
+        out = out * ca.norm_2(M[i, :])
+    return out

@@ -20,12 +20,13 @@ from pathlib import Path
 
 import sympy as sp
 
-from derive import multi, progress
+from derive import multi, progress, robot_codegen, robot_derive
 from derive.identity import verify
 from derive.joint_space import Plant, joint_space, plant, verify_plant
 from derive.mechanism import J_SYM, JDOT_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
-from derive.printer import PASSIVE_DOC, casadi_code, printable as _printable, unpack as _unpack
+from derive.printer import PASSIVE_DOC, casadi_code, group_constants, printable as _printable, unpack as _unpack
 from derive.regressor import Regressor, extract, opaque
+from derive.robotfile import RobotMechanism
 from derive.safe_expr import ExpressionError, parse
 from derive.zero import is_zero
 
@@ -45,9 +46,14 @@ class Derivation:
     psi: tuple[sp.Expr, ...]
 
 
-def derive(mech: Mechanism | MultiMechanism):
+def derive(mech: Mechanism | MultiMechanism | RobotMechanism):
     """Validate ``mech`` and derive (2.6)-(2.9), the plant and the regressor (3.7): a
-    :class:`Derivation`, or for an n-joint mechanism a ``multi.MultiDerivation``."""
+    :class:`Derivation`, for an n-joint mechanism a ``multi.MultiDerivation``, for a URDF
+    robot a ``robot_derive.RobotDerivation``."""
+    if isinstance(mech, RobotMechanism):
+        rd = robot_derive.derive(mech)
+        gamma = {_group(mech, rd, k): v for k, v in mech.gamma.items()}
+        return dataclasses.replace(rd, mechanism=dataclasses.replace(mech, gamma=gamma))
     if isinstance(mech, MultiMechanism):
         d = multi.derive(mech)
         gamma = {_group(mech, d, k): v for k, v in mech.gamma.items()}
@@ -68,7 +74,8 @@ def derive(mech: Mechanism | MultiMechanism):
     return Derivation(mech, js, pl, reg, psi)
 
 
-def _group(mech: Mechanism | MultiMechanism, reg: Regressor | multi.MultiDerivation, key: str) -> str:
+def _group(mech: Mechanism | MultiMechanism | RobotMechanism,
+           reg: Regressor | multi.MultiDerivation | robot_derive.RobotDerivation, key: str) -> str:
     """The parameter group a [gamma] key names: by name or identifier, or any spelling of
     the same expression (``d*k*delta/m`` for ``d*delta*k/m``). Groups the table leaves out
     get apfc's default gain at run time."""
@@ -141,6 +148,13 @@ def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], ou
 def render(d, command: str = "apfc derive") -> str:
     """The generated module's source text; ``command`` regenerates it (for the header)."""
     mech = d.mechanism
+    if isinstance(d, robot_derive.RobotDerivation):
+        return seal(robot_codegen.render(d, [
+            f"{HEADER_PREFIX} from {_printable(mech.source or mech.name)}. Do NOT modify by hand.",
+            f"# source sha256: {mech.source_sha256}",
+            f"# URDF sha256: {mech.urdf_sha256}",
+            f"{VERSIONS_PREFIX} sympy {_version('sympy')}, casadi {_version('casadi')}",
+            f"# Regenerate with: {_printable(command)}"]))
     reg = d if isinstance(d, multi.MultiDerivation) else d.regressor
     params = [str(p) for p in mech.parameters]
     known = [str(p) for p in mech.known]
@@ -187,27 +201,7 @@ def render(d, command: str = "apfc derive") -> str:
     else:
         w(f"Q_RANGE = {mech.q_range!r}  # operating range of q given by the file (None: none given)")
         w(f"JOINT = {mech.joint!r}  # q in rad and tau in N m (revolute), or m and N (prismatic)")
-    w(f"X_UNITS = {tuple(mech.x_units)!r}  # the passive coordinates' units (\"\": none declared)")
-    w(f"PARAMETER_UNITS = {dict(mech.parameter_units)!r}  # the units the file declares for parameters")
-    w(f"SWITCHES = {tuple(switches)!r}")
-    w(f"KNOWN_SWITCHES = {tuple(str(sw.symbol) for sw in mech.switches if sw.known)!r}")
-    w("# Each switch is 1 where its guard is > 0, else 0.")
-    w("GUARDS = {")
-    for s in mech.switches:
-        w(f"{str(s.symbol)!r}: {str(s.guard) + ' > 0'!r},", 1)
-    w("}")
-    w("# Regressor parameter groups theta* (3.7): name, identifier, depends on a switch.")
-    w("THETA = (")
-    for n in reg.names:
-        w(f"{n!r},", 1)
-    w(")")
-    w(f"THETA_IDS = {reg.identifiers!r}")
-    w(f"THETA_SWITCHED = {reg.switched!r}")
-    w("# Default adaptation gains by parameter-group name (from the mechanism file).")
-    w("GAMMA = {")
-    for n, v in mech.gamma.items():
-        w(f"{n!r}: {v!r},", 1)
-    w("}")
+    group_constants(w, mech, reg)
     w()
     w()
     if reg is d:

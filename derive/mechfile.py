@@ -26,6 +26,7 @@ from typing import NoReturn
 import numpy as np
 import sympy as sp
 
+from derive import robotfile
 from derive.bounded import read_bounded
 from derive.mechanism import (
     FIELDS,
@@ -81,7 +82,7 @@ class MechanismFileError(ValueError):
     """A mechanism file is malformed; the message is one line naming file and field."""
 
 
-def load(path: str | Path, source: str | None = None) -> Mechanism | MultiMechanism:
+def load(path: str | Path, source: str | None = None) -> Mechanism | MultiMechanism | robotfile.RobotMechanism:
     """Parse ``path`` into a validated :class:`Mechanism` (nothing in it is executed)."""
     path = Path(path)
     where = source or _printable(str(path))
@@ -260,8 +261,10 @@ class _Reader:
             sw_syms[sname] = sp.Symbol(sname, nonnegative=True)
         return name, known, unknown, positive, sym, switches_raw, sw_syms
 
-    def mechanism(self) -> Mechanism | MultiMechanism:
+    def mechanism(self) -> Mechanism | MultiMechanism | robotfile.RobotMechanism:
         self.check_keys()
+        if robotfile.is_urdf_file(self.doc):
+            return robotfile.read(self)
         if "coordinates" in self.doc:
             from derive.multifile import read
 

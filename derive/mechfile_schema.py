@@ -48,9 +48,19 @@ SCHEMA = {
         "kinetic": "instead of H, C, G: the kinetic energy (1/2) q'^T H(q) q' (Lagrange's equations build H, C, G)",
         "potential": "with kinetic: the potential energy U(q) (default 0), G = dU/dq",
         "dissipation": "with kinetic: the Rayleigh dissipation function D(q, q') (default 0), adding dD/dq' to C",
+        "urdf": "instead of H, C, G or energies: the robot's URDF file (relative to this file), its parameters "
+                "known; with [coordinates], one q per movable joint of the chain",
+        "tip": "with urdf: the link the tool is fixed to (the chain runs from the base to it)",
+        "base": "optional, with urdf: the chain's first link (default: the URDF's root)",
+        "lock": "optional, with urdf: joints held at a value, { finger_joint = 0.02 } (their mimics too)",
+        "tool_xyz": "optional, with urdf: the tool frame's origin in the tip link's frame, three numbers (m)",
+        "tool_rpy": "optional, with urdf: the tool frame's roll, pitch, yaw in the tip link's frame (rad)",
     },
     "kinematics": {
-        "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x)",
+        "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x); a URDF "
+             "robot: \"position\" (the tool's, 3 numbers) or \"pose\" (and its rotation vector, 6)",
+        "reference_rpy": "optional, a URDF robot's \"pose\": the orientation R_ref the rotation vector of "
+                         "R_ref^T R(q) is measured from (roll, pitch, yaw; default the base's)",
         "q_range": "optional: the operating range [low, high] of q (n joints: one pair per joint): x(q) defined, "
                    "J invertible and derive's random points on it, a q0 outside it refused, the divergence watch's "
                    "rate scale from it",

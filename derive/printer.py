@@ -151,3 +151,30 @@ def unpack(w, names, vector: str) -> None:
     if names:
         lhs = ", ".join(names) + ("," if len(names) == 1 else "")
         w(f"{lhs} = ca.vertsplit({vector})", 1)
+
+
+def group_constants(w, mech, reg) -> None:
+    """Emit, through the writer ``w``, the constants every generated module ends its header
+    with: units, switches and their guards, the parameter groups and the file's gains
+    (``reg``: what has the groups' ``names``, ``identifiers`` and ``switched``)."""
+    w(f"X_UNITS = {tuple(mech.x_units)!r}  # the passive coordinates' units (\"\": none declared)")
+    w(f"PARAMETER_UNITS = {dict(mech.parameter_units)!r}  # the units the file declares for parameters")
+    w(f"SWITCHES = {tuple(str(s) for s in mech.switch_symbols)!r}")
+    w(f"KNOWN_SWITCHES = {tuple(str(sw.symbol) for sw in mech.switches if sw.known)!r}")
+    w("# Each switch is 1 where its guard is > 0, else 0.")
+    w("GUARDS = {")
+    for s in mech.switches:
+        w(f"{str(s.symbol)!r}: {str(s.guard) + ' > 0'!r},", 1)
+    w("}")
+    w("# Regressor parameter groups theta* (3.7): name, identifier, depends on a switch.")
+    w("THETA = (")
+    for n in reg.names:
+        w(f"{n!r},", 1)
+    w(")")
+    w(f"THETA_IDS = {reg.identifiers!r}")
+    w(f"THETA_SWITCHED = {reg.switched!r}")
+    w("# Default adaptation gains by parameter-group name (from the mechanism file).")
+    w("GAMMA = {")
+    for n, v in mech.gamma.items():
+        w(f"{n!r}: {v!r},", 1)
+    w("}")

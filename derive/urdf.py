@@ -193,6 +193,21 @@ def _numbers(el: _Element, attr: str, n: int, who: str, default: tuple[float, ..
     return values
 
 
+def mm(*factors: np.ndarray) -> np.ndarray:
+    """The product of the matrices (or a last vector) ``factors``, in plain Python floats
+    summed in a fixed order: the same bits on every machine (numpy's matmul may go through a
+    BLAS whose kernels, and so whose last bits, depend on the processor), so that a
+    generated module holding a chain's numbers is byte for byte the same wherever derived."""
+    out = np.asarray(factors[0], dtype=float).tolist()
+    for f in factors[1:]:
+        b = np.asarray(f, dtype=float)
+        if b.ndim == 1:
+            return np.array([sum((r[k] * float(b[k]) for k in range(len(b))), 0.0) for r in out])
+        cols = b.T.tolist()
+        out = [[sum((r[k] * c[k] for k in range(len(c))), 0.0) for c in cols] for r in out]
+    return np.array(out)
+
+
 def rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """URDF's rotation: R = Rz(yaw) Ry(pitch) Rx(roll) (about the fixed axes x, then y, then z)."""
     cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
@@ -235,7 +250,7 @@ def _inertial(link: _Element, who: str) -> Inertial | None:
                         f"{', '.join(f'{e:.3g}' for e in eig)})")
     T = _origin(el, who)
     R = T[:3, :3]
-    return Inertial(mass, T[:3, 3].copy(), R @ inertia @ R.T)
+    return Inertial(mass, T[:3, 3].copy(), mm(R, inertia, R.T))
 
 
 def _joint(el: _Element, who: str, links: dict[str, Inertial | None]) -> Joint:

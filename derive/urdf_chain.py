@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from derive.urdf import Joint, Robot, URDFError
+from derive.urdf import Joint, Robot, URDFError, mm
 
 LIMIT_SLACK = 1e-12  # a locked value this far outside its joint's limits is taken as on them
 
@@ -57,7 +57,7 @@ class Chain:
 def rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues' rotation by ``angle`` about the unit ``axis``."""
     K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * mm(K, K)
 
 
 def _moved(j: Joint, value: float) -> np.ndarray:
@@ -67,7 +67,7 @@ def _moved(j: Joint, value: float) -> np.ndarray:
         T[:3, 3] = j.axis * value
     elif j.type != "fixed":
         T[:3, :3] = rotation(j.axis, value)
-    return j.origin @ T
+    return mm(j.origin, T)
 
 
 class _Folder:
@@ -82,11 +82,12 @@ class _Folder:
         if inertial is None:
             return
         R, p = T[:3, :3], T[:3, 3]
-        c = R @ inertial.com + p
+        c = mm(R, inertial.com) + p
         m = inertial.mass
         self.mass += m
         self.h = self.h + m * c
-        self.inertia = self.inertia + R @ inertial.inertia @ R.T + m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        self.inertia = self.inertia + mm(R, inertial.inertia, R.T) + m * (float(sum(v * v for v in c)) * np.eye(3)
+                                                                        - c[:, None] * c[None, :])
 
 
 def chain(robot: Robot, tip: str, base: str | None = None, locked: dict[str, float] | None = None,
@@ -130,7 +131,7 @@ def chain(robot: Robot, tip: str, base: str | None = None, locked: dict[str, flo
                 j = robot.joints[name]
                 raise URDFError(f"{where}: joint {name!r} (line {j.line}, {j.type}) hangs off the chain {base!r} "
                                 f"-> {tip!r} and is not locked: lock it at a value or choose another tip")
-            fold(folder, robot.joints[name].child, T @ moved)
+            fold(folder, robot.joints[name].child, mm(T, moved))
 
     on_path = set(path)
     for name in path:
@@ -146,7 +147,7 @@ def chain(robot: Robot, tip: str, base: str | None = None, locked: dict[str, flo
         j = robot.joints[name]
         moved = rigid(name)
         if moved is not None:
-            T = T @ moved
+            T = mm(T, moved)
         else:
             if current is not None:
                 bodies.append(_body(*current, folder))
@@ -155,12 +156,12 @@ def chain(robot: Robot, tip: str, base: str | None = None, locked: dict[str, flo
     if current is None:
         raise URDFError(f"{where}: the chain {base!r} -> {tip!r} has no movable joint (all fixed or locked)")
     bodies.append(_body(*current, folder))
-    return Chain(robot.name, where, base, tip, tuple(bodies), T @ (np.eye(4) if tool is None else tool))
+    return Chain(robot.name, where, base, tip, tuple(bodies), mm(T, np.eye(4) if tool is None else tool))
 
 
 def _prefix(T: np.ndarray, j: Joint) -> np.ndarray:
     """The previous body's frame to joint j's frame: what lies between, then j's origin."""
-    return T @ j.origin
+    return mm(T, j.origin)
 
 
 def _body(j: Joint, origin: np.ndarray, folder: _Folder) -> Body:

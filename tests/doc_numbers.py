@@ -218,6 +218,7 @@ OWN_LAW = "docs/tutorials/own-law.md"
 MECH = "docs/tutorials/own-mechanism.md"
 HW = "docs/tutorials/hardware.md"
 NJ = "docs/tutorials/n-joints.md"
+URDF = "docs/tutorials/urdf.md"
 EVT, OUT, OPEN = "docs/explanation/events.md", "docs/reference/outputs.md", "docs/open-work.md"
 
 NUMBERS = [
@@ -294,8 +295,17 @@ NUMBERS = [
       for model, quoted, value, text in (
           ("planar_two_link", "5e-15 N", 5e-15, "1 contact | 5e-15 N |"),
           ("cartesian_hertz", "2e-14 N", 2e-14, "1 contact | 2e-14 N |"))],
-    Quoted("the built-in mechanisms", "seven", {MECH: "`apfc derive` for all seven built-ins"}, 7,
+    Quoted("the built-in mechanisms", "eight", {MECH: "`apfc derive` for all eight built-ins"}, 8,
            lambda: len(__import__("apfc").builtin_models())),
+    # a robot from a URDF: apfc's three-joint arm pressing a part against a ceiling
+    Quoted("arm_press's regressor columns", "eight", {URDF: "groups alone (eight here:"}, 8,
+           lambda: _columns("arm_press")),
+    Quoted("arm_press's adaptive settling time", "0.52 s", {URDF: "2 % of F_d from 0.52 s"}, 0.52,
+           lambda: _summary("arm_press", "adaptive", 40.0)["settling_time"], tol=0.005),
+    Quoted("arm_press's adaptive final error", "1.2e-7 N", {URDF: "ends 1.2e-7 N from F_d at 80 s"}, 1.2e-7,
+           lambda: _final("arm_press", "adaptive", 80.0), factor=1.5),
+    Quoted("arm_press's adaptive error at 40 s", "1.0e-6 N", {URDF: "(1.0e-6 N at 40 s"}, 1.0e-6,
+           lambda: _final("arm_press", "adaptive", 40.0), factor=1.5),
     # the gain rule's table: 40 s adaptive runs with the rule's gains alone
     *[q for model, row, final, factor, settle, contacts in (
         ("single_link", "| `single_link` (the paper) | 9.3e-12 N | 20.1 s (paper gains: 20.7 s) | 12 |", 9.3e-12, 3.0,

@@ -63,18 +63,21 @@ def test_bench_without_its_peers_says_what_to_install(monkeypatch, capsys):
 
 def test_the_sampled_benchmark_times_each_rate_against_the_continuous_run(capsys):
     """`apfc bench --sampled` prints, per rate, the median wall time and its ratio to the
-    continuous run of the same scenario (1.0x for the continuous run itself); ten times
-    the samples take longer (10 kHz against 1 kHz; at 1 kHz the batches are about as fast
-    as the continuous run's 100 output intervals a second). Catches: a ratio taken the
-    wrong way round, a rate missing from the table."""
+    continuous run of the same scenario (1.0x for the continuous run itself), each ratio
+    the row's time over the continuous run's, to the printed digits. (Which rate is faster
+    is a timing, for the benchmark to measure, not for a test on a shared machine: one run
+    of 0.3 s printed 0.2x for both rates.) Catches: a ratio taken the wrong way round, a
+    rate missing from the table."""
     from apfc.cli import main
 
     assert main(["bench", "--sampled", "--duration", "0.3", "--runs", "1"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "adaptive on single_link, 0.3 s, median of 1 interleaved runs:"
-    ratios = {line.split()[0]: float(line.split()[-4].rstrip("x")) for line in lines[1:]}
-    assert list(ratios) == ["continuous", "1000", "10000"] and ratios["continuous"] == 1.0
-    assert ratios["1000"] < ratios["10000"]
+    rows = {line.split()[0]: (float(line.split()[-6]), float(line.split()[-4].rstrip("x"))) for line in lines[1:]}
+    assert list(rows) == ["continuous", "1000", "10000"] and rows["continuous"][1] == 1.0
+    t_cont = rows["continuous"][0]
+    for t, ratio in rows.values():  # printed to 1 ms and 0.1x: the ratio within their rounding
+        assert abs(ratio - t / t_cont) <= 0.05 + 0.0005 * (1 + t / t_cont) / t_cont + 1e-9, (t, ratio, t_cont)
 
 
 def test_the_reproduce_benchmark_times_each_part_of_the_main_job(capsys):

@@ -65,12 +65,18 @@ HAND = {f.__name__: f for f in (planar_two_link, cartesian_hertz)}
 
 
 def joint_models():
-    return [n for n in builtin_models() if load(n).n > 1]
+    """The n-joint built-ins whose robot a file gives as expressions (a URDF robot's, numeric,
+    is checked against Pinocchio and its equations in tests/test_urdf_robot.py)."""
+    return [n for n in builtin_models() if load(n).n > 1 and not hasattr(load(n).module, "BODIES")]
 
 
 def test_every_n_joint_builtin_has_hand_forms():
-    """No n-joint built-in mechanism escapes the hand-written check below."""
+    """No n-joint built-in mechanism escapes the hand-written check below (or, from a URDF,
+    tests/test_urdf_robot.py's)."""
+    from test_urdf_robot import MODEL
+
     assert sorted(HAND) == joint_models()
+    assert [n for n in builtin_models() if hasattr(load(n).module, "BODIES")] == [MODEL]
 
 
 @pytest.fixture(scope="module")

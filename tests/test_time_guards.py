@@ -164,7 +164,7 @@ def test_only_the_saturation_guards_depend_on_t_and_a_sampled_law_not_at_all():
     time, and a sampled law given the continuous saturation's switches."""
     for name in builtin_models():
         sim0 = Simulator(name, "pi")
-        F_d = "2 + 3*sin(5*t)" if sim0.model.n == 1 else ["2 + 3*sin(5*t)", "1 + cos(3*t)"]
+        F_d = "2 + 3*sin(5*t)" if sim0.model.n == 1 else ["2 + 3*sin(5*t)"] + ["1 + cos(3*t)"] * (sim0.model.n - 1)
         for law in ("pi", "nonadaptive", "adaptive"):
             lp = Simulator(name, law, F_d=F_d, tau_max=50.0).loop
             out, ns = lp.expressions(), len(lp.model.switches)

@@ -92,8 +92,9 @@ def test_the_reported_micrometre_file_runs_and_gets_default_gains(tmp_path):
 
 def test_the_watch_takes_the_decade_of_the_operating_range(pair):
     """The rate scale of the watch is the decade of q_range's half-width: 1 m/s for lin_m
-    (and for every built-in, whose watch is as it was), 1e6 um/s for the same file in
-    micrometres; a model with no q_range keeps 1."""
+    (and for every built-in but the URDF arm, whose watch is as it was; the arm's prismatic
+    slide of 0.25 m gets 0.1 m/s), 1e6 um/s for the same file in micrometres; a model with
+    no q_range keeps 1."""
     from apfc.closed_loop import build
     from apfc.controllers import NonAdaptive
     from apfc.model import builtin_models
@@ -103,7 +104,7 @@ def test_the_watch_takes_the_decade_of_the_operating_range(pair):
     assert rate_scales(m) == [1.0] and rate_scales(um) == [UM]
     for name in builtin_models():
         model = load(name)
-        assert rate_scales(model) == [1.0] * model.n, name
+        assert rate_scales(model) == ([1.0, 1.0, 0.1] if name == "arm_press" else [1.0] * model.n), name
     assert build(m, NonAdaptive()) is not None
 
 

@@ -112,7 +112,7 @@ FA, R4 = "tests/test_faults.py", "tests/test_round4.py"
 DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
 PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
 URD, UCH, RBD = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py"
-UPIN, URT = "tests/test_robots_pinocchio.py", "tests/test_urdf.py"
+UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests/test_urdf_robot.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -575,14 +575,21 @@ MUTANTS = [
     M("U1", URD, 'T[:3, :3] = rpy(*_numbers(o, "rpy", 3, who, (0.0, 0.0, 0.0)))',
       'T[:3, :3] = rpy(*_numbers(o, "rpy", 3, who, (0.0, 0.0, 0.0))[::-1])',
       "an origin's roll and yaw swapped (URDF's fixed-axis order lost)", UPIN),
-    M("U2", URD, "return Inertial(mass, T[:3, 3].copy(), R @ inertia @ R.T)",
+    M("U2", URD, "return Inertial(mass, T[:3, 3].copy(), mm(R, inertia, R.T))",
       "return Inertial(mass, T[:3, 3].copy(), inertia)", "an <inertial> origin's rotation not applied", UPIN),
-    M("U3", UCH, "            fold(folder, robot.joints[name].child, T @ moved)", "            pass",
+    M("U3", UCH, "            fold(folder, robot.joints[name].child, mm(T, moved))", "            pass",
       "a rigidly attached side branch (a camera, locked fingers) left out of its body", UPIN, URT),
     M("U4", UCH, "    return None if source is None else mimic[1] * source + mimic[2]", "    return None",
       "a mimic joint not locked with the joint it mimics", UPIN, URT),
     M("U5", RBD, "            dv = dv + (ca.cross(w, sv) + ca.cross(v, sw)) * qdot[i]",
       "            dv = dv + ca.cross(w, sv) * qdot[i]", "the RNEA's velocity-product acceleration half lost", UPIN),
+    M("U7", NA, "        if w is not None:  # a known robot's dynamics (a URDF's), fed forward\n",
+      "        if False:\n", "the non-adaptive law without a known robot's gravity and Coriolis torque", UROB),
+    M("U8", AD, "        if w is not None:  # a known robot's dynamics (a URDF's), fed forward\n",
+      "        if False:\n", "the adaptive law without a known robot's gravity and Coriolis torque", UROB),
+    M("U9", RBD, "    Jdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(J), q), qdot), J.size1(), J.size2())",
+      "    Jdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(J.T), q), qdot), J.size1(), J.size2())",
+      "a URDF robot's J' transposed (the passive mechanism's J' q' wrong)", UROB),
     M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
       "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]

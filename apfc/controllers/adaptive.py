@@ -177,6 +177,9 @@ class Adaptive(Controller):
         z, theta_hat = integral(model, sig), sig.xc[model.n:]
         K_i = self.gain(model, sig, "K_i", self.K_i)
         tau = ca.mtimes(Phi, theta_hat) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
+        w = model.known_torque(sig.q, sig.qdot, sig.F, known, sig.s)
+        if w is not None:  # a known robot's dynamics (a URDF's), fed forward
+            tau = tau + w
         gamma = self._gamma(model, sig)
         # (Gamma Psi^T) s: for one joint the paper's (Gamma Psi) int F~, in its order
         rate = ca.mtimes(ca.mtimes(ca.diag(gamma), Psi.T), z)

@@ -33,6 +33,9 @@ class NonAdaptive(Controller):
         z = integral(model, sig)
         K_i = self.gain(model, sig, "K_i", self.K_i)
         tau = ca.mtimes(Phi, theta) + ca.mtimes(jacobian_transpose(model, sig), sig.F_d + K_i * z)
+        w = model.known_torque(sig.q, sig.qdot, sig.F, known, sig.s)
+        if w is not None:  # a known robot's dynamics (a URDF's), fed forward
+            tau = tau + w
         return tau, sig.F_d - sig.F
 
     def lyapunov(self, model: Model, sig: Signals) -> ca.SX:

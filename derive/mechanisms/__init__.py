@@ -6,6 +6,7 @@ from pathlib import Path
 
 from derive.mechanism import Mechanism, MultiMechanism
 from derive.mechfile import load
+from derive.robotfile import RobotMechanism
 
 FOLDER = Path(__file__).resolve().parent
 
@@ -15,9 +16,9 @@ def files() -> list[Path]:
     return sorted(FOLDER.glob("*.toml"))
 
 
-def builtin() -> dict[str, Mechanism | MultiMechanism]:
+def builtin() -> dict[str, Mechanism | MultiMechanism | RobotMechanism]:
     """All built-in mechanisms by name, in sorted file order."""
-    found: dict[str, Mechanism | MultiMechanism] = {}
+    found: dict[str, Mechanism | MultiMechanism | RobotMechanism] = {}
     for path in files():
         mech = load(path, source=f"derive/mechanisms/{path.name}")
         if mech.name in found:
