@@ -20,6 +20,7 @@ fails on the paper's run (F - F_d = 0.5 N at 40 s); 100-400 s converge everywher
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -28,7 +29,7 @@ __all__ = ["T_A", "fill", "rule"]
 T_A = 200.0  # s
 
 
-def rule(model, run_nominal, K_i: float = 800.0, params: dict | None = None) -> dict[str, float]:
+def rule(model, run_nominal, K_i: float | Sequence[float] = 800.0, params: dict | None = None) -> dict[str, float]:
     """Gamma per parameter group (by name) by the rule above, for ``model`` under the
     adaptive law with gain ``K_i`` (a number or a diagonal) at parameters ``params``.
     ``run_nominal(controller)`` runs the scenario under the given controller (here the

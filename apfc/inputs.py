@@ -4,6 +4,8 @@ start and the gains a run may change; each refusal a ValueError of one line nami
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -11,9 +13,33 @@ from apfc.closed_loop import Sensor
 from apfc.desired import finite
 
 __all__ = ["ATOL_RANGE", "RTOL_RANGE", "components", "gain_vector", "in_operating_range", "in_range", "numbers",
-           "positive", "sensor", "start"]
+           "positive", "sensor", "start", "ForceLike", "Nominal", "Numbers", "Params", "PerJoint", "RunGains",
+           "RunOptions", "SensorLike"]
 
 RTOL_RANGE, ATOL_RANGE = (1e-14, 0.1), (1e-20, 1.0)
+
+# The inputs' types, as the signatures of a Simulator and its run name them:
+Numbers = float | Sequence[float]  # a number (one joint; n joints: each alike) or n numbers
+PerJoint = Numbers | np.ndarray  # likewise, or n numbers in an array (a run's start)
+ForceLike = float | str | Sequence[float | str]  # F_d: a number or an expression of t (one joint), or n of them
+SensorLike = Sensor | Sequence[float]  # a Sensor, or (stiffness, damping)
+Params = dict[str, float]  # {parameter: value}, the model's defaults for the others (``Model.params``)
+RunGains = dict[str, float | Sequence[float] | dict[str, float]]  # K_i, K_p (a number or n); gamma {group: gain}
+# the nominal run's scenario, default_gains' keywords by name (duration, q0, qdot0, params, max_seconds): Any,
+# as each has its own type (a TypedDict would hold every caller's dict literal to it)
+Nominal = dict[str, Any]
+
+
+class RunOptions(TypedDict, total=False):
+    """The keywords of ``Simulator.run`` after ``duration`` (``apfc.simulate.simulate`` passes them on)."""
+
+    q0: PerJoint | None
+    qdot0: PerJoint | None
+    int_F_err0: PerJoint
+    params: Params | None
+    F_d: Numbers | None
+    progress: bool | None
+    gains: RunGains | None
 
 
 def positive(name, value) -> float:

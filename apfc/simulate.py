@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Unpack
 
 import numpy as np
 
 from apfc import gains, inputs, watch
 from apfc.assemble import Assembler
-from apfc.closed_loop import Sensor, build
+from apfc.closed_loop import build
 from apfc.controllers import Controller, Sampled, make
 from apfc.desired import DesiredForce, default_F_d, resolve
 from apfc.files import memory_available
 from apfc.hybrid import HybridIntegrator, SimulationError
+from apfc.inputs import ForceLike, Nominal, Numbers, Params, PerJoint, RunGains, RunOptions, SensorLike
 from apfc.jit import options as jit_options  # the argument ``jit`` hides the module's name
 from apfc.model import Model, load
 from apfc.result import Result, Rows
@@ -123,14 +125,13 @@ class Simulator:
         Default False.
     """
 
-
     def __init__(self, model: str | Model = "single_link", controller: str | Controller = "adaptive",
                  *, rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01,
                  check_step: float | None = None, max_num_steps: int = 100000, jit: bool | None = None,
-                 F_d: float | str | list | None = None, nominal: dict | None = None, max_events: int = 100_000,
-                 max_seconds: float | None = None, sensor: Sensor | tuple | None = None,
+                 F_d: ForceLike | None = None, nominal: Nominal | None = None, max_events: int = 100_000,
+                 max_seconds: float | None = None, sensor: SensorLike | None = None,
                  stop_outside_range: bool = False, batches: bool = True, tunable: bool = False,
-                 tau_max: float | None = None, default_gains: dict | None = None):
+                 tau_max: float | None = None, default_gains: dict[str, float] | None = None) -> None:
         self.sensor = inputs.sensor(sensor)
         (self.rtol, self.atol, self.max_events, self.max_seconds, self.dt,
          self.check_step) = inputs.numbers(rtol, atol, dt, max_events, max_seconds, check_step)
@@ -142,7 +143,8 @@ class Simulator:
         self.default_gains = {**(default_gains or {}), **filled}
         self._build(F_d, stop_outside_range, tau_max, tunable, max_num_steps, jit, batches)
 
-    def _build(self, F_d, stop_outside_range, tau_max, tunable, max_num_steps, jit, batches) -> None:
+    def _build(self, F_d: ForceLike, stop_outside_range: bool, tau_max: float | None, tunable: bool,
+               max_num_steps: int, jit: bool | None, batches: bool) -> None:
         """What every run uses, built once: F_d, the closed loop, its integrators, the
         result's assembler and, for a sampled law, the sampler."""
         sampled = self.controller if isinstance(self.controller, Sampled) else None
@@ -166,7 +168,7 @@ class Simulator:
                                        self.dt, one_interval=sampled is not None, hint=self._sensor_hint())
         self.ns = lp.S.numel()
         self.assembler = Assembler(self.model, self.controller, lp, self.hybrid.mode, self.sensor)
-        self.stats: dict = {}
+        self.stats: dict[str, int] = {}  # the run's counts: solver failures, slides held, samples
         self._stops = Stops()
         # the samples: the control step (apfc.step, what the C code runs) and the force measured
         compiled = jit_options("apfc_sample") if jit is not False else None  # None: no compiler
@@ -188,9 +190,9 @@ class Simulator:
                 "--sensor-damping or a lower --K-i")
 
     # -- the run: its steps -----------------------------------------------------------------
-    def run(self, duration: float = 40.0, *, q0=None, qdot0=None,
-            int_F_err0: float = 0.0, params: dict | None = None, F_d: float | None = None,
-            progress: bool | None = None, gains: dict | None = None) -> Result:
+    def run(self, duration: float = 40.0, *, q0: PerJoint | None = None, qdot0: PerJoint | None = None,
+            int_F_err0: PerJoint = 0.0, params: Params | None = None, F_d: Numbers | None = None,
+            progress: bool | None = None, gains: RunGains | None = None) -> Result:
         """Simulate from t = 0 to ``duration`` seconds. ``F_d`` (N) is a step applied at
         t = 0 (default: the Simulator's); a Simulator built with F_d(t) tracks that.
         ``progress``: print progress to stderr (default: on a terminal, after 2 s).
@@ -205,11 +207,11 @@ class Simulator:
         T = inputs.positive("duration", duration)
         self._compile_when_run_again()
         n_rows = self._check_rows(T)
-        X, p, F_d, G = self._initial_state(q0, qdot0, int_F_err0, F_d, params, gains)
+        X, p, F_step, G = self._initial_state(q0, qdot0, int_F_err0, F_d, params, gains)
         self.stats = {"solver_failures": 0}
         start = time.perf_counter()
         grid = self._plan_grid(T, params)
-        now = self._start(grid, X, p, F_d, G, n_rows)
+        now = self._start(grid, X, p, F_step, G, n_rows)
         self._integrate(now, start, progress)
         return self._assemble(now, start)
 
@@ -220,7 +222,7 @@ class Simulator:
             self.assembler.rebuild()  # run again: compiled from now on
         self._runs += 1
 
-    def _check_rows(self, T) -> float:
+    def _check_rows(self, T: float) -> float:
         """The output rows of a run of ``T`` seconds, refused up front past ``MAX_ROWS`` or
         past the memory available."""
         n_rows = T / self.dt * (2 if self.sampler else 1)  # a sample: two rows
@@ -234,26 +236,26 @@ class Simulator:
                              f"give {fix} or a shorter duration")
         return n_rows
 
-    def _initial_state(self, q0, qdot0, int_F_err0, F_d, params, gains) -> tuple:
+    def _initial_state(self, q0: PerJoint | None, qdot0: PerJoint | None, int_F_err0: PerJoint, F_d: Numbers | None,
+                       params: Params | None, gains: RunGains | None) -> tuple[np.ndarray, ...]:
         """(X(0), p, F_d, gains) of a run: the start (default the mechanism file's [start],
         else rest at 0) per joint and inside the operating range, F_d as a step (unused
         where the Simulator tracks F_d(t)), the parameters and the run's gain vector."""
         m, n = self.model, self.model.n
-        q0, qdot0, int_F_err0 = inputs.start(m, q0, qdot0, int_F_err0)
+        q, qdot, int0 = inputs.start(m, q0, qdot0, int_F_err0)  # n numbers each
         if self.desired.tracks:
             if F_d is not None:
                 raise ValueError(f"this Simulator tracks F_d(t) = {self.F_d}; build another for a constant F_d")
-            F_d = np.zeros(n)  # unused: the closed loop reads its expression
+            step = np.zeros(n)  # unused: the closed loop reads its expression
         else:
-            F_d = np.array(resolve(m, self.F_d if F_d is None else F_d)[0], dtype=float).reshape(n)
-        inputs.in_operating_range(m, q0)
+            step = np.array(resolve(m, self.F_d if F_d is None else F_d)[0], dtype=float).reshape(n)
+        inputs.in_operating_range(m, q)
         p = m.params(params)
         G = inputs.gain_vector(m, self.loop.gains, self.gains, gains)
-        X = np.concatenate([q0, qdot0, self._relaxed_sensor(q0, qdot0, p),
-                            self.controller.initial_state(m, int_F_err0)])
-        return X, p, F_d, G
+        X = np.concatenate([q, qdot, self._relaxed_sensor(q, qdot, p), self.controller.initial_state(m, int0)])
+        return X, p, step, G
 
-    def _plan_grid(self, T, params) -> np.ndarray:
+    def _plan_grid(self, T: float, params: Params | None) -> np.ndarray:
         """The output times in (0, T] (multiples of dt, and T), the sampler set up for a
         run over them, and F_d(t) checked finite at each."""
         n = math.floor(T / self.dt + 1e-9)
@@ -267,7 +269,8 @@ class Simulator:
             self.desired.check(np.concatenate([[0.0], grid]))
         return grid
 
-    def _start(self, grid, X, p, F_d, G, n_rows) -> Run:
+    def _start(self, grid: np.ndarray, X: np.ndarray, p: np.ndarray, F_d: np.ndarray, G: np.ndarray,
+               n_rows: float) -> Run:
         """The run at t = 0: its contact mode settled, the states watched for divergence
         with their scales, and room for its rows."""
         P = np.concatenate([p, np.zeros(self.ns), F_d, G])
@@ -279,7 +282,7 @@ class Simulator:
         rows = Rows(0.0, X, mode, capacity=int(n_rows) + 256)  # room for 127 events
         return Run(grid, 0.0, X, 0, mode, P, p, F_d, G, tail, rows, watched, scale)
 
-    def _integrate(self, now: Run, start, progress) -> None:
+    def _integrate(self, now: Run, start: float, progress: bool | None) -> None:
         """Modes, events and samples from t = 0 to the grid's end (``Run.integrate``) under
         the budgets (signals, wall time: the Simulator's or its command's; events) and the
         divergence check; a stop or a failure is raised with the partial result."""
@@ -304,17 +307,17 @@ class Simulator:
             finally:
                 self.hybrid.release()
 
-    def _assemble(self, now: Run, start, status="ok", message="") -> Result:
+    def _assemble(self, now: Run, start: float, status: str = "ok", message: str = "") -> Result:
         """The run's Result (``apfc.assemble``) from its rows and events so far."""
         return self.assembler.result(now.rows, now.p, now.tail, now.events, self.stats, start, status, message)
 
     # -- what the steps share ---------------------------------------------------------------
-    def _scales(self, X0, p, F_d):
+    def _scales(self, X0: np.ndarray, p: np.ndarray, F_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(indices, scales) of the states watched for divergence (``apfc.watch``: the
         rates at the decade of the model's operating range, int F~, the estimates)."""
         return watch.scales(self.loop, self.model, self.sensor is not None, X0, p, F_d)
 
-    def _check_growth(self, t, X, watched, scale) -> None:
+    def _check_growth(self, t: float, X: np.ndarray, watched: np.ndarray, scale: np.ndarray) -> None:
         """Stop (SimulationError) a run whose watched state is GROWTH times its scale."""
         ratio = np.abs(X[watched]) / scale
         if len(ratio) and np.max(ratio) > GROWTH:
@@ -325,7 +328,7 @@ class Simulator:
                 f"{scale[j]:.3g} (a run stops where a rate, int F~ or an estimate grows a millionfold); state "
                 f"{self.hybrid.state_text(X)}{self._sensor_hint()}", t, self.hybrid.state(X))
 
-    def _relaxed_sensor(self, q0, qdot0, p) -> np.ndarray:
+    def _relaxed_sensor(self, q0: np.ndarray, qdot0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """x_m = x(q0), x_m' = J q0': a compliant sensor starts relaxed (none: empty)."""
         if self.sensor is None:
             return np.zeros(0)
@@ -334,8 +337,9 @@ class Simulator:
 
 
 # -- default gains: resolved before a Simulator is built -------------------------------------
-def nominal_run(model: Model, law: Controller, F_d=None, duration: float = 40.0, q0=None, qdot0=None,
-                params: dict | None = None, max_seconds: float | None = NOMINAL_SECONDS) -> Result:
+def nominal_run(model: Model, law: Controller, F_d: ForceLike | None = None, duration: float = 40.0,
+                q0: PerJoint | None = None, qdot0: PerJoint | None = None, params: Params | None = None,
+                max_seconds: float | None = NOMINAL_SECONDS) -> Result:
     """The nominal run behind default gains: ``law`` on ``model`` over the scenario (F_d,
     duration, q0, qdot0, params), within ``max_seconds`` of wall time, every other option
     a Simulator's default. A run that stops is a ValueError naming it; a signal that
@@ -350,8 +354,8 @@ def nominal_run(model: Model, law: Controller, F_d=None, duration: float = 40.0,
                          "--gamma (or [gamma]) for every group to need no nominal run") from None
 
 
-def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: float = 40.0, q0=None,
-                  qdot0=None, params: dict | None = None,
+def default_gains(model: str | Model, K_i: Numbers = 800.0, F_d: ForceLike | None = None, duration: float = 40.0,
+                  q0: PerJoint | None = None, qdot0: PerJoint | None = None, params: Params | None = None,
                   max_seconds: float | None = NOMINAL_SECONDS) -> dict[str, float]:
     """Gamma per parameter group by ``apfc.gains.rule`` for ``model`` under the adaptive
     law with gain ``K_i`` and desired force ``F_d`` (a number or an expression of t), from
@@ -364,8 +368,8 @@ def default_gains(model: str | Model, K_i: float = 800.0, F_d=None, duration: fl
                       K_i=K_i, params=params)
 
 
-def resolve_gains(model: str | Model, controller: str | Controller, F_d=None,
-                  nominal: dict | None = None) -> tuple[Controller, dict]:
+def resolve_gains(model: str | Model, controller: str | Controller, F_d: ForceLike | None = None,
+                  nominal: Nominal | None = None) -> tuple[Controller, dict[str, float]]:
     """(``controller`` with every gain, the gains the rule set): an adaptive law (sampled
     or not) gets ``default_gains`` at its K_i, over the nominal run of ``model`` at ``F_d``
     and ``nominal`` (the scenario: ``duration``, ``q0``, ``qdot0``, ``params``,
@@ -378,7 +382,7 @@ def resolve_gains(model: str | Model, controller: str | Controller, F_d=None,
     return gains.fill(model, ctrl, lambda K_i: default_gains(model, K_i=K_i, F_d=F_d, **(nominal or {})))
 
 
-def with_default_gains(model: str | Model, controller: str | Controller, params: dict | None = None) -> Controller:
+def with_default_gains(model: str | Model, controller: str | Controller, params: Params | None = None) -> Controller:
     """``controller`` as a Simulator of ``model``'s default scenario at ``params`` runs
     it: an adaptive law (sampled or not) gets ``default_gains`` for the groups neither it
     nor the model's table gives; any other controller is returned as it is. For
@@ -386,9 +390,8 @@ def with_default_gains(model: str | Model, controller: str | Controller, params:
     return resolve_gains(model, controller, None, {"params": params or {}})[0]
 
 
-def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *,
-             model: str | Model = "single_link", rtol: float = 1e-10, atol: float = 1e-11,
-             dt: float = 0.01, **run_options) -> Result:
+def simulate(controller: str | Controller = "adaptive", duration: float = 40.0, *, model: str | Model = "single_link",
+             rtol: float = 1e-10, atol: float = 1e-11, dt: float = 0.01, **run_options: Unpack[RunOptions]) -> Result:
     """One-shot helper: ``Simulator(model, controller, ...).run(duration, ...)``, the
     default gains resolved first (``resolve_gains``), after rtol, atol and dt are checked."""
     inputs.numbers(rtol, atol, dt)
