@@ -13,12 +13,21 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
 from apfc.analyze.margins import LIMITS
 
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import control
+
 __all__ = ["Analysis", "check_outputs", "margin_lines"]
+
+# The linear model's inputs and outputs: (B, C, D, input names, output names, dt: 0 continuous)
+IO = tuple[np.ndarray, np.ndarray, np.ndarray, list[str], list[str], float]
 
 
 @dataclass
@@ -30,22 +39,23 @@ class Analysis:
 
     model: str
     controller: str
-    operating_point: dict
-    modes: list
-    margins: dict
+    # operating_point and each of modes: JSON documents, by key text, numbers or {name: value} tables (Any)
+    operating_point: dict[str, Any]
+    modes: list[dict[str, Any]]
+    margins: dict[str, float]
     A: np.ndarray = field(repr=False)
-    states: list = field(default_factory=list)
-    io: tuple = field(default=(), repr=False)  # (B, C, D, input names, output names, dt: 0 continuous)
-    sweep: dict | None = field(default=None, repr=False)  # the margin's sweep, for the figure (``sweep=True``)
-    at: dict = field(default_factory=dict, repr=False)  # the law's K_i, stable there, h: what the margins are from
+    states: list[str] = field(default_factory=list)
+    io: IO | tuple[()] = field(default=(), repr=False)  # () where not given
+    sweep: dict[str, Any] | None = field(default=None, repr=False)  # the margin's sweep, for the figure (sweep=True)
+    at: dict[str, float | bool] = field(default_factory=dict, repr=False)  # the law's K_i, stable there, h
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         """The JSON document: a margin no value up to the search's limit reaches is null."""
         margins = {k: (v if math.isfinite(v) else None) for k, v in self.margins.items()}
         return {"model": self.model, "controller": self.controller, "operating_point": self.operating_point,
                 "modes": self.modes, "margins": margins, "margin_limit": {k: LIMITS[k] for k in margins}}
 
-    def write_json(self, path) -> None:
+    def write_json(self, path: str | Path) -> None:
         from apfc.files import atomic
 
         with atomic(path) as fh:
@@ -82,7 +92,7 @@ class Analysis:
         lines += margin_lines(self.margins, LIMITS, self.at)
         return "\n".join(lines)
 
-    def statespace(self):
+    def statespace(self) -> control.StateSpace:
         """The linear model as a ``control.StateSpace`` (python-control, the ``analysis``
         extra): states as ``states``, inputs a disturbance torque at the joints (``d_tau``)
         and the desired force (``F_d``), outputs the force (``F``) and the joint
@@ -98,11 +108,11 @@ class Analysis:
         return np.array([complex(a, b) for a, b in self.modes[0]["eigenvalues"]])
 
 
-def _finite(value):
+def _finite(value: object) -> NoReturn:
     raise TypeError(f"not JSON: {value!r}")
 
 
-def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
+def margin_lines(margins: dict[str, float], limits: dict[str, float], at: dict[str, float | bool]) -> list[str]:
     """The table's lines of ``margins`` (``limits``: each search's limit; ``at``: the
     law's ``K_i``, whether the loop is ``stable`` there off its marginal modes, a sampled
     law's ``h``), and one saying what they are."""
@@ -135,8 +145,8 @@ def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
             lines.append(f"  (h K_i = {h0 * K0:.3g} at the law's rate; apfc simulate's note fires beyond h K_i = 2, "
                          f"{K0 / 2:g} Hz here: forward Euler on int F~ alone, a rough test, not this margin)")
     if "b_s_min" in margins:
-        b = margins["b_s_min"]
-        lines.append(f"margin: b_s_min = {b:.6g} N s/m" if math.isfinite(b) else
+        b_s = margins["b_s_min"]
+        lines.append(f"margin: b_s_min = {b_s:.6g} N s/m" if math.isfinite(b_s) else
                      f"margin: b_s_min: stable for no value up to {limits['b_s_min']:g}")
     if lines:
         lines.append("  margins are local: the linear model at this operating point, each with the others held "
@@ -145,7 +155,7 @@ def margin_lines(margins: dict, limits: dict, at: dict) -> list[str]:
     return lines
 
 
-def check_outputs(json_path, plot_path) -> str | None:
+def check_outputs(json_path: str | Path | None, plot_path: str | Path | None) -> str | None:
     """The figure format of ``plot_path`` (its suffix: png, pdf, svg, ...; None without a
     figure), both outputs checked before any work: ValueError (one line naming the flags)
     where they are one file, or the suffix names no format matplotlib writes here."""

@@ -8,6 +8,9 @@ the linear model's inputs and outputs (``export``), gathered in an ``Analysis``
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 
 from apfc.analyze.errors import AnalysisError
@@ -18,12 +21,22 @@ from apfc.analyze.margins import K_i_sweep, b_s_min, continuous_K_i, h_max, h_sw
 from apfc.analyze.report import Analysis
 from apfc.analyze.sampled import SampledMap
 
+if TYPE_CHECKING:
+    from apfc.controllers import Controller, Sampled
+    from apfc.inputs import ForceLike, Params, PerJoint, SensorLike
+    from apfc.model import Model
+    from apfc.simulate import Simulator
+
 __all__ = ["analyze", "analyze_simulator"]
 
+Hold = tuple[np.ndarray, str, np.ndarray] | None  # held_run's (estimates, how found, q at the end), or none
 
-def analyze(model="single_link", controller="adaptive", *, params: dict | None = None, F_d=None,
-            sensor=None, theta0: dict | None = None, margins: bool = True, q0=None, qdot0=None,
-            duration: float = 40.0, sweep: bool = False, max_seconds: float | None = None) -> Analysis:
+
+def analyze(model: str | Model = "single_link", controller: str | Controller = "adaptive", *,
+            params: Params | None = None, F_d: ForceLike | None = None, sensor: SensorLike | None = None,
+            theta0: dict[str, float] | None = None, margins: bool = True, q0: PerJoint | None = None,
+            qdot0: PerJoint | None = None, duration: float = 40.0, sweep: bool = False,
+            max_seconds: float | None = None) -> Analysis:
     """The closed loop of ``controller`` on ``model`` (as ``apfc.Simulator`` builds it:
     ``params``, ``F_d``, ``sensor`` likewise) linearised at its steady contact (see the
     text of ``apfc.analyze``). ``theta0``: an adaptive law's estimate to freeze ({group:
@@ -40,8 +53,10 @@ def analyze(model="single_link", controller="adaptive", *, params: dict | None =
                              duration=duration, sweep=sweep)
 
 
-def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = None, margins: bool = True,
-                      q0=None, duration: float = 40.0, qdot0=None, sweep: bool = False, held=None,
+def analyze_simulator(sim: Simulator, *, params: Params | None = None, theta0: dict[str, float] | None = None,
+                      margins: bool = True, q0: PerJoint | None = None, duration: float = 40.0,
+                      qdot0: PerJoint | None = None, sweep: bool = False,
+                      held: Simulator | Callable[[], Simulator] | None = None,
                       held_seconds: float | None = HELD_SECONDS) -> Analysis:
     """``analyze`` of a Simulator built with ``tunable=True`` (``apfc analyze`` builds it
     from the scenario flags). ``sweep``: also the stability measure over the margin's
@@ -63,7 +78,7 @@ def analyze_simulator(sim, *, params: dict | None = None, theta0: dict | None = 
     return _continuous(sim, params, theta0, start, margins, hold, sweep)
 
 
-def _covered(sim, inner, theta0):
+def _covered(sim: Simulator, inner: Controller, theta0: dict[str, float] | None) -> dict[str, float] | None:
     """The estimates to freeze (``theta0``, else the adaptive law's own theta0, if it has
     one), after refusing a scenario the analysis does not cover: a law of one's own, an F_d
     that tracks or is 0, theta0 of a law without estimates."""
@@ -84,7 +99,7 @@ def _covered(sim, inner, theta0):
     return theta0
 
 
-def _start(model, q0) -> np.ndarray:
+def _start(model: Model, q0: PerJoint | None) -> np.ndarray:
     """The start the operating point is nearest to, one value per joint (default the
     model's q0), refused outside the model's operating range."""
     start = np.array(model.start.get("q0", 0.0) if q0 is None else q0, dtype=float).reshape(-1)
@@ -96,18 +111,19 @@ def _start(model, q0) -> np.ndarray:
     return start
 
 
-def _continuous(sim, params, theta0, start, margins, hold, sweep) -> Analysis:
+def _continuous(sim: Simulator, params: Params | None, theta0: dict[str, float] | None, start: np.ndarray,
+                margins: bool, hold: Hold, sweep: bool) -> Analysis:
     """``analyze_simulator`` of a continuous law: the linear model (``Linear``)."""
     lin = Linear(sim, params, theta0, hold)
     point = lin.operating_point(start)
     modes = [lin.spectrum(point)]
-    out = {}
+    out: dict[str, float] = {}
     if margins and "K_i" in sim.gains:
         out["K_i_max"], out["K_i_min"] = continuous_K_i(lin, point)
     if margins and sim.sensor is not None:
         hold = lin.hold
 
-        def stable(other):
+        def stable(other: Simulator) -> bool:
             o = Linear(other, params, theta0, hold)
             return o.max_real(o.operating_point(start)) < 0
 
@@ -120,9 +136,10 @@ def _continuous(sim, params, theta0, start, margins, hold, sweep) -> Analysis:
                     (B, C, D, *io_names(sim.model), 0), swept, at)
 
 
-def _sampled(sim, params, theta0, start, margins, hold, sweep) -> Analysis:
+def _sampled(sim: Simulator, params: Params | None, theta0: dict[str, float] | None, start: np.ndarray,
+             margins: bool, hold: Hold, sweep: bool) -> Analysis:
     """``analyze_simulator`` of a sampled law: the one-sample map (``SampledMap``)."""
-    law = sim.controller
+    law = cast("Sampled", sim.controller)  # analyze_simulator calls this for a sampled law only
     smp = SampledMap(sim, params, theta0, start, hold)
     tau = smp.X[smp.np:smp.np + sim.model.n]
     if law.tau_max is not None and np.any(np.abs(tau) > law.tau_max):
