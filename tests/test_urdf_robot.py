@@ -22,10 +22,13 @@ MODEL = "arm_press"
 RNG = np.random.default_rng(34)
 
 
-def states(m, count=50):
+def states(m, count=50, around=None):
+    """Random states within the joint limits (or within 0.5 of ``around``: a pose's
+    rotation vector jumps at a half turn, and J there is no derivative of x)."""
     lo, hi = np.array(m.q_range).T
     for _ in range(count):
-        yield lo + (hi - lo) * RNG.random(m.n), RNG.uniform(-1.5, 1.5, m.n)
+        q = lo + (hi - lo) * RNG.random(m.n) if around is None else np.asarray(around) + RNG.uniform(-0.5, 0.5, m.n)
+        yield q, RNG.uniform(-1.5, 1.5, m.n)
 
 
 def numbers(*values):
@@ -37,10 +40,14 @@ def test_the_plant_solves_the_robot_and_the_passive_mechanism():
     dJ/dt, an x(q) whose J is not dx/dq. At random states, torque laws and both switch values:
     H q'' + C + G + J^T F = tau0 + tau_F F, and H_p* (J q'' + J' q') + C_p* + G_p* = F, with J
     and J' against central differences of x(q) and J(q)."""
-    m = load(MODEL)
+    plant_holds(load(MODEL))
+
+
+def plant_holds(m, around=None):
+    """The check of the test above on the model ``m``."""
     p = m.params()
     js, pl, pas = m.module.joint_space(), m.plant, m.passive
-    for q, qd in states(m):
+    for q, qd in states(m, around=around):
         for s in ([0.0], [1.0]):
             tau0, tau_F = RNG.normal(0, 5, m.n), RNG.normal(0, 0.3, (m.n, m.n))
             x, xd, J, Jd, H, C, G, *_ = numbers(*js(q, qd, p, s))
@@ -68,11 +75,15 @@ def test_the_regressor_and_the_known_torque_rebuild_37():
     dropped or counted twice, H J^-1 for J^-1 H: Phi theta* + w equals the right-hand side of
     (3.7), H J^-1 H_p*^-1 [F - C_p* - G_p* - H_p* J' q'] + C + G, and Psi = J^-T Phi, at random
     states and forces, both switch values."""
-    m = load(MODEL)
+    regressor_holds(load(MODEL))
+
+
+def regressor_holds(m, around=None):
+    """The check of the test above on the model ``m``."""
     p = m.params()
     known = m.known_values(p)
     js, pas = m.module.joint_space(), m.passive
-    for q, qd in states(m):
+    for q, qd in states(m, around=around):
         F = RNG.normal(0, 10, m.n)
         for s in ([0.0], [1.0]):
             x, xd, J, Jd, H, C, G, *_ = numbers(*js(q, qd, p, s))

@@ -111,8 +111,9 @@ STY, MF = "tests/test_study.py", "tests/test_mechfile.py"
 FA, R4 = "tests/test_faults.py", "tests/test_round4.py"
 DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
 PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
-URD, UCH, RBD = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py"
+URD, UCH, RBD, RCG = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py", "derive/robot_codegen.py"
 UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests/test_urdf_robot.py"
+UR5T = "tests/test_urdf_ur5.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -590,6 +591,8 @@ MUTANTS = [
     M("U9", RBD, "    Jdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(J), q), qdot), J.size1(), J.size2())",
       "    Jdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(J.T), q), qdot), J.size1(), J.size2())",
       "a URDF robot's J' transposed (the passive mechanism's J' q' wrong)", UROB),
+    M("U10", RCG, '    A = ("A", "ca.solve(J.T, H).T")', '    A = ("A", "ca.solve(J, H)")',
+      "a URDF module's H J^-1 written J^-1 H (the regressor no longer rebuilds (3.7))", UR5T),
     M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
       "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]
