@@ -23,7 +23,8 @@ REPO = Path(__file__).resolve().parent.parent
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 ROBUST = Adaptive(sigma=0.5, bounds={"d/m": (0.5, 3.0), "m_r": (-0.2, None)}, dead_zone=0.3)
 CASES = [("single_link", "adaptive"), ("single_link", "pi"), ("planar_two_link", "adaptive"),
-         ("cartesian_hertz", "nonadaptive"), pytest.param("single_link", ROBUST, id="single_link-robust")]
+         ("cartesian_hertz", "nonadaptive"), pytest.param("single_link", ROBUST, id="single_link-robust"),
+         ("arm_press", "adaptive")]  # a URDF robot's law: its known torque and solves in the step
 
 
 def _random_inputs(model, f, rng):
