@@ -94,7 +94,7 @@ def load(path: str | Path, source: str | None = None) -> Mechanism | MultiMechan
     except RecursionError:
         raise MechanismFileError(f"{where}: not valid TOML: nested too deeply") from None
     try:
-        mech = _Reader(doc, where).mechanism()
+        mech = _Reader(doc, where, path.parent).mechanism()
     except RecursionError:
         raise MechanismFileError(f"{where}: an expression is nested too deeply") from None
     return dataclasses.replace(mech, source_sha256=hashlib.sha256(raw).hexdigest())
@@ -106,8 +106,9 @@ def _printable(text: str) -> str:
 
 
 class _Reader:
-    def __init__(self, doc: dict, where: str):
+    def __init__(self, doc: dict, where: str, folder: Path | None = None):
         self.doc, self.where = doc, where
+        self.folder = folder or Path(".")  # the file's own folder: what it names is relative to it
         self.fields = {f: f for f in FIELDS.values()}  # file field -> where its expression is given
 
     short = staticmethod(_short)  # for the checks of derive.mechfile_checks

@@ -46,6 +46,7 @@ class _Reader(Protocol):
     doc: dict
     where: str
     fields: dict
+    folder: Path
 
     def fail(self, field: str, message: str) -> NoReturn: ...
     def names(self, table: str, key: str, default: Any = ...) -> list[str]: ...
@@ -203,8 +204,8 @@ def read(r: _Reader) -> RobotMechanism:
 def _urdf_path(r: _Reader, robot: dict) -> Path:
     text = r.text("robot.urdf", robot["urdf"])
     path = Path(text)
-    if not path.is_absolute():  # relative to the mechanism file, as a scenario's model is
-        path = Path(r.where).parent / path
+    if not path.is_absolute():  # relative to the mechanism file (not to its label in messages)
+        path = r.folder / path
     return path
 
 

@@ -175,3 +175,12 @@ def test_the_tip_fields_belong_to_a_urdf_robot(tmp_path):
     path.write_text(text.read_text().replace("[robot]\n", '[robot]\ntip = "tool"\n', 1))
     with pytest.raises(MechanismFileError, match=r"robot\.tip: only for a robot from a URDF"):
         load_file(path)
+
+
+def test_the_urdf_is_found_beside_its_mechanism_file_wherever_apfc_runs(tmp_path, monkeypatch):
+    """Catches: a URDF path resolved against the file's label in messages (a built-in's is
+    derive/mechanisms/arm_press.toml) or the working folder instead of the file's own folder:
+    the installed wheel's `apfc derive --check`, run elsewhere, could not read the arm's URDF."""
+    monkeypatch.chdir(tmp_path)
+    mech = load_file(ROOT / "derive/mechanisms/arm_press.toml", source="derive/mechanisms/arm_press.toml")
+    assert mech.chain.joints == ("shoulder_yaw", "shoulder_pitch", "slide") and mech.urdf == "three_link_arm.urdf"
