@@ -147,6 +147,34 @@ def _events(model, law, duration, kinds, **kw) -> int:
     return sum(e.kind in kinds for e in _run(model, law, duration, **kw).events)
 
 
+def _identified_worst() -> float:
+    """The largest error, over the entries, of theta* identified from the noise-free paper log."""
+    from test_identify import VARYING, truth
+
+    from apfc.identify import identify_result
+
+    r = _run("single_link", "nonadaptive", 40.0, F_d=VARYING)
+    found = identify_result(r)
+    return max(abs(found.theta[k] - truth(r, nm)[0]) / truth(r, nm)[1] for k, nm in enumerate(found.names))
+
+
+def _coverage() -> float:
+    """The 95 % intervals' coverage, in %, over the 200 seeded noisy logs of tests/test_identify.py."""
+    import numpy as np
+    from test_identify import VARYING, truth
+
+    from apfc.identify import identify, identify_result
+
+    r = _run("single_link", "nonadaptive", 10.0, F_d=VARYING)
+    truths = np.array([truth(r, nm)[0] for nm in identify_result(r).names])
+    rng, hits = np.random.default_rng(35), 0
+    for _ in range(200):
+        noisy = identify("single_link", r.q, r.qdot, r.F, r.tau + rng.normal(0.0, 0.05, r.tau.shape),
+                         switches=r.switches)
+        hits += int(np.sum(np.abs(noisy.theta - truths) <= 1.96 * noisy.stderr))
+    return 100.0 * hits / (200 * len(truths))
+
+
 def _final(model, law, duration, **kw) -> float:
     """|F - F_d| at the run's end (n components: the largest)."""
     err = _summary(model, law, duration, **kw)["final_F_minus_F_d"]
@@ -219,6 +247,7 @@ MECH = "docs/tutorials/own-mechanism.md"
 HW = "docs/tutorials/hardware.md"
 NJ = "docs/tutorials/n-joints.md"
 URDF = "docs/tutorials/urdf.md"
+API = "docs/reference/api.md"
 EVT, OUT, OPEN = "docs/explanation/events.md", "docs/reference/outputs.md", "docs/open-work.md"
 
 NUMBERS = [
@@ -297,6 +326,11 @@ NUMBERS = [
           ("cartesian_hertz", "2e-14 N", 2e-14, "1 contact | 2e-14 N |"))],
     Quoted("the built-in mechanisms", "eight", {MECH: "`apfc derive` for all eight built-ins"}, 8,
            lambda: len(__import__("apfc").builtin_models())),
+    # identification from a log (docs/reference/api.md)
+    Quoted("the noise-free identification's worst error", "7e-13",
+           {API: "every group comes back to 7e-13 of its size"}, 7e-13, _identified_worst, factor=3.0),
+    Quoted("the identification's interval coverage", "95.1 %", {API: "held the truth 95.1 % of the time"}, 95.1,
+           _coverage, tol=0.05),
     # a robot from a URDF: apfc's three-joint arm pressing a part against a ceiling
     Quoted("arm_press's regressor columns", "eight", {URDF: "groups alone (eight here:"}, 8,
            lambda: _columns("arm_press")),

@@ -113,7 +113,7 @@ DOOR, CHK = "apfc/cli/door.py", "apfc/controllers/checked.py"
 PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests/test_joints.py", "tests/test_result.py"
 URD, UCH, RBD, RCG = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py", "derive/robot_codegen.py"
 UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests/test_urdf_robot.py"
-UR5T = "tests/test_urdf_ur5.py"
+UR5T, IDF, IDT = "tests/test_urdf_ur5.py", "apfc/identify.py", "tests/test_identify.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -593,6 +593,15 @@ MUTANTS = [
       "a URDF robot's J' transposed (the passive mechanism's J' q' wrong)", UROB),
     M("U10", RCG, '    A = ("A", "ca.solve(J.T, H).T")', '    A = ("A", "ca.solve(J, H)")',
       "a URDF module's H J^-1 written J^-1 H (the regressor no longer rebuilds (3.7))", UR5T),
+    # -- apfc/identify.py: theta* from a log ----------------------------------------------------------
+    M("I1", IDF, "    rhs = st - ca.mtimes(ca.reshape(J, n, n).T, sF)", "    rhs = st",
+      "identification without J^T F (tau taken for Phi theta)", IDT),
+    M("I2", IDF, "    sigma2 = float(resid @ resid) / max(As.shape[0] - rank, 1)", "    sigma2 = float(resid @ resid)",
+      "the residual's sum of squares taken for its variance (standard errors too large)", IDT),
+    M("I3", IDF, "        if m.theta_switched[j] and unknown_sw:", "        if False:",
+      "a switched group fitted as one number across contact and release", IDT),
+    M("I4", IDF, "    theta[list(unknown)] = stderr[list(unknown)] = np.nan  # an unidentified entry is no number",
+      "    pass", "an entry the log cannot identify returned as a number", IDT),
     M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
       "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]

@@ -1,0 +1,155 @@
+"""theta* from a log: the regressor of (3.7) as an identification model.
+
+For the true plant, (2.1), (2.6) and (3.7) together give at every instant
+
+    tau - J(q)^T F = Phi(q, q', F) theta* (+ the known torque w of a URDF robot),
+
+with no acceleration in it. A log of q, q', F and tau (a run of apfc's, or a real arm's)
+stacks this over its samples into one linear least-squares problem. A group that depends on
+an unknown contact switch (theta* jumps at a contact: the paper's d b delta/m) gets one
+unknown per switch combination the log holds, the others one for the whole log. The columns
+are scaled to unit norm before the solve (numpy's SVD-based ``lstsq``), so the condition
+number is that of the scaled problem; standard errors come from the residual's variance
+(ordinary least squares: noise in tau, independent between samples; noise in q, q' or F
+enters both sides and biases the estimate, which they do not account for). What the log
+leaves unidentified (a switch combination it never holds, a column it never excites, a
+combination of columns it cannot tell apart) is named, never returned as a number.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from apfc.model import Model, load
+
+__all__ = ["Identification", "identify", "identify_result"]
+
+RANK_TOL = 1e-10  # singular values of the scaled problem below this times the largest: not identified
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What a log identifies: ``theta`` with ``stderr`` per estimated entry (``names``: a
+    group, or ``group [delta = 1]`` for one switch combination of a switched group),
+    the scaled problem's ``rank`` and ``condition``, the residual's RMS per joint, and
+    ``unexcited``: one line per entry or combination the log does not identify."""
+
+    names: tuple[str, ...]
+    theta: np.ndarray
+    stderr: np.ndarray
+    rank: int
+    condition: float
+    residual_rms: np.ndarray
+    rows: int
+    unexcited: tuple[str, ...] = field(default=())
+
+    def value(self, name: str) -> float:
+        """The estimate named ``name`` (as in ``names``)."""
+        return float(self.theta[self.names.index(name)])
+
+
+def identify_result(result, model: str | Model | None = None, params: dict[str, float] | None = None
+                    ) -> Identification:
+    """:func:`identify` on an ``apfc.result.Result`` (its switches as the log's modes)."""
+    return identify(model or result.model, result.q, result.qdot, result.F, result.tau,
+                    switches=result.switches, params=params)
+
+
+def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[str, float] | None = None
+             ) -> Identification:
+    """Least squares of tau - J^T F (- w) = Phi theta over the rows of a log (arrays of
+    shape (N,) or (N, n)); ``switches`` (N, number of switches) the contact switches per
+    row, else each row's from the model's guards; ``params`` the known parameters' values
+    (default the model's)."""
+    m = load(model)
+    n = m.n
+    q, qdot, F, tau = (np.asarray(a, dtype=float).reshape(len(a), -1) for a in (q, qdot, F, tau))
+    N = q.shape[0]
+    for name, a in (("q", q), ("qdot", qdot), ("F", F), ("tau", tau)):
+        if a.shape != (N, n):
+            raise ValueError(f"identify: {name} has shape {a.shape}; the {n}-joint model {m.name} needs ({N}, {n})")
+        if not np.all(np.isfinite(a)):
+            row = int(np.argmax(~np.isfinite(a).all(1)))
+            raise ValueError(f"identify: {name} holds a NaN or an infinity (row {row})")
+    p = m.params(params)
+    ns = len(m.switches)
+    if switches is None:
+        guard = np.array(m.guards.map(N)(q.T, qdot.T, np.tile(p, (N, 1)).T)[0]).T.reshape(N, ns)
+        switches = (guard > 0).astype(float)
+    switches = np.asarray(switches, dtype=float).reshape(N, ns)
+    Phi, y = _stack(m, q, qdot, F, tau, switches, p)
+    unknown_sw = [i for i, s in enumerate(m.switches) if s not in m.known_switches]
+    modes = [tuple(row) for row in switches[:, unknown_sw]] if unknown_sw else [()] * N
+    present = sorted(set(modes))
+    columns, names = [], []
+    for j, group in enumerate(m.theta_names):
+        if m.theta_switched[j] and unknown_sw:
+            for mode in present:
+                mask = np.repeat(np.array([md == mode for md in modes]), n)
+                columns.append(np.where(mask, Phi[:, j], 0.0))
+                names.append(f"{group} [{_mode_text(m, unknown_sw, mode)}]")
+        else:
+            columns.append(Phi[:, j])
+            names.append(group)
+    A = np.column_stack(columns)
+    notes = [f"{m.theta_names[j]} [{_mode_text(m, unknown_sw, mode)}]: the log never holds that switch combination"
+             for j in range(len(m.theta_names)) if m.theta_switched[j] and unknown_sw
+             for mode in itertools.product((0.0, 1.0), repeat=len(unknown_sw)) if mode not in present]
+    return _solve(A, y, names, N, n, notes)
+
+
+def _mode_text(m: Model, unknown_sw: list[int], mode: tuple) -> str:
+    return ", ".join(f"{m.switches[i]} = {int(v)}" for i, v in zip(unknown_sw, mode, strict=True))
+
+
+def _stack(m: Model, q, qdot, F, tau, switches, p) -> tuple[np.ndarray, np.ndarray]:
+    """Phi (N n x groups) and y = tau - J^T F - w (N n), by one CasADi map over the rows."""
+    n, N = m.n, q.shape[0]
+    sq, sqd, sF, st = (ca.SX.sym(nm, n) for nm in ("q", "qdot", "F", "tau"))
+    sp, ss = ca.SX.sym("p", len(p)), ca.SX.sym("s", len(m.switches))
+    known = ca.vertcat(*m.known_values(ca.vertsplit(sp)))
+    Phi = m.Phi(sq, sqd, sF, known, ss)
+    J = m.joint_space(sq, sqd, sp, ss).J
+    rhs = st - ca.mtimes(ca.reshape(J, n, n).T, sF)
+    w = m.known_torque(sq, sqd, sF, known, ss)
+    if w is not None:
+        rhs = rhs - w
+    f = ca.Function("identify_rows", [sq, sqd, sF, st, sp, ss], [ca.reshape(Phi, n, -1), rhs])
+    out_Phi, out_y = f.map(N)(q.T, qdot.T, F.T, tau.T, np.tile(p, (N, 1)).T, switches.T)
+    width = len(m.theta_names)
+    Phi_rows = np.array(out_Phi).reshape(n, N, width).transpose(1, 0, 2).reshape(N * n, width)  # row by row
+    return Phi_rows, np.array(out_y).T.reshape(N * n)
+
+
+def _solve(A, y, names, N, n, notes) -> Identification:
+    norms = np.linalg.norm(A, axis=0)
+    used = np.flatnonzero(norms > 0)
+    unknown: set[int] = {int(k) for k in np.flatnonzero(norms == 0)}  # entries given no number
+    notes = list(notes) + [f"{names[k]}: its regressor column is zero on the log (nothing in it excites it)"
+                           for k in sorted(unknown)]
+    As = A[:, used] / norms[used]
+    U, s, Vt = np.linalg.svd(As, full_matrices=False)
+    keep = s > RANK_TOL * s[0]
+    sol = Vt[keep].T @ ((U[:, keep].T @ y) / s[keep])  # the minimum-norm least-squares solution
+    resid = y - As @ sol
+    rank = int(np.count_nonzero(keep))
+    sigma2 = float(resid @ resid) / max(As.shape[0] - rank, 1)
+    cov = (Vt[keep].T / s[keep] ** 2) @ Vt[keep] * sigma2
+    for v in Vt[~keep]:  # each direction the log cannot see
+        big: list = [int(used[i]) for i in np.flatnonzero(np.abs(v) > 0.1 * np.abs(v).max())]
+        unknown.update(big)
+        notes.append(f"{names[big[0]]}: not excited by the log" if len(big) == 1 else
+                     f"{'; '.join(names[k] for k in big)}: the log cannot tell these apart (a combination of "
+                     "them is not excited)")
+    theta = np.full(len(names), np.nan)
+    stderr = np.full(len(names), np.nan)
+    theta[used] = sol / norms[used]
+    stderr[used] = np.sqrt(np.maximum(np.diag(cov), 0.0)) / norms[used]
+    theta[list(unknown)] = stderr[list(unknown)] = np.nan  # an unidentified entry is no number
+    condition = float(s[0] / s[keep][-1]) if np.any(keep) else float("inf")
+    rms = np.sqrt(np.mean(resid.reshape(N, n) ** 2, axis=0))
+    return Identification(tuple(names), theta, stderr, rank, condition, rms, N, tuple(notes))
