@@ -57,6 +57,7 @@ class _Reader(Protocol):
     def switches(self, switches_raw: Any, sym: Any, sw_syms: Any, coords: Any) -> list[Switch]: ...
     def defaults(self, declared: Any, positive: Any) -> dict: ...
     def gamma(self) -> dict: ...
+    def validated(self, mech: Any, check: Any = ...) -> Any: ...
 
 
 URDF_ONLY = ("urdf", "tip", "base", "lock", "tool_xyz", "tool_rpy")  # [robot] keys of this form alone
@@ -191,14 +192,7 @@ def read(r: _Reader) -> RobotMechanism:
         fields={"Hp_star": r.fields["passive.H"], "Cp_star": r.fields["passive.C"],
                 "Gp_star": r.fields["passive.G"]},
         start=_start(r, n))
-    try:
-        mech.validate()
-    except ValueError as err:
-        msg = str(err).split(": ", 1)[1]
-        for attr, fld in mech.fields.items():
-            msg = msg.replace(f"field {attr}:", f"{fld}:")
-        r.fail("passive", msg)
-    return mech
+    return r.validated(mech, check=lambda _: None)  # the reader's own messages; no symbolic robot to check
 
 
 def _urdf_path(r: _Reader, robot: dict) -> Path:
