@@ -10,11 +10,19 @@
 - F_d,rms / K_i is the scale of int F~, the signal that drives the adaptation.
 
 With these, theta_hat_i' = Gamma_i Psi_i int F~ moves every estimate by about its own size
-in a common time, whatever the units of its group. T_a = 200 s was chosen by measurement
-(docs/tutorials/own-mechanism.md, "Gains without guesswork"): the adaptive law converges with it on every built-in
-mechanism and on two new ones; on the paper's run it gives the two contact groups 1927 and
-1550 (the paper: 1000 each) and the small groups 0.9-113 (the paper: 10). T_a = 800 s
-fails on the paper's run (F - F_d = 0.5 N at 40 s); 100-400 s converge everywhere.
+in a common time, whatever the units of its group.
+
+A group the nominal run does not excite (its share of the law's force, |theta*_i| rms(Psi_i),
+below 1e-4 F_d,rms: a direction F_d leaves at zero, such as a six-joint arm's torques about a
+held part) would get an unbounded gain from the rule (1.7e12 on a UR5's 1/I_p). It is given the
+gain it would have were its share the force itself, Gamma_i = K_i theta*_i^2 / (T_a F_d,rms^2).
+Every built-in mechanism's smallest share is 2.9e-3 F_d,rms or more, so none of them is touched.
+
+T_a = 200 s was chosen by measurement (docs/tutorials/own-mechanism.md, "Gains without
+guesswork"): the adaptive law converges with it on every built-in mechanism and on two new
+ones; on the paper's run it gives the two contact groups 1927 and 1550 (the paper: 1000
+each) and the small groups 0.9-113 (the paper: 10). T_a = 800 s fails on the paper's run
+(F - F_d = 0.5 N at 40 s); 100-400 s converge everywhere.
 """
 
 from __future__ import annotations
@@ -24,9 +32,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["T_A", "fill", "rule"]
+__all__ = ["T_A", "UNEXCITED", "fill", "rule"]
 
 T_A = 200.0  # s
+UNEXCITED = 1e-4  # a share below this fraction of F_d,rms: not excited by the nominal run
 
 
 def rule(model, run_nominal, K_i: float | Sequence[float] = 800.0, params: dict | None = None) -> dict[str, float]:
@@ -54,10 +63,11 @@ def rule(model, run_nominal, K_i: float | Sequence[float] = 800.0, params: dict 
     k = float(np.exp(np.mean(np.log(K_i))))  # a diagonal K_i: its geometric mean
     gains = {}
     for name, th, ps in zip(m.theta_names, theta, rms_psi, strict=True):
-        if not (th > 0 and ps > 0 and rms_F > 0):
+        if not (th > 0 and rms_F > 0):
             raise ValueError(f"default adaptation gains: group {name} has |theta*| = {th:.3g} and "
-                             f"rms(Psi) = {ps:.3g} on the nominal run; give its gain")
-        gains[name] = float(k * th / (T_A * ps * rms_F))
+                             f"rms(F_d) = {rms_F:.3g} on the nominal run; give its gain")
+        size = rms_F / th if th * ps < UNEXCITED * rms_F else ps  # not excited: its share taken as F_d's
+        gains[name] = float(k * th / (T_A * size * rms_F))
     return gains
 
 

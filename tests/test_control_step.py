@@ -133,21 +133,28 @@ def test_compiled_c_step_matches_the_python_step(tmp_path, name, controller):
     controller = with_default_gains(model, controller)
     f = control_step(model, controller)
     _, lib = _compile(tmp_path, name, controller)
+    rng = np.random.default_rng(11)
+    c_matches_python(lib, f, [_random_inputs(model, f, rng) for _ in range(200)])
+
+
+def c_matches_python(lib, f, points) -> None:
+    """The compiled step (``lib``, CasADi's calling convention) gives ``f``'s outputs at
+    each point (a list of its inputs) to 1e-12 relative."""
     fn = getattr(lib, f.name())
     dbl = ctypes.POINTER(ctypes.c_double)
     fn.argtypes = [ctypes.POINTER(dbl), ctypes.POINTER(dbl), ctypes.POINTER(ctypes.c_longlong), dbl, ctypes.c_int]
     iw = (ctypes.c_longlong * max(1, f.sz_iw()))()
     w = (ctypes.c_double * max(1, f.sz_w()))()
-    rng = np.random.default_rng(11)
-    for _ in range(200):
-        inputs = [np.ascontiguousarray(np.atleast_1d(v), dtype=float) for v in _random_inputs(model, f, rng)]
+    for point in points:
+        inputs = [np.ascontiguousarray(np.atleast_1d(v), dtype=float) for v in point]
         outs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
         arg = (dbl * max(1, f.sz_arg()))(*[a.ctypes.data_as(dbl) for a in inputs])
         res = (dbl * max(1, f.sz_res()))(*[o.ctypes.data_as(dbl) for o in outs])
         assert fn(arg, res, iw, w, 0) == 0
         want = [np.array(v).ravel() for v in f(*inputs)]
         for got, ref in zip(outs, want, strict=True):
-            assert np.all(np.abs(got - ref) <= 1e-12 * np.maximum(1.0, np.abs(ref))), (got, ref)
+            assert np.all(np.isfinite(ref)) and np.all(np.abs(got - ref) <= 1e-12 * np.maximum(1.0, np.abs(ref))), \
+                (got, ref)
 
 
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")

@@ -40,6 +40,8 @@ SLOW_COMMANDS = {  # the long ones (and those that need them), outside the defau
     "apfc simulate --model out/gen/<name>.py --controller adaptive --out out/my.csv --plot",
     "apfc simulate --model out/gen/<name>.py --controller adaptive --out out/run.csv --plot",
     "apfc plot out/run.csv --out out/figures",
+    "apfc simulate --model out/gen/ur5_press.py --controller adaptive --duration 80 --out out/ur5.csv --plot",
+    "apfc codegen --model out/gen/ur5_press.py --controller adaptive --out out/c",
     "apfc simulate --controller own_law:ExplicitForce --duration 20 --out out/run.csv --plot",
     "apfc simulate --scenario out/run.json --controller own_law:ExplicitForce --out out/again.csv",
     "apfc sweep --controller own_law:ExplicitForce --grid F_d=1,2,4 --out out/study.csv",
@@ -105,7 +107,8 @@ def test_every_documented_command_is_classified():
 def clone(tmp_path):
     """A copy of the repository's tracked files (as they are in the work tree), made a git
     repository of its own with one commit, and the user's own mechanism file my.toml (the
-    paper's, named my_mechanism) committed beside them: what a new user has."""
+    paper's, named my_mechanism) committed beside them, and the URDF tutorial's ur5_press.toml
+    with the UR5's URDF copied beside it: what a new user has."""
     tracked = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
     copy = tmp_path / "apfc"
     for name in tracked.decode().split("\0"):
@@ -114,6 +117,11 @@ def clone(tmp_path):
             shutil.copy2(ROOT / name, copy / name)
     text = (ROOT / "derive/mechanisms/single_link.toml").read_text()
     (copy / "my.toml").write_text(re.sub(r'(?m)^name = "single_link"', f'name = "{NAME}"', text, count=1))
+    from test_robots_pinocchio import robot_file  # the URDF tutorial's UR5: its file, its URDF copied beside it
+    from test_urdf_ur5 import tutorial_text
+
+    shutil.copy(robot_file("ur_description/urdf/ur5_robot.urdf"), copy / "ur5_robot.urdf")
+    (copy / "ur5_press.toml").write_text(tutorial_text())
     git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"]
     subprocess.run(["git", "init", "-q"], cwd=copy, check=True)
     subprocess.run(["git", "add", "-A"], cwd=copy, check=True)
