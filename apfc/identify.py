@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from apfc.model import Model, load
+from apfc.model import Model, load, short
 
-__all__ = ["Identification", "identify", "identify_result"]
+__all__ = ["Identification", "identify", "identify_result", "modes", "theta0_from"]
 
 RANK_TOL = 1e-10  # singular values of the scaled problem below this times the largest: not identified
 
@@ -51,6 +51,49 @@ class Identification:
         """The estimate named ``name`` (as in ``names``)."""
         return float(self.theta[self.names.index(name)])
 
+    def theta0(self) -> dict[str, float]:
+        """Initial estimates for the adaptive law ({group: value}, ``Adaptive(theta0=...)``):
+        each identified group's estimate, a switched group's in contact (its entry with every
+        switch at 1: the law's estimate of a contact group is its in-contact value). Groups
+        without one are left out (they start at 0)."""
+        out: dict[str, float] = {}
+        for name, value in zip(self.names, self.theta, strict=True):
+            group, _, mode = name.partition(" [")
+            if np.isfinite(value) and (not mode or "= 0" not in mode):
+                out[group] = float(value)
+        return out
+
+    def as_dict(self) -> dict:
+        """The identification as JSON's data (None for an unidentified entry)."""
+        num = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+        return {"rows": self.rows, "rank": self.rank, "condition": num(self.condition),
+                "residual_rms": [float(v) for v in self.residual_rms],
+                "theta": {k: num(v) for k, v in zip(self.names, self.theta, strict=True)},
+                "stderr": {k: num(v) for k, v in zip(self.names, self.stderr, strict=True)},
+                "unexcited": list(self.unexcited), "theta0": self.theta0()}
+
+
+def theta0_from(path) -> dict[str, float]:
+    """The initial estimates of an identification's JSON (``apfc identify --json``): its
+    ``theta0`` table, checked; one line for a file that is not one."""
+    import json
+    from pathlib import Path
+
+    from apfc.readback import _text
+
+    text = _text(Path(path), 1_000_000, "an identification's JSON (apfc identify --json)")
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not JSON (line {err.lineno}: {err.msg}), not an identification") from None
+    table = doc.get("theta0") if isinstance(doc, dict) else None
+    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
+                                              and not isinstance(v, bool) and np.isfinite(v)
+                                              for k, v in table.items()):
+        raise ValueError(f"{path}: no theta0 table of finite numbers by group, not an identification "
+                         "(apfc identify --json)")
+    return {k: float(v) for k, v in table.items()}
+
 
 def identify_result(result, model: str | Model | None = None, params: dict[str, float] | None = None
                     ) -> Identification:
@@ -59,12 +102,27 @@ def identify_result(result, model: str | Model | None = None, params: dict[str, 
                     switches=result.switches, params=params)
 
 
-def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[str, float] | None = None
-             ) -> Identification:
+def modes(model: str | Model, q, qdot, params: dict[str, float] | None = None) -> np.ndarray:
+    """The contact switches (N, number of switches) at each row of q, q' by the model's
+    guards; NaN at a row on a guard (its value within 1e-9 of its largest over the log: a
+    run's row at an event, whose mode the guard cannot tell)."""
+    m = load(model)
+    q, qdot = (np.asarray(a, dtype=float).reshape(len(a), -1) for a in (q, qdot))
+    N, ns, p = q.shape[0], len(m.switches), m.params(params)
+    guard = np.array(m.guards.map(N)(q.T, qdot.T, np.tile(p, (N, 1)).T)[0]).T.reshape(N, ns)
+    out = (guard > 0).astype(float)
+    if N:
+        out[np.abs(guard) <= 1e-9 * np.abs(guard).max(axis=0)] = np.nan
+    return out
+
+
+def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[str, float] | None = None,
+             weights=None) -> Identification:
     """Least squares of tau - J^T F (- w) = Phi theta over the rows of a log (arrays of
     shape (N,) or (N, n)); ``switches`` (N, number of switches) the contact switches per
     row, else each row's from the model's guards; ``params`` the known parameters' values
-    (default the model's)."""
+    (default the model's); ``weights`` one positive weight per joint (its equations'
+    rows multiplied by it: a joint whose torque is noisier counts less)."""
     m = load(model)
     n = m.n
     q, qdot, F, tau = (np.asarray(a, dtype=float).reshape(len(a), -1) for a in (q, qdot, F, tau))
@@ -77,25 +135,34 @@ def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[st
             raise ValueError(f"identify: {name} holds a NaN or an infinity (row {row})")
     p = m.params(params)
     ns = len(m.switches)
-    if switches is None:
-        guard = np.array(m.guards.map(N)(q.T, qdot.T, np.tile(p, (N, 1)).T)[0]).T.reshape(N, ns)
-        switches = (guard > 0).astype(float)
-    switches = np.asarray(switches, dtype=float).reshape(N, ns)
+    switches = modes(m, q, qdot, params) if switches is None else np.asarray(switches, dtype=float).reshape(N, ns)
+    on_guard = np.isnan(switches).any(axis=1)
+    if on_guard.any():  # rows whose mode the guards cannot tell: left out
+        q, qdot, F, tau, switches = (a[~on_guard] for a in (q, qdot, F, tau, switches))
+        N = q.shape[0]
     Phi, y = _stack(m, q, qdot, F, tau, switches, p)
+    if weights is not None:
+        w = np.asarray(weights, dtype=float).ravel()
+        if w.shape != (n,) or not np.all(np.isfinite(w) & (w > 0)):
+            raise ValueError(f"identify: weights must be {n} positive numbers (one per joint), got {short(w)}")
+        Phi, y = Phi * np.tile(w, N)[:, None], y * np.tile(w, N)
     unknown_sw = [i for i, s in enumerate(m.switches) if s not in m.known_switches]
-    modes = [tuple(row) for row in switches[:, unknown_sw]] if unknown_sw else [()] * N
-    present = sorted(set(modes))
+    row_modes = [tuple(row) for row in switches[:, unknown_sw]] if unknown_sw else [()] * N
+    present = sorted(set(row_modes))
     columns, names = [], []
     for j, group in enumerate(m.theta_names):
         if m.theta_switched[j] and unknown_sw:
             for mode in present:
-                mask = np.repeat(np.array([md == mode for md in modes]), n)
+                mask = np.repeat(np.array([md == mode for md in row_modes]), n)
                 columns.append(np.where(mask, Phi[:, j], 0.0))
                 names.append(f"{group} [{_mode_text(m, unknown_sw, mode)}]")
         else:
             columns.append(Phi[:, j])
             names.append(group)
     A = np.column_stack(columns)
+    if A.shape[0] <= A.shape[1]:
+        raise ValueError(f"identify: the log's {N} row{'s' * (N != 1)} give {A.shape[0]} equations for "
+                         f"{A.shape[1]} unknowns ({', '.join(names)}); a longer log is needed")
     notes = [f"{m.theta_names[j]} [{_mode_text(m, unknown_sw, mode)}]: the log never holds that switch combination"
              for j in range(len(m.theta_names)) if m.theta_switched[j] and unknown_sw
              for mode in itertools.product((0.0, 1.0), repeat=len(unknown_sw)) if mode not in present]

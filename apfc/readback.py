@@ -94,14 +94,19 @@ def read_record(path: Path) -> dict:
     return doc
 
 
-def _layout(H: list[str], where: str) -> dict[str, Any]:
-    """Where each field's columns are in the header ``H``: {field: slice} and the names."""
+def header_names(H: list[str], where: str, what: str = "run") -> None:
+    """The header's names are bounded and each appears once (a run's CSV, or a log's)."""
     for j, name in enumerate(H):
         if len(name) > MAX_NAME:
-            raise ValueError(f"{where}: column {j + 1}: a name of {len(name)} characters, not a run's column")
+            raise ValueError(f"{where}: column {j + 1}: a name of {len(name)} characters, not a {what}'s column")
     if len(set(H)) != len(H):
         twice = next(c for c in H if H.count(c) > 1)
-        raise ValueError(f"{where}: column {short(twice)} appears twice, not a run's CSV")
+        raise ValueError(f"{where}: column {short(twice)} appears twice, not a {what}'s CSV")
+
+
+def _layout(H: list[str], where: str) -> dict[str, Any]:
+    """Where each field's columns are in the header ``H``: {field: slice} and the names."""
+    header_names(H, where)
     if H[0] != "t":
         raise ValueError(f"{where}: not a run's CSV: its first column is {short(H[0])}, not t")
     n = next((k for k in range(1, len(H) // 2 + 1) if H[1 + k:1 + 2 * k] == [c + "dot" for c in H[1:1 + k]]), None)
@@ -171,7 +176,7 @@ def _check_model(L: dict, H: list[str], m, where: str) -> None:
         raise ValueError(f"{where}: not a run of {m.name}: column {short(extra[0])} is none of its switches")
 
 
-def _diagnose(lines, first: int, H, limit: int, where: str, err=None):
+def _diagnose(lines, first: int, H, limit: int, where: str, err=None, what: str = "run"):
     """The one line that says what is wrong in ``lines`` (file line ``first`` onwards)."""
     w = len(H)
     for i, raw in enumerate(lines):
@@ -192,27 +197,29 @@ def _diagnose(lines, first: int, H, limit: int, where: str, err=None):
             except ValueError:
                 raise ValueError(f"{where}: line {first + i}, column {H[j]!r}: {short(cell, 40)} is not a "
                                  "number") from None
-    raise ValueError(f"{where}: lines {first}-{first + len(lines) - 1}: not a run's rows ({short(str(err), 100)})")
+    raise ValueError(f"{where}: lines {first}-{first + len(lines) - 1}: not a {what}'s rows ({short(str(err), 100)})")
 
 
-def _rows(path: Path, where: str) -> tuple[list[str], dict, np.ndarray]:
-    """(header, layout, data) of the CSV: data an array (columns, rows), filled block by block."""
+def _rows(path: Path, where: str, layout=_layout, what: str = "run") -> tuple[list[str], dict, np.ndarray]:
+    """(header, layout, data) of the CSV: data an array (columns, rows), filled block by block;
+    ``layout(header, where)`` reads the header (a run's by default), ``what`` names the file
+    in the messages ("run", or "log" for ``apfc.identify``'s logs)."""
     with open(path, "rb") as fh:
         lines, last = 0, b""
         for raw in iter(lambda: fh.read(1 << 22), b""):
             lines, last = lines + raw.count(b"\n"), raw[-1:]
     lines += last not in (b"", b"\n")
     if lines == 0:
-        raise ValueError(f"{where}: empty, not a run's CSV")
+        raise ValueError(f"{where}: empty, not a {what}'s CSV")
     with open(path, encoding="utf-8", newline="") as fh:
         try:
             header = fh.readline(MAX_HEADER + 1)
             if len(header) > MAX_HEADER:
-                raise ValueError(f"{where}: a header of over {MAX_HEADER} characters, not a run's CSV")
+                raise ValueError(f"{where}: a header of over {MAX_HEADER} characters, not a {what}'s CSV")
             H = header.rstrip("\r\n").split(",")
             if lines < 2:
-                raise ValueError(f"{where}: no rows, only a header (a run writes its first row at least)")
-            L = _layout(H, where)
+                raise ValueError(f"{where}: no rows, only a header")
+            L = layout(H, where)
             w, rows = len(H), lines - 1
             need, free = 8 * w * rows / 1e9, memory_available()
             if free is not None and need > 0.8 * free:
@@ -237,29 +244,29 @@ def _rows(path: Path, where: str) -> tuple[list[str], dict, np.ndarray]:
                     raise ValueError(f"{where}: changed while it was read")
                 first = r + 2  # the file's line number of the chunk's first line
                 if set(map(str.count, chunk, itertools.repeat(","))) != {w - 1} or max(map(len, chunk)) > limit:
-                    _diagnose(chunk, first, H, limit, where)
+                    _diagnose(chunk, first, H, limit, where, what=what)
                 try:
                     a = np.loadtxt(chunk, delimiter=",", dtype=float, comments=None, ndmin=2)
                 except ValueError as err:
-                    _diagnose(chunk, first, H, limit, where, err)
+                    _diagnose(chunk, first, H, limit, where, err, what)
                 if a.shape != (len(chunk), w):
-                    _diagnose(chunk, first, H, limit, where, f"{a.shape[0]} rows read of {len(chunk)}")
+                    _diagnose(chunk, first, H, limit, where, f"{a.shape[0]} rows read of {len(chunk)}", what)
                 bad = np.argwhere(~np.isfinite(a))
                 if len(bad):
                     i, j = bad[0]
-                    raise ValueError(f"{where}: line {first + i}, column {H[j]!r}: {a[i, j]!r}; a run writes finite "
-                                     "numbers only")
+                    raise ValueError(f"{where}: line {first + i}, column {H[j]!r}: {a[i, j]!r}; a {what}'s rows "
+                                     "hold finite numbers only")
                 data[:, r:r + len(chunk)] = a.T
                 r += len(chunk)
         except UnicodeDecodeError as err:
-            raise ValueError(f"{where}: not UTF-8 text ({err.reason}), not a run's CSV") from None
+            raise ValueError(f"{where}: not UTF-8 text ({err.reason}), not a {what}'s CSV") from None
     if r != rows:
         raise ValueError(f"{where}: changed while it was read")
     back = np.flatnonzero(np.diff(data[0]) < 0)
     if len(back):
         i = back[0] + 1
         raise ValueError(f"{where}: line {i + 2}, column 't': {data[0, i]!r} is before the row above's "
-                         f"{data[0, i - 1]!r}; a run's time never decreases")
+                         f"{data[0, i - 1]!r}; a {what}'s time never decreases")
     return H, L, data
 
 

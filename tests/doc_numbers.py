@@ -182,6 +182,73 @@ def _final(model, law, duration, **kw) -> float:
 
 
 @functools.cache
+def _ur5():
+    """The UR5 tutorial's model (docs/tutorials/urdf.md, "Six joints"), derived once."""
+    import tempfile
+    from pathlib import Path
+
+    from test_urdf_ur5 import derive_ur5
+
+    return derive_ur5(Path(tempfile.mkdtemp(prefix="apfc-doc-numbers-ur5-")))
+
+
+@functools.cache
+def _ur5_run(duration: float):
+    from apfc import Simulator
+    from apfc.controllers import Adaptive
+
+    return Simulator(_ur5(), Adaptive(K_i=800.0)).run(duration)
+
+
+def _ur5_final(duration: float) -> float:
+    import numpy as np
+
+    r = _ur5_run(duration)
+    return float(np.abs(r.F - r.F_d)[-1].max())
+
+
+@functools.cache
+def _filter_errors() -> dict:
+    import tempfile
+    from pathlib import Path
+
+    from test_identify_cli import filter_errors
+
+    return filter_errors(Path(tempfile.mkdtemp(prefix="apfc-doc-numbers-filter-")))
+
+
+def _warm_start_failure() -> float:
+    """Where the warm start from q0 = 0 turns singular (s)."""
+    import re
+
+    from apfc import Simulator
+    from apfc.controllers import Adaptive
+    from apfc.hybrid import SimulationError
+
+    theta0 = identify_result(_run("single_link", "nonadaptive", 10.0, F_d="2 + 0.5*sin(2*t)")).theta0()
+    try:
+        Simulator("single_link", Adaptive(theta0=theta0)).run(40.0)
+    except SimulationError as err:
+        return float(re.search(r"at t=([0-9.]+) s", str(err)).group(1))
+    return float("nan")
+
+
+def identify_result(r):
+    from apfc.identify import identify_result as ir
+
+    return ir(r)
+
+
+def _warm(q0: float, warm: bool) -> float:
+    from apfc import Simulator
+    from apfc.controllers import Adaptive
+
+    log = _run("single_link", "nonadaptive", 10.0, F_d="2 + 0.5*sin(2*t)", dt=0.001)
+    theta0 = identify_result(log).theta0() if warm else None
+    return Simulator("single_link", Adaptive(theta0=theta0)).run(40.0, q0=q0).summary()["settling_time"]
+
+
+@functools.cache
 def _slide_steps(duration: float) -> int:
     """CVODES steps of the adaptive run at K_i = 500 (the slide along a guard at 59 s)."""
     from apfc import Adaptive, Simulator
@@ -247,6 +314,7 @@ MECH = "docs/tutorials/own-mechanism.md"
 HW = "docs/tutorials/hardware.md"
 NJ = "docs/tutorials/n-joints.md"
 URDF = "docs/tutorials/urdf.md"
+HOWTO = "docs/how-to.md"
 API = "docs/reference/api.md"
 EVT, OUT, OPEN = "docs/explanation/events.md", "docs/reference/outputs.md", "docs/open-work.md"
 
@@ -340,6 +408,50 @@ NUMBERS = [
            lambda: _final("arm_press", "adaptive", 80.0), factor=1.5),
     Quoted("arm_press's adaptive error at 40 s", "1.0e-6 N", {URDF: "(1.0e-6 N at 40 s"}, 1.0e-6,
            lambda: _final("arm_press", "adaptive", 40.0), factor=1.5),
+    # identification from a log (docs/how-to.md)
+    Quoted("the warm start's settling time", "1.65 s", {HOWTO: "warm start settles within 2 % from 1.65 s"}, 1.65,
+           lambda: _warm(1.1, True), tol=0.005),
+    Quoted("the cold start's settling time", "3.08 s", {HOWTO: "against 3.08 s from theta_hat = 0"}, 3.08,
+           lambda: _warm(1.1, False), tol=0.005),
+    Quoted("the warm start from q0 = 0 fails at", "5.05 s", {HOWTO: "singularity at 5.05 s"}, 5.05,
+           _warm_start_failure, tol=0.005),
+    Quoted("the filter's worst error, raw", "1.0 %", {HOWTO: "worst group's error from 1.0 % to 0.35 %"}, 1.0,
+           lambda: 100 * _filter_errors()["raw"]["worst"], tol=0.05),
+    Quoted("the filter's worst error, filtered", "0.35 %", {HOWTO: "worst group's error from 1.0 % to 0.35 %"}, 0.35,
+           lambda: 100 * _filter_errors()["filtered"]["worst"], tol=0.005),
+    Quoted("the spring's error, raw", "0.08 %", {HOWTO: "the spring's own from 0.08 % to 0.23 %"}, 0.08,
+           lambda: 100 * _filter_errors()["raw"]["spring"], tol=0.005),
+    Quoted("the spring's error, filtered", "0.23 %", {HOWTO: "the spring's own from 0.08 % to 0.23 %"}, 0.23,
+           lambda: 100 * _filter_errors()["filtered"]["spring"], tol=0.005),
+    Quoted("identification of 40 055 rows", "0.14 s", {HOWTO: "(40 055 rows) is identified in 0.14 s"},
+           command="/usr/bin/time apfc identify out/long.csv"),
+    # the UR5 of the same page: six joints
+    Quoted("the UR5's regressor columns", "eleven", {URDF: "theta* holds the environment's eleven groups"}, 11,
+           lambda: len(_ur5().theta_names), slow=True),
+    Quoted("the UR5's adaptive final error", "2.2e-7 N",
+           {URDF: "ends 2.2e-7 N from F_d in the worst component at 80 s"}, 2.2e-7, lambda: _ur5_final(80.0),
+           factor=1.5, slow=True),
+    Quoted("the UR5's adaptive error at 40 s", "1.5e-6 N", {URDF: "(1.5e-6 N at 40 s)"}, 1.5e-6,
+           lambda: _ur5_final(40.0), factor=1.5, slow=True),
+    Quoted("the UR5's adaptive settling time", "0.14 s", {URDF: "settles within 2 % of F_d from 0.14 s"}, 0.14,
+           lambda: _ur5_run(80.0).summary()["settling_time"], tol=0.005, slow=True),
+    Quoted("the UR5's adaptive CVODES steps", "1409", {URDF: "in 1409 CVODES steps"}, 1409,
+           lambda: _ur5_run(80.0).stats["cvodes_steps"], slow=True),
+    Quoted("the UR5's apparent mass", "9.8 kg", {URDF: "(up to 9.8 kg and 0.31 kg m^2 at this pose)"}, 9.8,
+           lambda: __import__("test_urdf_ur5").apparent_inertia(_ur5())[0], tol=0.05, slow=True),
+    Quoted("the UR5's apparent rotational inertia", "0.31 kg m^2",
+           {URDF: "(up to 9.8 kg and 0.31 kg m^2 at this pose)"}, 0.31,
+           lambda: __import__("test_urdf_ur5").apparent_inertia(_ur5())[1], tol=0.005, slow=True),
+    Quoted("the UR5's error at 10 s (continuous; the 1 kHz run's test holds it below 1e-4 N)", "8.3e-5 N",
+           {URDF: "the continuous run's, 8.3e-5 N"}, 8.3e-5,
+           lambda: _ur5_final(10.0), factor=1.1, slow=True),
+    Quoted("the UR5's C step time", "3.3 us", {URDF: "runs it in 3.3 us per step here"},
+           command="apfc codegen --model out/gen/ur5_press.py --controller adaptive --out out/c"),
+    Quoted("the UR5's derivation time", "0.37 s", {URDF: "the derivation takes 0.37 s"},
+           command="apfc derive ur5_press.toml --out out/gen"),
+    Quoted("the UR5's integration time", "3.9 s", {URDF: "3.9 s of integration here"},
+           command="apfc simulate --model out/gen/ur5_press.py --controller adaptive --duration 80 "
+                   "--out out/ur5.csv --plot"),
     # the gain rule's table: 40 s adaptive runs with the rule's gains alone
     *[q for model, row, final, factor, settle, contacts in (
         ("single_link", "| `single_link` (the paper) | 9.3e-12 N | 20.1 s (paper gains: 20.7 s) | 12 |", 9.3e-12, 3.0,

@@ -59,6 +59,7 @@ WORK = {
     "bench": (["bench", "--control-step", "--runs", "10"], True),
     "codegen": (["codegen", "--controller", "adaptive", "--out", "OUT"], False),  # under a second
     "plot": (["plot", "RUN", "--out", "OUT"], False),  # a few seconds for a short run's figures
+    "identify": (["identify", "RUN", "--json", "OUT/i.json"], False),  # under a second
 }
 # SMALL: an invocation that writes files (the full-disk cell), stdout to a file too.
 SMALL = {
@@ -72,6 +73,7 @@ SMALL = {
     "bench": ["bench", "--control-step", "--runs", "1"],  # writes only its report, to stdout
     "codegen": ["codegen", "--controller", "pi", "--out", "OUT"],
     "plot": ["plot", "RUN", "--out", "OUT"],
+    "identify": ["identify", "RUN", "--json", "OUT/i.json"],
 }
 # INPUTS: the input files a command reads, as (flag, kind): the cell gives each one missing,
 # truncated and foreign. reproduce reads none.
@@ -85,9 +87,10 @@ INPUTS = {
     "bench": [("--model", "module")],
     "codegen": [("--model", "module")],
     "plot": [(None, "csv")],
+    "identify": [(None, "csv"), ("--model", "module")],
 }
 # LAWS: how a command takes a law of one's own (its arguments with LAW); None: it takes none
-# (derive, reproduce, plot: no law; bench: its --controller is one of the three built-ins).
+# (derive, reproduce, plot, identify: no law; bench: its --controller is one of the three built-ins).
 LAWS = {
     "derive": None,
     "simulate": ["simulate", "--controller", "LAW", "--duration", "0.2", "--out", "OUT/r.csv"],
@@ -99,6 +102,7 @@ LAWS = {
     "bench": None,
     "codegen": ["codegen", "--controller", "LAW", "--out", "OUT"],
     "plot": None,
+    "identify": None,
 }
 
 
@@ -539,7 +543,8 @@ def test_a_bad_input_file_is_one_line(tmp_path, capsys, run_csv, command, flag, 
             "sweep": ["sweep", "--controller", "adaptive", "--grid", "K_i=700,800", "--duration", "0.2",
                       "--workers", "1", "--out", str(out / "s.csv")],
             "gains": ["gains", "--controller", "adaptive"], "bench": ["bench", "--control-step", "--runs", "1"],
-            "codegen": ["codegen", "--controller", "pi", "--out", str(out)], "plot": ["plot", "--out", str(out)]}
+            "codegen": ["codegen", "--controller", "pi", "--out", str(out)], "plot": ["plot", "--out", str(out)],
+            "identify": ["identify", "--json", str(out / "i.json")] + ([] if flag is None else [str(run_csv)])}
     args = base[command] + ([str(path)] if flag is None else [flag, str(path)])
     if flag == "--scenario":  # the scenario gives the law
         args = [a for i, a in enumerate(args) if a != "--controller" and (i == 0 or args[i - 1] != "--controller")]

@@ -114,6 +114,7 @@ PIN, UNI, JOI, RST = "tests/test_pinned.py", "tests/test_units_scale.py", "tests
 URD, UCH, RBD, RCG = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.py", "derive/robot_codegen.py"
 UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests/test_urdf_robot.py"
 UR5T, IDF, IDT = "tests/test_urdf_ur5.py", "apfc/identify.py", "tests/test_identify.py"
+LOGS, IDC, IDCT = "apfc/logs.py", "apfc/cli/ident.py", "tests/test_identify_cli.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -593,6 +594,8 @@ MUTANTS = [
       "a URDF robot's J' transposed (the passive mechanism's J' q' wrong)", UROB),
     M("U10", RCG, '    A = ("A", "ca.solve(J.T, H).T")', '    A = ("A", "ca.solve(J, H)")',
       "a URDF module's H J^-1 written J^-1 H (the regressor no longer rebuilds (3.7))", UR5T),
+    M("U11", GA, "rms_F / th if th * ps < UNEXCITED * rms_F else ps", "ps",
+      "the gain rule's floor removed (a group the nominal run never excites gets an unbounded gain)", UR5T),
     # -- apfc/identify.py: theta* from a log ----------------------------------------------------------
     M("I1", IDF, "    rhs = st - ca.mtimes(ca.reshape(J, n, n).T, sF)", "    rhs = st",
       "identification without J^T F (tau taken for Phi theta)", IDT),
@@ -602,6 +605,16 @@ MUTANTS = [
       "a switched group fitted as one number across contact and release", IDT),
     M("I4", IDF, "    theta[list(unknown)] = stderr[list(unknown)] = np.nan  # an unidentified entry is no number",
       "    pass", "an entry the log cannot identify returned as a number", IDT),
+    M("I5", LOGS, "        own[key] = [prefix] if key", "        own[key] = own[key] if key",
+      "a column map ignored", IDCT),
+    M("I6", LOGS, "        keep &= ~((t > t[i] - seconds) & (t < t[i + 1] + seconds))",
+      "        pass", "the guard band dropping nothing", IDCT),
+    M("I7", "apfc/cli/options.py", "                out.update(theta0_from(item[1:]))", "                pass",
+      "--theta0 @FILE read and ignored", IDCT),
+    M("I8", IDF, "        out[np.abs(guard) <= 1e-9 * np.abs(guard).max(axis=0)] = np.nan", "        pass",
+      "a run's rows on a guard taken in the guard's round-off mode", IDCT),
+    M("I9", LOGS, "    return sosfiltfilt(sos, signal, axis=0)", "    return signal", "--filter-hz filtering nothing",
+      IDCT),
     M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
       "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from apfc.cli import runs, sweep, tools
+from apfc.cli import ident, runs, sweep, tools
 from apfc.cli.options import Parser, joined, numbers, robust_flags, scenario_flags
 
 __all__ = ["COMMANDS", "dispatch", "parser"]
@@ -16,7 +16,7 @@ __all__ = ["COMMANDS", "dispatch", "parser"]
 # sub-command: the module whose function of the same name runs it (``apfc derive`` parses
 # its own arguments); the fault-matrix test enumerates the commands from the parser
 COMMANDS = {"derive": tools, "simulate": runs, "reproduce": runs, "bench": tools, "codegen": tools, "sweep": sweep,
-            "plot": runs, "analyze": runs, "gains": tools}
+            "plot": runs, "analyze": runs, "gains": tools, "identify": ident}
 
 
 def dispatch(argv: list[str]) -> int:
@@ -186,6 +186,7 @@ def parser() -> Parser:
     cg.add_argument("--K-p", dest="K_p", type=float, metavar="K_P", help="PI proportional gain")
     cg.add_argument("--gamma", action="append", metavar="GROUP=VALUE", help="adaptation gain of a group (repeatable)")
     robust_flags(cg)
+    ident.add_parser(sub)
     pl = sub.add_parser("plot", help="redraw a run's figures from the files it wrote (no simulation)",
                         description="Read a run's CSV, its events and (if there) its .json record back and "
                                     "draw the figures `apfc simulate --plot` draws: <stem>.force.png, "

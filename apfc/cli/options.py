@@ -35,6 +35,24 @@ def pairs(flag, items):
     return _named(flag, items, float, "NAME=NUMBER", "given twice")
 
 
+def theta0s(items) -> dict:
+    """--theta0: GROUP=VALUE pairs and @FILE, an identification's JSON (``apfc identify
+    --json``) whose estimates start the groups it identified; a pair given after it
+    overrides it."""
+    from apfc.identify import theta0_from
+
+    out: dict = {}
+    for item in items or []:
+        if item.startswith("@"):
+            try:
+                out.update(theta0_from(item[1:]))
+            except ValueError as err:
+                raise ValueError(f"--theta0 {item}: {err}") from None
+        else:
+            out.update(pairs("--theta0", [item]))
+    return out
+
+
 def _interval(value: str) -> tuple[float, float]:
     lo, colon, hi = value.partition(":")
     if not colon:
@@ -127,8 +145,9 @@ def scenario(args, seed_flag: str = "--seed"):
     values["jit"] = True if args.jit else False if args.no_jit else None
     values["stop_outside_range"] = True if args.stop_outside_range else None
     values["batches"] = False if args.no_batches else None
-    for key in ("set", "gamma", "theta0"):
+    for key in ("set", "gamma"):
         values[key] = pairs(flags[key], getattr(args, key)) or None
+    values["theta0"] = theta0s(args.theta0) or None
     sc.update(values, lambda key: flags.get(key, "--jit"))
     return sc
 
@@ -194,7 +213,8 @@ def scenario_flags(sim, seed_flag: str = "--seed") -> None:
                      help="adaptation gain of a parameter group, any spelling of it (repeatable; "
                           "groups without one get apfc.gains' default)")
     sim.add_argument("--theta0", action="append", metavar="GROUP=VALUE",
-                     help="initial estimate of a parameter group (repeatable; default 0)")
+                     help="initial estimate of a parameter group (repeatable; default 0), or @FILE: the estimates "
+                          "of an identification (apfc identify --json FILE)")
     robust_flags(sim)
     sim.add_argument("--dt", type=float, help="output interval, s (default 0.01)")
     sim.add_argument("--rtol", type=float, help="CVODES relative tolerance (default 1e-10)")

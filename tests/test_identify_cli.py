@@ -1,0 +1,213 @@
+"""``apfc identify``: theta* from a log on the command line (issue 35), its column map, its
+filter and guard band, its JSON, ``apfc simulate --theta0 @FILE``, and a bad log in one line.
+
+The logs are apfc's own run CSVs (and copies renamed as a user's would be): a non-adaptive run
+whose desired force moves, so that every group is excited (tests/test_identify.py holds the
+least squares itself to the plant's theta*).
+"""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from test_identify import VARYING, truth
+
+from apfc import Result, Simulator
+from apfc.cli import main as cli
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    """A 10 s non-adaptive paper run with a moving F_d: its CSV (and events and record)."""
+    folder = tmp_path_factory.mktemp("log")
+    path = folder / "run.csv"
+    assert cli(["simulate", "--controller", "nonadaptive", "--F-d", VARYING, "--duration", "10",
+                "--out", str(path)]) == 0
+    return path
+
+
+def _rename(src, dst, names: dict) -> None:
+    """``src`` rewritten to ``dst`` with its header's columns renamed (a user's log)."""
+    rows = list(csv.reader(src.open()))
+    rows[0] = [names.get(c, c) for c in rows[0]]
+    with dst.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+
+
+def test_identify_recovers_the_papers_theta_and_writes_its_json(log, tmp_path, capsys):
+    """Catches: the command solving another problem than apfc.identify's (J^T F, the modes, the
+    switches read from the log), or its JSON missing what --theta0 reads: every group to 1e-8
+    of its true value, the in-contact ones as theta0."""
+    out = tmp_path / "id.json"
+    assert cli(["identify", str(log), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "rank 9 of 9" in text and "not identified" not in text
+    doc = json.loads(out.read_text())
+    r = Result.from_csv(log)
+    for name, value in doc["theta"].items():
+        want = truth(r, name)[0]
+        assert abs(value - want) <= 1e-8 * max(abs(want), 1.0), (name, value, want)
+    assert doc["theta0"]["d*delta*k/m"] == pytest.approx(doc["theta"]["d*delta*k/m [delta = 1]"], rel=1e-15)
+    assert set(doc["theta0"]) == set(r.theta_names) and doc["rows"] == len(r.t)
+
+
+def test_a_users_log_is_read_through_its_column_map(log, tmp_path, capsys):
+    """Catches: a column map that renames nothing, or maps a signal to another's columns: the
+    paper's log with the user's names gives the same estimates as apfc's own."""
+    user = tmp_path / "arm_log.csv"
+    _rename(log, user, {"t": "time", "q": "pos", "qdot": "vel", "F": "force", "tau": "effort"})
+    assert cli(["identify", str(log), "--json", str(tmp_path / "a.json")]) == 0
+    assert cli(["identify", str(user), "--columns", "t=time,q=pos,qdot=vel,F=force,tau=effort",
+                "--json", str(tmp_path / "b.json")]) == 0
+    a, b = (json.loads((tmp_path / f).read_text())["theta"] for f in ("a.json", "b.json"))
+    assert a == b
+    assert cli(["identify", str(user)]) == 2  # without the map: the missing column named
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no column 't'" in err and "--columns t=NAME" in err
+
+
+def test_a_two_joint_log_maps_each_component(tmp_path):
+    """Catches: a prefix not numbered per joint for n joints (q=pos reads pos1, pos2)."""
+    path = tmp_path / "two.csv"
+    Simulator("planar_two_link", "nonadaptive").run(2.0).to_csv(path)
+    user = tmp_path / "user.csv"
+    _rename(path, user, {"q1": "pos1", "q2": "pos2", "q1dot": "vel1", "q2dot": "vel2"})
+    assert cli(["identify", str(user), "--model", "planar_two_link", "--columns", "q=pos,qdot=vel",
+                "--json", str(tmp_path / "u.json")]) == 0
+    assert cli(["identify", str(path), "--model", "planar_two_link", "--json", str(tmp_path / "o.json")]) == 0
+    assert json.loads((tmp_path / "u.json").read_text())["theta"] == json.loads((tmp_path / "o.json").read_text())[
+        "theta"]
+
+
+def test_a_log_without_contact_names_the_springs_groups_and_exits_0(tmp_path, capsys):
+    """Catches: an unexcited group returned as a number, or the command failing on a partly
+    identifiable log: a run that never reaches the spring (0.5 s) identifies the rest and
+    names every contact group as not held by the log."""
+    path = tmp_path / "free.csv"
+    assert cli(["simulate", "--controller", "nonadaptive", "--F-d", VARYING, "--duration", "0.5",
+                "--out", str(path)]) == 0
+    assert not Result.from_csv(path).switches.any()
+    capsys.readouterr()
+    assert cli(["identify", str(path), "--json", str(tmp_path / "f.json")]) == 0
+    text = capsys.readouterr().out
+    for group in ("b*d*delta/m [delta = 1]", "d*delta*k/m [delta = 1]"):
+        assert f"not identified: {group}: the log never holds that switch combination" in text
+    doc = json.loads((tmp_path / "f.json").read_text())
+    assert doc["theta"]["d"] == pytest.approx(20.0, rel=1e-8) and "d*delta*k/m" not in doc["theta0"]
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda rows: rows[:3], "equations for"),                                     # too short
+    (lambda rows: rows[:5] + [[rows[5][0]] + ["nan"] * (len(rows[5]) - 1)] + rows[6:], "finite numbers only"),
+    (lambda rows: rows[:5] + [rows[9]] + rows[6:9] + [rows[5]] + rows[10:], "time never decreases"),
+    (lambda rows: [[c.replace("tau", "torque") for c in rows[0]]] + rows[1:], "no column 'tau'"),
+])
+def test_a_bad_log_is_one_line(log, tmp_path, capsys, edit, needle):
+    """Catches a traceback or a silent NaN from a short log, a NaN row, a time that goes
+    back, a missing column: exit 2, one line naming the problem."""
+    rows = list(csv.reader(log.open()))
+    bad = tmp_path / "bad.csv"
+    with bad.open("w", newline="") as fh:
+        csv.writer(fh).writerows(edit(rows))
+    assert cli(["identify", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err and "Traceback" not in err, err
+
+
+def test_a_10_gb_log_is_refused_before_it_is_read(tmp_path, capsys):
+    """Catches an unbounded read: a 10 GB (sparse) file is one line at once, its size named."""
+    big = tmp_path / "big.csv"
+    with big.open("wb") as fh:
+        fh.write(b"t,q,qdot,F,tau\n")
+        fh.truncate(10 * 10**9)
+    assert cli(["identify", str(big)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "10 GB, over the 4 GB a log may have" in err, err
+
+
+@pytest.mark.parametrize("flags,needle", [
+    (["--model", "planar_two_link"], "no column 'q1'"),            # a log of another model
+    (["--columns", "x=pos"], "is not a signal of a log"),
+    (["--filter-hz", "80"], "Nyquist frequency 50 Hz"),
+    (["--weights", "1,2"], "weights must be 1 positive numbers"),
+    (["--guard", "-1"], "--guard"),
+    (["--json", ""], "--json: empty path"),
+])
+def test_bad_flags_are_one_line(log, capsys, flags, needle):
+    """Catches a flag's bad value reaching numpy or scipy (a traceback) or being ignored."""
+    assert cli(["identify", str(log), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err, err
+
+
+def filter_errors(folder) -> dict:
+    """On a 1 kHz log (10 s) with noise of 1 % of their range on q' and F (seed 7): the worst
+    group's and the spring's relative error, raw and with --filter-hz 20 --guard 0.02, and the
+    rows the band dropped (docs/how-to.md quotes them)."""
+    log = folder / "fine.csv"
+    assert cli(["simulate", "--controller", "nonadaptive", "--F-d", VARYING, "--duration", "10", "--dt", "0.001",
+                "--out", str(log)]) == 0
+    rows = list(csv.reader(log.open()))
+    head = rows[0]
+    data = np.array(rows[1:], dtype=float)
+    rng = np.random.default_rng(7)
+    for name in ("qdot", "F"):
+        j = head.index(name)
+        data[:, j] += 0.01 * np.ptp(data[:, j]) * rng.standard_normal(len(data))
+    noisy = folder / "noisy.csv"
+    with noisy.open("w", newline="") as fh:
+        csv.writer(fh).writerows([head, *([repr(float(v)) for v in r] for r in data)])
+    r = Result.from_csv(log)
+    out = {}
+    for name, flags in (("raw", []), ("filtered", ["--filter-hz", "20", "--guard", "0.02"])):
+        path = folder / f"{name}.json"
+        assert cli(["identify", str(noisy), *flags, "--json", str(path)]) == 0
+        doc = json.loads(path.read_text())
+        err = {k: abs(v / truth(r, k)[0] - 1) for k, v in doc["theta"].items() if "delta = 0" not in k}
+        out[name] = {"worst": max(err.values()), "spring": err["d*delta*k/m [delta = 1]"],
+                     "dropped": doc["rows_dropped"]}
+    return out
+
+
+def test_a_filter_on_a_noisy_log_brings_the_worst_estimate_nearer(tmp_path, capsys):
+    """Catches --filter-hz doing nothing or filtering the wrong signals, and --guard dropping
+    nothing: on a 1 kHz log with noise of 1 % of their range on q' and F, the zero-phase
+    low-pass at 20 Hz with a 20 ms band about each contact event brings the worst group's
+    relative error down by more than half (0.0096 to 0.0035 measured; the spring's own error
+    grows, 0.0008 to 0.0023: the filter smears the contact's discontinuity, docs/how-to.md)."""
+    e = filter_errors(tmp_path)
+    assert e["filtered"]["dropped"] > 0 and e["raw"]["dropped"] == 0
+    assert "dropped: --guard" in capsys.readouterr().out
+    assert e["filtered"]["worst"] < e["raw"]["worst"] / 2, e
+
+
+def test_identify_without_switches_takes_them_from_the_guards(log):
+    """Catches the guards' path (no switch columns) broken or reading other rows, and a run's
+    rows at its events (on the guard, their mode ambiguous: 6 of them here) taken in the wrong
+    mode (the spring's estimate was 4076 for 4000): the same estimates as with the run's own
+    switches."""
+    from apfc.identify import identify
+
+    r = Result.from_csv(log)
+    a = identify("single_link", r.q, r.qdot, r.F, r.tau, switches=r.switches)
+    b = identify("single_link", r.q, r.qdot, r.F, r.tau)
+    assert a.names == b.names and np.allclose(a.theta, b.theta, rtol=1e-9, atol=1e-9)
+
+
+def test_simulate_starts_the_adaptive_law_from_an_identification(log, tmp_path, capsys):
+    """Catches --theta0 @FILE read wrongly or ignored: the run's record holds the file's
+    theta0 (a pair after it overrides one group), and a file that is not an identification
+    is one line."""
+    ident = tmp_path / "id.json"
+    assert cli(["identify", str(log), "--json", str(ident)]) == 0
+    run = tmp_path / "ad.csv"
+    assert cli(["simulate", "--controller", "adaptive", "--q0", "1.1", "--duration", "1", "--theta0", f"@{ident}",
+                "--theta0", "d=19", "--out", str(run)]) == 0
+    theta0 = json.loads(run.with_suffix(".json").read_text())["theta0"]
+    want = {**json.loads(ident.read_text())["theta0"], "d": 19.0}
+    assert theta0 == pytest.approx(want, rel=1e-15)
+    capsys.readouterr()
+    assert cli(["simulate", "--controller", "adaptive", "--theta0", f"@{log}", "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not JSON" in err and "--theta0 @" in err
