@@ -209,9 +209,11 @@ def _solve(A, y, names, N, n, notes) -> Identification:
     for v in Vt[~keep]:  # each direction the log cannot see
         big: list = [int(used[i]) for i in np.flatnonzero(np.abs(v) > 0.1 * np.abs(v).max())]
         unknown.update(big)
-        notes.append(f"{names[big[0]]}: not excited by the log" if len(big) == 1 else
-                     f"{'; '.join(names[k] for k in big)}: the log cannot tell these apart (a combination of "
-                     "them is not excited)")
+        note = (f"{names[big[0]]}: not excited by the log" if len(big) == 1 else
+                f"{'; '.join(names[k] for k in big)}: the log cannot tell these apart (a combination of "
+                "them is not excited)")
+        if note not in notes:  # two directions over the same entries: said once
+            notes.append(note)
     theta = np.full(len(names), np.nan)
     stderr = np.full(len(names), np.nan)
     theta[used] = sol / norms[used]

@@ -211,3 +211,40 @@ def test_simulate_starts_the_adaptive_law_from_an_identification(log, tmp_path, 
     assert cli(["simulate", "--controller", "adaptive", "--theta0", f"@{log}", "--out", str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not JSON" in err and "--theta0 @" in err
+
+
+def test_weights_count_a_noisy_joint_less(tmp_path):
+    """Catches --weights ignored, or applied to the wrong rows: with noise on the two-link
+    arm's second torque (0.05 N m against 0.0005 on the first), weighting that joint 0.01
+    cuts the median error over the groups twentyfold (0.066 to 0.0032 measured); weights
+    that are all alike change nothing; the command's --weights is the same solve."""
+    from apfc import load
+    from apfc.identify import identify
+
+    arm = load("planar_two_link")
+    r = Simulator(arm, "nonadaptive", F_d=["2 + 0.5*sin(2*t)", "1 + 0.3*sin(3*t)"], dt=0.001).run(10.0)
+    rng = np.random.default_rng(3)
+    r.tau[:, 1] += 0.05 * rng.standard_normal(len(r.t))
+    r.tau[:, 0] += 0.0005 * rng.standard_normal(len(r.t))
+    exact = Simulator(arm, "nonadaptive", F_d=["2 + 0.5*sin(2*t)", "1 + 0.3*sin(3*t)"], dt=0.001).run(10.0)
+    truth_hat = identify(arm, exact.q, exact.qdot, exact.F, exact.tau, exact.switches).theta
+
+    def median_error(weights):
+        f = identify(arm, r.q, r.qdot, r.F, r.tau, r.switches, weights=weights)
+        ok = np.isfinite(truth_hat)
+        return f, float(np.median(np.abs(f.theta[ok] - truth_hat[ok]) / np.abs(truth_hat[ok])))
+
+    plain, e_plain = median_error(None)
+    same, _ = median_error((2.0, 2.0))
+    weighted, e_weighted = median_error((1.0, 0.01))
+    assert np.array_equal(np.isnan(plain.theta), np.isnan(same.theta))
+    assert np.allclose(plain.theta, same.theta, rtol=1e-9, equal_nan=True)
+    assert e_weighted < e_plain / 10, (e_plain, e_weighted)
+    path = tmp_path / "noisy.csv"
+    r.to_csv(path)
+    assert cli(["identify", str(path), "--model", "planar_two_link", "--weights", "1,0.01",
+                "--json", str(tmp_path / "w.json")]) == 0
+    got = json.loads((tmp_path / "w.json").read_text())["theta"]
+    want = dict(zip(weighted.names, weighted.theta, strict=True))
+    for k, v in got.items():
+        assert (v is None and not np.isfinite(want[k])) or v == pytest.approx(want[k], rel=1e-9, abs=1e-12), k
