@@ -106,8 +106,9 @@ def _motion_subspace(b: Body) -> tuple[ca.SX, ca.SX]:
 
 
 def _inertia_times(b: Body, w: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """The body's spatial inertia times the motion (w, v): the force (moment, force)."""
-    h, inertia = _dm(b.h), _dm(b.inertia)
+    """The body's spatial inertia times the motion (w, v): the force (moment, force); its
+    inertial numbers may be symbols (``apfc.base_params``: the regressor is their Jacobian)."""
+    h, inertia = (M if isinstance(M, ca.SX) else _dm(M) for M in (b.h, b.inertia))
     return ca.mtimes(inertia, w) + ca.cross(h, v), b.mass * v - ca.cross(h, w)
 
 

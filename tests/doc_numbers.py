@@ -249,6 +249,19 @@ def _warm(q0: float, warm: bool) -> float:
 
 
 @functools.cache
+def _base_count(case: str) -> int:
+    """How many base parameters apfc.base_params finds for a robot of tests/test_robots_pinocchio.py."""
+    from test_robots_pinocchio import CASES, robot_file
+
+    from apfc.base_params import base
+    from derive import urdf, urdf_chain
+
+    relative, tip, locked = CASES[case]
+    chain = urdf_chain.chain(urdf.read(robot_file(relative)), tip, locked=locked)
+    return len(base(chain.bodies, [b.lower for b in chain.bodies], [b.upper for b in chain.bodies]).names)
+
+
+@functools.cache
 def _slide_steps(duration: float) -> int:
     """CVODES steps of the adaptive run at K_i = 500 (the slide along a guard at 59 s)."""
     from apfc import Adaptive, Simulator
@@ -425,6 +438,11 @@ NUMBERS = [
            lambda: 100 * _filter_errors()["filtered"]["spring"], tol=0.005),
     Quoted("identification of 40 055 rows", "0.14 s", {HOWTO: "(40 055 rows) is identified in 0.14 s"},
            command="/usr/bin/time apfc identify out/long.csv"),
+    *[Quoted(f"base parameters of {case}", text.split(" of ")[0].split()[-1], {URDF: text}, value,
+             (lambda c=case: _base_count(c)))
+      for case, text, value in (("three_link_arm", "12 of 30 for this arm", 12),
+                                ("ur5_three_joints", "15 of 30 for the UR5 with its wrists locked", 15),
+                                ("ur5", "36 of 60 for the UR5", 36), ("panda", "43 of 70 for the Panda", 43))],
     # the UR5 of the same page: six joints
     Quoted("the UR5's regressor columns", "eleven", {URDF: "theta* holds the environment's eleven groups"}, 11,
            lambda: len(_ur5().theta_names), slow=True),
@@ -452,6 +470,15 @@ NUMBERS = [
     Quoted("the UR5's integration time", "3.9 s", {URDF: "3.9 s of integration here"},
            command="apfc simulate --model out/gen/ur5_press.py --controller adaptive --duration 80 "
                    "--out out/ur5.csv --plot"),
+    # docs/benchmarks.md: a URDF robot against Pinocchio (timings, re-measured by their command)
+    *[Quoted(f"bench --robot: {what}", text.split(" | ")[k], {"docs/benchmarks.md": text}, command="apfc bench --robot")
+      for what, text, k in (
+          ("the arm", "| apfc's three-joint arm | 3 | 505 ns | 2055 ns | 0.25x-0.29x |", 4),
+          ("the UR5", "| UR5 | 6 | 1177 ns | 3322 ns | 0.35x |", 4),
+          ("the Panda", "| Panda (fingers locked) | 7 | 1670 ns | 3582 ns | 0.45x-0.47x |", 4))],
+    Quoted("the UR5's CVODES steps in 10 s", "1242",
+           {"docs/benchmarks.md": "takes 1242 CVODES steps for its first 10 s"}, 1242,
+           lambda: _ur5_run(10.0).stats["cvodes_steps"], slow=True),
     # the gain rule's table: 40 s adaptive runs with the rule's gains alone
     *[q for model, row, final, factor, settle, contacts in (
         ("single_link", "| `single_link` (the paper) | 9.3e-12 N | 20.1 s (paper gains: 20.7 s) | 12 |", 9.3e-12, 3.0,

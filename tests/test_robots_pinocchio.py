@@ -14,6 +14,7 @@ codes agree that it does, not on which of the two it is) and its derivative has 
 """
 
 import importlib.metadata
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -128,3 +129,57 @@ def test_the_chain_agrees_with_pinocchio(case):
     assert compared > N_STATES // 2, f"only {compared} states away from a half turn"
     print(case, {k: f"{v:.1e}" for k, v in worst.items()}, f"({compared} states for phi)")
     assert max(worst.values()) < RTOL, {k: f"{v:.1e}" for k, v in worst.items()}
+
+
+def test_bench_robot_times_both_on_states_where_they_agree(capsys):
+    """Catches: the benchmark timing functions that are not the robot's (its table says how
+    far apfc's H and C q' + G are from Pinocchio's on the timed states: round-off), or a row
+    without its ratio."""
+    from apfc.cli import main as cli
+
+    assert cli(["bench", "--robot", "arm", "--runs", "1"]) == 0
+    out = capsys.readouterr().out
+    row = re.search(r"^  arm\s+3\s+(\d+)\s+(\d+)\s+(-?\d+)\s+([0-9.]+)x\s+(\S+)$", out, re.MULTILINE)
+    assert row, out
+    assert float(row.group(5)) < 1e-12 and float(row.group(1)) > 0
+    assert "pin.isNormalized" in out
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_robots_regressor_and_base_parameters_agree_with_pinocchio(case):
+    """Catches: a regressor column in another order or frame than Pinocchio's (its inertia
+    about the joint origin, xx xy yy xz yz zz), a base set that is not one (a kept column
+    dependent, a dropped one not a combination of the kept), base values that do not rebuild
+    the torque: apfc's Y(q, q', q'') against computeJointTorqueRegressor on 1000 random states,
+    both reduced to the base set, to 1e-10 relative; Y_base pi_base against Pinocchio's rnea."""
+    from apfc.base_params import base, parameters, regressor
+
+    relative, tip, locked = CASES[case]
+    path = robot_file(relative)
+    chain = urdf_chain.chain(urdf.read(path), tip, locked=locked)
+    model = pinocchio_model(path, locked)
+    data = model.createData()
+    lower = np.array([b.lower for b in chain.bodies])
+    upper = np.array([b.upper for b in chain.bodies])
+    found = base(chain.bodies, lower, upper)
+    want_pi = np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, model.njoints)])
+    assert np.abs(parameters(chain.bodies) - want_pi).max() < 1e-12 * np.abs(want_pi).max()
+    rng = np.random.default_rng(35)
+    Q = lower + (upper - lower) * rng.random((N_STATES, chain.n))
+    QD, QDD = rng.uniform(-3.0, 3.0, (2, N_STATES, chain.n))
+    Y = np.array(regressor(chain.bodies).map(N_STATES)(Q.T, QD.T, QDD.T))
+    n, kept, dep = chain.n, list(found.kept), list(found.dependent)
+    worst = {"Y": 0.0, "base": 0.0, "B": 0.0}
+    for k in range(N_STATES):
+        mine = Y[:, 10 * n * k:10 * n * (k + 1)]
+        theirs = pin.computeJointTorqueRegressor(model, data, Q[k], QD[k], QDD[k]).copy()
+        tau = pin.rnea(model, data, Q[k], QD[k], QDD[k]).copy()
+        scale = np.abs(theirs).max()
+        worst["Y"] = max(worst["Y"], float(np.abs(mine[:, kept] - theirs[:, kept]).max() / scale))
+        worst["B"] = max(worst["B"], float(np.abs(theirs[:, kept] @ found.B - theirs[:, dep]).max() / scale))
+        worst["base"] = max(worst["base"], float(np.abs(theirs[:, kept] @ found.values - tau).max()
+                                                 / max(np.abs(tau).max(), 1.0)))
+    print(case, f"{len(found.names)} base parameters of {10 * n}", {k: f"{v:.1e}" for k, v in worst.items()})
+    assert max(worst.values()) < RTOL, worst
+    assert np.linalg.matrix_rank(Y[:, :10 * n * 50].reshape(n, 50, 10 * n).transpose(1, 0, 2).reshape(-1, 10 * n)
+                                 [:, kept]) == len(kept)  # the kept columns independent

@@ -615,6 +615,9 @@ MUTANTS = [
       "a run's rows on a guard taken in the guard's round-off mode", IDCT),
     M("I9", LOGS, "    return sosfiltfilt(sos, signal, axis=0)", "    return signal", "--filter-hz filtering nothing",
       IDCT),
+    M("RB1", "apfc/base_params.py", "(xx, xy, yy, xz, yz, zz) = pi[", "(xx, xy, xz, yy, yz, zz) = pi[",
+      "the regressor's inertia columns in URDF's order, not Pinocchio's (xx xy yy xz yz zz)",
+      "tests/test_robots_pinocchio.py"),
     M("U6", URD, "    parser.StartDoctypeDeclHandler = refuse(\"a DOCTYPE declaration\")\n", "",
       "a DOCTYPE let through to the parser (a billion laughs expands)", URT),
 ]

@@ -10,7 +10,9 @@ its flags):
 - ``control_step``: nanoseconds per control step, C against CasADi (``--control-step``);
 - ``sampled``: a sampled run against the continuous one (``--sampled``);
 - ``diverging``: a failing run's time against its succeeding twin's (``--diverging``);
-- ``reproduce``: ``apfc reproduce`` timed by part (``--reproduce``).
+- ``reproduce``: ``apfc reproduce`` timed by part (``--reproduce``);
+- ``robot``: a URDF robot's dynamics, apfc's compiled functions against Pinocchio's (``--robot``;
+  the robots extra).
 
 ``apfc.bench_batches`` (``--batches``) and ``apfc.compliance`` (``--sensor``) hold the other two.
 """

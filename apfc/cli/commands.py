@@ -170,6 +170,10 @@ def parser() -> Parser:
     bench.add_argument("--diverging", action="store_true",
                        help="instead: time to failure of a diverging run (undamped sensor) against its damped twin "
                             "(needs no extra)")
+    bench.add_argument("--robot", nargs="*", choices=["arm", "ur5", "panda"], metavar="ROBOT",
+                       help="instead: a URDF robot's H, C q' + G, G and tool Jacobian, apfc's compiled functions "
+                            "against Pinocchio's on the same states: arm (apfc's three-joint arm), ur5, panda "
+                            "(default all three; needs the robots extra)")
     bench.add_argument("--model", default="single_link", help="with --control-step: the model (default single_link)")
     bench.add_argument("--controller", default="adaptive", choices=["pi", "nonadaptive", "adaptive"],
                        help="with --control-step: the law (default adaptive)")

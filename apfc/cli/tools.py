@@ -172,6 +172,19 @@ def bench(args) -> int:
             return 2
         print_convergence(convergence(runs=args.runs))
         return 0
+    if args.robot is not None:
+        from apfc.bench.robot import print_robot_benchmark, robot_benchmark
+
+        if args.runs < 1:
+            print("apfc bench: error: --runs must be >= 1", file=sys.stderr)
+            return 2
+        try:
+            rows = robot_benchmark(tuple(args.robot) or ("arm", "ur5", "panda"), repeats=max(args.runs, 1))
+        except ValueError as err:
+            print(f"apfc bench: error: {err}", file=sys.stderr)
+            return 2
+        print_robot_benchmark(rows)
+        return 0
     if args.control_step:
         from apfc.bench.control_step import print_step_benchmark, step_benchmark
 
