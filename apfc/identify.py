@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from apfc.model import Model, load, short
+from apfc.model import Model, load
 
 __all__ = ["Identification", "identify", "identify_result", "modes", "theta0_from"]
 
@@ -67,7 +67,7 @@ class Identification:
         """The identification as JSON's data (None for an unidentified entry)."""
         num = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
         return {"rows": self.rows, "rank": self.rank, "condition": num(self.condition),
-                "residual_rms": [float(v) for v in self.residual_rms],
+                "residual_rms": [num(v) for v in self.residual_rms],
                 "theta": {k: num(v) for k, v in zip(self.names, self.theta, strict=True)},
                 "stderr": {k: num(v) for k, v in zip(self.names, self.stderr, strict=True)},
                 "unexcited": list(self.unexcited), "theta0": self.theta0()}
@@ -86,12 +86,19 @@ def theta0_from(path) -> dict[str, float]:
         doc = json.loads(text)
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not JSON (line {err.lineno}: {err.msg}), not an identification") from None
+    except ValueError:  # an integer of thousands of digits
+        raise ValueError(f"{path}: a number too long to read, not an identification") from None
     table = doc.get("theta0") if isinstance(doc, dict) else None
-    if not isinstance(table, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
-                                              and not isinstance(v, bool) and np.isfinite(v)
-                                              for k, v in table.items()):
-        raise ValueError(f"{path}: no theta0 table of finite numbers by group, not an identification "
-                         "(apfc identify --json)")
+    def number(v):
+        try:
+            return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+        except OverflowError:
+            return None
+
+    if not isinstance(table, dict) or not all(isinstance(k, str) and number(v) is not None and
+                                              abs(number(v)) <= 1e15 for k, v in table.items()):
+        raise ValueError(f"{path}: no theta0 table of finite numbers (|value| <= 1e15) by group, not an "
+                         "identification (apfc identify --json)")
     return {k: float(v) for k, v in table.items()}
 
 
@@ -133,6 +140,13 @@ def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[st
         if not np.all(np.isfinite(a)):
             row = int(np.argmax(~np.isfinite(a).all(1)))
             raise ValueError(f"identify: {name} holds a NaN or an infinity (row {row})")
+    if m.q_ranges:
+        lo, hi = np.array(m.q_ranges, dtype=float).T
+        out = ~((q >= 2 * lo - hi) & (q <= 2 * hi - lo))  # beyond the range by more than its width
+        if out.any():
+            row, j = (int(v) for v in np.argwhere(out)[0])
+            raise ValueError(f"identify: q (row {row}, joint {j + 1}) = {q[row, j]:g} is far outside the model's "
+                             f"range [{lo[j]:g}, {hi[j]:g}] (a log of another mechanism, or of other units?)")
     p = m.params(params)
     ns = len(m.switches)
     switches = modes(m, q, qdot, params) if switches is None else np.asarray(switches, dtype=float).reshape(N, ns)
@@ -144,8 +158,18 @@ def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[st
     if weights is not None:
         w = np.asarray(weights, dtype=float).ravel()
         if w.shape != (n,) or not np.all(np.isfinite(w) & (w > 0)):
-            raise ValueError(f"identify: weights must be {n} positive numbers (one per joint), got {short(w)}")
+            raise ValueError(f"identify: weights must be {n} positive numbers (one per joint), got "
+                             f"{', '.join(f'{v:g}' for v in w)}")
+        w = w / w.max()
+        if w.min() < 1e-6:
+            raise ValueError(f"identify: weights span more than 1e6 (the smallest is {w.min():.3g} of the largest): "
+                             "a joint weighted so little is better left out of the log")
         Phi, y = Phi * np.tile(w, N)[:, None], y * np.tile(w, N)
+    bad = ~(np.isfinite(Phi).all(axis=1) & np.isfinite(y))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0]) // n
+        raise ValueError(f"identify: the log's row {row} gives a regressor or torque that is not finite (an overflow "
+                         "of its numbers: check its units)")
     unknown_sw = [i for i, s in enumerate(m.switches) if s not in m.known_switches]
     row_modes = [tuple(row) for row in switches[:, unknown_sw]] if unknown_sw else [()] * N
     present = sorted(set(row_modes))
@@ -166,7 +190,8 @@ def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[st
     notes = [f"{m.theta_names[j]} [{_mode_text(m, unknown_sw, mode)}]: the log never holds that switch combination"
              for j in range(len(m.theta_names)) if m.theta_switched[j] and unknown_sw
              for mode in itertools.product((0.0, 1.0), repeat=len(unknown_sw)) if mode not in present]
-    return _solve(A, y, names, N, n, notes)
+    with np.errstate(all="ignore"):  # an overflow is found by what it leaves: one line, no warning
+        return _solve(A, y, names, N, n, notes)
 
 
 def _mode_text(m: Model, unknown_sw: list[int], mode: tuple) -> str:
@@ -198,8 +223,21 @@ def _solve(A, y, names, N, n, notes) -> Identification:
     unknown: set[int] = {int(k) for k in np.flatnonzero(norms == 0)}  # entries given no number
     notes = list(notes) + [f"{names[k]}: its regressor column is zero on the log (nothing in it excites it)"
                            for k in sorted(unknown)]
+    if len(used) == 0:
+        raise ValueError("identify: nothing in the log excites any group (every regressor column is zero on it)")
+    return _solved(A, y, names, N, n, notes, used, unknown)
+
+
+def _solved(A, y, names, N, n, notes, used, unknown) -> Identification:
+    norms = np.linalg.norm(A, axis=0)
     As = A[:, used] / norms[used]
-    U, s, Vt = np.linalg.svd(As, full_matrices=False)
+    try:
+        if not np.isfinite(As).all():
+            raise np.linalg.LinAlgError
+        U, s, Vt = np.linalg.svd(As, full_matrices=False)
+    except np.linalg.LinAlgError:
+        raise ValueError("identify: the least squares failed on the log's numbers (an overflow: check its "
+                         "units)") from None
     keep = s > RANK_TOL * s[0]
     sol = Vt[keep].T @ ((U[:, keep].T @ y) / s[keep])  # the minimum-norm least-squares solution
     resid = y - As @ sol
@@ -221,4 +259,6 @@ def _solve(A, y, names, N, n, notes) -> Identification:
     theta[list(unknown)] = stderr[list(unknown)] = np.nan  # an unidentified entry is no number
     condition = float(s[0] / s[keep][-1]) if np.any(keep) else float("inf")
     rms = np.sqrt(np.mean(resid.reshape(N, n) ** 2, axis=0))
+    if not (np.isfinite(rms).all() and np.isfinite(stderr[np.isfinite(theta)]).all()):
+        raise ValueError("identify: the estimates or their errors overflow on the log's numbers (check its units)")
     return Identification(tuple(names), theta, stderr, rank, condition, rms, N, tuple(notes))

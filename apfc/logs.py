@@ -87,6 +87,17 @@ def read_log(path: str | Path, model: Model, columns: dict[str, str] | None = No
 
     def layout(H, where):
         header_names(H, where, "log")
+        taken: dict[str, str] = {}
+        for key in SIGNALS:
+            for c in names[key]:
+                if c in taken:
+                    raise ValueError(f"--columns: {key} and {taken[c]} both read column {c!r}")
+                taken[c] = key
+        for key, prefix in (columns or {}).items():
+            extra = f"{prefix}{model.n + 1}"
+            if key != "t" and extra in H:
+                raise ValueError(f"{where}: column {extra!r} is beyond the {model.n} joint(s) of {model.name}: "
+                                 "a log of another model?")
         for key in SIGNALS:
             missing = [c for c in names[key] if c not in H]
             if missing:
@@ -127,6 +138,9 @@ def filtered(t: np.ndarray, signal: np.ndarray, hz: float, what: str) -> np.ndar
     if not 0 < hz < nyquist:
         raise ValueError(f"--filter-hz: {hz:g} Hz must be above 0 and below the log's Nyquist frequency "
                          f"{nyquist:g} Hz")
+    span = float(t[-1] - t[0])
+    if hz * span < 1.0:
+        raise ValueError(f"--filter-hz: {hz:g} Hz is below one cycle over the log's {span:g} s")
     sos = butter(4, hz / nyquist, output="sos")
     if len(t) <= 3 * (2 * sos.shape[0] + 1):
         raise ValueError(f"--filter-hz: {len(t)} rows are too few to filter ({what})")

@@ -115,6 +115,43 @@ def test_a_bad_log_is_one_line(log, tmp_path, capsys, edit, needle):
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err, err
 
 
+@pytest.mark.parametrize("column,value,needle", [
+    ("tau", "1e300", "overflow on the log's numbers"),   # two numpy warnings and theta 1e297 before
+    ("F", "1e300", "overflow on the log's numbers"),
+    ("q", "1e200", "far outside the model's range"),      # a confident table from sin(1e200) before
+])
+def test_numbers_that_overflow_or_are_not_the_models_are_one_line(log, tmp_path, capsys, column, value, needle):
+    """Catches: an overflow in the least squares printed as numpy's warnings and written as an
+    Infinity into the JSON, or a log of other units identified with confidence."""
+    rows = list(csv.reader(log.open()))
+    j = rows[0].index(column)
+    for r in rows[1:]:
+        r[j] = value
+    bad = tmp_path / "bad.csv"
+    with bad.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    assert cli(["identify", str(bad), "--json", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err, err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_json_onto_the_log_is_refused_and_the_log_kept(log, tmp_path, capsys):
+    """Catches --json overwriting its own input (the log replaced by the JSON)."""
+    copy = tmp_path / "log.csv"
+    copy.write_bytes(log.read_bytes())
+    assert cli(["identify", str(copy), "--json", str(copy)]) == 2
+    assert "that is the log itself" in capsys.readouterr().err and copy.read_bytes() == log.read_bytes()
+
+
+def test_nothing_excited_is_one_line():
+    """Catches an IndexError on a problem with no column at all (every one zero)."""
+    from apfc.identify import _solve
+
+    with pytest.raises(ValueError, match="nothing in the log excites any group"):
+        _solve(np.zeros((6, 2)), np.ones(6), ("a", "b"), 6, 1, [])
+
+
 def test_a_10_gb_log_is_refused_before_it_is_read(tmp_path, capsys):
     """Catches an unbounded read: a 10 GB (sparse) file is one line at once, its size named."""
     big = tmp_path / "big.csv"
@@ -133,6 +170,8 @@ def test_a_10_gb_log_is_refused_before_it_is_read(tmp_path, capsys):
     (["--weights", "1,2"], "weights must be 1 positive numbers"),
     (["--guard", "-1"], "--guard"),
     (["--json", ""], "--json: empty path"),
+    (["--columns", "q=F"], "F and q both read column 'F'"),                  # two signals, one column
+    (["--filter-hz", "1e-10"], "below one cycle over the log's 10 s"),       # scipy's LinAlgError before
 ])
 def test_bad_flags_are_one_line(log, capsys, flags, needle):
     """Catches a flag's bad value reaching numpy or scipy (a traceback) or being ignored."""
@@ -211,6 +250,15 @@ def test_simulate_starts_the_adaptive_law_from_an_identification(log, tmp_path, 
     assert cli(["simulate", "--controller", "adaptive", "--theta0", f"@{log}", "--out", str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not JSON" in err and "--theta0 @" in err
+    for text, needle in (('{"theta0": {"d": 1' + "0" * 400 + "}}", "finite numbers"),  # an internal error before
+                         ('{"theta0": {"d": 1' + "0" * 5000 + "}}", "too long to read"),
+                         ('{"theta0": {"d": 1e300}}', "finite numbers")):
+        bad = tmp_path / "bad.json"
+        bad.write_text(text)
+        out = str(tmp_path / "x.csv")
+        assert cli(["simulate", "--controller", "adaptive", "--theta0", f"@{bad}", "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
 
 
 def test_weights_count_a_noisy_joint_less(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -52,9 +53,11 @@ def identify(args) -> int:
         if args.json is not None:
             if not str(args.json).strip():
                 raise ValueError("--json: empty path")
+            if Path(args.json).resolve() == Path(args.log).resolve():
+                raise ValueError(f"--json {args.json}: that is the log itself (it would be overwritten)")
             check_writable(args.json)
         if not (args.guard >= 0 and np.isfinite(args.guard)):
-            raise ValueError(f"--guard: {args.guard:g} must be a finite number of seconds, 0 or more")
+            raise ValueError(f"--guard: {float(args.guard):g} must be a finite number of seconds, 0 or more")
         columns = columns_map(args.columns)
         model = load(args.model)
         params = pairs("--set", args.set)
@@ -84,7 +87,7 @@ def identify(args) -> int:
                "guard": args.guard, "rows_dropped": dropped, **result.as_dict()}
         try:
             with atomic(args.json) as fh:
-                json.dump(doc, fh, indent=1)
+                json.dump(doc, fh, indent=1, allow_nan=False)
                 fh.write("\n")
         except OSError as err:
             print(f"apfc identify: error: --json {args.json}: cannot write there: {err.strerror or err}",
