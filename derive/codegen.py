@@ -24,7 +24,7 @@ from derive import multi, progress, robot_codegen, robot_derive
 from derive.identity import verify
 from derive.joint_space import Plant, joint_space, plant, verify_plant
 from derive.mechanism import J_SYM, JDOT_SYM, Mechanism, MultiMechanism, q, qdot, x, xdot
-from derive.printer import PASSIVE_DOC, casadi_code, group_constants, printable as _printable, unpack as _unpack
+from derive.printer import PASSIVE_DOC, Writer, casadi_code, group_constants, printable as _printable
 from derive.regressor import Regressor, extract, opaque
 from derive.robotfile import RobotMechanism
 from derive.safe_expr import ExpressionError, parse
@@ -104,13 +104,7 @@ def _version(dist: str) -> str:
         return "not installed"
 
 
-class _Writer:
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-
-    def __call__(self, line: str = "", indent: int = 0) -> None:
-        self.lines.append(("    " * indent + line) if line else "")
-
+class _Writer(Writer):
     def text(self) -> str:
         return "\n".join(self.lines) + "\n"
 
@@ -121,12 +115,7 @@ def _function(w: _Writer, name: str, doc: str, inputs: list[tuple[str, str]], ou
 
     inputs: (name, constructor source); outputs: (name, expression); unpack: (names, vector).
     """
-    w(f"def {name}():")
-    w(f'"""{doc}"""', 1)
-    for iname, ctor in inputs:
-        w(f"{iname} = {ctor}", 1)
-    for names, vector in unpack:
-        _unpack(w, names, vector)
+    w.head(name, doc, inputs, unpack)
     used = set().union(*(sp.sympify(e).free_symbols for _, e in outputs))
     if (J_SYM in used or JDOT_SYM in used) and jacobian is not None:
         J, Jq = jacobian

@@ -146,6 +146,25 @@ def printable(text: str) -> str:
     return text if text.isprintable() else repr(text)
 
 
+class Writer:
+    """Lines of generated source, each at its indent (``w(line, indent)``)."""
+
+    def __init__(self, lines: list[str] | None = None) -> None:
+        self.lines: list[str] = [] if lines is None else lines
+
+    def __call__(self, line: str = "", indent: int = 0) -> None:
+        self.lines.append(("    " * indent + line) if line else "")
+
+    def head(self, name: str, doc: str, inputs, unpacks) -> None:
+        """``def name():``, its docstring, its inputs' constructors, its unpacked vectors."""
+        self(f"def {name}():")
+        self(f'"""{doc}"""', 1)
+        for iname, ctor in inputs:
+            self(f"{iname} = {ctor}", 1)
+        for names, vector in unpacks:
+            unpack(self, names, vector)
+
+
 def unpack(w, names, vector: str) -> None:
     """Emit ``a, b = ca.vertsplit(vector)`` through the writer ``w`` (nothing for no names)."""
     if names:

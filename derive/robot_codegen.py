@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from derive.printer import PASSIVE_DOC, casadi_code, unpack
+from derive.printer import PASSIVE_DOC, Writer, casadi_code, unpack
 from derive.robot_derive import RobotDerivation, _matrix, _vector, header_constants
 
 # names the module uses for its own variables: a file's parameter, switch or coordinate may not take them
@@ -108,22 +108,11 @@ def render(d: RobotDerivation, header: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-class _Writer:
-    def __init__(self, lines: list[str]) -> None:
-        self.lines = lines
-
-    def __call__(self, line: str = "", indent: int = 0) -> None:
-        self.lines.append(("    " * indent + line) if line else "")
-
+class _Writer(Writer):
     def function(self, name, doc, inputs, unpacks, statements, after, outputs, returned):
         """``def name(): ...``: symbols, unpacked vectors, the robot's statements, then ``after``
         (x's unpacking), the outputs, and the CasADi Function of ``returned``."""
-        self(f"def {name}():")
-        self(f'"""{doc}"""', 1)
-        for iname, ctor in inputs:
-            self(f"{iname} = {ctor}", 1)
-        for names, vector in unpacks:
-            unpack(self, names, vector)
+        self.head(name, doc, inputs, unpacks)
         for st in statements:
             self(st, 1)
         if after is not None:
