@@ -61,17 +61,9 @@ def robot_file(relative: str) -> str:
 
 def pinocchio_model(path: str, locked: dict):
     """Pinocchio's model of the file with the locked joints (and their mimics) held."""
-    full = pin.buildModelFromUrdf(path)
-    if not locked:
-        return full
-    robot = urdf.read(path)
-    q_ref, ids = pin.neutral(full), []
-    for jid in range(1, full.njoints):
-        value = urdf_chain._locked_value(robot, full.names[jid], locked)
-        if value is not None:  # Pinocchio reads the mimic joint as a joint of its own
-            q_ref[full.idx_qs[jid]] = value
-            ids.append(jid)
-    return pin.buildReducedModel(full, ids, q_ref)
+    from apfc.bench.robot import pinocchio_model as built
+
+    return built(path, locked)
 
 
 def ours(chain, reference):

@@ -50,6 +50,22 @@ def _pinocchio():
     return pin
 
 
+def pinocchio_model(path: str, locked: dict):
+    """Pinocchio's model of the URDF with the locked joints (and their mimics) held."""
+    from derive import urdf, urdf_chain  # the URDF reader (no SymPy)
+
+    pin = _pinocchio()
+    full = pin.buildModelFromUrdf(path)
+    robot = urdf.read(path)
+    q_ref, ids = pin.neutral(full), []
+    for jid in range(1, full.njoints):
+        value = urdf_chain._locked_value(robot, full.names[jid], locked)
+        if value is not None:  # Pinocchio reads a mimic joint as a joint of its own
+            q_ref[full.idx_qs[jid]] = value
+            ids.append(jid)
+    return pin.buildReducedModel(full, ids, q_ref) if ids else full
+
+
 def _compiled(f, folder: Path):
     """``f`` generated as C, compiled with -O2, loaded back (None without a compiler)."""
     import casadi as ca
@@ -84,15 +100,7 @@ def robot_benchmark(names=("arm", "ur5", "panda"), states: int = 10_000, repeats
         relative, tip, locked = ROBOTS[name]
         path = _urdf(relative)
         chain = urdf_chain.chain(urdf.read(path), tip, locked=locked)
-        full = pin.buildModelFromUrdf(path)
-        ids, q_ref = [], pin.neutral(full)
-        robot = urdf.read(path)
-        for jid in range(1, full.njoints):
-            value = urdf_chain._locked_value(robot, full.names[jid], locked)
-            if value is not None:
-                q_ref[full.idx_qs[jid]] = value
-                ids.append(jid)
-        model = pin.buildReducedModel(full, ids, q_ref) if ids else full
+        model = pinocchio_model(path, locked)
         data, frame = model.createData(), model.getFrameId(tip)
         n = chain.n
         bodies = tuple(rigid_body.Body(b.type, b.origin, b.axis, b.mass, b.h, b.inertia) for b in chain.bodies)
