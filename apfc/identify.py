@@ -73,17 +73,33 @@ class Identification:
                 "unexcited": list(self.unexcited), "theta0": self.theta0()}
 
 
-def theta0_from(path) -> dict[str, float]:
+class _Twice(ValueError):
+    """A JSON object with a key twice (json takes the last, silently)."""
+
+
+def theta0_from(path, model: str | Model | None = None) -> dict[str, float]:
     """The initial estimates of an identification's JSON (``apfc identify --json``): its
-    ``theta0`` table, checked; one line for a file that is not one."""
+    ``theta0`` table, checked; one line for a file that is not one, or (``model``: the run's
+    model) one of another model or of another version of its file."""
     import json
     from pathlib import Path
 
     from apfc.readback import _text
 
     text = _text(Path(path), 1_000_000, "an identification's JSON (apfc identify --json)")
+
+    def unique(pairs):
+        keys = [k for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise _Twice(f"{path}: the key {twice[0]!r} is given twice (which one holds?), not an identification "
+                         "as apfc identify --json writes it")
+        return dict(pairs)
+
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, object_pairs_hook=unique)
+    except _Twice:
+        raise
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not JSON (line {err.lineno}: {err.msg}), not an identification") from None
     except ValueError:  # an integer of thousands of digits
@@ -99,7 +115,23 @@ def theta0_from(path) -> dict[str, float]:
                                               abs(number(v)) <= 1e15 for k, v in table.items()):
         raise ValueError(f"{path}: no theta0 table of finite numbers (|value| <= 1e15) by group, not an "
                          "identification (apfc identify --json)")
+    if model is not None:
+        _same_model(path, doc, load(model))
     return {k: float(v) for k, v in table.items()}
+
+
+def _same_model(path, doc: dict, m: Model) -> None:
+    import hashlib
+    from pathlib import Path
+
+    name, sha = doc.get("model"), doc.get("model_sha256")
+    if name is None and sha is None:
+        return  # a table written by hand: its group names are checked against the model
+    if name != m.name:
+        raise ValueError(f"{path}: an identification of the model {str(name)[:80]!r}, not of {m.name} (this run's)")
+    if sha != hashlib.sha256(Path(m.source).read_bytes()).hexdigest():
+        raise ValueError(f"{path}: an identification of another version of {m.name} (its file has changed since: "
+                         "identify again, or give the values as GROUP=VALUE pairs)")
 
 
 def identify_result(result, model: str | Model | None = None, params: dict[str, float] | None = None

@@ -21,7 +21,7 @@ import numpy as np
 
 from apfc.model import Model, short
 
-__all__ = ["Log", "SIGNALS", "columns_map", "read_log", "filtered", "guard_band"]
+__all__ = ["Log", "SIGNALS", "columns_map", "read_log", "filtered", "guard_band", "identify_log"]
 
 SIGNALS = ("t", "q", "qdot", "F", "tau")
 MAX_LOG = 4_000_000_000  # bytes: 40 numbers a row at 1 kHz for about 14 hours
@@ -94,7 +94,8 @@ def read_log(path: str | Path, model: Model, columns: dict[str, str] | None = No
                     raise ValueError(f"--columns: {key} and {taken[c]} both read column {c!r}")
                 taken[c] = key
         for key, prefix in (columns or {}).items():
-            extra = f"{prefix}{model.n + 1}"
+            stem, digits = prefix.rstrip("0123456789"), prefix[len(prefix.rstrip("0123456789")):]
+            extra = f"{prefix}{model.n + 1}" if model.n > 1 or not digits else f"{stem}{int(digits) + 1}"
             if key != "t" and extra in H:
                 raise ValueError(f"{where}: column {extra!r} is beyond the {model.n} joint(s) of {model.name}: "
                                  "a log of another model?")
@@ -157,3 +158,22 @@ def guard_band(t: np.ndarray, switches: np.ndarray, seconds: float) -> np.ndarra
     for i in change:  # the event lies between rows i and i + 1
         keep &= ~((t > t[i] - seconds) & (t < t[i + 1] + seconds))
     return keep
+
+
+def identify_log(model: Model, log: Log, params: dict[str, float] | None = None, filter_hz: float | None = None,
+                 guard: float = 0.0, weights=None):
+    """``apfc identify``'s pipeline on a log: q' and F filtered (``filter_hz``), each row's
+    switches (the log's, else the model's guards), the rows within ``guard`` seconds of a
+    contact event and those on a guard dropped, the least squares solved. Returns the
+    Identification and the number of rows dropped."""
+    from apfc.identify import identify, modes
+
+    qdot, F = log.qdot, log.F
+    if filter_hz is not None:
+        qdot, F = (filtered(log.t, a, filter_hz, log.path) for a in (qdot, F))
+    switches = log.switches if log.switches is not None else modes(model, log.q, log.qdot, params)
+    keep = guard_band(log.t, switches, guard) & ~np.isnan(switches).any(axis=1)
+    if not keep.any():
+        raise ValueError(f"--guard {guard:g}: every row of the log is within it of a contact event")
+    found = identify(model, log.q[keep], qdot[keep], F[keep], log.tau[keep], switches[keep], params, weights)
+    return found, int(np.count_nonzero(~keep))

@@ -216,6 +216,9 @@ def _rows(path: Path, where: str, layout=_layout, what: str = "run") -> tuple[li
             header = fh.readline(MAX_HEADER + 1)
             if len(header) > MAX_HEADER:
                 raise ValueError(f"{where}: a header of over {MAX_HEADER} characters, not a {what}'s CSV")
+            if header.endswith("\r") and fh.read(1) != "\n":
+                raise ValueError(f"{where}: its lines end in a carriage return alone (a classic Mac file): convert "
+                                 "them to line feeds first")
             H = header.rstrip("\r\n").split(",")
             if lines < 2:
                 raise ValueError(f"{where}: no rows, only a header")

@@ -30,11 +30,17 @@ def _geometric(values) -> bool:
                 and v[1] / v[0] > 1.5)
 
 
+def _column(rows: list[dict], name: str) -> np.ndarray:
+    return np.array([np.nan if r.get(name) is None else r[name] for r in rows], float)
+
+
 def study_figure(rows: list[dict], axes, controller: str | None = None, units: dict | None = None) -> Figure:
     """A study's outcomes: for one grid axis, settling time and final |F - F_d| against
     it; for two, a heat map of the settling time; with random axes, histograms and the
-    final |F - F_d| against each random input. Failed runs are marked (red x), runs that did
-    not settle drawn at the top (grey); titles give the counts."""
+    final |F - F_d| against each random input. An identifying study's (``--identify``): the
+    worst relative error of theta_hat (and standard error) against one grid axis, its log10
+    as the heat map of two. Failed runs are marked (red x), runs that did not settle drawn at
+    the top (grey); titles give the counts."""
     settle = np.array([np.nan if r["settling_time"] is None else r["settling_time"] for r in rows], float)
     final = np.array([np.nan if r["final_F_err"] is None else r["final_F_err"] for r in rows], float)
     failed = np.array([r["status"] != "ok" for r in rows])
@@ -43,14 +49,17 @@ def study_figure(rows: list[dict], axes, controller: str | None = None, units: d
     grid = [a for a in axes if not a.random]
     rand = [a for a in axes if a.random]
     top = np.nanmax(settle) * 1.08 if np.any(np.isfinite(settle)) else 1.0
+    ident = _column(rows, "ident_max_rel_err")  # an identifying study's (apfc sweep --identify)
     if not rand and len(grid) == 2:
         a, b = grid
         fig, (ax,) = _figure(1, height=4.6)
         M = np.full((len(b.values), len(a.values)), np.nan)
-        for r, s in zip(rows, settle, strict=True):
+        shown = np.log10(np.where(ident > 0, ident, np.nan)) if np.isfinite(ident).any() else settle
+        for r, s in zip(rows, shown, strict=True):
             M[b.values.index(r[b.name]), a.values.index(r[a.name])] = s
         mesh = ax.imshow(M, origin="lower", aspect="auto", cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label="settling time [s] (2 % band)")
+        fig.colorbar(mesh, ax=ax, label="settling time [s] (2 % band)" if shown is settle else
+                     "log10 worst relative error of theta_hat")
         for r, f, u in zip(rows, failed, unsettled, strict=True):
             i, j = b.values.index(r[b.name]), a.values.index(r[a.name])
             if f:
@@ -68,7 +77,7 @@ def study_figure(rows: list[dict], axes, controller: str | None = None, units: d
     if not rand and len(grid) == 1:
         a = grid[0]
         x = np.array([r[a.name] for r in rows], float)
-        fig, axs = _figure(2, height=2.8)
+        fig, axs = _figure(3 if np.isfinite(ident).any() else 2, height=2.8)
         ok = ~failed & ~unsettled
         axs[0].plot(x[ok], settle[ok], "o-", ms=4, lw=1, label="settled")
         axs[0].plot(x[unsettled], np.full(unsettled.sum(), top), "o", color="0.6", ms=5, label="not settled")
@@ -78,6 +87,14 @@ def study_figure(rows: list[dict], axes, controller: str | None = None, units: d
         good = ~failed & (final > 0)
         axs[1].semilogy(x[good], final[good], "o-", ms=4, lw=1)
         axs[1].set_ylabel("final |F - F_d| [N]")
+        if len(axs) == 3:
+            se = _column(rows, "ident_max_rel_se")
+            for values, label, style in ((ident, "worst |theta_hat - theta*| / |theta*|", "o-"),
+                                         (se, "worst standard error / |theta*|", "s--")):
+                good = values > 0
+                axs[2].semilogy(x[good], values[good], style, ms=4, lw=1, label=label)
+            axs[2].set_ylabel("identification")
+            _legend(axs[2], fontsize=8)
         for ax in axs:
             ax.grid(alpha=0.3)
             if _geometric(a.values):

@@ -317,6 +317,35 @@ def _constant(name: str) -> float:
     return getattr(hybrid, name)
 
 
+IDENT_STUDY = {"controller": "nonadaptive", "F_d": "2 + 0.5*sin(2*t)", "dt": 0.001}
+
+
+@functools.cache
+def _ident_map() -> dict:
+    """The how-to's identification study: its worst standard error (relative) by duration
+    at 0.01 N m of noise on tau."""
+    import tempfile
+
+    from apfc import study
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = study.sweep(IDENT_STUDY, grid=["duration=2,5,10,20", "identify.noise_tau=0.01"],
+                           out=Path(tmp) / "map.csv", workers=1, progress=False)
+    return {int(r["duration"]): r["ident_max_rel_se"] for r in rows}
+
+
+def _ident_coverage(axis: str) -> float:
+    """The how-to's Monte Carlo: the mean share of entries covered over 200 seeds."""
+    import tempfile
+
+    from apfc import study
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = study.sweep({**IDENT_STUDY, "duration": 10.0}, grid=[axis, "identify.seed=0:199:200"],
+                           out=Path(tmp) / "mc.csv", workers=1, progress=False)
+    return sum(r["ident_covered"] for r in rows) / len(rows)
+
+
 FRONT = ("README.md", "docs/index.md")  # the same front page twice
 FIG5 = ("each of the mass's 13 contacts with the spring (shaded), the bounces shorten, and F settles at F_d = 2 N "
         "(within 2 % from 20.66 s; 3e-12 N off at 40 s)")
@@ -436,6 +465,20 @@ NUMBERS = [
            lambda: 100 * _filter_errors()["raw"]["spring"], tol=0.005),
     Quoted("the spring's error, filtered", "0.23 %", {HOWTO: "the spring's own from 0.08 % to 0.23 %"}, 0.23,
            lambda: 100 * _filter_errors()["filtered"]["spring"], tol=0.005),
+    *[Quoted(f"the identification study's worst standard error from {T} s", text.split()[0],
+             {HOWTO: text}, value, (lambda T=T: _ident_map()[T]), factor=1.05)
+      for T, text, value in ((2, "1.0e-2 of |theta*| from 2 s", 1.0e-2), (5, "2.1e-4 from 5 s", 2.1e-4),
+                             (10, "8.3e-5 from 10 s", 8.3e-5), (20, "3.0e-5 from 20 s", 3.0e-5))],
+    *[Quoted(f"the identification Monte Carlo's coverage ({axis})", f"{value} %", where, value,
+             (lambda axis=axis: 100 * _ident_coverage(axis)), tol=0.05, slow=True)
+      for axis, where, value in (
+          ("identify.noise_tau=0.05", {HOWTO: "cover the truth for 95.9 % of",
+                                       OPEN: "coverage falling from 95.9 % (noise on tau)"}, 95.9),
+          ("identify.noise_F=0.01", {HOWTO: "with `identify.noise_F=0.01` (N) covers 53.6 %",
+                                     OPEN: "53.6 % (0.01 N on F)"}, 53.6),
+          ("identify.noise_qdot=0.01", {HOWTO: "with `identify.noise_qdot=0.01` (rad/s) 63.3 %"}, 63.3))],
+    Quoted("the identification Monte Carlo's time", "10 s", {HOWTO: "simulated once (10 s for the study here)"},
+           command="apfc sweep --controller nonadaptive --F-d \"2 + 0.5*sin(2*t)\" --dt 0.001 --duration 10"),
     Quoted("identification of 40 055 rows", "0.14 s", {HOWTO: "(40 055 rows) is identified in 0.14 s"},
            command="/usr/bin/time apfc identify out/long.csv"),
     *[Quoted(f"base parameters of {case}", text.split(" of ")[0].split()[-1], {URDF: text}, value,

@@ -115,6 +115,29 @@ def test_a_bad_log_is_one_line(log, tmp_path, capsys, edit, needle):
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err, err
 
 
+def test_a_log_of_more_joints_or_of_carriage_returns_is_one_line(log, tmp_path, capsys):
+    """Catches: a one-joint model mapped onto joint 1 of a two-joint log (--columns q=q1,...)
+    identified as if the log were its own, and a file whose lines end in a carriage return
+    alone read as "no rows" (one line of text): each one line saying what it is."""
+    two = tmp_path / "two.csv"
+    assert cli(["simulate", "--model", "planar_two_link", "--controller", "nonadaptive", "--duration", "0.5",
+                "--out", str(two)]) == 0
+    capsys.readouterr()
+    assert cli(["identify", str(two), "--columns", "q=q1,qdot=q1dot,F=F1,tau=tau1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "column 'q2' is beyond the 1 joint(s) of single_link" in err, err
+    lf = log.read_bytes().replace(b"\r\n", b"\n")
+    cr = tmp_path / "cr.csv"
+    cr.write_bytes(lf.replace(b"\n", b"\r"))
+    assert cli(["identify", str(cr)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "end in a carriage return alone" in err, err
+    crlf = tmp_path / "crlf.csv"
+    crlf.write_bytes(lf.replace(b"\n", b"\r\n"))
+    assert cli(["identify", str(crlf)]) == 0
+    assert lf.count(b"\n") > 1000  # lines of LF alone, CRLF and CR alone: three files of the same log
+
+
 @pytest.mark.parametrize("column,value,needle", [
     ("tau", "1e300", "overflow on the log's numbers"),   # two numpy warnings and theta 1e297 before
     ("F", "1e300", "overflow on the log's numbers"),
@@ -259,6 +282,33 @@ def test_simulate_starts_the_adaptive_law_from_an_identification(log, tmp_path, 
         assert cli(["simulate", "--controller", "adaptive", "--theta0", f"@{bad}", "--out", out]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and needle in err, err
+
+
+def test_an_identification_of_another_model_or_version_is_refused(log, tmp_path, capsys):
+    """Catches --theta0 @FILE starting a run from estimates of another mechanism (groups of
+    the same names would be taken silently), of another version of the run's model file, or
+    from a file whose key is given twice (JSON takes the last, silently): one line each; a
+    table written by hand (no model in it) is taken, its groups checked as pairs are."""
+    ident = tmp_path / "id.json"
+    assert cli(["identify", str(log), "--json", str(ident)]) == 0
+    doc = json.loads(ident.read_text())
+    out = str(tmp_path / "x.csv")
+    cases = [({**doc, "model": "planar_two_link"}, ("an identification of the model 'planar_two_link', not of "
+                                                    "single_link (this run's)")),
+             ({**doc, "model_sha256": "0" * 64}, "an identification of another version of single_link"),
+             (None, "the key 'd' is given twice")]
+    for changed, needle in cases:
+        bad = tmp_path / "other.json"
+        text = json.dumps(changed) if changed else ident.read_text().replace('"theta0": {', '"theta0": {"d": 1, ', 1)
+        bad.write_text(text)
+        capsys.readouterr()
+        assert cli(["simulate", "--controller", "adaptive", "--duration", "0.1", "--theta0", f"@{bad}",
+                    "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
+    hand = tmp_path / "hand.json"
+    hand.write_text(json.dumps({"theta0": {"d": 19.0}}))
+    assert cli(["simulate", "--controller", "adaptive", "--duration", "0.1", "--theta0", f"@{hand}", "--out", out]) == 0
 
 
 def test_weights_count_a_noisy_joint_less(tmp_path):

@@ -115,6 +115,7 @@ URD, UCH, RBD, RCG = "derive/urdf.py", "derive/urdf_chain.py", "apfc/rigid_body.
 UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests/test_urdf_robot.py"
 UR5T, IDF, IDT = "tests/test_urdf_ur5.py", "apfc/identify.py", "tests/test_identify.py"
 LOGS, IDC, IDCT = "apfc/logs.py", "apfc/cli/ident.py", "tests/test_identify_cli.py"
+SIT = "tests/test_study_identify.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -609,12 +610,21 @@ MUTANTS = [
       "a column map ignored", IDCT),
     M("I6", LOGS, "        keep &= ~((t > t[i] - seconds) & (t < t[i + 1] + seconds))",
       "        pass", "the guard band dropping nothing", IDCT),
-    M("I7", "apfc/cli/options.py", "                out.update(theta0_from(item[1:]))", "                pass",
+    M("I7", "apfc/cli/options.py", "                out.update(theta0_from(item[1:], model))", "                pass",
       "--theta0 @FILE read and ignored", IDCT),
     M("I8", IDF, "        out[np.abs(guard) <= 1e-9 * np.abs(guard).max(axis=0)] = np.nan", "        pass",
       "a run's rows on a guard taken in the guard's round-off mode", IDCT),
     M("I9", LOGS, "    return sosfiltfilt(sos, signal, axis=0)", "    return signal", "--filter-hz filtering nothing",
       IDCT),
+    # -- apfc/study/identified.py: a study's identification ------------------------------------------
+    M("SI1", "apfc/study/identified.py", "    p = model.params(params)", "    p = model.params(None)",
+      "a study's identification scored against the model's default theta*, not its run's", SIT),
+    M("SI2", "apfc/study/runs.py", 'if k != "identify"}, sort_keys=True)', 'if k not in ("identify", "set")}, '
+      "sort_keys=True)", "a run's log reused for a run of other parameters", SIT),
+    M("SI3", "apfc/study/identified.py", 'default_rng(int(settings["seed"]))', "default_rng(0)",
+      "the identify.seed axis not reaching the noise", SIT),
+    M("SI4", "apfc/study/identified.py", "<= 1.96 * se", "<= 1.0 * se",
+      "a 68 % interval counted as the 95 % one", SIT),
     M("RB1", "apfc/base_params.py", "(xx, xy, yy, xz, yz, zz) = pi[", "(xx, xy, xz, yy, yz, zz) = pi[",
       "the regressor's inertia columns in URDF's order, not Pinocchio's (xx xy yy xz yz zz)",
       "tests/test_robots_pinocchio.py"),

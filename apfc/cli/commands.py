@@ -96,7 +96,9 @@ def parser() -> Parser:
         description="Run a base scenario (the flags of apfc simulate, or --scenario) over axes: every "
                     "combination of the --grid values, times --samples draws of the --random axes. "
                     "Axis names: set.PARAM, gamma.GROUP, K_i, K_p, F_d, q0, qdot0, duration, rtol, atol "
-                    "(for n joints q0.I, qdot0.I, F_d.I, K_i.I: component I alone). "
+                    "(for n joints q0.I, qdot0.I, F_d.I, K_i.I: component I alone), and with --identify "
+                    "identify.KEY: the noise added to the run's log before it is identified (noise_q, noise_qdot, "
+                    "noise_F, noise_tau, its seed), filter_hz and guard. "
                     "Rows go to --out as runs finish; the same command again resumes (runs already in "
                     "the table are skipped). Gains the base scenario leaves to apfc.gains are computed "
                     "once, at the base scenario, and held for every run.",
@@ -105,6 +107,8 @@ def parser() -> Parser:
                "--out map.csv --plot\n"
                "  apfc sweep --controller adaptive --random 'set.m=uniform(3.5,6.5)' --samples 100 --seed 1 "
                "--workers 2 --out mc.csv --plot\n"
+               "  apfc sweep --controller nonadaptive --F-d '2 + 1.5*sin(3*t)' --dt 0.001 --identify "
+               "--grid duration=2,5,10,20 --grid identify.noise_tau=log:0.001:0.1:3 --out ident.csv --plot\n"
                "  apfc sweep ... --scheduler tcp://10.0.0.5:8786   (a dask.distributed scheduler)")
     scenario_flags(sw, seed_flag="--noise-seed")
     sw.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
@@ -118,6 +122,11 @@ def parser() -> Parser:
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this dask.distributed scheduler instead")
     sw.add_argument("--out", required=True, help="the table, CSV (also .parquet when pyarrow is installed)")
     sw.add_argument("--plot", action="store_true", help="also draw <stem>.png (outcomes against the axes)")
+    sw.add_argument("--identify", action="store_true",
+                    help="also identify theta* from each run's log as apfc identify does (with the identify.KEY "
+                         "axes' noise, filter and guard; the log's length is duration): columns ident_rank, "
+                         "ident_entries, ident_identified, ident_max_rel_err, ident_max_rel_se (worst over the "
+                         "identified, relative to |theta*|) and ident_covered (share within 1.96 standard errors)")
     sw.add_argument("--progress", action="store_true", help="progress lines on stderr (default: on a terminal)")
     sw.add_argument("--max-events", dest="max_events", type=int, default=100_000,
                     help="a run that reaches this many events fails (default 100000)")

@@ -45,8 +45,7 @@ def add_parser(sub) -> None:
 def identify(args) -> int:
     """``apfc identify``: read, prepare, solve, print (and write)."""
     from apfc.files import atomic, check_writable
-    from apfc.identify import identify as solve, modes
-    from apfc.logs import columns_map, filtered, guard_band, read_log
+    from apfc.logs import columns_map, identify_log, read_log
     from apfc.model import load
 
     try:
@@ -69,18 +68,10 @@ def identify(args) -> int:
             except ValueError:
                 raise ValueError(f"--weights: {args.weights!r} is not numbers separated by commas") from None
         log = read_log(args.log, model, columns)
-        qdot, F = log.qdot, log.F
-        if args.filter_hz is not None:
-            qdot, F = (filtered(log.t, a, args.filter_hz, args.log) for a in (qdot, F))
-        switches = log.switches if log.switches is not None else modes(model, log.q, log.qdot, params)
-        keep = guard_band(log.t, switches, args.guard) & ~np.isnan(switches).any(axis=1)
-        if not keep.any():
-            raise ValueError(f"--guard {args.guard:g}: every row of the log is within it of a contact event")
-        result = solve(model, log.q[keep], qdot[keep], F[keep], log.tau[keep], switches[keep], params, weights)
+        result, dropped = identify_log(model, log, params, args.filter_hz, args.guard, weights)
     except (ValueError, KeyError) as err:
         print(f"apfc identify: error: {flagged(err)}", file=sys.stderr)
         return 2
-    dropped = int(np.count_nonzero(~keep))
     _print(model, args, result, dropped)
     if args.json is not None:
         doc = {"model": model.name, "model_sha256": _sha(model), "log": str(args.log), "filter_hz": args.filter_hz,

@@ -35,19 +35,20 @@ def pairs(flag, items):
     return _named(flag, items, float, "NAME=NUMBER", "given twice")
 
 
-def theta0s(items) -> dict:
+def theta0s(items, model=None) -> dict:
     """--theta0: GROUP=VALUE pairs and @FILE, an identification's JSON (``apfc identify
-    --json``) whose estimates start the groups it identified; a pair given after it
-    overrides it."""
+    --json``, of ``model``: the run's) whose estimates start the groups it identified; a
+    pair given after it overrides it."""
     from apfc.identify import theta0_from
 
     out: dict = {}
     for item in items or []:
         if item.startswith("@"):
             try:
-                out.update(theta0_from(item[1:]))
+                out.update(theta0_from(item[1:], model))
             except ValueError as err:
-                raise ValueError(f"--theta0 {item}: {err}") from None
+                text = str(err).removeprefix(f"{item[1:]}: ")  # the file is named once
+                raise ValueError(f"--theta0 {item}: {text}") from None
         else:
             out.update(pairs("--theta0", [item]))
     return out
@@ -147,8 +148,12 @@ def scenario(args, seed_flag: str = "--seed"):
     values["batches"] = False if args.no_batches else None
     for key in ("set", "gamma"):
         values[key] = pairs(flags[key], getattr(args, key)) or None
-    values["theta0"] = theta0s(args.theta0) or None
+    values["theta0"] = None
     sc.update(values, lambda key: flags.get(key, "--jit"))
+    if args.theta0:  # an identification's file is checked against the run's model
+        from apfc.model import load
+
+        sc.update({"theta0": theta0s(args.theta0, load(sc.get("model") or "single_link"))}, lambda key: "--theta0")
     return sc
 
 

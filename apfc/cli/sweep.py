@@ -31,7 +31,7 @@ def sweep(args) -> int:
         workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
         rows = study.run(sc, axes, out, samples=args.samples, seed=args.seed, workers=workers,
                          scheduler=args.scheduler, progress=True if args.progress else None,
-                         max_events=args.max_events, max_seconds=args.max_seconds)
+                         max_events=args.max_events, max_seconds=args.max_seconds, identify=args.identify)
     except study.StudyInterrupted as stop:  # the door says it, with where the rows are
         import signal
 

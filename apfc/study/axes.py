@@ -65,11 +65,20 @@ def _check_name(flag: str, name: str) -> str:
         return name
     if COMPONENT.fullmatch(name):
         return name
+    if name.startswith("identify."):
+        from apfc.study.identified import DEFAULTS, DESCRIBE
+
+        key = name.split(".", 1)[1]
+        if key in DEFAULTS:
+            return name
+        near = difflib.get_close_matches(key, list(DEFAULTS), n=1)
+        hint = f"; did you mean 'identify.{near[0]}'?" if near else ""
+        raise SweepError(f"{flag}: unknown axis {name!r}{hint} (identify.KEY: {DESCRIBE})")
     same_letters = [n for n in SIMPLE if n.lower() == name.lower()]
     near = same_letters or difflib.get_close_matches(name, list(SIMPLE) + ["set.PARAM", "gamma.GROUP"], n=1)
     hint = f"; did you mean {near[0]!r}?" if near else ""
-    raise SweepError(f"{flag}: unknown axis {name!r}{hint} (axes: set.PARAM, gamma.GROUP, {', '.join(SIMPLE)}; "
-                     "for n joints also q0.I, qdot0.I, F_d.I, K_i.I, component I)")
+    raise SweepError(f"{flag}: unknown axis {name!r}{hint} (axes: set.PARAM, gamma.GROUP, identify.KEY, "
+                     f"{', '.join(SIMPLE)}; for n joints also q0.I, qdot0.I, F_d.I, K_i.I, component I)")
 
 
 def _float(flag, name, text) -> float:

@@ -38,14 +38,18 @@ class Study:
 
     @property
     def columns(self) -> list[str]:
-        return [a.name for a in self.axes] + list(COLUMNS) + [KEY]
+        from apfc.study import identified
+
+        return [a.name for a in self.axes] + list(COLUMNS) + list(identified.COLUMNS if "identify" in self.base
+                                                                  else ()) + [KEY]
 
 
 def prepare(scenario: Scenario, axes: list[Axis], samples: int = 1, seed: int = 0,
-            max_seconds: float | None = None) -> Study:
+            max_seconds: float | None = None, identify: bool = False) -> Study:
     """Resolve the base scenario once (apfc.scenario.Scenario), check the axes against its
     model and law, and plan the runs. ``max_seconds``: the budget of the nominal run that
-    picks default gains, if one is needed."""
+    picks default gains, if one is needed; ``identify`` (or an ``identify.KEY`` axis): each
+    run's log is also identified (apfc.study.identified)."""
     from apfc.controllers import Adaptive
 
     if not axes:
@@ -55,6 +59,10 @@ def prepare(scenario: Scenario, axes: list[Axis], samples: int = 1, seed: int = 
     law = getattr(ctrl, "inner", ctrl)
     base = scenario.resolved(sim)
     base.pop("dt" if "rate" in base else "_", None)  # a sampled law's output interval is 1/rate
+    if identify or any(a.name.startswith("identify.") for a in axes):
+        from apfc.study import identified
+
+        base["identify"] = dict(identified.DEFAULTS)
     groups: dict[str, str] = {}  # group: the axis that sets it
     names = {a.name for a in axes}
     for a in axes:
@@ -98,6 +106,12 @@ def _check_values(axes: list[Axis], runs: list[dict[str, Any]], controller: str)
     """Refuse, before any run, axis values no run could take: a duration that is not
     positive, or a gain a law of one's own does not take (its constructor refuses it)."""
     for a in axes:
+        if a.name.startswith("identify."):
+            from apfc.study.identified import check
+
+            why = check(a.name, [r[a.name] for r in runs])
+            if why:
+                raise SweepError(why)
         if a.name == "duration":
             bad = [r[a.name] for r in runs if not (math.isfinite(r[a.name]) and r[a.name] > 0)]
             if bad:
@@ -227,12 +241,13 @@ class _Progress:
 def sweep(scenario: dict[str, Any] | str | Path | Scenario, grid: Iterable[str | Axis] = (),
           random: Iterable[str | Axis] = (), *, out: str | Path, samples: int = 1, seed: int = 0, workers: int = 1,
           scheduler: str | None = None, progress: bool | None = None, max_events: int = 100_000,
-          max_seconds: float | None = None) -> list[dict[str, Any]]:
+          max_seconds: float | None = None, identify: bool = False) -> list[dict[str, Any]]:
     """A study from Python, as ``apfc sweep`` runs it: ``scenario`` a dict of settings
     (the keys of a scenario file), a scenario file's path or an ``apfc.scenario.Scenario``;
     ``grid``/``random`` axis texts as the flags take them (``"K_i=200:1000:5"``,
     ``"set.m=uniform(3.5,6.5)"``) or Axis objects. Returns the table: one dict per run in
-    plan order (axis values and outcome columns, numbers as numbers, None where empty)."""
+    plan order (axis values and outcome columns, numbers as numbers, None where empty).
+    ``identify``: each run's log is also identified (the ``ident_*`` columns)."""
     from apfc.scenario import Scenario
 
     if isinstance(scenario, dict):
@@ -245,19 +260,19 @@ def sweep(scenario: dict[str, Any] | str | Path | Scenario, grid: Iterable[str |
     axes = [a if isinstance(a, Axis) else parse_grid(a) for a in grid]
     axes += [a if isinstance(a, Axis) else parse_random(a) for a in random]
     rows = run(sc, axes, out, samples=samples, seed=seed, workers=workers, scheduler=scheduler,
-               progress=progress, max_events=max_events, max_seconds=max_seconds)
+               progress=progress, max_events=max_events, max_seconds=max_seconds, identify=identify)
     return [typed(r) for r in rows]
 
 
 def run(scenario: Scenario, axes: list[Axis], out: str | Path, *, samples: int = 1, seed: int = 0, workers: int = 1,
         scheduler: str | None = None, progress: bool | None = None, max_events: int = 100_000,
-        max_seconds: float | None = None) -> list[dict[str, Any]]:
+        max_seconds: float | None = None, identify: bool = False) -> list[dict[str, Any]]:
     """Run the study and return its table as written (one dict of cells per run, in plan
     order). Rows are appended to ``out`` as runs finish; runs whose key ``out`` already
     holds are skipped."""
     if isinstance(workers, bool) or int(workers) != workers or not 1 <= workers <= 256:
         raise SweepError(f"--workers must be an integer in [1, 256], got {workers}")
-    study = prepare(scenario, axes, samples, seed, max_seconds)
+    study = prepare(scenario, axes, samples, seed, max_seconds, identify)
     table = Table(Path(out), study.columns)
     try:
         _check_resumed(table, study, out)

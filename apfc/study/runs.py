@@ -29,6 +29,8 @@ def apply(base: dict, values: dict, model) -> dict:
     for name, v in values.items():
         if name.startswith("set."):
             doc["set"][name[4:]] = v
+        elif name.startswith("identify."):
+            doc["identify"][name[9:]] = v
         elif name.startswith("gamma."):
             doc["gamma"][model.group(name[6:])] = v
         elif COMPONENT.fullmatch(name):
@@ -77,7 +79,7 @@ def _simulator(doc: dict):
     from apfc.scenario import Scenario
 
     per_run = _per_run(doc)
-    build = {k: v for k, v in doc.items() if k not in RUN_KEYS}
+    build = {k: v for k, v in doc.items() if k not in (*RUN_KEYS, "identify")}
     # the key leaves out what each run gives; the first doc of a key builds the Simulator
     key = json.dumps({k: v for k, v in build.items() if k not in (*per_run.get("gains", ()), *(
         ("F_d",) if "F_d" in per_run else ()))}, sort_keys=True)
@@ -102,6 +104,22 @@ def _metrics(r) -> dict:
             "contacts": len(contacts), "max_F_err_after_contact": float(after.max()) if len(after) else ""}
 
 
+_LAST: dict = {}  # per process: the last run's settings (but its identification's) and result
+
+
+def _run(sim, doc: dict, per_run: dict):
+    """The run of ``doc``; the previous one's result again where only the identification's
+    settings differ (a study over the log's noise simulates its run once)."""
+    key = json.dumps({k: v for k, v in doc.items() if k != "identify"}, sort_keys=True)
+    if "identify" in doc and _LAST.get("key") == key:
+        return _LAST["result"]
+    r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False, **per_run)
+    _LAST.clear()
+    if "identify" in doc:
+        _LAST.update(key=key, result=r)
+    return r
+
+
 def run_one(doc: dict, options: dict | None = None) -> dict:
     """Run one study point (its full settings ``doc``) and return its outcome columns.
     ``options``: ``max_events``, ``max_seconds`` (budgets of the run). Any failure is the
@@ -113,12 +131,23 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
     t0 = time.perf_counter()
     row: dict[str, object] = {"status": "ok", "message": "", "final_F_err": "", "settling_time": "", "contacts": "",
                               "max_F_err_after_contact": ""}
+    if "identify" in doc:
+        from apfc.study.identified import COLUMNS as IDENTIFIED
+
+        row.update(dict.fromkeys(IDENTIFIED, ""))
     try:
         sim, per_run = _simulator(doc)
         sim.max_events = int(options.get("max_events", 100_000))
         sim.max_seconds = options.get("max_seconds")
-        r = sim.run(doc["duration"], q0=doc["q0"], qdot0=doc["qdot0"], params=doc["set"], progress=False, **per_run)
+        r = _run(sim, doc, per_run)
         row.update(_metrics(r))
+        if "identify" in doc:
+            from apfc.study.identified import outcome
+
+            try:
+                row.update(outcome(doc["identify"], r, sim.model, doc["set"]))
+            except ValueError as err:
+                row.update(status="failed", message=f"identify: {one_line(err)}")
     except SimulationError as err:  # a solver stop, a budget or a signal (SimulationStopped)
         signalled = isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM")
         row.update(status="interrupted" if signalled else "failed", message=one_line(err))
