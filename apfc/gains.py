@@ -17,6 +17,9 @@ below 1e-4 F_d,rms: a direction F_d leaves at zero, such as a six-joint arm's to
 held part) would get an unbounded gain from the rule (1.7e12 on a UR5's 1/I_p). It is given the
 gain it would have were its share the force itself, Gamma_i = K_i theta*_i^2 / (T_a F_d,rms^2).
 Every built-in mechanism's smallest share is 2.9e-3 F_d,rms or more, so none of them is touched.
+A group whose true value is 0 (a URDF robot's first moment along a symmetry axis, when the
+robot's parameters are unknowns) has no size for the rule to use; it gets Gamma_i = 0 (its
+estimate stays at theta_hat_i(0)), and a gain of one's own adapts it.
 
 T_a = 200 s was chosen by measurement (docs/tutorials/own-mechanism.md, "Gains without
 guesswork"): the adaptive law converges with it on every built-in mechanism and on two new
@@ -63,6 +66,9 @@ def rule(model, run_nominal, K_i: float | Sequence[float] = 800.0, params: dict 
     k = float(np.exp(np.mean(np.log(K_i))))  # a diagonal K_i: its geometric mean
     gains = {}
     for name, th, ps in zip(m.theta_names, theta, rms_psi, strict=True):
+        if th == 0 and rms_F > 0:  # its true value is 0: not adapted (the estimate stays at theta_hat(0))
+            gains[name] = 0.0
+            continue
         if not (th > 0 and rms_F > 0):
             raise ValueError(f"default adaptation gains: group {name} has |theta*| = {th:.3g} and "
                              f"rms(F_d) = {rms_F:.3g} on the nominal run; give its gain")

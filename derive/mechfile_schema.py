@@ -55,6 +55,8 @@ SCHEMA = {
         "lock": "optional, with urdf: joints held at a value, { finger_joint = 0.02 } (their mimics too)",
         "tool_xyz": "optional, with urdf: the tool frame's origin in the tip link's frame, three numbers (m)",
         "tool_rpy": "optional, with urdf: the tool frame's roll, pitch, yaw in the tip link's frame (rad)",
+        "parameters": "optional, with urdf: \"known\" (default: the URDF's numbers) or \"unknown\" (theta* also "
+                      "holds the robot's base parameters and their products with the environment's groups)",
     },
     "kinematics": {
         "x": "the passive coordinate x(q), in q and known parameters only (n joints: a list, one per x); a URDF "

@@ -14,7 +14,8 @@ from derive.robot_derive import RobotDerivation, _matrix, _vector, header_consta
 
 # names the module uses for its own variables: a file's parameter, switch or coordinate may not take them
 OWN_NAMES = frozenset({"rigid_body", "BODIES", "TOOL", "REFERENCE", "X_OF_Q", "A", "Y", "w", "e0", "Mq", "rq",
-                       "passive", "robot"})
+                       "passive", "robot", "robot_unknown", "full", "theta_env", "UNKNOWN_ROBOT", "ENVIRONMENT",
+                       "ENVIRONMENT_IDS", "ENVIRONMENT_SWITCHED"})
 
 
 def render(d: RobotDerivation, header: list[str]) -> str:
@@ -25,7 +26,9 @@ def render(d: RobotDerivation, header: list[str]) -> str:
     w = _Writer(lines)
     w(f'"""Generated model {mech.name} (its description: DESCRIPTION).')
     w()
-    w(f"Builders of CasADi functions for this {n}-joint URDF robot (known: its numbers are BODIES) and")
+    robot_is = ("its numbers are BODIES, the plant's; unknown to the laws" if mech.robot_parameters == "unknown"
+                else "known: its numbers are BODIES")
+    w(f"Builders of CasADi functions for this {n}-joint URDF robot ({robot_is}) and")
     w("its passive mechanism (unknown). Inputs: q, qdot (joint coordinates/rates, in COORDINATES order),")
     w("F (measured force, one component per ENDPOINT coordinate), p (all parameters, in PARAMETERS")
     w("order), known (the controller's known parameters, in KNOWN order), s (contact switches).")
@@ -73,18 +76,22 @@ def render(d: RobotDerivation, header: list[str]) -> str:
     unpack_reg = [(Fs, "F"), (known, "known"), (switches, "s")]
     Y = "ca.horzcat(" + ", ".join(_vector(col) for col in d.Y) + ")" if d.Y else f"ca.SX({n}, 0)"
     A = ("A", "ca.solve(J.T, H).T")  # H J^-1 (H symmetric)
-    w.function("regressor", f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): H J^-1 Y(x, xdot, F) "
-               "(s: known switches only).", ins_reg, unpack_reg, [robot], unpack_x,
-               [("Y", Y), A, ("regressor", "ca.mtimes(A, Y)")], ["regressor"])
-    w.function("psi", "Psi = J^-T Phi (the error model's), one column per THETA.", ins_reg, unpack_reg, [robot],
-               unpack_x, [("Y", Y), A, ("psi", "ca.solve(J.T, ca.mtimes(A, Y))")], ["psi"])
-    w.function("known_torque", "The known part of (3.7): H J^-1 (e0 - Jdot qdot) + C + G, e0 the terms of\n"
-               "    H_p*^-1 [F - C_p* - G_p*] without unknown parameters (the model-based laws add it).",
-               ins_reg, unpack_reg, [robot], unpack_x,
-               [("e0", _vector(d.e0)), A, ("w", "ca.mtimes(A, e0 - ca.mtimes(Jdot, qdot)) + C + G")], ["w"])
-    w.function("theta", "The true parameter groups theta*(p, s), one entry per THETA.",
-               [("p", sym("p", npar)), ("s", sym("s", ns))], [(params, "p"), (switches, "s")], [], None,
-               [("theta", _vector(d.theta) if d.theta else "ca.SX(0, 1)")], ["theta"])
+    if mech.robot_parameters == "unknown":
+        _unknown_robot(w, d, ins_reg, unpack_reg, robot, unpack_x, Y, [("p", sym("p", npar)), ("s", sym("s", ns))],
+                       [(params, "p"), (switches, "s")])
+    else:
+        w.function("regressor", f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): H J^-1 Y(x, xdot, F) "
+                   "(s: known switches only).", ins_reg, unpack_reg, [robot], unpack_x,
+                   [("Y", Y), A, ("regressor", "ca.mtimes(A, Y)")], ["regressor"])
+        w.function("psi", "Psi = J^-T Phi (the error model's), one column per THETA.", ins_reg, unpack_reg, [robot],
+                   unpack_x, [("Y", Y), A, ("psi", "ca.solve(J.T, ca.mtimes(A, Y))")], ["psi"])
+        w.function("known_torque", "The known part of (3.7): H J^-1 (e0 - Jdot qdot) + C + G, e0 the terms of\n"
+                   "    H_p*^-1 [F - C_p* - G_p*] without unknown parameters (the model-based laws add it).",
+                   ins_reg, unpack_reg, [robot], unpack_x,
+                   [("e0", _vector(d.e0)), A, ("w", "ca.mtimes(A, e0 - ca.mtimes(Jdot, qdot)) + C + G")], ["w"])
+        w.function("theta", "The true parameter groups theta*(p, s), one entry per THETA.",
+                   [("p", sym("p", npar)), ("s", sym("s", ns))], [(params, "p"), (switches, "s")], [], None,
+                   [("theta", _vector(d.theta) if d.theta else "ca.SX(0, 1)")], ["theta"])
     guards = [s.guard for s in mech.switches]
     rates = [sum(sp.diff(g, x) * xd for x, xd in zip(mech.x, mech.xdot, strict=True)) for g in guards]
     guard_out = [("guard", _vector(guards) if guards else "ca.SX(0, 1)"),
@@ -106,6 +113,35 @@ def render(d: RobotDerivation, header: list[str]) -> str:
     w("return ca.Function('plant_jacobian', [q, qdot, p, s, tau0, tau_F], [jac],", 1)
     w("['q', 'qdot', 'p', 's', 'tau0', 'tau_F'], ['jac'])", 3)
     return "\n".join(lines) + "\n"
+
+
+def _unknown_robot(w, d: RobotDerivation, ins_reg, unpack_reg, robot, unpack_x, Y, ins_theta, unpack_theta) -> None:
+    """The robot's own parameters unknown: the full columns of (3.7) (``environment``), their
+    reduction at import (``UNKNOWN_ROBOT``, which THETA then names), Phi, Psi and theta*."""
+    full = [("Y", Y), ("e0", _vector(d.e0)), ("full", "robot_unknown.columns(BODIES, q, qdot, J, Jdot, Y, e0)")]
+    w.function("environment", "Phi_full of apfc.robot_unknown: [Y_H(q, J^-1 (e0 - Jdot qdot)) + Y_CG(q, qdot)] and "
+               "Y_H(q, J^-1 Y_j)\n    per environment group j, every body's ten parameters each.", ins_reg,
+               unpack_reg, [robot], unpack_x, full, ["full"])
+    w("# The robot's own parameters are unknown: theta* holds its base parameters and their products with")
+    w("# the environment's groups (ENVIRONMENT), reduced to an independent set when this module is imported")
+    w("# (apfc.robot_unknown.reduce: numeric, over seeded random states; UNKNOWN_ROBOT.terms says what each")
+    w("# entry absorbs). THETA names that set.")
+    w("ENVIRONMENT, ENVIRONMENT_IDS, ENVIRONMENT_SWITCHED = THETA, THETA_IDS, THETA_SWITCHED")
+    w("UNKNOWN_ROBOT = robot_unknown.reduce(BODIES, Q_RANGE, environment(), ENVIRONMENT, ENVIRONMENT_IDS,")
+    w("ENVIRONMENT_SWITCHED, tuple(DEFAULTS[k] for k in KNOWN), len(SWITCHES))", 4)
+    w("THETA, THETA_IDS, THETA_SWITCHED = UNKNOWN_ROBOT.names, UNKNOWN_ROBOT.ids, UNKNOWN_ROBOT.switched")
+    w()
+    w()
+    n = d.mechanism.n
+    w.function("regressor", f"The regressor Phi(q, qdot, F) of (3.7), {n} x len(THETA): the kept columns of "
+               "Phi_full.", ins_reg, unpack_reg, [robot], unpack_x,
+               full + [("regressor", "UNKNOWN_ROBOT.regressor(full)")], ["regressor"])
+    w.function("psi", "Psi = J^-T Phi (the error model's), one column per THETA.", ins_reg, unpack_reg, [robot],
+               unpack_x, full + [("psi", "ca.solve(J.T, UNKNOWN_ROBOT.regressor(full))")], ["psi"])
+    w.function("theta", "The true theta*(p, s): the robot's (the URDF's numbers) and the environment's groups.",
+               ins_theta, unpack_theta, [], None,
+               [("theta_env", _vector(d.theta) if d.theta else "ca.SX(0, 1)"),
+                ("theta", "UNKNOWN_ROBOT.theta(theta_env)")], ["theta"])
 
 
 class _Writer(Writer):

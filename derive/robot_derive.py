@@ -112,7 +112,7 @@ def header_constants(w, d: RobotDerivation) -> None:
     params = [str(p) for p in mech.parameters]
     w("import casadi as ca")
     w()
-    w("from apfc import rigid_body")
+    w("from apfc import rigid_body" + (", robot_unknown" if mech.robot_parameters == "unknown" else ""))
     w()
     w(f"NAME = {mech.name!r}")
     w(f"DESCRIPTION = {mech.description!r}")

@@ -10,7 +10,9 @@ and the passive ones (as many as x(q) has: 3 for the tool's position, 6 for its 
 frame; ``[kinematics] x`` says which x(q) ("position", or "pose": the position and the
 rotation vector of R_ref^T R(q), R_ref from ``reference_rpy``). The rest (``[parameters]``,
 ``[passive]``, ``[[switch]]``, ``[defaults]``, ``[gamma]``, ``[start]``) is read as for any
-n-joint file; the passive side may hold known and unknown parameters, the robot none.
+n-joint file; the passive side may hold known and unknown parameters, the robot none,
+unless ``[robot] parameters = "unknown"``: then theta* also holds the robot's base inertial
+parameters and their products with the environment's groups (``apfc.robot_unknown``).
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ class _Reader(Protocol):
     def validated(self, mech: Any, check: Any = ...) -> Any: ...
 
 
-URDF_ONLY = ("urdf", "tip", "base", "lock", "tool_xyz", "tool_rpy")  # [robot] keys of this form alone
+URDF_ONLY = ("urdf", "tip", "base", "lock", "tool_xyz", "tool_rpy", "parameters")  # [robot] keys of this form alone
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,7 @@ class RobotMechanism(_Declared):
     start: dict = field(default_factory=dict)
     x_units: tuple[str, ...] = ()
     parameter_units: dict[str, str] = field(default_factory=dict)
+    robot_parameters: str = "known"  # "unknown": theta* also holds the robot's base parameters
 
     @property
     def n(self) -> int:
@@ -140,6 +143,10 @@ def read(r: _Reader) -> RobotMechanism:
         r.fail("robot", f"{', '.join(energies)}: a robot from a URDF takes its dynamics from the file; give "
                         f"only {', '.join(URDF_ONLY)}")
     chain = _chain(r, robot)
+    robot_parameters = robot.get("parameters", "known")
+    if robot_parameters not in ("known", "unknown"):
+        r.fail("robot.parameters", f"\"known\" (the URDF's numbers, the default) or \"unknown\" (theta* also "
+                                   f"holds the robot's base parameters), got {str(robot_parameters)[:60]!r}")
     q_names = r.names("coordinates", "q")
     x_names = r.names("coordinates", "x")
     n = len(q_names)
@@ -191,7 +198,7 @@ def read(r: _Reader) -> RobotMechanism:
         joint=tuple(b.type for b in chain.bodies), gamma=r.gamma(), source=r.where,
         fields={"Hp_star": r.fields["passive.H"], "Cp_star": r.fields["passive.C"],
                 "Gp_star": r.fields["passive.G"]},
-        start=_start(r, n))
+        start=_start(r, n), robot_parameters=robot_parameters)
     return r.validated(mech, check=lambda _: None)  # the reader's own messages; no symbolic robot to check
 
 

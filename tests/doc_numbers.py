@@ -317,6 +317,26 @@ def _constant(name: str) -> float:
     return getattr(hybrid, name)
 
 
+@functools.cache
+def _unknown_arm():
+    """examples/arm_press_unknown.toml derived and loaded (docs/tutorials/urdf.md)."""
+    import tempfile
+
+    from apfc import load
+    from derive.codegen import write
+    from derive.mechfile import load as load_file
+
+    folder = Path(tempfile.mkdtemp(prefix="apfc-doc-numbers-"))
+    (module,) = write([load_file(ROOT / "examples" / "arm_press_unknown.toml")], folder)
+    return load(module)
+
+
+def _unknown_final(T: float) -> float:
+    import numpy as np
+
+    return float(np.abs(_run(_unknown_arm(), "adaptive", T, jit=False).F_err[-1]).max())
+
+
 IDENT_STUDY = {"controller": "nonadaptive", "F_d": "2 + 0.5*sin(2*t)", "dt": 0.001}
 
 
@@ -486,6 +506,32 @@ NUMBERS = [
       for case, text, value in (("three_link_arm", "12 of 30 for this arm", 12),
                                 ("ur5_three_joints", "15 of 30 for the UR5 with its wrists locked", 15),
                                 ("ur5", "36 of 60 for the UR5", 36), ("panda", "43 of 70 for the Panda", 43))],
+    # the same page: the robot's parameters unknown
+    Quoted("the unknown-robot arm's entries", "89", {URDF: "For the arm above: 89 entries"}, 89,
+           lambda: len(_unknown_arm().theta_names)),
+    Quoted("the unknown-robot arm's base parameters", "12", {URDF: "12 of them its base parameters"}, 12,
+           lambda: _unknown_arm().module.UNKNOWN_ROBOT.robot_only),
+    Quoted("the unknown-robot arm's products", "77", {URDF: "and 77 products naming all 8 of"}, 77,
+           lambda: len(_unknown_arm().theta_names) - _unknown_arm().module.UNKNOWN_ROBOT.robot_only),
+    Quoted("the unknown-robot arm's environment groups", "8", {URDF: "and 77 products naming all 8 of"}, 8,
+           lambda: len(_unknown_arm().module.ENVIRONMENT)),
+    Quoted("the unknown robot's torque against the known one's", "8e-13",
+           {URDF: "known robot's Phi theta* + w to 8e-13 at 300 random"}, 8e-13,
+           lambda: __import__("test_urdf_unknown").torque_gap(_unknown_arm()), factor=10),
+    Quoted("the unknown-robot arm's adaptive error at 40 s", "2.0e-7 N", {URDF: "ends 40 s\n2.0e-7 N from F_d"},
+           2.0e-7, lambda: _unknown_final(40.0), factor=1.5),
+    Quoted("the unknown-robot arm's derivation", "0.26 s", {URDF: "the derivation takes 0.26 s"},
+           command="apfc derive examples/arm_press_unknown.toml --out out/gen"),
+    *[Quoted(f"the unknown-robot UR5: {what}", quoted, {URDF: text},
+             command="python -m pytest tests/test_urdf_unknown.py -m slow -s")
+      for what, quoted, text in (("build", "15 s", "The Simulator takes 15 s to\nbuild"),
+                                 ("run", "59 s", "a 10 s adaptive run 59 s of wall time"),
+                                 ("steps", "1163", "(1163 CVODES steps;"),
+                                 ("error", "2.8e-6 N", "2.8e-6 N from F_d at\n10 s"),
+                                 ("entries", "407", "has 407 entries"),
+                                 ("base", "36", "(36 base\nparameters"),
+                                 ("products", "371", "and 371 products with its eleven groups"),
+                                 ("zeros", "225", "225 of them are zero at the URDF's numbers"))],
     # the UR5 of the same page: six joints
     Quoted("the UR5's regressor columns", "eleven", {URDF: "theta* holds the environment's eleven groups"}, 11,
            lambda: len(_ur5().theta_names), slow=True),

@@ -116,6 +116,7 @@ UPIN, URT, UROB = "tests/test_robots_pinocchio.py", "tests/test_urdf.py", "tests
 UR5T, IDF, IDT = "tests/test_urdf_ur5.py", "apfc/identify.py", "tests/test_identify.py"
 LOGS, IDC, IDCT = "apfc/logs.py", "apfc/cli/ident.py", "tests/test_identify_cli.py"
 SIT = "tests/test_study_identify.py"
+RUK, RUT = "apfc/robot_unknown.py", "tests/test_urdf_unknown.py"
 
 MUTANTS = [
     # -- cvodes.py: the mode integrator ---------------------------------------------------------
@@ -625,6 +626,13 @@ MUTANTS = [
       "the identify.seed axis not reaching the noise", SIT),
     M("SI4", "apfc/study/identified.py", "<= 1.96 * se", "<= 1.0 * se",
       "a 68 % interval counted as the 95 % one", SIT),
+    # -- apfc/robot_unknown.py: a URDF robot's own parameters as unknowns ----------------------------
+    M("RU1", RUK, "    Y_H = regressor(bodies, gravity=(0.0, 0.0, 0.0))", "    Y_H = regressor(bodies)",
+      "gravity in the inertia's regressor Y_H (counted twice with Y_CG's)", RUT),
+    M("RU2", RUK, "*[theta_env[j] * ca.DM(self.pi) for j in", "*[theta_env[0] * ca.DM(self.pi) for j in",
+      "every product entry paired with the first environment group's value", RUT),
+    M("RU3", RUK, "    if residual > CHECK * size:", "    if False:",
+      "a reduction used without its check on fresh states", RUT),
     M("RB1", "apfc/base_params.py", "(xx, xy, yy, xz, yz, zz) = pi[", "(xx, xy, xz, yy, yz, zz) = pi[",
       "the regressor's inertia columns in URDF's order, not Pinocchio's (xx xy yy xz yz zz)",
       "tests/test_robots_pinocchio.py"),
