@@ -80,6 +80,7 @@ __all__ = ["Buffered", "CallFailed", "ModeIntegrator", "SINGULAR", "MAX_POINTS",
 SINGULAR = 1e-9     # |value|/scale at or below which a law is singular
 MAX_POINTS = 4096   # output times per CVODES call (longer runs take several calls)
 W_SCALE = 1e-3      # w is integrated as w * W_SCALE * atol: out of CVODES' error control
+AUTO_JIT_SIZE = 80_000  # operations (ModeIntegrator.size) past which a second run is not compiled unasked
 # CVODES counters (reset by every call's CVodeReInit) summed into the totals.
 _COUNTERS = {"nsteps": "steps", "nfevals": "rhs_evals", "netfails": "error_test_failures",
              "nniters": "nonlinear_iterations", "nncfails": "convergence_failures"}
@@ -203,10 +204,22 @@ class ModeIntegrator:
         self.stops: Stops | None = None  # while a run lasts
         self.reset_totals()
 
-    def compile(self) -> bool:
+    def size(self, *others: ca.Function) -> int:
+        """The operations of the largest function to compile: the right-hand side's Jacobian
+        (the largest CVODES calls) or one of ``others``. A compilation's cost grows with it,
+        faster than in proportion (gcc -O2 here: 58742 operations 8 s, 114543 44 s)."""
+        d = self._dae
+        jac = ca.Function("size", [d["x"], d["p"], d["u"], d["t"]], [ca.jacobian(d["ode"], d["x"])])
+        return max(f.n_instructions() for f in (jac, *others))
+
+    def compile(self, *others: ca.Function) -> bool:
         """Build the integrators compiled from now on (``apfc.jit``), where a C compiler
-        exists; those built so far are dropped. Compiled or not, they compute the same
-        bits. Returns whether they will be compiled."""
+        exists and they and ``others`` have at most AUTO_JIT_SIZE operations (``size``: past
+        it a compilation outlasts the 30 s a compiler call has); those built so far are
+        dropped. Compiled or not, they compute the same bits. Returns whether they will be
+        compiled."""
+        if not self._jit and self.size(*others) > AUTO_JIT_SIZE:
+            return False
         if not self._jit:
             self._jit = _jit.options("apfc_mode")
             if not self._jit:

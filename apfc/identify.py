@@ -13,7 +13,12 @@ number is that of the scaled problem; standard errors come from the residual's v
 (ordinary least squares: noise in tau, independent between samples; noise in q, q' or F
 enters both sides and biases the estimate, which they do not account for). What the log
 leaves unidentified (a switch combination it never holds, a column it never excites, a
-combination of columns it cannot tell apart) is named, never returned as a number.
+combination of columns it cannot tell apart) is named, never returned as a number: a
+singular value of the scaled problem below RANK_TOL of the largest is a direction the log
+does not see, and every entry such a direction moves (by over ESTIMABLE) is unidentified, as
+its least-squares value is not unique. An entry that is identified but poorly (a large
+condition number) carries the log's own errors amplified: on a noise-free simulated log, the
+run's tolerance times the condition number, which the standard errors do not see.
 """
 
 from __future__ import annotations
@@ -28,7 +33,8 @@ from apfc.model import Model, load
 
 __all__ = ["Identification", "identify", "identify_result", "modes", "theta0_from"]
 
-RANK_TOL = 1e-10  # singular values of the scaled problem below this times the largest: not identified
+RANK_TOL = 1e-8  # singular values of the scaled problem below this times the largest: not identified
+ESTIMABLE = 1e-6  # an entry some unseen direction moves by more (of the scaled problem): not identified
 
 
 @dataclass(frozen=True)
@@ -136,9 +142,16 @@ def _same_model(path, doc: dict, m: Model) -> None:
 
 def identify_result(result, model: str | Model | None = None, params: dict[str, float] | None = None
                     ) -> Identification:
-    """:func:`identify` on an ``apfc.result.Result`` (its switches as the log's modes)."""
-    return identify(model or result.model, result.q, result.qdot, result.F, result.tau,
-                    switches=result.switches, params=params)
+    """:func:`identify` on an ``apfc.result.Result`` (its contact switches as the log's
+    modes; ``model`` the run's, needed where it is not a built-in)."""
+    from apfc.model import builtin_models
+
+    if model is None and result.model not in builtin_models():
+        raise ValueError(f"identify_result: the run's model {result.model!r} is not a built-in: pass it, "
+                         "identify_result(result, model)")
+    m = load(model or result.model)
+    return identify(m, result.q, result.qdot, result.F, result.tau,
+                    switches=np.asarray(result.switches)[:, :len(m.switches)], params=params)  # not tau_max's
 
 
 def modes(model: str | Model, q, qdot, params: dict[str, float] | None = None) -> np.ndarray:
@@ -260,6 +273,25 @@ def _solve(A, y, names, N, n, notes) -> Identification:
     return _solved(A, y, names, N, n, notes, used, unknown)
 
 
+def _blind(null: np.ndarray) -> list[list[int]]:
+    """The entries not identified, in groups: an entry is identified only where no direction
+    the log cannot see moves it (its row of the null space's basis ``null``, r x p, has a norm
+    below ESTIMABLE: its estimate is then the same for every least-squares solution); those
+    moved by a common direction form a group, each group in column order."""
+    if not null.size:
+        return []
+    moved = np.abs(null) > ESTIMABLE / np.sqrt(null.shape[0])
+    blind = [int(k) for k in np.flatnonzero(np.linalg.norm(null, axis=0) > ESTIMABLE)]
+    groups: list[set[int]] = []
+    for k in blind:
+        joined = {k} | {j for j in blind for r in np.flatnonzero(moved[:, k]) if moved[r, j]}
+        for g in [g for g in groups if g & joined]:
+            joined |= g
+            groups.remove(g)
+        groups.append(joined)
+    return sorted(sorted(g) for g in groups)
+
+
 def _solved(A, y, names, N, n, notes, used, unknown) -> Identification:
     norms = np.linalg.norm(A, axis=0)
     As = A[:, used] / norms[used]
@@ -276,14 +308,12 @@ def _solved(A, y, names, N, n, notes, used, unknown) -> Identification:
     rank = int(np.count_nonzero(keep))
     sigma2 = float(resid @ resid) / max(As.shape[0] - rank, 1)
     cov = (Vt[keep].T / s[keep] ** 2) @ Vt[keep] * sigma2
-    for v in Vt[~keep]:  # each direction the log cannot see
-        big: list = [int(used[i]) for i in np.flatnonzero(np.abs(v) > 0.1 * np.abs(v).max())]
+    for group in _blind(Vt[~keep]):  # the entries the directions the log cannot see move
+        big = [int(used[i]) for i in group]
         unknown.update(big)
-        note = (f"{names[big[0]]}: not excited by the log" if len(big) == 1 else
-                f"{'; '.join(names[k] for k in big)}: the log cannot tell these apart (a combination of "
-                "them is not excited)")
-        if note not in notes:  # two directions over the same entries: said once
-            notes.append(note)
+        notes.append(f"{names[big[0]]}: not excited by the log" if len(big) == 1 else
+                     f"{'; '.join(names[k] for k in big)}: the log cannot tell these apart (a combination of "
+                     "them is not excited)")
     theta = np.full(len(names), np.nan)
     stderr = np.full(len(names), np.nan)
     theta[used] = sol / norms[used]

@@ -122,11 +122,16 @@ def filtered(t: np.ndarray, signal: np.ndarray, hz: float, what: str) -> np.ndar
     """``signal`` (N, k) through a zero-phase 4th-order Butterworth low-pass at ``hz``
     (scipy.signal's sosfiltfilt: no delay, the magnitude response squared), the rows taken
     as evenly sampled at the median interval (up to 5 % of the intervals may differ: a run's
-    rows at its events); one line where they are not, or too few."""
+    rows at its events; rows at one time are one sample, the first's, the others keeping their
+    step from it); one line where they are not, or too few."""
     try:
         from scipy.signal import butter, sosfiltfilt
     except ImportError:
         raise ValueError("--filter-hz needs scipy: pip install 'apfc[identify]' (or scipy)") from None
+    times, first, back = np.unique(t, return_index=True, return_inverse=True)
+    if len(times) < len(t):  # rows at one time (a sampled run's two a sample, an event's): filtered as one
+        head = signal[first][back]  # sample, each row keeping its own step from the first (an event's jump)
+        return filtered(times, signal[first], hz, what)[back] + (signal - head)
     dt = np.diff(t)
     h = float(np.median(dt)) if len(dt) else 0.0
     if not h > 0:

@@ -222,7 +222,8 @@ class Model:
                 return names.index(name)
         from apfc import expr
 
-        symbols = list(self.parameters) + list(self.switches)
+        robot = getattr(self.module, "UNKNOWN_ROBOT", None)  # its entries name the robot's own parameters too
+        symbols = list(self.parameters) + list(self.switches) + list(robot.symbols if robot else ())
         try:
             expr.function(name, symbols, "group")
         except expr.ExpressionError:

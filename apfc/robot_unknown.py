@@ -64,6 +64,7 @@ class UnknownRobot:
     pi: np.ndarray
     terms: tuple[str, ...]
     robot_only: int  # how many of the kept entries are the robot's own base parameters
+    symbols: tuple[str, ...] = ()  # the robot's parameter names, as the entries spell them
 
     def regressor(self, full: ca.SX) -> ca.SX:
         """Phi: the kept columns of Phi_full."""
@@ -141,4 +142,4 @@ def reduce(bodies: Sequence, q_range, full: ca.Function, env_names: Sequence[str
     switched = tuple(s or any(c and name(d)[2] for c, d in zip(B[i], dependent, strict=True))
                      for i, (_, _, s) in enumerate(named))
     return UnknownRobot(tuple(a for a, _, _ in named), tuple(b for _, b, _ in named), switched, kept, dependent, B,
-                        parameters(bodies), terms, sum(k < 10 * n for k in kept))
+                        parameters(bodies), terms, sum(k < 10 * n for k in kept), pnames)

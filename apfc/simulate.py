@@ -73,9 +73,9 @@ class Simulator:
         None (default): where a C compiler exists, compile a sampled run's batches where a
         first compilation pays back (``apfc.sampling.compile_pays``: a million samples
         or more, 500 s at 2 kHz), and the functions CVODES calls from a
-        Simulator's second run on (a Simulator run again, by a study or a script, pays a
-        compilation once; a single run does not). False: compile nothing. Compiled or not,
-        runs are the same to the bit.
+        Simulator's second run on (a single run pays no compilation) where its largest function
+        has at most ``apfc.cvodes.AUTO_JIT_SIZE`` operations (True compiles any). False: none.
+        Compiled or not, runs are the same to the bit.
     max_events : int
         A run that reaches this many events stops (``SimulationStopped``, partial result
         kept): a chattering contact cannot run forever.
@@ -218,7 +218,7 @@ class Simulator:
     def _compile_when_run_again(self) -> None:
         """``jit`` None: from a Simulator's second run on, the functions CVODES calls and the
         result function are compiled (a single run pays no compilation)."""
-        if self.jit is None and self._runs == 1 and self.hybrid.mode.compile():
+        if self.jit is None and self._runs == 1 and self.hybrid.mode.compile(self.assembler.function):
             self.assembler.rebuild()  # run again: compiled from now on
         self._runs += 1
 

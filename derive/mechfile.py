@@ -264,7 +264,7 @@ class _Reader:
 
     def mechanism(self) -> Mechanism | MultiMechanism | robotfile.RobotMechanism:
         self.check_keys()
-        if robotfile.is_urdf_file(self.doc):
+        if robotfile.urdf_form(self):  # without robot.urdf, a key of that form is refused
             return robotfile.read(self)
         if "coordinates" in self.doc:
             from derive.multifile import read

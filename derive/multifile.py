@@ -26,11 +26,6 @@ __all__ = ["read"]
 
 def read(r) -> MultiMechanism:
     """The n-joint mechanism of the reader ``r`` (a ``mechfile._Reader``)."""
-    urdf_only = ("tip", "base", "lock", "tool_xyz", "tool_rpy", "parameters")
-    stray = [k for k in urdf_only if k in (r.doc.get("robot") or {})]
-    if stray or "reference_rpy" in (r.doc.get("kinematics") or {}):
-        key = f"robot.{stray[0]}" if stray else "kinematics.reference_rpy"
-        r.fail(key, "only for a robot from a URDF (robot.urdf)")
     q_names = r.names("coordinates", "q")
     name, known, unknown, positive, sym, switches_raw, sw_syms = r.declarations(len(q_names))
     x_names = r.names("coordinates", "x")

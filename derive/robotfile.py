@@ -133,6 +133,18 @@ def is_urdf_file(doc: dict) -> bool:
     return "coordinates" in doc and isinstance(robot, dict) and "urdf" in robot
 
 
+def urdf_form(r: _Reader) -> bool:
+    """Whether the file's robot is a URDF (``is_urdf_file``); a file without robot.urdf that
+    gives a key of that form is one line naming it."""
+    if is_urdf_file(r.doc):
+        return True
+    stray = [k for k in URDF_ONLY if k != "urdf" and k in (r.doc.get("robot") or {})]
+    if stray or "reference_rpy" in (r.doc.get("kinematics") or {}):
+        r.fail(f"robot.{stray[0]}" if stray else "kinematics.reference_rpy",
+               "only for a robot from a URDF (robot.urdf)")
+    return False
+
+
 def read(r: _Reader) -> RobotMechanism:
     """The URDF mechanism of the reader ``r`` (a ``mechfile._Reader``)."""
     from derive.multifile import _dynamics, _start
@@ -147,6 +159,9 @@ def read(r: _Reader) -> RobotMechanism:
     if robot_parameters not in ("known", "unknown"):
         r.fail("robot.parameters", f"\"known\" (the URDF's numbers, the default) or \"unknown\" (theta* also "
                                    f"holds the robot's base parameters), got {str(robot_parameters)[:60]!r}")
+    if robot_parameters == "unknown" and r.doc.get("gamma"):
+        r.fail("gamma", "with robot.parameters = \"unknown\" theta*'s groups are named when the generated module is "
+                        "imported, not here: give their gains in a scenario file's [gamma], or with --gamma")
     q_names = r.names("coordinates", "q")
     x_names = r.names("coordinates", "x")
     n = len(q_names)

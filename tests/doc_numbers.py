@@ -331,6 +331,14 @@ def _unknown_arm():
     return load(module)
 
 
+def _rhs_size(model) -> int:
+    """The operations of the largest function a Simulator's compilation would build."""
+    from apfc import Simulator
+
+    sim = Simulator(model or _unknown_arm(), "nonadaptive", jit=False)
+    return sim.hybrid.mode.size(sim.assembler.function)
+
+
 def _unknown_final(T: float) -> float:
     import numpy as np
 
@@ -477,13 +485,13 @@ NUMBERS = [
            lambda: _warm(1.1, False), tol=0.005),
     Quoted("the warm start from q0 = 0 fails at", "5.05 s", {HOWTO: "singularity at 5.05 s"}, 5.05,
            _warm_start_failure, tol=0.005),
-    Quoted("the filter's worst error, raw", "1.0 %", {HOWTO: "worst group's error from 1.0 % to 0.35 %"}, 1.0,
+    Quoted("the filter's worst error, raw", "1.0 %", {HOWTO: "worst group's error from 1.0 % to 0.34 %"}, 1.0,
            lambda: 100 * _filter_errors()["raw"]["worst"], tol=0.05),
-    Quoted("the filter's worst error, filtered", "0.35 %", {HOWTO: "worst group's error from 1.0 % to 0.35 %"}, 0.35,
+    Quoted("the filter's worst error, filtered", "0.34 %", {HOWTO: "worst group's error from 1.0 % to 0.34 %"}, 0.34,
            lambda: 100 * _filter_errors()["filtered"]["worst"], tol=0.005),
-    Quoted("the spring's error, raw", "0.08 %", {HOWTO: "the spring's own from 0.08 % to 0.23 %"}, 0.08,
+    Quoted("the spring's error, raw", "0.08 %", {HOWTO: "the spring's own from 0.08 % to 0.24 %"}, 0.08,
            lambda: 100 * _filter_errors()["raw"]["spring"], tol=0.005),
-    Quoted("the spring's error, filtered", "0.23 %", {HOWTO: "the spring's own from 0.08 % to 0.23 %"}, 0.23,
+    Quoted("the spring's error, filtered", "0.24 %", {HOWTO: "the spring's own from 0.08 % to 0.24 %"}, 0.24,
            lambda: 100 * _filter_errors()["filtered"]["spring"], tol=0.005),
     *[Quoted(f"the identification study's worst standard error from {T} s", text.split()[0],
              {HOWTO: text}, value, (lambda T=T: _ident_map()[T]), factor=1.05)
@@ -520,6 +528,11 @@ NUMBERS = [
            lambda: __import__("test_urdf_unknown").torque_gap(_unknown_arm()), factor=10),
     Quoted("the unknown-robot arm's adaptive error at 40 s", "2.0e-7 N", {URDF: "ends 40 s\n2.0e-7 N from F_d"},
            2.0e-7, lambda: _unknown_final(40.0), factor=1.5),
+    *[Quoted(f"the operations of the largest function to compile: {what}", str(value), {"docs/benchmarks.md": text},
+             value,
+             (lambda m=model: _rhs_size(m)))
+      for what, value, text, model in (("arm_press", 58742, "result function has 58742 and compiles", "arm_press"),
+                                       ("its robot unknown", 114543, "unknown it has 114543 and outlasts", None))],
     Quoted("the unknown-robot arm's derivation", "0.26 s", {URDF: "the derivation takes 0.26 s"},
            command="apfc derive examples/arm_press_unknown.toml --out out/gen"),
     *[Quoted(f"the unknown-robot UR5: {what}", quoted, {URDF: text},

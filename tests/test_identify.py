@@ -57,6 +57,23 @@ def test_a_two_link_log_names_what_it_cannot_tell_apart():
         assert abs(found.theta[k] - want) <= 1e-8 * size, (name, found.theta[k], want)
 
 
+def test_no_entry_an_unseen_direction_moves_is_given_a_number():
+    """Catches an entry reported as identified although a direction the log cannot see moves
+    it (the minimum-norm solution's value, a confident wrong number): a 2 s log of the
+    two-link arm leaves 17 of its 36 entries unseen; before, an entry was named only where it
+    was a tenth of its direction's largest, and `delta*k_w*x_w*(...)/m [delta = 0]` came back
+    as -307 +- 1.6e-7 for a true 0. Every entry given a number is within 1e-7 of its size."""
+    r = Simulator("planar_two_link", "nonadaptive", dt=0.001).run(2.0)
+    found = identify_result(r)
+    given = [k for k, v in enumerate(found.theta) if np.isfinite(v)]
+    assert len(given) == 19 and found.rank == 31
+    for k in given:
+        want, size = truth(r, found.names[k])
+        assert abs(found.theta[k] - want) <= 1e-7 * size, (found.names[k], found.theta[k], want)
+    named = {nm for line in found.unexcited for nm in line.split(": ")[0].split("; ")}
+    assert named == {found.names[k] for k in range(len(found.names)) if k not in given}
+
+
 def test_a_log_without_contact_names_the_contact_mode_and_identifies_the_rest():
     """Catches: a mode the log never holds given a number (the spring's groups in contact):
     the first 1.5 s of the paper's run never touch the spring; the contact values are named

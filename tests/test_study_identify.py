@@ -4,6 +4,7 @@ run's true theta*; a study over the noise's seed is a Monte Carlo of the estimat
 over ``duration`` one of the log's length."""
 
 import csv
+import re
 import subprocess
 import sys
 
@@ -28,6 +29,7 @@ def test_each_run_is_scored_against_its_own_theta_star(tmp_path):
     for r in rows:
         assert r["ident_identified"] == r["ident_entries"] == r["ident_rank"] == 9
         assert r["ident_max_rel_err"] < 1e-8, r
+        assert r["ident_covered"] is None  # no noise added: nothing for an interval to cover
 
 
 def test_a_monte_carlo_over_the_noise_seed_gives_calibrated_intervals(tmp_path, capsys):
@@ -62,12 +64,12 @@ def test_a_longer_log_identifies_more_and_better(tmp_path):
 @pytest.mark.parametrize("axis, message", [
     ("identify.nois_tau=0,1", "unknown axis 'identify.nois_tau'; did you mean 'identify.noise_tau'?"),
     ("identify.noise_F=-1,1", "axis identify.noise_F: -1 must be a finite number, 0 or more"),
-    ("identify.seed=0.5", "axis identify.seed: a seed is a whole number, got 0.5"),
+    ("identify.seed=0.5", "axis identify.seed: a seed is a whole number up to 2^53, got 0.5"),
 ])
 def test_bad_identify_axes_are_one_line_before_any_run(tmp_path, axis, message):
     """Catches: an axis the identification would silently ignore (a misspelt key), or
     take wrongly (a negative noise, a seed numpy would truncate), run instead of refused."""
-    with pytest.raises(SweepError, match=message.replace("?", r"\?").replace("(", r"\(")):
+    with pytest.raises(SweepError, match=re.escape(message)):
         study.sweep(BASE, grid=[axis], out=tmp_path / "x.csv", workers=1, progress=False)
     assert not (tmp_path / "x.csv").exists()
 
@@ -79,7 +81,8 @@ def test_a_log_that_cannot_be_identified_is_a_failed_row_naming_why(tmp_path):
     rows = study.sweep(BASE, grid=["identify.filter_hz=20,800"], out=tmp_path / "f.csv", workers=1, progress=False)
     assert rows[0]["status"] == "ok" and rows[0]["ident_identified"] == 9
     assert rows[1]["status"] == "failed" and rows[1]["ident_identified"] is None
-    assert rows[1]["message"].startswith("identify: --filter-hz: 800 Hz must be above 0 and below the log's Nyquist")
+    assert rows[1]["message"].startswith("identify: identify.filter_hz: 800 Hz must be above 0 and below the log's "
+                                         "Nyquist")
     assert rows[1]["final_F_err"] == rows[0]["final_F_err"]
 
 
@@ -106,3 +109,36 @@ def test_the_command_line_study_writes_its_columns_and_its_figure(tmp_path):
     assert (tmp_path / "i.png").stat().st_size > 10_000
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "4 of 4 runs are already in" in again.stderr
+
+
+def test_runs_of_saturation_sampling_or_a_compliant_sensor(tmp_path):
+    """Catches: a saturated run's switches (tau_max's, after the contacts') taken as contact
+    modes (every row failed: a reshape error), a sampled run's two rows a sample refused by
+    the filter (every interval 'uneven'), a compliant sensor's run scored as if its F were the
+    rigid contact's (a zero-noise error of 0.24, status ok): the first two identify (the
+    filtered one too), the third is refused before any run, in one line."""
+    saturated = study.sweep({**BASE, "duration": 2.0, "tau_max": 3.0}, grid=["identify.noise_tau=0.01"],
+                            out=tmp_path / "sat.csv", workers=1, progress=False)
+    assert saturated[0]["status"] == "ok" and saturated[0]["ident_identified"] > 0
+    sampled = study.sweep({**{k: v for k, v in BASE.items() if k != "dt"}, "duration": 2.0, "rate": 1000.0},
+                          grid=["identify.filter_hz=0,20"],
+                          out=tmp_path / "rate.csv", workers=1, progress=False)
+    assert [r["status"] for r in sampled] == ["ok", "ok"], [r["message"] for r in sampled]
+    with pytest.raises(SweepError, match="--identify: a run with a compliant sensor is not the plant"):
+        study.sweep({**BASE, "sensor_stiffness": 1e5}, grid=["identify.noise_tau=0.01"], out=tmp_path / "s.csv",
+                    workers=1, progress=False)
+
+
+def test_the_python_api_checks_what_the_command_line_does(tmp_path):
+    """Catches an Axis object of a misspelt identify key (or of a value that is no number)
+    run and ignored where the command line refuses its text, and identify='no' taken as
+    true."""
+    from apfc.study import Axis
+
+    for axis, needle in ((Axis("identify.bogus", (1.0,)), "not an identification setting"),
+                         (Axis("identify.seed", (True,)), "is not a number"),
+                         (Axis("identify.seed", (2.0**60,)), "up to 2\\^53")):
+        with pytest.raises(SweepError, match=needle):
+            study.sweep(BASE, grid=[axis], out=tmp_path / "x.csv", workers=1, progress=False)
+    with pytest.raises(SweepError, match="identify: True or False"):
+        study.sweep(BASE, grid=["K_i=400"], out=tmp_path / "x.csv", identify="no", workers=1, progress=False)

@@ -101,6 +101,23 @@ def test_the_paper_laws_run_with_the_robot_unknown(unknown):
     assert [e.kind for e in r.events][:2] == ["contact", "release"]
 
 
+def test_a_model_this_large_is_not_compiled_unasked(unknown):
+    """Catches a Simulator's second run compiling functions this large (its result function:
+    114543 operations, over AUTO_JIT_SIZE; gcc took 44 s, past the 30 s a compiler call has,
+    and a study paid that per worker for nothing): run twice, it stays uncompiled, while the
+    known arm's (58742) is within the limit."""
+    from apfc.cvodes import AUTO_JIT_SIZE
+
+    def size(sim):
+        return sim.hybrid.mode.size(sim.assembler.function)
+
+    sim = Simulator(unknown, "nonadaptive")
+    assert size(sim) == 114543 > AUTO_JIT_SIZE >= size(Simulator("arm_press", "nonadaptive"))
+    sim.run(0.05)
+    sim.run(0.05)
+    assert sim.hybrid.mode._jit is None
+
+
 def test_a_reduction_found_on_unrepresentative_states_is_refused(unknown, monkeypatch):
     """Catches the reduction's check removed: found on one repeated state, every column but
     a few looks dependent; the relation fails on fresh states, and the reduction is refused in
@@ -135,14 +152,32 @@ def test_a_bad_parameters_key_is_one_line(tmp_path, edit, needle):
         load_file(path)
 
 
-def test_parameters_is_only_for_a_urdf_robot(tmp_path):
-    """Catches the key accepted (and ignored) on a robot of energies."""
-    text = (ROOT / "derive" / "mechanisms" / "planar_two_link.toml").read_text()
+@pytest.mark.parametrize("builtin", ["planar_two_link", "single_link"])
+def test_parameters_is_only_for_a_urdf_robot(tmp_path, builtin):
+    """Catches the key accepted (and ignored) on a robot of energies, of n joints or of one
+    (a one-joint file derived the same module with it as without)."""
+    text = (ROOT / "derive" / "mechanisms" / f"{builtin}.toml").read_text()
     assert "[robot]\n" in text
     path = tmp_path / "two.toml"
     path.write_text(text.replace("[robot]\n", '[robot]\nparameters = "unknown"\n', 1))
     with pytest.raises(MechanismFileError, match=r"robot\.parameters: only for a robot from a URDF"):
         load_file(path)
+
+
+def test_gains_of_an_unknown_robot_go_in_a_scenario_not_the_mechanism_file(tmp_path, capsys, unknown):
+    """Catches a [gamma] table checked against the environment's groups (derive's own
+    suggestion refused, a group of the environment taken and then unknown at run time): with
+    the robot unknown the file's [gamma] is refused in one line, and any spelling of an
+    entry (m_3/m for (1/m)*m_3) is its group while a group of the environment alone is no
+    entry of theta*: one line naming the groups, not an expression error."""
+    text = EXAMPLE.read_text().replace('urdf = "../derive/', f'urdf = "{ROOT}/derive/')
+    path = tmp_path / "g.toml"
+    path.write_text(text + '\n[gamma]\n"1/m" = 2.0\n')
+    with pytest.raises(MechanismFileError, match=r"gamma: with robot\.parameters = .unknown. theta\*'s groups"):
+        load_file(path)
+    assert unknown.group("m_3/m") == "(1/m)*m_3" and unknown.group("(k_f/m) * Ixx_3") == "(k_f/m)*Ixx_3"
+    with pytest.raises(KeyError, match="'k_f/m' is not a parameter group of arm_press_unknown"):
+        unknown.group("k_f/m")
 
 
 def test_a_group_whose_true_value_is_zero_gets_no_default_gain():

@@ -617,6 +617,9 @@ MUTANTS = [
       "a run's rows on a guard taken in the guard's round-off mode", IDCT),
     M("I9", LOGS, "    return sosfiltfilt(sos, signal, axis=0)", "    return signal", "--filter-hz filtering nothing",
       IDCT),
+    M("I10", IDF, "    blind = [int(k) for k in np.flatnonzero(np.linalg.norm(null, axis=0) > ESTIMABLE)]",
+      "    blind = [int(k) for k in np.flatnonzero(np.linalg.norm(null, axis=0) > 0.1)]",
+      "an entry an unseen direction moves a little given the minimum-norm solution's number", IDT),
     # -- apfc/study/identified.py: a study's identification ------------------------------------------
     M("SI1", "apfc/study/identified.py", "    p = model.params(params)", "    p = model.params(None)",
       "a study's identification scored against the model's default theta*, not its run's", SIT),

@@ -57,7 +57,8 @@ def _groups(path: Path) -> None:
         print(f"gains not in the file come from apfc.gains' rule (docs/tutorials/own-mechanism.md), which depends on "
               f"the scenario: these are for the model's default scenario ({where}); a run of another scenario "
               f"gets its own, and `apfc gains --model {path} [its flags]` prints them. To fix these for every "
-              "scenario, paste into the file:")
+              + ("scenario, paste into a scenario file (the robot's parameters unknown: the mechanism file names "
+                 "no groups):" if hasattr(model.module, "UNKNOWN_ROBOT") else "scenario, paste into the file:"))
         print(f"[gamma]  # rule gains for {where}\n" + "\n".join(table))
 
 

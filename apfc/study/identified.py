@@ -25,11 +25,15 @@ COLUMNS = ("ident_rank", "ident_entries", "ident_identified", "ident_max_rel_err
 def check(name: str, values) -> str | None:
     """Why an ``identify.KEY`` axis's values cannot be taken (None: they can)."""
     key = name.split(".", 1)[1]
+    if key not in DEFAULTS:
+        return f"axis {name}: not an identification setting (identify.KEY: {DESCRIBE})"
     for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return f"axis {name}: {v!r} is not a number"
         if not (math.isfinite(v) and v >= 0):
             return f"axis {name}: {v:g} must be a finite number, 0 or more"
-        if key == "seed" and v != int(v):
-            return f"axis {name}: a seed is a whole number, got {v:g}"
+        if key == "seed" and (v != int(v) or v > 2**53):
+            return f"axis {name}: a seed is a whole number up to 2^53, got {v!r}"
     return None
 
 
@@ -54,7 +58,8 @@ def outcome(settings: dict, result, model, params: dict[str, float]) -> dict:
     """The identification columns of one run: the rank, the entries (unknowns) and how
     many the log identifies, the worst relative error and relative standard error over the
     identified, and the share of them whose 95 % interval (1.96 standard errors) holds the
-    truth. Raises ValueError (one line) where the log cannot be identified."""
+    truth (empty where no noise is added: the errors are then the run's round-off). Raises
+    ValueError (one line) where the log cannot be identified."""
     from apfc.logs import Log, identify_log
 
     rng = np.random.default_rng(int(settings["seed"]))
@@ -62,11 +67,19 @@ def outcome(settings: dict, result, model, params: dict[str, float]) -> dict:
     for key in ("q", "qdot", "F", "tau"):
         a = np.asarray(getattr(result, key), dtype=float).reshape(len(result.t), -1)
         sd = float(settings[f"noise_{key}"])
-        noisy[key] = a + sd * rng.standard_normal(a.shape) if sd > 0 else a
-    log = Log(np.asarray(result.t, dtype=float), noisy["q"], noisy["qdot"], noisy["F"], noisy["tau"],
-              np.asarray(result.switches, dtype=float), "the run's log")
+        with np.errstate(over="ignore"):  # a noise past the floats: its rows refused, in one line, as any log's
+            noisy[key] = a + sd * rng.standard_normal(a.shape) if sd > 0 else a
+    noiseless = not any(float(settings[f"noise_{key}"]) > 0 for key in ("q", "qdot", "F", "tau"))
+    switches = np.asarray(result.switches, dtype=float)[:, :len(model.switches)]  # the contacts' (not tau_max's)
+    log = Log(np.asarray(result.t, dtype=float), noisy["q"], noisy["qdot"], noisy["F"], noisy["tau"], switches,
+              "the run's log")
     hz = float(settings["filter_hz"]) or None
-    found, _ = identify_log(model, log, params, hz, float(settings["guard"]))
+    try:
+        found, _ = identify_log(model, log, params, hz, float(settings["guard"]))
+    except ValueError as err:  # in a study's words: its axes, not the command's flags
+        text = str(err).removeprefix("identify: ")
+        raise ValueError(text.replace("--filter-hz", "identify.filter_hz").replace("--guard", "identify.guard")) \
+            from None
     p = model.params(params)
     errs, ses, covered = [], [], 0
     for name, v, se in zip(found.names, found.theta, found.stderr, strict=True):
@@ -78,4 +91,4 @@ def outcome(settings: dict, result, model, params: dict[str, float]) -> dict:
         covered += bool(abs(v - want) <= 1.96 * se)
     return {"ident_rank": int(found.rank), "ident_entries": len(found.names), "ident_identified": len(errs),
             "ident_max_rel_err": max(errs) if errs else "", "ident_max_rel_se": max(ses) if ses else "",
-            "ident_covered": covered / len(errs) if errs else ""}
+            "ident_covered": covered / len(errs) if errs and not noiseless else ""}

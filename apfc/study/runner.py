@@ -59,9 +59,14 @@ def prepare(scenario: Scenario, axes: list[Axis], samples: int = 1, seed: int = 
     law = getattr(ctrl, "inner", ctrl)
     base = scenario.resolved(sim)
     base.pop("dt" if "rate" in base else "_", None)  # a sampled law's output interval is 1/rate
+    if not isinstance(identify, bool):
+        raise SweepError(f"identify: True or False, got {identify!r}")
     if identify or any(a.name.startswith("identify.") for a in axes):
         from apfc.study import identified
 
+        if base.get("sensor_stiffness") is not None:
+            raise SweepError("--identify: a run with a compliant sensor is not the plant (3.7) identifies (its F is "
+                             "the sensor's); identify a run of a rigid one")
         base["identify"] = dict(identified.DEFAULTS)
     groups: dict[str, str] = {}  # group: the axis that sets it
     names = {a.name for a in axes}

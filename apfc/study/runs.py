@@ -147,7 +147,7 @@ def run_one(doc: dict, options: dict | None = None) -> dict:
             try:
                 row.update(outcome(doc["identify"], r, sim.model, doc["set"]))
             except ValueError as err:
-                row.update(status="failed", message=f"identify: {one_line(err)}")
+                row.update(status="failed", message=f"identify: {one_line(err).removeprefix('identify: ')}")
     except SimulationError as err:  # a solver stop, a budget or a signal (SimulationStopped)
         signalled = isinstance(err, SimulationStopped) and err.reason in ("SIGINT", "SIGTERM")
         row.update(status="interrupted" if signalled else "failed", message=one_line(err))
