@@ -16,9 +16,11 @@ leaves unidentified (a switch combination it never holds, a column it never exci
 combination of columns it cannot tell apart) is named, never returned as a number: a
 singular value of the scaled problem below RANK_TOL of the largest is a direction the log
 does not see, and every entry such a direction moves (by over ESTIMABLE) is unidentified, as
-its least-squares value is not unique. An entry that is identified but poorly (a large
-condition number) carries the log's own errors amplified: on a noise-free simulated log, the
-run's tolerance times the condition number, which the standard errors do not see.
+its least-squares value is not unique; a switched group's column in one mode that is
+round-off alone (ROUND_OFF of its whole: the row before an event) is a zero column. An entry
+that is identified but poorly (a large condition number) carries the log's own errors
+amplified, which the standard errors see only where those are independent noise in tau: on
+a noise-free log of the unknown-robot arm some are off by many standard errors.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ from apfc.model import Model, load
 
 __all__ = ["Identification", "identify", "identify_result", "modes", "theta0_from"]
 
-RANK_TOL = 1e-8  # singular values of the scaled problem below this times the largest: not identified
+RANK_TOL = 1e-10  # singular values of the scaled problem below this times the largest: not identified
 ESTIMABLE = 1e-6  # an entry some unseen direction moves by more (of the scaled problem): not identified
+ROUND_OFF = 1e-9  # a switched group's column in one mode below this of its whole: that mode's round-off
 
 
 @dataclass(frozen=True)
@@ -221,9 +224,13 @@ def identify(model: str | Model, q, qdot, F, tau, switches=None, params: dict[st
     columns, names = [], []
     for j, group in enumerate(m.theta_names):
         if m.theta_switched[j] and unknown_sw:
+            whole = np.linalg.norm(Phi[:, j])
             for mode in present:
                 mask = np.repeat(np.array([md == mode for md in row_modes]), n)
-                columns.append(np.where(mask, Phi[:, j], 0.0))
+                column = np.where(mask, Phi[:, j], 0.0)
+                if np.linalg.norm(column) <= ROUND_OFF * whole:  # a mode's round-off (a row at its event): zero
+                    column = np.zeros_like(column)
+                columns.append(column)
                 names.append(f"{group} [{_mode_text(m, unknown_sw, mode)}]")
         else:
             columns.append(Phi[:, j])

@@ -257,7 +257,7 @@ def _rows(path: Path, where: str, layout=_layout, what: str = "run") -> tuple[li
                 bad = np.argwhere(~np.isfinite(a))
                 if len(bad):
                     i, j = bad[0]
-                    raise ValueError(f"{where}: line {first + i}, column {H[j]!r}: {a[i, j]!r}; a {what}'s rows "
+                    raise ValueError(f"{where}: line {first + i}, column {H[j]!r}: {float(a[i, j])!r}; a {what}'s rows "
                                      "hold finite numbers only")
                 data[:, r:r + len(chunk)] = a.T
                 r += len(chunk)
@@ -268,8 +268,8 @@ def _rows(path: Path, where: str, layout=_layout, what: str = "run") -> tuple[li
     back = np.flatnonzero(np.diff(data[0]) < 0)
     if len(back):
         i = back[0] + 1
-        raise ValueError(f"{where}: line {i + 2}, column 't': {data[0, i]!r} is before the row above's "
-                         f"{data[0, i - 1]!r}; a {what}'s time never decreases")
+        raise ValueError(f"{where}: line {i + 2}, column 't': {float(data[0, i])!r} is before the row above's "
+                         f"{float(data[0, i - 1])!r}; a {what}'s time never decreases")
     return H, L, data
 
 

@@ -74,6 +74,24 @@ def test_no_entry_an_unseen_direction_moves_is_given_a_number():
     assert named == {found.names[k] for k in range(len(found.names)) if k not in given}
 
 
+def test_a_modes_round_off_at_its_event_is_no_excitation():
+    """Catches a switched group's column in one mode that is round-off alone (1e-22, the
+    free-motion row just before the contact, where the contact law's penetration power is
+    not quite 0) scaled to unit norm and identified: the Hunt-Crossley wall's two contact
+    groups came back as -4.3e9 and 5.5e9 out of contact, for 0. They are named; the rest is
+    within 1e-8 of its size."""
+    r = Simulator("prismatic_hunt_crossley", "nonadaptive", F_d=2.0, dt=0.001).run(2.0)
+    found = identify_result(r)
+    blind = {"M*b*delta/m [delta = 0]", "M*delta*k/m [delta = 0]"}
+    assert {line.split(":")[0] for line in found.unexcited} == blind
+    for k, name in enumerate(found.names):
+        if name in blind:
+            assert np.isnan(found.theta[k])
+            continue
+        want, size = truth(r, name)
+        assert abs(found.theta[k] - want) <= 1e-8 * size, (name, found.theta[k], want)
+
+
 def test_a_log_without_contact_names_the_contact_mode_and_identifies_the_rest():
     """Catches: a mode the log never holds given a number (the spring's groups in contact):
     the first 1.5 s of the paper's run never touch the spring; the contact values are named

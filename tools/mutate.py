@@ -620,6 +620,8 @@ MUTANTS = [
     M("I10", IDF, "    blind = [int(k) for k in np.flatnonzero(np.linalg.norm(null, axis=0) > ESTIMABLE)]",
       "    blind = [int(k) for k in np.flatnonzero(np.linalg.norm(null, axis=0) > 0.1)]",
       "an entry an unseen direction moves a little given the minimum-norm solution's number", IDT),
+    M("I11", IDF, "                if np.linalg.norm(column) <= ROUND_OFF * whole:", "                if False:",
+      "a mode's round-off column (a row at its event) identified", IDT),
     # -- apfc/study/identified.py: a study's identification ------------------------------------------
     M("SI1", "apfc/study/identified.py", "    p = model.params(params)", "    p = model.params(None)",
       "a study's identification scored against the model's default theta*, not its run's", SIT),
