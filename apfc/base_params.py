@@ -27,7 +27,7 @@ import numpy as np
 
 from apfc.rigid_body import rnea
 
-__all__ = ["PARAMETERS", "Base", "base", "parameter_names", "parameters", "regressor"]
+__all__ = ["PARAMETERS", "Base", "base", "independent", "parameter_names", "parameters", "regressor", "stacked"]
 
 PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 TOL = 1e-8  # |R_kk| below this times the largest: a dependent (or unexcited) column
@@ -85,19 +85,36 @@ def base(bodies: Sequence, lower, upper, samples: int = 200, seed: int = 0, tol:
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     Q = lower + (upper - lower) * rng.random((samples, n))
     QD, QDD = rng.uniform(-3.0, 3.0, (2, samples, n))
-    Y = np.array(regressor(bodies).map(samples)(Q.T, QD.T, QDD.T))  # n x (10 n samples)
-    W = Y.reshape(n, samples, 10 * n).transpose(1, 0, 2).reshape(samples * n, 10 * n)
+    W = stacked(np.array(regressor(bodies).map(samples)(Q.T, QD.T, QDD.T)), 10 * n)
     order = [j for i in range(n - 1, -1, -1) for j in range(10 * i, 10 * i + 10)]  # last body first
-    R = np.linalg.qr(W[:, order], mode="r")
-    diag = np.abs(np.diag(R))
-    independent = diag > tol * diag.max()
-    kept = tuple(sorted(order[k] for k in np.flatnonzero(independent)))
-    dependent = tuple(sorted(set(range(10 * n)) - set(kept)))
-    Yb, Yd = W[:, list(kept)], W[:, list(dependent)]
-    B = np.linalg.lstsq(Yb, Yd, rcond=None)[0] if dependent else np.zeros((len(kept), 0))
-    B[np.abs(B) < 1e-10 * max(1.0, np.abs(B).max(initial=0.0))] = 0.0
+    kept, dependent, B = independent(W, order, tol)
     pi = parameters(bodies)
     values = pi[list(kept)] + B @ pi[list(dependent)]
     terms = tuple(" ".join([names[k]] + [f"{c:+.6g} {names[d]}" for c, d in zip(B[i], dependent, strict=True) if c])
                   for i, k in enumerate(kept))
     return Base(tuple(names[k] for k in kept), kept, dependent, B, values, terms)
+
+
+
+def stacked(out: np.ndarray, width: int) -> np.ndarray:
+    """A mapped call's n x (N width) output as each state's n rows, stacked: (N n) x width."""
+    n, N = out.shape[0], out.shape[1] // width
+    return out.reshape(n, N, width).transpose(1, 0, 2).reshape(N * n, width)
+
+
+def independent(W: np.ndarray, order, tol: float = TOL, scaled: bool = False) -> tuple[tuple, tuple, np.ndarray]:
+    """(kept, dependent, B) of the columns of W (rows: states stacked): QR without pivoting
+    in ``order``, a column kept where its |R_kk| is above ``tol`` of the largest (``scaled``:
+    the columns first scaled to unit norm, a zero one never kept); W_dep = W_kept B, its
+    entries below 1e-10 of the largest set to 0."""
+    cols = W[:, order]
+    norms = np.linalg.norm(cols, axis=0)
+    if scaled:
+        cols = cols / np.where(norms > 0, norms, 1.0)
+    diag = np.abs(np.diag(np.linalg.qr(cols, mode="r"))) * ((norms > 0) if scaled else 1.0)
+    kept = tuple(sorted(order[k] for k in np.flatnonzero(diag > tol * diag.max())))
+    dependent = tuple(sorted(set(range(W.shape[1])) - set(kept)))
+    B = np.linalg.lstsq(W[:, list(kept)], W[:, list(dependent)], rcond=None)[0] if dependent else \
+        np.zeros((len(kept), 0))
+    B[np.abs(B) < 1e-10 * max(1.0, np.abs(B).max(initial=0.0))] = 0.0
+    return kept, dependent, B

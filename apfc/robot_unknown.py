@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from apfc.base_params import parameter_names, parameters, regressor
+from apfc.base_params import independent, parameter_names, parameters, regressor, stacked
 
 __all__ = ["UnknownRobot", "columns", "reduce"]
 
@@ -92,10 +92,7 @@ def _draws(rng, n_x: int, n: int, q_range, known_defaults, n_switches: int, samp
 
 def _stack(full: ca.Function, draws) -> np.ndarray:
     Q, QD, F, K, S = draws
-    N = Q.shape[0]
-    out = np.array(full.map(N)(Q.T, QD.T, F.T, K.T, S.T))  # n x (columns N)
-    n, width = full.size1_out(0), full.size2_out(0)
-    return out.reshape(n, N, width).transpose(1, 0, 2).reshape(N * n, width)
+    return stacked(np.array(full.map(Q.shape[0])(Q.T, QD.T, F.T, K.T, S.T)), full.size2_out(0))
 
 
 def reduce(bodies: Sequence, q_range, full: ca.Function, env_names: Sequence[str], env_ids: Sequence[str],
@@ -112,16 +109,9 @@ def reduce(bodies: Sequence, q_range, full: ca.Function, env_names: Sequence[str
     rng = np.random.default_rng(seed)
     samples = max(200, 3 * width // n)
     W = _stack(full, _draws(rng, full.size1_in(2), n, q_range, known_defaults, n_switches, samples))
-    scale = np.linalg.norm(W, axis=0)
     order = [10 * n * b + j for b in range(len(blocks)) for i in range(n - 1, -1, -1)
              for j in range(10 * i, 10 * i + 10)]  # pi first, each block last body first
-    R = np.linalg.qr(W[:, order] / np.where(scale[order] > 0, scale[order], 1.0), mode="r")
-    diag = np.abs(np.diag(R)) * (scale[order] > 0)
-    kept = tuple(sorted(order[k] for k in np.flatnonzero(diag > TOL * diag.max())))
-    dependent = tuple(sorted(set(range(width)) - set(kept)))
-    Wk, Wd = W[:, list(kept)], W[:, list(dependent)]
-    B = np.linalg.lstsq(Wk, Wd, rcond=None)[0] if dependent else np.zeros((len(kept), 0))
-    B[np.abs(B) < 1e-10 * max(1.0, np.abs(B).max(initial=0.0))] = 0.0
+    kept, dependent, B = independent(W, order, TOL, scaled=True)
     check = _stack(full, _draws(np.random.default_rng(seed + 1), full.size1_in(2), n, q_range, known_defaults,
                                 n_switches, max(50, samples // 4)))
     size = max(float(np.abs(check).max()), 1e-300)
